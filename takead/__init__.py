@@ -1,0 +1,4 @@
+"""TakeAD on highway-env: preference-based post-optimisation of an end-to-end driving policy
+from expert takeover data, as a distributed actor-learner system on Ray."""
+
+__version__ = "0.1.0"

@@ -1,0 +1,101 @@
+"""Configuration: frozen dataclasses with docstring help, validated on construction.
+
+Every field can be overridden from a dict (YAML preset, CLI ``--set key=value``); unknown keys
+and out-of-range values raise :class:`ConfigError` naming the field.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, fields
+from typing import Any, TypeVar
+
+
+class ConfigError(ValueError):
+    """A configuration value is missing, unknown or out of range."""
+
+
+T = TypeVar("T")
+
+
+def from_dict(cls: type[T], data: dict[str, Any] | None, where: str = "") -> T:
+    """Build the frozen dataclass ``cls`` from ``data``, refusing unknown keys by name."""
+    data = dict(data or {})
+    known = {f.name: f for f in fields(cls)}
+    unknown = sorted(set(data) - set(known))
+    if unknown:
+        raise ConfigError(
+            f"{where or cls.__name__}: unknown key(s) {unknown}; known keys: {sorted(known)}"
+        )
+    kwargs = {}
+    for name, value in data.items():
+        f = known[name]
+        default = f.default
+        if default is dataclasses.MISSING:
+            default = f.default_factory() if f.default_factory is not dataclasses.MISSING else None
+        if dataclasses.is_dataclass(default) and isinstance(value, dict):
+            value = from_dict(type(default), value, f"{where or cls.__name__}.{name}")
+        elif isinstance(default, tuple) and isinstance(value, list):
+            value = tuple(value)
+        kwargs[name] = value
+    try:
+        return cls(**kwargs)
+    except TypeError as exc:
+        raise ConfigError(f"{where or cls.__name__}: {exc}") from None
+
+
+def _check(cond: bool, cls: str, name: str, value: Any, why: str) -> None:
+    if not cond:
+        raise ConfigError(f"{cls}.{name} = {value!r}: {why}")
+
+
+@dataclass(frozen=True)
+class ObservationConfig:
+    """What the policy sees: an imperfect, range-limited, vectorised view in the ego frame.
+
+    The ego frame has x forward and y to the right (highway-env's convention: positive
+    steering turns right). This is fixed by the benchmark: every reported number uses the
+    defaults below.
+    """
+
+    max_agents: int = 16
+    """N_a: agent slots, nearest first."""
+    max_lanes: int = 12
+    """N_m: lane centreline polylines, nearest first."""
+    lane_points: int = 10
+    """P: points per polyline, resampled uniformly over the part inside the box."""
+    front: float = 40.0
+    """Box extent ahead of the ego [m] (60 m × 30 m box: 40 ahead, 20 behind, 15 each side)."""
+    back: float = 20.0
+    """Box extent behind the ego [m]."""
+    side: float = 15.0
+    """Box half-width [m]."""
+    pos_noise: float = 0.2
+    """Std of agent position noise [m] at the ego, growing by ``pos_noise_per_m`` per metre."""
+    pos_noise_per_m: float = 0.01
+    """Extra position noise std per metre of distance."""
+    vel_noise: float = 0.3
+    """Std of agent velocity noise [m/s]."""
+    heading_noise: float = 0.03
+    """Std of agent heading noise [rad]."""
+    dropout: float = 0.05
+    """Probability that a visible agent is missed in a step."""
+    occlusion: bool = True
+    """Drop agents hidden behind a nearer agent (angular shadow)."""
+    lane_spacing: float = 2.0
+    """Spacing of the cached lane samples [m]."""
+
+    def __post_init__(self) -> None:
+        n = type(self).__name__
+        for name in ("max_agents", "max_lanes", "lane_points"):
+            v = getattr(self, name)
+            _check(isinstance(v, int) and v >= 1, n, name, v, "must be an integer >= 1")
+        _check(self.lane_points >= 2, n, "lane_points", self.lane_points, "must be >= 2")
+        for name in ("front", "back", "side", "lane_spacing"):
+            v = getattr(self, name)
+            _check(isinstance(v, (int, float)) and math.isfinite(v) and v > 0, n, name, v, "must be > 0")
+        for name in ("pos_noise", "pos_noise_per_m", "vel_noise", "heading_noise"):
+            v = getattr(self, name)
+            _check(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0, n, name, v, "must be >= 0")
+        _check(0 <= self.dropout < 1, n, "dropout", self.dropout, "must be in [0, 1)")

@@ -1,0 +1,228 @@
+"""Closed-loop evaluation: run a policy on routes (in parallel on Ray) and score them.
+
+``run_route`` is a plain function: one route, one process. ``evaluate`` runs many, in this
+process (``workers=1``) or on a pool of Ray actors (``workers>1``, Ray's ``ActorPool``), and
+returns the same results in the same order either way: every route is seeded by its own spec.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+import traceback
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+from highway_env import utils as he_utils
+from highway_env.vehicle.behavior import IDMVehicle
+
+from takead.config import ConfigError, ObservationConfig
+from takead.metrics import RouteLog, route_record, summarize
+from takead.perception import SceneObservation, SceneObserver
+from takead.policies import Policy, make_policy
+from takead.scenarios import RouteSpec, check_scenario, make_env
+from takead.scenarios.base import ACTION_CONFIG
+from takead.scenarios.monitor import InfractionMonitor
+
+# highway-env's intersection env changes IDM class constants for the whole process: snapshot
+# them at import and restore before every route, so that results do not depend on what ran before.
+_IDM_CONSTANTS = {k: getattr(IDMVehicle, k) for k in ("DISTANCE_WANTED", "COMFORT_ACC_MAX", "COMFORT_ACC_MIN",
+                                                      "TIME_WANTED", "DELTA", "POLITENESS")}
+
+
+def _restore_idm_constants() -> None:
+    for k, v in _IDM_CONSTANTS.items():
+        setattr(IDMVehicle, k, v)
+
+
+@dataclass(frozen=True)
+class ExternalSpec:
+    """An episode of any registered highway-env env, for zero-shot (out-of-suite) evaluation."""
+
+    env_id: str
+    seed: int
+    config: str = "{}"  # JSON, kept as text so that the spec stays hashable
+
+    @property
+    def scenario(self) -> str:
+        return self.env_id
+
+
+# -- external highway-env envs ------------------------------------------------------------------
+def _env_class(env_id: str):
+    if env_id not in gym.registry:
+        known = sorted(k for k in gym.registry if "-v" in k and ("highway" in str(gym.registry[k].entry_point)))
+        raise KeyError(f"unknown env id {env_id!r}; highway-env ids: {', '.join(known)}")
+    entry = gym.registry[env_id].entry_point
+    cls = he_utils.class_from_path(entry) if isinstance(entry, str) else entry
+    return cls, dict(gym.registry[env_id].kwargs or {})
+
+
+def external_config(env_id: str, config: dict) -> dict:
+    """The config of ``env_id`` for continuous control at 5 Hz, with ``config`` on top (validated)."""
+    cls, spec_kwargs = _env_class(env_id)
+    defaults = cls.default_config()
+    defaults.update(spec_kwargs.get("config", {}))
+    unknown = sorted(set(config) - set(defaults))
+    if unknown:
+        raise ConfigError(f"--config: {env_id} has no key(s) {unknown}; its keys: {sorted(defaults)}")
+    out = {"action": dict(ACTION_CONFIG), "policy_frequency": 5}
+    sim = defaults.get("simulation_frequency", 15)
+    out["simulation_frequency"] = sim if sim % 5 == 0 else 15
+    out.update(config)
+    pf, sf = out["policy_frequency"], out["simulation_frequency"]
+    if not (isinstance(pf, (int, float)) and isinstance(sf, (int, float)) and 0 < pf <= sf and sf % pf == 0):
+        raise ConfigError(f"--config: simulation_frequency ({sf}) must be a multiple of policy_frequency ({pf})")
+    if out["action"].get("type") != "ContinuousAction":
+        raise ConfigError("--config: action.type must be ContinuousAction (the policies drive with continuous control)")
+    return out
+
+
+def make_external_env(spec: ExternalSpec, perception: ObservationConfig, render_mode: str | None = None):
+    """Any highway-env env under continuous control, observed with the scene observation.
+
+    A subclass drops the env's own reward (merge and roundabout compute it from a discrete
+    action) and its observation, which the scene observer replaces.
+    """
+    cls, _ = _env_class(spec.env_id)
+    observer = SceneObserver(perception, np.random.default_rng(spec.seed))
+
+    def define_spaces(self):
+        from highway_env.envs.common.action import action_factory
+
+        self.action_type = action_factory(self, self.config["action"])
+        self.action_space = self.action_type.space()
+        self.observation_type = SceneObservation(self, observer)
+        self.observation_space = self.observation_type.space()
+
+    sub = type(f"ZeroShot{cls.__name__}", (cls,), {
+        "define_spaces": define_spaces,
+        "_reward": lambda self, action: 0.0,
+        "_rewards": lambda self, action: {},
+        "_info": lambda self, obs, action=None: {"speed": self.vehicle.speed, "crashed": self.vehicle.crashed},
+    })
+    config = external_config(spec.env_id, json.loads(spec.config))
+    return sub(config=config, render_mode=render_mode)
+
+
+# -- one route ----------------------------------------------------------------------------------
+def _run(env, policy: Policy, monitor: InfractionMonitor, obs, external: bool, on_step=None,
+         max_steps: int = 10_000) -> RouteLog:
+    """The closed loop. Scenario envs update their own monitor in ``step``; external ones don't."""
+    policy.reset(env, monitor.tracker)
+    for _ in range(max_steps):
+        obs, _, terminated, truncated, _ = env.step(policy.act(env, obs))
+        if external:
+            monitor.update()
+        if on_step is not None:
+            on_step(env)
+        if monitor.done:
+            break
+        if terminated or truncated:  # an external env ended the episode on its own terms
+            crashed = env.vehicle.crashed
+            monitor.log.ended = "collision" if crashed else "completed"
+            if not crashed:
+                monitor.log.completion = 100.0
+            break
+    return monitor.log
+
+
+def run_route(policy: Policy | str, spec: RouteSpec | ExternalSpec, perception: ObservationConfig | None = None,
+              render: bool = False, frames: list | None = None) -> RouteLog:
+    """Drive one route closed-loop and return its log. Errors become an ``error`` log (score 0)."""
+    perception = perception or ObservationConfig()
+    _restore_idm_constants()
+    policy = make_policy(policy) if isinstance(policy, str) else policy
+    render_mode = "rgb_array" if render else None
+    on_step = (lambda e: frames.append(e.render())) if frames is not None else None
+    try:
+        if isinstance(spec, RouteSpec):
+            env = make_env(spec, render_mode=render_mode, perception=_asdict(perception)).unwrapped
+            obs, _ = env.reset(seed=spec.seed)
+            if frames is not None:
+                frames.append(env.render())
+            return _run(env, policy, env.monitor, obs, external=False, on_step=on_step)
+        env = make_external_env(spec, perception, render_mode)
+        obs, _ = env.reset(seed=spec.seed)
+        log = RouteLog(scenario=spec.env_id, seed=spec.seed, split="zero-shot", abilities=(),
+                       route_length=0.0, commands=["LaneFollow"], dt=1.0 / env.config["policy_frequency"])
+        duration = float(env.config.get("duration", 40))
+        monitor = InfractionMonitor(env, log, None, duration)
+        if frames is not None:
+            frames.append(env.render())
+        log = _run(env, policy, monitor, obs, external=True, on_step=on_step)
+        log.route_length = log.distance
+        return log
+    except Exception as exc:  # a route that fails to run counts 0, and says why
+        return RouteLog(scenario=spec.scenario, seed=spec.seed, split=getattr(spec, "split", "zero-shot"),
+                        abilities=check_scenario(spec.scenario).abilities if isinstance(spec, RouteSpec) else (),
+                        route_length=0.0, commands=[], dt=0.2, ended="error",
+                        error=f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=3)}")
+
+
+def _asdict(cfg: ObservationConfig) -> dict:
+    from dataclasses import asdict
+
+    return asdict(cfg)
+
+
+# -- many routes --------------------------------------------------------------------------------
+class RouteWorker:
+    """Runs routes for one policy; its Ray wrapper is applied in :func:`evaluate`."""
+
+    def __init__(self, policy: str, perception: ObservationConfig):
+        import torch
+
+        torch.set_num_threads(1)
+        self.policy_spec, self.perception = policy, perception
+
+    def run(self, spec) -> RouteLog:
+        return run_route(self.policy_spec, spec, self.perception)
+
+
+def evaluate(policy: str, specs: list, workers: int = 1, perception: ObservationConfig | None = None,
+             progress: Callable[[int, int, RouteLog], None] | None = None) -> list[RouteLog]:
+    """Run every spec; results come back in the order of ``specs`` whatever ``workers`` is."""
+    perception = perception or ObservationConfig()
+    make_policy(policy)  # fail fast on an unknown policy, before any worker starts
+    logs: list[RouteLog] = []
+    if workers <= 1:
+        worker = RouteWorker(policy, perception)
+        for spec in specs:
+            logs.append(worker.run(spec))
+            if progress:
+                progress(len(logs), len(specs), logs[-1])
+        return logs
+    import ray
+    from ray.util import ActorPool
+
+    from takead.runtime import init_ray
+
+    init_ray(num_cpus=workers)
+    remote = ray.remote(num_cpus=1)(RouteWorker)
+    actors = [remote.remote(policy, perception) for _ in range(workers)]
+    try:
+        for log in ActorPool(actors).map(lambda a, s: a.run.remote(s), specs):
+            logs.append(log)
+            if progress:
+                progress(len(logs), len(specs), log)
+    finally:
+        for a in actors:
+            ray.kill(a)
+    return logs
+
+
+def report(policy: str, logs: Iterable[RouteLog], extra: dict | None = None) -> dict:
+    """The JSON document of ``takead eval``."""
+    logs = list(logs)
+    out = {"policy": policy, **summarize(logs), "routes": [route_record(log) for log in logs]}
+    out.update(extra or {})
+    return out
+
+
+def timed(fn, *args, **kwargs):
+    t0 = time.perf_counter()
+    result = fn(*args, **kwargs)
+    return result, time.perf_counter() - t0

@@ -1,0 +1,30 @@
+"""Ray at the edges: start or join a Ray instance, keeping a local one on loopback.
+
+A plain local ``ray.init()`` registers the node under the machine's non-loopback address and
+starts the dashboard; here a local instance binds to a loopback address (``TAKEAD_NODE_IP``,
+default 127.0.0.2, which Ray keeps as given, unlike 127.0.0.1) and the dashboard, when asked
+for, to 127.0.0.1 only. With an address (``auto`` or ``ray://…``) we join that cluster as is.
+"""
+
+from __future__ import annotations
+
+import os
+
+
+def init_ray(address: str | None = None, num_cpus: int | None = None, dashboard: bool = False) -> None:
+    import ray
+
+    if ray.is_initialized():
+        return
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    address = address or os.environ.get("RAY_ADDRESS")
+    if address:
+        ray.init(address=address, log_to_driver=True)
+        return
+    ray.init(
+        num_cpus=num_cpus,
+        _node_ip_address=os.environ.get("TAKEAD_NODE_IP", "127.0.0.2"),
+        include_dashboard=dashboard,
+        dashboard_host="127.0.0.1",
+        log_to_driver=True,
+    )

@@ -1,0 +1,89 @@
+"""The TakeAD scenario suite on highway-env: scenario types, routes, splits, gymnasium ids.
+
+Every scenario type is registered as ``takead/<name>-v0`` (continuous control). A route is a
+``(scenario, seed, split)`` triple: ``gym.make(f"takead/{name}-v0", config={"split": split})``
+then ``reset(seed=seed)`` reproduces it exactly.
+
+Splits are fixed and disjoint: test routes use seeds ``TEST_SEED_BASE + k`` (``k <`` the type's
+``test_routes``) and the test parameter ranges; train routes use seeds below ``TEST_SEED_BASE``
+and the train ranges.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gymnasium as gym
+
+from takead.scenarios.base import SPLITS, ScenarioEnv, ScenarioType
+from takead.scenarios.catalog import SCENARIO_TYPES
+
+TEST_SEED_BASE = 1_000_000
+
+SCENARIOS: dict[str, ScenarioType] = {s.name: s for s in SCENARIO_TYPES}
+ScenarioEnv.scenario_types = SCENARIOS
+
+
+@dataclass(frozen=True)
+class RouteSpec:
+    """One route of the suite."""
+
+    scenario: str
+    seed: int
+    split: str
+
+    @property
+    def env_id(self) -> str:
+        return env_id(self.scenario)
+
+
+def env_id(scenario: str) -> str:
+    return f"takead/{scenario}-v0"
+
+
+def check_scenario(name: str) -> ScenarioType:
+    if name not in SCENARIOS:
+        raise KeyError(f"unknown scenario {name!r}; known scenarios: {', '.join(SCENARIOS)}")
+    return SCENARIOS[name]
+
+
+def split_routes(split: str, scenario: str | None = None, n: int | None = None, train_per_type: int = 50) -> list[RouteSpec]:
+    """The routes of a split, interleaved over scenario types (so the first N cover every type).
+
+    The test split is fixed (``test_routes`` per type). The train split is unbounded; here it
+    lists ``train_per_type`` routes per type (collection draws further seeds as it needs).
+    """
+    if split not in SPLITS:
+        raise KeyError(f"unknown split {split!r}; known splits: {', '.join(SPLITS)}")
+    types = [check_scenario(scenario)] if scenario else list(SCENARIOS.values())
+    per_type = {t.name: (t.test_routes if split == "test" else train_per_type) for t in types}
+    base = TEST_SEED_BASE if split == "test" else 0
+    routes = []
+    for k in range(max(per_type.values())):
+        for t in types:
+            if k < per_type[t.name]:
+                routes.append(RouteSpec(t.name, base + k, split))
+    if n is not None:
+        if n < 1:
+            raise ValueError(f"--routes must be >= 1, got {n}")
+        routes = routes[:n]
+    return routes
+
+
+def make_env(route_or_scenario, split: str = "train", render_mode: str | None = None, perception: dict | None = None):
+    """A fresh env for a scenario type (not yet reset)."""
+    name = route_or_scenario.scenario if isinstance(route_or_scenario, RouteSpec) else route_or_scenario
+    if isinstance(route_or_scenario, RouteSpec):
+        split = route_or_scenario.split
+    check_scenario(name)
+    config = {"scenario": name, "split": split, "perception": dict(perception or {})}
+    return gym.make(env_id(name), config=config, render_mode=render_mode, disable_env_checker=True)
+
+
+for _name in SCENARIOS:
+    if env_id(_name) not in gym.registry:
+        gym.register(env_id(_name), entry_point="takead.scenarios.base:ScenarioEnv",
+                     kwargs={"config": {"scenario": _name}})
+
+__all__ = ["SCENARIOS", "RouteSpec", "ScenarioEnv", "TEST_SEED_BASE", "check_scenario", "env_id",
+           "make_env", "split_routes"]
