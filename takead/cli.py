@@ -23,6 +23,14 @@ def _console():
     return Console(stderr=True)
 
 
+def _stdout():
+    """Tables on stdout, never cut: at least 150 columns when not on a (wider) terminal."""
+    from rich.console import Console
+
+    console = Console()
+    return console if console.is_terminal and console.width >= 150 else Console(width=150)
+
+
 def _specs(args):
     from takead.evaluate import ExternalSpec
     from takead.scenarios import split_routes
@@ -103,9 +111,7 @@ def cmd_eval(args) -> int:
     out = report(args.policy, logs, {"split": "zero-shot" if args.env else args.split, "wall_s": round(wall, 2),
                                      "workers": args.workers})
     errors = [r for r in out["routes"] if r["ended"] == "error"]
-    from rich.console import Console
-
-    stdout = Console()
+    stdout = _stdout()
     stdout.print(_table(out, f"{args.policy} on {args.env or args.split} ({len(logs)} routes, {wall:.0f} s)"))
     stdout.print(_per_type_table(out))
     if errors:
@@ -120,7 +126,6 @@ def cmd_eval(args) -> int:
 
 
 def cmd_scenarios(args) -> int:
-    from rich.console import Console
     from rich.table import Table
 
     from takead.scenarios import SCENARIOS, env_id
@@ -131,7 +136,7 @@ def cmd_scenarios(args) -> int:
     for s in SCENARIOS.values():
         t.add_row(s.name, env_id(s.name), ", ".join(s.abilities), str(s.test_routes), "unbounded (seeds < 1e6)",
                   s.description)
-    Console().print(t)
+    _stdout().print(t)
     print(f"{len(SCENARIOS)} types, {sum(s.test_routes for s in SCENARIOS.values())} test routes")
     return 0
 
@@ -143,7 +148,7 @@ def cmd_render(args) -> int:
     from takead.metrics import route_score
     from takead.scenarios import RouteSpec, check_scenario
 
-    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")  # "dummy" renders black frames
     if args.env:
         spec = ExternalSpec(args.env, args.seed)
     else:

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import gymnasium as gym
 import numpy as np
-from highway_env import utils as he_utils
+from gymnasium.envs.registration import load_env_creator
 from highway_env.vehicle.behavior import IDMVehicle
 
 from takead.config import ConfigError, ObservationConfig
@@ -56,7 +56,9 @@ def _env_class(env_id: str):
         known = sorted(k for k in gym.registry if "-v" in k and ("highway" in str(gym.registry[k].entry_point)))
         raise KeyError(f"unknown env id {env_id!r}; highway-env ids: {', '.join(known)}")
     entry = gym.registry[env_id].entry_point
-    cls = he_utils.class_from_path(entry) if isinstance(entry, str) else entry
+    cls = load_env_creator(entry) if isinstance(entry, str) else entry
+    if not (isinstance(cls, type) and hasattr(cls, "default_config")):
+        raise KeyError(f"{env_id!r} is not a highway-env environment")
     return cls, dict(gym.registry[env_id].kwargs or {})
 
 

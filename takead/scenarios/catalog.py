@@ -81,7 +81,7 @@ def merge(env, p: Params) -> Setup:
     road = _road(env, net)
     road.objects.append(Obstacle(road, net.get_lane(("b", "c", lanes)).position(merge_len, 0)))
     rng = p.rng
-    _fill(road, rng, ("a", "b"), range(lanes), 0, x_b, p.uniform("gap", (25, 45), (20, 40)) * np.array([0.8, 1.2]),
+    _fill(road, rng, ("a", "b"), range(lanes), 0, x_b, p.uniform("gap", (30, 55), (28, 50)) * np.array([0.8, 1.2]),
           (0.75 * limit, 0.9 * limit))
     _fill(road, rng, ("c", "d"), range(lanes), 0, 150, (35, 60), (0.75 * limit, 0.9 * limit))
     ego = _ego(env, road, ("j", "k", 0), p.uniform("ego_s", (30, 70)), p.uniform("ego_speed", (15, 19)))
@@ -348,14 +348,14 @@ def roundabout(env, p: Params) -> Setup:
 def emergency_vehicle(env, p: Params) -> Setup:
     """An emergency vehicle approaches fast from behind in the ego's lane: let it through."""
     lanes = p.integer("lanes", (2, 3))
-    limit = 33.0
+    limit = 30.0
     net = _straight(lanes, 1000, limit)
     road = _road(env, net)
     rng = p.rng
     v = p.uniform("speed", (20, 25), (19, 26))
     ego_lane, ego_s = p.integer("ego_lane", (0, lanes - 1)), 150.0
     ev_gap = p.uniform("ev_gap", (60, 100), (50, 90))
-    _npc(road, ("a", "b", ego_lane), ego_s - ev_gap, v + p.uniform("ev_dv", (8, 12)), target=limit, cls=EmergencyVehicle)
+    _npc(road, ("a", "b", ego_lane), ego_s - ev_gap, v + p.uniform("ev_dv", (8, 12)), target=38.0, cls=EmergencyVehicle)
     _npc(road, ("a", "b", ego_lane), ego_s + p.uniform("leader_gap", (60, 100)), v, lane_change=False)
     others = [i for i in range(lanes) if i != ego_lane]
     _fill(road, rng, ("a", "b"), others, ego_s - 100, ego_s + 400, p.uniform("gap", (40, 70), (35, 65)) * np.array([0.8, 1.2]),

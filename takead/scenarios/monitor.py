@@ -176,7 +176,7 @@ class InfractionMonitor:
             lane = ego.lane
             s_ego, _ = lane.local_coordinates(ego.position)
             s_ev, r_ev = lane.local_coordinates(v.position)
-            behind = -35.0 < s_ev - s_ego < 0 and abs(r_ev) < 2.0
+            behind = -60.0 < s_ev - s_ego < 0 and abs(r_ev) < 2.0
             if behind and v.speed < v.target_speed - 3.0:
                 self._ev_blocked += dt
                 if self._ev_blocked >= EMERGENCY_BLOCKED_AFTER:

@@ -145,7 +145,8 @@ class NPCVehicle(IDMVehicle):
 
 
 class EmergencyVehicle(NPCVehicle):
-    """A fast vehicle with a siren: it keeps its lane and expects to be let through."""
+    """A fast vehicle with a siren: it keeps its lane, may exceed the speed limit, and expects to
+    be let through."""
 
     is_emergency = True
 
@@ -153,6 +154,17 @@ class EmergencyVehicle(NPCVehicle):
         super().__init__(*args, **kwargs)
         self.enable_lane_change = False
         self.color = (220, 40, 40)
+
+    def acceleration(self, ego_vehicle, front_vehicle=None, rear_vehicle=None) -> float:
+        lane = getattr(ego_vehicle, "lane", None)
+        if ego_vehicle is not self or lane is None or lane.speed_limit is None:
+            return super().acceleration(ego_vehicle, front_vehicle, rear_vehicle)
+        limit = lane.speed_limit  # IDM caps the target speed at the lane's limit: lift it for the siren
+        lane.speed_limit = max(limit, self.target_speed)
+        try:
+            return super().acceleration(ego_vehicle, front_vehicle, rear_vehicle)
+        finally:
+            lane.speed_limit = limit
 
 
 class CrossingAgent(Vehicle):

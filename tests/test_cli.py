@@ -1,0 +1,72 @@
+"""The command line: tables, JSON, videos, and clear errors with a non-zero exit."""
+
+import json
+import re
+import subprocess
+import sys
+
+import pytest
+
+from takead.cli import main
+
+
+def run(args, capsys):
+    code = main(args)
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_eval_json_has_the_documented_keys(tmp_path, capsys):
+    path = tmp_path / "out.json"
+    code, out, _ = run(["eval", "--policy", "idm", "--routes", "3", "--workers", "1", "--json", str(path), "--quiet"],
+                       capsys)
+    assert code == 0 and "DS" in out
+    doc = json.loads(path.read_text())
+    for key in ("ds", "sr", "efficiency", "comfort", "abilities", "routes"):
+        assert key in doc
+    assert set(doc["abilities"]) == {"merging", "overtaking", "emergency_brake", "give_way", "traffic_sign", "mean"}
+    assert len(doc["routes"]) == 3
+    assert {"scenario", "seed", "score", "infractions"} <= set(doc["routes"][0])
+
+
+def test_scenario_filter(capsys):
+    code, out, _ = run(["eval", "--scenario", "stop_sign", "--routes", "2", "--workers", "1", "--quiet"], capsys)
+    assert code == 0 and "stop_sign" in out and re.search(r"\bmerge\b", out) is None
+
+
+@pytest.mark.parametrize("args, message", [
+    (["eval", "--scenario", "nope"], "unknown scenario 'nope'"),
+    (["eval", "--routes", "0"], "--routes must be >= 1"),
+    (["eval", "--env", "no-such-env-v0"], "unknown env id 'no-such-env-v0'"),
+    (["eval", "--env", "highway-v0", "--config", "{lanes: 3"], "--config is not valid JSON"),
+    (["eval", "--env", "highway-v0", "--config", '{"lanes": 3}'], "highway-v0 has no key(s) ['lanes']"),
+    (["eval", "--policy", "pilot"], "unknown policy 'pilot'"),
+    (["render", "--scenario", "nope"], "unknown scenario 'nope'"),
+])
+def test_bad_input_gets_a_clear_error_and_exit_2(args, message, capsys):
+    code, _, err = run(args, capsys)
+    assert code == 2
+    assert message in err
+
+
+def test_zero_shot_env(capsys):
+    code, out, _ = run(["eval", "--env", "highway-fast-v0", "--config", '{"duration": 6}', "--episodes", "1",
+                        "--workers", "1", "--quiet"], capsys)
+    assert code == 0 and "highway-fast-v0" in out
+
+
+def test_scenarios_lists_every_type(capsys):
+    code, out, _ = run(["scenarios"], capsys)
+    assert code == 0 and "traffic_light" in out and "112 test routes" in out
+
+
+def test_render_writes_a_gif(tmp_path, capsys):
+    path = tmp_path / "clip.gif"
+    code, out, _ = run(["render", "--scenario", "stop_sign", "--policy", "idm", "--every", "3", "--out", str(path)], capsys)
+    assert code == 0 and path.stat().st_size > 1000
+    assert path.read_bytes()[:3] == b"GIF"
+
+
+def test_console_script_exit_code():
+    proc = subprocess.run([sys.executable, "-m", "takead.cli", "eval", "--routes", "0"], capture_output=True, text=True)
+    assert proc.returncode == 2 and "--routes must be >= 1" in proc.stderr

@@ -1,0 +1,74 @@
+"""The suite: every type resets and steps under continuous control; the splits are fixed and disjoint."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from takead.metrics import ABILITIES
+from takead.perception import AGENT_FEATURES, LANE_FEATURES
+from takead.scenarios import SCENARIOS, TEST_SEED_BASE, env_id, make_env, split_routes
+
+
+def test_suite_covers_twelve_types_and_every_ability():
+    assert len(SCENARIOS) >= 12
+    test = split_routes("test")
+    assert len(test) >= 100
+    assert {r.scenario for r in test} == set(SCENARIOS)
+    for ability in ABILITIES:
+        assert any(ability in s.abilities for s in SCENARIOS.values()), ability
+
+
+def test_splits_are_disjoint_and_first_n_spread_over_types():
+    train, test = split_routes("train", train_per_type=200), split_routes("test")
+    assert not {(r.scenario, r.seed) for r in train} & {(r.scenario, r.seed) for r in test}
+    assert max(r.seed for r in train) < TEST_SEED_BASE <= min(r.seed for r in test)
+    first = split_routes("test", n=len(SCENARIOS))
+    assert {r.scenario for r in first} == set(SCENARIOS)
+    with pytest.raises(ValueError):
+        split_routes("test", n=0)
+    with pytest.raises(KeyError):
+        split_routes("test", scenario="nope")
+
+
+def test_train_and_test_parameters_come_from_different_ranges():
+    a = make_env("hard_brake", "train").unwrapped
+    b = make_env("hard_brake", "test").unwrapped
+    a.reset(seed=5)
+    b.reset(seed=5)
+    assert a.params.keys() == b.params.keys()
+    assert a.params != b.params
+
+
+@pytest.mark.parametrize("name", sorted(SCENARIOS))
+def test_every_type_resets_and_steps_under_continuous_control(name):
+    env = gym.make(env_id(name), config={"scenario": name, "split": "test"}, disable_env_checker=True)
+    assert isinstance(env.action_space, gym.spaces.Box) and env.action_space.shape == (2,)
+    obs, _ = env.reset(seed=TEST_SEED_BASE)
+    u = env.unwrapped
+    assert u.route.length > 50 and u.route_log.commands[0] == "LaneFollow"
+    for _ in range(10):
+        obs, reward, terminated, truncated, info = env.step(np.array([0.1, 0.0]))
+        for key, value in obs.items():
+            assert np.all(np.isfinite(value)), key
+        if terminated or truncated:
+            break
+    assert obs["agents"].shape[1] == len(AGENT_FEATURES)
+    assert obs["lane_attrs"].shape[1] == len(LANE_FEATURES)
+    assert obs["lane_attrs"][:, 0].sum() >= 1  # the ego's own lane at least
+    assert obs["command"].sum() == 1.0
+    assert u.route_log.completion > 0
+
+
+def test_same_seed_same_route():
+    a, b = make_env("intersection", "test").unwrapped, make_env("intersection", "test").unwrapped
+    a.reset(seed=TEST_SEED_BASE + 3)
+    b.reset(seed=TEST_SEED_BASE + 3)
+    pa = [v.position.tolist() for v in a.road.vehicles]
+    assert pa == [v.position.tolist() for v in b.road.vehicles]
+
+
+def test_bad_actions_are_refused():
+    env = make_env("cut_in").unwrapped
+    env.reset(seed=1)
+    with pytest.raises(ValueError, match="finite"):
+        env.step(np.array([np.nan, 0.0]))
