@@ -108,20 +108,17 @@ def cmd_eval(args) -> int:
         logs = evaluate(args.policy, specs, workers=args.workers,
                         progress=lambda i, n, log: bar.update(task, completed=i, description=f"{args.policy} {log.scenario}"))
     wall = time.perf_counter() - t0
-    out = report(args.policy, logs, {"split": "zero-shot" if args.env else args.split, "wall_s": round(wall, 2),
-                                     "workers": args.workers})
+    out = report(args.policy, logs, {"split": "zero-shot" if args.env else args.split})
     errors = [r for r in out["routes"] if r["ended"] == "error"]
     stdout = _stdout()
     stdout.print(_table(out, f"{args.policy} on {args.env or args.split} ({len(logs)} routes, {wall:.0f} s)"))
     stdout.print(_per_type_table(out))
     if errors:
         console.print(f"[red]{len(errors)} route(s) failed to run (scored 0); first: {errors[0]['error'].splitlines()[0]}")
-    if args.json:
-        deterministic = {k: v for k, v in out.items() if k != "wall_s"}
-        deterministic["wall_s"] = out["wall_s"]
+    if args.json:  # deterministic: the same routes and seeds give the same file, whatever --workers
         with open(args.json, "w") as f:
-            json.dump(deterministic, f, indent=1)
-        console.print(f"wrote {args.json}")
+            json.dump(out, f, indent=1)
+        console.print(f"wrote {args.json} ({wall:.0f} s with {args.workers} worker(s))")
     return 0
 
 

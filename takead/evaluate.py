@@ -8,7 +8,6 @@ returns the same results in the same order either way: every route is seeded by 
 from __future__ import annotations
 
 import json
-import time
 import traceback
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
@@ -175,9 +174,6 @@ class RouteWorker:
     """Runs routes for one policy; its Ray wrapper is applied in :func:`evaluate`."""
 
     def __init__(self, policy: str, perception: ObservationConfig):
-        import torch
-
-        torch.set_num_threads(1)
         self.policy_spec, self.perception = policy, perception
 
     def run(self, spec) -> RouteLog:
@@ -222,9 +218,3 @@ def report(policy: str, logs: Iterable[RouteLog], extra: dict | None = None) -> 
     out = {"policy": policy, **summarize(logs), "routes": [route_record(log) for log in logs]}
     out.update(extra or {})
     return out
-
-
-def timed(fn, *args, **kwargs):
-    t0 = time.perf_counter()
-    result = fn(*args, **kwargs)
-    return result, time.perf_counter() - t0
