@@ -185,14 +185,18 @@ def two_way_overtake(env, p: Params) -> Setup:
 
 
 # -- Emergency brake -------------------------------------------------------------------------------
-def hard_brake(env, p: Params) -> Setup:
-    """The leading vehicle brakes hard to a standstill, waits, and drives on."""
+def _multi_lane(env, p: Params, speed_train, speed_test):
+    """A straight 2–3 lane road at 30 m/s, a traffic speed and the ego's lane."""
     lanes = p.integer("lanes", (2, 3))
     net = _straight(lanes, 800, 30.0)
-    road = _road(env, net)
-    rng = p.rng
-    v = p.uniform("speed", (20, 26), (18, 27))
-    ego_lane, ego_s = p.integer("ego_lane", (0, lanes - 1)), 60.0
+    v = p.uniform("speed", speed_train, speed_test)
+    return lanes, net, _road(env, net), v, p.integer("ego_lane", (0, lanes - 1))
+
+
+def hard_brake(env, p: Params) -> Setup:
+    """The leading vehicle brakes hard to a standstill, waits, and drives on."""
+    lanes, net, road, v, ego_lane = _multi_lane(env, p, (20, 26), (18, 27))
+    rng, ego_s = p.rng, 60.0
     leader = _npc(road, ("a", "b", ego_lane), ego_s + p.uniform("gap", (25, 38), (22, 36)), v, lane_change=False)
     others = [i for i in range(lanes) if i != ego_lane]
     _fill(road, rng, ("a", "b"), others, ego_s - 60, ego_s + 300, (30, 50), (0.85 * v, 1.05 * v), avoid=[(i, ego_s, 12) for i in others])
@@ -213,12 +217,8 @@ def hard_brake(env, p: Params) -> Setup:
 
 def sudden_cut_in(env, p: Params) -> Setup:
     """A vehicle cuts in close ahead and brakes."""
-    lanes = p.integer("lanes", (2, 3))
-    net = _straight(lanes, 800, 30.0)
-    road = _road(env, net)
-    rng = p.rng
-    v = p.uniform("speed", (18, 25), (17, 26))
-    ego_lane, ego_s = p.integer("ego_lane", (0, lanes - 1)), 60.0
+    lanes, net, road, v, ego_lane = _multi_lane(env, p, (18, 25), (17, 26))
+    rng, ego_s = p.rng, 60.0
     side = ego_lane - 1 if ego_lane == lanes - 1 else ego_lane + 1
     cutter = _npc(road, ("a", "b", side), ego_s + p.uniform("cut_gap", (12, 20), (11, 18)), v + p.uniform("dv", (0, 2)),
                   lane_change=False)
