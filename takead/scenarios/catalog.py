@@ -325,12 +325,20 @@ def roundabout(env, p: Params) -> Setup:
     legs = [Leg(("ser", "ses")), Leg(("ses", "se"), command=command)]
     legs += [Leg(edge) for edge in RING[:n_ring]]
     legs += [Leg((RING[n_ring - 1][1], node)), Leg((node, far))]
+    # Circulating traffic timed to pass the ego's entry around when the ego gets there.
+    arrival = (net.get_lane(("ser", "ses", 0)).length - ego_s + 17.0) / 9.0
+    t = arrival + p.uniform("first_conflict", (-1.5, 1.5), (-1.5, 1.0))
     for _ in range(p.integer("circulating", (2, 4), (2, 5))):
-        edge = RING[int(rng.integers(len(RING)))]
-        lane_id = int(rng.integers(2))
-        lane = net.get_lane((*edge, lane_id))
-        _npc(road, (*edge, lane_id), float(rng.uniform(0, lane.length)), float(rng.uniform(8, 12)),
-             destination=str(rng.choice(["exr", "nxr", "wxr", "sxr"])))
+        speed = float(rng.uniform(8, 11))
+        back, k = speed * t, len(RING) - 1  # walk back along the ring from the entry node "se"
+        while back > 0 and k >= 0:
+            length = net.get_lane((*RING[k], 0)).length
+            if back <= length:
+                _npc(road, (*RING[k], int(rng.integers(2))), length - back, speed,
+                     destination=str(rng.choice(["exr", "nxr", "wxr", "sxr"])))
+                break
+            back, k = back - length, k - 1
+        t += rng.uniform(1.5, 4.0)
     for start in ("eer", "ner", "wer"):
         if rng.random() < 0.6:
             _npc(road, (start, start[:2] + "s", 0), float(rng.uniform(60, 115)), float(rng.uniform(8, 11)),
