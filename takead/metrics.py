@@ -165,7 +165,7 @@ def route_record(log: RouteLog) -> dict:
         "route_length": round(log.route_length, 3),
         "distance": round(log.distance, 3),
         "commands": list(log.commands),
-        "steps": len(log.ego_speed),
+        "steps": max(len(log.ego_speed) - 1, 0),
         "takeovers": log.takeovers,
         "error": log.error,
     }
