@@ -96,8 +96,21 @@ class ConstantPolicy:
 POLICIES: dict[str, Callable[[], Policy]] = {"idm": IDMPolicy, "constant": ConstantPolicy}
 
 
+PLUGINS = ("actors.policies",)
+"""Modules that register more policies (the expert lives with the actors) when first asked."""
+
+
+def register_policy(name: str, factory: Callable[[], Policy]) -> None:
+    POLICIES[name] = factory
+
+
 def make_policy(spec: str) -> Policy:
     """A policy from its name in :data:`POLICIES` (checkpoint directories come later)."""
+    if spec not in POLICIES:
+        import importlib
+
+        for module in PLUGINS:
+            importlib.import_module(module)
     if spec in POLICIES:
         return POLICIES[spec]()
     raise ValueError(f"unknown policy {spec!r}; known: {', '.join(POLICIES)}")

@@ -124,19 +124,24 @@ def cut_in(env, p: Params) -> Setup:
     v = p.uniform("ego_speed", (20, 26), (19, 27))
     ego_s = 60.0
     side = p.choice("side", (0, 2))
-    cutter = _npc(road, ("a", "b", side), ego_s + p.uniform("cut_gap", (12, 25), (10, 22)), v - p.uniform("dv", (0, 3)),
+    cutter = _npc(road, ("a", "b", side), ego_s + p.uniform("start_gap", (25, 45), (22, 42)), v - p.uniform("dv", (0, 3)),
                   lane_change=False)
     _fill(road, rng, ("a", "b"), [2 - side], ego_s - 60, ego_s + 300, (35, 60), (0.7 * v, v), avoid=[(2 - side, ego_s, 15)])
     _npc(road, ("a", "b", 1), ego_s + 90, v, lane_change=False)
     ego = _ego(env, road, ("a", "b", 1), ego_s, v)
-    t_cut, slow = p.uniform("cut_time", (1.5, 4.0)), p.uniform("slow_down", (2, 6), (3, 7))
+    gap, slow = p.uniform("cut_gap", (10, 20), (9, 18)), p.uniform("slow_down", (2, 6), (3, 7))
 
     def cut(env):
         cutter.target_lane_index = ("a", "b", 1)
         cutter.target_speed = max(v - slow, 8.0)
 
     route = Route(net, [Leg(("a", "b"))], start_s=ego_s, end_s=ego_s + 450)
-    return Setup(road, ego, route, duration=32.0, events=[Event(lambda e: e.time >= t_cut, cut)])
+    return Setup(road, ego, route, duration=32.0, events=[Event(lambda e: _ahead(e, cutter) <= gap or e.time > 8, cut)])
+
+
+def _ahead(env, vehicle) -> float:
+    """Bumper gap from the ego to ``vehicle`` along the (straight) road [m]."""
+    return float(vehicle.position[0] - env.vehicle.position[0] - (vehicle.LENGTH + env.vehicle.LENGTH) / 2)
 
 
 # -- Overtaking ------------------------------------------------------------------------------------
@@ -177,7 +182,7 @@ def two_way_overtake(env, p: Params) -> Setup:
         road.objects.append(Obstacle(road, net.get_lane(("a", "b", 0)).position(x_obs, 0)))
     else:
         _npc(road, ("a", "b", 0), x_obs, p.uniform("slow_speed", (2, 4), (2, 5)), lane_change=False)
-    _fill(road, rng, ("b", "a"), [0], 0, length, p.uniform("oncoming_gap", (60, 140), (50, 130)) * np.array([0.7, 1.3]),
+    _fill(road, rng, ("b", "a"), [0], 0, length, p.uniform("oncoming_gap", (80, 180), (70, 170)) * np.array([0.7, 1.3]),
           (0.7 * limit, 0.95 * limit), lane_change=False)
     ego = _ego(env, road, ("a", "b", 0), ego_s, p.uniform("ego_speed", (9, 12)))
     route = Route(net, [Leg(("a", "b"))], start_s=ego_s, end_s=ego_s + 360)
@@ -220,14 +225,16 @@ def sudden_cut_in(env, p: Params) -> Setup:
     lanes, net, road, v, ego_lane = _multi_lane(env, p, (18, 25), (17, 26))
     rng, ego_s = p.rng, 60.0
     side = ego_lane - 1 if ego_lane == lanes - 1 else ego_lane + 1
-    cutter = _npc(road, ("a", "b", side), ego_s + p.uniform("cut_gap", (12, 20), (11, 18)), v + p.uniform("dv", (0, 2)),
+    cutter = _npc(road, ("a", "b", side), ego_s + p.uniform("start_gap", (14, 24), (13, 22)), v - p.uniform("dv", (0, 2)),
                   lane_change=False)
     ego = _ego(env, road, ("a", "b", ego_lane), ego_s, v)
     others = [i for i in range(lanes) if i not in (ego_lane, side)]
     _fill(road, rng, ("a", "b"), others, ego_s - 60, ego_s + 300, (30, 50), (0.85 * v, v), avoid=[(i, ego_s, 12) for i in others])
-    t_cut, decel = p.uniform("cut_time", (1.0, 3.0)), p.uniform("deceleration", (3, 5), (3.5, 5.5))
+    gap, decel = p.uniform("cut_gap", (6, 12), (5, 11)), p.uniform("deceleration", (2.5, 4.0), (3.0, 4.5))
+    cut_at = {}
 
     def cut(env):
+        cut_at["t"] = env.time
         cutter.target_lane_index = ("a", "b", ego_lane)
         cutter.target_speed = v - 6
 
@@ -239,8 +246,9 @@ def sudden_cut_in(env, p: Params) -> Setup:
 
     route = Route(net, [Leg(("a", "b"))], start_s=ego_s, end_s=ego_s + 400)
     return Setup(road, ego, route, duration=32.0, events=[
-        Event(lambda e: e.time >= t_cut, cut), Event(lambda e: e.time >= t_cut + 1.2, brake),
-        Event(lambda e: e.time >= t_cut + 3.2, release)])
+        Event(lambda e: _ahead(e, cutter) <= gap or e.time > 6, cut),
+        Event(lambda e: "t" in cut_at and e.time >= cut_at["t"] + 1.2, brake),
+        Event(lambda e: "t" in cut_at and e.time >= cut_at["t"] + 3.2, release)])
 
 
 def obstacle_appear(env, p: Params) -> Setup:

@@ -1,0 +1,35 @@
+"""Typed per-step sample records and their MCAP storage (see :mod:`takead.data.schema`)."""
+
+from takead.data.mcap_io import (
+    SAMPLE_TOPIC,
+    SCENE_TOPIC,
+    CheckResult,
+    SampleBatch,
+    SampleWriter,
+    check_file,
+    count_samples,
+    inspect,
+    inspect_file,
+    mcap_files,
+    read_dir,
+    read_samples,
+)
+from takead.data.schema import (
+    BIN_COLUMNS,
+    MESSAGE_ENCODING,
+    META_KEYS,
+    OBS_KEYS,
+    SCHEMA_ENCODING,
+    SCHEMA_NAME,
+    VERSION,
+    DataError,
+    FieldSpec,
+    SampleSchema,
+    sample_schema,
+)
+
+__all__ = [
+    "BIN_COLUMNS", "MESSAGE_ENCODING", "META_KEYS", "OBS_KEYS", "SAMPLE_TOPIC", "SCENE_TOPIC", "SCHEMA_ENCODING",
+    "SCHEMA_NAME", "VERSION", "CheckResult", "DataError", "FieldSpec", "SampleBatch", "SampleSchema", "SampleWriter",
+    "check_file", "count_samples", "inspect", "inspect_file", "mcap_files", "read_dir", "read_samples", "sample_schema",
+]

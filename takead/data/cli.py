@@ -1,0 +1,111 @@
+"""``takead data inspect|check``: look into and repair sample files. Wired in by ``takead.cli``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from takead.data.mcap_io import check_file, inspect, mcap_files
+from takead.data.schema import DataError
+
+
+def _console():
+    """Tables on stdout, never cut: at least 150 columns when not on a (wider) terminal."""
+    from rich.console import Console
+
+    console = Console()
+    return console if console.is_terminal and console.width >= 150 else Console(width=150)
+
+
+def _error(cmd: str, msg: str) -> None:
+    print(f"takead data {cmd}: error: {msg}", file=sys.stderr)
+
+
+def _num(v) -> str:
+    if v is None:
+        return "—"
+    return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+
+def _print_file(console, info: dict) -> None:
+    from rich.table import Table
+
+    t = info["time"]
+    console.print(f"[bold]{info['path']}[/bold]: {info['samples']} samples, {info['messages']} messages, "
+                  f"schema {info['schema']['name']} v{info['schema']['version']}, "
+                  f"log time {t['start_ns']} .. {t['end_ns']} ns ({t['duration_s']:.3f} s)")
+    ch = Table(title="channels")
+    for col in ("topic", "messages", "schema", "encoding"):
+        ch.add_column(col, justify="right" if col == "messages" else "left")
+    for c in info["channels"]:
+        ch.add_row(c["topic"], str(c["messages"]), str(c["schema"]), c["message_encoding"])
+    console.print(ch)
+    ft = Table(title="fields")
+    for col in ("field", "shape", "dtype", "mean", "std", "min", "max"):
+        ft.add_column(col, justify="left" if col in ("field", "shape", "dtype") else "right")
+    for name, d in info["fields"].items():
+        ft.add_row(name, str(tuple(d["shape"])), d["dtype"], *(_num(d.get(k)) for k in ("mean", "std", "min", "max")))
+    console.print(ft)
+    for col, counts in info["fields"].get("expert/bins", {}).get("value_counts", {}).items():
+        console.print(f"expert/bins {col}: " + ", ".join(f"{v}: {c}" for v, c in counts.items()))
+    for key in ("scenario", "trigger"):
+        console.print(f"{key}: " + (", ".join(f"{v} {c}" for v, c in info[key].items()) or "—"))
+
+
+def cmd_inspect(args: argparse.Namespace) -> int:
+    """Print per-file channels, schema, time range, field statistics; 1 if a file is unreadable."""
+    if not Path(args.path).exists():
+        _error("inspect", f"{args.path}: no such file or directory")
+        return 2
+    try:
+        result = inspect(args.path)
+    except DataError as exc:
+        _error("inspect", str(exc))
+        return 1
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        console = _console()
+        for info in result["files"]:
+            _print_file(console, info)
+    return 0
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    """One line per file: ok / recovered N of M messages into X / failed. 0 only if all are ok."""
+    if not Path(args.path).exists():
+        _error("check", f"{args.path}: no such file or directory")
+        return 2
+    files = mcap_files(args.path)
+    if not files:
+        _error("check", f"{args.path}: no *.mcap files")
+        return 1
+    all_ok = True
+    for f in files:
+        r = check_file(f, recover=not args.no_recover)
+        all_ok &= r.ok
+        if r.ok:
+            print(f"ok: {r.path} ({r.messages} messages)")
+        elif r.recovered_path is not None:
+            of = f" of {r.messages}" if r.messages >= 0 else ""
+            print(f"recovered {r.recovered_messages}{of} messages into {r.recovered_path} ({r.error})")
+        else:
+            print(f"failed: {r.error}")
+    return 0 if all_ok else 1
+
+
+def add_data_parser(subparsers) -> argparse.ArgumentParser:
+    """Add ``data inspect PATH [--json]`` and ``data check PATH [--no-recover]`` to ``subparsers``."""
+    p = subparsers.add_parser("data", help="inspect and check/recover MCAP sample files")
+    sub = p.add_subparsers(dest="data_command", required=True)
+    i = sub.add_parser("inspect", help="channels, schema, time range and per-field statistics")
+    i.add_argument("path", help="an .mcap file or a directory of them")
+    i.add_argument("--json", action="store_true", help="print JSON instead of tables")
+    i.set_defaults(fn=cmd_inspect)
+    c = sub.add_parser("check", help="verify files; save the complete chunks of damaged ones as <stem>.recovered.mcap")
+    c.add_argument("path", help="an .mcap file or a directory of them")
+    c.add_argument("--no-recover", action="store_true", help="only report, write no recovered file")
+    c.set_defaults(fn=cmd_check)
+    return p

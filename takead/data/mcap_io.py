@@ -1,0 +1,422 @@
+"""Samples in MCAP files: writing, reading, counting, checking/recovering and inspecting.
+
+One file holds a ``/takead/sample`` channel (one message per step, see :mod:`takead.data.schema`)
+and optionally a ``/takead/scene`` channel of Foxglove ``SceneUpdate`` JSON messages, so the
+same file opens in Foxglove. Chunks are zstd-compressed; :meth:`SampleWriter.flush` closes the
+chunk in progress and fsyncs, which bounds what a crash can lose to the steps since the flush.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterator
+
+import numpy as np
+from mcap.reader import SeekingReader
+from mcap.records import Channel, Message, Schema
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer
+
+from takead.data.scene import SCENE_SCHEMA_NAME, scene_schema_bytes, scene_update
+from takead.data.schema import (
+    BIN_COLUMNS,
+    MESSAGE_ENCODING,
+    SCHEMA_ENCODING,
+    SCHEMA_NAME,
+    VERSION,
+    DataError,
+    SampleSchema,
+)
+
+SAMPLE_TOPIC = "/takead/sample"
+SCENE_TOPIC = "/takead/scene"
+PathLike = str | os.PathLike
+
+
+def _hint(path: PathLike) -> str:
+    return f"run `takead data check {path}` to diagnose it and recover its complete chunks"
+
+
+class SampleWriter:
+    """Write samples (and optionally Foxglove scene updates) to one MCAP file.
+
+    Writes to ``path`` directly (callers rename atomically themselves). Use as a context manager
+    or call :meth:`close`; :meth:`flush` makes everything written so far durable.
+    """
+
+    def __init__(self, path: PathLike, schema: SampleSchema, scene: bool = True, chunk_size: int = 1 << 20):
+        self.path = str(path)
+        self.schema = schema
+        self.messages = 0
+        self._file = open(self.path, "wb")
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._writer.start(profile="", library="takead")
+        sid = self._writer.register_schema(SCHEMA_NAME, SCHEMA_ENCODING, schema.to_json())
+        self._sample_channel = self._writer.register_channel(
+            SAMPLE_TOPIC, MESSAGE_ENCODING, sid, metadata={"schema_version": str(VERSION)}
+        )
+        self._scene_channel: int | None = None
+        if scene:
+            scid = self._writer.register_schema(SCENE_SCHEMA_NAME, "jsonschema", scene_schema_bytes())
+            self._scene_channel = self._writer.register_channel(SCENE_TOPIC, "json", scid)
+        self._seq = {cid: 0 for cid in (self._sample_channel, self._scene_channel) if cid is not None}
+        self._vehicle_ids: set[str] = set()
+        self._closed = False
+
+    def _add(self, channel: int, data: bytes, log_time_ns: int) -> None:
+        seq = self._seq[channel]
+        self._writer.add_message(channel, log_time=log_time_ns, data=data, publish_time=log_time_ns, sequence=seq)
+        self._seq[channel] = (seq + 1) % (1 << 32)
+        self.messages += 1
+
+    def write(self, arrays: dict[str, np.ndarray], meta: dict, log_time_ns: int, scene: dict | None = None) -> None:
+        """Encode and append one sample; with ``scene`` also a SceneUpdate (if the scene channel is on)."""
+        if self._closed:
+            raise RuntimeError(f"{self.path}: SampleWriter is closed")
+        if not isinstance(log_time_ns, (int, np.integer)) or log_time_ns < 0:
+            raise DataError(f"log_time_ns must be a non-negative int, got {log_time_ns!r}")
+        log_time_ns = int(log_time_ns)
+        data = self.schema.encode(arrays, meta)
+        scene_data = None
+        if scene is not None and self._scene_channel is not None:
+            update, self._vehicle_ids = scene_update(scene, log_time_ns, self._vehicle_ids)
+            scene_data = json.dumps(update, separators=(",", ":")).encode()
+        self._add(self._sample_channel, data, log_time_ns)
+        if scene_data is not None:
+            self._add(self._scene_channel, scene_data, log_time_ns)
+
+    def flush(self) -> None:
+        """Close the chunk in progress and fsync: what was written survives a crash from here on."""
+        if self._closed:
+            return
+        self._writer.flush()
+        self._file.flush()
+        os.fsync(self._file.fileno())
+
+    def close(self) -> None:
+        """Finish the file (summary, indexes, footer), fsync and close it. Idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._writer.finish()
+            self._file.flush()
+            os.fsync(self._file.fileno())
+        finally:
+            self._file.close()
+
+    def __enter__(self) -> "SampleWriter":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+
+@dataclass
+class SampleBatch:
+    """Samples stacked along a new first axis, their metadata and the schema they follow."""
+
+    arrays: dict[str, np.ndarray]
+    meta: list[dict]
+    schema: SampleSchema
+
+    def __len__(self) -> int:
+        return len(self.meta)
+
+
+# ---------------------------------------------------------------------------- reading
+class _Foreign(DataError):
+    """A readable file that is not a TakeAD sample file (recovery cannot help)."""
+
+
+def _sample_schema(where: str, schema: Schema | None, channel: Channel) -> SampleSchema:
+    """Validate the sample channel's schema and encodings; refuse anything but ours, by name."""
+    try:
+        return _parse_schema(where, schema, channel)
+    except DataError as exc:
+        raise _Foreign(str(exc)) from None
+
+
+def _parse_schema(where: str, schema: Schema | None, channel: Channel) -> SampleSchema:
+    if schema is None:
+        raise DataError(f"{where}: channel {channel.topic} has no schema")
+    if schema.name != SCHEMA_NAME:
+        raise DataError(f"{where}: channel {channel.topic} uses schema {schema.name!r}, expected {SCHEMA_NAME!r}")
+    if schema.encoding != SCHEMA_ENCODING:
+        raise DataError(f"{where}: schema {schema.name!r} is encoded as {schema.encoding!r}, expected {SCHEMA_ENCODING!r}")
+    if channel.message_encoding != MESSAGE_ENCODING:
+        raise DataError(f"{where}: channel {channel.topic} message encoding is {channel.message_encoding!r}, "
+                        f"expected {MESSAGE_ENCODING!r}")
+    version = channel.metadata.get("schema_version", str(VERSION))
+    if version != str(VERSION):
+        raise DataError(f"{where}: channel {channel.topic} has schema_version {version!r}, this takead reads {VERSION}")
+    return SampleSchema.from_json(schema.data, where=f"{where}: schema {schema.name!r}")
+
+
+def _corrupt(path: PathLike, exc: BaseException) -> DataError:
+    return DataError(f"{path}: truncated or corrupt MCAP file ({type(exc).__name__}: {exc}); {_hint(path)}")
+
+
+class _Opened:
+    """A seeking reader over a complete file, with its summary and sample channel resolved."""
+
+    def __init__(self, path: PathLike, f: io.BufferedReader):
+        self.path = str(path)
+        try:
+            self.reader = SeekingReader(f, validate_crcs=True)
+            self.summary = self.reader.get_summary()
+        except Exception as exc:  # mcap raises McapError, struct.error, ValueError, ... on bad bytes
+            raise _corrupt(path, exc) from None
+        if self.summary is None or self.summary.statistics is None:
+            raise DataError(f"{path}: MCAP file has no summary statistics (not finished?); {_hint(path)}")
+        chans = [c for c in self.summary.channels.values() if c.topic == SAMPLE_TOPIC]
+        if len(chans) != 1:
+            raise _Foreign(f"{path}: expected one {SAMPLE_TOPIC} channel, found {len(chans)}")
+        self.channel = chans[0]
+        self.schema = _sample_schema(self.path, self.summary.schemas.get(self.channel.schema_id), self.channel)
+        self.n_samples = self.summary.statistics.channel_message_counts.get(self.channel.id, 0)
+
+    def messages(self, topics: list[str] | None = None) -> Iterator[tuple[Channel, Message]]:
+        try:
+            for _, channel, message in self.reader.iter_messages(topics=topics, log_time_order=False):
+                yield channel, message
+        except Exception as exc:
+            raise _corrupt(self.path, exc) from None
+
+    def samples(self, fields: list[str] | None = None) -> SampleBatch:
+        if fields is not None:
+            unknown = [n for n in fields if n not in self.schema.by_name]
+            if unknown:
+                raise DataError(f"{self.path}: fields {unknown} are not in the file's schema "
+                                f"(it has {[f.name for f in self.schema.fields]})")
+        payloads = [m.data for _, m in self.messages([SAMPLE_TOPIC])]
+        if len(payloads) != self.n_samples:
+            raise DataError(f"{self.path}: summary counts {self.n_samples} samples, read {len(payloads)}; {_hint(self.path)}")
+        try:
+            arrays, meta = self.schema.decode_many(payloads, fields)
+        except DataError as exc:
+            raise DataError(f"{self.path}: {exc}; {_hint(self.path)}") from None
+        return SampleBatch(arrays, meta, self.schema)
+
+
+def read_samples(path: PathLike, fields: list[str] | None = None) -> SampleBatch:
+    """Every sample of one finished file (CRCs checked), optionally only ``fields``."""
+    with open(path, "rb") as f:
+        return _Opened(path, f).samples(fields)
+
+
+def mcap_files(path: PathLike) -> list[Path]:
+    """``path`` itself if it is a file, else the ``*.mcap`` files directly in it, sorted by name."""
+    p = Path(path)
+    if p.is_dir():
+        return sorted(p.glob("*.mcap"), key=lambda q: q.name)
+    if not p.exists():
+        raise DataError(f"{path}: no such file or directory")
+    return [p]
+
+
+def read_dir(directory: PathLike, fields: list[str] | None = None) -> SampleBatch:
+    """All samples of every ``*.mcap`` directly in ``directory`` (sorted by name), concatenated."""
+    files = mcap_files(directory) if Path(directory).is_dir() else []
+    if not files:
+        raise DataError(f"{directory}: no *.mcap files")
+    batches = [(f, read_samples(f, fields)) for f in files]
+    first_file, first = batches[0]
+    for f, b in batches[1:]:
+        if b.schema != first.schema:
+            raise DataError(f"{f}: its sample schema differs from that of {first_file}")
+    arrays = {k: np.concatenate([b.arrays[k] for _, b in batches]) for k in first.arrays}
+    return SampleBatch(arrays, [m for _, b in batches for m in b.meta], first.schema)
+
+
+def count_samples(path: PathLike) -> int:
+    """Samples in a finished file, from its summary statistics (nothing is decoded)."""
+    with open(path, "rb") as f:
+        return _Opened(path, f).n_samples
+
+
+# --------------------------------------------------------------------------- checking
+@dataclass
+class CheckResult:
+    """Outcome of :func:`check_file`. ``messages`` counts all channels; -1 when the summary is unreadable."""
+
+    path: str
+    ok: bool
+    messages: int
+    error: str = ""
+    recovered_path: str | None = None
+    recovered_messages: int = 0
+
+
+def _full_check(path: PathLike) -> int:
+    """Read the summary and decode every message with CRCs checked; return the message count."""
+    with open(path, "rb") as f:
+        opened = _Opened(path, f)
+        n = 0
+        for channel, message in opened.messages():
+            n += 1
+            if channel.id == opened.channel.id:
+                try:
+                    opened.schema.decode(message.data)
+                except DataError as exc:
+                    raise DataError(f"{path}: sample {message.sequence}: {exc}") from None
+        if n != opened.summary.statistics.message_count:
+            raise DataError(f"{path}: summary counts {opened.summary.statistics.message_count} messages, read {n}")
+        return n
+
+
+def _summary_count(path: PathLike) -> int:
+    try:
+        with open(path, "rb") as f:
+            stats = SeekingReader(f).get_summary().statistics
+            return stats.message_count
+    except Exception:
+        return -1
+
+
+def _scan(path: PathLike) -> tuple[dict[int, Schema], dict[int, Channel], list[Message], str]:
+    """Schemas, channels and messages of the complete, CRC-valid chunks, up to the first error."""
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    messages: list[Message] = []
+    sample_schema: SampleSchema | None = None
+    sample_id = None
+    stop = ""
+    with open(path, "rb") as f:
+        try:
+            for rec in StreamReader(f, validate_crcs=True).records:
+                if isinstance(rec, Schema):
+                    schemas[rec.id] = rec
+                elif isinstance(rec, Channel):
+                    channels[rec.id] = rec
+                    if rec.topic == SAMPLE_TOPIC:
+                        sample_schema = _sample_schema(str(path), schemas.get(rec.schema_id), rec)
+                        sample_id = rec.id
+                elif isinstance(rec, Message):
+                    if rec.channel_id not in channels:
+                        raise DataError(f"message on unknown channel {rec.channel_id}")
+                    if rec.channel_id == sample_id:
+                        sample_schema.decode(rec.data)
+                    messages.append(rec)
+        except _Foreign:
+            raise  # a foreign file, not a damaged one
+        except Exception as exc:
+            stop = f"byte {f.tell()} of {os.fstat(f.fileno()).st_size}: {exc or type(exc).__name__}"
+    return schemas, channels, messages, stop
+
+
+def _write_recovered(out: Path, schemas: dict[int, Schema], channels: dict[int, Channel], messages: list[Message]) -> None:
+    """Write ``messages`` with the same schemas and channels to ``out`` (via a temporary file)."""
+    tmp = out.with_name(out.name + ".tmp")
+    try:
+        with open(tmp, "wb") as f:
+            w = Writer(f, compression=CompressionType.ZSTD)
+            w.start(profile="", library="takead recover")
+            sid = {old: w.register_schema(s.name, s.encoding, s.data) for old, s in schemas.items()}
+            cid = {old: w.register_channel(c.topic, c.message_encoding, sid.get(c.schema_id, 0), dict(c.metadata))
+                   for old, c in channels.items()}
+            for m in messages:
+                w.add_message(cid[m.channel_id], log_time=m.log_time, data=m.data, publish_time=m.publish_time,
+                              sequence=m.sequence)
+            w.finish()
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, out)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def check_file(path: PathLike, recover: bool = True) -> CheckResult:
+    """Check one file; if it is damaged and ``recover``, save its complete chunks beside it.
+
+    OK means the summary reads and every message decodes (sample messages against the schema)
+    with CRCs validated. Recovery writes ``<stem>.recovered.mcap`` with the same schemas and
+    channels; the original is never modified.
+    """
+    path = Path(path)
+    try:
+        return CheckResult(str(path), True, _full_check(path))
+    except _Foreign as exc:
+        return CheckResult(str(path), False, _summary_count(path), str(exc))
+    except DataError as exc:  # damaged: the hint to run this check is moot here
+        result = CheckResult(str(path), False, _summary_count(path), str(exc).replace(f"; {_hint(path)}", ""))
+    if not recover:
+        return result
+    try:
+        schemas, channels, messages, stop = _scan(path)
+    except _Foreign as exc:
+        result.error = str(exc)
+        return result
+    if not any(c.topic == SAMPLE_TOPIC for c in channels.values()):
+        return result  # nothing of ours survived: no recovered file
+    if stop:
+        result.error += f" (the scan of complete chunks stopped at {stop})"
+    out = path.with_name(f"{path.stem}.recovered.mcap")
+    _write_recovered(out, schemas, channels, messages)
+    result.recovered_path, result.recovered_messages = str(out), len(messages)
+    return result
+
+
+# -------------------------------------------------------------------------- inspecting
+def _stats(batch: SampleBatch) -> dict[str, dict]:
+    out = {}
+    for f in batch.schema.fields:
+        a = batch.arrays[f.name]
+        d: dict[str, Any] = {"shape": list(f.shape), "dtype": f.dtype}
+        if len(batch) and a[0].size:
+            if f.np_dtype.kind == "f":
+                x = a.astype(np.float64)
+                d.update(mean=float(x.mean()), std=float(x.std()), min=float(x.min()), max=float(x.max()))
+            else:
+                d.update(min=int(a.min()), max=int(a.max()))
+        if f.name == "expert/bins":
+            cols = BIN_COLUMNS if a.shape[1:] == (len(BIN_COLUMNS),) else [str(i) for i in range(a.shape[-1])]
+            d["value_counts"] = {
+                col: {str(v): int(c) for v, c in zip(*np.unique(a[:, j], return_counts=True))} for j, col in enumerate(cols)
+            }
+        out[f.name] = d
+    return out
+
+
+def inspect_file(path: PathLike) -> dict:
+    """Channels, schema, time range, per-field statistics and scenario/trigger counts of one file."""
+    with open(path, "rb") as f:
+        opened = _Opened(path, f)
+        batch = opened.samples()
+    st, summary = opened.summary.statistics, opened.summary
+    channels = []
+    for c in summary.channels.values():
+        s = summary.schemas.get(c.schema_id)
+        channels.append({"topic": c.topic, "messages": st.channel_message_counts.get(c.id, 0),
+                         "schema": s.name if s else None, "message_encoding": c.message_encoding})
+    counts = {k: dict(Counter(str(m.get(k, "(none)")) for m in batch.meta).most_common()) for k in ("scenario", "trigger")}
+    return {
+        "path": str(path),
+        "messages": st.message_count,
+        "channels": channels,
+        "schema": {"name": opened.schema.name, "version": opened.schema.version},
+        "time": {"start_ns": st.message_start_time, "end_ns": st.message_end_time,
+                 "duration_s": (st.message_end_time - st.message_start_time) / 1e9 if st.message_count else 0.0},
+        "samples": len(batch),
+        "fields": _stats(batch),
+        **counts,
+    }
+
+
+def inspect(path: PathLike) -> dict:
+    """:func:`inspect_file` of a file, or of every ``*.mcap`` in a directory: ``{"path", "files": [...]}``."""
+    files = mcap_files(path)
+    if not files:
+        raise DataError(f"{path}: no *.mcap files")
+    return {"path": str(path), "files": [inspect_file(f) for f in files]}
+
+
+__all__ = [
+    "SAMPLE_TOPIC", "SCENE_TOPIC", "SampleWriter", "SampleBatch", "CheckResult",
+    "read_samples", "read_dir", "count_samples", "check_file", "inspect", "inspect_file", "mcap_files",
+]
