@@ -162,6 +162,59 @@ def cmd_render(args) -> int:
     return 0
 
 
+def cmd_demo(args) -> int:
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from actors.demo import collect_demos
+    from takead.metrics import ABILITIES
+    from takead.scenarios import SCENARIOS
+
+    console = _console()
+    t0 = time.perf_counter()
+    start = {}
+    with Progress(TextColumn("[bold]demo[/] {task.description}"), BarColumn(),
+                  TextColumn("{task.completed:.0f}/{task.total:.0f} samples"), TextColumn("{task.fields[rate]}"),
+                  TimeElapsedColumn(), console=console, disable=args.quiet) as bar:
+        task = bar.add_task(args.out, total=args.samples, rate="")
+
+        def progress(total, result):
+            start.setdefault("samples", total)
+            new = total - start["samples"]
+            rate = new / max(time.perf_counter() - t0, 1e-9)
+            desc = f"{result.scenario} #{result.seed} {result.status}" if result else "resuming"
+            bar.update(task, completed=min(total, args.samples), description=desc, rate=f"{rate:.0f} samples/s")
+
+        results = collect_demos(args.out, args.samples, args.workers, args.split, scene=not args.no_scene,
+                                progress=progress)
+    wall = time.perf_counter() - t0
+    from rich.table import Table
+
+    kept = [r for r in results if r.status == "kept"]
+    t = Table(title=f"demonstrations in {args.out}")
+    for col in ("scenario", "abilities", "routes kept", "discarded", "errors", "samples"):
+        t.add_column(col, justify="left" if col in ("scenario", "abilities") else "right")
+    per_ability = {a: 0 for a in ABILITIES}
+    for name, spec in SCENARIOS.items():
+        rs = [r for r in results if r.scenario == name]
+        n = sum(r.samples for r in rs if r.status == "kept")
+        for a in spec.abilities:
+            per_ability[a] += n
+        t.add_row(name, ", ".join(spec.abilities), str(sum(r.status == "kept" for r in rs)),
+                  str(sum(r.status == "discarded" for r in rs)), str(sum(r.status == "error" for r in rs)), str(n))
+    out = _stdout()
+    out.print(t)
+    total = sum(r.samples for r in kept)
+    new = total - start.get("samples", 0)
+    out.print("samples per ability: " + ", ".join(f"{a} {n}" for a, n in per_ability.items()))
+    out.print(f"{total} samples in {len(kept)} shards; {new} new in {wall:.0f} s ({new / max(wall, 1e-9):.0f} samples/s "
+              f"with {args.workers} worker(s))")
+    errors = [r for r in results if r.status == "error"]
+    if errors:
+        console.print(f"[red]{len(errors)} route(s) failed to run; first: {errors[0].scenario} #{errors[0].seed}: "
+                      f"{errors[0].detail}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="takead", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -182,6 +235,19 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("scenarios", help="list the scenario types, their abilities and split sizes")
     s.set_defaults(fn=cmd_scenarios)
+
+    d = sub.add_parser("demo", help="record expert demonstrations on the training routes (MCAP, resumable)")
+    d.add_argument("--split", default="train", choices=["train", "test"])
+    d.add_argument("--samples", type=int, default=20000, help="stop once the directory holds this many samples")
+    d.add_argument("--workers", type=int, default=2, help="parallel expert workers (Ray actors; 1 = in process)")
+    d.add_argument("--out", required=True, help="directory of MCAP shards (rerun to resume)")
+    d.add_argument("--no-scene", action="store_true", help="do not write the Foxglove scene channel")
+    d.add_argument("--quiet", action="store_true")
+    d.set_defaults(fn=cmd_demo)
+
+    from takead.data.cli import add_data_parser
+
+    add_data_parser(sub)
 
     r = sub.add_parser("render", help="write a short video (GIF) of one route")
     r.add_argument("--scenario", default="hard_brake")

@@ -1,0 +1,176 @@
+"""Expert demonstrations: the expert drives training routes, every step is recorded to MCAP.
+
+One shard per route, ``demo-<scenario>-<seed>.mcap``, written to a temporary name and renamed
+when complete; ``index.jsonl`` lists every finished route (kept or discarded). A rerun with the
+same directory skips what is there and adds shards until the requested number of samples is
+reached, so interrupted collection resumes without duplicates. Routes where the expert itself
+commits an infraction are discarded (counted in the index), as the paper's inspection step.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from actors.expert import Expert
+from actors.recording import EpisodeRecorder, demo_schema
+from takead.config import ObservationConfig
+from takead.data import SampleWriter, count_samples
+from takead.scenarios import SCENARIOS, TEST_SEED_BASE, RouteSpec, make_env
+
+INDEX = "index.jsonl"
+
+
+@dataclass
+class DemoResult:
+    scenario: str
+    seed: int
+    samples: int
+    status: str  # kept | discarded | error
+    file: str = ""
+    detail: str = ""
+    seconds: float = 0.0
+
+
+def shard_name(spec: RouteSpec) -> str:
+    return f"demo-{spec.scenario}-{spec.seed:07d}.mcap"
+
+
+class DemoWorker:
+    """Drives routes with the expert and writes one shard per kept route (plain class; Ray-able)."""
+
+    def __init__(self, out_dir: str, perception: ObservationConfig | None = None, scene: bool = True,
+                 actor: str = "demo-0"):
+        import torch
+
+        torch.set_num_threads(1)
+        self.out = Path(out_dir)
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.perception = perception or ObservationConfig()
+        self.scene = scene
+        self.actor = actor
+        self.schema = demo_schema(self.perception)
+
+    def run(self, spec: RouteSpec) -> DemoResult:
+        t0 = time.perf_counter()
+        try:
+            env = make_env(spec, perception=asdict(self.perception)).unwrapped
+            obs, _ = env.reset(seed=spec.seed)
+            expert = Expert()
+            expert.reset(env, env.tracker)
+            meta = {"scenario": spec.scenario, "seed": spec.seed, "split": spec.split, "round": 0,
+                    "policy_version": 0, "actor": self.actor, "trigger": "demo", "segment": -1, "driver": "expert"}
+            rec = EpisodeRecorder(meta, scene=self.scene)
+            step = 0
+            while True:
+                out = expert.act(env)
+                rec.record(env, obs, env.observer.truth, out, step)
+                obs, _, terminated, truncated, _ = env.step(out.action)
+                step += 1
+                if terminated or truncated:
+                    break
+            log = env.route_log
+            if log.infractions or log.ended != "completed":
+                kinds = ",".join(i.kind for i in log.infractions) or log.ended
+                return DemoResult(spec.scenario, spec.seed, 0, "discarded", detail=kinds,
+                                  seconds=time.perf_counter() - t0)
+            samples = rec.finish(log.dt)
+            path = self.out / shard_name(spec)
+            tmp = path.with_suffix(".mcap.tmp")
+            with SampleWriter(tmp, self.schema, scene=self.scene) as writer:
+                for arrays, m, scene in samples:
+                    writer.write(arrays, m, int(round(m["time"] * 1e9)), scene=scene)
+            os.replace(tmp, path)
+            return DemoResult(spec.scenario, spec.seed, len(samples), "kept", path.name,
+                              seconds=time.perf_counter() - t0)
+        except Exception as exc:  # a route that breaks is reported, never silently lost
+            return DemoResult(spec.scenario, spec.seed, 0, "error", detail=f"{type(exc).__name__}: {exc}",
+                              seconds=time.perf_counter() - t0)
+
+
+def train_routes(split: str = "train") -> Iterator[RouteSpec]:
+    """Routes of the split, interleaved over scenario types, without end (train seeds)."""
+    names = list(SCENARIOS)
+    base = TEST_SEED_BASE if split == "test" else 0
+    k = 0
+    while base + k < (TEST_SEED_BASE if split == "train" else 2 * TEST_SEED_BASE):
+        for name in names:
+            yield RouteSpec(name, base + k, split)
+        k += 1
+
+
+def load_index(out: Path) -> dict[tuple[str, int], DemoResult]:
+    """Finished routes of a demo directory; shards present but missing from the index count too."""
+    done: dict[tuple[str, int], DemoResult] = {}
+    index = out / INDEX
+    if index.exists():
+        for line in index.read_text().splitlines():
+            if line.strip():
+                r = DemoResult(**json.loads(line))
+                done[(r.scenario, r.seed)] = r
+    for path in sorted(out.glob("demo-*.mcap")):
+        name, seed = path.stem[len("demo-"):].rsplit("-", 1)
+        if (name, int(seed)) not in done:
+            r = DemoResult(name, int(seed), count_samples(path), "kept", path.name)
+            done[(name, int(seed))] = r
+            with open(index, "a") as f:
+                f.write(json.dumps(asdict(r)) + "\n")
+    return done
+
+
+def collect_demos(out_dir: str, samples: int, workers: int = 1, split: str = "train",
+                  perception: ObservationConfig | None = None, scene: bool = True,
+                  progress: Callable[[int, DemoResult | None], None] | None = None) -> list[DemoResult]:
+    """Drive the expert until ``out_dir`` holds at least ``samples`` samples; returns every route."""
+    if samples < 1:
+        raise ValueError(f"--samples must be >= 1, got {samples}")
+    if workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {workers}")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    done = load_index(out)
+    total = sum(r.samples for r in done.values() if r.status == "kept")
+    todo = (s for s in train_routes(split) if (s.scenario, s.seed) not in done)
+    if progress:
+        progress(total, None)
+    results = list(done.values())
+
+    def finished(r: DemoResult) -> None:
+        nonlocal total
+        results.append(r)
+        with open(out / INDEX, "a") as f:
+            f.write(json.dumps(asdict(r)) + "\n")
+        total += r.samples
+        if progress:
+            progress(total, r)
+
+    if workers == 1:
+        worker = DemoWorker(str(out), perception, scene)
+        while total < samples:
+            finished(worker.run(next(todo)))
+        return results
+    import ray
+
+    from takead.runtime import init_ray
+
+    init_ray(num_cpus=workers)
+    remote = ray.remote(num_cpus=1)(DemoWorker)
+    actors = [remote.remote(str(out), perception, scene, f"demo-{i}") for i in range(workers)]
+    pending = {}
+    try:
+        for a in actors:
+            pending[a.run.remote(next(todo))] = a
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            actor = pending.pop(ready[0])
+            finished(ray.get(ready[0]))
+            if total < samples:  # keep every worker busy until enough samples are stored
+                pending[actor.run.remote(next(todo))] = actor
+    finally:
+        for a in actors:
+            ray.kill(a)
+    return results

@@ -1,0 +1,102 @@
+"""Turning driven steps into sample records: observation, expert labels, ground truth, meta.
+
+An :class:`EpisodeRecorder` follows one episode: every step it keeps the policy's view, the
+expert's labels and the world positions of every object; at the end it fills in each sample's
+ground-truth agent futures (the perception heads' prediction targets) from what really happened.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from highway_env.vehicle.objects import Landmark
+
+from actors.expert import PLAN_DT, PLAN_POINTS, ExpertOutput
+from takead.data import sample_schema
+from takead.config import ObservationConfig
+from takead.perception import observation_space
+
+VEHICLE_RGBA = (0.35, 0.6, 0.95, 1.0)
+EGO_RGBA = (0.2, 0.85, 0.3, 1.0)
+STATIC_RGBA = (0.95, 0.8, 0.2, 1.0)
+
+
+def demo_schema(cfg: ObservationConfig | None = None, policy_fields: dict | None = None):
+    space = observation_space(cfg or ObservationConfig())
+    shapes = {k: space[k].shape for k in ("agents", "lanes", "lane_attrs", "ego", "command")}
+    return sample_schema(shapes, traj_points=PLAN_POINTS, n_agents=shapes["agents"][0], policy_fields=policy_fields)
+
+
+def scene_of(env, with_lanes: bool) -> dict:
+    """The Foxglove scene of the current state (world frame)."""
+    ego = env.vehicle
+    vehicles = []
+    for o in [*env.road.vehicles, *env.road.objects]:
+        if isinstance(o, Landmark):
+            continue
+        rgba = EGO_RGBA if o is ego else (VEHICLE_RGBA if o.speed > 0 or hasattr(o, "target_speed") else STATIC_RGBA)
+        vehicles.append((float(o.position[0]), float(o.position[1]), float(o.heading), float(o.LENGTH),
+                         float(o.WIDTH), rgba, f"v{getattr(o, 'uid', id(o))}"))
+    lanes = None
+    if with_lanes:
+        lanes = []
+        for lane in env.road.network.lanes_list():
+            s = np.linspace(0, lane.length, max(2, int(lane.length // 5) + 1))
+            lanes.append([tuple(map(float, lane.position(x, 0))) for x in s])
+    return {"vehicles": vehicles, "lanes": lanes, "frame": "world"}
+
+
+class EpisodeRecorder:
+    """Collects the samples of one episode and completes their ground-truth futures."""
+
+    def __init__(self, meta: dict, scene: bool = True):
+        self.meta = dict(meta)
+        self.scene = scene
+        self.samples: list[tuple[dict, dict, dict | None]] = []
+        self.tracks: list[dict[int, np.ndarray]] = []  # per step: uid -> world position
+        self.poses: list[tuple[np.ndarray, float]] = []  # per step: ego position, heading
+
+    def record(self, env, obs: dict, truth: dict, expert: ExpertOutput, step: int, extra_meta: dict | None = None,
+               policy: dict | None = None) -> None:
+        ego = env.vehicle
+        arrays = {f"obs/{k}": v for k, v in obs.items()}
+        arrays.update({
+            "expert/action": expert.action.astype(np.float32),
+            "expert/control": np.array([expert.control.throttle, expert.control.brake, expert.control.steer], np.float32),
+            "expert/bins": np.array(expert.bins, np.int64),
+            "expert/plan": expert.plan.astype(np.float32),
+            "truth/agents": truth["agents"],
+            "truth/agent_ids": truth["agent_ids"],
+        })
+        for k, v in (policy or {}).items():
+            arrays[f"policy/{k}"] = v
+        meta = {**self.meta, "step": step, "time": round(float(env.time), 3), **(extra_meta or {})}
+        scene = scene_of(env, with_lanes=not self.samples) if self.scene else None
+        self.samples.append((arrays, meta, scene))
+        self.tracks.append({getattr(o, "uid", -1): np.array(o.position, float)
+                            for o in [*env.road.vehicles, *env.road.objects]})
+        self.poses.append((np.array(ego.position, float), float(ego.heading)))
+
+    def finish(self, dt: float, extend=None) -> list[tuple[dict, dict, dict | None]]:
+        """Fill ``truth/future`` (positions at +0.5 … +3 s in each sample's ego frame) and
+        ``truth/future_valid``; ``extend`` may add later tracks (steps after the last sample)."""
+        tracks = self.tracks + list(extend or [])
+        horizon = np.arange(1, PLAN_POINTS + 1) * PLAN_DT / dt  # in steps, may be fractional
+        for k, (arrays, _, _) in enumerate(self.samples):
+            ids = arrays["truth/agent_ids"]
+            future = np.zeros((len(ids), PLAN_POINTS, 2), np.float32)
+            valid = np.zeros((len(ids), PLAN_POINTS), np.uint8)
+            origin, heading = self.poses[k]
+            c, s = np.cos(heading), np.sin(heading)
+            for i, uid in enumerate(ids):
+                if uid < 0:
+                    continue
+                for j, h in enumerate(horizon):
+                    lo, hi = k + int(np.floor(h)), k + int(np.ceil(h))
+                    if hi >= len(tracks) or uid not in tracks[lo] or uid not in tracks[hi]:
+                        break
+                    w = (k + h) - lo
+                    p = tracks[lo][uid] * (1 - w) + tracks[hi][uid] * w - origin
+                    future[i, j] = (p[0] * c + p[1] * s, -p[0] * s + p[1] * c)
+                    valid[i, j] = 1
+            arrays["truth/future"], arrays["truth/future_valid"] = future, valid
+        return self.samples
