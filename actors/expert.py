@@ -90,6 +90,7 @@ class Expert:
         self.env, self.tracker = env, tracker
         self.target_lane: int | None = None
         self.passing = False
+        self.hold_until = -1.0
         self.stopped_lines: set = set()
         self.forecast: TrafficForecast | None = None
 
@@ -199,16 +200,20 @@ class Expert:
         leg = tr.route.legs[tr.leg]
         lane_id, n_lanes = tr.lane_id, tr.route.n_lanes(tr.leg)
         current = self.target_lane if self.target_lane is not None else lane_id
+        holding = self.env.time < self.hold_until  # no new lane change for a while after an abort
         if leg.lanes and lane_id not in leg.lanes:  # the route needs another lane
             goal = min(leg.lanes, key=lambda k: abs(k - lane_id))
             step = lane_id + int(np.sign(goal - lane_id))
-            if current == step or self._gap_ok(step):
+            if current == step or (not holding and self._gap_ok(step)):
                 return step, 0.0, "route"
             return lane_id, 0.0, "route-wait"
         if current != lane_id:  # finish a lane change under way unless it became unsafe
             if self._gap_ok(current):
                 return current, 0.0, "lane-change"
+            self.hold_until = self.env.time + 3.0
             return lane_id, 0.0, "abort"
+        if holding:
+            return lane_id, 0.0, ""
         lanes = self._path(lane_id)
         leader, dist = self._leader(lanes, 0.0)
         blocked = leader is not None and dist < 70 and leader.speed < min(0.6 * v_target, 8.0)
@@ -404,6 +409,7 @@ class Expert:
             if not fc.collides(ego, pos_b, head_b)[0]:
                 lanes, offset, lane_id, hit = lanes_b, 0.0, tr.lane_id, False
                 self.target_lane, self.passing, pos, head, reason = tr.lane_id, False, pos_b, head_b, "abort"
+                self.hold_until = env.time + 3.0
         if hit:
             for a in (min(acceleration, 0.0), -2.0, -3.5, -ACC_RANGE):
                 pos, head = self._plan(lanes, offset, a, times, v_target)

@@ -426,12 +426,13 @@ def speed_limit(env, p: Params) -> Setup:
     rng = p.rng
     ego_lane, ego_s = p.integer("ego_lane", (0, 1)), 20.0
     for i in range(4):
-        _fill(road, rng, (nodes[i], nodes[i + 1]), range(2), 0, lengths[i], (45, 80),
-              (0.75 * limits[i], 0.9 * limits[i]), avoid=[(ego_lane, ego_s, 15)] if i == 0 else ())
+        # sparse traffic that keeps its lane (lane changes at zone boundaries jam highway-env's MOBIL)
+        _fill(road, rng, (nodes[i], nodes[i + 1]), range(2), 0, lengths[i], (60, 100),
+              (0.75 * limits[i], 0.9 * limits[i]), avoid=[(ego_lane, ego_s, 15)] if i == 0 else (), lane_change=False)
     ego = _ego(env, road, ("a", "b", ego_lane), ego_s, 0.9 * limits[0])
     legs = [Leg((nodes[i], nodes[i + 1])) for i in range(4)]
     route = Route(net, legs, start_s=ego_s, end_s=lengths[3] - 10)
-    return Setup(road, ego, route, duration=sum(lengths) / 12 + 10)
+    return Setup(road, ego, route, duration=sum(n / (0.75 * v) for n, v in zip(lengths, limits)) + 10)
 
 
 SCENARIO_TYPES = [
