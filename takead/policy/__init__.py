@@ -1,0 +1,1 @@
+"""The end-to-end driving policy: trajectory vocabulary, control from trajectories, ensemble."""

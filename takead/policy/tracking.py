@@ -1,0 +1,111 @@
+"""From the policy's outputs to one control: PID on the top-1 trajectory, the paper's ensemble,
+safety creeping (paper §III-A and §III-C).
+
+* :class:`TrajectoryFollower` turns a planned trajectory (ego frame, x forward, y right,
+  waypoints ``dt`` apart) into ``(throttle, brake, steer)``: a PID on the speed the first waypoints
+  ask for, and pure pursuit (with a PID on the angle error) to a look-ahead waypoint, the curvature
+  mapped to the steer unit of :mod:`takead.control` (lateral acceleration).
+* :func:`ensemble`: throttle and steer = mean of the two branches, brake = max.
+* :class:`Creeper`: with no leading vehicle and the ego still for 2.5 s, throttle 0.7 for 1 s.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from takead.control import LAT_ACC_UNIT, Control
+
+
+class PID:
+    def __init__(self, kp: float, ki: float, kd: float, window: int = 10):
+        self.kp, self.ki, self.kd = kp, ki, kd
+        self.errors: deque[float] = deque([0.0] * window, maxlen=window)
+
+    def step(self, error: float) -> float:
+        self.errors.append(error)
+        integral = float(np.mean(self.errors))
+        derivative = self.errors[-1] - self.errors[-2]
+        return self.kp * error + self.ki * integral + self.kd * derivative
+
+
+@dataclass(frozen=True)
+class FollowerConfig:
+    """Gains of the trajectory follower (TCP/Transfuser-style, tuned on highway-env)."""
+
+    speed_kp: float = 0.25
+    speed_ki: float = 0.05
+    speed_kd: float = 0.1
+    angle_kp: float = 1.0
+    angle_ki: float = 0.0
+    angle_kd: float = 0.2
+    lookahead: float = 1.0
+    """Look-ahead time for the aim point [s] (at least ``min_lookahead`` metres)."""
+    min_lookahead: float = 5.0
+    brake_speed: float = 0.4
+    """Brake when the trajectory asks for less than this speed [m/s] ..."""
+    brake_ratio: float = 1.15
+    """... or when we are this much faster than it asks for."""
+    max_throttle: float = 1.0
+
+
+class TrajectoryFollower:
+    def __init__(self, dt: float = 0.5, cfg: FollowerConfig | None = None):
+        self.dt, self.cfg = dt, cfg or FollowerConfig()
+        self.speed_pid = PID(self.cfg.speed_kp, self.cfg.speed_ki, self.cfg.speed_kd)
+        self.angle_pid = PID(self.cfg.angle_kp, self.cfg.angle_ki, self.cfg.angle_kd)
+
+    def reset(self) -> None:
+        self.__init__(self.dt, self.cfg)
+
+    def control(self, trajectory: np.ndarray, speed: float) -> Control:
+        cfg = self.cfg
+        pts = np.vstack([[0.0, 0.0], np.asarray(trajectory, dtype=np.float64)])
+        desired = float(np.linalg.norm(pts[2] - pts[0]) / (2 * self.dt))  # speed over the first second
+        brake = desired < cfg.brake_speed or speed > cfg.brake_ratio * desired + 0.5
+        throttle = 0.0 if brake else float(np.clip(self.speed_pid.step(desired - speed), 0.0, cfg.max_throttle))
+        if brake:
+            self.speed_pid.step(desired - speed)
+        ahead = max(cfg.min_lookahead, cfg.lookahead * max(speed, desired))
+        dist = np.linalg.norm(pts[1:], axis=1)
+        k = int(np.argmax(dist >= ahead)) + 1 if np.any(dist >= ahead) else len(pts) - 1
+        aim = pts[k]
+        alpha = float(np.arctan2(aim[1], aim[0])) if np.linalg.norm(aim) > 0.5 else 0.0
+        alpha = self.angle_pid.step(alpha)
+        curvature = 2.0 * np.sin(alpha) / max(np.linalg.norm(aim), 1.0)
+        steer = float(np.clip(max(speed, 1.0) ** 2 * curvature / LAT_ACC_UNIT, -1.0, 1.0))
+        return Control(throttle, 1.0 if brake else 0.0, steer)
+
+
+def ensemble(ctrl: Control, traj: Control) -> Control:
+    """The paper's Eq. (10): mean throttle, mean steer, max brake."""
+    return Control((ctrl.throttle + traj.throttle) / 2, max(ctrl.brake, traj.brake), (ctrl.steer + traj.steer) / 2)
+
+
+class Creeper:
+    """Safety creeping: no leader and still for ``after`` s → throttle ``throttle`` for ``duration`` s.
+
+    Counts whole policy steps of ``dt`` seconds (no floating-point drift)."""
+
+    def __init__(self, dt: float, after: float = 2.5, duration: float = 1.0, throttle: float = 0.7,
+                 still_speed: float = 0.1):
+        self.after_steps = int(np.ceil(after / dt - 1e-9))
+        self.creep_steps = max(1, int(round(duration / dt)))
+        self.throttle, self.still_speed = throttle, still_speed
+        self.reset()
+
+    def reset(self) -> None:
+        self.still = 0
+        self.left = 0
+
+    def __call__(self, control: Control, speed: float, leader_ahead: bool) -> Control:
+        if self.left == 0:
+            self.still = self.still + 1 if (speed < self.still_speed and not leader_ahead) else 0
+            if self.still >= self.after_steps:  # still for ``after`` seconds (in whole steps)
+                self.still, self.left = 0, self.creep_steps
+        if self.left > 0:
+            self.left -= 1
+            return Control(self.throttle, 0.0, control.steer)
+        return control
