@@ -139,11 +139,6 @@ class Expert:
         return float(np.arctan(2 * np.tan(np.arcsin(sin_beta))))
 
     # -- decisions -----------------------------------------------------------------------------
-    def _lane_state(self, lane_id: int):
-        """(s, r) of the ego and of every object on lane ``lane_id`` of the current leg."""
-        lanes = self._path(lane_id)
-        return lanes, lanes[0].local_coordinates(self.env.vehicle.position)
-
     def _leader(self, lanes, r_target: float):
         """Nearest object ahead whose box overlaps the ego's corridor along ``lanes``."""
         ego = self.env.vehicle
