@@ -45,9 +45,6 @@ class DemoWorker:
 
     def __init__(self, out_dir: str, perception: ObservationConfig | None = None, scene: bool = True,
                  actor: str = "demo-0"):
-        import torch
-
-        torch.set_num_threads(1)
         self.out = Path(out_dir)
         self.out.mkdir(parents=True, exist_ok=True)
         self.perception = perception or ObservationConfig()
@@ -93,14 +90,9 @@ class DemoWorker:
 
 
 def train_routes(split: str = "train") -> Iterator[RouteSpec]:
-    """Routes of the split, interleaved over scenario types, without end (train seeds)."""
-    names = list(SCENARIOS)
-    base = TEST_SEED_BASE if split == "test" else 0
-    k = 0
-    while base + k < (TEST_SEED_BASE if split == "train" else 2 * TEST_SEED_BASE):
-        for name in names:
-            yield RouteSpec(name, base + k, split)
-        k += 1
+    """Every route of the split in seed order, interleaved over scenario types."""
+    seeds = range(TEST_SEED_BASE) if split == "train" else range(TEST_SEED_BASE, 2 * TEST_SEED_BASE)
+    return (RouteSpec(name, seed, split) for seed in seeds for name in SCENARIOS)
 
 
 def load_index(out: Path) -> dict[tuple[str, int], DemoResult]:

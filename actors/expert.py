@@ -93,6 +93,7 @@ class Expert:
         self.hold_until = -1.0
         self.stopped_lines: set = set()
         self.forecast: TrafficForecast | None = None
+        self._forecast_key = None
 
     # -- geometry ------------------------------------------------------------------------------
     def _path(self, lane_id: int):
@@ -165,8 +166,7 @@ class Expert:
         lanes = self._path(lane_id)
         times = self.forecast.times
         pos, head = self._plan(lanes, r_target, 0.0, times, self.env.vehicle.speed)
-        hit, t, _ = self.forecast.collides(self.env.vehicle, pos, head, ignore_rear=False)
-        if hit:
+        if self.forecast.collides(self.env.vehicle, pos, head, ignore_rear=False)[0]:
             return False
         ego = self.env.vehicle
         s_ego, _ = lanes[0].local_coordinates(ego.position)
@@ -350,8 +350,7 @@ class Expert:
         times = np.arange(1, 31) * 0.2  # 6 s
         v_junction = min(self._speed_target(lanes), 8.0)
         pos, _ = self._plan(lanes, 0.0, 1.5, times, max(v_junction, 4.0))
-        s0, _ = lanes[0].local_coordinates(ego.position)
-        busy = False
+        dt = np.abs(times[:, None] - times[None, :])
         for o in self.forecast.objects:
             if o.speed < 0.5 or np.linalg.norm(o.position - ego.position) > 70:
                 continue
@@ -361,17 +360,23 @@ class Expert:
             op, _ = predict_object(o, self.env.road.network, times)
             dist = np.linalg.norm(pos[:, None, :] - op[None, :, :], axis=-1)  # [t_ego, t_other]
             close = dist < 3.5 + 0.5 * (o.LENGTH - 5.0)
-            dt = np.abs(times[:, None] - times[None, :])
             if np.any(close & (dt <= cfg.yield_window)):
-                busy = True
-                break
-        return busy
+                return True
+        return False
+
+    def _forecast(self) -> TrafficForecast:
+        """This step's forecast, made once per simulation time and shared by every query."""
+        key = (getattr(self.env, "time", None), id(self.env.road))
+        if self.forecast is None or self._forecast_key != key:
+            self.forecast = TrafficForecast.of(self.env, horizon=self.cfg.plan_horizon)
+            self._forecast_key = key
+        return self.forecast
 
     # -- the step ------------------------------------------------------------------------------
     def act(self, env) -> ExpertOutput:
         """Decide for the current state (call before ``env.step``)."""
         cfg, ego = self.cfg, env.vehicle
-        self.forecast = TrafficForecast.of(env, horizon=cfg.plan_horizon)
+        fc = self._forecast()
         tr = self.tracker
         lanes0 = self._path(tr.lane_id)
         v_target = self._speed_target(lanes0)
@@ -379,7 +384,7 @@ class Expert:
         self.target_lane = lane_id
         lanes = self._path(lane_id)
         v_target = min(v_target, self._speed_target(lanes), self._cautious_passing(lanes))
-        # longitudinal: IDM on the leader(s) of the path and of the lane we leave, and the stops
+        # longitudinal: IDM on the leader of the path, and to every standstill point
         leader, gap = self._leader(lanes, offset)
         options = [(idm(ego.speed, v_target, None, 0.0, cfg), "cruise")]
         if leader is not None:  # a standing leader is kept further off, to have room to steer round it
@@ -394,8 +399,7 @@ class Expert:
         acceleration, reason = min(options, key=lambda x: x[0])
         acceleration = float(np.clip(acceleration, -ACC_RANGE, cfg.a_max))
         # safety: the plan against the forecast; brake harder, or give up the lane change
-        times = self.forecast.times
-        fc = self.forecast.upto(cfg.plan_horizon)
+        times = fc.times
         pos, head = self._plan(lanes, offset, acceleration, times, v_target)
         hit, t_hit, _ = fc.collides(ego, pos, head)
         if hit and (lane_id != tr.lane_id or offset != 0.0):
@@ -427,12 +431,10 @@ class Expert:
         """Does ``plan`` collide with the forecast traffic within the horizon (default 2 s)?
 
         ``plan`` is either ``("control", acceleration [m/s²], wheel angle [rad])`` held, or
-        ``("trajectory", points (K, 2) in the ego frame, dt)`` followed. Uses the forecast of the
-        last :meth:`act` (or makes one)."""
-        env, ego = self.env, self.env.vehicle
-        if self.forecast is None:
-            self.forecast = TrafficForecast.of(env, horizon=self.cfg.plan_horizon)
-        fc = self.forecast.upto(horizon or self.cfg.risk_horizon)
+        ``("trajectory", points (K, 2) in the ego frame, dt)`` followed. Shares the forecast of this
+        step with :meth:`act`."""
+        ego = self.env.vehicle
+        fc = self._forecast().upto(horizon or self.cfg.risk_horizon)
         if plan[0] == "control":
             pos, head = rollout_held_control(ego, float(plan[1]), float(plan[2]), fc.times)
         elif plan[0] == "trajectory":

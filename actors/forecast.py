@@ -97,7 +97,7 @@ def predict_object(obj, network, times: np.ndarray) -> tuple[np.ndarray, np.ndar
     """Positions (T, 2) and headings (T,) of one road object at ``times``."""
     if isinstance(obj, Obstacle) or (obj.speed == 0 and not isinstance(obj, ControlledVehicle)):
         return np.repeat(np.asarray(obj.position, float)[None], len(times), 0), np.full(len(times), obj.heading)
-    acc = float(getattr(obj, "action", {}).get("acceleration", 0.0)) if hasattr(obj, "action") else 0.0
+    acc = float(getattr(obj, "action", {}).get("acceleration", 0.0))
     v = max(obj.speed, 0.0)
     if acc < 0:  # braking to a stop: never predict driving backwards
         t_stop = v / -acc
@@ -125,6 +125,7 @@ class TrafficForecast:
     lengths: np.ndarray  # (N,)
     widths: np.ndarray  # (N,)
     objects: list
+    now: np.ndarray  # (N, 4): x, y, heading, speed at the time of the forecast
 
     @classmethod
     def of(cls, env, horizon: float = 3.0, dt: float = 0.2, radius: float = 80.0) -> "TrafficForecast":
@@ -139,15 +140,16 @@ class TrafficForecast:
             positions[i], headings[i] = predict_object(o, road.network, times)
         lengths = np.array([o.LENGTH for o in objects], dtype=float)
         widths = np.array([o.WIDTH for o in objects], dtype=float)
-        return cls(times, positions, headings, lengths, widths, objects)
+        now = np.array([[*o.position, o.heading, o.speed] for o in objects], dtype=float).reshape(n, 4)
+        return cls(times, positions, headings, lengths, widths, objects, now)
 
     def upto(self, horizon: float) -> "TrafficForecast":
         k = int(np.searchsorted(self.times, horizon + 1e-9))
         return TrafficForecast(self.times[:k], self.positions[:, :k], self.headings[:, :k], self.lengths,
-                               self.widths, self.objects)
+                               self.widths, self.objects, self.now)
 
-    def collides(self, ego, positions: np.ndarray, headings: np.ndarray, ignore_rear: bool = True,
-                 exclude=()) -> tuple[bool, float, object]:
+    def collides(self, ego, positions: np.ndarray, headings: np.ndarray,
+                 ignore_rear: bool = True) -> tuple[bool, float, object]:
         """Does the ego following ``positions``/``headings`` (at ``self.times``) hit anything?
 
         Returns (hit, time of the first hit, the object). Vehicles that are behind the ego and
@@ -156,32 +158,25 @@ class TrafficForecast:
         if n == 0:
             return False, np.inf, None
         t = min(len(self.times), len(positions))
+        xy, h, v = self.now[:, :2], self.now[:, 2], self.now[:, 3]
         keep = np.ones(n, dtype=bool)
-        if ignore_rear or exclude:
-            c, s = np.cos(ego.heading), np.sin(ego.heading)
-            for i, o in enumerate(self.objects):
-                if o in exclude:
-                    keep[i] = False
-                    continue
-                d = o.position - ego.position
-                behind = d[0] * c + d[1] * s < -(ego.LENGTH + o.LENGTH) / 2 + 0.5
-                same_way = np.cos(o.heading - ego.heading) > 0.7
-                if ignore_rear and behind and same_way and o.speed > 0.1:
-                    keep[i] = False
+        if ignore_rear:  # behind us, heading our way and moving: they would run into us
+            along = (xy - ego.position) @ np.array([np.cos(ego.heading), np.sin(ego.heading)])
+            keep = ~((along < -(ego.LENGTH + self.lengths) / 2 + 0.5) & (np.cos(h - ego.heading) > 0.7) & (v > 0.1))
         if not keep.any():
             return False, np.inf, None
         # the inflated box; objects already inside it now (squeezing past) are checked against the real box
         near = boxes_overlap(np.asarray(ego.position, float), ego.heading, ego.LENGTH + EGO_MARGIN_LENGTH,
-                             ego.WIDTH + EGO_MARGIN_WIDTH, np.array([o.position for o in self.objects])[keep],
-                             np.array([o.heading for o in self.objects])[keep], self.lengths[keep], self.widths[keep])
+                             ego.WIDTH + EGO_MARGIN_WIDTH, xy[keep], h[keep], self.lengths[keep], self.widths[keep])
         length = np.where(near, ego.LENGTH, ego.LENGTH + EGO_MARGIN_LENGTH)[:, None]
         width = np.where(near, ego.WIDTH, ego.WIDTH + EGO_MARGIN_WIDTH)[:, None]
         hit = boxes_overlap(positions[None, :t], headings[None, :t], length, width, self.positions[keep, :t],
                             self.headings[keep, :t], self.lengths[keep, None], self.widths[keep, None])
         if not hit.any():
             return False, np.inf, None
-        i, k = np.argwhere(hit)[np.argmin(np.argwhere(hit)[:, 1])]
-        return True, float(self.times[k]), [o for o, kk in zip(self.objects, keep) if kk][i]
+        rows = np.argwhere(hit)
+        i, k = rows[np.argmin(rows[:, 1])]
+        return True, float(self.times[k]), self.objects[int(np.flatnonzero(keep)[i])]
 
 
 def rollout_held_control(ego, acceleration: float, steering: float, times: np.ndarray, dt: float = 0.1):
@@ -210,8 +205,8 @@ def trajectory_in_world(ego, points: np.ndarray, point_dt: float, times: np.ndar
     tk = np.arange(len(pts)) * point_dt
     x = np.interp(times, tk, pts[:, 0])
     y = np.interp(times, tk, pts[:, 1])
-    dx = np.gradient(np.interp(np.append(times, times[-1] + 0.1), tk, pts[:, 0]))[:-1]
-    dy = np.gradient(np.interp(np.append(times, times[-1] + 0.1), tk, pts[:, 1]))[:-1]
+    dx = np.interp(times + 0.05, tk, pts[:, 0]) - np.interp(times - 0.05, tk, pts[:, 0])  # direction of travel
+    dy = np.interp(times + 0.05, tk, pts[:, 1]) - np.interp(times - 0.05, tk, pts[:, 1])
     rel_h = np.where(np.hypot(dx, dy) > 1e-6, np.arctan2(dy, dx), 0.0)
     c, s = np.cos(ego.heading), np.sin(ego.heading)
     world = np.stack([ego.position[0] + x * c - y * s, ego.position[1] + x * s + y * c], -1)

@@ -76,10 +76,10 @@ class EpisodeRecorder:
                             for o in [*env.road.vehicles, *env.road.objects]})
         self.poses.append((np.array(ego.position, float), float(ego.heading)))
 
-    def finish(self, dt: float, extend=None) -> list[tuple[dict, dict, dict | None]]:
+    def finish(self, dt: float) -> list[tuple[dict, dict, dict | None]]:
         """Fill ``truth/future`` (positions at +0.5 … +3 s in each sample's ego frame) and
-        ``truth/future_valid``; ``extend`` may add later tracks (steps after the last sample)."""
-        tracks = self.tracks + list(extend or [])
+        ``truth/future_valid`` (0 past the end of the episode or once an object is gone)."""
+        tracks = self.tracks
         horizon = np.arange(1, PLAN_POINTS + 1) * PLAN_DT / dt  # in steps, may be fractional
         for k, (arrays, _, _) in enumerate(self.samples):
             ids = arrays["truth/agent_ids"]

@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import traceback
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import gymnasium as gym
 import numpy as np
@@ -140,7 +140,7 @@ def run_route(policy: Policy | str, spec: RouteSpec | ExternalSpec, perception: 
     on_step = (lambda e: frames.append(e.render())) if frames is not None else None
     try:
         if isinstance(spec, RouteSpec):
-            env = make_env(spec, render_mode=render_mode, perception=_asdict(perception)).unwrapped
+            env = make_env(spec, render_mode=render_mode, perception=asdict(perception)).unwrapped
             obs, _ = env.reset(seed=spec.seed)
             if frames is not None:
                 frames.append(env.render())
@@ -161,12 +161,6 @@ def run_route(policy: Policy | str, spec: RouteSpec | ExternalSpec, perception: 
                         abilities=check_scenario(spec.scenario).abilities if isinstance(spec, RouteSpec) else (),
                         route_length=0.0, commands=[], dt=0.2, ended="error",
                         error=f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=3)}")
-
-
-def _asdict(cfg: ObservationConfig) -> dict:
-    from dataclasses import asdict
-
-    return asdict(cfg)
 
 
 # -- many routes --------------------------------------------------------------------------------
