@@ -65,8 +65,7 @@ def bench_highway_fast(steps: int) -> dict[str, list[float]]:
     timings = {"env.step": [], "forecast": [], "risk(control)": [], "risk(trajectory)": []}
     for _ in range(steps):
         action = policy.act(env, obs)
-        fc, t_fc = _ms(lambda: TrafficForecast.of(env, horizon=3.0))
-        expert.forecast = fc
+        _, t_fc = _ms(expert._forecast)  # this step's forecast, shared by the queries below
         _, t_rc = _ms(lambda: expert.collision_risk(("control", action[0] * 5, action[1] * np.pi / 4)))
         _, t_rt = _ms(lambda: expert.collision_risk(("trajectory", STRAIGHT, 0.5)))
         (obs, _, term, trunc, _), t_step = _ms(lambda: env.step(action))
