@@ -215,12 +215,124 @@ def cmd_demo(args) -> int:
     return 0
 
 
+def _collect_demos(out: str, samples: int, workers: int, quiet: bool) -> None:
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from actors.demo import collect_demos
+
+    with Progress(TextColumn("[bold]demo[/] {task.description}"), BarColumn(),
+                  TextColumn("{task.completed:.0f}/{task.total:.0f} samples"), TimeElapsedColumn(),
+                  console=_console(), disable=quiet) as bar:
+        task = bar.add_task(out, total=samples)
+        collect_demos(out, samples, workers, scene=False,
+                      progress=lambda total, r: bar.update(task, completed=min(total, samples),
+                                                           description=f"{r.scenario} #{r.seed} {r.status}" if r else "resuming"))
+
+
+def cmd_pretrain(args) -> int:
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+    from rich.table import Table
+    from torch.utils.tensorboard import SummaryWriter
+
+    from takead.config import ObservationConfig
+    from takead.policy.checkpoint import Checkpoint, save_checkpoint
+    from takead.policy.dataset import load_samples
+    from takead.policy.train import STAGES, pretrain
+    from takead.presets import load_preset
+    from dataclasses import asdict
+
+    preset = load_preset(args.preset, args.set)
+    console = _console()
+    t0 = time.perf_counter()
+    if args.collect:
+        _collect_demos(args.data, preset.demos.samples, args.workers, args.quiet)
+    t_demo = time.perf_counter() - t0
+    data = load_samples(args.data)
+    console.print(f"{len(data)} samples from {len(set(data.routes))} routes in {args.data}")
+    tb = args.tensorboard or os.path.join(args.out, "tensorboard")
+    writer = SummaryWriter(tb)
+    with Progress(TextColumn("[bold]pretrain[/] {task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TextColumn("{task.fields[info]}"), TimeElapsedColumn(), TimeRemainingColumn(),
+                  console=console, disable=args.quiet) as bar:
+        tasks = {}
+
+        def progress(stage, step, total, m):
+            if stage not in tasks:
+                tasks[stage] = bar.add_task(stage, total=total, info="")
+            if step % 10 == 0 or step == total:
+                info = f"loss {m['loss']:.3f}  {m['samples_per_s']:.0f} samples/s"
+                bar.update(tasks[stage], completed=step, info=info)
+
+        model, report = pretrain(data, preset.model, preset.pretrain, progress, writer, log=console.print)
+    writer.close()
+    report["demo_seconds"] = round(t_demo, 1)
+    report["total_seconds"] = round(time.perf_counter() - t0, 1)
+    report["data"] = os.path.abspath(args.data)
+    report["preset"] = args.preset
+    save_checkpoint(args.out, Checkpoint(model, ObservationConfig(), asdict(preset.policy), 0, report))
+    t = Table(title=f"pre-training ({report['train_samples']} train / {report['val_samples']} val samples, "
+                    f"{report['parameters']} parameters, {report['device']})")
+    for col in ("stage", "epochs", "seconds", "val loss", "det pos err (m)", "pred minADE (m)", "traj acc",
+                "L2 (m)", "L2@3s (m)", "throttle acc", "brake acc", "steer acc"):
+        t.add_column(col, justify="right")
+    for stage in STAGES:
+        r = report["stages"][stage]
+        v = r["val"]
+        f = lambda k: f"{v[k]:.3f}" if k in v else "—"  # noqa: E731
+        t.add_row(stage, str(r["epochs"]), f"{r['seconds']:.0f}", f("loss"), f("det/pos_err_m"), f("pred/minade_m"),
+                  f("traj/acc"), f("l2/mean"), f("l2/3s"), f("ctrl/throttle_acc"), f("ctrl/brake_acc"),
+                  f("ctrl/steer_acc"))
+    _stdout().print(t)
+    print(f"wrote {args.out} in {report['total_seconds']:.0f} s (demos {t_demo:.0f} s); TensorBoard logs in {tb}")
+    return 0
+
+
+ABLATIONS = (  # the paper's Table IV rows: (label, policy config overrides)
+    ("trajectory only", "mode=trajectory&creeping=false"),
+    ("control only", "mode=control&creeping=false"),
+    ("hybrid", "mode=hybrid&creeping=false"),
+    ("hybrid + creeping", "mode=hybrid&creeping=true"),
+)
+
+
+def cmd_ablate_policy(args) -> int:
+    from rich.table import Table
+
+    from takead.evaluate import evaluate, report
+    from takead.policies import is_checkpoint
+
+    if not is_checkpoint(args.policy):
+        raise UsageError(f"--policy {args.policy!r} is not a checkpoint directory")
+    specs = _specs(args)
+    console = _console()
+    rows = []
+    for label, query in ABLATIONS:
+        spec = f"{args.policy}?{query}"
+        t0 = time.perf_counter()
+        logs = evaluate(spec, specs, workers=args.workers)
+        out = report(spec, logs, {"variant": label, "split": args.split})
+        rows.append(out)
+        console.print(f"{label}: DS {out['ds']:.2f}, SR {out['sr']:.2f} ({time.perf_counter() - t0:.0f} s)")
+    t = Table(title=f"control branch and safety creeping ablation ({len(specs)} {args.split} routes)")
+    for col in ("variant", "DS", "SR (%)", "RC", "IS", "time-outs", "collisions"):
+        t.add_column(col, justify="left" if col == "variant" else "right")
+    for r in rows:
+        coll = sum(v for k, v in r["infractions"].items() if k.startswith("collision"))
+        t.add_row(r["variant"], f"{r['ds']:.2f}", f"{r['sr']:.2f}", f"{r['rc']:.2f}", f"{r['is']:.3f}",
+                  str(r["timeouts"]), str(coll))
+    _stdout().print(t)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump([{k: v for k, v in r.items() if k != "routes"} for r in rows], f, indent=1)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="takead", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
 
     e = sub.add_parser("eval", help="closed-loop evaluation with Bench2Drive-style metrics")
-    e.add_argument("--policy", default="idm", help="idm | constant (learned checkpoints later)")
+    e.add_argument("--policy", default="idm", help="idm | constant | expert | expert-binned | a checkpoint directory (DIR or DIR?mode=trajectory&creeping=false)")
     e.add_argument("--split", default="test", choices=["train", "test"])
     e.add_argument("--scenario", help="only this scenario type")
     e.add_argument("--routes", type=int, help="the first N routes of the split, spread over scenario types")
@@ -244,6 +356,28 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--no-scene", action="store_true", help="do not write the Foxglove scene channel")
     d.add_argument("--quiet", action="store_true")
     d.set_defaults(fn=cmd_demo)
+
+    pt = sub.add_parser("pretrain", help="3-stage imitation pre-training on demonstrations -> checkpoint directory")
+    pt.add_argument("--data", required=True, help="directory of demonstration MCAP shards")
+    pt.add_argument("--out", required=True, help="checkpoint directory to write")
+    pt.add_argument("--preset", default="default", help="smoke | default | paper | path/to/preset.yaml")
+    pt.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
+                    help="override a preset field, e.g. --set pretrain.batch_size=64 (repeatable)")
+    pt.add_argument("--collect", action="store_true",
+                    help="first record expert demos into --data until it holds the preset's demos.samples (resumable)")
+    pt.add_argument("--workers", type=int, default=2, help="demo workers for --collect")
+    pt.add_argument("--tensorboard", help="TensorBoard log directory (default OUT/tensorboard)")
+    pt.add_argument("--quiet", action="store_true")
+    pt.set_defaults(fn=cmd_pretrain)
+
+    ab = sub.add_parser("ablate-policy", help="Table IV: trajectory only / control only / hybrid / hybrid + creeping")
+    ab.add_argument("--policy", required=True, help="checkpoint directory")
+    ab.add_argument("--split", default="test", choices=["train", "test"])
+    ab.add_argument("--scenario", help="only this scenario type")
+    ab.add_argument("--routes", type=int, help="the first N routes of the split")
+    ab.add_argument("--workers", type=int, default=2)
+    ab.add_argument("--json", help="write the rows as JSON here")
+    ab.set_defaults(fn=cmd_ablate_policy, env=None)
 
     from takead.data.cli import add_data_parser
 

@@ -5,8 +5,8 @@ learned policy may use), and returns the normalised continuous action ``[acceler
 in ``[-1, 1]²`` (highway-env's ContinuousAction: ±5 m/s², ±π/4 rad).
 
 Built-in: ``idm`` (highway-env's IDM + MOBIL driving the ego through continuous control) and
-``constant`` (hold speed and lane). The expert and learned checkpoints plug into
-:func:`make_policy` through the registry :data:`POLICIES`.
+``constant`` (hold speed and lane). The expert plugs into :func:`make_policy` through the registry :data:`POLICIES`; a checkpoint directory
+is a policy too.
 """
 
 from __future__ import annotations
@@ -104,8 +104,19 @@ def register_policy(name: str, factory: Callable[[], Policy]) -> None:
     POLICIES[name] = factory
 
 
+def is_checkpoint(spec: str) -> bool:
+    from pathlib import Path
+
+    return (Path(spec.partition("?")[0]) / "config.json").is_file()
+
+
 def make_policy(spec: str) -> Policy:
-    """A policy from its name in :data:`POLICIES` (checkpoint directories come later)."""
+    """A policy from its name in :data:`POLICIES`, or a checkpoint directory (``DIR`` or
+    ``DIR?mode=trajectory&creeping=false``: policy config overrides)."""
+    if is_checkpoint(spec):
+        from takead.policy.agent import LearnedPolicy  # torch is imported only for learned policies
+
+        return LearnedPolicy.load(spec)
     if spec not in POLICIES:
         import importlib
 

@@ -1,0 +1,221 @@
+"""The learned policy at run time: batched inference, then per-env control.
+
+:class:`PolicyNet` runs the model on a batch of observations and returns the full distributions
+and top-1 choices (:class:`Distributions`); it holds no per-episode state. :class:`Driver` holds
+the per-env state (PID, creeping counter) and turns one observation's distributions into one
+control (paper §III-C): PID on the chosen trajectory, the control branch's chosen bins, the
+ensemble (mean throttle, mean steer, max brake), then safety creeping. :class:`LearnedPolicy` is
+both for one env, behind :class:`takead.policies.Policy`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import torch
+
+from takead.config import ConfigError, _check, from_dict
+from takead.control import STEER_BINS, THROTTLE_BINS, BRAKE_BINS, Control, to_action
+from takead.data.schema import OBS_KEYS
+from takead.policy.checkpoint import Checkpoint, load_checkpoint
+from takead.policy.model import control_log_probs, trajectory_log_probs
+from takead.policy.tracking import Creeper, FollowerConfig, TrajectoryFollower, ensemble
+
+MODES = ("hybrid", "trajectory", "control")
+PLAN_DT = 0.5
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    """How the model's outputs become a control (every piece switchable, paper Table IV)."""
+
+    mode: str = "hybrid"
+    """``hybrid`` (ensemble of both branches), ``trajectory`` (PID on the trajectory only) or
+    ``control`` (control branch only)."""
+    creeping: bool = True
+    """Safety creeping: no leader and still for ``creep_after`` s → throttle 0.7 for 1 s."""
+    creep_after: float = 2.5
+    creep_duration: float = 1.0
+    creep_throttle: float = 0.7
+    temperature: float = 0.0
+    """0 = top-1 (the default); > 0 samples from the distributions sharpened/flattened by it."""
+    top_k: int = 0
+    """With ``temperature > 0``: sample among the ``top_k`` most likely only (0 = all)."""
+    leader_distance: float = 30.0
+    """A valid observed agent within this distance ahead [m] ..."""
+    leader_half_width: float = 2.0
+    """... and this lateral offset [m] is a leader (creeping stays off)."""
+    threads: int = 1
+    """torch threads for inference (1 per actor: actors run side by side)."""
+    follower: FollowerConfig = field(default_factory=FollowerConfig)
+
+    def __post_init__(self) -> None:
+        n = type(self).__name__
+        _check(self.mode in MODES, n, "mode", self.mode, f"must be one of {MODES}")
+        _check(isinstance(self.creeping, bool), n, "creeping", self.creeping, "must be true or false")
+        _check(math.isfinite(self.temperature) and self.temperature >= 0, n, "temperature", self.temperature, "must be >= 0")
+        _check(isinstance(self.top_k, int) and self.top_k >= 0, n, "top_k", self.top_k, "must be an integer >= 0")
+        for k in ("creep_after", "creep_duration", "leader_distance", "leader_half_width"):
+            _check(getattr(self, k) > 0, n, k, getattr(self, k), "must be > 0")
+        _check(0 <= self.creep_throttle <= 1, n, "creep_throttle", self.creep_throttle, "must be in [0, 1]")
+        _check(isinstance(self.threads, int) and self.threads >= 0, n, "threads", self.threads, "must be >= 0 (0 = torch default)")
+
+
+@dataclass
+class Distributions:
+    """Model outputs for a batch of B observations (numpy)."""
+
+    traj_probs: np.ndarray  # (B, K)
+    throttle_probs: np.ndarray  # (B, 5)
+    brake_probs: np.ndarray  # (B, 2)
+    steer_probs: np.ndarray  # (B, 9)
+    traj_index: np.ndarray  # (B,) chosen vocabulary entry (top-1 unless sampling)
+    bins: np.ndarray  # (B, 3) chosen throttle, brake, steer bins
+    plans: np.ndarray  # (B, P, 2) the chosen trajectories (ego frame)
+
+
+@dataclass
+class PolicyOutput:
+    """What one env's policy step produced: chosen plan and bins, each branch's control, the final one."""
+
+    traj_index: int
+    bins: tuple[int, int, int]
+    plan: np.ndarray
+    control_branch: Control
+    trajectory_control: Control
+    control: Control
+    action: np.ndarray
+    creeping: bool
+
+
+def _choose(log_probs: torch.Tensor, temperature: float, top_k: int, gen: torch.Generator | None) -> torch.Tensor:
+    if temperature <= 0:
+        return log_probs.argmax(-1)
+    logits = log_probs / temperature
+    if 0 < top_k < logits.shape[-1]:
+        kth = logits.topk(top_k, dim=-1).values[..., -1:]
+        logits = logits.masked_fill(logits < kth, -math.inf)
+    return torch.multinomial(torch.softmax(logits, -1), 1, generator=gen).squeeze(-1)
+
+
+class PolicyNet:
+    """Batched, stateless inference of a :class:`DrivingModel`."""
+
+    def __init__(self, ckpt: Checkpoint, cfg: PolicyConfig, device: str = "cpu", seed: int = 0):
+        self.model = ckpt.model.to(device).eval()
+        self.cfg, self.device = cfg, torch.device(device)
+        self.version = ckpt.version
+        self.gen = torch.Generator(device=self.device).manual_seed(seed) if cfg.temperature > 0 else None
+
+    def load_state(self, version: int, state: dict[str, torch.Tensor]) -> None:
+        """New weights (``version`` must not go back: stale weights are refused)."""
+        if version < self.version:
+            raise ValueError(f"stale weights: version {version} is older than the loaded version {self.version}")
+        self.model.load_state_dict({**state, "vocab": self.model.vocab}, strict=True)
+        self.version = version
+
+    @torch.inference_mode()
+    def __call__(self, observations: list[dict[str, np.ndarray]]) -> Distributions:
+        for i, o in enumerate(observations):
+            for k in OBS_KEYS:
+                if not np.isfinite(o[k]).all():
+                    raise ValueError(f"observation {i}: field {k!r} has NaN/inf (refused)")
+        obs = {k: torch.as_tensor(np.stack([o[k] for o in observations]), dtype=torch.float32, device=self.device)
+               for k in OBS_KEYS}
+        out = self.model(obs)
+        cfg = self.cfg
+        tlp = trajectory_log_probs(out.traj_logits)
+        clp = control_log_probs(out.ctrl_logits)
+        idx = _choose(tlp, cfg.temperature, cfg.top_k, self.gen)
+        bins = torch.stack([_choose(lp, cfg.temperature, cfg.top_k, self.gen) for lp in clp], dim=-1)
+        return Distributions(tlp.exp().cpu().numpy(), *(lp.exp().cpu().numpy() for lp in clp),
+                             idx.cpu().numpy(), bins.cpu().numpy(), self.model.vocab[idx].cpu().numpy())
+
+
+def has_leader(agents: np.ndarray, distance: float, half_width: float) -> bool:
+    """A valid observed agent in the ego's path ahead (ego frame: x forward, y right)."""
+    x, y, valid = agents[:, 0], agents[:, 1], agents[:, -1] > 0.5
+    return bool(np.any(valid & (x > 0) & (x < distance) & (np.abs(y) < half_width)))
+
+
+class Driver:
+    """Per-env control state: turns one observation's distributions into one control."""
+
+    def __init__(self, cfg: PolicyConfig, dt: float):
+        self.cfg = cfg
+        self.follower = TrajectoryFollower(PLAN_DT, cfg.follower)
+        self.creeper = Creeper(dt, cfg.creep_after, cfg.creep_duration, cfg.creep_throttle)
+
+    def reset(self) -> None:
+        self.follower.reset()
+        self.creeper.reset()
+
+    def control(self, obs: dict[str, np.ndarray], dist: Distributions, i: int = 0) -> PolicyOutput:
+        cfg = self.cfg
+        speed = float(obs["ego"][0])
+        t, b, s = (int(v) for v in dist.bins[i])
+        branch = Control(float(THROTTLE_BINS[t]), float(BRAKE_BINS[b]), float(STEER_BINS[s]))
+        plan = dist.plans[i]
+        traj = self.follower.control(plan, speed)
+        control = {"hybrid": lambda: ensemble(branch, traj), "trajectory": lambda: traj,
+                   "control": lambda: branch}[cfg.mode]()
+        creeping = False
+        if cfg.creeping:
+            crept = self.creeper(control, speed, has_leader(obs["agents"], cfg.leader_distance, cfg.leader_half_width))
+            creeping, control = crept is not control, crept
+        return PolicyOutput(int(dist.traj_index[i]), (t, b, s), plan, branch, traj, control,
+                            to_action(control, speed), creeping)
+
+
+def policy_config(ckpt: Checkpoint, overrides: dict | None = None) -> PolicyConfig:
+    """The checkpoint's policy config with ``overrides`` on top (validated)."""
+    base, over = dict(ckpt.policy), dict(overrides or {})
+    follower = {**base.pop("follower", {}), **over.pop("follower", {})}
+    return from_dict(PolicyConfig, {**base, **over, "follower": follower}, "policy")
+
+
+class LearnedPolicy:
+    """A checkpoint driving one env (``takead eval --policy CKPT_DIR``)."""
+
+    def __init__(self, ckpt: Checkpoint, cfg: PolicyConfig, name: str = "learned", device: str = "cpu"):
+        if cfg.threads:
+            torch.set_num_threads(cfg.threads)
+        self.name, self.cfg = name, cfg
+        self.net = PolicyNet(ckpt, cfg, device)
+        self.observation = ckpt.observation
+        self.driver: Driver | None = None
+        self.last: PolicyOutput | None = None
+
+    @classmethod
+    def load(cls, spec: str, device: str = "cpu") -> "LearnedPolicy":
+        """``DIR`` or ``DIR?key=value&...`` (policy config overrides, e.g. ``?mode=trajectory&creeping=false``)."""
+        path, _, query = spec.partition("?")
+        overrides: dict = {}
+        for item in filter(None, query.split("&")):
+            key, sep, value = item.partition("=")
+            if not sep:
+                raise ConfigError(f"policy {spec!r}: override {item!r} is not key=value")
+            import yaml
+
+            target = overrides
+            *parents, leaf = key.split(".")
+            for p in parents:
+                target = target.setdefault(p, {})
+            target[leaf] = yaml.safe_load(value)
+        ckpt = load_checkpoint(path, device)
+        return cls(ckpt, policy_config(ckpt, overrides), name=spec, device=device)
+
+    def reset(self, env, tracker=None) -> None:
+        seen = getattr(getattr(env, "observer", None), "cfg", None)
+        if seen is not None and seen != self.observation:
+            diff = sorted(k for k, v in asdict(self.observation).items() if getattr(seen, k) != v)
+            raise ConfigError(f"{self.name}: the env's observation config differs from the checkpoint's in {diff}")
+        self.driver = Driver(self.cfg, 1.0 / env.config["policy_frequency"])
+
+    def act(self, env, obs) -> np.ndarray:
+        dist = self.net([obs])
+        self.last = self.driver.control(obs, dist)
+        return self.last.action
+

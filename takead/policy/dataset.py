@@ -1,0 +1,110 @@
+"""Samples as training tensors: read MCAP shards once, keep them in memory, batch on a device.
+
+The trajectory targets are computed per batch on the device (distances of the expert plan to
+every vocabulary entry), so nothing of size ``N × K`` is stored.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from takead.data import DataError, read_dir, read_samples
+from takead.data.schema import OBS_KEYS
+
+FIELDS = [*(f"obs/{k}" for k in OBS_KEYS), "expert/plan", "expert/bins", "truth/agents", "truth/future",
+          "truth/future_valid"]
+
+
+@dataclass
+class Batch:
+    obs: dict[str, Tensor]
+    plan: Tensor  # (B, P, 2) expert plan, ego frame
+    bins: Tensor  # (B, 3) expert bins
+    truth: Tensor  # (B, N, 10) noise-free agents
+    future: Tensor  # (B, N, P, 2)
+    future_valid: Tensor  # (B, N, P)
+
+
+@dataclass
+class SampleTensors:
+    """Every field of :data:`FIELDS` as a CPU tensor, plus the route of each sample."""
+
+    data: dict[str, Tensor]
+    routes: list[tuple[str, int]]  # (scenario, seed) per sample
+
+    def __len__(self) -> int:
+        return len(self.routes)
+
+    @property
+    def obs_shapes(self) -> dict[str, tuple]:
+        return {k: tuple(self.data[f"obs/{k}"].shape[1:]) for k in OBS_KEYS}
+
+    def subset(self, index: np.ndarray) -> "SampleTensors":
+        idx = torch.as_tensor(index, dtype=torch.long)
+        return SampleTensors({k: v[idx] for k, v in self.data.items()}, [self.routes[i] for i in index])
+
+    def split(self, val_fraction: float, seed: int = 0) -> tuple["SampleTensors", "SampleTensors"]:
+        """Train/validation split by route (no route contributes to both)."""
+        routes = sorted(set(self.routes))
+        rng = np.random.default_rng(seed)
+        n_val = int(round(val_fraction * len(routes)))
+        if val_fraction > 0 and len(routes) >= 2:
+            n_val = min(max(n_val, 1), len(routes) - 1)
+        val = {routes[i] for i in rng.choice(len(routes), n_val, replace=False)} if n_val else set()
+        is_val = np.array([r in val for r in self.routes])
+        return self.subset(np.flatnonzero(~is_val)), self.subset(np.flatnonzero(is_val))
+
+    def batch(self, index: np.ndarray, device: torch.device | str = "cpu") -> Batch:
+        idx = torch.as_tensor(index, dtype=torch.long)
+        g = {k: v[idx].to(device, non_blocking=True) for k, v in self.data.items()}
+        return Batch({k: g[f"obs/{k}"] for k in OBS_KEYS}, g["expert/plan"], g["expert/bins"], g["truth/agents"],
+                     g["truth/future"], g["truth/future_valid"])
+
+    def batches(self, batch_size: int, device: torch.device | str = "cpu", shuffle: bool = True,
+                rng: np.random.Generator | None = None) -> Iterator[Batch]:
+        order = (rng or np.random.default_rng()).permutation(len(self)) if shuffle else np.arange(len(self))
+        for i in range(0, len(order), batch_size):
+            yield self.batch(order[i:i + batch_size], device)
+
+
+def _check_finite(arrays: dict[str, np.ndarray], meta: list[dict], where: str) -> None:
+    for k, v in arrays.items():
+        if v.dtype.kind == "f" and not np.isfinite(v).all():
+            i = int(np.flatnonzero(~np.isfinite(v.reshape(len(v), -1)).all(axis=1))[0])
+            m = meta[i]
+            raise DataError(f"{where}: field {k!r} has NaN/inf in sample {i} "
+                            f"(scenario {m.get('scenario')}, seed {m.get('seed')}, step {m.get('step')})")
+
+
+def load_samples(*sources: str | Path, max_samples: int = 0) -> SampleTensors:
+    """Samples of MCAP files and/or directories of shards (NaN/inf refused, by file and sample)."""
+    data: dict[str, list[np.ndarray]] = {k: [] for k in FIELDS}
+    routes: list[tuple[str, int]] = []
+    for src in sources:
+        batch = read_dir(src, FIELDS) if Path(src).is_dir() else read_samples(src, FIELDS)
+        _check_finite(batch.arrays, batch.meta, str(src))
+        for k in FIELDS:
+            data[k].append(batch.arrays[k])
+        routes += [(m.get("scenario", "?"), int(m.get("seed", -1))) for m in batch.meta]
+    if not routes:
+        raise DataError(f"no samples in {[str(s) for s in sources]}")
+    out = {k: torch.from_numpy(np.concatenate(v)) for k, v in data.items()}
+    out["expert/bins"] = out["expert/bins"].long()
+    out["truth/future_valid"] = out["truth/future_valid"].float()
+    tensors = SampleTensors(out, routes)
+    if max_samples and len(tensors) > max_samples:
+        tensors = tensors.subset(np.arange(max_samples))
+    return tensors
+
+
+def vocab_targets(plan: Tensor, vocab: Tensor, temperature: float) -> tuple[Tensor, Tensor]:
+    """``softmax(−d²/τ)`` over the vocabulary and the nearest entry, for a batch of plans (the
+    torch twin of :meth:`takead.policy.vocab.Vocabulary.targets`)."""
+    d = (plan[:, None] - vocab[None]).norm(dim=-1).mean(-1)  # (B, K)
+    return torch.softmax(-(d**2) / temperature, dim=-1), d.argmin(-1)

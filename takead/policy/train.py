@@ -1,0 +1,210 @@
+"""Imitation pre-training in three stages (paper §III-A): perception, trajectory branch, control branch.
+
+Each stage adds its loss to those of the stages before it (so later stages do not undo the
+earlier heads through the shared encoder), trains every parameter with AdamW and a cosine
+learning-rate schedule from ``lr`` to 0 over the stage, and ends with a validation pass on the
+held-out routes: every loss, the heads' accuracies and the open-loop L2 of the top-1 plan.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import defaultdict
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from takead.config import _check
+from takead.losses import control_kl, detection_loss, prediction_loss, trajectory_kl
+from takead.policy.dataset import Batch, SampleTensors, vocab_targets
+from takead.policy.model import DrivingModel, ModelConfig, trajectory_log_probs
+from takead.policy.vocab import Vocabulary
+
+STAGES = ("perception", "trajectory", "control")
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    """Expert demonstrations recorded before pre-training."""
+
+    samples: int = 20000
+    """Stop once the demo directory holds this many samples."""
+
+    def __post_init__(self) -> None:
+        _check(isinstance(self.samples, int) and self.samples >= 1, "DemoConfig", "samples", self.samples, "must be >= 1")
+
+
+@dataclass(frozen=True)
+class PretrainConfig:
+    """Three-stage imitation pre-training."""
+
+    perception_epochs: int = 8
+    """Stage 1: detection denoising + multi-modal prediction."""
+    trajectory_epochs: int = 3
+    """Stage 2: + trajectory branch (KL to the vocabulary targets)."""
+    control_epochs: int = 3
+    """Stage 3: + control branch (KL to the expert's bins)."""
+    batch_size: int = 128
+    lr: float = 2e-4
+    """Initial learning rate of every stage's cosine schedule."""
+    weight_decay: float = 0.01
+    grad_clip: float = 1.0
+    """Max global gradient norm (0 = off)."""
+    aux_weight: float = 1.0
+    """Weight of the earlier stages' losses in the later stages."""
+    target_temperature: float = 1.0
+    """τ of the trajectory target softmax(−d²/τ) [m²]."""
+    val_fraction: float = 0.1
+    """Share of demo routes held out for validation."""
+    seed: int = 0
+    device: str = "auto"
+    """``auto`` (a GPU when present, else CPU), ``cpu``, ``cuda``, ``cuda:1`` ..."""
+    threads: int = 0
+    """torch CPU threads (0 = torch's default)."""
+
+    def __post_init__(self) -> None:
+        n = type(self).__name__
+        for k in ("perception_epochs", "trajectory_epochs", "control_epochs"):
+            v = getattr(self, k)
+            _check(isinstance(v, int) and v >= 0, n, k, v, "must be an integer >= 0")
+        _check(isinstance(self.batch_size, int) and self.batch_size >= 1, n, "batch_size", self.batch_size, "must be >= 1")
+        for k in ("lr", "target_temperature"):
+            v = getattr(self, k)
+            _check(isinstance(v, (int, float)) and math.isfinite(v) and v > 0, n, k, v, "must be > 0")
+        for k in ("weight_decay", "grad_clip", "aux_weight"):
+            v = getattr(self, k)
+            _check(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0, n, k, v, "must be >= 0")
+        _check(0 <= self.val_fraction < 1, n, "val_fraction", self.val_fraction, "must be in [0, 1)")
+        _check(self.device == "auto" or self.device.startswith(("cpu", "cuda", "mps")), n, "device", self.device,
+               "must be auto, cpu, cuda[:i] or mps")
+
+    def epochs(self, stage: str) -> int:
+        return getattr(self, f"{stage}_epochs")
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+def stage_loss(model: DrivingModel, batch: Batch, stage: str, cfg: PretrainConfig) -> tuple[torch.Tensor, dict]:
+    """The loss of ``stage`` (its own head + ``aux_weight`` × the earlier ones) and its metrics."""
+    out = model(batch.obs)
+    level = STAGES.index(stage)
+    det, m_det = detection_loss(out.det, batch.truth)
+    pred, m_pred = prediction_loss(out.pred, out.pred_logits, batch.future, batch.future_valid)
+    losses, metrics = [det + pred], {**m_det, **m_pred}
+    if level >= 1:
+        target, nearest = vocab_targets(batch.plan, model.vocab, cfg.target_temperature)
+        traj, m = trajectory_kl(out.traj_logits, target, nearest)
+        losses.append(traj)
+        metrics.update(m)
+    if level >= 2:
+        ctrl, m = control_kl(out.ctrl_logits, batch.bins)
+        losses.append(ctrl)
+        metrics.update(m)
+    loss = losses[-1] + cfg.aux_weight * sum(losses[:-1]) if level else losses[0]
+    metrics["loss"] = float(loss.item())
+    return loss, metrics
+
+
+@torch.no_grad()
+def validate(model: DrivingModel, data: SampleTensors, cfg: PretrainConfig, device: torch.device) -> dict[str, float]:
+    """Every head's loss and accuracy plus the open-loop L2 of the top-1 plan (mean over the
+    waypoints and at 1, 2, 3 s), averaged over ``data``."""
+    model.eval()
+    sums: dict[str, float] = defaultdict(float)
+    n = 0
+    for batch in data.batches(512, device, shuffle=False):
+        _, m = stage_loss(model, batch, "control", cfg)
+        out = model(batch.obs)
+        plan = model.vocab[trajectory_log_probs(out.traj_logits).argmax(-1)]
+        err = (plan - batch.plan).norm(dim=-1)  # (B, P)
+        m["l2/mean"] = err.mean().item()
+        for j, t in ((1, "1s"), (3, "2s"), (5, "3s")):
+            if j < err.shape[1]:
+                m[f"l2/{t}"] = err[:, j].mean().item()
+        b = len(batch.plan)
+        for k, v in m.items():
+            sums[k] += v * b
+        n += b
+    model.train()
+    return {k: v / max(n, 1) for k, v in sums.items()}
+
+
+ProgressFn = Callable[[str, int, int, dict], None]
+
+
+def train_stage(model: DrivingModel, train: SampleTensors, stage: str, cfg: PretrainConfig, device: torch.device,
+                rng: np.random.Generator, progress: ProgressFn | None = None, writer=None, global_step: int = 0) -> int:
+    """One stage; returns the global step count after it."""
+    epochs = cfg.epochs(stage)
+    steps = epochs * math.ceil(len(train) / cfg.batch_size)
+    if steps == 0:
+        return global_step
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: 0.5 * (1 + math.cos(math.pi * min(s, steps) / steps)))
+    model.train()
+    step, t0, seen = 0, time.perf_counter(), 0
+    for _ in range(epochs):
+        for batch in train.batches(cfg.batch_size, device, rng=rng):
+            loss, metrics = stage_loss(model, batch, stage, cfg)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            if cfg.grad_clip:
+                torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+            opt.step()
+            sched.step()
+            step += 1
+            global_step += 1
+            seen += len(batch.plan)
+            metrics["lr"] = opt.param_groups[0]["lr"]
+            metrics["samples_per_s"] = seen / max(time.perf_counter() - t0, 1e-9)
+            if writer is not None and (step % 20 == 0 or step == steps):
+                for k, v in metrics.items():
+                    writer.add_scalar(f"train/{stage}/{k}", v, global_step)
+            if progress:
+                progress(stage, step, steps, metrics)
+    return global_step
+
+
+def fit_vocabulary(train: SampleTensors, k: int, seed: int) -> Vocabulary:
+    return Vocabulary.fit(train.data["expert/plan"].numpy(), k, seed=seed)
+
+
+def pretrain(data: SampleTensors, model_cfg: ModelConfig, cfg: PretrainConfig, progress: ProgressFn | None = None,
+             writer=None, log: Callable[[str], None] = lambda s: None) -> tuple[DrivingModel, dict]:
+    """Fit the vocabulary, build the model and run the three stages. Returns the model (on the
+    CPU) and a report: sizes, per-stage validation metrics, wall times."""
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    device = resolve_device(cfg.device)
+    model_cfg.check_observation(data.obs_shapes)
+    train, val = data.split(cfg.val_fraction, cfg.seed)
+    t0 = time.perf_counter()
+    vocab = fit_vocabulary(train, model_cfg.vocab_size, cfg.seed)
+    log(f"vocabulary: k = {vocab.size} from {len(train)} expert plans in {time.perf_counter() - t0:.1f} s")
+    model = DrivingModel(model_cfg, torch.from_numpy(vocab.centers)).to(device)
+    report = {"device": str(device), "train_samples": len(train), "val_samples": len(val),
+              "train_routes": len(set(train.routes)), "val_routes": len(set(val.routes)),
+              "parameters": sum(p.numel() for p in model.parameters()), "stages": {}}
+    step = 0
+    for stage in STAGES:
+        t = time.perf_counter()
+        step = train_stage(model, train, stage, cfg, device, rng, progress, writer, step)
+        wall = time.perf_counter() - t
+        metrics = validate(model, val, cfg, device) if len(val) else {}
+        if writer is not None:
+            for k, v in metrics.items():
+                writer.add_scalar(f"val/{k}", v, step)
+        report["stages"][stage] = {"epochs": cfg.epochs(stage), "seconds": round(wall, 1), "val": metrics}
+        log(f"{stage}: {cfg.epochs(stage)} epoch(s) in {wall:.0f} s; val " +
+            ", ".join(f"{k} {v:.3f}" for k, v in metrics.items() if k in ("loss", "traj/acc", "l2/mean", "ctrl/steer_acc",
+                                                                           "det/pos_err_m", "pred/minade_m")))
+    return model.cpu().eval(), report

@@ -1,0 +1,266 @@
+"""The driving model, its losses, checkpoints and the learned policy at run time."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+from torch.nn import functional as F
+
+from takead.config import ConfigError, ObservationConfig
+from takead.control import BRAKE_BINS, STEER_BINS, THROTTLE_BINS, Control
+from takead.losses import control_kl, detection_loss, kl, prediction_loss, trajectory_kl
+from takead.policy.agent import Distributions, Driver, PolicyConfig, PolicyNet, has_leader
+from takead.policy.checkpoint import Checkpoint, CheckpointError, load_checkpoint, save_checkpoint
+from takead.policy.dataset import _check_finite, vocab_targets
+from takead.policy.model import DrivingModel, ModelConfig, control_log_probs, trajectory_log_probs
+from takead.policy.tracking import TrajectoryFollower, ensemble
+from takead.policy.vocab import Vocabulary
+from takead.presets import load_preset, preset_names
+
+CFG = ModelConfig(d_model=16, heads=2, encoder_layers=1, ffn=32, modes=3, vocab_size=8)
+
+
+def _vocab(k=8):
+    speeds = np.linspace(0, 20, k)
+    return torch.tensor([[[v * 0.5 * j, 0.0] for j in range(1, 7)] for v in speeds], dtype=torch.float32)
+
+
+def _obs(b=4, seed=0, empty=False):
+    g = torch.Generator().manual_seed(seed)
+    agents = torch.randn(b, 16, 10, generator=g) * 5
+    agents[..., -1] = 0.0 if empty else (torch.rand(b, 16, generator=g) > 0.5).float()
+    attrs = torch.zeros(b, 12, 10)
+    attrs[..., 0] = 0.0 if empty else 1.0
+    cmd = torch.zeros(b, 7)
+    cmd[:, 0] = 1
+    return {"agents": agents, "lanes": torch.randn(b, 12, 10, 2, generator=g) * 10, "lane_attrs": attrs,
+            "ego": torch.tensor([[10.0, 0.0, 0.0]]).repeat(b, 1), "command": cmd}
+
+
+def _model(seed=0):
+    torch.manual_seed(seed)
+    return DrivingModel(CFG, _vocab()).eval()
+
+
+def test_forward_shapes_and_distributions_sum_to_one():
+    out = _model()(_obs())
+    assert out.traj_logits.shape == (4, 8)
+    assert [x.shape for x in out.ctrl_logits] == [(4, 5), (4, 2), (4, 9)]
+    assert out.det.shape == (4, 16, 9) and out.pred.shape == (4, 16, 3, 6, 2) and out.pred_logits.shape == (4, 16, 3)
+    assert torch.allclose(trajectory_log_probs(out.traj_logits).exp().sum(-1), torch.ones(4))
+    for lp in control_log_probs(out.ctrl_logits):
+        assert torch.allclose(lp.exp().sum(-1), torch.ones(4))
+
+
+def test_an_empty_scene_gives_finite_outputs():
+    out = _model()(_obs(empty=True))
+    assert all(torch.isfinite(t).all() for t in (out.traj_logits, out.det, out.pred, *out.ctrl_logits))
+
+
+def test_model_refuses_a_vocabulary_or_observation_of_the_wrong_shape():
+    with pytest.raises(ConfigError, match="vocabulary has shape"):
+        DrivingModel(CFG, torch.zeros(5, 6, 2))
+    with pytest.raises(ConfigError, match="'agents' has shape"):
+        CFG.check_observation({"agents": (8, 10), "lanes": (12, 10, 2), "lane_attrs": (12, 10), "ego": (3,),
+                               "command": (7,)})
+    with pytest.raises(ConfigError, match="heads"):
+        ModelConfig(d_model=16, heads=3)
+
+
+# -- losses ---------------------------------------------------------------------------------------
+def test_kl_is_zero_at_the_target_and_positive_elsewhere():
+    t = torch.tensor([[0.7, 0.3, 0.0]])
+    assert kl(t, torch.log(torch.tensor([[0.7, 0.3, 1e-12]]))).item() == pytest.approx(0.0, abs=1e-6)
+    assert kl(t, torch.log(torch.tensor([[0.2, 0.4, 0.4]]))).item() > 0.1
+
+
+def test_vocab_targets_match_the_numpy_vocabulary_and_sum_to_one():
+    vocab = _vocab().numpy()
+    plans = vocab[[1, 5]] + 0.3
+    t_np = Vocabulary(vocab).targets(plans, temperature=1.0)
+    t, nearest = vocab_targets(torch.tensor(plans), torch.tensor(vocab), 1.0)
+    assert np.allclose(t.numpy(), t_np, atol=1e-5) and torch.allclose(t.sum(-1), torch.ones(2))
+    assert nearest.tolist() == [1, 5] == Vocabulary(vocab).nearest(plans).tolist()
+
+
+def test_trajectory_and_control_kl():
+    logits = torch.tensor([[5.0, -5.0, -5.0], [-5.0, -5.0, 5.0]])
+    loss, m = trajectory_kl(logits, torch.eye(3)[[0, 2]], torch.tensor([0, 2]))
+    assert m["traj/acc"] == 1.0 and loss.item() < 0.05
+    ctrl = (torch.randn(2, 5), torch.randn(2, 2), torch.randn(2, 9))
+    bins = torch.tensor([[1, 0, 4], [3, 1, 8]])
+    loss, m = control_kl(ctrl, bins)
+    want = sum(F.cross_entropy(c, b) for c, b in zip(ctrl, bins.unbind(-1)))
+    assert loss.item() == pytest.approx(want.item()) and set(m) >= {"ctrl/kl", "ctrl/steer_acc"}
+
+
+def test_detection_loss_is_zero_only_for_a_perfect_denoiser():
+    truth = torch.zeros(1, 2, 10)
+    truth[0, 0, :8] = torch.tensor([10.0, 2.0, 5.0, 0.0, 1.0, 0.0, 5.0, 2.0])
+    truth[0, 0, -1] = 1
+    det = torch.zeros(1, 2, 9)
+    det[0, 0, :8] = truth[0, 0, :8] / torch.tensor([20.0, 20, 20, 20, 1, 1, 5, 2])
+    det[0, :, -1] = torch.tensor([30.0, -30.0])
+    loss, m = detection_loss(det, truth)
+    assert loss.item() < 1e-6 and m["det/exist_acc"] == 1.0 and m["det/pos_err_m"] < 1e-5
+    det[0, 0, 0] += 0.5
+    assert detection_loss(det, truth)[0].item() > 0.05
+
+
+def test_prediction_loss_takes_the_winning_mode():
+    future = torch.tensor([[i * 2.0, 0.0] for i in range(1, 7)])[None, None]  # (1, 1, 6, 2)
+    valid = torch.ones(1, 1, 6)
+    pred = torch.stack([future[0, 0] + 5.0, future[0, 0], future[0, 0] - 5.0])[None, None]  # mode 1 is exact
+    logits = torch.tensor([[[-9.0, 9.0, -9.0]]])
+    loss, m = prediction_loss(pred, logits, future, valid)
+    assert m["pred/minade_m"] == pytest.approx(0.0, abs=1e-6) and m["pred/mode_acc"] == 1.0 and loss.item() < 1e-3
+    loss2, m2 = prediction_loss(pred, torch.tensor([[[9.0, -9.0, -9.0]]]), future, valid)
+    assert m2["pred/mode_acc"] == 0.0 and loss2.item() > 10
+    zero, _ = prediction_loss(pred, logits, future, torch.zeros(1, 1, 6))  # no valid future: nothing to learn
+    assert zero.item() == 0.0
+
+
+# -- checkpoints ----------------------------------------------------------------------------------
+def _save(tmp_path, seed=0, version=3):
+    model = _model(seed)
+    return save_checkpoint(tmp_path / "ckpt", Checkpoint(model, ObservationConfig(), {"mode": "hybrid"}, version,
+                                                        {"note": "test"})), model
+
+
+def test_checkpoint_round_trip_is_bit_exact(tmp_path):
+    d, model = _save(tmp_path)
+    ck = load_checkpoint(d)
+    a, b = model.state_dict(), ck.model.state_dict()
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    assert ck.version == 3 and ck.meta == {"note": "test"} and ck.observation == ObservationConfig()
+    obs = _obs()
+    with torch.no_grad():
+        assert torch.equal(model(obs).traj_logits, ck.model(obs).traj_logits)
+
+
+def test_a_corrupted_weights_file_is_refused_by_name(tmp_path):
+    d, _ = _save(tmp_path)
+    raw = bytearray((d / "model.safetensors").read_bytes())
+    raw[len(raw) // 2] ^= 0xFF
+    (d / "model.safetensors").write_bytes(bytes(raw))
+    with pytest.raises(CheckpointError, match="model.safetensors: SHA-256"):
+        load_checkpoint(d)
+
+
+def test_a_truncated_vocabulary_is_refused_by_name(tmp_path):
+    d, _ = _save(tmp_path)
+    raw = (d / "vocab.safetensors").read_bytes()
+    (d / "vocab.safetensors").write_bytes(raw[: len(raw) // 2])
+    with pytest.raises(CheckpointError, match="vocab.safetensors"):
+        load_checkpoint(d)
+
+
+def test_a_mismatched_config_is_refused_by_name(tmp_path):
+    d, _ = _save(tmp_path)
+    doc = json.loads((d / "config.json").read_text())
+    doc["model"]["ffn"] = 64
+    (d / "config.json").write_text(json.dumps(doc))
+    with pytest.raises(CheckpointError, match=r"shape mismatch agent_in.0.bias: file \(32,\) vs config \(64,\)"):
+        load_checkpoint(d)
+    doc["model"]["ffn"] = 32
+    doc["model"]["colour"] = "red"
+    (d / "config.json").write_text(json.dumps(doc))
+    with pytest.raises(CheckpointError, match="unknown key.*colour"):
+        load_checkpoint(d)
+    with pytest.raises(CheckpointError, match="not a checkpoint directory"):
+        load_checkpoint(tmp_path / "nowhere")
+
+
+# -- run time -------------------------------------------------------------------------------------
+def _net(tmp_path, **policy):
+    d, _ = _save(tmp_path)
+    return PolicyNet(load_checkpoint(d), PolicyConfig(**policy))
+
+
+def _np_obs(seed=0):
+    return {k: v[0].numpy() for k, v in _obs(1, seed).items()}
+
+
+def test_policy_net_exposes_distributions_and_top1(tmp_path):
+    net = _net(tmp_path)
+    d = net([_np_obs(0), _np_obs(1)])
+    assert d.traj_probs.shape == (2, 8) and np.allclose(d.traj_probs.sum(1), 1, atol=1e-5)
+    assert (d.traj_index == d.traj_probs.argmax(1)).all()
+    assert (d.bins == np.stack([d.throttle_probs.argmax(1), d.brake_probs.argmax(1), d.steer_probs.argmax(1)], 1)).all()
+    assert np.array_equal(d.plans, net.model.vocab[d.traj_index].numpy())
+    sampled = _net(tmp_path / "s", temperature=1.0, top_k=2)([_np_obs(0)] * 64)
+    top2 = np.argsort(-d.traj_probs[0])[:2]
+    assert set(sampled.traj_index) <= set(top2)
+
+
+def test_policy_net_refuses_nan_and_stale_weights(tmp_path):
+    net = _net(tmp_path)
+    bad = _np_obs()
+    bad["agents"][0, 0] = np.nan
+    with pytest.raises(ValueError, match="'agents' has NaN"):
+        net([bad])
+    state = {k: v for k, v in net.model.state_dict().items() if k != "vocab"}
+    with pytest.raises(ValueError, match="stale weights: version 2 is older than the loaded version 3"):
+        net.load_state(2, state)
+    net.load_state(4, state)
+    assert net.version == 4
+
+
+def _dist(traj_speed=10.0, bins=(3, 0, 6)):
+    plan = np.array([[traj_speed * 0.5 * j, 0.0] for j in range(1, 7)], np.float32)
+    return Distributions(np.ones((1, 8)) / 8, np.ones((1, 5)) / 5, np.ones((1, 2)) / 2, np.ones((1, 9)) / 9,
+                         np.array([0]), np.array([bins]), plan[None])
+
+
+def test_driver_modes_follow_the_paper():
+    obs = _np_obs()
+    obs["ego"] = np.array([10.0, 0.0, 0.0], np.float32)
+    obs["agents"][:, -1] = 0
+    branch = Control(float(THROTTLE_BINS[3]), float(BRAKE_BINS[0]), float(STEER_BINS[6]))
+    traj = TrajectoryFollower(0.5).control(_dist().plans[0], 10.0)
+    for mode, want in (("control", branch), ("trajectory", traj), ("hybrid", ensemble(branch, traj))):
+        out = Driver(PolicyConfig(mode=mode, creeping=False), 0.2).control(obs, _dist())
+        assert out.control == want and out.control_branch == branch
+    with pytest.raises(ConfigError, match="PolicyConfig.mode = 'both'"):
+        PolicyConfig(mode="both")
+
+
+def test_creeping_in_the_driver_needs_no_leader():
+    obs = _np_obs()
+    obs["ego"] = np.array([0.0, 0.0, 0.0], np.float32)
+    obs["agents"][:, -1] = 0
+    still = _dist(traj_speed=0.0, bins=(0, 1, 4))
+    drv = Driver(PolicyConfig(), 0.2)
+    outs = [drv.control(obs, still) for _ in range(20)]
+    fired = [o.creeping for o in outs]
+    assert fired.index(True) == 12 and sum(fired[12:17]) == 5  # after 2.5 s (13 steps), for 1 s (5 steps)
+    assert outs[12].control.throttle == 0.7 and outs[12].control.brake == 0.0
+    obs["agents"][0, [0, 1, -1]] = [8.0, 0.3, 1.0]  # a leader 8 m ahead in our lane
+    assert has_leader(obs["agents"], 30.0, 2.0)
+    drv = Driver(PolicyConfig(), 0.2)
+    assert not any(drv.control(obs, still).creeping for _ in range(20))
+
+
+def test_nan_in_training_data_is_refused_by_field_and_route():
+    arrays = {"obs/ego": np.zeros((3, 3), np.float32)}
+    arrays["obs/ego"][2, 1] = math.nan
+    meta = [{"scenario": "merge", "seed": 7, "step": s} for s in range(3)]
+    with pytest.raises(ValueError, match=r"x.mcap: field 'obs/ego' has NaN/inf in sample 2 \(scenario merge, seed 7, step 2\)"):
+        _check_finite(arrays, meta, "x.mcap")
+
+
+# -- presets --------------------------------------------------------------------------------------
+def test_presets_load_and_refuse_unknown_keys():
+    assert {"smoke", "default", "paper"} <= set(preset_names())
+    for name in preset_names():
+        load_preset(name)
+    p = load_preset("smoke", ["pretrain.batch_size=7", "policy.mode=trajectory", "policy.follower.lookahead=2"])
+    assert p.pretrain.batch_size == 7 and p.policy.mode == "trajectory" and p.policy.follower.lookahead == 2
+    with pytest.raises(ConfigError, match="unknown key.*'pretrian'"):
+        load_preset("smoke", ["pretrian.batch_size=7"])
+    with pytest.raises(ConfigError, match="PretrainConfig.lr = -1"):
+        load_preset("smoke", ["pretrain.lr=-1"])
+    with pytest.raises(ConfigError, match="no such file"):
+        load_preset("nope")
