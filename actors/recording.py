@@ -54,10 +54,10 @@ class EpisodeRecorder:
         self.samples: list[tuple[dict, dict, dict | None]] = []
         self.tracks: list[dict[int, np.ndarray]] = []  # per step: uid -> world position
         self.poses: list[tuple[np.ndarray, float]] = []  # per step: ego position, heading
+        self.sample_track: list[int] = []  # per sample: its step's index in ``tracks``
 
     def record(self, env, obs: dict, truth: dict, expert: ExpertOutput, step: int, extra_meta: dict | None = None,
                policy: dict | None = None) -> None:
-        ego = env.vehicle
         arrays = {f"obs/{k}": v for k, v in obs.items()}
         arrays.update({
             "expert/action": expert.action.astype(np.float32),
@@ -72,16 +72,38 @@ class EpisodeRecorder:
         meta = {**self.meta, "step": step, "time": round(float(env.time), 3), **(extra_meta or {})}
         scene = scene_of(env, with_lanes=not self.samples) if self.scene else None
         self.samples.append((arrays, meta, scene))
+        self.sample_track.append(len(self.tracks))
+        self.track(env)
+
+    def track(self, env) -> None:
+        """Remember where everything is this step without keeping a sample (for the futures of
+        samples recorded only on some steps, as takeovers are)."""
+        ego = env.vehicle
         self.tracks.append({getattr(o, "uid", -1): np.array(o.position, float)
                             for o in [*env.road.vehicles, *env.road.objects]})
         self.poses.append((np.array(ego.position, float), float(ego.heading)))
 
+    def pop_ready(self, dt: float) -> list[tuple[dict, dict, dict | None]]:
+        """The oldest samples whose whole future (3 s) has been tracked, completed and removed:
+        a long episode streams its samples as it goes instead of holding them to the end."""
+        need = int(np.ceil(PLAN_POINTS * PLAN_DT / dt))
+        n = 0
+        while n < len(self.samples) and self.sample_track[n] + need < len(self.tracks):
+            n += 1
+        return self._complete(n, dt)
+
     def finish(self, dt: float) -> list[tuple[dict, dict, dict | None]]:
         """Fill ``truth/future`` (positions at +0.5 … +3 s in each sample's ego frame) and
-        ``truth/future_valid`` (0 past the end of the episode or once an object is gone)."""
+        ``truth/future_valid`` (0 past the end of the episode or once an object is gone) of every
+        sample still held, and return them."""
+        return self._complete(len(self.samples), dt)
+
+    def _complete(self, count: int, dt: float) -> list[tuple[dict, dict, dict | None]]:
         tracks = self.tracks
         horizon = np.arange(1, PLAN_POINTS + 1) * PLAN_DT / dt  # in steps, may be fractional
-        for k, (arrays, _, _) in enumerate(self.samples):
+        done, self.samples = self.samples[:count], self.samples[count:]
+        done_tracks, self.sample_track = self.sample_track[:count], self.sample_track[count:]
+        for (arrays, _, _), k in zip(done, done_tracks):
             ids = arrays["truth/agent_ids"]
             future = np.zeros((len(ids), PLAN_POINTS, 2), np.float32)
             valid = np.zeros((len(ids), PLAN_POINTS), np.uint8)
@@ -99,4 +121,4 @@ class EpisodeRecorder:
                     future[i, j] = (p[0] * c + p[1] * s, -p[0] * s + p[1] * c)
                     valid[i, j] = 1
             arrays["truth/future"], arrays["truth/future_valid"] = future, valid
-        return self.samples
+        return done

@@ -383,6 +383,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_data_parser(sub)
 
+    from learner.cli import add_parsers
+
+    add_parsers(sub)
+
     r = sub.add_parser("render", help="write a short video (GIF) of one route")
     r.add_argument("--scenario", default="hard_brake")
     r.add_argument("--seed", type=int, default=1_000_000)

@@ -99,3 +99,51 @@ class ObservationConfig:
             v = getattr(self, name)
             _check(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0, n, name, v, "must be >= 0")
         _check(0 <= self.dropout < 1, n, "dropout", self.dropout, "must be in [0, 1)")
+
+
+@dataclass(frozen=True)
+class TakeoverConfig:
+    """When the expert takes over and for how long."""
+
+    duration: float = 2.0
+    """Takeover length [s], fixed."""
+    steer_threshold: float = 0.2
+    """Trigger when ``abs(steer_policy − steer_expert)`` exceeds this (normalised steer)."""
+    risk_trigger: bool = True
+    """Trigger when the expert forecasts that the policy's plan collides."""
+    steer_trigger: bool = True
+    """Trigger on the steering difference."""
+    stuck_speed: float = 0.1
+    """A segment where the ego stays below this speed [m/s] throughout ..."""
+    stuck_allowed: bool = True
+    """... is kept when the expert meant to stand (a red light, a queue); False discards it."""
+
+    def __post_init__(self) -> None:
+        n = type(self).__name__
+        _check(math.isfinite(self.duration) and self.duration > 0, n, "duration", self.duration, "must be > 0")
+        _check(math.isfinite(self.steer_threshold) and self.steer_threshold >= 0, n, "steer_threshold",
+               self.steer_threshold, "must be >= 0")
+        for k in ("risk_trigger", "steer_trigger", "stuck_allowed"):
+            _check(isinstance(getattr(self, k), bool), n, k, getattr(self, k), "must be true or false")
+
+
+@dataclass(frozen=True)
+class RolloutConfig:
+    """What each rollout actor runs."""
+
+    envs: int = 1
+    """Envs per actor (one batched policy forward per step across them)."""
+    seed_base: int = 500_000
+    """Takeover routes are training seeds from here (demos use seeds from 0), ``round_stride`` apart per round."""
+    round_stride: int = 50_000
+    chunk_steps: int = 100
+    """Env steps per ``run`` call: one Ray call per chunk, never per step."""
+    max_inflight: int = 4
+    """Segments sent to the store and not yet acknowledged before the actor waits (back-pressure)."""
+
+    def __post_init__(self) -> None:
+        n = type(self).__name__
+        for k in ("envs", "chunk_steps", "max_inflight", "round_stride"):
+            _check(isinstance(getattr(self, k), int) and getattr(self, k) >= 1, n, k, getattr(self, k), "must be >= 1")
+        _check(isinstance(self.seed_base, int) and 0 <= self.seed_base < 1_000_000, n, "seed_base", self.seed_base,
+               "must be a training seed (0 <= seed < 1,000,000)")

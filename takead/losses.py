@@ -69,22 +69,29 @@ def prediction_loss(pred: Tensor, pred_logits: Tensor, future: Tensor, valid: Te
     return loss, {"pred/loss": loss.item(), "pred/minade_m": minade.item(), "pred/mode_acc": acc.item()}
 
 
-def trajectory_kl(traj_logits: Tensor, target: Tensor, nearest: Tensor) -> tuple[Tensor, Metrics]:
+def _mean(x: Tensor, weight: Tensor | None) -> Tensor:
+    return x.mean() if weight is None else (x * weight).sum() / weight.sum()
+
+
+def trajectory_kl(traj_logits: Tensor, target: Tensor, nearest: Tensor, weight: Tensor | None = None
+                  ) -> tuple[Tensor, Metrics]:
     """KL from the target distribution over the vocabulary (``(B, K)``, rows sum to 1) to the
-    branch's; metric ``traj/acc``: top-1 is the entry nearest the expert plan (``nearest`` (B,))."""
+    branch's, averaged with optional per-sample ``weight``; metric ``traj/acc``: top-1 is the
+    entry nearest the expert plan (``nearest`` (B,))."""
     lp = trajectory_log_probs(traj_logits)
-    loss = kl(target, lp).mean()
+    loss = _mean(kl(target, lp), weight)
     with torch.no_grad():
         acc = (lp.argmax(-1) == nearest).float().mean()
     return loss, {"traj/kl": loss.item(), "traj/acc": acc.item()}
 
 
-def control_kl(ctrl_logits: tuple[Tensor, Tensor, Tensor], bins: Tensor) -> tuple[Tensor, Metrics]:
+def control_kl(ctrl_logits: tuple[Tensor, Tensor, Tensor], bins: Tensor, weight: Tensor | None = None
+               ) -> tuple[Tensor, Metrics]:
     """KL from the expert's one-hot bins (``(B, 3)``: throttle, brake, steer) to each control
-    group's softmax, summed over the groups."""
+    group's softmax, summed over the groups (optional per-sample ``weight``)."""
     total, metrics = 0.0, {}
     for name, lp, target in zip(("throttle", "brake", "steer"), control_log_probs(ctrl_logits), bins.unbind(-1)):
-        loss = F.nll_loss(lp, target)  # KL to a one-hot target = its cross-entropy
+        loss = _mean(F.nll_loss(lp, target, reduction="none"), weight)  # KL to a one-hot target = its CE
         total = total + loss
         metrics[f"ctrl/{name}_acc"] = (lp.argmax(-1) == target).float().mean().item()
     metrics["ctrl/kl"] = float(total.item())

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import yaml
 
-from takead.config import ConfigError, from_dict
+from takead.config import ConfigError, RolloutConfig, TakeoverConfig, from_dict
 from takead.policy.agent import PolicyConfig
 from takead.policy.model import ModelConfig
 from takead.policy.train import DemoConfig, PretrainConfig
@@ -28,6 +28,8 @@ class Preset:
     model: ModelConfig = field(default_factory=ModelConfig)
     pretrain: PretrainConfig = field(default_factory=PretrainConfig)
     policy: PolicyConfig = field(default_factory=PolicyConfig)
+    takeover: TakeoverConfig = field(default_factory=TakeoverConfig)
+    rollout: RolloutConfig = field(default_factory=RolloutConfig)
 
 
 def preset_names() -> list[str]:

@@ -22,3 +22,20 @@ def ray_local():
     assert ray.util.get_node_ip_address().startswith("127."), "Ray must stay on loopback in tests"
     yield ray
     ray.shutdown()
+
+
+@pytest.fixture(scope="session")
+def tiny_ckpt(tmp_path_factory):
+    """An untrained small checkpoint (a random policy: it triggers takeovers often)."""
+    import numpy as np
+    import torch
+
+    from takead.config import ObservationConfig
+    from takead.policy.checkpoint import Checkpoint, save_checkpoint
+    from takead.policy.model import DrivingModel, ModelConfig
+
+    torch.manual_seed(0)
+    speeds = np.linspace(0, 25, 16)
+    vocab = torch.tensor([[[v * 0.5 * j, 0.0] for j in range(1, 7)] for v in speeds], dtype=torch.float32)
+    model = DrivingModel(ModelConfig(d_model=16, heads=2, encoder_layers=1, ffn=32, modes=3, vocab_size=16), vocab)
+    return str(save_checkpoint(tmp_path_factory.mktemp("ckpt") / "tiny", Checkpoint(model.eval(), ObservationConfig())))

@@ -264,3 +264,22 @@ def test_presets_load_and_refuse_unknown_keys():
         load_preset("smoke", ["pretrain.lr=-1"])
     with pytest.raises(ConfigError, match="no such file"):
         load_preset("nope")
+
+
+def test_balance_weights_favour_rare_manoeuvres_and_average_one():
+    from takead.policy.dataset import balance_weights
+
+    bins = torch.tensor([[1, 0, 4]] * 9 + [[0, 1, 4]])  # nine cruising samples, one braking
+    w = balance_weights(bins, 0.5)
+    assert w.mean().item() == pytest.approx(1.0) and w[-1].item() == pytest.approx(3 * w[0].item())
+    assert torch.equal(balance_weights(bins, 0.0), torch.ones(10))
+
+
+def test_weighted_losses_reduce_to_the_mean_with_equal_weights():
+    ctrl = (torch.randn(3, 5), torch.randn(3, 2), torch.randn(3, 9))
+    bins = torch.tensor([[1, 0, 4], [3, 1, 8], [0, 0, 0]])
+    plain, _ = control_kl(ctrl, bins)
+    assert control_kl(ctrl, bins, torch.full((3,), 2.0))[0].item() == pytest.approx(plain.item())
+    only_first = control_kl(ctrl, bins, torch.tensor([1.0, 0.0, 0.0]))[0]
+    want = sum(F.cross_entropy(c[:1], b[:1]) for c, b in zip(ctrl, bins.unbind(-1)))
+    assert only_first.item() == pytest.approx(want.item())

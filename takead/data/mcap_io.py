@@ -90,6 +90,13 @@ class SampleWriter:
         if scene_data is not None:
             self._add(self._scene_channel, scene_data, log_time_ns)
 
+    def write_encoded(self, data: bytes, log_time_ns: int) -> None:
+        """Append one sample already encoded by this schema (checked by decoding it first)."""
+        if self._closed:
+            raise RuntimeError(f"{self.path}: SampleWriter is closed")
+        self.schema.decode(data)  # refuses a message of the wrong layout, naming the problem
+        self._add(self._sample_channel, bytes(data), int(log_time_ns))
+
     def flush(self) -> None:
         """Close the chunk in progress and fsync: what was written survives a crash from here on."""
         if self._closed:

@@ -20,7 +20,8 @@ from pathlib import Path
 
 import torch
 from safetensors import SafetensorError
-from safetensors.torch import load_file, save_file
+from safetensors.torch import load as load_bytes
+from safetensors.torch import load_file, save, save_file
 
 from takead.config import ConfigError, ObservationConfig, from_dict
 from takead.policy.model import DrivingModel, ModelConfig
@@ -140,3 +141,37 @@ def load_checkpoint(directory: str | Path, device: str | torch.device = "cpu") -
     model.load_state_dict({**state, "vocab": model.vocab}, strict=True)
     model.to(device).eval()
     return Checkpoint(model, obs_cfg, doc.get("policy", {}), int(doc.get("version", 0)), doc.get("meta", {}))
+
+
+# -- in memory, for the object store (bytes only: nothing pickled crosses to the actors) ------------
+def pack_checkpoint(ckpt: Checkpoint) -> dict[str, bytes]:
+    """``{"config": JSON, "vocab": safetensors, "weights": safetensors}``."""
+    doc = {"format": FORMAT, "format_version": FORMAT_VERSION, "version": int(ckpt.version),
+           "model": asdict(ckpt.model.cfg), "observation": asdict(ckpt.observation), "policy": dict(ckpt.policy),
+           "meta": ckpt.meta}
+    return {"config": json.dumps(doc).encode(),
+            "vocab": save({"centers": ckpt.model.vocab.detach().cpu().contiguous()}),
+            "weights": weights_blob(ckpt.model)}
+
+
+def weights_blob(model: DrivingModel) -> bytes:
+    return save(state_without_vocab(model))
+
+
+def unpack_checkpoint(blob: dict[str, bytes], device: str | torch.device = "cpu") -> Checkpoint:
+    """Inverse of :func:`pack_checkpoint`, with the same checks as :func:`load_checkpoint`."""
+    try:
+        doc = json.loads(blob["config"])
+        vocab, state = load_bytes(blob["vocab"]), load_bytes(blob["weights"])
+    except (KeyError, json.JSONDecodeError, SafetensorError) as exc:
+        raise CheckpointError(f"packed checkpoint: unreadable ({type(exc).__name__}: {exc})") from None
+    if doc.get("format") != FORMAT or doc.get("format_version") != FORMAT_VERSION:
+        raise CheckpointError(f"packed checkpoint: format {doc.get('format')!r} v{doc.get('format_version')!r}")
+    try:
+        model = DrivingModel(from_dict(ModelConfig, doc["model"], "packed checkpoint: model"), vocab["centers"])
+        obs = from_dict(ObservationConfig, doc["observation"], "packed checkpoint: observation")
+    except (ConfigError, KeyError) as exc:
+        raise CheckpointError(str(exc)) from None
+    check_state(model, state, "packed checkpoint")
+    model.load_state_dict({**state, "vocab": model.vocab}, strict=True)
+    return Checkpoint(model.to(device).eval(), obs, doc.get("policy", {}), int(doc.get("version", 0)), doc.get("meta", {}))

@@ -29,6 +29,7 @@ class Batch:
     truth: Tensor  # (B, N, 10) noise-free agents
     future: Tensor  # (B, N, P, 2)
     future_valid: Tensor  # (B, N, P)
+    weight: Tensor | None = None  # (B,) per-sample loss weight
 
 
 @dataclass
@@ -64,7 +65,7 @@ class SampleTensors:
         idx = torch.as_tensor(index, dtype=torch.long)
         g = {k: v[idx].to(device, non_blocking=True) for k, v in self.data.items()}
         return Batch({k: g[f"obs/{k}"] for k in OBS_KEYS}, g["expert/plan"], g["expert/bins"], g["truth/agents"],
-                     g["truth/future"], g["truth/future_valid"])
+                     g["truth/future"], g["truth/future_valid"], g.get("weight"))
 
     def batches(self, batch_size: int, device: torch.device | str = "cpu", shuffle: bool = True,
                 rng: np.random.Generator | None = None) -> Iterator[Batch]:
@@ -101,6 +102,15 @@ def load_samples(*sources: str | Path, max_samples: int = 0) -> SampleTensors:
     if max_samples and len(tensors) > max_samples:
         tensors = tensors.subset(np.arange(max_samples))
     return tensors
+
+
+def balance_weights(bins: Tensor, power: float) -> Tensor:
+    """Per-sample weights ``freq(expert bin triple) ** −power``, normalised to mean 1: rare
+    manoeuvres (braking, steering) count more than cruising straight (0 = all ones)."""
+    key = (bins[:, 0] * 100 + bins[:, 1] * 10 + bins[:, 2]).long()
+    _, inverse, counts = torch.unique(key, return_inverse=True, return_counts=True)
+    w = counts[inverse].double() ** -power
+    return (w / w.mean()).float()
 
 
 def vocab_targets(plan: Tensor, vocab: Tensor, temperature: float) -> tuple[Tensor, Tensor]:

@@ -59,6 +59,10 @@ class ModelConfig:
     lane_features: int = 10
     ego_features: int = 3
     commands: int = 7
+    ego_action_inputs: bool = False
+    """Feed the ego's last acceleration and steer (observation ``ego[1:]``) to the model. Off by
+    default: the previous action predicts the next one so well that imitation learns to copy it
+    and never starts or stops on its own (the copycat problem, Wen et al. 2020); speed stays."""
 
     def __post_init__(self) -> None:
         n = type(self).__name__
@@ -66,6 +70,7 @@ class ModelConfig:
                      "agent_features", "n_lanes", "lane_points", "lane_features", "ego_features", "commands"):
             v = getattr(self, name)
             _check(isinstance(v, int) and not isinstance(v, bool) and v >= 1, n, name, v, "must be an integer >= 1")
+        _check(isinstance(self.ego_action_inputs, bool), n, "ego_action_inputs", self.ego_action_inputs, "must be true or false")
         _check(self.d_model % self.heads == 0, n, "heads", self.heads, f"must divide d_model = {self.d_model}")
 
     def check_observation(self, shapes: dict[str, tuple]) -> None:
@@ -140,7 +145,7 @@ class DrivingModel(nn.Module):
         self.register_buffer("vocab", vocab.float().clone())
         # -- scene encoder
         self.ego_in = mlp(cfg.ego_features + cfg.commands, cfg.ffn, d)
-        self.agent_in = mlp(cfg.agent_features, cfg.ffn, d)
+        self.agent_in = mlp(cfg.agent_features + 2, cfg.ffn, d)
         self.slot = nn.Parameter(torch.randn(cfg.n_agents, d) * 0.02)
         self.lane_in = mlp(cfg.lane_points * 2 + cfg.lane_features, cfg.ffn, d)
         layer = nn.TransformerEncoderLayer(d, cfg.heads, cfg.ffn, dropout=0.0, batch_first=True, norm_first=True)
@@ -169,9 +174,14 @@ class DrivingModel(nn.Module):
         cfg = self.cfg
         agents, lanes, attrs = obs["agents"], obs["lanes"], obs["lane_attrs"]
         ego = obs["ego"] / obs["ego"].new_tensor([SPEED_SCALE, 5.0, 1.0])
+        if not cfg.ego_action_inputs:
+            ego = ego * ego.new_tensor([1.0, 0.0, 0.0])
         b = agents.shape[0]
         ego_tok = self.ego_in(torch.cat([ego, obs["command"]], dim=-1))[:, None]
-        agent_tok = self.agent_in(self._scale_agents(agents)) + self.slot
+        # relative velocity to the ego (which drives along +x at its speed): closing speed is
+        # what braking depends on, so hand it over rather than have attention subtract tokens
+        rel = (agents[..., 2:4] - torch.stack([obs["ego"][:, :1], torch.zeros_like(obs["ego"][:, :1])], -1)) / SPEED_SCALE
+        agent_tok = self.agent_in(torch.cat([self._scale_agents(agents), rel * agents[..., -1:]], -1)) + self.slot
         attr_scale = attrs.new_ones(cfg.lane_features)
         attr_scale[1] = SPEED_SCALE
         attr_scale[-2:] = POS_SCALE

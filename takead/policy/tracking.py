@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from takead.control import LAT_ACC_UNIT, Control
+from takead.control import COAST, LAT_ACC_UNIT, THROTTLE_ACC, Control
 
 
 class PID:
@@ -49,6 +49,9 @@ class FollowerConfig:
     brake_ratio: float = 1.15
     """... or when we are this much faster than it asks for."""
     max_throttle: float = 1.0
+    hold_throttle: float = COAST / THROTTLE_ACC
+    """Feed-forward throttle that holds the speed (cancels the coasting deceleration), so the PID
+    needs no steady-state error to cruise."""
 
 
 class TrajectoryFollower:
@@ -65,7 +68,8 @@ class TrajectoryFollower:
         pts = np.vstack([[0.0, 0.0], np.asarray(trajectory, dtype=np.float64)])
         desired = float(np.linalg.norm(pts[2] - pts[0]) / (2 * self.dt))  # speed over the first second
         brake = desired < cfg.brake_speed or speed > cfg.brake_ratio * desired + 0.5
-        throttle = 0.0 if brake else float(np.clip(self.speed_pid.step(desired - speed), 0.0, cfg.max_throttle))
+        throttle = 0.0 if brake else float(np.clip(cfg.hold_throttle + self.speed_pid.step(desired - speed), 0.0,
+                                                          cfg.max_throttle))
         if brake:
             self.speed_pid.step(desired - speed)
         ahead = max(cfg.min_lookahead, cfg.lookahead * max(speed, desired))

@@ -19,7 +19,7 @@ import torch
 
 from takead.config import _check
 from takead.losses import control_kl, detection_loss, prediction_loss, trajectory_kl
-from takead.policy.dataset import Batch, SampleTensors, vocab_targets
+from takead.policy.dataset import Batch, SampleTensors, balance_weights, vocab_targets
 from takead.policy.model import DrivingModel, ModelConfig, trajectory_log_probs
 from takead.policy.vocab import Vocabulary
 
@@ -57,6 +57,9 @@ class PretrainConfig:
     """Weight of the earlier stages' losses in the later stages."""
     target_temperature: float = 1.0
     """τ of the trajectory target softmax(−d²/τ) [m²]."""
+    balance: float = 0.5
+    """Weight each sample by the frequency of its expert bins to the power −balance in the branch
+    losses (0 = off): braking is 3 % of the demos, steering 16 %."""
     val_fraction: float = 0.1
     """Share of demo routes held out for validation."""
     seed: int = 0
@@ -74,7 +77,7 @@ class PretrainConfig:
         for k in ("lr", "target_temperature"):
             v = getattr(self, k)
             _check(isinstance(v, (int, float)) and math.isfinite(v) and v > 0, n, k, v, "must be > 0")
-        for k in ("weight_decay", "grad_clip", "aux_weight"):
+        for k in ("weight_decay", "grad_clip", "aux_weight", "balance"):
             v = getattr(self, k)
             _check(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0, n, k, v, "must be >= 0")
         _check(0 <= self.val_fraction < 1, n, "val_fraction", self.val_fraction, "must be in [0, 1)")
@@ -100,11 +103,11 @@ def stage_loss(model: DrivingModel, batch: Batch, stage: str, cfg: PretrainConfi
     losses, metrics = [det + pred], {**m_det, **m_pred}
     if level >= 1:
         target, nearest = vocab_targets(batch.plan, model.vocab, cfg.target_temperature)
-        traj, m = trajectory_kl(out.traj_logits, target, nearest)
+        traj, m = trajectory_kl(out.traj_logits, target, nearest, batch.weight)
         losses.append(traj)
         metrics.update(m)
     if level >= 2:
-        ctrl, m = control_kl(out.ctrl_logits, batch.bins)
+        ctrl, m = control_kl(out.ctrl_logits, batch.bins, batch.weight)
         losses.append(ctrl)
         metrics.update(m)
     loss = losses[-1] + cfg.aux_weight * sum(losses[:-1]) if level else losses[0]
@@ -187,6 +190,8 @@ def pretrain(data: SampleTensors, model_cfg: ModelConfig, cfg: PretrainConfig, p
     device = resolve_device(cfg.device)
     model_cfg.check_observation(data.obs_shapes)
     train, val = data.split(cfg.val_fraction, cfg.seed)
+    if cfg.balance:
+        train.data["weight"] = balance_weights(train.data["expert/bins"], cfg.balance)
     t0 = time.perf_counter()
     vocab = fit_vocabulary(train, model_cfg.vocab_size, cfg.seed)
     log(f"vocabulary: k = {vocab.size} from {len(train)} expert plans in {time.perf_counter() - t0:.1f} s")

@@ -1,0 +1,217 @@
+"""The rollout worker: the current policy drives training routes, the expert shadows it, takeover
+segments go to a sink (the replay store). A plain class; :mod:`learner.system` wraps it in Ray.
+
+One worker runs ``envs`` envs side by side and batches the policy's forward pass across them.
+Every sample is stamped with the policy version that produced it; weights arrive as
+``(version, safetensors bytes)`` and older versions are refused. Segments are encoded with the
+sample schema before they leave (bytes, never pickled objects).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+from safetensors.torch import load as load_safetensors
+
+from actors.expert import PLAN_DT, Expert
+from actors.recording import EpisodeRecorder, demo_schema
+from actors.takeover import TakeoverMonitor, discard_reason
+from takead.config import RolloutConfig, TakeoverConfig
+from takead.data import SampleSchema
+from takead.policy.agent import Distributions, Driver, PolicyConfig, PolicyNet, PolicyOutput
+from takead.policy.checkpoint import Checkpoint
+from takead.scenarios import SCENARIOS, RouteSpec, make_env
+
+
+def policy_fields(vocab_size: int, plan_points: int = 6) -> dict[str, tuple]:
+    """The ``policy/*`` fields of a takeover sample: distributions, choices, plan and control."""
+    return {"traj_probs": (vocab_size,), "throttle_probs": (5,), "brake_probs": (2,), "steer_probs": (9,),
+            "traj_index": (1,), "bins": (3,), "plan": (plan_points, 2), "control": (3,)}
+
+
+def takeover_schema(ckpt: Checkpoint) -> SampleSchema:
+    return demo_schema(ckpt.observation, policy_fields(ckpt.model.cfg.vocab_size, ckpt.model.cfg.plan_points))
+
+
+@dataclass
+class Segment:
+    """One takeover: its samples encoded with the store's schema, plus what the store indexes."""
+
+    actor: str
+    round: int
+    policy_version: int
+    trigger: str
+    scenario: str
+    seed: int
+    index: int  # segment number within its episode
+    samples: list[bytes]
+    discarded: str = ""  # why the segment was dropped (its samples are then not sent)
+
+
+@dataclass
+class RolloutStats:
+    """Cumulative figures of one actor (what the live view and the metrics show)."""
+
+    actor: str
+    env_steps: int = 0
+    policy_steps: int = 0
+    episodes: int = 0
+    takeovers: dict[str, int] = field(default_factory=dict)
+    segments: int = 0
+    samples: int = 0
+    discarded: dict[str, int] = field(default_factory=dict)
+    policy_version: int = 0
+    seconds: float = 0.0
+    km: float = 0.0
+
+    @property
+    def steps_per_s(self) -> float:
+        return self.env_steps / self.seconds if self.seconds > 0 else 0.0
+
+
+def train_routes(actor_index: int, n_actors: int, round_: int, cfg: RolloutConfig, generation: int = 0
+                 ) -> Iterator[RouteSpec]:
+    """This actor's share of the round's training routes, interleaved over scenario types;
+    disjoint between actors, rounds and generations (a replacement for a failed actor is the next
+    generation, so it never redrives what its predecessor may have sent)."""
+    names = list(SCENARIOS)
+    j = actor_index
+    base = cfg.seed_base + round_ * cfg.round_stride + generation * (cfg.round_stride // 10)
+    while True:
+        seed = base + j // len(names)
+        if seed >= 1_000_000:
+            raise RuntimeError("ran out of training seeds: lower seed_base or round_stride")
+        yield RouteSpec(names[j % len(names)], seed, "train")
+        j += n_actors
+
+
+class _Slot:
+    """One env and everything that follows its episode."""
+
+    def __init__(self, spec: RouteSpec, worker: "RolloutWorker"):
+        w = worker
+        self.spec = spec
+        self.env = make_env(spec, perception=asdict(w.observation)).unwrapped
+        self.obs, _ = self.env.reset(seed=spec.seed)
+        self.expert = Expert()
+        self.expert.reset(self.env, self.env.tracker)
+        dt = 1.0 / self.env.config["policy_frequency"]
+        self.driver = Driver(w.policy_cfg, dt)
+        self.monitor = TakeoverMonitor(w.takeover_cfg, dt)
+        meta = {"scenario": spec.scenario, "seed": spec.seed, "split": spec.split, "round": w.round,
+                "actor": w.actor, "driver": "expert"}
+        self.recorder = EpisodeRecorder(meta, scene=False)
+        self.step = 0
+        self.windows: dict[int, list] = {}  # segment -> [start time, end time, speeds]
+        self.recorded: dict[int, int] = {}  # segment -> samples recorded
+        self.ready: dict[int, list] = {}  # segment -> samples whose futures are complete
+
+
+class RolloutWorker:
+    """Drives ``cfg.envs`` envs with the policy, the expert in shadow, and emits takeover segments."""
+
+    def __init__(self, actor: str, ckpt: Checkpoint, policy_cfg: PolicyConfig, takeover_cfg: TakeoverConfig,
+                 cfg: RolloutConfig, round_: int, routes: Iterator[RouteSpec],
+                 sink: Callable[[Segment], None] | None = None):
+        self.actor, self.round, self.cfg = actor, round_, cfg
+        self.policy_cfg, self.takeover_cfg = policy_cfg, takeover_cfg
+        self.observation = ckpt.observation
+        if policy_cfg.threads:  # actors run side by side: one torch thread each by default
+            import torch
+
+            torch.set_num_threads(policy_cfg.threads)
+        self.net = PolicyNet(ckpt, policy_cfg)
+        self.schema = takeover_schema(ckpt)
+        self.routes = routes
+        self.sink = sink or (lambda seg: None)
+        self.stats = RolloutStats(actor, policy_version=ckpt.version)
+        self.slots = [_Slot(next(self.routes), self) for _ in range(cfg.envs)]
+
+    # -- weights ----------------------------------------------------------------------------------
+    def set_weights(self, version: int, blob: bytes) -> int:
+        """Load ``(version, safetensors bytes)``; an older version than the one loaded is refused."""
+        self.net.load_state(version, load_safetensors(blob))
+        self.stats.policy_version = version
+        return version
+
+    # -- driving ------------------------------------------------------------------------------------
+    def run(self, steps: int | None = None) -> RolloutStats:
+        """Drive ``steps`` policy steps per env (default ``cfg.chunk_steps``); returns cumulative stats."""
+        t0 = time.perf_counter()
+        for _ in range(steps or self.cfg.chunk_steps):
+            dist = self.net([s.obs for s in self.slots])
+            for i, slot in enumerate(self.slots):
+                self._step(slot, dist, i)
+        self.stats.seconds += time.perf_counter() - t0
+        return self.stats
+
+    def _step(self, slot: _Slot, dist: Distributions, i: int) -> None:
+        env, st = slot.env, self.stats
+        mine: PolicyOutput = slot.driver.control(slot.obs, dist, i)
+        expert = slot.expert.act(env)  # every step: the shadow expert keeps its own state
+        driver, trigger, started = slot.monitor.decide(
+            mine.control.steer, expert.control.steer,
+            lambda: slot.expert.collision_risk(("trajectory", mine.plan, PLAN_DT)))
+        if driver == "expert":
+            seg = slot.monitor.segment
+            if started:
+                env.route_log.takeovers += 1
+                st.takeovers[trigger] = st.takeovers.get(trigger, 0) + 1
+                slot.windows[seg] = [env.time, env.time, []]
+            slot.windows[seg][1] = env.time
+            slot.windows[seg][2].append(float(env.vehicle.speed))
+            c = mine.control
+            policy = {"traj_probs": dist.traj_probs[i], "throttle_probs": dist.throttle_probs[i],
+                      "brake_probs": dist.brake_probs[i], "steer_probs": dist.steer_probs[i],
+                      "traj_index": np.array([mine.traj_index]), "bins": np.array(mine.bins), "plan": mine.plan,
+                      "control": np.array([c.throttle, c.brake, c.steer])}
+            slot.recorded[seg] = slot.recorded.get(seg, 0) + 1
+            slot.recorder.record(env, slot.obs, env.observer.truth, expert, slot.step,
+                                 {"trigger": trigger, "segment": seg, "policy_version": self.net.version},
+                                 policy)
+            action = expert.action
+        else:
+            slot.recorder.track(env)
+            st.policy_steps += 1
+            action = mine.action
+        x0 = np.array(env.vehicle.position)
+        slot.obs, _, terminated, truncated, _ = env.step(action)
+        st.km += float(np.linalg.norm(np.array(env.vehicle.position) - x0)) / 1000
+        st.env_steps += 1
+        slot.step += 1
+        dt = 1.0 / env.config["policy_frequency"]
+        if terminated or truncated:
+            st.episodes += 1
+            self._ship(slot, slot.recorder.finish(dt), dt, episode_over=True)
+            self.slots[self.slots.index(slot)] = _Slot(next(self.routes), self)
+        elif slot.recorder.samples:
+            self._ship(slot, slot.recorder.pop_ready(dt), dt, episode_over=False)
+
+    def _ship(self, slot: _Slot, samples: list, dt: float, episode_over: bool) -> None:
+        """Send every segment whose samples are all complete (futures filled): check it against the
+        infraction log, then send it kept (encoded) or as a discard record."""
+        st, log = self.stats, slot.env.route_log
+        for arrays, meta, _ in samples:
+            slot.ready.setdefault(meta["segment"], []).append((arrays, meta))
+        for seg in sorted(slot.ready):
+            items = slot.ready[seg]
+            if not episode_over and (len(items) < slot.recorded[seg] or (seg == slot.monitor.segment and slot.monitor.active)):
+                continue
+            del slot.ready[seg]
+            start, end, speeds = slot.windows[seg]
+            reason = discard_reason(log.infractions, start, end + dt, speeds, self.takeover_cfg)
+            meta = items[0][1]
+            if reason:
+                st.discarded[reason] = st.discarded.get(reason, 0) + 1
+                self.sink(Segment(self.actor, self.round, meta["policy_version"], meta["trigger"], slot.spec.scenario,
+                                  slot.spec.seed, seg, [], discarded=reason))
+                continue
+            encoded = [self.schema.encode(a, m) for a, m in items]
+            st.segments += 1
+            st.samples += len(encoded)
+            self.sink(Segment(self.actor, self.round, meta["policy_version"], meta["trigger"], slot.spec.scenario,
+                              slot.spec.seed, seg, encoded))
+

@@ -1,0 +1,67 @@
+"""The takeover monitor: when the shadow expert takes the wheel, and for how long (paper §III-B).
+
+Every step the policy drives, the monitor compares it with the expert running in shadow mode.
+Triggers (DESIGN.md §5): the expert forecasts that the policy's plan collides
+(``collision_risk``), or the policy's steer differs from the expert's by more than
+``steer_threshold`` (both in the normalised steer unit of :mod:`takead.control`). Once triggered
+the expert drives for a fixed ``duration``; those steps form one segment; then the policy drives
+again. A segment is kept only if the expert itself did not collide, leave the road or get stuck
+during it (the paper's manual inspection, automated from the infraction log).
+"""
+
+from __future__ import annotations
+
+from takead.config import TakeoverConfig
+
+TRIGGERS = ("collision_risk", "steer")
+__all__ = ["TakeoverConfig", "TakeoverMonitor", "discard_reason", "TRIGGERS"]
+DISCARD_KINDS = frozenset({"collision_vehicle", "collision_static", "off_road", "blocked", "route_deviation"})
+
+
+class TakeoverMonitor:
+    """Per-env state machine: ``decide`` once per policy step says who drives this step."""
+
+    def __init__(self, cfg: TakeoverConfig, dt: float):
+        self.cfg = cfg
+        self.steps = max(1, int(round(cfg.duration / dt)))
+        self.reset()
+
+    def reset(self) -> None:
+        self.left = 0
+        self.trigger: str | None = None
+        self.segment = -1  # index of the current/last segment in this episode
+        self.counts = {t: 0 for t in TRIGGERS}
+
+    @property
+    def active(self) -> bool:
+        return self.left > 0
+
+    def decide(self, policy_steer: float, expert_steer: float, risk) -> tuple[str, str | None, bool]:
+        """``(driver, trigger, started)`` for this step. ``risk`` is a zero-argument callable,
+        asked only when the policy drives and the risk trigger is on (it costs a forecast query)."""
+        if self.left > 0:
+            self.left -= 1
+            return "expert", self.trigger, False
+        cfg = self.cfg
+        trigger = None
+        if cfg.risk_trigger and risk():
+            trigger = "collision_risk"
+        elif cfg.steer_trigger and abs(policy_steer - expert_steer) > cfg.steer_threshold:
+            trigger = "steer"
+        if trigger is None:
+            return "policy", None, False
+        self.trigger, self.left = trigger, self.steps - 1
+        self.segment += 1
+        self.counts[trigger] += 1
+        return "expert", trigger, True
+
+
+def discard_reason(infractions, start_time: float, end_time: float, speeds: list[float], cfg: TakeoverConfig) -> str:
+    """Why a segment of the expert driving from ``start_time`` to ``end_time`` must be discarded
+    ('' to keep it): an infraction of :data:`DISCARD_KINDS` inside it, or (optionally) stuck."""
+    for inf in infractions:
+        if inf.kind in DISCARD_KINDS and start_time - 1e-6 <= inf.time <= end_time + 1e-6:
+            return inf.kind
+    if not cfg.stuck_allowed and speeds and max(speeds) < cfg.stuck_speed:
+        return "stuck"
+    return ""

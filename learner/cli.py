@@ -1,0 +1,105 @@
+"""``takead collect`` and ``takead status``: one round of takeover collection and its figures."""
+
+from __future__ import annotations
+
+import json
+import time
+
+from rich.console import Group
+from rich.table import Table
+
+
+def status_view(doc: dict):
+    """The live view: one row per actor, then totals and ETA (``doc`` = collect-status JSON)."""
+    t = Table(title=f"round {doc['round']}: {doc['new']}/{doc['target']} takeover samples"
+                    + (" (done)" if doc.get("done") else ""))
+    for col in ("actor", "env steps/s", "env steps", "episodes", "takeovers (risk/steer)", "segments", "samples",
+                "discarded", "policy v", "in flight"):
+        t.add_column(col, justify="left" if col == "actor" else "right")
+    for name, a in sorted(doc["actors"].items()):
+        tk = a["takeovers"]
+        t.add_row(name, f"{a['steps_per_s']:.1f}", str(a["env_steps"]), str(a["episodes"]),
+                  f"{tk.get('collision_risk', 0)}/{tk.get('steer', 0)}", str(a["segments"]), str(a["samples"]),
+                  str(sum(a["discarded"].values())), str(a["policy_version"]), str(a.get("inflight", 0)))
+    tot = doc["totals"]
+    eta = "—" if tot["eta_s"] is None else f"{tot['eta_s']:.0f} s"
+    store = doc.get("store", {})
+    by_trigger = store.get("round", {}).get("by_trigger", {})
+    lines = (f"total {tot['env_steps_per_s']:.1f} env steps/s, {tot['samples_per_s']:.1f} stored samples/s, "
+             f"{tot['takeovers_per_km']:.2f} takeovers/km, ETA {eta}; stored by trigger {by_trigger}; "
+             f"discarded {tot['discarded']}; store write p50 {store.get('write_p50_ms', 0):.1f} ms")
+    return Group(t, lines)
+
+
+def cmd_collect(args) -> int:
+    from rich.console import Console
+    from rich.live import Live
+
+    from learner.collect import collect
+    from takead.policy.agent import policy_config
+    from takead.policy.checkpoint import load_checkpoint
+    from takead.presets import load_preset
+    from takead.runtime import init_ray
+
+    preset = load_preset(args.preset, args.set)
+    ckpt = load_checkpoint(args.policy)
+    if args.samples < 1 or args.actors < 1:
+        raise ValueError(f"--samples and --actors must be >= 1, got {args.samples}, {args.actors}")
+    rollout = preset.rollout if args.envs is None else type(preset.rollout)(**{**preset.rollout.__dict__, "envs": args.envs})
+    init_ray(num_cpus=args.actors if args.num_cpus is None else args.num_cpus)
+    console = Console(stderr=True)
+    t0 = time.perf_counter()
+    with Live(console=console, refresh_per_second=2, transient=False) as live:
+        status = collect(ckpt, args.round, args.samples, args.actors, args.out, rollout, preset.takeover,
+                         policy_config(ckpt), demos=args.demos,
+                         on_update=None if args.quiet else lambda s: live.update(status_view(s.to_json())))
+    doc = status.to_json()
+    print(json.dumps({"round": doc["round"], "stored": doc["stored"], "new": doc["new"], "seconds": round(time.perf_counter() - t0, 1),
+                      "totals": doc["totals"], "by_trigger": doc["store"].get("round", {}).get("by_trigger", {})}))
+    return 0
+
+
+def cmd_status(args) -> int:
+    from rich.console import Console
+
+    from learner.collect import read_status
+
+    if args.address:
+        import ray
+
+        from learner.system import NAMESPACE, STORE_NAME
+
+        ray.init(address=args.address, namespace=NAMESPACE, log_to_driver=False)
+        store = ray.get_actor(STORE_NAME, namespace=NAMESPACE)
+        print(json.dumps(ray.get(store.figures.remote()), indent=1, default=str))
+        return 0
+    doc = read_status(args.run_dir)
+    if args.json:
+        print(json.dumps(doc, indent=1))
+    else:
+        Console(width=150).print(status_view(doc))
+        age = time.time() - doc["updated"]
+        print(f"updated {age:.0f} s ago" + ("" if doc["done"] else " (running)"))
+    return 0
+
+
+def add_parsers(sub) -> None:
+    c = sub.add_parser("collect", help="one round of takeover collection with Ray rollout actors -> RUN_DIR/store")
+    c.add_argument("--policy", required=True, help="checkpoint directory driving the rollouts")
+    c.add_argument("--round", type=int, default=1, help="round number (shards go to store/round-RRR)")
+    c.add_argument("--samples", type=int, default=2000, help="stop once this many new takeover samples are stored")
+    c.add_argument("--actors", type=int, default=2, help="rollout actors (one CPU each)")
+    c.add_argument("--envs", type=int, help="envs per actor (batched policy forward); default from the preset")
+    c.add_argument("--out", required=True, help="run directory (store/, collect-status.json)")
+    c.add_argument("--demos", help="demonstration directory (recorded in the store for DAgger)")
+    c.add_argument("--preset", default="default")
+    c.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE")
+    c.add_argument("--num-cpus", type=int, help="CPUs of the local Ray instance (default: --actors)")
+    c.add_argument("--quiet", action="store_true", help="no live view")
+    c.set_defaults(fn=cmd_collect)
+
+    s = sub.add_parser("status", help="figures of a running or finished collection")
+    s.add_argument("run_dir", nargs="?", help="run directory")
+    s.add_argument("--address", help="ask the store actor of a running Ray cluster instead (e.g. auto)")
+    s.add_argument("--json", action="store_true")
+    s.set_defaults(fn=cmd_status)

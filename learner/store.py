@@ -1,0 +1,235 @@
+"""The replay store: takeover segments as MCAP shards per round, an index, stats, and the data
+the learner samples (a plain class; :mod:`learner.system` makes it one Ray actor).
+
+Layout under ``root``::
+
+    round-000/shard-0000.mcap ...   takeover samples of round 0 (a new shard every ``shard_samples``)
+    index.jsonl                     one line per segment: stored (shard, samples) or discarded (reason)
+
+:meth:`add` checks every sample against the schema, appends it, flushes the chunk and fsyncs the
+file, then appends the index line (fsynced): a segment the store has acknowledged survives a
+crash of the store process. A new store on the same root reloads the index and recovers any shard
+left unfinished by a crash (its complete chunks, via MCAP's own chunk records), so nothing
+acknowledged is lost and nothing is collected twice.
+
+``root`` may also be an fsspec URI (``s3://bucket/run/store``, ``gs://…``, ``memory://…``): shards
+are then written to a local staging directory (acknowledged = durable on the store's node) and
+copied to the URI, with the index, whenever a shard is finished; a new store downloads what the
+URI holds before it starts.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections import defaultdict
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from takead.data import DataError, SampleSchema, SampleWriter, check_file, count_samples
+from takead.data.mcap_io import mcap_files
+
+
+@dataclass
+class SegmentRecord:
+    """One index line."""
+
+    round: int
+    actor: str
+    trigger: str
+    scenario: str
+    seed: int
+    segment: int
+    policy_version: int
+    samples: int
+    shard: str = ""  # relative path; empty when discarded
+    discarded: str = ""  # the reason, when discarded
+    time: float = 0.0
+
+
+class ReplayStore:
+    def __init__(self, root: str | os.PathLike, schema: SampleSchema, demos: str | None = None,
+                 shard_samples: int = 5000, staging: str | os.PathLike | None = None):
+        self.uri = str(root) if "://" in str(root) else None
+        if self.uri:
+            import hashlib
+            import tempfile
+
+            key = hashlib.sha256(self.uri.encode()).hexdigest()[:16]
+            self.root = Path(staging or Path(tempfile.gettempdir()) / "takead-store" / key)
+            self._download()
+        else:
+            self.root = Path(root)
+        self.root.mkdir(parents=True, exist_ok=True)
+        self.schema, self.demos, self.shard_samples = schema, demos, shard_samples
+        self.records: list[SegmentRecord] = []
+        self.keys: set[tuple] = set()  # (round, actor, scenario, seed, segment): a resent segment is not stored twice
+        self.recovered: list[str] = []
+        self._writer: SampleWriter | None = None
+        self._writer_round = -1
+        self._shard_path: Path | None = None
+        self.write_seconds: list[float] = []
+        self._reload()
+
+    # -- durability -------------------------------------------------------------------------------
+    @property
+    def index_path(self) -> Path:
+        return self.root / "index.jsonl"
+
+    def _reload(self) -> None:
+        if self.index_path.exists():
+            for n, line in enumerate(self.index_path.read_text().splitlines(), 1):
+                if not line.strip():
+                    continue
+                try:
+                    rec = SegmentRecord(**json.loads(line))
+                    self.records.append(rec)
+                    self.keys.add(self._key(rec))
+                except (json.JSONDecodeError, TypeError) as exc:
+                    if n == len(self.index_path.read_text().splitlines()):  # a torn last line: the crash
+                        break
+                    raise DataError(f"{self.index_path}: line {n} is not a segment record ({exc})") from None
+        for path in sorted(self.root.glob("round-*/*.mcap")):
+            if path.name.endswith(".recovered.mcap"):
+                continue
+            result = check_file(path, recover=True)
+            if result.ok:
+                continue
+            if not result.recovered_path:
+                raise DataError(f"{path}: damaged and nothing could be recovered ({result.error})")
+            os.replace(path, path.with_suffix(".damaged"))
+            os.replace(result.recovered_path, path)
+            self.recovered.append(str(path))
+
+    def _open(self, round_: int) -> SampleWriter:
+        if self._writer is not None and (self._writer_round != round_ or self._writer.messages >= self.shard_samples):
+            self.close()
+        if self._writer is None:
+            d = self.root / f"round-{round_:03d}"
+            d.mkdir(exist_ok=True)
+            n = len(list(d.glob("shard-*.mcap")))
+            while (d / f"shard-{n:04d}.mcap").exists():
+                n += 1
+            self._shard_path = d / f"shard-{n:04d}.mcap"
+            self._writer = SampleWriter(self._shard_path, self.schema, scene=False)
+            self._writer_round = round_
+        return self._writer
+
+    def close(self) -> None:
+        """Finish the shard in progress (it gets its summary; readers no longer need recovery)."""
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
+            self._upload()
+
+    # -- remote storage (fsspec) --------------------------------------------------------------------
+    def _fs(self):
+        import fsspec
+
+        fs, path = fsspec.core.url_to_fs(self.uri)
+        return fs, path.rstrip("/")
+
+    def _download(self) -> None:
+        fs, base = self._fs()
+        if not fs.exists(base):
+            return
+        for remote in fs.find(base):
+            rel = remote[len(base):].lstrip("/")
+            local = self.root / rel
+            if not local.exists() or rel == "index.jsonl":
+                local.parent.mkdir(parents=True, exist_ok=True)
+                fs.get(remote, str(local))
+
+    def _upload(self) -> None:
+        if not self.uri:
+            return
+        fs, base = self._fs()
+        for local in [*sorted(self.root.glob("round-*/*.mcap")), self.index_path]:
+            if not local.exists():
+                continue
+            rel = str(local.relative_to(self.root))
+            remote = f"{base}/{rel}"
+            if rel == "index.jsonl" or not fs.exists(remote) or fs.size(remote) != local.stat().st_size:
+                fs.makedirs(remote.rsplit("/", 1)[0], exist_ok=True)
+                fs.put(str(local), remote)
+
+    @staticmethod
+    def _key(rec: SegmentRecord) -> tuple:
+        return rec.round, rec.actor, rec.scenario, rec.seed, rec.segment
+
+    def _index(self, rec: SegmentRecord) -> None:
+        with open(self.index_path, "a") as f:
+            f.write(json.dumps(asdict(rec)) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+        self.records.append(rec)
+        self.keys.add(self._key(rec))
+
+    # -- the actors' side ---------------------------------------------------------------------------
+    def add(self, seg) -> dict:
+        """Store a :class:`actors.rollout.Segment` (or index its discard); returns the acknowledgement."""
+        t0 = time.perf_counter()
+        rec = SegmentRecord(seg.round, seg.actor, seg.trigger, seg.scenario, seg.seed, seg.index,
+                            seg.policy_version, len(seg.samples), discarded=getattr(seg, "discarded", ""),
+                            time=time.time())
+        if self._key(rec) in self.keys:  # resent after a store restart: already durable
+            return {"round": rec.round, "shard": "", "samples": 0, "discarded": rec.discarded, "duplicate": True,
+                    "seconds": time.perf_counter() - t0}
+        if not rec.discarded:
+            if not seg.samples:
+                raise DataError(f"segment {seg.actor}/{seg.scenario}#{seg.seed}/{seg.index}: no samples")
+            for data in seg.samples:  # validate all first: a bad segment leaves nothing behind
+                self.schema.decode(data)
+            w = self._open(seg.round)
+            for k, data in enumerate(seg.samples):
+                w.write_encoded(data, int(time.time_ns()) + k)
+            w.flush()
+            rec.shard = str(self._shard_path.relative_to(self.root))
+        self._index(rec)
+        self.write_seconds.append(time.perf_counter() - t0)
+        return {"round": rec.round, "shard": rec.shard, "samples": rec.samples, "discarded": rec.discarded,
+                "seconds": self.write_seconds[-1]}
+
+    # -- the learner's side -------------------------------------------------------------------------
+    def shards(self, rounds: list[int] | None = None) -> list[str]:
+        """Shard files of these rounds (all by default); the shard in progress is closed first."""
+        self.close()
+        out = []
+        for d in sorted(self.root.glob("round-*")):
+            r = int(d.name.split("-")[1])
+            if rounds is None or r in rounds:
+                out += [str(p) for p in mcap_files(d) if not p.name.endswith(".recovered.mcap")]
+        return out
+
+    def dagger_sources(self, round_: int) -> list[str]:
+        """DAgger's data: every demonstration and every takeover round up to ``round_``."""
+        return ([self.demos] if self.demos else []) + self.shards(list(range(round_ + 1)))
+
+    def simpo_sources(self, round_: int) -> list[str]:
+        """SimPO's data: the current round only."""
+        return self.shards([round_])
+
+    def stats(self) -> dict:
+        """Per round: stored segments and samples, by trigger, discards by reason; shards on disk."""
+        rounds: dict[int, dict] = defaultdict(lambda: {"segments": 0, "samples": 0, "by_trigger": defaultdict(int),
+                                                       "discarded": defaultdict(int), "policy_versions": set()})
+        for r in self.records:
+            s = rounds[r.round]
+            if r.discarded:
+                s["discarded"][r.discarded] += 1
+            else:
+                s["segments"] += 1
+                s["samples"] += r.samples
+                s["by_trigger"][r.trigger] += r.samples
+                s["policy_versions"].add(r.policy_version)
+        out = {}
+        for k in sorted(rounds):
+            s = rounds[k]
+            out[k] = {"segments": s["segments"], "samples": s["samples"], "by_trigger": dict(s["by_trigger"]),
+                      "discarded": dict(s["discarded"]), "policy_versions": sorted(s["policy_versions"])}
+        return out
+
+    def samples_on_disk(self, round_: int) -> int:
+        self.close()
+        return sum(count_samples(p) for p in self.shards([round_]))

@@ -1,0 +1,267 @@
+"""Takeover monitor, rollout worker, replay store and the Ray collection round."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from actors.rollout import RolloutWorker, Segment, takeover_schema, train_routes
+from actors.takeover import TakeoverMonitor, discard_reason
+from learner.store import ReplayStore
+from takead.config import ConfigError, RolloutConfig, TakeoverConfig
+from takead.data import DataError
+from takead.metrics import Infraction
+from takead.policy.agent import PolicyConfig
+from takead.policy.checkpoint import load_checkpoint, weights_blob
+from takead.policy.dataset import load_samples
+
+
+def test_monitor_triggers_and_holds_for_two_seconds():
+    m = TakeoverMonitor(TakeoverConfig(), dt=0.2)
+    calm = lambda: False  # noqa: E731
+    assert m.decide(0.1, 0.0, calm) == ("policy", None, False)  # 0.1 <= 0.2: no takeover
+    assert m.decide(0.35, 0.1, calm) == ("expert", "steer", True)  # 0.25 > 0.2
+    held = [m.decide(0.0, 0.0, calm) for _ in range(12)]
+    assert [d for d, _, _ in held] == ["expert"] * 9 + ["policy"] * 3  # 10 steps = 2 s in all
+    assert m.decide(0.0, 0.0, lambda: True) == ("expert", "collision_risk", True)
+    assert m.counts == {"collision_risk": 1, "steer": 1} and m.segment == 1
+    asked = []
+    off = TakeoverMonitor(TakeoverConfig(risk_trigger=False, steer_threshold=0.5), dt=0.2)
+    assert off.decide(0.4, 0.0, lambda: asked.append(1) or True)[0] == "policy" and not asked
+    with pytest.raises(ConfigError, match="TakeoverConfig.duration"):
+        TakeoverConfig(duration=0)
+
+
+def test_segments_where_the_expert_fails_are_discarded():
+    cfg = TakeoverConfig(stuck_allowed=False)
+    infractions = [Infraction("collision_vehicle", 50, 10.0), Infraction("speeding", 60, 12.0)]
+    assert discard_reason(infractions, 9.0, 11.0, [5.0], cfg) == "collision_vehicle"
+    assert discard_reason(infractions, 11.0, 13.0, [5.0], cfg) == ""  # speeding is not the expert failing
+    assert discard_reason([], 0.0, 2.0, [0.0, 0.05], cfg) == "stuck"
+    assert discard_reason([], 0.0, 2.0, [0.0, 0.05], TakeoverConfig()) == ""
+
+
+@pytest.fixture(scope="module")
+def worker_segments(tiny_ckpt):
+    ck = load_checkpoint(tiny_ckpt)
+    cfg = RolloutConfig(envs=2)
+    segs = []
+    w = RolloutWorker("a0", ck, PolicyConfig(), TakeoverConfig(), cfg, 1, train_routes(0, 1, 1, cfg), segs.append)
+    stats = w.run(120)
+    return w, segs, stats, ck
+
+
+def test_rollout_worker_emits_stamped_segments(worker_segments):
+    w, segs, stats, ck = worker_segments
+    assert stats.env_steps == 240 and sum(stats.takeovers.values()) >= 1
+    kept = [s for s in segs if not s.discarded]
+    assert kept and stats.samples == sum(len(s.samples) for s in kept) and stats.segments == len(kept)
+    schema = takeover_schema(ck)
+    for seg in kept:
+        assert 1 <= len(seg.samples) <= 10 and seg.round == 1 and seg.trigger in ("steer", "collision_risk")
+        arrays, meta = schema.decode(seg.samples[0])
+        assert meta["policy_version"] == 0 and meta["driver"] == "expert" and meta["trigger"] == seg.trigger
+        assert np.isclose(arrays["policy/traj_probs"].sum(), 1, atol=1e-4) and arrays["policy/bins"].shape == (3,)
+    routes = [(s.scenario, s.seed) for s in segs]
+    assert all(seed >= 550_000 for _, seed in routes)  # round 1's training seeds, away from the demos'
+
+
+def test_rollout_worker_refuses_stale_weights(worker_segments):
+    w, _, _, ck = worker_segments
+    blob = weights_blob(ck.model)
+    assert w.set_weights(2, blob) == 2
+    with pytest.raises(ValueError, match="stale weights: version 1"):
+        w.set_weights(1, blob)
+
+
+def test_store_acknowledged_segments_survive_a_crash(worker_segments, tmp_path):
+    _, segs, _, ck = worker_segments
+    kept = [s for s in segs if not s.discarded][:3]
+    schema_json = takeover_schema(ck).to_json()
+    root = tmp_path / "store"
+    # a child process stores three segments and dies without closing anything
+    code = (
+        "import os, sys, json, base64\n"
+        "from actors.rollout import Segment\n"
+        "from learner.store import ReplayStore\n"
+        "from takead.data import SampleSchema\n"
+        "d = json.loads(sys.stdin.read())\n"
+        "store = ReplayStore(d['root'], SampleSchema.from_json(base64.b64decode(d['schema']), 's'))\n"
+        "for s in d['segs']:\n"
+        "    s['samples'] = [base64.b64decode(x) for x in s['samples']]\n"
+        "    store.add(Segment(**s))\n"
+        "os._exit(0)\n")
+    import base64
+    from dataclasses import asdict
+
+    payload = {"root": str(root), "schema": base64.b64encode(schema_json).decode(),
+               "segs": [{**asdict(s), "samples": [base64.b64encode(x).decode() for x in s.samples]} for s in kept]}
+    subprocess.run([sys.executable, "-c", code], input=json.dumps(payload), text=True, check=True)
+    store = ReplayStore(root, takeover_schema(ck))
+    assert store.recovered  # the unfinished shard was recovered from its complete chunks
+    n = sum(len(s.samples) for s in kept)
+    assert store.stats()[1]["samples"] == n and store.samples_on_disk(1) == n
+    assert len(load_samples(*store.simpo_sources(1))) == n
+
+
+def test_store_refuses_a_bad_segment_and_keeps_what_it_has(worker_segments, tmp_path):
+    _, segs, _, ck = worker_segments
+    good = next(s for s in segs if not s.discarded)
+    store = ReplayStore(tmp_path / "store", takeover_schema(ck), demos="demos/")
+    store.add(good)
+    bad = Segment(**{**good.__dict__, "index": 90, "samples": [good.samples[0], good.samples[0][:-8]]})
+    with pytest.raises(DataError):
+        store.add(bad)
+    assert store.add(good)["duplicate"]  # resent (after a store restart): stored once
+    store.add(Segment(**{**good.__dict__, "index": 91, "samples": [], "discarded": "collision_vehicle"}))
+    st = store.stats()[1]
+    assert st["samples"] == len(good.samples) and st["discarded"] == {"collision_vehicle": 1}
+    assert store.dagger_sources(1)[0] == "demos/" and store.samples_on_disk(1) == len(good.samples)
+
+
+@pytest.mark.ray
+def test_collect_round_on_ray_with_two_actors(ray_local, tiny_ckpt, tmp_path, capsys):
+    from learner.collect import collect, read_status
+    from takead.cli import main
+
+    ck = load_checkpoint(tiny_ckpt)
+    status = collect(ck, 1, 40, 2, str(tmp_path), RolloutConfig(chunk_steps=40), TakeoverConfig(), PolicyConfig())
+    assert status.done and status.new >= 40 and set(status.actors) == {"actor-0", "actor-1"}
+    doc = read_status(tmp_path)
+    assert doc["store"]["round"]["samples"] == doc["stored"] >= 40
+    assert sum(doc["totals"]["takeovers"].values()) >= 4 and doc["totals"]["env_steps_per_s"] > 0
+    assert main(["status", str(tmp_path)]) == 0
+    assert "actor-1" in capsys.readouterr().out
+    assert len(load_samples(*sorted(str(p) for p in (tmp_path / "store" / "round-001").glob("*.mcap")))) == doc["stored"]
+
+
+def test_store_on_an_fsspec_uri_reloads_from_it(worker_segments, tmp_path):
+    _, segs, _, ck = worker_segments
+    kept = [s for s in segs if not s.discarded][:2]
+    store = ReplayStore("memory://takead-test/store", takeover_schema(ck), staging=tmp_path / "a")
+    for s in kept:
+        store.add(s)
+    store.close()  # the finished shard and the index go to the URI
+    again = ReplayStore("memory://takead-test/store", takeover_schema(ck), staging=tmp_path / "b")
+    n = sum(len(s.samples) for s in kept)
+    assert again.stats()[1]["samples"] == n and again.samples_on_disk(1) == n
+
+
+def _collect_with(ray, ckpt, tmp_path, on_update, samples=60):
+    from learner.collect import collect
+
+    return collect(load_checkpoint(ckpt), 1, samples, 2, str(tmp_path), RolloutConfig(chunk_steps=20), TakeoverConfig(),
+                   PolicyConfig(), on_update=on_update)
+
+
+def _store_consistent(tmp_path, ck):
+    store = ReplayStore(tmp_path / "store", takeover_schema(load_checkpoint(ck)))
+    return store.stats()[1]["samples"], store.samples_on_disk(1), store
+
+
+@pytest.mark.ray
+@pytest.mark.parametrize("how", ["ray.kill", "process kill"])
+def test_collection_survives_a_rollout_actor_dying(ray_local, tiny_ckpt, tmp_path, how):
+    import os
+    import signal
+
+    from learner.system import NAMESPACE
+
+    killed = []
+
+    def on_update(status):
+        if not killed and status.stored > 0:
+            victim = ray_local.get_actor("takead-rollout-r1-actor-1", namespace=NAMESPACE)
+            if how == "ray.kill":
+                ray_local.kill(victim)
+            else:
+                os.kill(ray_local.get(victim.pid.remote()), signal.SIGKILL)
+            killed.append(True)
+
+    status = _collect_with(ray_local, tiny_ckpt, tmp_path, on_update)
+    assert killed and status.failures == 1 and status.new >= 60 and "actor-1.1" in status.actors
+    indexed, on_disk, store = _store_consistent(tmp_path, tiny_ckpt)
+    assert indexed == on_disk == status.stored  # no partial segment: the index and the files agree exactly
+    assert all(r.samples == 0 or 1 <= r.samples <= 10 for r in store.records)
+
+
+@pytest.mark.ray
+def test_collection_survives_a_store_restart(ray_local, tiny_ckpt, tmp_path):
+    from learner.system import NAMESPACE, STORE_NAME
+
+    acked = {}
+
+    def on_update(status):
+        if not acked and status.stored > 0:
+            store = ray_local.get_actor(STORE_NAME, namespace=NAMESPACE)
+            acked["stats"] = ray_local.get(store.figures.remote())["stats"][1]
+            ray_local.kill(store, no_restart=False)  # Ray restarts it; it reloads from disk
+
+    status = _collect_with(ray_local, tiny_ckpt, tmp_path, on_update)
+    assert acked and status.new >= 60
+    indexed, on_disk, store = _store_consistent(tmp_path, tiny_ckpt)
+    assert indexed == on_disk == status.stored >= acked["stats"]["samples"]
+    assert len(store.keys) == len(store.records)  # nothing stored twice
+
+
+def _drive_with_monitor(scenario, seed, policy_steer, steps=400):
+    """The expert drives (as it would during a takeover it keeps winning); the monitor compares a
+    scripted policy's steer with it every step. Returns the monitor's decisions with the expert's steer."""
+    from actors.expert import PLAN_DT, Expert
+    from takead.scenarios import RouteSpec, make_env
+
+    env = make_env(RouteSpec(scenario, seed, "train")).unwrapped
+    env.reset(seed=seed)
+    expert = Expert()
+    expert.reset(env, env.tracker)
+    monitor = TakeoverMonitor(TakeoverConfig(), dt=0.2)
+    out = []
+    for _ in range(steps):
+        e = expert.act(env)
+        decision = monitor.decide(policy_steer(e), e.control.steer,
+                                  lambda: expert.collision_risk(("trajectory", e.plan, PLAN_DT)))
+        out.append((decision, e.control.steer))
+        monitor.left = 0  # only the trigger logic is under test: never hold
+        _, _, term, trunc, _ = env.step(e.action)
+        if term or trunc:
+            break
+    return out
+
+
+def test_a_policy_that_never_steers_triggers_on_the_first_curve():
+    out = _drive_with_monitor("intersection", 3, lambda e: 0.0)
+    first = next(i for i, ((d, _, _), _) in enumerate(out) if d == "expert")
+    assert out[first][0][1] == "steer" and abs(out[first][1]) > 0.2
+    assert all(abs(s) <= 0.2 for _, s in out[:first])  # nothing fired before the expert steered
+
+
+@pytest.mark.parametrize("scenario", ["merge", "cut_in", "exit"])
+def test_a_policy_that_follows_the_expert_never_triggers(scenario):
+    # (on junction curves the 0.5 s waypoints of a plan cut corners, and the risk check can flag
+    # even the expert's own plan near yielding traffic: see the collection notes)
+    out = _drive_with_monitor(scenario, 3, lambda e: e.control.steer)
+    assert len(out) > 50 and all(d == "policy" for (d, _, _), _ in out)
+
+
+@pytest.mark.ray
+def test_back_pressure_bounds_the_segments_in_flight(ray_local):
+    import time
+
+    from learner.system import BoundedSink
+
+    @ray_local.remote(num_cpus=0)
+    class SlowStore:
+        def add(self, seg):
+            time.sleep(0.02)
+            return {}
+
+    sink = BoundedSink(SlowStore.remote(), max_inflight=3)
+    seen = []
+    for k in range(25):
+        sink(Segment("a", 1, 0, "steer", "merge", 1, k, [b"x" * 1000]))
+        seen.append(len(sink.inflight))
+    assert max(seen) <= 3 and sink.waits >= 20  # the actor waited instead of queueing 25 segments
+    sink.drain()
+    assert sink.acked == 25 and not sink.inflight
