@@ -68,9 +68,13 @@ def cmd_status(args) -> int:
         import ray
 
         from learner.system import NAMESPACE, STORE_NAME
+        from takead.runtime import init_ray
 
-        ray.init(address=args.address, namespace=NAMESPACE, log_to_driver=False)
-        store = ray.get_actor(STORE_NAME, namespace=NAMESPACE)
+        init_ray(address=args.address)
+        try:
+            store = ray.get_actor(STORE_NAME, namespace=NAMESPACE)
+        except ValueError:
+            raise ValueError(f"no {STORE_NAME} actor in the Ray cluster at {args.address} (is a collection running?)") from None
         print(json.dumps(ray.get(store.figures.remote()), indent=1, default=str))
         return 0
     doc = read_status(args.run_dir)

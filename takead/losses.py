@@ -96,3 +96,23 @@ def control_kl(ctrl_logits: tuple[Tensor, Tensor, Tensor], bins: Tensor, weight:
         metrics[f"ctrl/{name}_acc"] = (lp.argmax(-1) == target).float().mean().item()
     metrics["ctrl/kl"] = float(total.item())
     return total, metrics
+
+
+def simpo_loss(log_probs: Tensor, preferred: Tensor, beta: float, gamma: float,
+               weight: Tensor | None = None) -> tuple[Tensor, Metrics]:
+    """The paper's preference loss ``L_PO = L_SimPO + log σ(−γ)`` with |y| = 1, where
+    ``L_SimPO = −log σ(β·log π(y_w|x) − β·log π(y_l|x) − γ)``.
+
+    ``log_probs`` (B, K) is the current policy's distribution, ``preferred`` (B,) the expert's
+    choice y_w; y_l is the current argmax, recomputed on every call, so a sample whose expert
+    choice already is the argmax contributes exactly 0 (and no gradient)."""
+    rejected = log_probs.detach().argmax(-1)
+    lp_w = log_probs.gather(-1, preferred[:, None]).squeeze(-1)
+    lp_l = log_probs.gather(-1, rejected[:, None]).squeeze(-1)
+    margin = beta * (lp_w - lp_l)
+    same = preferred == rejected
+    per = torch.where(same, torch.zeros_like(margin), -F.logsigmoid(margin - gamma) + F.logsigmoid(margin.new_tensor(-gamma)))
+    loss = _mean(per, weight)
+    with torch.no_grad():
+        m = {"loss": loss.item(), "margin": margin.mean().item(), "agree": same.float().mean().item()}
+    return loss, m

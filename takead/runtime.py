@@ -21,8 +21,10 @@ def init_ray(address: str | None = None, num_cpus: int | None = None, dashboard:
     if address:
         ray.init(address=address, log_to_driver=True)
         return
+    port = os.environ.get("TAKEAD_METRICS_PORT")  # Prometheus endpoint of this node's Ray metrics
     ray.init(
         num_cpus=num_cpus,
+        _metrics_export_port=int(port) if port else None,
         _node_ip_address=os.environ.get("TAKEAD_NODE_IP", "127.0.0.2"),
         include_dashboard=dashboard,
         dashboard_host="127.0.0.1",

@@ -8,6 +8,17 @@ import pytest
 os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
 os.environ.setdefault("TAKEAD_NODE_IP", "127.0.0.2")
 os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")  # "dummy" renders black frames
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+os.environ.setdefault("TAKEAD_METRICS_PORT", str(_free_port()))
 warnings.filterwarnings("ignore", category=DeprecationWarning)
 
 

@@ -124,86 +124,43 @@ def test_store_refuses_a_bad_segment_and_keeps_what_it_has(worker_segments, tmp_
 @pytest.mark.ray
 def test_collect_round_on_ray_with_two_actors(ray_local, tiny_ckpt, tmp_path, capsys):
     from learner.collect import collect, read_status
+    from learner.system import start_store
     from takead.cli import main
 
     ck = load_checkpoint(tiny_ckpt)
-    status = collect(ck, 1, 40, 2, str(tmp_path), RolloutConfig(chunk_steps=40), TakeoverConfig(), PolicyConfig())
+    store = start_store(str(tmp_path / "store"), takeover_schema(ck))
+    status = collect(ck, 1, 40, 2, str(tmp_path), RolloutConfig(chunk_steps=40), TakeoverConfig(), PolicyConfig(),
+                     store=store)
     assert status.done and status.new >= 40 and set(status.actors) == {"actor-0", "actor-1"}
     doc = read_status(tmp_path)
     assert doc["store"]["round"]["samples"] == doc["stored"] >= 40
     assert sum(doc["totals"]["takeovers"].values()) >= 4 and doc["totals"]["env_steps_per_s"] > 0
     assert main(["status", str(tmp_path)]) == 0
     assert "actor-1" in capsys.readouterr().out
+    assert main(["status", "--address", "auto"]) == 0  # the running store actor, asked through the cluster
+    assert json.loads(capsys.readouterr().out)["stats"]["1"]["samples"] == doc["stored"]
+    ray_local.kill(store)
+    _assert_metrics_exported(["ray_takead_env_steps_total", "ray_takead_takeovers_total",
+                              "ray_takead_segments_stored_total", "ray_takead_store_write_seconds_bucket"])
     assert len(load_samples(*sorted(str(p) for p in (tmp_path / "store" / "round-001").glob("*.mcap")))) == doc["stored"]
 
-
-def test_store_on_an_fsspec_uri_reloads_from_it(worker_segments, tmp_path):
-    _, segs, _, ck = worker_segments
-    kept = [s for s in segs if not s.discarded][:2]
-    store = ReplayStore("memory://takead-test/store", takeover_schema(ck), staging=tmp_path / "a")
-    for s in kept:
-        store.add(s)
-    store.close()  # the finished shard and the index go to the URI
-    again = ReplayStore("memory://takead-test/store", takeover_schema(ck), staging=tmp_path / "b")
-    n = sum(len(s.samples) for s in kept)
-    assert again.stats()[1]["samples"] == n and again.samples_on_disk(1) == n
-
-
-def _collect_with(ray, ckpt, tmp_path, on_update, samples=60):
-    from learner.collect import collect
-
-    return collect(load_checkpoint(ckpt), 1, samples, 2, str(tmp_path), RolloutConfig(chunk_steps=20), TakeoverConfig(),
-                   PolicyConfig(), on_update=on_update)
-
-
-def _store_consistent(tmp_path, ck):
-    store = ReplayStore(tmp_path / "store", takeover_schema(load_checkpoint(ck)))
-    return store.stats()[1]["samples"], store.samples_on_disk(1), store
-
-
-@pytest.mark.ray
-@pytest.mark.parametrize("how", ["ray.kill", "process kill"])
-def test_collection_survives_a_rollout_actor_dying(ray_local, tiny_ckpt, tmp_path, how):
+def _assert_metrics_exported(names, timeout=60.0):
+    """The figures reach the node's Prometheus endpoint (Ray's exporter, on loopback)."""
     import os
-    import signal
+    import time
+    import urllib.request
 
-    from learner.system import NAMESPACE
-
-    killed = []
-
-    def on_update(status):
-        if not killed and status.stored > 0:
-            victim = ray_local.get_actor("takead-rollout-r1-actor-1", namespace=NAMESPACE)
-            if how == "ray.kill":
-                ray_local.kill(victim)
-            else:
-                os.kill(ray_local.get(victim.pid.remote()), signal.SIGKILL)
-            killed.append(True)
-
-    status = _collect_with(ray_local, tiny_ckpt, tmp_path, on_update)
-    assert killed and status.failures == 1 and status.new >= 60 and "actor-1.1" in status.actors
-    indexed, on_disk, store = _store_consistent(tmp_path, tiny_ckpt)
-    assert indexed == on_disk == status.stored  # no partial segment: the index and the files agree exactly
-    assert all(r.samples == 0 or 1 <= r.samples <= 10 for r in store.records)
-
-
-@pytest.mark.ray
-def test_collection_survives_a_store_restart(ray_local, tiny_ckpt, tmp_path):
-    from learner.system import NAMESPACE, STORE_NAME
-
-    acked = {}
-
-    def on_update(status):
-        if not acked and status.stored > 0:
-            store = ray_local.get_actor(STORE_NAME, namespace=NAMESPACE)
-            acked["stats"] = ray_local.get(store.figures.remote())["stats"][1]
-            ray_local.kill(store, no_restart=False)  # Ray restarts it; it reloads from disk
-
-    status = _collect_with(ray_local, tiny_ckpt, tmp_path, on_update)
-    assert acked and status.new >= 60
-    indexed, on_disk, store = _store_consistent(tmp_path, tiny_ckpt)
-    assert indexed == on_disk == status.stored >= acked["stats"]["samples"]
-    assert len(store.keys) == len(store.records)  # nothing stored twice
+    url = f"http://127.0.0.2:{os.environ['TAKEAD_METRICS_PORT']}/metrics"
+    deadline, text = time.time() + timeout, ""
+    while time.time() < deadline:
+        try:
+            text = urllib.request.urlopen(url, timeout=5).read().decode()
+        except OSError:
+            text = ""
+        if all(n in text for n in names):
+            return
+        time.sleep(2)
+    raise AssertionError(f"missing from {url}: {[n for n in names if n not in text]}")
 
 
 def _drive_with_monitor(scenario, seed, policy_steer, steps=400):

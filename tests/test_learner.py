@@ -1,0 +1,65 @@
+"""The preference loss and the learner's DAgger/SimPO steps."""
+
+import numpy as np
+import pytest
+import torch
+
+from learner.learner import Learner, LearnerConfig
+from takead.config import ConfigError
+from takead.losses import simpo_loss
+from takead.policy.agent import PolicyConfig, PolicyNet
+from takead.policy.checkpoint import load_checkpoint
+
+
+def test_simpo_is_exactly_zero_when_the_expert_is_already_the_argmax():
+    lp = torch.log_softmax(torch.tensor([[2.0, 0.0, -1.0], [0.0, 3.0, 0.0]]), -1).requires_grad_()
+    loss, m = simpo_loss(lp, torch.tensor([0, 1]), beta=0.1, gamma=0.1)
+    assert loss.item() == 0.0 and m["agree"] == 1.0
+    loss.backward()
+    assert torch.count_nonzero(lp.grad) == 0
+
+
+def test_simpo_prefers_the_expert_over_the_current_argmax():
+    logits = torch.tensor([[2.0, 0.0, -1.0]], requires_grad=True)
+    lp = torch.log_softmax(logits, -1)
+    loss, m = simpo_loss(lp, torch.tensor([1]), beta=0.1, gamma=0.1)
+    margin = 0.1 * (lp[0, 1] - lp[0, 0])
+    want = -torch.nn.functional.logsigmoid(margin - 0.1) + torch.nn.functional.logsigmoid(torch.tensor(-0.1))
+    assert loss.item() == pytest.approx(want.item()) and loss.item() > 0 and m["margin"] < 0
+    loss.backward()
+    assert logits.grad[0, 1] < 0 < logits.grad[0, 0]  # a step raises y_w and lowers y_l
+
+
+def _data(ck, n=256, seed=0):
+    from benchmarks.policy import synthetic
+
+    data = synthetic(n, ck.model.cfg, seed)
+    data.data["expert/plan"] = ck.model.vocab[torch.randint(0, ck.model.cfg.vocab_size, (n,))] + 0.05
+    return data
+
+
+def test_dagger_and_simpo_move_the_policy_to_the_expert(tiny_ckpt):
+    ck = load_checkpoint(tiny_ckpt)
+    data = _data(ck)
+    cfg = LearnerConfig(dagger_epochs=3, dagger_lr=3e-3, simpo_epochs=15, simpo_lr=3e-3, batch_size=64, device="cpu")
+    learner = Learner(ck, cfg)
+    first = learner.dagger(data)
+    later = learner.dagger(data)
+    assert later["traj/kl"] < first["traj/kl"] and later["ctrl/kl"] < first["ctrl/kl"]
+    before = learner.simpo(data.subset(np.arange(64)))
+    after = learner.simpo(data.subset(np.arange(64)))
+    assert after["traj/agree"] > before["traj/agree"] and after["steer/agree"] >= before["steer/agree"]
+
+
+def test_publish_bumps_the_version_and_loads_into_a_policy(tiny_ckpt):
+    ck = load_checkpoint(tiny_ckpt)
+    learner = Learner(ck, LearnerConfig(device="cpu"))
+    version, blob = learner.publish()
+    assert version == ck.version + 1 and isinstance(blob, bytes)
+    from safetensors.torch import load
+
+    net = PolicyNet(load_checkpoint(tiny_ckpt), PolicyConfig())
+    net.load_state(version, load(blob))
+    assert net.version == version
+    with pytest.raises(ConfigError, match="at least one branch"):
+        LearnerConfig(trajectory=False, control=False)
