@@ -11,7 +11,7 @@ from rich.table import Table
 
 def status_view(doc: dict):
     """The live view: one row per actor, then totals and ETA (``doc`` = collect-status JSON)."""
-    t = Table(title=f"round {doc['round']}: {doc['new']}/{doc['target']} takeover samples"
+    t = Table(title=f"round {doc['round']}: {doc['stored']}/{doc['target']} takeover samples"
                     + (" (done)" if doc.get("done") else ""))
     for col in ("actor", "env steps/s", "env steps", "episodes", "takeovers (risk/steer)", "segments", "samples",
                 "discarded", "policy v", "in flight"):
@@ -87,11 +87,57 @@ def cmd_status(args) -> int:
     return 0
 
 
+def cmd_run(args) -> int:
+    from rich.console import Console
+    from rich.live import Live
+    from rich.table import Table
+
+    from learner.run import run
+    from takead.metrics import ABILITIES
+
+    if args.resume:
+        out = args.resume
+    elif args.out:
+        out = args.out
+    else:
+        raise ValueError("give --out RUN_DIR (a new run) or --resume RUN_DIR")
+    console = Console(stderr=True)
+    t0 = time.perf_counter()
+    with Live(console=console, refresh_per_second=2, transient=True) as live:
+        rounds = run(out, args.preset, args.set, args.rounds, args.actors, args.demos, args.init,
+                     resume=bool(args.resume), log=live.console.print, live=None if args.quiet else live)
+    t = Table(title=f"TakeAD rounds in {out} ({time.perf_counter() - t0:.0f} s)")
+    for col in ("round", "DS", "SR (%)", "Efficiency", "Comfort", *[a.replace("_", " ").title() for a in ABILITIES],
+                "Mean", "takeover samples", "takeovers/km (collection)"):
+        t.add_column(col, justify="right")
+    for r in rounds:
+        ab = r["abilities"]
+        cells = [r["ds"], r["sr"], r["efficiency"], r["comfort"], *[ab[a] for a in ABILITIES], ab["mean"]]
+        t.add_row(str(r["round"]), *["—" if v is None else f"{v:.2f}" for v in cells],
+                  str(r.get("takeover_samples", "—")), f"{r['collection_takeovers_per_km']:.2f}"
+                  if "collection_takeovers_per_km" in r else "—")
+    Console(width=160).print(t)
+    print(f"wrote {out}/summary.json and {out}/rounds.png")
+    return 0
+
+
 def add_parsers(sub) -> None:
+    r = sub.add_parser("run", help="everything: demos, pre-training, rounds of collect/DAgger/SimPO/eval (resumable)")
+    r.add_argument("--preset", default="default", help="smoke | default | paper | path/to/preset.yaml")
+    r.add_argument("--rounds", type=int, help="post-optimisation rounds (default from the preset)")
+    r.add_argument("--actors", type=int, help="rollout actors (default from the preset)")
+    r.add_argument("--out", help="new run directory")
+    r.add_argument("--resume", metavar="RUN_DIR", help="continue a run from its last completed stage")
+    r.add_argument("--demos", help="use this demonstration directory (recorded there if short)")
+    r.add_argument("--init", help="start from this checkpoint instead of pre-training")
+    r.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE")
+    r.add_argument("--quiet", action="store_true", help="no live collection view")
+    r.set_defaults(fn=cmd_run)
+
     c = sub.add_parser("collect", help="one round of takeover collection with Ray rollout actors -> RUN_DIR/store")
     c.add_argument("--policy", required=True, help="checkpoint directory driving the rollouts")
     c.add_argument("--round", type=int, default=1, help="round number (shards go to store/round-RRR)")
-    c.add_argument("--samples", type=int, default=2000, help="stop once this many new takeover samples are stored")
+    c.add_argument("--samples", type=int, default=2000, help="stop once the round holds this many takeover samples (resumes a partial round)")
     c.add_argument("--actors", type=int, default=2, help="rollout actors (one CPU each)")
     c.add_argument("--envs", type=int, help="envs per actor (batched policy forward); default from the preset")
     c.add_argument("--out", required=True, help="run directory (store/, collect-status.json)")

@@ -58,7 +58,7 @@ class CollectStatus:
         return {"env_steps": steps, "env_steps_per_s": sum(x["steps_per_s"] for x in a), "takeovers": takeovers,
                 "discarded": discarded, "samples_per_s": rate, "km": km,
                 "takeovers_per_km": sum(takeovers.values()) / km if km else 0.0,
-                "eta_s": max(self.target - self.new, 0) / rate if rate > 0 else None}
+                "eta_s": max(self.target - self.stored, 0) / rate if rate > 0 else None}
 
     def to_json(self) -> dict:
         return {"round": self.round, "target": self.target, "stored": self.stored, "new": self.new,
@@ -91,7 +91,8 @@ def _refresh(status: CollectStatus, store, round_: int) -> None:
 def collect(ckpt: Checkpoint, round_: int, samples: int, actors: int, run_dir: str, rollout: RolloutConfig,
             takeover: TakeoverConfig, policy: PolicyConfig, demos: str | None = None,
             on_update: Callable[[CollectStatus], None] | None = None, store=None) -> CollectStatus:
-    """Collect until the store holds ``samples`` new takeover samples of ``round_``."""
+    """Collect until the store holds ``samples`` takeover samples of ``round_`` (what an interrupted
+    collection of the round already stored counts: a resumed round is not collected twice)."""
     if samples < 1 or actors < 1:
         raise ValueError(f"samples and actors must be >= 1, got {samples}, {actors}")
     run = Path(run_dir)
@@ -101,6 +102,10 @@ def collect(ckpt: Checkpoint, round_: int, samples: int, actors: int, run_dir: s
     ray.get(store.set_latest_version.remote(ckpt.version))
     before = ray.get(store.figures.remote())["stats"].get(round_, {}).get("samples", 0)
     status = CollectStatus(round_, samples, before, stored=before)
+    if status.stored >= samples:  # the round is complete already (a resumed run)
+        status.done, status.updated = True, time.time()
+        write_status(run, status)
+        return status
     packed = ray.put(pack_checkpoint(ckpt))
     gen = [0] * actors
 
@@ -120,14 +125,14 @@ def collect(ckpt: Checkpoint, round_: int, samples: int, actors: int, run_dir: s
                 del pool[actor]
                 status.failures += 1
                 gen[i] += 1
-                if status.new < samples:
+                if status.stored < samples:
                     actor = launch(i)
                     pool[actor] = i
                     pending[actor.run.remote()] = actor
                 continue
             status.actors[stats["actor"]] = stats
             _refresh(status, store, round_)
-            if status.new < samples:
+            if status.stored < samples:
                 pending[actor.run.remote()] = actor
             write_status(run, status)
             if on_update:

@@ -13,58 +13,23 @@ policy-version lag of the samples it trains on.
 
 from __future__ import annotations
 
+import json
 import math
+import os
 import time
 from collections import defaultdict
-from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import torch
+from safetensors.torch import load_file, save_file
 
-from takead.config import _check
+from takead.config import LearnerConfig
 from takead.losses import control_kl, simpo_loss, trajectory_kl
 from takead.policy.checkpoint import Checkpoint, weights_blob
 from takead.policy.dataset import SampleTensors, vocab_targets
 from takead.policy.model import control_log_probs, trajectory_log_probs
 from takead.policy.train import resolve_device
-
-
-@dataclass(frozen=True)
-class LearnerConfig:
-    """Post-optimisation per round (paper defaults; the presets tune them)."""
-
-    dagger: bool = True
-    simpo: bool = True
-    trajectory: bool = True
-    """Post-optimise the trajectory branch."""
-    control: bool = True
-    """Post-optimise the control branch."""
-    dagger_epochs: int = 1
-    dagger_lr: float = 5e-5
-    simpo_epochs: int = 10
-    simpo_lr: float = 1e-6
-    beta: float = 0.1
-    gamma: float = 0.1
-    batch_size: int = 64
-    target_temperature: float = 1.0
-    weight_decay: float = 0.0
-    grad_clip: float = 1.0
-    device: str = "auto"
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        n = type(self).__name__
-        for k in ("dagger", "simpo", "trajectory", "control"):
-            _check(isinstance(getattr(self, k), bool), n, k, getattr(self, k), "must be true or false")
-        _check(self.trajectory or self.control, n, "control", self.control, "at least one branch must be trained")
-        for k in ("dagger_epochs", "simpo_epochs", "batch_size"):
-            _check(isinstance(getattr(self, k), int) and getattr(self, k) >= 0, n, k, getattr(self, k), "must be >= 0")
-        for k in ("dagger_lr", "simpo_lr", "beta", "target_temperature"):
-            v = getattr(self, k)
-            _check(isinstance(v, (int, float)) and math.isfinite(v) and v > 0, n, k, v, "must be > 0")
-        for k in ("gamma", "weight_decay", "grad_clip"):
-            v = getattr(self, k)
-            _check(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0, n, k, v, "must be >= 0")
 
 
 class Learner:
@@ -162,4 +127,34 @@ class Learner:
     def publish(self) -> tuple[int, bytes]:
         """The next version's weights, ``(version, safetensors bytes)``, for one ``ray.put``."""
         self.version += 1
-        return self.version, weights_blob(self.model.cpu())
+        return self.version, weights_blob(self.model)  # tensors copied to the CPU, the model stays put
+
+    # -- durable state (optimizer, RNG, step): safetensors + JSON, nothing pickled -------------------
+    def save_state(self, directory: str | Path) -> None:
+        d = Path(directory)
+        d.mkdir(parents=True, exist_ok=True)
+        sd = self.opt.state_dict()
+        tensors = {f"{i}.{k}": v.detach().cpu().contiguous() for i, st in sd["state"].items() for k, v in st.items()
+                   if torch.is_tensor(v)}
+        tensors["torch_rng"] = torch.get_rng_state()
+        save_file(tensors, str(d / "optimizer.safetensors.tmp"))
+        os.replace(d / "optimizer.safetensors.tmp", d / "optimizer.safetensors")
+        doc = {"param_groups": sd["param_groups"], "step": self.step, "version": self.version,
+               "numpy_rng": self.rng.bit_generator.state}
+        (d / "learner.json.tmp").write_text(json.dumps(doc))
+        os.replace(d / "learner.json.tmp", d / "learner.json")
+
+    def load_state(self, directory: str | Path) -> None:
+        d = Path(directory)
+        doc = json.loads((d / "learner.json").read_text())
+        tensors = load_file(str(d / "optimizer.safetensors"))
+        state: dict = {}
+        for key, v in tensors.items():
+            if key == "torch_rng":
+                continue
+            i, name = key.split(".", 1)
+            state.setdefault(int(i), {})[name] = v.to(self.device)
+        self.opt.load_state_dict({"state": state, "param_groups": doc["param_groups"]})
+        torch.set_rng_state(tensors["torch_rng"])
+        self.rng.bit_generator.state = doc["numpy_rng"]
+        self.step, self.version = doc["step"], doc["version"]

@@ -165,3 +165,58 @@ def start_rollout_actor(store, packed_ref, index: int, n_actors: int, round_: in
     return ray.remote(RolloutActor).options(name=f"takead-rollout-r{round_}-{name}", namespace=NAMESPACE, num_cpus=1,
                                             max_restarts=0).remote(
         store, packed_ref, name, index, n_actors, round_, asdict(policy), asdict(takeover), asdict(rollout), generation)
+
+
+class LearnerActor:
+    """The learner as one Ray process: reads the store's shards (same node), trains, checkpoints."""
+
+    def __init__(self, packed: dict, cfg: dict, tensorboard: str | None = None, state_dir: str | None = None):
+        import torch
+
+        from learner.learner import Learner
+        from takead.config import LearnerConfig, from_dict
+
+        torch.set_num_threads(max(1, int(ray.get_runtime_context().get_assigned_resources().get("CPU", 1))))
+        writer = None
+        if tensorboard:
+            from torch.utils.tensorboard import SummaryWriter
+
+            writer = SummaryWriter(tensorboard)
+        self.ckpt = unpack_checkpoint(packed)
+        self.learner = Learner(self.ckpt, from_dict(LearnerConfig, cfg, "learner"), writer)
+        if state_dir:
+            self.learner.load_state(state_dir)
+
+    def train_round(self, dagger_sources: list[str], simpo_sources: list[str]) -> dict:
+        from takead.policy.dataset import load_samples
+
+        out = {}
+        cfg = self.learner.cfg
+        if cfg.dagger and cfg.dagger_epochs:
+            out["dagger"] = self.learner.dagger(load_samples(*dagger_sources, with_versions=True))
+        if cfg.simpo and cfg.simpo_epochs and simpo_sources:
+            out["simpo"] = self.learner.simpo(load_samples(*simpo_sources, with_versions=True))
+        return out
+
+    def checkpoint(self, directory: str, meta: dict) -> int:
+        """Publish the next version and save it (weights + optimizer/RNG state) to ``directory``."""
+        from takead.policy.checkpoint import Checkpoint, save_checkpoint
+
+        version, _ = self.learner.publish()
+        save_checkpoint(directory, Checkpoint(self.learner.model, self.ckpt.observation, self.ckpt.policy, version, meta))
+        self.learner.save_state(directory)
+        if self.learner.writer is not None:
+            self.learner.writer.flush()
+        return version
+
+
+def start_learner(packed_ref, cfg, tensorboard: str | None = None, state_dir: str | None = None):
+    """The learner next to the store (the store's disk is the learner's), on a GPU when the
+    cluster has one."""
+    from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+    gpus = 1 if ray.cluster_resources().get("GPU", 0) >= 1 else 0
+    node = ray.get_runtime_context().get_node_id()
+    return ray.remote(LearnerActor).options(
+        num_cpus=1, num_gpus=gpus, scheduling_strategy=NodeAffinitySchedulingStrategy(node, soft=gpus > 0),
+    ).remote(packed_ref, asdict(cfg), tensorboard, state_dir)

@@ -405,7 +405,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.fn(args)
-    except (UsageError, ConfigError, KeyError, ValueError) as exc:
+    except (UsageError, ConfigError, KeyError, ValueError, FileExistsError, FileNotFoundError) as exc:
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else str(exc)
         print(f"takead {args.command}: error: {msg}", file=sys.stderr)
         return 2

@@ -147,3 +147,62 @@ class RolloutConfig:
             _check(isinstance(getattr(self, k), int) and getattr(self, k) >= 1, n, k, getattr(self, k), "must be >= 1")
         _check(isinstance(self.seed_base, int) and 0 <= self.seed_base < 1_000_000, n, "seed_base", self.seed_base,
                "must be a training seed (0 <= seed < 1,000,000)")
+
+
+@dataclass(frozen=True)
+class LearnerConfig:
+    """Post-optimisation per round (paper defaults; the presets tune them)."""
+
+    dagger: bool = True
+    simpo: bool = True
+    trajectory: bool = True
+    """Post-optimise the trajectory branch."""
+    control: bool = True
+    """Post-optimise the control branch."""
+    dagger_epochs: int = 1
+    dagger_lr: float = 5e-5
+    simpo_epochs: int = 10
+    simpo_lr: float = 1e-6
+    beta: float = 0.1
+    gamma: float = 0.1
+    batch_size: int = 64
+    target_temperature: float = 1.0
+    weight_decay: float = 0.0
+    grad_clip: float = 1.0
+    device: str = "auto"
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        n = type(self).__name__
+        for k in ("dagger", "simpo", "trajectory", "control"):
+            _check(isinstance(getattr(self, k), bool), n, k, getattr(self, k), "must be true or false")
+        _check(self.trajectory or self.control, n, "control", self.control, "at least one branch must be trained")
+        for k in ("dagger_epochs", "simpo_epochs", "batch_size"):
+            _check(isinstance(getattr(self, k), int) and getattr(self, k) >= 0, n, k, getattr(self, k), "must be >= 0")
+        for k in ("dagger_lr", "simpo_lr", "beta", "target_temperature"):
+            v = getattr(self, k)
+            _check(isinstance(v, (int, float)) and math.isfinite(v) and v > 0, n, k, v, "must be > 0")
+        for k in ("gamma", "weight_decay", "grad_clip"):
+            v = getattr(self, k)
+            _check(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0, n, k, v, "must be >= 0")
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """The round loop of ``takead run``."""
+
+    rounds: int = 4
+    """Post-optimisation rounds (the paper's gains saturate after 4)."""
+    samples: int = 2000
+    """Takeover samples to store per round."""
+    actors: int = 2
+    """Rollout actors."""
+    eval_routes: int = 0
+    """Test routes evaluated after every round (0 = the whole test split)."""
+    eval_workers: int = 2
+
+    def __post_init__(self) -> None:
+        n = type(self).__name__
+        for k in ("rounds", "samples", "actors", "eval_workers"):
+            _check(isinstance(getattr(self, k), int) and getattr(self, k) >= 1, n, k, getattr(self, k), "must be >= 1")
+        _check(isinstance(self.eval_routes, int) and self.eval_routes >= 0, n, "eval_routes", self.eval_routes, "must be >= 0")

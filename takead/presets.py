@@ -12,7 +12,7 @@ from pathlib import Path
 
 import yaml
 
-from takead.config import ConfigError, RolloutConfig, TakeoverConfig, from_dict
+from takead.config import ConfigError, LearnerConfig, RolloutConfig, RunConfig, TakeoverConfig, from_dict
 from takead.policy.agent import PolicyConfig
 from takead.policy.model import ModelConfig
 from takead.policy.train import DemoConfig, PretrainConfig
@@ -30,6 +30,8 @@ class Preset:
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     takeover: TakeoverConfig = field(default_factory=TakeoverConfig)
     rollout: RolloutConfig = field(default_factory=RolloutConfig)
+    learner: LearnerConfig = field(default_factory=LearnerConfig)
+    run: RunConfig = field(default_factory=RunConfig)
 
 
 def preset_names() -> list[str]:

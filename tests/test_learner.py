@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import torch
 
-from learner.learner import Learner, LearnerConfig
-from takead.config import ConfigError
+from learner.learner import Learner
+from takead.config import ConfigError, LearnerConfig
 from takead.losses import simpo_loss
 from takead.policy.agent import PolicyConfig, PolicyNet
 from takead.policy.checkpoint import load_checkpoint
@@ -63,3 +63,21 @@ def test_publish_bumps_the_version_and_loads_into_a_policy(tiny_ckpt):
     assert net.version == version
     with pytest.raises(ConfigError, match="at least one branch"):
         LearnerConfig(trajectory=False, control=False)
+
+
+def test_learner_state_round_trip_resumes_identically(tiny_ckpt, tmp_path):
+    ck = load_checkpoint(tiny_ckpt)
+    data = _data(ck, 128)
+    cfg = LearnerConfig(dagger_epochs=1, dagger_lr=1e-3, batch_size=32, device="cpu")
+    a = Learner(ck, cfg)
+    a.dagger(data)
+    a.save_state(tmp_path)
+    from takead.policy.checkpoint import Checkpoint, save_checkpoint
+
+    save_checkpoint(tmp_path / "ckpt", Checkpoint(a.model, ck.observation, {}, a.version))
+    b = Learner(load_checkpoint(tmp_path / "ckpt"), cfg)
+    b.load_state(tmp_path)
+    ra, rb = a.dagger(data), b.dagger(data)  # the same next epoch: same shuffles, same moments
+    assert ra["loss"] == pytest.approx(rb["loss"], rel=1e-5)
+    sa, sb = a.model.state_dict(), b.model.state_dict()
+    assert all(torch.allclose(sa[k], sb[k], atol=1e-6) for k in sa)

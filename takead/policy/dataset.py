@@ -83,21 +83,26 @@ def _check_finite(arrays: dict[str, np.ndarray], meta: list[dict], where: str) -
                             f"(scenario {m.get('scenario')}, seed {m.get('seed')}, step {m.get('step')})")
 
 
-def load_samples(*sources: str | Path, max_samples: int = 0) -> SampleTensors:
-    """Samples of MCAP files and/or directories of shards (NaN/inf refused, by file and sample)."""
+def load_samples(*sources: str | Path, max_samples: int = 0, with_versions: bool = False) -> SampleTensors:
+    """Samples of MCAP files and/or directories of shards (NaN/inf refused, by file and sample);
+    ``with_versions`` keeps each sample's policy version (``meta/policy_version``, demos 0)."""
     data: dict[str, list[np.ndarray]] = {k: [] for k in FIELDS}
     routes: list[tuple[str, int]] = []
+    versions: list[int] = []
     for src in sources:
         batch = read_dir(src, FIELDS) if Path(src).is_dir() else read_samples(src, FIELDS)
         _check_finite(batch.arrays, batch.meta, str(src))
         for k in FIELDS:
             data[k].append(batch.arrays[k])
         routes += [(m.get("scenario", "?"), int(m.get("seed", -1))) for m in batch.meta]
+        versions += [int(m.get("policy_version", 0)) for m in batch.meta]
     if not routes:
         raise DataError(f"no samples in {[str(s) for s in sources]}")
     out = {k: torch.from_numpy(np.concatenate(v)) for k, v in data.items()}
     out["expert/bins"] = out["expert/bins"].long()
     out["truth/future_valid"] = out["truth/future_valid"].float()
+    if with_versions:
+        out["meta/policy_version"] = torch.tensor(versions, dtype=torch.long)
     tensors = SampleTensors(out, routes)
     if max_samples and len(tensors) > max_samples:
         tensors = tensors.subset(np.arange(max_samples))

@@ -11,3 +11,14 @@ pretrain:
   trajectory_epochs: 1
   control_epochs: 1
   batch_size: 64
+run:
+  rounds: 2
+  samples: 150
+  actors: 2
+  eval_routes: 14
+learner:
+  dagger_epochs: 1
+  simpo_epochs: 2
+  batch_size: 64
+rollout:
+  chunk_steps: 50

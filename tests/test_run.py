@@ -1,0 +1,55 @@
+"""`takead run` end to end on the smoke preset, a failure mid-run, and --resume."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+
+def _takead(*args, env_extra=None, timeout=600):
+    env = {k: v for k, v in os.environ.items() if k != "TAKEAD_METRICS_PORT"}  # its own Ray instance
+    env.update(env_extra or {})
+    return subprocess.run([sys.executable, "-m", "takead.cli", *args], env=env, capture_output=True, text=True,
+                          timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def crashed_then_resumed(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run") / "smoke"
+    first = _takead("run", "--preset", "smoke", "--out", str(out), "--quiet", env_extra={"TAKEAD_FAIL_STAGE": "r2/learn"})
+    progress_after_crash = json.loads((out / "progress.json").read_text())
+    store_after_crash = [json.loads(x) for x in (out / "store" / "index.jsonl").read_text().splitlines()]
+    second = _takead("run", "--resume", str(out), "--quiet")
+    return out, first, progress_after_crash, store_after_crash, second
+
+
+def test_a_failure_mid_run_stops_with_a_clear_error(crashed_then_resumed):
+    _, first, progress, _, _ = crashed_then_resumed
+    assert first.returncode != 0 and "injected failure in stage r2/learn" in first.stderr
+    assert progress["done"] == ["demos", "pretrain", "r0/eval", "r1/collect", "r1/learn", "r1/eval", "r2/collect"]
+
+
+def test_resume_finishes_without_recollecting(crashed_then_resumed):
+    out, _, _, store_before, second = crashed_then_resumed
+    assert second.returncode == 0, second.stderr[-2000:]
+    assert "r2/collect: done before, skipped" in second.stderr
+    store_after = [json.loads(x) for x in (out / "store" / "index.jsonl").read_text().splitlines()]
+    assert store_after == store_before  # nothing collected again
+    summary = json.loads((out / "summary.json").read_text())
+    assert [r["round"] for r in summary] == [0, 1, 2]
+    for r in summary:
+        assert {"ds", "sr", "abilities", "efficiency", "comfort", "takeovers_per_km", "n_routes"} <= set(r)
+    assert summary[1]["takeover_samples"] >= 150 and sum(summary[2]["takeovers"].values()) > 0
+    assert (out / "rounds.png").stat().st_size > 1000
+    for r in (1, 2):
+        ck = json.loads((out / f"round-{r:02d}" / "config.json").read_text())
+        assert ck["version"] == r and (out / f"round-{r:02d}" / "optimizer.safetensors").exists()
+    assert "TakeAD rounds" in second.stdout
+
+
+def test_run_refuses_to_overwrite_a_run(crashed_then_resumed):
+    out = crashed_then_resumed[0]
+    again = _takead("run", "--preset", "smoke", "--out", str(out), "--quiet")
+    assert again.returncode == 2 and "--resume" in again.stderr
