@@ -82,47 +82,48 @@ class Learner:
         out["samples"] = n
         return out
 
+    def dagger_loss(self, batch) -> tuple[torch.Tensor, dict]:
+        """KL of the enabled branches to the expert, for one batch."""
+        cfg = self.cfg
+        out = self.model(batch.obs)
+        total, m = 0.0, {}
+        if cfg.trajectory:
+            target, nearest = vocab_targets(batch.plan, self.model.vocab, cfg.target_temperature)
+            loss, mt = trajectory_kl(out.traj_logits, target, nearest, batch.weight)
+            total, m = total + loss, {**m, **mt}
+        if cfg.control:
+            loss, mc = control_kl(out.ctrl_logits, batch.bins, batch.weight)
+            total, m = total + loss, {**m, **mc}
+        m["loss"] = float(total.item())
+        return total, m
+
+    def simpo_loss(self, batch) -> tuple[torch.Tensor, dict]:
+        """The preference loss of the enabled branches, for one batch: y_w = the expert's choice
+        (the entry nearest its plan; its bins), y_l = the current argmax."""
+        cfg = self.cfg
+        out = self.model(batch.obs)
+        total, m = out.traj_logits.sum() * 0.0, {}
+        if cfg.trajectory:
+            _, nearest = vocab_targets(batch.plan, self.model.vocab, 1.0)
+            loss, mt = simpo_loss(trajectory_log_probs(out.traj_logits), nearest, cfg.beta, cfg.gamma)
+            total = total + loss
+            m.update({f"traj/{k}": v for k, v in mt.items()})
+        if cfg.control:
+            for name, lp, y in zip(("throttle", "brake", "steer"), control_log_probs(out.ctrl_logits),
+                                   batch.bins.unbind(-1)):
+                loss, mc = simpo_loss(lp, y, cfg.beta, cfg.gamma)
+                total = total + loss
+                m.update({f"{name}/{k}": v for k, v in mc.items()})
+        m["loss"] = float(total.item())
+        return total, m
+
     def dagger(self, data: SampleTensors, progress=None) -> dict:
         """Imitation (KL) of the enabled branches on the aggregated data."""
-        cfg = self.cfg
-
-        def loss_fn(batch):
-            out = self.model(batch.obs)
-            total, m = 0.0, {}
-            if cfg.trajectory:
-                target, nearest = vocab_targets(batch.plan, self.model.vocab, cfg.target_temperature)
-                loss, mt = trajectory_kl(out.traj_logits, target, nearest)
-                total, m = total + loss, {**m, **mt}
-            if cfg.control:
-                loss, mc = control_kl(out.ctrl_logits, batch.bins)
-                total, m = total + loss, {**m, **mc}
-            m["loss"] = float(total.item())
-            return total, m
-
-        return self._epochs(data, cfg.dagger_epochs, cfg.dagger_lr, loss_fn, "dagger", progress)
+        return self._epochs(data, self.cfg.dagger_epochs, self.cfg.dagger_lr, self.dagger_loss, "dagger", progress)
 
     def simpo(self, data: SampleTensors, progress=None) -> dict:
         """Preference optimisation of the enabled branches on the current round's takeovers."""
-        cfg = self.cfg
-
-        def loss_fn(batch):
-            out = self.model(batch.obs)
-            total, m = out.traj_logits.sum() * 0.0, {}
-            if cfg.trajectory:
-                _, nearest = vocab_targets(batch.plan, self.model.vocab, 1.0)
-                loss, mt = simpo_loss(trajectory_log_probs(out.traj_logits), nearest, cfg.beta, cfg.gamma)
-                total = total + loss
-                m.update({f"traj/{k}": v for k, v in mt.items()})
-            if cfg.control:
-                for name, lp, y in zip(("throttle", "brake", "steer"), control_log_probs(out.ctrl_logits),
-                                       batch.bins.unbind(-1)):
-                    loss, mc = simpo_loss(lp, y, cfg.beta, cfg.gamma)
-                    total = total + loss
-                    m.update({f"{name}/{k}": v for k, v in mc.items()})
-            m["loss"] = float(total.item())
-            return total, m
-
-        return self._epochs(data, cfg.simpo_epochs, cfg.simpo_lr, loss_fn, "simpo", progress)
+        return self._epochs(data, self.cfg.simpo_epochs, self.cfg.simpo_lr, self.simpo_loss, "simpo", progress)
 
     def publish(self) -> tuple[int, bytes]:
         """The next version's weights, ``(version, safetensors bytes)``, for one ``ray.put``."""

@@ -158,9 +158,16 @@ def run(out_dir: str, preset_name: str = "default", overrides: list[str] | None 
             def do_collect():
                 from learner.cli import status_view
 
+                fail_partial = os.environ.get("TAKEAD_FAIL_STAGE") == f"r{r}/collect:partial"
+
+                def on_update(s):
+                    if live:
+                        live.update(status_view(s.to_json()))
+                    if fail_partial and 0 < s.stored < cfg.samples:  # fault injection: die mid-collection
+                        raise RuntimeError(f"injected failure in stage r{r}/collect after {s.stored} samples")
+
                 status = collect(ckpt, r, cfg.samples, cfg.actors, str(out), preset.rollout, preset.takeover,
-                                 policy_config(ckpt), demos=demo_dir, store=store,
-                                 on_update=(lambda s: live.update(status_view(s.to_json()))) if live else None)
+                                 policy_config(ckpt), demos=demo_dir, store=store, on_update=on_update)
                 doc = status.to_json()
                 (round_dir(out, r)).mkdir(parents=True, exist_ok=True)
                 (round_dir(out, r) / "collect.json").write_text(json.dumps(doc, indent=1))

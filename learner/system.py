@@ -193,7 +193,7 @@ class LearnerActor:
         out = {}
         cfg = self.learner.cfg
         if cfg.dagger and cfg.dagger_epochs:
-            out["dagger"] = self.learner.dagger(load_samples(*dagger_sources, with_versions=True))
+            out["dagger"] = self.learner.dagger(dagger_data(dagger_sources, cfg.takeover_weight))
         if cfg.simpo and cfg.simpo_epochs and simpo_sources:
             out["simpo"] = self.learner.simpo(load_samples(*simpo_sources, with_versions=True))
         return out
@@ -208,6 +208,25 @@ class LearnerActor:
         if self.learner.writer is not None:
             self.learner.writer.flush()
         return version
+
+
+def dagger_data(sources: list[str], takeover_weight: float):
+    """Demos ∪ takeover shards as one training set; takeover samples weighted ``takeover_weight``
+    (shards of the store live under ``round-RRR/``; anything else is demonstrations)."""
+    import torch
+
+    from takead.policy.dataset import SampleTensors, load_samples
+
+    takeovers = [s for s in sources if "round-" in s]
+    demos = [s for s in sources if s not in takeovers]
+    parts = [load_samples(*group, with_versions=True) for group in (demos, takeovers) if group]
+    data = SampleTensors.concat(parts)
+    if takeover_weight != 1.0 and takeovers:
+        n_demo = len(parts[0]) if demos else 0
+        w = torch.ones(len(data))
+        w[n_demo:] = takeover_weight
+        data.data["weight"] = w
+    return data
 
 
 def start_learner(packed_ref, cfg, tensorboard: str | None = None, state_dir: str | None = None):

@@ -161,6 +161,9 @@ class LearnerConfig:
     """Post-optimise the control branch."""
     dagger_epochs: int = 1
     dagger_lr: float = 5e-5
+    takeover_weight: float = 1.0
+    """DAgger loss weight of a takeover sample relative to a demo sample (1 = the paper's plain
+    union of the data)."""
     simpo_epochs: int = 10
     simpo_lr: float = 1e-6
     beta: float = 0.1
@@ -179,7 +182,7 @@ class LearnerConfig:
         _check(self.trajectory or self.control, n, "control", self.control, "at least one branch must be trained")
         for k in ("dagger_epochs", "simpo_epochs", "batch_size"):
             _check(isinstance(getattr(self, k), int) and getattr(self, k) >= 0, n, k, getattr(self, k), "must be >= 0")
-        for k in ("dagger_lr", "simpo_lr", "beta", "target_temperature"):
+        for k in ("dagger_lr", "simpo_lr", "beta", "target_temperature", "takeover_weight"):
             v = getattr(self, k)
             _check(isinstance(v, (int, float)) and math.isfinite(v) and v > 0, n, k, v, "must be > 0")
         for k in ("gamma", "weight_decay", "grad_clip"):

@@ -119,6 +119,11 @@ def test_store_refuses_a_bad_segment_and_keeps_what_it_has(worker_segments, tmp_
     st = store.stats()[1]
     assert st["samples"] == len(good.samples) and st["discarded"] == {"collision_vehicle": 1}
     assert store.dagger_sources(1)[0] == "demos/" and store.samples_on_disk(1) == len(good.samples)
+    store.add(Segment(**{**good.__dict__, "round": 2}))
+    store.add(Segment(**{**good.__dict__, "round": 3}))
+    rounds_of = lambda files: sorted({int(f.split("round-")[1][:3]) for f in files if "round-" in f})  # noqa: E731
+    assert rounds_of(store.dagger_sources(2)) == [1, 2] and "demos/" in store.dagger_sources(2)  # DAgger: all so far
+    assert rounds_of(store.simpo_sources(2)) == [2] and rounds_of(store.dagger_sources(3)) == [1, 2, 3]  # SimPO: current
 
 
 @pytest.mark.ray
@@ -222,3 +227,29 @@ def test_back_pressure_bounds_the_segments_in_flight(ray_local):
     assert max(seen) <= 3 and sink.waits >= 20  # the actor waited instead of queueing 25 segments
     sink.drain()
     assert sink.acked == 25 and not sink.inflight
+
+
+def test_dagger_data_is_demos_and_every_round_with_takeover_weights(worker_segments, tmp_path):
+    from actors.recording import demo_schema
+    from learner.system import dagger_data
+    from takead.data import SampleWriter
+
+    _, segs, _, ck = worker_segments
+    kept = [s for s in segs if not s.discarded]
+    assert len(kept) >= 3
+    schema = takeover_schema(ck)
+    demos = tmp_path / "demos"
+    demos.mkdir()
+    with SampleWriter(demos / "demo-x.mcap", demo_schema(ck.observation), scene=False) as w:
+        for data in kept[0].samples:  # demo-format samples: the same fields without policy/*
+            arrays, meta = schema.decode(data)
+            w.write({k: v for k, v in arrays.items() if not k.startswith("policy/")}, meta, 0)
+    store = ReplayStore(tmp_path / "store", schema, demos=str(demos))
+    store.add(Segment(**{**kept[1].__dict__, "round": 1}))
+    store.add(Segment(**{**kept[2].__dict__, "round": 2}))
+    n_demo, n_takeover = len(kept[0].samples), len(kept[1].samples) + len(kept[2].samples)
+    data = dagger_data(store.dagger_sources(2), 3.0)
+    assert len(data) == n_demo + n_takeover
+    assert data.data["weight"].tolist() == [1.0] * n_demo + [3.0] * n_takeover
+    assert "weight" not in dagger_data(store.dagger_sources(2), 1.0).data
+    assert len(dagger_data(store.simpo_sources(2), 1.0)) == len(kept[2].samples)

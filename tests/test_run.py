@@ -49,6 +49,28 @@ def test_resume_finishes_without_recollecting(crashed_then_resumed):
     assert "TakeAD rounds" in second.stdout
 
 
+def test_actors_drive_the_broadcast_version(crashed_then_resumed):
+    out = crashed_then_resumed[0]
+    index = [json.loads(x) for x in (out / "store" / "index.jsonl").read_text().splitlines()]
+    assert {r["policy_version"] for r in index if r["round"] == 1} == {0}  # the IL policy
+    assert {r["policy_version"] for r in index if r["round"] == 2} == {1}  # round 1's weights
+
+
+def test_resume_after_a_failure_during_collection(tmp_path):
+    out = tmp_path / "smoke"
+    first = _takead("run", "--preset", "smoke", "--out", str(out), "--quiet", "--set", "run.rounds=1",
+                    env_extra={"TAKEAD_FAIL_STAGE": "r1/collect:partial"})
+    assert first.returncode != 0 and "injected failure in stage r1/collect" in first.stderr
+    before = [json.loads(x) for x in (out / "store" / "index.jsonl").read_text().splitlines()]
+    assert 0 < sum(r["samples"] for r in before) < 150
+    second = _takead("run", "--resume", str(out), "--quiet")
+    assert second.returncode == 0, second.stderr[-2000:]
+    after = [json.loads(x) for x in (out / "store" / "index.jsonl").read_text().splitlines()]
+    assert after[:len(before)] == before  # what was stored stays, the round is completed, not redone
+    assert 150 <= sum(r["samples"] for r in after) < sum(r["samples"] for r in before) + 150 + 60
+    assert [r["round"] for r in json.loads((out / "summary.json").read_text())] == [0, 1]
+
+
 def test_run_refuses_to_overwrite_a_run(crashed_then_resumed):
     out = crashed_then_resumed[0]
     again = _takead("run", "--preset", "smoke", "--out", str(out), "--quiet")
