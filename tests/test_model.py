@@ -256,8 +256,10 @@ def test_presets_load_and_refuse_unknown_keys():
     assert {"smoke", "default", "paper"} <= set(preset_names())
     for name in preset_names():
         load_preset(name)
-    p = load_preset("smoke", ["pretrain.batch_size=7", "policy.mode=trajectory", "policy.follower.lookahead=2"])
+    p = load_preset("smoke", ["pretrain.batch_size=7", "policy.mode=trajectory", "policy.follower.lookahead=2",
+                              "pretrain.lr=1e-5"])
     assert p.pretrain.batch_size == 7 and p.policy.mode == "trajectory" and p.policy.follower.lookahead == 2
+    assert p.pretrain.lr == 1e-5
     with pytest.raises(ConfigError, match="unknown key.*'pretrian'"):
         load_preset("smoke", ["pretrian.batch_size=7"])
     with pytest.raises(ConfigError, match="PretrainConfig.lr = -1"):
