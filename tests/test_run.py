@@ -67,7 +67,11 @@ def test_resume_after_a_failure_during_collection(tmp_path):
     assert second.returncode == 0, second.stderr[-2000:]
     after = [json.loads(x) for x in (out / "store" / "index.jsonl").read_text().splitlines()]
     assert after[:len(before)] == before  # what was stored stays, the round is completed, not redone
-    assert 150 <= sum(r["samples"] for r in after) < sum(r["samples"] for r in before) + 150 + 60
+    collect = json.loads((out / "round-01" / "collect.json").read_text())
+    had = sum(r["samples"] for r in before)
+    assert collect["target"] == 150 and collect["stored"] >= 150  # the round's total, not 150 more
+    assert collect["new"] == collect["stored"] - had == sum(r["samples"] for r in after) - had
+    assert collect["stored"] < 150 + 2 * 50 + 40  # overshoot: at most the actors' last chunks (2 × 50 steps) + in flight
     assert [r["round"] for r in json.loads((out / "summary.json").read_text())] == [0, 1]
 
 
