@@ -128,6 +128,7 @@ class RolloutWorker:
         self.routes = routes
         self.sink = sink or (lambda seg: None)
         self.stats = RolloutStats(actor, policy_version=ckpt.version)
+        self._km_done = 0.0
         self.slots = [_Slot(next(self.routes), self) for _ in range(cfg.envs)]
 
     # -- weights ----------------------------------------------------------------------------------
@@ -146,6 +147,7 @@ class RolloutWorker:
             for i, slot in enumerate(self.slots):
                 self._step(slot, dist, i)
         self.stats.seconds += time.perf_counter() - t0
+        self.stats.km = self._km_done + sum(s.env.route_log.distance for s in self.slots) / 1000
         return self.stats
 
     def _step(self, slot: _Slot, dist: Distributions, i: int) -> None:
@@ -177,14 +179,13 @@ class RolloutWorker:
             slot.recorder.track(env)
             st.policy_steps += 1
             action = mine.action
-        x0 = np.array(env.vehicle.position)
         slot.obs, _, terminated, truncated, _ = env.step(action)
-        st.km += float(np.linalg.norm(np.array(env.vehicle.position) - x0)) / 1000
         st.env_steps += 1
         slot.step += 1
         dt = 1.0 / env.config["policy_frequency"]
         if terminated or truncated:
             st.episodes += 1
+            self._km_done += env.route_log.distance / 1000  # the monitor already measures the distance
             self._ship(slot, slot.recorder.finish(dt), dt, episode_over=True)
             self.slots[self.slots.index(slot)] = _Slot(next(self.routes), self)
         elif slot.recorder.samples:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 
@@ -45,7 +46,7 @@ def cmd_collect(args) -> int:
     ckpt = load_checkpoint(args.policy)
     if args.samples < 1 or args.actors < 1:
         raise ValueError(f"--samples and --actors must be >= 1, got {args.samples}, {args.actors}")
-    rollout = preset.rollout if args.envs is None else type(preset.rollout)(**{**preset.rollout.__dict__, "envs": args.envs})
+    rollout = preset.rollout if args.envs is None else dataclasses.replace(preset.rollout, envs=args.envs)
     init_ray(num_cpus=args.actors if args.num_cpus is None else args.num_cpus)
     console = Console(stderr=True)
     t0 = time.perf_counter()

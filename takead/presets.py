@@ -12,7 +12,7 @@ from pathlib import Path
 
 import yaml
 
-from takead.config import ConfigError, LearnerConfig, RolloutConfig, RunConfig, TakeoverConfig, from_dict
+from takead.config import ConfigError, LearnerConfig, parse_overrides, RolloutConfig, RunConfig, TakeoverConfig, from_dict
 from takead.policy.agent import PolicyConfig
 from takead.policy.model import ModelConfig
 from takead.policy.train import DemoConfig, PretrainConfig
@@ -38,28 +38,6 @@ def preset_names() -> list[str]:
     return sorted(p.stem for p in PRESET_DIR.glob("*.yaml"))
 
 
-def _parse_set(items: list[str]) -> dict:
-    out: dict = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise ConfigError(f"--set {item!r}: expected section.field=value")
-        *parents, leaf = key.split(".")
-        node = out
-        for p in parents:
-            node = node.setdefault(p, {})
-            if not isinstance(node, dict):
-                raise ConfigError(f"--set {item!r}: {p!r} is a value, not a section")
-        parsed = yaml.safe_load(value)
-        if isinstance(parsed, str):  # YAML 1.1 reads 1e-5 as a string; a number is meant
-            try:
-                parsed = float(parsed) if any(c in parsed for c in ".eE") else int(parsed)
-            except ValueError:
-                pass
-        node[leaf] = parsed
-    return out
-
-
 def _merge(base: dict, over: dict) -> dict:
     out = dict(base)
     for k, v in over.items():
@@ -77,5 +55,5 @@ def load_preset(name: str = "default", overrides: list[str] | None = None) -> Pr
         raise ConfigError(f"{path}: not valid YAML ({exc})") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: must be a mapping of sections, got {type(data).__name__}")
-    data = _merge(data, _parse_set(overrides or []))
+    data = _merge(data, parse_overrides(overrides or []))
     return from_dict(Preset, data, f"preset {path.stem}")

@@ -16,7 +16,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 import torch
 
-from takead.config import ConfigError, _check, from_dict
+from takead.config import ConfigError, _check, from_dict, parse_overrides
 from takead.control import STEER_BINS, THROTTLE_BINS, BRAKE_BINS, Control, to_action
 from takead.data.schema import OBS_KEYS
 from takead.policy.checkpoint import Checkpoint, load_checkpoint
@@ -159,8 +159,7 @@ class Driver:
         branch = Control(float(THROTTLE_BINS[t]), float(BRAKE_BINS[b]), float(STEER_BINS[s]))
         plan = dist.plans[i]
         traj = self.follower.control(plan, speed)
-        control = {"hybrid": lambda: ensemble(branch, traj), "trajectory": lambda: traj,
-                   "control": lambda: branch}[cfg.mode]()
+        control = ensemble(branch, traj) if cfg.mode == "hybrid" else traj if cfg.mode == "trajectory" else branch
         creeping = False
         if cfg.creeping:
             crept = self.creeper(control, speed, has_leader(obs["agents"], cfg.leader_distance, cfg.leader_half_width))
@@ -192,18 +191,7 @@ class LearnedPolicy:
     def load(cls, spec: str, device: str = "cpu") -> "LearnedPolicy":
         """``DIR`` or ``DIR?key=value&...`` (policy config overrides, e.g. ``?mode=trajectory&creeping=false``)."""
         path, _, query = spec.partition("?")
-        overrides: dict = {}
-        for item in filter(None, query.split("&")):
-            key, sep, value = item.partition("=")
-            if not sep:
-                raise ConfigError(f"policy {spec!r}: override {item!r} is not key=value")
-            import yaml
-
-            target = overrides
-            *parents, leaf = key.split(".")
-            for p in parents:
-                target = target.setdefault(p, {})
-            target[leaf] = yaml.safe_load(value)
+        overrides = parse_overrides([i for i in query.split("&") if i], f"policy {spec!r}: override")
         ckpt = load_checkpoint(path, device)
         return cls(ckpt, policy_config(ckpt, overrides), name=spec, device=device)
 
