@@ -1,7 +1,8 @@
 """Expert demonstrations: the expert drives training routes, every step is recorded to MCAP.
 
-One shard per route, ``demo-<scenario>-<seed>.mcap``, written to a temporary name and renamed
-when complete; ``index.jsonl`` lists every finished route (kept or discarded). A rerun with the
+One shard per route, ``demo-<scenario>-<seed>.mcap``. Workers return each shard as MCAP bytes and
+the driver writes it (to a temporary name, renamed when complete), so on a multi-node cluster every
+shard lands on the driver's node, next to the learner; ``index.jsonl`` lists every finished route (kept or discarded). A rerun with the
 same directory skips what is there and adds shards until the requested number of samples is
 reached, so interrupted collection resumes without duplicates. Routes where the expert itself
 commits an infraction are discarded (counted in the index), as the paper's inspection step.
@@ -11,6 +12,7 @@ from __future__ import annotations
 
 import json
 import os
+import tempfile
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass
@@ -41,18 +43,15 @@ def shard_name(spec: RouteSpec) -> str:
 
 
 class DemoWorker:
-    """Drives routes with the expert and writes one shard per kept route (plain class; Ray-able)."""
+    """Drives routes with the expert; returns one MCAP shard (bytes) per kept route (plain class; Ray-able)."""
 
-    def __init__(self, out_dir: str, perception: ObservationConfig | None = None, scene: bool = True,
-                 actor: str = "demo-0"):
-        self.out = Path(out_dir)
-        self.out.mkdir(parents=True, exist_ok=True)
+    def __init__(self, perception: ObservationConfig | None = None, scene: bool = True, actor: str = "demo-0"):
         self.perception = perception or ObservationConfig()
         self.scene = scene
         self.actor = actor
         self.schema = demo_schema(self.perception)
 
-    def run(self, spec: RouteSpec) -> DemoResult:
+    def run(self, spec: RouteSpec) -> tuple[DemoResult, bytes | None]:
         t0 = time.perf_counter()
         try:
             env = make_env(spec, perception=asdict(self.perception)).unwrapped
@@ -74,19 +73,19 @@ class DemoWorker:
             if log.infractions or log.ended != "completed":
                 kinds = ",".join(i.kind for i in log.infractions) or log.ended
                 return DemoResult(spec.scenario, spec.seed, 0, "discarded", detail=kinds,
-                                  seconds=time.perf_counter() - t0)
+                                  seconds=time.perf_counter() - t0), None
             samples = rec.finish(log.dt)
-            path = self.out / shard_name(spec)
-            tmp = path.with_suffix(".mcap.tmp")
-            with SampleWriter(tmp, self.schema, scene=self.scene) as writer:
-                for arrays, m, scene in samples:
-                    writer.write(arrays, m, int(round(m["time"] * 1e9)), scene=scene)
-            os.replace(tmp, path)
+            with tempfile.TemporaryDirectory() as tmp:
+                path = Path(tmp) / shard_name(spec)
+                with SampleWriter(path, self.schema, scene=self.scene) as writer:
+                    for arrays, m, scene in samples:
+                        writer.write(arrays, m, int(round(m["time"] * 1e9)), scene=scene)
+                data = path.read_bytes()
             return DemoResult(spec.scenario, spec.seed, len(samples), "kept", path.name,
-                              seconds=time.perf_counter() - t0)
+                              seconds=time.perf_counter() - t0), data
         except Exception as exc:  # a route that breaks is reported, never silently lost
             return DemoResult(spec.scenario, spec.seed, 0, "error", detail=f"{type(exc).__name__}: {exc}",
-                              seconds=time.perf_counter() - t0)
+                              seconds=time.perf_counter() - t0), None
 
 
 def train_routes(split: str = "train") -> Iterator[RouteSpec]:
@@ -131,8 +130,12 @@ def collect_demos(out_dir: str, samples: int, workers: int = 1, split: str = "tr
         progress(total, None)
     results = list(done.values())
 
-    def finished(r: DemoResult) -> None:
+    def finished(r: DemoResult, data: bytes | None) -> None:
         nonlocal total
+        if data is not None:  # the shard first, then its index line: a crash between leaves a shard load_index adopts
+            tmp = out / (r.file + ".tmp")
+            tmp.write_bytes(data)
+            os.replace(tmp, out / r.file)
         results.append(r)
         with open(out / INDEX, "a") as f:
             f.write(json.dumps(asdict(r)) + "\n")
@@ -141,9 +144,9 @@ def collect_demos(out_dir: str, samples: int, workers: int = 1, split: str = "tr
             progress(total, r)
 
     if workers == 1:
-        worker = DemoWorker(str(out), perception, scene)
+        worker = DemoWorker(perception, scene)
         while total < samples:
-            finished(worker.run(next(todo)))
+            finished(*worker.run(next(todo)))
         return results
     import ray
 
@@ -151,7 +154,7 @@ def collect_demos(out_dir: str, samples: int, workers: int = 1, split: str = "tr
 
     init_ray(num_cpus=workers)
     remote = ray.remote(num_cpus=1)(DemoWorker)
-    actors = [remote.remote(str(out), perception, scene, f"demo-{i}") for i in range(workers)]
+    actors = [remote.remote(perception, scene, f"demo-{i}") for i in range(workers)]
     pending = {}
     try:
         for a in actors:
@@ -159,7 +162,7 @@ def collect_demos(out_dir: str, samples: int, workers: int = 1, split: str = "tr
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)
             actor = pending.pop(ready[0])
-            finished(ray.get(ready[0]))
+            finished(*ray.get(ready[0]))
             if total < samples:  # keep every worker busy until enough samples are stored
                 pending[actor.run.remote(next(todo))] = actor
     finally:

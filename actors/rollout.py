@@ -72,20 +72,22 @@ class RolloutStats:
         return self.env_steps / self.seconds if self.seconds > 0 else 0.0
 
 
-def train_routes(actor_index: int, n_actors: int, round_: int, cfg: RolloutConfig, generation: int = 0
-                 ) -> Iterator[RouteSpec]:
-    """This actor's share of the round's training routes, interleaved over scenario types;
-    disjoint between actors, rounds and generations (a replacement for a failed actor is the next
-    generation, so it never redrives what its predecessor may have sent)."""
+def train_routes(slot: int, round_: int, cfg: RolloutConfig) -> Iterator[RouteSpec]:
+    """The training routes of one rollout slot in a round, interleaved over scenario types.
+
+    Every actor a round starts (first, scaled up, or replacing a failed one) gets a fresh slot, so
+    routes are disjoint between actors, rounds and replacements, whatever the pool's size does."""
+    if not 0 <= slot < cfg.slots:
+        raise ValueError(f"rollout slot {slot} out of range: a round may start at most rollout.slots={cfg.slots} actors")
     names = list(SCENARIOS)
-    j = actor_index
-    base = cfg.seed_base + round_ * cfg.round_stride + generation * (cfg.round_stride // 10)
+    base = cfg.seed_base + round_ * cfg.round_stride
+    j = slot
     while True:
         seed = base + j // len(names)
-        if seed >= 1_000_000:
-            raise RuntimeError("ran out of training seeds: lower seed_base or round_stride")
+        if seed >= min(base + cfg.round_stride, 1_000_000):
+            raise RuntimeError(f"rollout slot {slot} ran out of round {round_}'s training seeds: raise rollout.round_stride")
         yield RouteSpec(names[j % len(names)], seed, "train")
-        j += n_actors
+        j += cfg.slots
 
 
 class _Slot:

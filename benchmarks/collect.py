@@ -33,10 +33,10 @@ from takead.scenarios import make_env
 
 
 class BareActor:
-    """The simulator alone: constant action, same routes as rollout actor ``index``."""
+    """The simulator alone: constant action, same routes as the rollout actor of ``slot``."""
 
-    def __init__(self, round_: int, rollout: dict, generation: int):
-        self.routes = train_routes(0, 1, round_, RolloutConfig(**rollout), generation)
+    def __init__(self, round_: int, rollout: dict, slot: int):
+        self.routes = train_routes(slot, round_, RolloutConfig(**rollout))
         self._new()
 
     def _new(self):
@@ -88,8 +88,8 @@ def main(argv=None) -> int:
                 ray.kill(a)
             for envs in args.envs:
                 cfg = RolloutConfig(envs=envs, seed_base=base.seed_base)
-                ours = [start_rollout_actor(store, packed, 0, 1, 1, policy_config(ckpt), TakeoverConfig(), cfg,
-                                            generation=g) for g in gens]
+                ours = [start_rollout_actor(store, packed, f"actor-{g}", g, 1, policy_config(ckpt), TakeoverConfig(),
+                                            cfg) for g in gens]
                 per_env_steps = max(args.steps // envs, 1)
                 rates = measure(ours, per_env_steps, True)
                 results.setdefault(f"ours x{n} envs={envs}", []).append(statistics.mean(rates))

@@ -14,19 +14,23 @@ def status_view(doc: dict):
     """The live view: one row per actor, then totals and ETA (``doc`` = collect-status JSON)."""
     t = Table(title=f"round {doc['round']}: {doc['stored']}/{doc['target']} takeover samples"
                     + (" (done)" if doc.get("done") else ""))
-    for col in ("actor", "env steps/s", "env steps", "episodes", "takeovers (risk/steer)", "segments", "samples",
-                "discarded", "policy v", "in flight"):
-        t.add_column(col, justify="left" if col == "actor" else "right")
+    for col in ("actor", "state", "env steps/s", "env steps", "episodes", "takeovers (risk/steer)", "segments",
+                "samples", "discarded", "policy v", "in flight"):
+        t.add_column(col, justify="left" if col in ("actor", "state") else "right")
     for name, a in sorted(doc["actors"].items()):
         tk = a["takeovers"]
-        t.add_row(name, f"{a['steps_per_s']:.1f}", str(a["env_steps"]), str(a["episodes"]),
+        state = a.get("state", "running")
+        t.add_row(name, state, f"{a['steps_per_s']:.1f}" if state == "running" else "—", str(a["env_steps"]), str(a["episodes"]),
                   f"{tk.get('collision_risk', 0)}/{tk.get('steer', 0)}", str(a["segments"]), str(a["samples"]),
                   str(sum(a["discarded"].values())), str(a["policy_version"]), str(a.get("inflight", 0)))
     tot = doc["totals"]
     eta = "—" if tot["eta_s"] is None else f"{tot['eta_s']:.0f} s"
     store = doc.get("store", {})
     by_trigger = store.get("round", {}).get("by_trigger", {})
-    lines = (f"total {tot['env_steps_per_s']:.1f} env steps/s, {tot['samples_per_s']:.1f} stored samples/s, "
+    pool = doc.get("pool", {})
+    lines = (f"pool: {pool.get('running', 0)} running, {pool.get('pending', 0)} starting, target {pool.get('target', '—')}; "
+             f"total {tot['env_steps_per_s']:.1f} env steps/s (round mean {tot.get('mean_env_steps_per_s', 0):.1f}), "
+             f"{tot['samples_per_s']:.1f} stored samples/s, "
              f"{tot['takeovers_per_km']:.2f} takeovers/km, ETA {eta}; stored by trigger {by_trigger}; "
              f"discarded {tot['discarded']}; store write p50 {store.get('write_p50_ms', 0):.1f} ms")
     return Group(t, lines)
@@ -68,16 +72,26 @@ def cmd_status(args) -> int:
     if args.address:
         import ray
 
+        from learner.pool import get_control
         from learner.system import NAMESPACE, STORE_NAME
         from takead.runtime import init_ray
 
         init_ray(address=args.address)
+        control = get_control()
+        doc = ray.get(control.figures.remote())
         try:
-            store = ray.get_actor(STORE_NAME, namespace=NAMESPACE)
+            doc["store"] = ray.get(ray.get_actor(STORE_NAME, namespace=NAMESPACE).figures.remote())
         except ValueError:
-            raise ValueError(f"no {STORE_NAME} actor in the Ray cluster at {args.address} (is a collection running?)") from None
-        print(json.dumps(ray.get(store.figures.remote()), indent=1, default=str))
+            doc["store"] = None
+        if args.json:
+            print(json.dumps(doc, indent=1, default=str))
+        elif doc["status"]:
+            Console(width=150).print(status_view(doc["status"]))
+        else:
+            print(f"target {doc['target']} rollout actors; no collection round has reported yet")
         return 0
+    if not args.run_dir:
+        raise ValueError("give a RUN_DIR, or --address auto for the collection running in this Ray cluster")
     doc = read_status(args.run_dir)
     if args.json:
         print(json.dumps(doc, indent=1))
@@ -85,6 +99,20 @@ def cmd_status(args) -> int:
         Console(width=150).print(status_view(doc))
         age = time.time() - doc["updated"]
         print(f"updated {age:.0f} s ago" + ("" if doc["done"] else " (running)"))
+    return 0
+
+
+def cmd_scale(args) -> int:
+    import ray
+
+    from learner.pool import get_control
+    from takead.runtime import init_ray
+
+    if args.actors < 1:
+        raise ValueError(f"--actors must be >= 1, got {args.actors}")
+    init_ray(address=args.address)
+    before = ray.get(get_control().scale.remote(args.actors))
+    print(json.dumps({"actors": args.actors, "before": before}))
     return 0
 
 
@@ -106,7 +134,7 @@ def cmd_run(args) -> int:
     t0 = time.perf_counter()
     with Live(console=console, refresh_per_second=2, transient=True) as live:
         rounds = run(out, args.preset, args.set, args.rounds, args.actors, args.demos, args.init,
-                     resume=bool(args.resume), log=live.console.print, live=None if args.quiet else live)
+                     resume=bool(args.resume), auto_resume=args.auto_resume, log=live.console.print, live=None if args.quiet else live)
     t = Table(title=f"TakeAD rounds in {out} ({time.perf_counter() - t0:.0f} s)")
     for col in ("round", "DS", "SR (%)", "Efficiency", "Comfort", *[a.replace("_", " ").title() for a in ABILITIES],
                 "Mean", "takeover samples", "takeovers/km (collection)"):
@@ -129,6 +157,8 @@ def add_parsers(sub) -> None:
     r.add_argument("--actors", type=int, help="rollout actors (default from the preset)")
     r.add_argument("--out", help="new run directory")
     r.add_argument("--resume", metavar="RUN_DIR", help="continue a run from its last completed stage")
+    r.add_argument("--auto-resume", action="store_true",
+                   help="with --out: continue the run there if it holds one with the same settings (job retries)")
     r.add_argument("--demos", help="use this demonstration directory (recorded there if short)")
     r.add_argument("--init", help="start from this checkpoint instead of pre-training")
     r.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE")
@@ -151,6 +181,11 @@ def add_parsers(sub) -> None:
 
     s = sub.add_parser("status", help="figures of a running or finished collection")
     s.add_argument("run_dir", nargs="?", help="run directory")
-    s.add_argument("--address", help="ask the store actor of a running Ray cluster instead (e.g. auto)")
+    s.add_argument("--address", help="ask the collection running in a Ray cluster instead (e.g. auto)")
     s.add_argument("--json", action="store_true")
     s.set_defaults(fn=cmd_status)
+
+    k = sub.add_parser("scale", help="resize the rollout pool of the collection running in a Ray cluster")
+    k.add_argument("--actors", type=int, required=True, help="rollout actors wanted (the autoscaler is asked for them)")
+    k.add_argument("--address", default="auto", help="the cluster (default: auto, this node's cluster; or RAY_ADDRESS)")
+    k.set_defaults(fn=cmd_scale)

@@ -90,23 +90,33 @@ def write_summary(out: Path, rounds: list[dict]) -> None:
 
 def run(out_dir: str, preset_name: str = "default", overrides: list[str] | None = None, rounds: int | None = None,
         actors: int | None = None, demos: str | None = None, init: str | None = None, resume: bool = False,
-        log: Callable[[str], None] = print, live=None) -> list[dict]:
+        auto_resume: bool = False, log: Callable[[str], None] = print, live=None) -> list[dict]:
     from actors.demo import collect_demos
     from actors.rollout import takeover_schema
     from learner.collect import collect
-    from learner.system import start_learner, start_store
+    from learner.pool import request_rollout_resources, start_control
+    from learner.system import pretrain_remote, start_learner, start_store
     from takead.policy.agent import policy_config
-    from takead.policy.checkpoint import Checkpoint, load_checkpoint, pack_checkpoint, save_checkpoint
-    from takead.policy.dataset import load_samples
-    from takead.policy.train import pretrain
+    from takead.policy.checkpoint import load_checkpoint, pack_checkpoint
     from takead.runtime import init_ray
 
     out = Path(out_dir)
+    if auto_resume and (out / RUNCFG).is_file():  # a retried job: continue the run it started
+        saved = json.loads((out / RUNCFG).read_text())
+        asked = [*(overrides or []), *([f"run.rounds={rounds}"] if rounds is not None else [])]
+        kept = [o for o in saved["overrides"] if not o.startswith("run.actors=")]
+        if saved["preset"] != preset_name or kept != asked or saved["demos"] != demos or saved["init"] != init:
+            raise ValueError(f"--auto-resume {out}: it holds a run of preset {saved['preset']!r} with "
+                             f"{kept}, demos {saved['demos']}, init {saved['init']}; asked for {preset_name!r} "
+                             f"with {asked}, demos {demos}, init {init}: use another --out")
+        resume = True
     if resume:
         if not (out / RUNCFG).is_file():
             raise FileNotFoundError(f"--resume {out}: no {RUNCFG} (not a run directory)")
         saved = json.loads((out / RUNCFG).read_text())
         preset_name, overrides, demos, init = saved["preset"], saved["overrides"], saved["demos"], saved["init"]
+        if actors is not None:  # a resumed run may use a different pool size; nothing else changes
+            overrides = [*overrides, f"run.actors={actors}"]
     else:
         if (out / PROGRESS).exists():
             raise FileExistsError(f"{out} already holds a run; continue it with --resume or choose another --out")
@@ -129,14 +139,8 @@ def run(out_dir: str, preset_name: str = "default", overrides: list[str] | None 
         prog.stage("demos", lambda: collect_demos(demo_dir, preset.demos.samples, cfg.actors, scene=False), log)
 
         def do_pretrain():
-            from torch.utils.tensorboard import SummaryWriter
-
-            writer = SummaryWriter(str(out / "tensorboard" / "pretrain"))
-            model, report = pretrain(load_samples(demo_dir), preset.model, preset.pretrain, writer=writer, log=log)
-            writer.close()
-            from takead.config import ObservationConfig
-
-            save_checkpoint(round_dir(out, 0), Checkpoint(model, ObservationConfig(), asdict(preset.policy), 0, report))
+            pretrain_remote(demo_dir, str(round_dir(out, 0)), str(out / "tensorboard" / "pretrain"), preset.model,
+                            preset.pretrain, asdict(preset.policy))
 
         prog.stage("pretrain", do_pretrain, log)
     first = Path(init) if init else round_dir(out, 0)
@@ -149,6 +153,7 @@ def run(out_dir: str, preset_name: str = "default", overrides: list[str] | None 
 
     prog.stage("r0/eval", lambda: record(0, first, {}), log)
     store = start_store(str(out / "store"), takeover_schema(load_checkpoint(first)), demo_dir)
+    control = start_control(cfg.actors, preset.rollout.slots)  # `takead scale` resizes the pool through it
     try:
         for r in range(1, cfg.rounds + 1):
             prev = first if r == 1 else round_dir(out, r - 1)
@@ -167,7 +172,8 @@ def run(out_dir: str, preset_name: str = "default", overrides: list[str] | None 
                         raise RuntimeError(f"injected failure in stage r{r}/collect after {s.stored} samples")
 
                 status = collect(ckpt, r, cfg.samples, cfg.actors, str(out), preset.rollout, preset.takeover,
-                                 policy_config(ckpt), demos=demo_dir, store=store, on_update=on_update)
+                                 policy_config(ckpt), demos=demo_dir, store=store, control=control,
+                                 on_update=on_update)
                 doc = status.to_json()
                 (round_dir(out, r)).mkdir(parents=True, exist_ok=True)
                 (round_dir(out, r) / "collect.json").write_text(json.dumps(doc, indent=1))
@@ -201,6 +207,8 @@ def run(out_dir: str, preset_name: str = "default", overrides: list[str] | None 
 
             prog.stage(f"r{r}/eval", do_eval, log)
     finally:
+        request_rollout_resources(0, {})
+        ray.kill(control, no_restart=True)
         ray.kill(store)
     write_summary(out, prog.rounds)
     return prog.rounds

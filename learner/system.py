@@ -1,13 +1,17 @@
 """Who talks to whom, on Ray. ``ray.remote`` is applied here and nowhere else.
 
-* the replay store: one named actor (``takead-store``), placed on the driver's node (its disk is
-  the learner's), exporting store metrics;
-* rollout actors: one CPU each, each with a :class:`BoundedSink` to the store (at most
-  ``max_inflight`` unacknowledged segments, then it waits: back-pressure, bounded memory);
+* the driver (``takead run``, or a ``ray job submit`` entrypoint) owns the run directory; the
+  replay store (one named actor, ``takead-store``) and the learner are pinned to the driver's node,
+  so the store's disk is the learner's; the learner takes that node's GPU when it has one (submit
+  the job with ``--entrypoint-resources '{"learner": 1}'`` to run the driver on the GPU node);
+* rollout actors: ``rollout.num_cpus`` each (plus one unit of ``rollout.resource`` if set, so they
+  land on rollout nodes), each with a :class:`BoundedSink` to the store (at most ``max_inflight``
+  unacknowledged segments, then it waits: back-pressure, bounded memory);
 * weights: ``(version, safetensors bytes)`` put once in the object store, the same reference
   handed to every actor.
 
-Metrics go through ``ray.util.metrics`` (Prometheus via the Ray dashboard's exporter).
+Metrics are the ones in :mod:`takead.telemetry` (``ray.util.metrics``; Prometheus scrapes each
+node's metrics agent).
 """
 
 from __future__ import annotations
@@ -15,7 +19,7 @@ from __future__ import annotations
 from dataclasses import asdict
 
 import ray
-from ray.util import metrics
+from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
 from actors.rollout import RolloutWorker, Segment, train_routes
 from takead.config import RolloutConfig, TakeoverConfig
@@ -23,10 +27,30 @@ from learner.store import ReplayStore
 from takead.data import SampleSchema
 from takead.policy.agent import PolicyConfig
 from takead.policy.checkpoint import unpack_checkpoint
+from takead.telemetry import metric
 
 NAMESPACE = "takead"
 STORE_NAME = "takead-store"
-_LATENCY_BOUNDARIES = [0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0]
+
+
+def driver_node() -> str:
+    return ray.get_runtime_context().get_node_id()
+
+
+def node_resources(node_id: str) -> dict:
+    """The resources one node of the cluster declares."""
+    for n in ray.nodes():
+        if n["NodeID"] == node_id:
+            return n.get("Resources", {})
+    return {}
+
+
+def learner_options(device: str = "auto") -> dict:
+    """Ray options for learner work: on the driver's node (next to the store and the run
+    directory), with one of its GPUs when it has one and ``device`` allows it."""
+    node = driver_node()
+    gpus = 1 if device != "cpu" and node_resources(node).get("GPU", 0) >= 1 else 0
+    return {"num_cpus": 1, "num_gpus": gpus, "scheduling_strategy": NodeAffinitySchedulingStrategy(node, soft=False)}
 
 
 class StoreActor(ReplayStore):
@@ -35,13 +59,11 @@ class StoreActor(ReplayStore):
     def __init__(self, root: str, schema_json: bytes, demos: str | None = None, shard_samples: int = 5000):
         super().__init__(root, SampleSchema.from_json(schema_json, "store schema"), demos, shard_samples)
         self.latest_version = 0
-        self.m_stored = metrics.Counter("takead_segments_stored", "takeover segments stored", tag_keys=("trigger",))
-        self.m_samples = metrics.Counter("takead_samples_stored", "takeover samples stored", tag_keys=("trigger",))
-        self.m_discarded = metrics.Counter("takead_segments_discarded", "segments discarded", tag_keys=("reason",))
-        self.m_latency = metrics.Histogram("takead_store_write_seconds", "store write latency per segment",
-                                           boundaries=_LATENCY_BOUNDARIES)
-        self.m_lag = metrics.Gauge("takead_policy_version_lag", "latest policy version minus the data's",
-                                   tag_keys=("actor",))
+        self.m_stored = metric("takead_segments_stored")
+        self.m_samples = metric("takead_samples_stored")
+        self.m_discarded = metric("takead_segments_discarded")
+        self.m_latency = metric("takead_store_write_seconds")
+        self.m_lag = metric("takead_policy_version_lag")
 
     def location(self) -> str:
         return self.uri or str(self.root)
@@ -92,8 +114,8 @@ class BoundedSink:
 class RolloutActor:
     """A :class:`RolloutWorker` with its sink and metrics (a Ray actor)."""
 
-    def __init__(self, store, packed: dict, actor: str, index: int, n_actors: int, round_: int, policy: dict,
-                 takeover: dict, rollout: dict, generation: int = 0, threads: int = 1):
+    def __init__(self, store, packed: dict, actor: str, slot: int, round_: int, policy: dict, takeover: dict,
+                 rollout: dict, threads: int = 1):
         import torch
 
         torch.set_num_threads(threads)
@@ -104,14 +126,13 @@ class RolloutActor:
         self.sink = BoundedSink(store, self.cfg.max_inflight)
         self.worker = RolloutWorker(actor, ckpt, from_dict(PolicyConfig, policy, "policy"),
                                     from_dict(TakeoverConfig, takeover, "takeover"), self.cfg, round_,
-                                    train_routes(index, n_actors, round_, self.cfg, generation), self.sink)
-        tags = ("actor",)
-        self.m_steps = metrics.Counter("takead_env_steps", "env steps driven", tag_keys=tags)
-        self.m_episodes = metrics.Counter("takead_episodes", "episodes finished", tag_keys=tags)
-        self.m_takeovers = metrics.Counter("takead_takeovers", "takeovers", tag_keys=("actor", "trigger"))
-        self.m_rate = metrics.Gauge("takead_env_steps_per_s", "env steps per second", tag_keys=tags)
-        self.m_inflight = metrics.Gauge("takead_inflight_segments", "segments awaiting the store", tag_keys=tags)
-        self.m_version = metrics.Gauge("takead_policy_version", "policy version driving", tag_keys=tags)
+                                    train_routes(slot, round_, self.cfg), self.sink)
+        self.m_steps = metric("takead_env_steps")
+        self.m_episodes = metric("takead_episodes")
+        self.m_takeovers = metric("takead_takeovers")
+        self.m_rate = metric("takead_env_steps_per_s")
+        self.m_inflight = metric("takead_inflight_segments")
+        self.m_version = metric("takead_policy_version")
         self._last = asdict(self.worker.stats)
 
     def set_weights(self, version: int, blob: bytes) -> int:
@@ -136,6 +157,12 @@ class RolloutActor:
     def drain(self) -> None:
         self.sink.drain()
 
+    def retire(self) -> None:
+        """Leaving the pool: everything sent is acknowledged, the rate gauge reads 0."""
+        self.sink.drain()
+        self.m_rate.set(0.0, {"actor": self.worker.stats.actor})
+        self.m_inflight.set(0.0, {"actor": self.worker.stats.actor})
+
     def pid(self) -> int:
         import os
 
@@ -143,13 +170,10 @@ class RolloutActor:
 
 
 def start_store(root: str, schema: SampleSchema, demos: str | None = None, shard_samples: int = 5000):
-    """The named store actor on this (the driver's) node; reused if it already runs."""
-    node = ray.get_runtime_context().get_node_id()
-    from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
-
+    """The named store actor on the driver's node; reused if it already runs."""
     store = ray.remote(StoreActor).options(
         name=STORE_NAME, namespace=NAMESPACE, get_if_exists=True, num_cpus=0, max_restarts=-1, max_task_retries=-1,
-        scheduling_strategy=NodeAffinitySchedulingStrategy(node, soft=False),
+        scheduling_strategy=NodeAffinitySchedulingStrategy(driver_node(), soft=False),
     ).remote(root, schema.to_json(), demos, shard_samples)
     running = ray.get(store.location.remote())
     if running != str(root):
@@ -157,26 +181,35 @@ def start_store(root: str, schema: SampleSchema, demos: str | None = None, shard
     return store
 
 
-def start_rollout_actor(store, packed_ref, index: int, n_actors: int, round_: int, policy: PolicyConfig,
-                        takeover: TakeoverConfig, rollout: RolloutConfig, generation: int = 0):
-    """One rollout actor (one CPU). ``packed_ref`` is one object-store reference shared by all
-    actors (never a copy per actor). A failed actor is replaced by the driver (next generation)."""
-    name = f"actor-{index}" + (f".{generation}" if generation else "")
-    return ray.remote(RolloutActor).options(name=f"takead-rollout-r{round_}-{name}", namespace=NAMESPACE, num_cpus=1,
-                                            max_restarts=0).remote(
-        store, packed_ref, name, index, n_actors, round_, asdict(policy), asdict(takeover), asdict(rollout), generation)
+def rollout_resources(rollout: RolloutConfig) -> dict:
+    """One rollout actor's resource bundle (what the autoscaler is asked for per actor)."""
+    bundle = {"CPU": rollout.num_cpus}
+    if rollout.resource:
+        bundle[rollout.resource] = 1
+    return bundle
+
+
+def start_rollout_actor(store, packed_ref, name: str, slot: int, round_: int, policy: PolicyConfig,
+                        takeover: TakeoverConfig, rollout: RolloutConfig):
+    """One rollout actor. ``packed_ref`` is one object-store reference shared by all actors (never
+    a copy per actor). A failed actor is replaced by the driver (a new slot)."""
+    extra = {"resources": {rollout.resource: 1}} if rollout.resource else {}
+    return ray.remote(RolloutActor).options(name=f"takead-rollout-r{round_}-{name}", namespace=NAMESPACE,
+                                            num_cpus=rollout.num_cpus, max_restarts=0, **extra).remote(
+        store, packed_ref, name, slot, round_, asdict(policy), asdict(takeover), asdict(rollout))
 
 
 class LearnerActor:
     """The learner as one Ray process: reads the store's shards (same node), trains, checkpoints."""
 
-    def __init__(self, packed: dict, cfg: dict, tensorboard: str | None = None, state_dir: str | None = None):
+    def __init__(self, packed: dict, cfg: dict, tensorboard: str | None = None, state_dir: str | None = None,
+                 threads: int = 1):
         import torch
 
         from learner.learner import Learner
         from takead.config import LearnerConfig, from_dict
 
-        torch.set_num_threads(max(1, int(ray.get_runtime_context().get_assigned_resources().get("CPU", 1))))
+        torch.set_num_threads(threads)
         writer = None
         if tensorboard:
             from torch.utils.tensorboard import SummaryWriter
@@ -186,6 +219,15 @@ class LearnerActor:
         self.learner = Learner(self.ckpt, from_dict(LearnerConfig, cfg, "learner"), writer)
         if state_dir:
             self.learner.load_state(state_dir)
+        self.m_loss, self.m_rate = metric("takead_learner_loss"), metric("takead_learner_samples_per_s")
+        self.m_lag, self.m_version = metric("takead_learner_version_lag"), metric("takead_learner_version")
+        self.m_version.set(self.learner.version)
+
+    def _progress(self, stage: str, k: int, total: int, m: dict) -> None:
+        if k % 10 == 0 or k == total:
+            self.m_loss.set(m["loss"], {"stage": stage})
+            if "version_lag" in m:
+                self.m_lag.set(m["version_lag"], {"stage": stage})
 
     def train_round(self, dagger_sources: list[str], simpo_sources: list[str]) -> dict:
         from takead.policy.dataset import load_samples
@@ -193,9 +235,11 @@ class LearnerActor:
         out = {}
         cfg = self.learner.cfg
         if cfg.dagger and cfg.dagger_epochs:
-            out["dagger"] = self.learner.dagger(dagger_data(dagger_sources, cfg.takeover_weight))
+            out["dagger"] = self.learner.dagger(dagger_data(dagger_sources, cfg.takeover_weight), self._progress)
         if cfg.simpo and cfg.simpo_epochs and simpo_sources:
-            out["simpo"] = self.learner.simpo(load_samples(*simpo_sources, with_versions=True))
+            out["simpo"] = self.learner.simpo(load_samples(*simpo_sources, with_versions=True), self._progress)
+        for stage, m in out.items():
+            self.m_rate.set(m["samples_per_s"], {"stage": stage})
         return out
 
     def checkpoint(self, directory: str, meta: dict) -> int:
@@ -203,6 +247,7 @@ class LearnerActor:
         from takead.policy.checkpoint import Checkpoint, save_checkpoint
 
         version, _ = self.learner.publish()
+        self.m_version.set(version)
         save_checkpoint(directory, Checkpoint(self.learner.model, self.ckpt.observation, self.ckpt.policy, version, meta))
         self.learner.save_state(directory)
         if self.learner.writer is not None:
@@ -230,12 +275,35 @@ def dagger_data(sources: list[str], takeover_weight: float):
 
 
 def start_learner(packed_ref, cfg, tensorboard: str | None = None, state_dir: str | None = None):
-    """The learner next to the store (the store's disk is the learner's), on a GPU when the
-    cluster has one."""
-    from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+    """The learner actor, placed by :func:`learner_options` (the store's node; its GPU if any). It
+    reserves one CPU but trains with one thread per CPU of its node: nothing else runs while it does."""
+    opts = learner_options(cfg.device)
+    threads = 1 if opts["num_gpus"] else max(1, int(node_resources(driver_node()).get("CPU", 1)))
+    return ray.remote(LearnerActor).options(**opts).remote(packed_ref, asdict(cfg), tensorboard, state_dir, threads)
 
-    gpus = 1 if ray.cluster_resources().get("GPU", 0) >= 1 else 0
-    node = ray.get_runtime_context().get_node_id()
-    return ray.remote(LearnerActor).options(
-        num_cpus=1, num_gpus=gpus, scheduling_strategy=NodeAffinitySchedulingStrategy(node, soft=gpus > 0),
-    ).remote(packed_ref, asdict(cfg), tensorboard, state_dir)
+
+def _pretrain(demo_dir: str, ckpt_dir: str, tensorboard: str, model_cfg, pretrain_cfg, policy: dict,
+              threads: int) -> dict:
+    import torch
+    from torch.utils.tensorboard import SummaryWriter
+
+    from takead.config import ObservationConfig
+    from takead.policy.checkpoint import Checkpoint, save_checkpoint
+    from takead.policy.dataset import load_samples
+    from takead.policy.train import pretrain
+
+    torch.set_num_threads(threads)
+    writer = SummaryWriter(tensorboard)
+    model, report = pretrain(load_samples(demo_dir), model_cfg, pretrain_cfg, writer=writer, log=print)
+    writer.close()
+    save_checkpoint(ckpt_dir, Checkpoint(model, ObservationConfig(), policy, 0, report))
+    return report
+
+
+def pretrain_remote(demo_dir: str, ckpt_dir: str, tensorboard: str, model_cfg, pretrain_cfg, policy: dict) -> dict:
+    """Imitation pre-training as a Ray task placed like the learner (driver's node, its GPU if any);
+    the checkpoint is written to ``ckpt_dir`` on that node."""
+    opts = learner_options(pretrain_cfg.device)
+    threads = 1 if opts["num_gpus"] else max(1, int(node_resources(driver_node()).get("CPU", 1)))
+    task = ray.remote(_pretrain).options(max_retries=0, **opts)
+    return ray.get(task.remote(demo_dir, ckpt_dir, tensorboard, model_cfg, pretrain_cfg, policy, threads))

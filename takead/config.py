@@ -165,10 +165,21 @@ class RolloutConfig:
     """Env steps per ``run`` call: one Ray call per chunk, never per step."""
     max_inflight: int = 4
     """Segments sent to the store and not yet acknowledged before the actor waits (back-pressure)."""
+    slots: int = 256
+    """The most rollout actors one round may start (scale-ups and replacements included); routes are
+    disjoint between slots."""
+    num_cpus: float = 1.0
+    """CPUs each rollout actor reserves."""
+    resource: str = ""
+    """A custom resource each actor also asks one unit of (e.g. ``rollout``, declared by the cluster's
+    rollout node type), so that rollout actors land on rollout nodes only; empty: CPUs only."""
 
     def __post_init__(self) -> None:
         n = type(self).__name__
-        for k in ("envs", "chunk_steps", "max_inflight", "round_stride"):
+        _check(isinstance(self.num_cpus, (int, float)) and self.num_cpus > 0, n, "num_cpus", self.num_cpus, "must be > 0")
+        _check(isinstance(self.resource, str) and self.resource not in ("CPU", "GPU", "memory"), n, "resource",
+               self.resource, "must be a custom resource name (CPUs are num_cpus)")
+        for k in ("envs", "chunk_steps", "max_inflight", "round_stride", "slots"):
             _check(isinstance(getattr(self, k), int) and getattr(self, k) >= 1, n, k, getattr(self, k), "must be >= 1")
         _check(isinstance(self.seed_base, int) and 0 <= self.seed_base < 1_000_000, n, "seed_base", self.seed_base,
                "must be a training seed (0 <= seed < 1,000,000)")

@@ -18,8 +18,9 @@ def init_ray(address: str | None = None, num_cpus: int | None = None, dashboard:
         return
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     address = address or os.environ.get("RAY_ADDRESS")
-    if address:
-        ray.init(address=address, log_to_driver=True)
+    if address:  # join a cluster; TAKEAD_NODE_IP names this machine's node when it has several addresses
+        ip = os.environ.get("TAKEAD_NODE_IP")
+        ray.init(address=address, log_to_driver=True, **({"_node_ip_address": ip} if ip else {}))
         return
     port = os.environ.get("TAKEAD_METRICS_PORT")  # Prometheus endpoint of this node's Ray metrics
     ray.init(

@@ -48,7 +48,7 @@ def worker_segments(tiny_ckpt):
     ck = load_checkpoint(tiny_ckpt)
     cfg = RolloutConfig(envs=2)
     segs = []
-    w = RolloutWorker("a0", ck, PolicyConfig(), TakeoverConfig(), cfg, 1, train_routes(0, 1, 1, cfg), segs.append)
+    w = RolloutWorker("a0", ck, PolicyConfig(), TakeoverConfig(), cfg, 1, train_routes(0, 1, cfg), segs.append)
     stats = w.run(120)
     return w, segs, stats, ck
 
@@ -129,24 +129,33 @@ def test_store_refuses_a_bad_segment_and_keeps_what_it_has(worker_segments, tmp_
 @pytest.mark.ray
 def test_collect_round_on_ray_with_two_actors(ray_local, tiny_ckpt, tmp_path, capsys):
     from learner.collect import collect, read_status
+    from learner.pool import start_control
     from learner.system import start_store
     from takead.cli import main
 
     ck = load_checkpoint(tiny_ckpt)
     store = start_store(str(tmp_path / "store"), takeover_schema(ck))
+    control = start_control(2, 256)
     status = collect(ck, 1, 40, 2, str(tmp_path), RolloutConfig(chunk_steps=40), TakeoverConfig(), PolicyConfig(),
-                     store=store)
-    assert status.done and status.new >= 40 and set(status.actors) == {"actor-0", "actor-1"}
+                     store=store, control=control)
+    # both started; one that had not reported when the target was met is stopped, not waited for
+    assert status.done and status.new >= 40 and set(status.actors) <= {"actor-0", "actor-1"} and status.actors
     doc = read_status(tmp_path)
     assert doc["store"]["round"]["samples"] == doc["stored"] >= 40
-    assert sum(doc["totals"]["takeovers"].values()) >= 4 and doc["totals"]["env_steps_per_s"] > 0
+    assert {a["state"] for a in doc["actors"].values()} == {"retired"} and doc["pool"]["running"] == 0
+    assert sum(doc["totals"]["takeovers"].values()) >= 4 and doc["totals"]["mean_env_steps_per_s"] > 0
     assert main(["status", str(tmp_path)]) == 0
-    assert "actor-1" in capsys.readouterr().out
-    assert main(["status", "--address", "auto"]) == 0  # the running store actor, asked through the cluster
-    assert json.loads(capsys.readouterr().out)["stats"]["1"]["samples"] == doc["stored"]
+    assert "retired" in capsys.readouterr().out
+    assert main(["status", "--address", "auto"]) == 0  # the running control and store, asked through the cluster
+    assert "round 1:" in capsys.readouterr().out
+    assert main(["status", "--address", "auto", "--json"]) == 0
+    live = json.loads(capsys.readouterr().out)
+    assert live["status"]["stored"] == doc["stored"] and live["store"]["stats"]["1"]["samples"] == doc["stored"]
     ray_local.kill(store)
+    ray_local.kill(control)
     _assert_metrics_exported(["ray_takead_env_steps_total", "ray_takead_takeovers_total",
-                              "ray_takead_segments_stored_total", "ray_takead_store_write_seconds_bucket"])
+                              "ray_takead_segments_stored_total", "ray_takead_store_write_seconds_bucket",
+                              "ray_takead_collect_samples_per_s", "ray_takead_rollout_target"])
     assert len(load_samples(*sorted(str(p) for p in (tmp_path / "store" / "round-001").glob("*.mcap")))) == doc["stored"]
 
 def _assert_metrics_exported(names, timeout=60.0):

@@ -1,0 +1,7 @@
+"""``python -m takead``: the ``takead`` command (for jobs whose code comes in a runtime env working_dir)."""
+
+import sys
+
+from takead.cli import main
+
+sys.exit(main())

@@ -1,0 +1,74 @@
+"""Every Ray metric the project exports, in one place.
+
+Components create their metrics with :func:`metric` (``ray.util.metrics``: Ray's metrics agent on
+each node serves them to Prometheus). The Grafana dashboard in ``deploy/grafana/`` is checked
+against this table (``tests/test_deploy.py``), and a live test checks that Ray really exports them.
+
+Ray prefixes every name with ``ray_`` on the Prometheus endpoint; a counter gets ``_total`` and a
+histogram ``_bucket``/``_sum``/``_count`` (see :func:`prometheus_names`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class MetricSpec:
+    name: str
+    kind: str  # counter | gauge | histogram
+    help: str
+    tags: tuple[str, ...] = ()
+    boundaries: tuple[float, ...] = ()
+
+
+_LATENCY = (0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0)
+
+METRICS: dict[str, MetricSpec] = {m.name: m for m in (
+    # rollout actors (learner/system.py: RolloutActor)
+    MetricSpec("takead_env_steps", "counter", "env steps driven", ("actor",)),
+    MetricSpec("takead_episodes", "counter", "episodes finished", ("actor",)),
+    MetricSpec("takead_takeovers", "counter", "takeovers started", ("actor", "trigger")),
+    MetricSpec("takead_env_steps_per_s", "gauge", "env steps per second of one actor (last chunk)", ("actor",)),
+    MetricSpec("takead_inflight_segments", "gauge", "segments awaiting the store's acknowledgement", ("actor",)),
+    MetricSpec("takead_policy_version", "gauge", "policy version an actor drives", ("actor",)),
+    # the replay store (StoreActor)
+    MetricSpec("takead_segments_stored", "counter", "takeover segments stored", ("trigger",)),
+    MetricSpec("takead_samples_stored", "counter", "takeover samples stored", ("trigger",)),
+    MetricSpec("takead_segments_discarded", "counter", "segments discarded", ("reason",)),
+    MetricSpec("takead_store_write_seconds", "histogram", "store write latency per segment", (), _LATENCY),
+    MetricSpec("takead_policy_version_lag", "gauge", "latest policy version minus the stored data's", ("actor",)),
+    # the rollout pool (PoolControl)
+    MetricSpec("takead_rollout_actors", "gauge", "rollout actors running"),
+    MetricSpec("takead_rollout_target", "gauge", "rollout actors asked for (takead scale)"),
+    MetricSpec("takead_collect_env_steps_per_s", "gauge", "env steps per second of the whole pool"),
+    MetricSpec("takead_collect_samples_per_s", "gauge", "takeover samples stored per second this round"),
+    MetricSpec("takead_collect_round", "gauge", "round being collected"),
+    # the learner (LearnerActor)
+    MetricSpec("takead_learner_loss", "gauge", "learner loss (running, per logged step)", ("stage",)),
+    MetricSpec("takead_learner_samples_per_s", "gauge", "learner training samples per second", ("stage",)),
+    MetricSpec("takead_learner_version_lag", "gauge", "policy version minus the trained samples' (mean)", ("stage",)),
+    MetricSpec("takead_learner_version", "gauge", "latest published policy version"),
+)}
+
+
+def metric(name: str):
+    """The ``ray.util.metrics`` object for ``name`` (which must be in :data:`METRICS`)."""
+    from ray.util import metrics
+
+    spec = METRICS[name]
+    if spec.kind == "counter":
+        return metrics.Counter(name, spec.help, tag_keys=spec.tags)
+    if spec.kind == "gauge":
+        return metrics.Gauge(name, spec.help, tag_keys=spec.tags)
+    return metrics.Histogram(name, spec.help, boundaries=list(spec.boundaries), tag_keys=spec.tags)
+
+
+def prometheus_names(spec: MetricSpec) -> tuple[str, ...]:
+    """The series names Ray's exporter gives ``spec`` on the Prometheus endpoint."""
+    base = "ray_" + spec.name
+    if spec.kind == "counter":
+        return (base + "_total",)
+    if spec.kind == "histogram":
+        return (base + "_bucket", base + "_sum", base + "_count")
+    return (base,)
