@@ -6,14 +6,15 @@
 #   ray dashboard deploy/cluster.yaml             # SSH tunnel: dashboard + job API on localhost:8265
 #   RAY_AUTH_MODE=token ray job submit --address http://127.0.0.1:8265 \
 #       --runtime-env deploy/runtime_env.yaml --entrypoint-resources '{"learner": 1}' -- \
-#       takead run --preset default --actors 16 --out /home/ubuntu/runs/default --auto-resume \
+#       takead run --preset default --actors 16 --out /home/ray/runs/default --auto-resume \
 #       --set rollout.resource=rollout
 #
 # Node types:
-#   head     runs Ray's control plane only (num-cpus 0): GCS, dashboard, job API, autoscaler.
-#   learner  one GPU node, always up (min = max = 1): the job's driver runs here (it asks for the
-#            `learner` resource), and with it the replay store, the learner and the run directory
-#            (its disk is the store's). Keeping it up keeps the run directory for --resume.
+#   head     one GPU node: Ray's control plane (GCS, dashboard, job API, autoscaler) and the job's
+#            driver (it asks for the `learner` resource), with the replay store, the learner and the
+#            run directory (its disk is the store's; `ray rsync-down` copies it out). 4 of its 8
+#            CPUs are offered to Ray (the learner, evaluation workers); the rest stay for the
+#            control plane.
 #   rollout  CPU nodes for rollout actors, 0..16, scaled by the autoscaler: each rollout actor asks
 #            for 1 CPU + 1 `rollout`, and `takead scale --actors N` requests exactly N of those.
 #
@@ -23,7 +24,7 @@
 # 10001) to the internet: a job submission runs arbitrary code.
 cluster_name: takead
 
-max_workers: 17
+max_workers: 16
 upscaling_speed: 1.0
 idle_timeout_minutes: 5
 
@@ -35,25 +36,27 @@ provider:
 auth:
   ssh_user: ubuntu
 
+# Every node runs Ray's own image (Python 3.11, Ray 2.60) in Docker; the GPU head its GPU build.
+docker:
+  head_image: rayproject/ray:2.60.0-py311-gpu
+  worker_image: rayproject/ray:2.60.0-py311-cpu
+  container_name: ray_container
+  pull_before_run: true
+  run_options:
+    - --ulimit nofile=65536:65536
+
 available_node_types:
   head:
     node_config:
-      InstanceType: m6i.xlarge
-      ImageId: ami-0a0e4ef95325270c9  # an Ubuntu 22.04 AMI with Python 3.11 (use your region's)
-    resources: {"CPU": 0}
+      InstanceType: g5.2xlarge  # 1 x A10G, 8 vCPU: Ray's control plane, the driver, store and learner
+      ImageId: latest_dlami  # Ray resolves the region's latest Deep Learning AMI (Docker + NVIDIA runtime)
+    resources: {"CPU": 4, "GPU": 1, "learner": 1}
     min_workers: 0
     max_workers: 0
-  learner:
-    node_config:
-      InstanceType: g5.2xlarge  # 1 x A10G, 8 vCPU
-      ImageId: ami-0a0e4ef95325270c9
-    resources: {"CPU": 8, "GPU": 1, "learner": 1}
-    min_workers: 1
-    max_workers: 1
   rollout:
     node_config:
       InstanceType: c6i.4xlarge  # 16 vCPU: 16 rollout actors
-      ImageId: ami-0a0e4ef95325270c9
+      ImageId: latest_dlami
     resources: {"CPU": 16, "rollout": 16}
     min_workers: 0
     max_workers: 16
@@ -71,18 +74,15 @@ rsync_exclude:
   - "**/__pycache__"
 
 setup_commands:
-  - python3 -m venv ~/venv && ~/venv/bin/pip install -q -e ~/takead
-  - grep -q 'venv/bin/activate' ~/.bashrc || echo 'source ~/venv/bin/activate; export RAY_AUTH_MODE=token' >> ~/.bashrc
+  - pip install -q -e ~/takead
+  - grep -q RAY_AUTH_MODE ~/.bashrc || echo 'export RAY_AUTH_MODE=token' >> ~/.bashrc
 
 head_start_ray_commands:
-  - source ~/venv/bin/activate && ray stop
+  - ray stop
   - >-
-    source ~/venv/bin/activate && ulimit -n 65536 &&
-    RAY_AUTH_MODE=token ray start --head --port=6379 --dashboard-host=127.0.0.1 --num-cpus=0
+    RAY_AUTH_MODE=token ray start --head --port=6379 --dashboard-host=127.0.0.1
     --autoscaling-config=~/ray_bootstrap_config.yaml --disable-usage-stats
 
 worker_start_ray_commands:
-  - source ~/venv/bin/activate && ray stop
-  - >-
-    source ~/venv/bin/activate && ulimit -n 65536 &&
-    RAY_AUTH_MODE=token ray start --address=$RAY_HEAD_IP:6379 --disable-usage-stats
+  - ray stop
+  - RAY_AUTH_MODE=token ray start --address=$RAY_HEAD_IP:6379 --disable-usage-stats

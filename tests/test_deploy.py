@@ -40,8 +40,9 @@ def check_cluster(cfg: dict) -> None:
     assert cfg["head_node_type"] in types, f"head_node_type {cfg['head_node_type']!r} is not a node type"
     learners = [n for n, t in types.items() if t["resources"].get("learner")]
     assert len(learners) == 1, f"exactly one node type must declare the `learner` resource, got {learners}"
-    lt = types[learners[0]]
-    assert lt["resources"].get("GPU", 0) >= 1 and lt["min_workers"] == lt["max_workers"] == 1, lt
+    lt = types[learners[0]]  # the driver's node must always be there: the head, or one always-on worker
+    always_on = learners[0] == cfg["head_node_type"] or lt["min_workers"] == lt["max_workers"] == 1
+    assert lt["resources"].get("GPU", 0) >= 1 and always_on, lt
     rollout = [t for t in types.values() if t["resources"].get("rollout")]
     assert rollout and all(t["min_workers"] < t["max_workers"] for t in rollout), "rollout nodes must autoscale"
     for t in rollout:
@@ -74,7 +75,7 @@ def test_cluster_yaml_checks_catch_breakage(breakage):
         bad["head_start_ray_commands"] = [c.replace("--dashboard-host=127.0.0.1", "--dashboard-host=0.0.0.0")
                                           for c in bad["head_start_ray_commands"]]
     else:
-        del bad["available_node_types"]["learner"]["resources"]["learner"]
+        del bad["available_node_types"]["head"]["resources"]["learner"]
     with pytest.raises((jsonschema.ValidationError, AssertionError)):
         check_cluster(bad)
 
