@@ -246,6 +246,9 @@ def test_ray_job_submit_runs_takead_run_smoke(cluster, tmp_path):
             placed.setdefault(a["class_name"], set()).add(nodes[a["node_id"]])
     assert placed["RolloutActor"] == {"127.0.0.3"}, placed  # rollout actors only where `rollout` is
     assert placed["LearnerActor"] == placed["StoreActor"] == {"127.0.0.2"}, placed  # with the driver
+    tasks = json.loads(cluster.ray("list", "tasks", "--address", cluster.dashboard, "--detail", "--format", "json",
+                                   "--limit", "10000").stdout)
+    assert {nodes[t["node_id"]] for t in tasks if t["name"] == "_pretrain"} == {"127.0.0.2"}  # pre-training too
     # a retried job with the same command continues the finished run instead of starting over
     again = _submit(cluster, "takead-smoke-retry", "takead", "run", "--preset", "smoke", "--out", str(out),
                     "--quiet", "--auto-resume", "--set", "rollout.resource=rollout")
