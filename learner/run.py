@@ -56,11 +56,19 @@ def round_dir(out: Path, r: int) -> Path:
     return out / f"round-{r:02d}"
 
 
-def _evaluate(ckpt_dir: Path, preset: Preset, r: int, extra: dict) -> dict:
+def _evaluate(ckpt_dir: Path, preset: Preset, r: int, extra: dict, reuse: bool = False) -> dict:
+    """Evaluate a round's checkpoint on the test split (``reuse``: keep an ``eval.json`` the
+    checkpoint already has for exactly these routes, e.g. an ``--init`` checkpoint evaluated before)."""
     from takead.evaluate import evaluate, report
     from takead.scenarios import split_routes
 
     specs = split_routes("test", None, preset.run.eval_routes or None)
+    old = ckpt_dir / "eval.json"
+    if reuse and old.is_file():
+        doc = json.loads(old.read_text())
+        same = [(x["scenario"], x["seed"]) for x in doc.get("routes", [])] == [(s.scenario, s.seed) for s in specs]
+        if same and doc.get("split") == "test":
+            return {"round": r, **{k: v for k, v in doc.items() if k != "routes"}, **extra}
     logs = evaluate(str(ckpt_dir), specs, workers=preset.run.eval_workers)
     doc = report(str(ckpt_dir), logs, {"split": "test"})
     (ckpt_dir / "eval.json").write_text(json.dumps(doc, indent=1))
@@ -105,7 +113,9 @@ def run(out_dir: str, preset_name: str = "default", overrides: list[str] | None 
         saved = json.loads((out / RUNCFG).read_text())
         asked = [*(overrides or []), *([f"run.rounds={rounds}"] if rounds is not None else [])]
         kept = [o for o in saved["overrides"] if not o.startswith("run.actors=")]
-        if saved["preset"] != preset_name or kept != asked or saved["demos"] != demos or saved["init"] != init:
+        same = lambda a, b: (a is None) == (b is None) and (a is None or Path(a).resolve() == Path(b).resolve())  # noqa: E731
+        if saved["preset"] != preset_name or kept != asked or not same(saved["demos"], demos) \
+                or not same(saved["init"], init):
             raise ValueError(f"--auto-resume {out}: it holds a run of preset {saved['preset']!r} with "
                              f"{kept}, demos {saved['demos']}, init {saved['init']}; asked for {preset_name!r} "
                              f"with {asked}, demos {demos}, init {init}: use another --out")
@@ -146,7 +156,8 @@ def run(out_dir: str, preset_name: str = "default", overrides: list[str] | None 
     first = Path(init) if init else round_dir(out, 0)
 
     def record(r: int, ckpt_dir: Path, extra: dict) -> None:
-        prog.rounds = [x for x in prog.rounds if x["round"] != r] + [_evaluate(ckpt_dir, preset, r, extra)]
+        doc = _evaluate(ckpt_dir, preset, r, extra, reuse=r == 0 and bool(init))
+        prog.rounds = [x for x in prog.rounds if x["round"] != r] + [doc]
         prog.rounds.sort(key=lambda x: x["round"])
         x = prog.rounds[-1]
         log(f"round {r}: DS {x['ds']:.2f}, SR {x['sr']:.2f}")

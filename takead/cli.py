@@ -138,11 +138,84 @@ def cmd_scenarios(args) -> int:
     return 0
 
 
+def cmd_experiment(args) -> int:
+    from takead.experiments import EXPERIMENTS, ExperimentConfig, Runner
+
+    if args.name not in EXPERIMENTS:
+        raise UsageError(f"unknown experiment {args.name!r}; one of {', '.join(EXPERIMENTS)}")
+    try:
+        seeds = tuple(int(x) for x in args.seeds.split(",") if x.strip())
+    except ValueError:
+        raise UsageError(f"--seeds must be comma-separated integers, got {args.seeds!r}") from None
+    cfg = ExperimentConfig(args.work, args.preset, seeds, args.rounds, args.table_round, args.strategy_rounds,
+                           args.actors, args.workers, args.episodes, tuple(args.set), args.eval_routes,
+                           log=_console().print)
+    t0 = time.perf_counter()
+    Runner(cfg).run(args.name)
+    print(f"experiment {args.name} done in {time.perf_counter() - t0:.0f} s; products in {args.work}")
+    return 0
+
+
+def cmd_report(args) -> int:
+    from takead.experiments import ExperimentConfig
+    from takead.report import Report
+
+    seeds = tuple(int(x) for x in args.seeds.split(",") if x.strip())
+    cfg = ExperimentConfig(args.work, seeds=seeds, rounds=args.rounds, table_round=args.table_round,
+                           strategy_rounds=args.strategy_rounds)
+    blocks = Report(cfg, args.out).write()
+    missing = [k for k, v in blocks.items() if v.startswith("_Not run yet")]
+    print(f"wrote {args.out}/README.md, results.json" + (f"; not run yet: {', '.join(missing)}" if missing else ""))
+    return 0
+
+
+class _ShadowTakeovers:
+    """Wraps a learned policy for ``render --takeovers``: the privileged expert runs in shadow mode
+    with the collection's takeover monitor (same triggers, 2 s holds), the policy keeps driving, and
+    every step records whether the expert would be driving (what collection would have recorded)."""
+
+    def __init__(self, policy):
+        from actors.expert import Expert
+
+        self.policy, self.expert, self.active, self.triggers = policy, Expert(), [], []
+        self.name = getattr(policy, "name", "policy")
+
+    def reset(self, env, tracker=None) -> None:
+        from actors.takeover import TakeoverMonitor
+        from takead.config import TakeoverConfig
+
+        self.policy.reset(env, tracker)
+        self.expert.reset(env, tracker)
+        self.monitor = TakeoverMonitor(TakeoverConfig(), 1.0 / env.config["policy_frequency"])
+
+    def act(self, env, obs):
+        from actors.expert import PLAN_DT
+
+        action = self.policy.act(env, obs)
+        mine, e = self.policy.last, self.expert.act(env)
+        driver, trigger, started = self.monitor.decide(
+            mine.control.steer, e.control.steer, lambda: self.expert.collision_risk(("trajectory", mine.plan, PLAN_DT)))
+        self.active.append(driver == "expert")
+        self.triggers.append(trigger if started else None)
+        return action
+
+
+def _mark(frame, trigger: str | None):
+    """A red border (a takeover would be running), thicker on the step it starts."""
+    import numpy as np
+
+    f = np.array(frame, copy=True)
+    w = 10 if trigger else 5
+    f[:w], f[-w:], f[:, :w], f[:, -w:] = (220, 30, 30), (220, 30, 30), (220, 30, 30), (220, 30, 30)
+    return f
+
+
 def cmd_render(args) -> int:
     import imageio.v2 as imageio
 
     from takead.evaluate import ExternalSpec, run_route
     from takead.metrics import route_score
+    from takead.policies import is_checkpoint, make_policy
     from takead.scenarios import RouteSpec, check_scenario
 
     os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")  # "dummy" renders black frames
@@ -151,14 +224,21 @@ def cmd_render(args) -> int:
     else:
         check_scenario(args.scenario)
         spec = RouteSpec(args.scenario, args.seed, args.split)
+    if args.takeovers and (args.env or not is_checkpoint(args.policy.partition("?")[0])):
+        raise UsageError("--takeovers needs a checkpoint --policy on a scenario route (the expert needs the route)")
+    policy = _ShadowTakeovers(make_policy(args.policy)) if args.takeovers else args.policy
     frames: list = []
-    log = run_route(args.policy, spec, render=True, frames=frames)
+    log = run_route(policy, spec, render=True, frames=frames)
     if log.ended == "error":
         raise UsageError(f"the route failed to run: {log.error.splitlines()[0]}")
+    note = ""
+    if args.takeovers:  # frames[0] is the reset; frames[k + 1] follows step k
+        frames = frames[:1] + [_mark(f, t) if a else f for f, a, t in zip(frames[1:], policy.active, policy.triggers)]
+        note = f", shadow takeovers {sum(t is not None for t in policy.triggers)} ({sum(policy.active)} steps)"
     frames = [f for f in frames if f is not None][:: max(1, args.every)]
     imageio.mimsave(args.out, frames, duration=1000 * log.dt * max(1, args.every), loop=0)
     print(f"wrote {args.out}: {len(frames)} frames, ended {log.ended}, score {route_score(log):.1f}, "
-          f"infractions {[i.kind for i in log.infractions]}")
+          f"infractions {[i.kind for i in log.infractions]}{note}")
     return 0
 
 
@@ -387,6 +467,30 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_parsers(sub)
 
+    x = sub.add_parser("experiment", help="reproduce a table or figure of the paper (resumable; see results/README.md)")
+    x.add_argument("name", help="baselines | il | takead | strategies | ablation | zeroshot | videos | all")
+    x.add_argument("--work", default="results/work", help="work directory (every product; rerun to resume)")
+    x.add_argument("--preset", default="default")
+    x.add_argument("--seeds", default="0,1,2", help="comma-separated seeds of the headline rows")
+    x.add_argument("--rounds", type=int, default=5, help="post-optimisation rounds of the TakeAD runs")
+    x.add_argument("--table-round", type=int, default=4, help="the round the tables report")
+    x.add_argument("--strategy-rounds", type=int, default=4, help="rounds of each Table V variant")
+    x.add_argument("--actors", type=int, default=2)
+    x.add_argument("--workers", type=int, default=2, help="evaluation / demo workers")
+    x.add_argument("--eval-routes", type=int, help="evaluate on the first N test routes only")
+    x.add_argument("--episodes", type=int, default=20, help="episodes per zero-shot environment")
+    x.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE", help="override for every run")
+    x.set_defaults(fn=cmd_experiment)
+
+    rp = sub.add_parser("report", help="results/README.md tables, results.json, figures, checkpoints from the work directory")
+    rp.add_argument("--work", default="results/work")
+    rp.add_argument("--out", default="results")
+    rp.add_argument("--seeds", default="0,1,2")
+    rp.add_argument("--table-round", type=int, default=4)
+    rp.add_argument("--strategy-rounds", type=int, default=4)
+    rp.add_argument("--rounds", type=int, default=5)
+    rp.set_defaults(fn=cmd_report)
+
     r = sub.add_parser("render", help="write a short video (GIF) of one route")
     r.add_argument("--scenario", default="hard_brake")
     r.add_argument("--seed", type=int, default=1_000_000)
@@ -394,6 +498,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--env", help="any highway-env id instead of a scenario")
     r.add_argument("--policy", default="idm")
     r.add_argument("--every", type=int, default=1, help="keep every k-th frame")
+    r.add_argument("--takeovers", action="store_true",
+                   help="run the expert in shadow mode; red border while it would have taken over (checkpoint policies)")
     r.add_argument("--out", default="clip.gif")
     r.set_defaults(fn=cmd_render)
     return p

@@ -1,0 +1,228 @@
+"""The paper's experiments on highway-env, each one resumable command: ``takead experiment NAME``.
+
+Everything lands under one work directory (``results/work`` by default), one subdirectory per
+product, each written atomically or resumable by the command that makes it, so an interrupted
+experiment continues where it stopped and a finished one is skipped:
+
+    demos/            expert demonstrations (shared by every seed)
+    eval-idm.json, eval-expert.json               baselines on the test split
+    il-s{S}/          imitation checkpoint of seed S (+ eval.json, l2.json)
+    takead-s{S}/      ``takead run`` from il-s{S} (rounds 0..R: round-RR/eval.json, collect.json)
+    t5-{variant}/     Table V: post-optimisation variants from il-s0
+    ablation-{il,takead}.json, zeroshot.json, videos/
+
+``takead report`` turns the work directory into ``results/README.md``'s tables, ``results.json``,
+the figures and ``results/checkpoints/``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+# Table V: post-optimisation strategies (learner switches); "both" is the TakeAD run itself
+STRATEGIES: dict[str, list[str]] = {
+    "dagger-only": ["learner.simpo=false"],
+    "simpo-only": ["learner.dagger=false"],
+    "trajectory-only": ["learner.control=false"],
+    "control-only": ["learner.trajectory=false"],
+}
+# Table III: highway-env environments outside the scenario suite (zero-shot)
+ZERO_SHOT = ("highway-fast-v0", "merge-v0", "roundabout-v0", "intersection-v0")
+# Fig. 5: hard test routes shown before/after post-optimisation
+VIDEO_ROUTES = (("obstacle_overtake", 1_000_002), ("two_way_overtake", 1_000_001), ("hard_brake", 1_000_000))
+EXPERIMENTS = ("baselines", "il", "takead", "strategies", "ablation", "zeroshot", "videos", "all")
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """What ``takead experiment`` runs (defaults: the ``default`` preset on this machine)."""
+
+    work: str = "results/work"
+    preset: str = "default"
+    seeds: tuple[int, ...] = (0, 1, 2)
+    """Seeds of the headline rows (IL and TakeAD): pre-training seed (and validation split), learner seed."""
+    rounds: int = 5
+    """Post-optimisation rounds of the TakeAD runs (Fig. 4 shows 0..rounds; the tables use round ``table_round``)."""
+    table_round: int = 4
+    strategy_rounds: int = 4
+    actors: int = 2
+    workers: int = 2
+    zero_shot_episodes: int = 20
+    overrides: tuple[str, ...] = ()
+    """Extra ``section.field=value`` for every run (e.g. a smaller budget)."""
+    eval_routes: int | None = None
+    """Evaluate on the first N test routes only (None: the whole test split)."""
+    log: Callable[[str], None] = field(default=print, compare=False)
+
+    def __post_init__(self) -> None:
+        if not self.seeds or len(set(self.seeds)) != len(self.seeds):
+            raise ValueError(f"seeds must be distinct and non-empty, got {self.seeds}")
+        if not 1 <= self.table_round <= self.rounds:
+            raise ValueError(f"table_round {self.table_round} must be in 1..rounds ({self.rounds})")
+
+
+def _write_json(path: Path, doc) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(doc, indent=1))
+    os.replace(tmp, path)
+
+
+def _eval(policy: str, out: Path, cfg: ExperimentConfig, extra: dict | None = None) -> dict:
+    from takead.evaluate import evaluate, report
+    from takead.scenarios import split_routes
+
+    if out.is_file():
+        return json.loads(out.read_text())
+    cfg.log(f"evaluating {policy} -> {out}")
+    logs = evaluate(policy, split_routes("test", None, cfg.eval_routes), workers=cfg.workers)
+    doc = report(policy, logs, {"split": "test", **(extra or {})})
+    _write_json(out, doc)
+    return doc
+
+
+class Runner:
+    def __init__(self, cfg: ExperimentConfig):
+        from takead.presets import load_preset
+
+        self.cfg = cfg
+        self.work = Path(cfg.work)
+        self.work.mkdir(parents=True, exist_ok=True)
+        self.preset = load_preset(cfg.preset, list(cfg.overrides))
+
+    # -- products -------------------------------------------------------------------------------
+    def demos(self) -> Path:
+        from actors.demo import collect_demos
+
+        d = self.work / "demos"
+        collect_demos(str(d), self.preset.demos.samples, self.cfg.workers, scene=False)
+        return d
+
+    def il(self, seed: int) -> Path:
+        from takead.cli import main
+
+        out = self.work / f"il-s{seed}"
+        if not (out / "config.json").is_file():
+            self.cfg.log(f"pre-training il-s{seed}")
+            args = ["pretrain", "--preset", self.cfg.preset, "--data", str(self.demos()), "--out", str(out), "--quiet",
+                    "--set", f"pretrain.seed={seed}", *[a for o in self.cfg.overrides for a in ("--set", o)]]
+            if main(args) != 0:
+                raise RuntimeError(f"pre-training il-s{seed} failed")
+        _eval(str(out), out / "eval.json", self.cfg, {"row": "il", "seed": seed})
+        self.l2(out, seed)
+        return out
+
+    def l2(self, ckpt_dir: Path, seed: int) -> dict:
+        """Open-loop L2 of the top-1 plan on seed ``seed``'s validation routes of the demos."""
+        out = ckpt_dir / "l2.json"
+        if out.is_file():
+            return json.loads(out.read_text())
+        import dataclasses
+
+        import torch
+
+        from takead.policy.checkpoint import load_checkpoint
+        from takead.policy.dataset import load_samples
+        from takead.policy.train import validate
+
+        pre = dataclasses.replace(self.preset.pretrain, seed=seed)
+        _, val = load_samples(str(self.work / "demos")).split(pre.val_fraction, seed)
+        m = validate(load_checkpoint(ckpt_dir).model, val, pre, torch.device("cpu"))
+        doc = {k: v for k, v in m.items() if k.startswith("l2/")} | {"val_samples": len(val)}
+        _write_json(out, doc)
+        return doc
+
+    def takead(self, seed: int, name: str | None = None, extra: list[str] | None = None,
+               rounds: int | None = None) -> Path:
+        from learner.run import run
+
+        init = self.il(seed)
+        out = self.work / (name or f"takead-s{seed}")
+        overrides = [*self.cfg.overrides, f"learner.seed={seed}", *(extra or [])]
+        if self.cfg.eval_routes:
+            overrides.append(f"run.eval_routes={self.cfg.eval_routes}")
+        self.cfg.log(f"post-optimising {out.name} from {init.name}")
+        run(str(out), self.cfg.preset, overrides, rounds or self.cfg.rounds, self.cfg.actors, str(self.demos()),
+            str(init), auto_resume=True, log=self.cfg.log)
+        final = out / f"round-{(rounds or self.cfg.rounds):02d}"
+        self.l2(final, seed)
+        return out
+
+    # -- experiments ----------------------------------------------------------------------------
+    def baselines(self) -> None:
+        for name in ("idm", "expert"):
+            _eval(name, self.work / f"eval-{name}.json", self.cfg, {"row": name})
+
+    def all_il(self) -> None:
+        for s in self.cfg.seeds:
+            self.il(s)
+
+    def all_takead(self) -> None:
+        for s in self.cfg.seeds:
+            self.takead(s)
+
+    def strategies(self) -> None:
+        seed = self.cfg.seeds[0]
+        for name, extra in STRATEGIES.items():
+            self.takead(seed, f"t5-{name}", extra, self.cfg.strategy_rounds)
+
+    def ablation(self) -> None:
+        from takead.cli import main
+
+        seed = self.cfg.seeds[0]
+        ckpts = {"il": self.il(seed), "takead": self.takead(seed) / f"round-{self.cfg.table_round:02d}"}
+        for row, ckpt in ckpts.items():
+            out = self.work / f"ablation-{row}.json"
+            if not out.is_file():
+                args = ["ablate-policy", "--policy", str(ckpt), "--workers", str(self.cfg.workers), "--json", str(out)]
+                if self.cfg.eval_routes:
+                    args += ["--routes", str(self.cfg.eval_routes)]
+                if main(args) != 0:
+                    raise RuntimeError(f"ablation of {ckpt} failed")
+
+    def zeroshot(self) -> None:
+        from takead.evaluate import ExternalSpec, evaluate, report
+
+        seed = self.cfg.seeds[0]
+        ckpts = {"il": self.il(seed), "takead": self.takead(seed) / f"round-{self.cfg.table_round:02d}"}
+        out = self.work / "zeroshot.json"
+        doc = json.loads(out.read_text()) if out.is_file() else {}
+        for env in ZERO_SHOT:
+            for row, ckpt in ckpts.items():
+                key = f"{env}/{row}"
+                if key not in doc:
+                    self.cfg.log(f"zero-shot {key}")
+                    specs = [ExternalSpec(env, k) for k in range(self.cfg.zero_shot_episodes)]
+                    rep = report(str(ckpt), evaluate(str(ckpt), specs, workers=self.cfg.workers), {"env": env, "row": row})
+                    doc[key] = {k: v for k, v in rep.items() if k != "routes"}
+                    _write_json(out, doc)
+
+    def videos(self) -> None:
+        from takead.cli import main
+
+        seed = self.cfg.seeds[0]
+        ckpts = {"il": self.il(seed), "takead": self.takead(seed) / f"round-{self.cfg.table_round:02d}"}
+        d = self.work / "videos"
+        d.mkdir(exist_ok=True)
+        for scenario, route_seed in VIDEO_ROUTES:
+            for row, ckpt in ckpts.items():
+                out = d / f"{scenario}-{route_seed}-{row}.gif"
+                if not out.is_file():
+                    tmp = out.with_suffix(".tmp.gif")
+                    if main(["render", "--scenario", scenario, "--seed", str(route_seed), "--policy", str(ckpt),
+                             "--every", "2", "--takeovers", "--out", str(tmp)]) != 0:
+                        raise RuntimeError(f"rendering {out.name} failed")
+                    os.replace(tmp, out)
+
+    def run(self, name: str) -> None:
+        if name not in EXPERIMENTS:
+            raise ValueError(f"unknown experiment {name!r}; one of {', '.join(EXPERIMENTS)}")
+        steps = {"baselines": [self.baselines], "il": [self.all_il], "takead": [self.all_takead],
+                 "strategies": [self.strategies], "ablation": [self.ablation], "zeroshot": [self.zeroshot],
+                 "videos": [self.videos]}
+        steps["all"] = [f for k in EXPERIMENTS[:-1] for f in steps[k]]
+        for step in steps[name]:
+            step()

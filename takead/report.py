@@ -1,0 +1,236 @@
+"""``takead report``: the work directory of ``takead experiment`` → ``results/``.
+
+Writes ``results/results.json`` (one record per row and seed, with ``takead eval``'s fields),
+``results/fig4_rounds.png``, copies the final IL and TakeAD checkpoints to
+``results/checkpoints/{il,takead}`` and fills the generated blocks of ``results/README.md``
+(between ``<!-- BEGIN name -->`` and ``<!-- END name -->``; the prose around them is hand-written).
+A table whose runs are missing says which command makes them.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import statistics
+from pathlib import Path
+
+from takead.experiments import STRATEGIES, ZERO_SHOT, ExperimentConfig
+from takead.metrics import ABILITIES
+
+COLS = [("DS", "ds"), ("SR (%)", "sr"), ("Efficiency", "efficiency"), ("Comfort", "comfort")]
+
+
+def _load(path: Path):
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def _strip(doc: dict) -> dict:
+    return {k: v for k, v in doc.items() if k != "routes"}
+
+
+def _ms(values: list, digits: int = 2) -> str:
+    """Mean ± std over seeds (one seed: the value); ``None`` (e.g. an ability with no route) skipped."""
+    values = [v for v in values if v is not None]
+    if not values:
+        return "—"
+    if len(values) == 1:
+        return f"{values[0]:.{digits}f}"
+    return f"{statistics.mean(values):.{digits}f} ± {statistics.stdev(values):.{digits}f}"
+
+
+class Report:
+    def __init__(self, cfg: ExperimentConfig, out: str = "results"):
+        self.cfg, self.work, self.out = cfg, Path(cfg.work), Path(out)
+        self.records: list[dict] = []
+
+    # -- gathering --------------------------------------------------------------------------------
+    def rows_table1(self) -> dict[str, list[dict]]:
+        rows: dict[str, list[dict]] = {}
+        for name in ("idm", "expert"):
+            doc = _load(self.work / f"eval-{name}.json")
+            if doc:
+                rows[name] = [{**_strip(doc), "l2": None if name == "idm" else 0.0}]
+        for s in self.cfg.seeds:
+            il = _load(self.work / f"il-s{s}" / "eval.json")
+            if il:
+                l2 = _load(self.work / f"il-s{s}" / "l2.json") or {}
+                rows.setdefault("il", []).append({**_strip(il), "seed": s, "l2": l2.get("l2/mean")})
+            final = self.work / f"takead-s{s}" / f"round-{self.cfg.table_round:02d}"
+            td = _load(final / "eval.json")
+            if td:
+                l2 = _load(final / "l2.json") or {}
+                rows.setdefault("takead", []).append({**_strip(td), "seed": s, "l2": l2.get("l2/mean")})
+        for row, docs in rows.items():
+            self.records += [{"table": "I/II", "row": row, **d} for d in docs]
+        return rows
+
+    def rounds(self) -> dict[int, list[dict]]:
+        """Per seed: the round records of ``takead-s{seed}/summary.json`` (or progress.json while running)."""
+        out = {}
+        for s in self.cfg.seeds:
+            run = self.work / f"takead-s{s}"
+            doc = _load(run / "summary.json") or (_load(run / "progress.json") or {}).get("rounds")
+            if doc:
+                out[s] = doc
+        return out
+
+    # -- tables ---------------------------------------------------------------------------------------
+    def table1(self) -> str:
+        rows = self.rows_table1()
+        if "il" not in rows:
+            return "_Not run yet: `takead experiment il` (and `baselines`, `takead`)._"
+        names = {"idm": "IDM (rule-based baseline)", "il": "TakeAD w.o. post (IL)", "takead": "TakeAD",
+                 "expert": "Expert (privileged, the PDM-Lite row)"}
+        head = ["method", "seeds", *[c for c, _ in COLS], "L2 (m, open loop)",
+                *[a.replace("_", " ").title() for a in ABILITIES], "Mean"]
+        lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for row in ("idm", "il", "takead", "expert"):
+            docs = rows.get(row)
+            if not docs:
+                continue
+            cells = [names[row], str(len(docs))]
+            cells += [_ms([d[k] for d in docs]) for _, k in COLS]
+            l2 = [d["l2"] for d in docs if d.get("l2") is not None]
+            cells.append(_ms(l2, 3) if l2 else "—")
+            cells += [_ms([d["abilities"][a] for d in docs]) for a in (*ABILITIES, "mean")]
+            lines.append("| " + " | ".join(cells) + " |")
+        return "\n".join(lines)
+
+    def table_rounds(self) -> str:
+        per_seed = self.rounds()
+        if not per_seed:
+            return "_Not run yet: `takead experiment takead`._"
+        n = max(len(v) for v in per_seed.values())
+        lines = ["| round | seeds | DS | SR (%) | time-outs | takeover samples | takeovers / km (collection) | by trigger (risk / steer) | discarded |",
+                 "|---|---|---|---|---|---|---|---|---|"]
+        for r in range(n):
+            docs = [v[r] for v in per_seed.values() if len(v) > r]
+            self.records += [{"table": "fig4", "row": "takead", "seed": s, **v[r]} for s, v in per_seed.items() if len(v) > r]
+            trig = [d.get("takeovers", {}) for d in docs]
+            disc = [sum(d.get("discarded", {}).values()) for d in docs if "discarded" in d]
+            lines.append("| " + " | ".join([
+                str(r), str(len(docs)), _ms([d["ds"] for d in docs]), _ms([d["sr"] for d in docs]),
+                _ms([d["timeouts"] for d in docs], 1),
+                _ms([d["takeover_samples"] for d in docs if "takeover_samples" in d], 0),
+                _ms([d["collection_takeovers_per_km"] for d in docs if "collection_takeovers_per_km" in d]),
+                f"{_ms([t.get('collision_risk', 0) for t in trig], 0)} / {_ms([t.get('steer', 0) for t in trig], 0)}"
+                if r else "—",
+                _ms(disc, 1) if disc else "—"]) + " |")
+        self._plot_rounds(per_seed)
+        return "\n".join(lines) + "\n\n![DS and SR over rounds](fig4_rounds.png)"
+
+    def _plot_rounds(self, per_seed: dict[int, list[dict]]) -> None:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        import numpy as np
+
+        n = min(len(v) for v in per_seed.values())
+        fig, ax = plt.subplots(figsize=(5.5, 3.4))
+        for key, label, style in (("ds", "DS", "o-"), ("sr", "SR (%)", "s--")):
+            vals = np.array([[v[r][key] for r in range(n)] for v in per_seed.values()])
+            m, sd = vals.mean(0), vals.std(0, ddof=1) if len(vals) > 1 else np.zeros(n)
+            ax.plot(range(n), m, style, label=label)
+            ax.fill_between(range(n), m - sd, m + sd, alpha=0.2)
+        ax.set_xlabel("round (0 = imitation only)")
+        ax.set_xticks(range(n))
+        ax.grid(alpha=0.3)
+        ax.legend()
+        ax.set_title(f"closed loop, test split, mean ± std over {len(per_seed)} seed(s)")
+        fig.tight_layout()
+        self.out.mkdir(parents=True, exist_ok=True)
+        fig.savefig(self.out / "fig4_rounds.png", dpi=120)
+        plt.close(fig)
+
+    def table5(self) -> str:
+        s0 = self.cfg.seeds[0]
+        rows = [("DAgger + SimPO, both branches (TakeAD)", self.work / f"takead-s{s0}" / f"round-{self.cfg.strategy_rounds:02d}")]
+        rows += [(name, self.work / f"t5-{name}" / f"round-{self.cfg.strategy_rounds:02d}") for name in STRATEGIES]
+        il = _load(self.work / f"il-s{s0}" / "eval.json")
+        got = [(n, _load(p / "eval.json")) for n, p in rows]
+        if not any(d for _, d in got):
+            return "_Not run yet: `takead experiment strategies`._"
+        lines = ["| strategy | DS | SR (%) | ΔDS vs IL | time-outs |", "|---|---|---|---|---|"]
+        for name, d in got:
+            if d:
+                self.records.append({"table": "V", "row": name, "seed": s0, **_strip(d)})
+                delta = f"{d['ds'] - il['ds']:+.2f}" if il else "—"
+                lines.append(f"| {name} | {d['ds']:.2f} | {d['sr']:.2f} | {delta} | {d['timeouts']} |")
+        return "\n".join(lines)
+
+    def table4(self) -> str:
+        lines = ["| policy | variant | DS | SR (%) | RC | IS | time-outs |", "|---|---|---|---|---|---|---|"]
+        found = False
+        for row in ("il", "takead"):
+            for d in _load(self.work / f"ablation-{row}.json") or []:
+                found = True
+                self.records.append({"table": "IV", "row": row, **d})
+                lines.append(f"| {row} | {d['variant']} | {d['ds']:.2f} | {d['sr']:.2f} | {d['rc']:.2f} | "
+                             f"{d['is']:.3f} | {d['timeouts']} |")
+        return "\n".join(lines) if found else "_Not run yet: `takead experiment ablation`._"
+
+    def table3(self) -> str:
+        doc = _load(self.work / "zeroshot.json")
+        if not doc:
+            return "_Not run yet: `takead experiment zeroshot`._"
+        lines = ["| environment | IL DS | IL SR (%) | TakeAD DS | TakeAD SR (%) |", "|---|---|---|---|---|"]
+        for env in ZERO_SHOT:
+            il, td = doc.get(f"{env}/il"), doc.get(f"{env}/takead")
+            for row, d in (("il", il), ("takead", td)):
+                if d:
+                    self.records.append({"table": "III", "row": row, "env": env, **d})
+            fmt = lambda d, k: f"{d[k]:.2f}" if d else "—"  # noqa: E731
+            lines.append(f"| {env} | {fmt(il, 'ds')} | {fmt(il, 'sr')} | {fmt(td, 'ds')} | {fmt(td, 'sr')} |")
+        return "\n".join(lines)
+
+    def videos(self) -> str:
+        d = self.work / "videos"
+        gifs = sorted(d.glob("*.gif")) if d.is_dir() else []
+        if not gifs:
+            return "_Not run yet: `takead experiment videos`._"
+        dest = self.out / "videos"
+        dest.mkdir(parents=True, exist_ok=True)
+        lines = ["| route | IL | TakeAD |", "|---|---|---|"]
+        for route in sorted({g.name.rsplit("-", 1)[0] for g in gifs}):
+            cells = []
+            for row in ("il", "takead"):
+                src = d / f"{route}-{row}.gif"
+                if src.is_file():
+                    shutil.copy2(src, dest / src.name)
+                    cells.append(f"![{row}](videos/{src.name})")
+                else:
+                    cells.append("—")
+            lines.append(f"| {route} | " + " | ".join(cells) + " |")
+        return "\n".join(lines)
+
+    # -- output ---------------------------------------------------------------------------------------
+    def checkpoints(self) -> list[str]:
+        s0 = self.cfg.seeds[0]
+        copied = []
+        for name, src in (("il", self.work / f"il-s{s0}"),
+                          ("takead", self.work / f"takead-s{s0}" / f"round-{self.cfg.table_round:02d}")):
+            if (src / "config.json").is_file():
+                dest = self.out / "checkpoints" / name
+                dest.mkdir(parents=True, exist_ok=True)
+                for f in ("model.safetensors", "vocab.safetensors", "config.json"):
+                    shutil.copy2(src / f, dest / f)
+                copied.append(name)
+        return copied
+
+    def write(self) -> dict[str, str]:
+        blocks = {"table-1": self.table1(), "rounds": self.table_rounds(), "table-3": self.table3(),
+                  "table-4": self.table4(), "table-5": self.table5(), "videos": self.videos()}
+        self.out.mkdir(parents=True, exist_ok=True)
+        readme = self.out / "README.md"
+        text = readme.read_text() if readme.is_file() else ""
+        for name, body in blocks.items():
+            pat = re.compile(rf"(<!-- BEGIN {name} -->\n).*?(<!-- END {name} -->)", re.S)
+            if not pat.search(text):
+                raise ValueError(f"{readme}: no <!-- BEGIN {name} --> … <!-- END {name} --> block to fill")
+            text = pat.sub(lambda m: m.group(1) + body + "\n" + m.group(2), text)
+        readme.write_text(text)
+        (self.out / "results.json").write_text(json.dumps(self.records, indent=1, default=str) + "\n")
+        self.checkpoints()
+        return blocks

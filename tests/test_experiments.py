@@ -1,0 +1,96 @@
+"""`takead experiment all` + `takead report` on the smoke preset: every table gets measured rows,
+the report fills every block, checkpoints are committed-size safetensors that `takead eval`
+reloads, and a rerun redoes nothing."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from takead.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+ARGS = ["--preset", "smoke", "--seeds", "0", "--rounds", "1", "--table-round", "1", "--strategy-rounds", "1",
+        "--eval-routes", "4", "--episodes", "1", "--workers", "2", "--actors", "2", "--set", "run.samples=60"]
+pytestmark = pytest.mark.timeout(2400)  # the module's fixture runs every experiment once
+
+
+@pytest.fixture(scope="module")
+def experiment(tmp_path_factory):
+    work = tmp_path_factory.mktemp("exp") / "work"
+    assert main(["experiment", "all", "--work", str(work), *ARGS]) == 0
+    return work
+
+
+@pytest.mark.ray
+def test_every_experiment_leaves_its_products(experiment):
+    w = experiment
+    for p in ("eval-idm.json", "eval-expert.json", "il-s0/eval.json", "il-s0/l2.json", "takead-s0/summary.json",
+              "takead-s0/round-01/eval.json", "takead-s0/round-01/l2.json", "ablation-il.json",
+              "ablation-takead.json", "zeroshot.json", *[f"t5-{n}/round-01/eval.json" for n in
+                                                         ("dagger-only", "simpo-only", "trajectory-only", "control-only")]):
+        assert (w / p).is_file(), p
+    assert len(list((w / "videos").glob("*.gif"))) == 6
+    assert len(json.loads((w / "eval-idm.json").read_text())["routes"]) == 4
+    t5 = json.loads((w / "t5-simpo-only" / "run.json").read_text())
+    assert "learner.dagger=false" in t5["overrides"] and "learner.seed=0" in t5["overrides"]
+
+
+@pytest.mark.ray
+def test_report_fills_every_table_and_ships_checkpoints(experiment, tmp_path):
+    out = tmp_path / "results"
+    out.mkdir()
+    shutil.copy(ROOT / "results" / "README.md", out / "README.md")
+    assert main(["report", "--work", str(experiment), "--out", str(out), "--seeds", "0", "--table-round", "1",
+                 "--strategy-rounds", "1", "--rounds", "1"]) == 0
+    text = (out / "README.md").read_text()
+    assert "Not run yet" not in text and "TakeAD w.o. post (IL)" in text and "dagger-only" in text
+    records = json.loads((out / "results.json").read_text())
+    tables = {(r["table"], r["row"]) for r in records}
+    assert {("I/II", "idm"), ("I/II", "il"), ("I/II", "takead"), ("I/II", "expert"), ("IV", "il"),
+            ("IV", "takead"), ("III", "il"), ("III", "takead"), ("fig4", "takead")} <= tables
+    assert all("ds" in r and "sr" in r for r in records)
+    assert (out / "fig4_rounds.png").is_file() and len(list((out / "videos").glob("*.gif"))) == 6
+    for name in ("il", "takead"):
+        ck = out / "checkpoints" / name
+        assert sorted(p.name for p in ck.iterdir()) == ["config.json", "model.safetensors", "vocab.safetensors"]
+        assert main(["eval", "--policy", str(ck), "--routes", "2", "--workers", "1", "--quiet"]) == 0
+
+
+@pytest.mark.ray
+def test_a_rerun_redoes_nothing(experiment, capsys):
+    stamp = {p: p.stat().st_mtime_ns for p in experiment.rglob("*") if p.suffix in (".safetensors", ".json", ".gif")}
+    assert main(["experiment", "all", "--work", str(experiment), *ARGS]) == 0
+    after = {p: p.stat().st_mtime_ns for p in stamp}
+    changed = [str(p.relative_to(experiment)) for p in stamp if after[p] != stamp[p]]
+    # takead run --auto-resume rewrites summary.json/rounds.png from the same records; nothing is retrained
+    assert all(c.endswith("summary.json") for c in changed), changed
+
+
+def test_unknown_experiment_and_bad_seeds_are_refused(capsys):
+    assert main(["experiment", "table-9"]) == 2
+    assert "unknown experiment 'table-9'" in capsys.readouterr().err
+    assert main(["experiment", "il", "--seeds", "0,x"]) == 2
+    assert main(["experiment", "il", "--seeds", "0,0"]) == 2
+
+
+def test_render_takeovers_needs_a_checkpoint_on_a_route(capsys, tmp_path):
+    assert main(["render", "--policy", "idm", "--takeovers", "--out", str(tmp_path / "x.gif")]) == 2
+    assert "--takeovers needs a checkpoint" in capsys.readouterr().err
+
+
+@pytest.mark.ray
+def test_videos_mark_the_steps_where_the_expert_would_take_over(experiment):
+    import imageio.v2 as imageio
+    import numpy as np
+
+    marked = 0
+    for gif in (experiment / "videos").glob("*.gif"):
+        frames = imageio.mimread(gif)
+        red = [f[2, f.shape[1] // 2, :3] for f in frames]
+        marked += sum(int(p[0]) > 180 and int(p[1]) < 80 for p in red)
+        assert not np.array_equal(frames[0], frames[-1])
+    assert marked > 0, "an untrained smoke policy disagrees with the expert somewhere"
