@@ -38,9 +38,11 @@ def _data(ck, n=256, seed=0):
     return data
 
 
-def test_dagger_and_simpo_move_the_policy_to_the_expert(tiny_ckpt):
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_dagger_and_simpo_move_the_policy_to_the_expert(tiny_ckpt, seed):
+    torch.manual_seed(seed)  # independent of what ran before in the session
     ck = load_checkpoint(tiny_ckpt)
-    data = _data(ck)
+    data = _data(ck, seed=seed)
     cfg = LearnerConfig(dagger_epochs=3, dagger_lr=3e-3, simpo_epochs=15, simpo_lr=3e-3, batch_size=64, device="cpu")
     learner = Learner(ck, cfg)
     first = learner.dagger(data)
@@ -48,7 +50,11 @@ def test_dagger_and_simpo_move_the_policy_to_the_expert(tiny_ckpt):
     assert later["traj/kl"] < first["traj/kl"] and later["ctrl/kl"] < first["ctrl/kl"]
     before = learner.simpo(data.subset(np.arange(64)))
     after = learner.simpo(data.subset(np.arange(64)))
-    assert after["traj/agree"] > before["traj/agree"] and after["steer/agree"] >= before["steer/agree"]
+    # SimPO's objective: the expert's choice gains on the argmax (the margin rises towards 0), the
+    # loss falls; agreement itself need not rise (flattening the lead also lowers the loss)
+    assert after["loss"] < before["loss"] and after["traj/margin"] > before["traj/margin"]
+    margins = lambda m: sum(m[f"{k}/margin"] for k in ("throttle", "brake", "steer"))  # noqa: E731
+    assert margins(after) > margins(before)
 
 
 def test_publish_bumps_the_version_and_loads_into_a_policy(tiny_ckpt):
