@@ -145,8 +145,8 @@ def collect(ckpt: Checkpoint, round_: int, samples: int, actors: int, run_dir: s
             status.actors[name]["state"] = state
         ray.kill(actor, no_restart=True)
 
-    def resize() -> None:
-        """Meet the control's target: start missing indices; drop surplus actors that never reported."""
+    def resize() -> int:
+        """Meet the control's target (returned): start missing indices; drop surplus actors that never reported."""
         nonlocal requested
         target = status.pool_target = ray.get(control.target_actors.remote())
         if target != requested:
@@ -162,6 +162,7 @@ def collect(ckpt: Checkpoint, round_: int, samples: int, actors: int, run_dir: s
                     del pending[ref]
                 remove(a, "retired")
         status.pending = sum(a not in reported for a in pool)
+        return target
 
     def publish() -> None:
         write_status(run, status)
@@ -188,12 +189,11 @@ def collect(ckpt: Checkpoint, round_: int, samples: int, actors: int, run_dir: s
             reported.add(actor)
             status.actors[name] = {**stats, "state": "running", "index": i}
             _refresh(status, store, round_)
-            if status.stored < samples and i < ray.get(control.target_actors.remote()):
+            if status.stored < samples and i < resize():
                 pending[actor.run.remote()] = actor
             else:  # surplus after a scale-down, or the round is complete: everything sent is acknowledged
                 ray.get(actor.retire.remote())
                 remove(actor, "retired")
-            resize()
             publish()
         _refresh(status, store, round_)
         ray.get(store.close.remote())

@@ -45,12 +45,15 @@ def node_resources(node_id: str) -> dict:
     return {}
 
 
-def learner_options(device: str = "auto") -> dict:
-    """Ray options for learner work: on the driver's node (next to the store and the run
-    directory), with one of its GPUs when it has one and ``device`` allows it."""
+def learner_options(device: str = "auto") -> tuple[dict, int]:
+    """Ray options for learner work and its torch threads: on the driver's node (next to the store
+    and the run directory), with one of its GPUs when it has one and ``device`` allows it. It
+    reserves one CPU but, on the CPU, uses one thread per CPU of the node: nothing else runs then."""
     node = driver_node()
-    gpus = 1 if device != "cpu" and node_resources(node).get("GPU", 0) >= 1 else 0
-    return {"num_cpus": 1, "num_gpus": gpus, "scheduling_strategy": NodeAffinitySchedulingStrategy(node, soft=False)}
+    res = node_resources(node)
+    gpus = 1 if device != "cpu" and res.get("GPU", 0) >= 1 else 0
+    threads = 1 if gpus else max(1, int(res.get("CPU", 1)))
+    return {"num_cpus": 1, "num_gpus": gpus, "scheduling_strategy": NodeAffinitySchedulingStrategy(node, soft=False)}, threads
 
 
 class StoreActor(ReplayStore):
@@ -193,9 +196,10 @@ def start_rollout_actor(store, packed_ref, name: str, slot: int, round_: int, po
                         takeover: TakeoverConfig, rollout: RolloutConfig):
     """One rollout actor. ``packed_ref`` is one object-store reference shared by all actors (never
     a copy per actor). A failed actor is replaced by the driver (a new slot)."""
-    extra = {"resources": {rollout.resource: 1}} if rollout.resource else {}
+    custom = rollout_resources(rollout)
+    cpus = custom.pop("CPU")
     return ray.remote(RolloutActor).options(name=f"takead-rollout-r{round_}-{name}", namespace=NAMESPACE,
-                                            num_cpus=rollout.num_cpus, max_restarts=0, **extra).remote(
+                                            num_cpus=cpus, resources=custom, max_restarts=0).remote(
         store, packed_ref, name, slot, round_, asdict(policy), asdict(takeover), asdict(rollout))
 
 
@@ -275,10 +279,8 @@ def dagger_data(sources: list[str], takeover_weight: float):
 
 
 def start_learner(packed_ref, cfg, tensorboard: str | None = None, state_dir: str | None = None):
-    """The learner actor, placed by :func:`learner_options` (the store's node; its GPU if any). It
-    reserves one CPU but trains with one thread per CPU of its node: nothing else runs while it does."""
-    opts = learner_options(cfg.device)
-    threads = 1 if opts["num_gpus"] else max(1, int(node_resources(driver_node()).get("CPU", 1)))
+    """The learner actor, placed by :func:`learner_options` (the store's node; its GPU if any)."""
+    opts, threads = learner_options(cfg.device)
     return ray.remote(LearnerActor).options(**opts).remote(packed_ref, asdict(cfg), tensorboard, state_dir, threads)
 
 
@@ -303,7 +305,6 @@ def _pretrain(demo_dir: str, ckpt_dir: str, tensorboard: str, model_cfg, pretrai
 def pretrain_remote(demo_dir: str, ckpt_dir: str, tensorboard: str, model_cfg, pretrain_cfg, policy: dict) -> dict:
     """Imitation pre-training as a Ray task placed like the learner (driver's node, its GPU if any);
     the checkpoint is written to ``ckpt_dir`` on that node."""
-    opts = learner_options(pretrain_cfg.device)
-    threads = 1 if opts["num_gpus"] else max(1, int(node_resources(driver_node()).get("CPU", 1)))
+    opts, threads = learner_options(pretrain_cfg.device)
     task = ray.remote(_pretrain).options(max_retries=0, **opts)
     return ray.get(task.remote(demo_dir, ckpt_dir, tensorboard, model_cfg, pretrain_cfg, policy, threads))

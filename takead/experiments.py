@@ -92,6 +92,7 @@ class Runner:
         self.work = Path(cfg.work)
         self.work.mkdir(parents=True, exist_ok=True)
         self.preset = load_preset(cfg.preset, list(cfg.overrides))
+        self._demo_samples = None  # loaded once, for every open-loop L2
 
     # -- products -------------------------------------------------------------------------------
     def demos(self) -> Path:
@@ -129,7 +130,9 @@ class Runner:
         from takead.policy.train import validate
 
         pre = dataclasses.replace(self.preset.pretrain, seed=seed)
-        _, val = load_samples(str(self.work / "demos")).split(pre.val_fraction, seed)
+        if self._demo_samples is None:
+            self._demo_samples = load_samples(str(self.work / "demos"))
+        _, val = self._demo_samples.split(pre.val_fraction, seed)
         m = validate(load_checkpoint(ckpt_dir).model, val, pre, torch.device("cpu"))
         doc = {k: v for k, v in m.items() if k.startswith("l2/")} | {"val_samples": len(val)}
         _write_json(out, doc)
@@ -150,6 +153,11 @@ class Runner:
         final = out / f"round-{(rounds or self.cfg.rounds):02d}"
         self.l2(final, seed)
         return out
+
+    def final_pair(self) -> dict[str, Path]:
+        """The first seed's IL checkpoint and its TakeAD checkpoint of the tables' round."""
+        seed = self.cfg.seeds[0]
+        return {"il": self.il(seed), "takead": self.takead(seed) / f"round-{self.cfg.table_round:02d}"}
 
     # -- experiments ----------------------------------------------------------------------------
     def baselines(self) -> None:
@@ -172,8 +180,7 @@ class Runner:
     def ablation(self) -> None:
         from takead.cli import main
 
-        seed = self.cfg.seeds[0]
-        ckpts = {"il": self.il(seed), "takead": self.takead(seed) / f"round-{self.cfg.table_round:02d}"}
+        ckpts = self.final_pair()
         for row, ckpt in ckpts.items():
             out = self.work / f"ablation-{row}.json"
             if not out.is_file():
@@ -186,8 +193,7 @@ class Runner:
     def zeroshot(self) -> None:
         from takead.evaluate import ExternalSpec, evaluate, report
 
-        seed = self.cfg.seeds[0]
-        ckpts = {"il": self.il(seed), "takead": self.takead(seed) / f"round-{self.cfg.table_round:02d}"}
+        ckpts = self.final_pair()
         out = self.work / "zeroshot.json"
         doc = json.loads(out.read_text()) if out.is_file() else {}
         for env in ZERO_SHOT:
@@ -203,8 +209,7 @@ class Runner:
     def videos(self) -> None:
         from takead.cli import main
 
-        seed = self.cfg.seeds[0]
-        ckpts = {"il": self.il(seed), "takead": self.takead(seed) / f"round-{self.cfg.table_round:02d}"}
+        ckpts = self.final_pair()
         d = self.work / "videos"
         d.mkdir(exist_ok=True)
         for scenario, route_seed in VIDEO_ROUTES:
