@@ -3,7 +3,9 @@
 Every step the policy drives, the monitor compares it with the expert running in shadow mode.
 Triggers (DESIGN.md §5): the expert forecasts that the policy's plan collides
 (``collision_risk``), or the policy's steer differs from the expert's by more than
-``steer_threshold`` (both in the normalised steer unit of :mod:`takead.control`). Once triggered
+``steer_threshold`` (both in the normalised steer unit of :mod:`takead.control`); optionally (not
+in the paper) the ego has stood still for ``stall_after`` s while the expert would drive off
+(``stall``). Once triggered
 the expert drives for a fixed ``duration``; those steps form one segment; then the policy drives
 again. A segment is kept only if the expert itself did not collide, leave the road or get stuck
 during it (the paper's manual inspection, automated from the infraction log).
@@ -11,9 +13,11 @@ during it (the paper's manual inspection, automated from the infraction log).
 
 from __future__ import annotations
 
+import math
+
 from takead.config import TakeoverConfig
 
-TRIGGERS = ("collision_risk", "steer")
+TRIGGERS = ("collision_risk", "steer", "stall")
 __all__ = ["TakeoverConfig", "TakeoverMonitor", "discard_reason", "TRIGGERS"]
 DISCARD_KINDS = frozenset({"collision_vehicle", "collision_static", "off_road", "blocked", "route_deviation"})
 
@@ -24,6 +28,7 @@ class TakeoverMonitor:
     def __init__(self, cfg: TakeoverConfig, dt: float):
         self.cfg = cfg
         self.steps = max(1, int(round(cfg.duration / dt)))
+        self.stall_steps = max(1, int(round(cfg.stall_after / dt)))
         self.reset()
 
     def reset(self) -> None:
@@ -31,14 +36,19 @@ class TakeoverMonitor:
         self.trigger: str | None = None
         self.segment = -1  # index of the current/last segment in this episode
         self.counts = {t: 0 for t in TRIGGERS}
+        self.still = 0  # consecutive steps the ego has stood still
 
     @property
     def active(self) -> bool:
         return self.left > 0
 
-    def decide(self, policy_steer: float, expert_steer: float, risk) -> tuple[str, str | None, bool]:
+    def decide(self, policy_steer: float, expert_steer: float, risk, speed: float = math.inf,
+               expert_goes: bool = False) -> tuple[str, str | None, bool]:
         """``(driver, trigger, started)`` for this step. ``risk`` is a zero-argument callable,
-        asked only when the policy drives and the risk trigger is on (it costs a forecast query)."""
+        asked only when the policy drives and the risk trigger is on (it costs a forecast query);
+        ``speed`` (the ego's true speed) and ``expert_goes`` (the expert's control would drive off)
+        feed the stall trigger."""
+        self.still = self.still + 1 if speed < self.cfg.stall_speed else 0
         if self.left > 0:
             self.left -= 1
             return "expert", self.trigger, False
@@ -48,6 +58,8 @@ class TakeoverMonitor:
             trigger = "collision_risk"
         elif cfg.steer_trigger and abs(policy_steer - expert_steer) > cfg.steer_threshold:
             trigger = "steer"
+        elif cfg.stall_trigger and expert_goes and self.still >= self.stall_steps:
+            trigger = "stall"
         if trigger is None:
             return "policy", None, False
         self.trigger, self.left = trigger, self.steps - 1

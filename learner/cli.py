@@ -14,14 +14,14 @@ def status_view(doc: dict):
     """The live view: one row per actor, then totals and ETA (``doc`` = collect-status JSON)."""
     t = Table(title=f"round {doc['round']}: {doc['stored']}/{doc['target']} takeover samples"
                     + (" (done)" if doc.get("done") else ""))
-    for col in ("actor", "state", "env steps/s", "env steps", "episodes", "takeovers (risk/steer)", "segments",
+    for col in ("actor", "state", "env steps/s", "env steps", "episodes", "takeovers (risk/steer/stall)", "segments",
                 "samples", "discarded", "policy v", "in flight"):
         t.add_column(col, justify="left" if col in ("actor", "state") else "right")
     for name, a in sorted(doc["actors"].items()):
         tk = a["takeovers"]
         state = a.get("state", "running")
         t.add_row(name, state, f"{a['steps_per_s']:.1f}" if state == "running" else "—", str(a["env_steps"]), str(a["episodes"]),
-                  f"{tk.get('collision_risk', 0)}/{tk.get('steer', 0)}", str(a["segments"]), str(a["samples"]),
+                  f"{tk.get('collision_risk', 0)}/{tk.get('steer', 0)}/{tk.get('stall', 0)}", str(a["segments"]), str(a["samples"]),
                   str(sum(a["discarded"].values())), str(a["policy_version"]), str(a.get("inflight", 0)))
     tot = doc["totals"]
     eta = "—" if tot["eta_s"] is None else f"{tot['eta_s']:.0f} s"

@@ -32,10 +32,11 @@ class Progress:
         doc = json.loads(self.path.read_text()) if self.path.exists() else {"done": [], "rounds": []}
         self.done: list[str] = doc["done"]
         self.rounds: list[dict] = doc["rounds"]
+        self.seconds: dict[str, float] = doc.get("seconds", {})  # wall time of each finished stage
 
     def save(self) -> None:
         tmp = self.path.with_suffix(".tmp")
-        tmp.write_text(json.dumps({"done": self.done, "rounds": self.rounds}, indent=1))
+        tmp.write_text(json.dumps({"done": self.done, "rounds": self.rounds, "seconds": self.seconds}, indent=1))
         os.replace(tmp, self.path)
 
     def stage(self, key: str, fn: Callable[[], None], log) -> None:
@@ -48,6 +49,7 @@ class Progress:
             raise RuntimeError(f"injected failure in stage {key} (TAKEAD_FAIL_STAGE)")
         fn()
         self.done.append(key)
+        self.seconds[key] = round(time.perf_counter() - t0, 1)
         self.save()
         log(f"[bold]{key}[/] done in {time.perf_counter() - t0:.0f} s")
 

@@ -194,7 +194,8 @@ class _ShadowTakeovers:
         action = self.policy.act(env, obs)
         mine, e = self.policy.last, self.expert.act(env)
         driver, trigger, started = self.monitor.decide(
-            mine.control.steer, e.control.steer, lambda: self.expert.collision_risk(("trajectory", mine.plan, PLAN_DT)))
+            mine.control.steer, e.control.steer, lambda: self.expert.collision_risk(("trajectory", mine.plan, PLAN_DT)),
+            float(env.vehicle.speed), e.control.throttle > 0 and e.control.brake <= 0)
         self.active.append(driver == "expert")
         self.triggers.append(trigger if started else None)
         return action
@@ -468,7 +469,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_parsers(sub)
 
     x = sub.add_parser("experiment", help="reproduce a table or figure of the paper (resumable; see results/README.md)")
-    x.add_argument("name", help="baselines | il | takead | strategies | ablation | zeroshot | videos | all")
+    x.add_argument("name", help="baselines | il | takead | stall | strategies | ablation | zeroshot | videos | all")
     x.add_argument("--work", default="results/work", help="work directory (every product; rerun to resume)")
     x.add_argument("--preset", default="default")
     x.add_argument("--seeds", default="0,1,2", help="comma-separated seeds of the headline rows")

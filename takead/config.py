@@ -142,13 +142,24 @@ class TakeoverConfig:
     """A segment where the ego stays below this speed [m/s] throughout ..."""
     stuck_allowed: bool = True
     """... is kept when the expert meant to stand (a red light, a queue); False discards it."""
+    stall_trigger: bool = False
+    """Not one of the paper's triggers (off by default): trigger when the ego has stood still (below
+    ``stall_speed``) for ``stall_after`` seconds while the expert would drive off (throttle, no brake) —
+    the imitation policy's inertia, which neither the collision nor the steering trigger sees."""
+    stall_speed: float = 0.5
+    """Speed [m/s] below which the ego counts as standing still, for the stall trigger."""
+    stall_after: float = 1.0
+    """Seconds standing still before the stall trigger may fire."""
 
     def __post_init__(self) -> None:
         n = type(self).__name__
         _check(math.isfinite(self.duration) and self.duration > 0, n, "duration", self.duration, "must be > 0")
         _check(math.isfinite(self.steer_threshold) and self.steer_threshold >= 0, n, "steer_threshold",
                self.steer_threshold, "must be >= 0")
-        for k in ("risk_trigger", "steer_trigger", "stuck_allowed"):
+        for k in ("stall_speed", "stall_after"):
+            v = getattr(self, k)
+            _check(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0, n, k, v, "must be >= 0")
+        for k in ("risk_trigger", "steer_trigger", "stuck_allowed", "stall_trigger"):
             _check(isinstance(getattr(self, k), bool), n, k, getattr(self, k), "must be true or false")
 
 

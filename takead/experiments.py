@@ -8,6 +8,7 @@ experiment continues where it stopped and a finished one is skipped:
     eval-idm.json, eval-expert.json               baselines on the test split
     il-s{S}/          imitation checkpoint of seed S (+ eval.json, l2.json)
     takead-s{S}/      ``takead run`` from il-s{S} (rounds 0..R: round-RR/eval.json, collect.json)
+    stall-s{S}/       the same with the stall trigger (not in the paper: ``takeover.stall_trigger``)
     t5-{variant}/     Table V: post-optimisation variants from il-s0
     ablation-{il,takead}.json, zeroshot.json, videos/
 
@@ -19,7 +20,9 @@ from __future__ import annotations
 
 import json
 import os
+import time
 from collections.abc import Callable
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -30,11 +33,14 @@ STRATEGIES: dict[str, list[str]] = {
     "trajectory-only": ["learner.control=false"],
     "control-only": ["learner.trajectory=false"],
 }
+# Beyond the paper: the extra takeover trigger for a stalled ego (results/README.md, "Inertia")
+STALL = ["takeover.stall_trigger=true"]
 # Table III: highway-env environments outside the scenario suite (zero-shot)
 ZERO_SHOT = ("highway-fast-v0", "merge-v0", "roundabout-v0", "intersection-v0")
 # Fig. 5: hard test routes shown before/after post-optimisation
 VIDEO_ROUTES = (("obstacle_overtake", 1_000_002), ("two_way_overtake", 1_000_001), ("hard_brake", 1_000_000))
-EXPERIMENTS = ("baselines", "il", "takead", "strategies", "ablation", "zeroshot", "videos", "all")
+TIMES = "times.json"
+EXPERIMENTS = ("baselines", "il", "takead", "stall", "strategies", "ablation", "zeroshot", "videos", "all")
 
 
 @dataclass(frozen=True)
@@ -71,6 +77,18 @@ def _write_json(path: Path, doc) -> None:
     os.replace(tmp, path)
 
 
+@contextmanager
+def timed(work: Path, key: str):
+    """Add the wall time of the block to ``work/times.json[key]`` (what the report's wall times read;
+    a ``takead run`` keeps its own per stage in its progress.json)."""
+    t0 = time.perf_counter()
+    yield
+    path = work / TIMES
+    doc = json.loads(path.read_text()) if path.is_file() else {}
+    doc[key] = round(doc.get(key, 0.0) + time.perf_counter() - t0, 1)
+    _write_json(path, doc)
+
+
 def _eval(policy: str, out: Path, cfg: ExperimentConfig, extra: dict | None = None) -> dict:
     from takead.evaluate import evaluate, report
     from takead.scenarios import split_routes
@@ -78,9 +96,11 @@ def _eval(policy: str, out: Path, cfg: ExperimentConfig, extra: dict | None = No
     if out.is_file():
         return json.loads(out.read_text())
     cfg.log(f"evaluating {policy} -> {out}")
-    logs = evaluate(policy, split_routes("test", None, cfg.eval_routes), workers=cfg.workers)
-    doc = report(policy, logs, {"split": "test", **(extra or {})})
-    _write_json(out, doc)
+    work = Path(cfg.work)
+    with timed(work, str(out.relative_to(work)) if out.is_relative_to(work) else out.name):
+        logs = evaluate(policy, split_routes("test", None, cfg.eval_routes), workers=cfg.workers)
+        doc = report(policy, logs, {"split": "test", **(extra or {})})
+        _write_json(out, doc)
     return doc
 
 
@@ -93,13 +113,20 @@ class Runner:
         self.work.mkdir(parents=True, exist_ok=True)
         self.preset = load_preset(cfg.preset, list(cfg.overrides))
         self._demo_samples = None  # loaded once, for every open-loop L2
+        self._demos_ready = False
 
     # -- products -------------------------------------------------------------------------------
     def demos(self) -> Path:
         from actors.demo import collect_demos
 
         d = self.work / "demos"
-        collect_demos(str(d), self.preset.demos.samples, self.cfg.workers, scene=False)
+        if not self._demos_ready:
+            from actors.demo import load_index
+
+            have = sum(r.samples for r in load_index(d).values() if r.status == "kept") if d.is_dir() else 0
+            with timed(self.work, "demos") if have < self.preset.demos.samples else nullcontext():
+                collect_demos(str(d), self.preset.demos.samples, self.cfg.workers, scene=False)
+            self._demos_ready = True
         return d
 
     def il(self, seed: int) -> Path:
@@ -110,8 +137,9 @@ class Runner:
             self.cfg.log(f"pre-training il-s{seed}")
             args = ["pretrain", "--preset", self.cfg.preset, "--data", str(self.demos()), "--out", str(out), "--quiet",
                     "--set", f"pretrain.seed={seed}", *[a for o in self.cfg.overrides for a in ("--set", o)]]
-            if main(args) != 0:
-                raise RuntimeError(f"pre-training il-s{seed} failed")
+            with timed(self.work, f"il-s{seed}/pretrain"):
+                if main(args) != 0:
+                    raise RuntimeError(f"pre-training il-s{seed} failed")
         _eval(str(out), out / "eval.json", self.cfg, {"row": "il", "seed": seed})
         self.l2(out, seed)
         return out
@@ -172,6 +200,10 @@ class Runner:
         for s in self.cfg.seeds:
             self.takead(s)
 
+    def all_stall(self) -> None:
+        for s in self.cfg.seeds:
+            self.takead(s, f"stall-s{s}", STALL)
+
     def strategies(self) -> None:
         seed = self.cfg.seeds[0]
         for name, extra in STRATEGIES.items():
@@ -187,8 +219,9 @@ class Runner:
                 args = ["ablate-policy", "--policy", str(ckpt), "--workers", str(self.cfg.workers), "--json", str(out)]
                 if self.cfg.eval_routes:
                     args += ["--routes", str(self.cfg.eval_routes)]
-                if main(args) != 0:
-                    raise RuntimeError(f"ablation of {ckpt} failed")
+                with timed(self.work, out.name):
+                    if main(args) != 0:
+                        raise RuntimeError(f"ablation of {ckpt} failed")
 
     def zeroshot(self) -> None:
         from takead.evaluate import ExternalSpec, evaluate, report
@@ -202,7 +235,8 @@ class Runner:
                 if key not in doc:
                     self.cfg.log(f"zero-shot {key}")
                     specs = [ExternalSpec(env, k) for k in range(self.cfg.zero_shot_episodes)]
-                    rep = report(str(ckpt), evaluate(str(ckpt), specs, workers=self.cfg.workers), {"env": env, "row": row})
+                    with timed(self.work, f"zeroshot/{key}"):
+                        rep = report(str(ckpt), evaluate(str(ckpt), specs, workers=self.cfg.workers), {"env": env, "row": row})
                     doc[key] = {k: v for k, v in rep.items() if k != "routes"}
                     _write_json(out, doc)
 
@@ -217,15 +251,16 @@ class Runner:
                 out = d / f"{scenario}-{route_seed}-{row}.gif"
                 if not out.is_file():
                     tmp = out.with_suffix(".tmp.gif")
-                    if main(["render", "--scenario", scenario, "--seed", str(route_seed), "--policy", str(ckpt),
-                             "--every", "2", "--takeovers", "--out", str(tmp)]) != 0:
-                        raise RuntimeError(f"rendering {out.name} failed")
+                    with timed(self.work, f"videos/{out.name}"):
+                        if main(["render", "--scenario", scenario, "--seed", str(route_seed), "--policy", str(ckpt),
+                                 "--every", "2", "--takeovers", "--out", str(tmp)]) != 0:
+                            raise RuntimeError(f"rendering {out.name} failed")
                     os.replace(tmp, out)
 
     def run(self, name: str) -> None:
         if name not in EXPERIMENTS:
             raise ValueError(f"unknown experiment {name!r}; one of {', '.join(EXPERIMENTS)}")
-        steps = {"baselines": [self.baselines], "il": [self.all_il], "takead": [self.all_takead],
+        steps = {"baselines": [self.baselines], "il": [self.all_il], "takead": [self.all_takead], "stall": [self.all_stall],
                  "strategies": [self.strategies], "ablation": [self.ablation], "zeroshot": [self.zeroshot],
                  "videos": [self.videos]}
         steps["all"] = [f for k in EXPERIMENTS[:-1] for f in steps[k]]

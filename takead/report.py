@@ -15,10 +15,14 @@ import shutil
 import statistics
 from pathlib import Path
 
-from takead.experiments import STRATEGIES, ZERO_SHOT, ExperimentConfig
+from actors.takeover import TRIGGERS
+from takead.experiments import STRATEGIES, TIMES, ZERO_SHOT, ExperimentConfig
 from takead.metrics import ABILITIES
 
 COLS = [("DS", "ds"), ("SR (%)", "sr"), ("Efficiency", "efficiency"), ("Comfort", "comfort")]
+VARIANTS = ("takead", "stall")  # run directories {row}-s{seed}: the paper's triggers, + the stall trigger
+ROW_NAMES = {"idm": "IDM (rule-based baseline)", "il": "TakeAD w.o. post (IL)", "takead": "TakeAD (paper's triggers)",
+             "stall": "TakeAD + stall trigger (ours)", "expert": "Expert (privileged, the PDM-Lite row)"}
 
 
 def _load(path: Path):
@@ -56,20 +60,21 @@ class Report:
             if il:
                 l2 = _load(self.work / f"il-s{s}" / "l2.json") or {}
                 rows.setdefault("il", []).append({**_strip(il), "seed": s, "l2": l2.get("l2/mean")})
-            final = self.work / f"takead-s{s}" / f"round-{self.cfg.table_round:02d}"
-            td = _load(final / "eval.json")
-            if td:
-                l2 = _load(final / "l2.json") or {}
-                rows.setdefault("takead", []).append({**_strip(td), "seed": s, "l2": l2.get("l2/mean")})
+            for row in VARIANTS:
+                final = self.work / f"{row}-s{s}" / f"round-{self.cfg.table_round:02d}"
+                td = _load(final / "eval.json")
+                if td:
+                    l2 = _load(final / "l2.json") or {}
+                    rows.setdefault(row, []).append({**_strip(td), "seed": s, "l2": l2.get("l2/mean")})
         for row, docs in rows.items():
             self.records += [{"table": "I/II", "row": row, **d} for d in docs]
         return rows
 
-    def rounds(self) -> dict[int, list[dict]]:
-        """Per seed: the round records of ``takead-s{seed}/summary.json`` (or progress.json while running)."""
+    def rounds(self, row: str = "takead") -> dict[int, list[dict]]:
+        """Per seed: the round records of ``{row}-s{seed}/summary.json`` (or progress.json while running)."""
         out = {}
         for s in self.cfg.seeds:
-            run = self.work / f"takead-s{s}"
+            run = self.work / f"{row}-s{s}"
             doc = _load(run / "summary.json") or (_load(run / "progress.json") or {}).get("rounds")
             if doc:
                 out[s] = doc
@@ -80,65 +85,86 @@ class Report:
         rows = self.rows_table1()
         if "il" not in rows:
             return "_Not run yet: `takead experiment il` (and `baselines`, `takead`)._"
-        names = {"idm": "IDM (rule-based baseline)", "il": "TakeAD w.o. post (IL)", "takead": "TakeAD",
-                 "expert": "Expert (privileged, the PDM-Lite row)"}
-        head = ["method", "seeds", *[c for c, _ in COLS], "L2 (m, open loop)",
+        head = ["method", "seeds", *[c for c, _ in COLS], "time-outs", "L2 (m, open loop)",
                 *[a.replace("_", " ").title() for a in ABILITIES], "Mean"]
         lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-        for row in ("idm", "il", "takead", "expert"):
+        for row in ("idm", "il", *VARIANTS, "expert"):
             docs = rows.get(row)
             if not docs:
                 continue
-            cells = [names[row], str(len(docs))]
+            cells = [ROW_NAMES[row], str(len(docs))]
             cells += [_ms([d[k] for d in docs]) for _, k in COLS]
+            cells.append(_ms([d["timeouts"] for d in docs], 1))
             l2 = [d["l2"] for d in docs if d.get("l2") is not None]
             cells.append(_ms(l2, 3) if l2 else "—")
             cells += [_ms([d["abilities"][a] for d in docs]) for a in (*ABILITIES, "mean")]
             lines.append("| " + " | ".join(cells) + " |")
+        lines += ["", *self.headline(rows)]
         return "\n".join(lines)
 
+    def headline(self, rows: dict[str, list[dict]]) -> list[str]:
+        """Each variant against IL, paired by seed, and the share of the IL-to-expert DS gap it closes."""
+        il = {d["seed"]: d for d in rows.get("il", [])}
+        expert = rows.get("expert", [None])[0]
+        out = []
+        for row in VARIANTS:
+            pairs = [(il[d["seed"]], d) for d in rows.get(row, []) if d["seed"] in il]
+            if not pairs:
+                continue
+            dds = [t["ds"] - i["ds"] for i, t in pairs]
+            dsr = [t["sr"] - i["sr"] for i, t in pairs]
+            line = f"- {ROW_NAMES[row]} − IL (paired by seed, n = {len(pairs)}): DS {_ms(dds)}, SR {_ms(dsr)} points"
+            if expert:
+                gap = [(t["ds"] - i["ds"]) / (expert["ds"] - i["ds"]) * 100 for i, t in pairs]
+                line += f"; closes {_ms(gap, 1)} % of the IL-to-expert DS gap"
+            out.append(line + ".")
+            self.records.append({"table": "headline", "row": row, "seeds": [i["seed"] for i, _ in pairs],
+                                 "delta_ds": dds, "delta_sr": dsr})
+        return out
+
     def table_rounds(self) -> str:
-        per_seed = self.rounds()
-        if not per_seed:
+        per_row = {row: r for row in VARIANTS if (r := self.rounds(row))}
+        if not per_row:
             return "_Not run yet: `takead experiment takead`._"
-        n = max(len(v) for v in per_seed.values())
-        lines = ["| round | seeds | DS | SR (%) | time-outs | takeover samples | takeovers / km (collection) | by trigger (risk / steer) | discarded |",
-                 "|---|---|---|---|---|---|---|---|---|"]
-        for r in range(n):
-            docs = [v[r] for v in per_seed.values() if len(v) > r]
-            self.records += [{"table": "fig4", "row": "takead", "seed": s, **v[r]} for s, v in per_seed.items() if len(v) > r]
-            trig = [d.get("takeovers", {}) for d in docs]
-            disc = [sum(d.get("discarded", {}).values()) for d in docs if "discarded" in d]
-            lines.append("| " + " | ".join([
-                str(r), str(len(docs)), _ms([d["ds"] for d in docs]), _ms([d["sr"] for d in docs]),
-                _ms([d["timeouts"] for d in docs], 1),
-                _ms([d["takeover_samples"] for d in docs if "takeover_samples" in d], 0),
-                _ms([d["collection_takeovers_per_km"] for d in docs if "collection_takeovers_per_km" in d]),
-                f"{_ms([t.get('collision_risk', 0) for t in trig], 0)} / {_ms([t.get('steer', 0) for t in trig], 0)}"
-                if r else "—",
-                _ms(disc, 1) if disc else "—"]) + " |")
-        self._plot_rounds(per_seed)
+        lines = ["| run | round | seeds | DS | SR (%) | time-outs | takeover samples | takeovers / km (collection) | "
+                 "by trigger (risk / steer / stall) | discarded |", "|---|---|---|---|---|---|---|---|---|---|"]
+        for row, per_seed in per_row.items():
+            for r in range(max(len(v) for v in per_seed.values())):
+                docs = [v[r] for v in per_seed.values() if len(v) > r]
+                self.records += [{"table": "fig4", "row": row, "seed": s, **v[r]} for s, v in per_seed.items() if len(v) > r]
+                trig = [d.get("takeovers", {}) for d in docs]
+                disc = [sum(d.get("discarded", {}).values()) for d in docs if "discarded" in d]
+                lines.append("| " + " | ".join([
+                    ROW_NAMES[row], str(r), str(len(docs)), _ms([d["ds"] for d in docs]), _ms([d["sr"] for d in docs]),
+                    _ms([d["timeouts"] for d in docs], 1),
+                    _ms([d["takeover_samples"] for d in docs if "takeover_samples" in d], 0),
+                    _ms([d["collection_takeovers_per_km"] for d in docs if "collection_takeovers_per_km" in d]),
+                    " / ".join(_ms([t.get(k, 0) for t in trig], 0) for k in TRIGGERS) if r else "—",
+                    _ms(disc, 1) if disc else "—"]) + " |")
+        self._plot_rounds(per_row)
         return "\n".join(lines) + "\n\n![DS and SR over rounds](fig4_rounds.png)"
 
-    def _plot_rounds(self, per_seed: dict[int, list[dict]]) -> None:
+    def _plot_rounds(self, per_row: dict[str, dict[int, list[dict]]]) -> None:
         import matplotlib
 
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
         import numpy as np
 
-        n = min(len(v) for v in per_seed.values())
-        fig, ax = plt.subplots(figsize=(5.5, 3.4))
-        for key, label, style in (("ds", "DS", "o-"), ("sr", "SR (%)", "s--")):
-            vals = np.array([[v[r][key] for r in range(n)] for v in per_seed.values()])
-            m, sd = vals.mean(0), vals.std(0, ddof=1) if len(vals) > 1 else np.zeros(n)
-            ax.plot(range(n), m, style, label=label)
-            ax.fill_between(range(n), m - sd, m + sd, alpha=0.2)
-        ax.set_xlabel("round (0 = imitation only)")
-        ax.set_xticks(range(n))
-        ax.grid(alpha=0.3)
-        ax.legend()
-        ax.set_title(f"closed loop, test split, mean ± std over {len(per_seed)} seed(s)")
+        fig, axes = plt.subplots(1, 2, figsize=(9, 3.4), sharex=True)
+        for ax, (key, label) in zip(axes, (("ds", "DS"), ("sr", "SR (%)"))):
+            for row, per_seed in per_row.items():
+                n = min(len(v) for v in per_seed.values())
+                vals = np.array([[v[r][key] for r in range(n)] for v in per_seed.values()])
+                m, sd = vals.mean(0), vals.std(0, ddof=1) if len(vals) > 1 else np.zeros(n)
+                ax.plot(range(n), m, "o-", label=f"{ROW_NAMES[row]} ({len(vals)} seed{'s' if len(vals) > 1 else ''})")
+                ax.fill_between(range(n), m - sd, m + sd, alpha=0.2)
+            ax.set_xlabel("round (0 = imitation only)")
+            ax.set_ylabel(label)
+            ax.set_xticks(range(n))
+            ax.grid(alpha=0.3)
+        axes[0].legend(fontsize=8)
+        fig.suptitle("closed loop, test split (112 routes), mean ± std over seeds", fontsize=10)
         fig.tight_layout()
         self.out.mkdir(parents=True, exist_ok=True)
         fig.savefig(self.out / "fig4_rounds.png", dpi=120)
@@ -205,12 +231,39 @@ class Report:
             lines.append(f"| {route} | " + " | ".join(cells) + " |")
         return "\n".join(lines)
 
+    def wall_times(self) -> str:
+        """Wall time of each experiment's products on this machine: ``times.json`` (written by the
+        runner) and each ``takead run``'s per-stage seconds (its progress.json)."""
+        times = dict(_load(self.work / TIMES) or {})
+        for run in sorted(self.work.glob("*-s[0-9]*")) + sorted(self.work.glob("t5-*")):
+            stages = (_load(run / "progress.json") or {}).get("seconds")
+            if stages and (run / "run.json").is_file():
+                times[run.name] = sum(stages.values())
+        groups = [("demos", "`takead experiment il` (first step)", lambda k: k == "demos"),
+                  ("baselines", "`takead experiment baselines`", lambda k: k.startswith("eval-")),
+                  ("il", "`takead experiment il`", lambda k: k.startswith("il-s")),
+                  ("takead", "`takead experiment takead`", lambda k: k.startswith("takead-s")),
+                  ("stall", "`takead experiment stall`", lambda k: k.startswith("stall-s")),
+                  ("strategies", "`takead experiment strategies`", lambda k: k.startswith("t5-")),
+                  ("ablation", "`takead experiment ablation`", lambda k: k.startswith("ablation-")),
+                  ("zeroshot", "`takead experiment zeroshot`", lambda k: k.startswith("zeroshot/")),
+                  ("videos", "`takead experiment videos`", lambda k: k.startswith("videos/"))]
+        lines = ["| products | command | timed products | wall time (min) | per product (min) |", "|---|---|---|---|---|"]
+        for name, cmd, match in groups:
+            got = {k: v for k, v in times.items() if match(k)}
+            if got:
+                tot = sum(got.values())
+                self.records.append({"table": "wall-times", "row": name, "seconds": got})
+                lines.append(f"| {name} | {cmd} | {len(got)} | {tot / 60:.1f} | {tot / 60 / len(got):.1f} |")
+        return "\n".join(lines) if len(lines) > 2 else "_No timed products yet._"
+
     # -- output ---------------------------------------------------------------------------------------
     def checkpoints(self) -> list[str]:
         s0 = self.cfg.seeds[0]
         copied = []
         for name, src in (("il", self.work / f"il-s{s0}"),
-                          ("takead", self.work / f"takead-s{s0}" / f"round-{self.cfg.table_round:02d}")):
+                          ("takead", self.work / f"takead-s{s0}" / f"round-{self.cfg.table_round:02d}"),
+                          ("takead-stall", self.work / f"stall-s{s0}" / f"round-{self.cfg.table_round:02d}")):
             if (src / "config.json").is_file():
                 dest = self.out / "checkpoints" / name
                 dest.mkdir(parents=True, exist_ok=True)
@@ -221,7 +274,8 @@ class Report:
 
     def write(self) -> dict[str, str]:
         blocks = {"table-1": self.table1(), "rounds": self.table_rounds(), "table-3": self.table3(),
-                  "table-4": self.table4(), "table-5": self.table5(), "videos": self.videos()}
+                  "table-4": self.table4(), "table-5": self.table5(), "videos": self.videos(),
+                  "wall-times": self.wall_times()}
         self.out.mkdir(parents=True, exist_ok=True)
         readme = self.out / "README.md"
         text = readme.read_text() if readme.is_file() else ""

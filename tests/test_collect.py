@@ -26,12 +26,28 @@ def test_monitor_triggers_and_holds_for_two_seconds():
     held = [m.decide(0.0, 0.0, calm) for _ in range(12)]
     assert [d for d, _, _ in held] == ["expert"] * 9 + ["policy"] * 3  # 10 steps = 2 s in all
     assert m.decide(0.0, 0.0, lambda: True) == ("expert", "collision_risk", True)
-    assert m.counts == {"collision_risk": 1, "steer": 1} and m.segment == 1
+    assert m.counts == {"collision_risk": 1, "steer": 1, "stall": 0} and m.segment == 1
     asked = []
     off = TakeoverMonitor(TakeoverConfig(risk_trigger=False, steer_threshold=0.5), dt=0.2)
     assert off.decide(0.4, 0.0, lambda: asked.append(1) or True)[0] == "policy" and not asked
     with pytest.raises(ConfigError, match="TakeoverConfig.duration"):
         TakeoverConfig(duration=0)
+
+
+def test_stall_trigger_fires_after_standing_still_while_the_expert_would_go():
+    calm = lambda: False  # noqa: E731
+    off = TakeoverMonitor(TakeoverConfig(), dt=0.2)  # the paper's triggers: a stalled ego is never taken over
+    assert all(off.decide(0.0, 0.0, calm, 0.0, True)[0] == "policy" for _ in range(20))
+    m = TakeoverMonitor(TakeoverConfig(stall_trigger=True, stall_after=1.0), dt=0.2)
+    waits = [m.decide(0.0, 0.0, calm, 0.0, False) for _ in range(8)]  # the expert would wait too (a red light)
+    assert all(d == "policy" for d, _, _ in waits)
+    assert m.decide(0.0, 0.0, calm, 0.0, True) == ("expert", "stall", True)  # still for >= 1 s and the expert goes
+    m.left = 0
+    assert m.decide(0.0, 0.0, calm, 3.0, True)[0] == "policy"  # moving again: the count restarts
+    assert [m.decide(0.0, 0.0, calm, 0.1, True)[1] for _ in range(5)] == [None] * 4 + ["stall"]
+    assert m.counts["stall"] == 2
+    with pytest.raises(ConfigError, match="TakeoverConfig.stall_after"):
+        TakeoverConfig(stall_after=-1)
 
 
 def test_segments_where_the_expert_fails_are_discarded():

@@ -29,7 +29,7 @@ def experiment(tmp_path_factory):
 def test_every_experiment_leaves_its_products(experiment):
     w = experiment
     for p in ("eval-idm.json", "eval-expert.json", "il-s0/eval.json", "il-s0/l2.json", "takead-s0/summary.json",
-              "takead-s0/round-01/eval.json", "takead-s0/round-01/l2.json", "ablation-il.json",
+              "takead-s0/round-01/eval.json", "takead-s0/round-01/l2.json", "stall-s0/round-01/eval.json", "ablation-il.json",
               "ablation-takead.json", "zeroshot.json", *[f"t5-{n}/round-01/eval.json" for n in
                                                          ("dagger-only", "simpo-only", "trajectory-only", "control-only")]):
         assert (w / p).is_file(), p
@@ -37,6 +37,9 @@ def test_every_experiment_leaves_its_products(experiment):
     assert len(json.loads((w / "eval-idm.json").read_text())["routes"]) == 4
     t5 = json.loads((w / "t5-simpo-only" / "run.json").read_text())
     assert "learner.dagger=false" in t5["overrides"] and "learner.seed=0" in t5["overrides"]
+    stall = json.loads((w / "stall-s0" / "run.json").read_text())
+    assert stall["config"]["takeover"]["stall_trigger"] is True
+    assert json.loads((w / "takead-s0" / "run.json").read_text())["config"]["takeover"]["stall_trigger"] is False
 
 
 @pytest.mark.ray
@@ -48,13 +51,16 @@ def test_report_fills_every_table_and_ships_checkpoints(experiment, tmp_path):
                  "--strategy-rounds", "1", "--rounds", "1"]) == 0
     text = (out / "README.md").read_text()
     assert "Not run yet" not in text and "TakeAD w.o. post (IL)" in text and "dagger-only" in text
+    assert "TakeAD + stall trigger (ours) − IL (paired by seed, n = 1)" in text and "of the IL-to-expert DS gap" in text
     records = json.loads((out / "results.json").read_text())
     tables = {(r["table"], r["row"]) for r in records}
     assert {("I/II", "idm"), ("I/II", "il"), ("I/II", "takead"), ("I/II", "expert"), ("IV", "il"),
-            ("IV", "takead"), ("III", "il"), ("III", "takead"), ("fig4", "takead")} <= tables
-    assert all("ds" in r and "sr" in r for r in records)
+            ("IV", "takead"), ("III", "il"), ("III", "takead"), ("fig4", "takead"), ("I/II", "stall"),
+            ("fig4", "stall"), ("headline", "takead"), ("headline", "stall")} <= tables
+    assert all("ds" in r and "sr" in r for r in records if r["table"] not in ("headline", "wall-times"))
+    assert "| takead | `takead experiment takead` | 1 |" in text and "| il | `takead experiment il` | 2 |" in text
     assert (out / "fig4_rounds.png").is_file() and len(list((out / "videos").glob("*.gif"))) == 6
-    for name in ("il", "takead"):
+    for name in ("il", "takead", "takead-stall"):
         ck = out / "checkpoints" / name
         assert sorted(p.name for p in ck.iterdir()) == ["config.json", "model.safetensors", "vocab.safetensors"]
         assert main(["eval", "--policy", str(ck), "--routes", "2", "--workers", "1", "--quiet"]) == 0

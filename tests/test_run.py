@@ -47,6 +47,9 @@ def test_resume_finishes_without_recollecting(crashed_then_resumed):
         ck = json.loads((out / f"round-{r:02d}" / "config.json").read_text())
         assert ck["version"] == r and (out / f"round-{r:02d}" / "optimizer.safetensors").exists()
     assert "TakeAD rounds" in second.stdout
+    progress = json.loads((out / "progress.json").read_text())
+    assert set(progress["seconds"]) == set(progress["done"]) and all(v >= 0 for v in progress["seconds"].values())
+    assert progress["seconds"]["r2/collect"] > 0  # kept from before the crash
 
 
 def test_actors_drive_the_broadcast_version(crashed_then_resumed):
