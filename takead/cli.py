@@ -475,7 +475,7 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--seeds", default="0,1,2", help="comma-separated seeds of the headline rows")
     x.add_argument("--rounds", type=int, default=5, help="post-optimisation rounds of the TakeAD runs")
     x.add_argument("--table-round", type=int, default=4, help="the round the tables report")
-    x.add_argument("--strategy-rounds", type=int, default=4, help="rounds of each Table V variant")
+    x.add_argument("--strategy-rounds", type=int, default=1, help="rounds of each Table V variant (the paper: 1)")
     x.add_argument("--actors", type=int, default=2)
     x.add_argument("--workers", type=int, default=2, help="evaluation / demo workers")
     x.add_argument("--eval-routes", type=int, help="evaluate on the first N test routes only")
@@ -488,7 +488,7 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--out", default="results")
     rp.add_argument("--seeds", default="0,1,2")
     rp.add_argument("--table-round", type=int, default=4)
-    rp.add_argument("--strategy-rounds", type=int, default=4)
+    rp.add_argument("--strategy-rounds", type=int, default=1)
     rp.add_argument("--rounds", type=int, default=5)
     rp.set_defaults(fn=cmd_report)
 

@@ -9,7 +9,7 @@ experiment continues where it stopped and a finished one is skipped:
     il-s{S}/          imitation checkpoint of seed S (+ eval.json, l2.json)
     takead-s{S}/      ``takead run`` from il-s{S} (rounds 0..R: round-RR/eval.json, collect.json)
     stall-s{S}/       the same with the stall trigger (not in the paper: ``takeover.stall_trigger``)
-    t5-{variant}/     Table V: post-optimisation variants from il-s0
+    t5-{variant}-s{S}/  Table V: post-optimisation variants from il-s{S} (``strategy_rounds`` rounds)
     ablation-{il,takead}.json, zeroshot.json, videos/
 
 ``takead report`` turns the work directory into ``results/README.md``'s tables, ``results.json``,
@@ -54,7 +54,8 @@ class ExperimentConfig:
     rounds: int = 5
     """Post-optimisation rounds of the TakeAD runs (Fig. 4 shows 0..rounds; the tables use round ``table_round``)."""
     table_round: int = 4
-    strategy_rounds: int = 4
+    strategy_rounds: int = 1
+    """Rounds of each Table V variant (the paper's Table V is one round: its both-stages row, 65.85, is Fig. 4's round 1)."""
     actors: int = 2
     workers: int = 2
     zero_shot_episodes: int = 20
@@ -205,9 +206,9 @@ class Runner:
             self.takead(s, f"stall-s{s}", STALL)
 
     def strategies(self) -> None:
-        seed = self.cfg.seeds[0]
-        for name, extra in STRATEGIES.items():
-            self.takead(seed, f"t5-{name}", extra, self.cfg.strategy_rounds)
+        for seed in self.cfg.seeds:
+            for name, extra in STRATEGIES.items():
+                self.takead(seed, f"t5-{name}-s{seed}", extra, self.cfg.strategy_rounds)
 
     def ablation(self) -> None:
         from takead.cli import main

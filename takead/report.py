@@ -171,19 +171,34 @@ class Report:
         plt.close(fig)
 
     def table5(self) -> str:
-        s0 = self.cfg.seeds[0]
-        rows = [("DAgger + SimPO, both branches (TakeAD)", self.work / f"takead-s{s0}" / f"round-{self.cfg.strategy_rounds:02d}")]
-        rows += [(name, self.work / f"t5-{name}" / f"round-{self.cfg.strategy_rounds:02d}") for name in STRATEGIES]
-        il = _load(self.work / f"il-s{s0}" / "eval.json")
-        got = [(n, _load(p / "eval.json")) for n, p in rows]
-        if not any(d for _, d in got):
+        """The paper's Table V layout: which stage runs on which branch, after ``strategy_rounds`` rounds,
+        mean ± std over seeds and the paired difference to each seed's IL policy."""
+        r = f"round-{self.cfg.strategy_rounds:02d}"
+        yes, no = "✓", "×"
+        rows = [("1", "IL (no post-optimisation)", (no, no, no, no), lambda s: self.work / f"il-s{s}"),
+                ("2", "dagger-only", (yes, no, yes, no), lambda s: self.work / f"t5-dagger-only-s{s}" / r),
+                ("3", "simpo-only", (no, yes, no, yes), lambda s: self.work / f"t5-simpo-only-s{s}" / r),
+                ("4", "trajectory-only", (yes, yes, no, no), lambda s: self.work / f"t5-trajectory-only-s{s}" / r),
+                ("5", "control-only", (no, no, yes, yes), lambda s: self.work / f"t5-control-only-s{s}" / r),
+                ("6", "both (TakeAD)", (yes, yes, yes, yes), lambda s: self.work / f"takead-s{s}" / r),
+                ("6 + stall", "both + stall trigger (ours)", (yes, yes, yes, yes), lambda s: self.work / f"stall-s{s}" / r)]
+        il = {s: _load(self.work / f"il-s{s}" / "eval.json") for s in self.cfg.seeds}
+        found = {k: {s: d for s in self.cfg.seeds if (d := _load(path(s) / "eval.json"))} for k, _, _, path in rows}
+        if not any(found[k] for k in ("2", "3", "4", "5")):
             return "_Not run yet: `takead experiment strategies`._"
-        lines = ["| strategy | DS | SR (%) | ΔDS vs IL | time-outs |", "|---|---|---|---|---|"]
-        for name, d in got:
-            if d:
-                self.records.append({"table": "V", "row": name, "seed": s0, **_strip(d)})
-                delta = f"{d['ds'] - il['ds']:+.2f}" if il else "—"
-                lines.append(f"| {name} | {d['ds']:.2f} | {d['sr']:.2f} | {delta} | {d['timeouts']} |")
+        lines = ["| ID | strategy | traj. DAgger | traj. SimPO | ctrl. DAgger | ctrl. SimPO | seeds | DS | SR (%) | "
+                 "ΔDS vs IL | ΔSR vs IL | time-outs |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        for key, name, marks, _ in rows:
+            docs = found[key]
+            if not docs:
+                continue
+            self.records += [{"table": "V", "row": name, "seed": s, **_strip(d)} for s, d in docs.items()]
+            paired = [(d, il[s]) for s, d in docs.items() if il.get(s)]
+            dds = _ms([d["ds"] - i["ds"] for d, i in paired]) if key != "1" else "—"
+            dsr = _ms([d["sr"] - i["sr"] for d, i in paired]) if key != "1" else "—"
+            lines.append(f"| {key} | {name} | {' | '.join(marks)} | {len(docs)} | {_ms([d['ds'] for d in docs.values()])} | "
+                         f"{_ms([d['sr'] for d in docs.values()])} | {dds} | {dsr} | "
+                         f"{_ms([d['timeouts'] for d in docs.values()], 1)} |")
         return "\n".join(lines)
 
     def table4(self) -> str:

@@ -30,12 +30,12 @@ def test_every_experiment_leaves_its_products(experiment):
     w = experiment
     for p in ("eval-idm.json", "eval-expert.json", "il-s0/eval.json", "il-s0/l2.json", "takead-s0/summary.json",
               "takead-s0/round-01/eval.json", "takead-s0/round-01/l2.json", "stall-s0/round-01/eval.json", "ablation-il.json",
-              "ablation-takead.json", "zeroshot.json", *[f"t5-{n}/round-01/eval.json" for n in
+              "ablation-takead.json", "zeroshot.json", *[f"t5-{n}-s0/round-01/eval.json" for n in
                                                          ("dagger-only", "simpo-only", "trajectory-only", "control-only")]):
         assert (w / p).is_file(), p
     assert len(list((w / "videos").glob("*.gif"))) == 6
     assert len(json.loads((w / "eval-idm.json").read_text())["routes"]) == 4
-    t5 = json.loads((w / "t5-simpo-only" / "run.json").read_text())
+    t5 = json.loads((w / "t5-simpo-only-s0" / "run.json").read_text())
     assert "learner.dagger=false" in t5["overrides"] and "learner.seed=0" in t5["overrides"]
     stall = json.loads((w / "stall-s0" / "run.json").read_text())
     assert stall["config"]["takeover"]["stall_trigger"] is True
