@@ -12,3 +12,14 @@ pretrain:
   trajectory_epochs: 3
   control_epochs: 3
   batch_size: 64
+# Post-optimisation at the paper's scale: five rounds of ~6000 takeover samples (it collected 8596,
+# 6106, 5799, 6395, 6078), many rollout actors on CPU nodes (the `rollout` resource of deploy/), the
+# learner on the GPU head node (learner.device auto picks its GPU).
+run:
+  rounds: 5
+  samples: 6000
+  actors: 16
+  eval_workers: 8
+rollout:
+  envs: 4
+  resource: rollout
