@@ -179,8 +179,9 @@ class Runner:
         self.cfg.log(f"post-optimising {out.name} from {init.name}")
         run(str(out), self.cfg.preset, overrides, rounds or self.cfg.rounds, self.cfg.actors, str(self.demos()),
             str(init), auto_resume=True, log=self.cfg.log)
-        final = out / f"round-{(rounds or self.cfg.rounds):02d}"
-        self.l2(final, seed)
+        last = rounds or self.cfg.rounds
+        for r in sorted({min(self.cfg.table_round, last), last}):  # the tables' round and the last one
+            self.l2(out / f"round-{r:02d}", seed)
         return out
 
     def final_pair(self) -> dict[str, Path]:

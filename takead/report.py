@@ -117,6 +117,13 @@ class Report:
             if expert:
                 gap = [(t["ds"] - i["ds"]) / (expert["ds"] - i["ds"]) * 100 for i, t in pairs]
                 line += f"; closes {_ms(gap, 1)} % of the IL-to-expert DS gap"
+            # every round after the IL one, per seed: one checkpoint's score swings with the round
+            runs = [v for v in self.rounds(row).values() if len(v) > 1]
+            if runs:
+                per_seed = [(statistics.mean(x["ds"] for x in v[1:]) - v[0]["ds"],
+                             statistics.mean(x["sr"] for x in v[1:]) - v[0]["sr"]) for v in runs]
+                line += (f". Averaged over rounds 1–{max(len(v) for v in runs) - 1} instead of one round: "
+                         f"DS {_ms([a for a, _ in per_seed])}, SR {_ms([b for _, b in per_seed])}")
             out.append(line + ".")
             self.records.append({"table": "headline", "row": row, "seeds": [i["seed"] for i, _ in pairs],
                                  "delta_ds": dds, "delta_sr": dsr})
