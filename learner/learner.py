@@ -43,9 +43,13 @@ class Learner:
         self.step = 0
 
     # -- one pass ------------------------------------------------------------------------------------
+    def _lr(self, base: float, k: int, total: int) -> float:
+        """Learning rate of step ``k`` of ``total`` in a stage (``lr_schedule``)."""
+        if self.cfg.lr_schedule == "constant":
+            return base
+        return base * 0.5 * (1 + math.cos(math.pi * k / max(total, 1)))
+
     def _epochs(self, data: SampleTensors, epochs: int, lr: float, loss_fn, tag: str, progress=None) -> dict:
-        for g in self.opt.param_groups:
-            g["lr"] = lr
         self.model.train()
         sums: dict[str, float] = defaultdict(float)
         n, t0 = 0, time.perf_counter()
@@ -56,8 +60,11 @@ class Learner:
             order = self.rng.permutation(len(data))
             for i in range(0, len(order), self.cfg.batch_size):
                 idx = order[i:i + self.cfg.batch_size]
+                for g in self.opt.param_groups:
+                    g["lr"] = self._lr(lr, k, total)
                 batch = data.batch(idx, self.device)
                 loss, m = loss_fn(batch)
+                m["lr"] = self.opt.param_groups[0]["lr"]
                 self.opt.zero_grad(set_to_none=True)
                 if loss.requires_grad:
                     loss.backward()

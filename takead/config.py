@@ -215,6 +215,9 @@ class LearnerConfig:
     simpo_lr: float = 1e-6
     beta: float = 0.1
     gamma: float = 0.1
+    lr_schedule: str = "cosine"
+    """Within each stage: ``cosine`` anneals from ``dagger_lr`` / ``simpo_lr`` to 0 (the paper's
+    "initial learning rates", read as its pre-training's cosine annealing); ``constant`` keeps them."""
     batch_size: int = 64
     target_temperature: float = 1.0
     weight_decay: float = 0.0
@@ -227,6 +230,7 @@ class LearnerConfig:
         for k in ("dagger", "simpo", "trajectory", "control"):
             _check(isinstance(getattr(self, k), bool), n, k, getattr(self, k), "must be true or false")
         _check(self.trajectory or self.control, n, "control", self.control, "at least one branch must be trained")
+        _check(self.lr_schedule in ("cosine", "constant"), n, "lr_schedule", self.lr_schedule, "must be cosine or constant")
         for k in ("dagger_epochs", "simpo_epochs", "batch_size"):
             _check(isinstance(getattr(self, k), int) and getattr(self, k) >= 0, n, k, getattr(self, k), "must be >= 0")
         for k in ("dagger_lr", "simpo_lr", "beta", "target_temperature", "takeover_weight"):

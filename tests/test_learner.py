@@ -87,3 +87,24 @@ def test_learner_state_round_trip_resumes_identically(tiny_ckpt, tmp_path):
     assert ra["loss"] == pytest.approx(rb["loss"], rel=1e-5)
     sa, sb = a.model.state_dict(), b.model.state_dict()
     assert all(torch.allclose(sa[k], sb[k], atol=1e-6) for k in sa)
+
+
+def test_each_stage_anneals_its_learning_rate_from_the_initial_one(tiny_ckpt):
+    ck = load_checkpoint(tiny_ckpt)
+    data = _data(ck, 128)
+    seen: dict[str, list[float]] = {"dagger": [], "simpo": []}
+    progress = lambda tag, k, total, m: seen[tag].append(m["lr"])  # noqa: E731
+    learner = Learner(ck, LearnerConfig(dagger_epochs=2, dagger_lr=1e-3, simpo_epochs=2, simpo_lr=1e-4, batch_size=32,
+                                        device="cpu"))
+    learner.dagger(data, progress)
+    learner.simpo(data, progress)
+    for tag, base in (("dagger", 1e-3), ("simpo", 1e-4)):
+        lrs = seen[tag]
+        assert len(lrs) == 8 and lrs[0] == pytest.approx(base)  # 2 epochs of 4 batches, from the initial LR
+        assert all(a > b for a, b in zip(lrs, lrs[1:])) and lrs[-1] < 0.05 * base  # cosine, to ~0
+    flat: list[float] = []
+    Learner(load_checkpoint(tiny_ckpt), LearnerConfig(dagger_lr=1e-3, batch_size=32, lr_schedule="constant",
+                                                      device="cpu")).dagger(data, lambda t, k, n, m: flat.append(m["lr"]))
+    assert flat == [1e-3] * 4
+    with pytest.raises(ConfigError, match="LearnerConfig.lr_schedule"):
+        LearnerConfig(lr_schedule="linear")
