@@ -469,7 +469,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_parsers(sub)
 
     x = sub.add_parser("experiment", help="reproduce a table or figure of the paper (resumable; see results/README.md)")
-    x.add_argument("name", help="baselines | il | takead | stall | strategies | ablation | zeroshot | videos | all")
+    x.add_argument("name", help="baselines | il | takead | stall | constant-lr | strategies | ablation | zeroshot | videos | all")
     x.add_argument("--work", default="results/work", help="work directory (every product; rerun to resume)")
     x.add_argument("--preset", default="default")
     x.add_argument("--seeds", default="0,1,2", help="comma-separated seeds of the headline rows")

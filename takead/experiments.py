@@ -9,6 +9,7 @@ experiment continues where it stopped and a finished one is skipped:
     il-s{S}/          imitation checkpoint of seed S (+ eval.json, l2.json)
     takead-s{S}/      ``takead run`` from il-s{S} (rounds 0..R: round-RR/eval.json, collect.json)
     stall-s{S}/       the same with the stall trigger (not in the paper: ``takeover.stall_trigger``)
+    const-{takead,stall}-s0/  both with constant learning rates instead of cosine annealing
     t5-{variant}-s{S}/  Table V: post-optimisation variants from il-s{S} (``strategy_rounds`` rounds)
     ablation-{il,takead}.json, zeroshot.json, videos/
 
@@ -35,12 +36,14 @@ STRATEGIES: dict[str, list[str]] = {
 }
 # Beyond the paper: the extra takeover trigger for a stalled ego (results/README.md, "Inertia")
 STALL = ["takeover.stall_trigger=true"]
+# Our first implementation kept the initial learning rates constant (seed 0, both trigger sets)
+CONSTANT_LR = ["learner.lr_schedule=constant"]
 # Table III: highway-env environments outside the scenario suite (zero-shot)
 ZERO_SHOT = ("highway-fast-v0", "merge-v0", "roundabout-v0", "intersection-v0")
 # Fig. 5: hard test routes shown before/after post-optimisation
 VIDEO_ROUTES = (("obstacle_overtake", 1_000_002), ("two_way_overtake", 1_000_001), ("hard_brake", 1_000_000))
 TIMES = "times.json"
-EXPERIMENTS = ("baselines", "il", "takead", "stall", "strategies", "ablation", "zeroshot", "videos", "all")
+EXPERIMENTS = ("baselines", "il", "takead", "stall", "constant-lr", "strategies", "ablation", "zeroshot", "videos", "all")
 
 
 @dataclass(frozen=True)
@@ -206,6 +209,11 @@ class Runner:
         for s in self.cfg.seeds:
             self.takead(s, f"stall-s{s}", STALL)
 
+    def constant_lr(self) -> None:
+        seed = self.cfg.seeds[0]
+        self.takead(seed, f"const-takead-s{seed}", CONSTANT_LR)
+        self.takead(seed, f"const-stall-s{seed}", [*STALL, *CONSTANT_LR])
+
     def strategies(self) -> None:
         for seed in self.cfg.seeds:
             for name, extra in STRATEGIES.items():
@@ -262,7 +270,7 @@ class Runner:
     def run(self, name: str) -> None:
         if name not in EXPERIMENTS:
             raise ValueError(f"unknown experiment {name!r}; one of {', '.join(EXPERIMENTS)}")
-        steps = {"baselines": [self.baselines], "il": [self.all_il], "takead": [self.all_takead], "stall": [self.all_stall],
+        steps = {"baselines": [self.baselines], "il": [self.all_il], "takead": [self.all_takead], "stall": [self.all_stall], "constant-lr": [self.constant_lr],
                  "strategies": [self.strategies], "ablation": [self.ablation], "zeroshot": [self.zeroshot],
                  "videos": [self.videos]}
         steps["all"] = [f for k in EXPERIMENTS[:-1] for f in steps[k]]

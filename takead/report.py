@@ -177,6 +177,28 @@ class Report:
         fig.savefig(self.out / "fig4_rounds.png", dpi=120)
         plt.close(fig)
 
+    def lr_schedule(self) -> str:
+        """Seed 0's runs with constant learning rates (``takead experiment constant-lr``) against the
+        cosine-annealed ones: DS / time-outs per round, and how much DS swings from round to round."""
+        s0 = self.cfg.seeds[0]
+        runs = [(ROW_NAMES[row], sched, _load(self.work / f"{pre}{row}-s{s0}" / "summary.json")
+                 or (_load(self.work / f"{pre}{row}-s{s0}" / "progress.json") or {}).get("rounds"))
+                for row in VARIANTS for sched, pre in (("constant", "const-"), ("cosine", ""))]
+        runs = [r for r in runs if r[2]]
+        if not any(sched == "constant" for _, sched, _ in runs):
+            return "_Not run yet: `takead experiment constant-lr`._"
+        n = max(len(v) for _, _, v in runs)
+        lines = ["| run (seed 0) | learning rate | " + " | ".join(f"round {r}" for r in range(n))
+                 + " | mean ΔDS over rounds ≥ 1 | std of DS over rounds ≥ 1 |", "|---|---|" + "---|" * (n + 2)]
+        for name, sched, v in runs:
+            self.records.append({"table": "lr-schedule", "row": name, "schedule": sched, "seed": s0, "rounds": v})
+            cells = [f"{x['ds']:.1f} ({x['timeouts']})" for x in v] + ["…"] * (n - len(v))
+            later = [x["ds"] for x in v[1:]]
+            mean = f"{statistics.mean(later) - v[0]['ds']:+.2f}" if later else "—"
+            std = f"{statistics.stdev(later):.2f}" if len(later) > 1 else "—"
+            lines.append(f"| {name} | {sched} | " + " | ".join(cells) + f" | {mean} | {std} |")
+        return "\n".join(lines) + "\n\nEach cell: DS (time-outs of 112 routes)."
+
     def table5(self) -> str:
         """The paper's Table V layout: which stage runs on which branch, after ``strategy_rounds`` rounds,
         mean ± std over seeds and the paired difference to each seed's IL policy."""
@@ -266,6 +288,7 @@ class Report:
                   ("il", "`takead experiment il`", lambda k: k.startswith("il-s")),
                   ("takead", "`takead experiment takead`", lambda k: k.startswith("takead-s")),
                   ("stall", "`takead experiment stall`", lambda k: k.startswith("stall-s")),
+                  ("constant-lr", "`takead experiment constant-lr`", lambda k: k.startswith("const-")),
                   ("strategies", "`takead experiment strategies`", lambda k: k.startswith("t5-")),
                   ("ablation", "`takead experiment ablation`", lambda k: k.startswith("ablation-")),
                   ("zeroshot", "`takead experiment zeroshot`", lambda k: k.startswith("zeroshot/")),
@@ -296,7 +319,7 @@ class Report:
 
     def write(self) -> dict[str, str]:
         blocks = {"table-1": self.table1(), "rounds": self.table_rounds(), "table-3": self.table3(),
-                  "table-4": self.table4(), "table-5": self.table5(), "videos": self.videos(),
+                  "table-4": self.table4(), "table-5": self.table5(), "lr-schedule": self.lr_schedule(), "videos": self.videos(),
                   "wall-times": self.wall_times()}
         self.out.mkdir(parents=True, exist_ok=True)
         readme = self.out / "README.md"

@@ -29,7 +29,8 @@ def experiment(tmp_path_factory):
 def test_every_experiment_leaves_its_products(experiment):
     w = experiment
     for p in ("eval-idm.json", "eval-expert.json", "il-s0/eval.json", "il-s0/l2.json", "takead-s0/summary.json",
-              "takead-s0/round-01/eval.json", "takead-s0/round-01/l2.json", "stall-s0/round-01/eval.json", "ablation-il.json",
+              "takead-s0/round-01/eval.json", "takead-s0/round-01/l2.json", "stall-s0/round-01/eval.json",
+              "const-takead-s0/round-01/eval.json", "const-stall-s0/round-01/eval.json", "ablation-il.json",
               "ablation-takead.json", "zeroshot.json", *[f"t5-{n}-s0/round-01/eval.json" for n in
                                                          ("dagger-only", "simpo-only", "trajectory-only", "control-only")]):
         assert (w / p).is_file(), p
@@ -40,6 +41,8 @@ def test_every_experiment_leaves_its_products(experiment):
     stall = json.loads((w / "stall-s0" / "run.json").read_text())
     assert stall["config"]["takeover"]["stall_trigger"] is True
     assert json.loads((w / "takead-s0" / "run.json").read_text())["config"]["takeover"]["stall_trigger"] is False
+    const = json.loads((w / "const-stall-s0" / "run.json").read_text())["config"]
+    assert const["learner"]["lr_schedule"] == "constant" and const["takeover"]["stall_trigger"] is True
 
 
 @pytest.mark.ray
@@ -56,8 +59,9 @@ def test_report_fills_every_table_and_ships_checkpoints(experiment, tmp_path):
     tables = {(r["table"], r["row"]) for r in records}
     assert {("I/II", "idm"), ("I/II", "il"), ("I/II", "takead"), ("I/II", "expert"), ("IV", "il"),
             ("IV", "takead"), ("III", "il"), ("III", "takead"), ("fig4", "takead"), ("I/II", "stall"),
-            ("fig4", "stall"), ("headline", "takead"), ("headline", "stall")} <= tables
-    assert all("ds" in r and "sr" in r for r in records if r["table"] not in ("headline", "wall-times"))
+            ("fig4", "stall"), ("headline", "takead"), ("headline", "stall"), ("lr-schedule", "TakeAD (paper's triggers)"),
+            ("lr-schedule", "TakeAD + stall trigger (ours)")} <= tables
+    assert all("ds" in r and "sr" in r for r in records if r["table"] not in ("headline", "wall-times", "lr-schedule"))
     assert "| takead | `takead experiment takead` | 1 |" in text and "| il | `takead experiment il` | 2 |" in text
     assert (out / "fig4_rounds.png").is_file() and len(list((out / "videos").glob("*.gif"))) == 6
     for name in ("il", "takead", "takead-stall"):
