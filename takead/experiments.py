@@ -40,7 +40,8 @@ STALL = ["takeover.stall_trigger=true"]
 CONSTANT_LR = ["learner.lr_schedule=constant"]
 # Table III: highway-env environments outside the scenario suite (zero-shot)
 ZERO_SHOT = ("highway-fast-v0", "merge-v0", "roundabout-v0", "intersection-v0")
-# Fig. 5: hard test routes shown before/after post-optimisation
+# Fig. 5: hard test routes shown before/after post-optimisation (fixed in advance; the videos step
+# adds the route post-optimisation improved most and the one it worsened most)
 VIDEO_ROUTES = (("obstacle_overtake", 1_000_002), ("two_way_overtake", 1_000_001), ("hard_brake", 1_000_000))
 TIMES = "times.json"
 EXPERIMENTS = ("baselines", "il", "takead", "stall", "constant-lr", "strategies", "ablation", "zeroshot", "videos", "all")
@@ -256,7 +257,7 @@ class Runner:
         ckpts = self.final_pair()
         d = self.work / "videos"
         d.mkdir(exist_ok=True)
-        for scenario, route_seed in VIDEO_ROUTES:
+        for scenario, route_seed in [*VIDEO_ROUTES, *self.changed_routes(ckpts)]:
             for row, ckpt in ckpts.items():
                 out = d / f"{scenario}-{route_seed}-{row}.gif"
                 if not out.is_file():
@@ -266,6 +267,15 @@ class Runner:
                                  "--every", "2", "--takeovers", "--out", str(tmp)]) != 0:
                             raise RuntimeError(f"rendering {out.name} failed")
                     os.replace(tmp, out)
+
+    def changed_routes(self, ckpts: dict[str, Path]) -> list[tuple[str, int]]:
+        """The test routes whose score post-optimisation raised most and lowered most (one each)."""
+        il, td = (json.loads((ckpts[k] / "eval.json").read_text())["routes"] for k in ("il", "takead"))
+        before = {(r["scenario"], r["seed"]): r["score"] for r in il}
+        delta = sorted(((r["score"] - before[(r["scenario"], r["seed"])], r["scenario"], r["seed"]) for r in td
+                        if (r["scenario"], r["seed"]) in before), key=lambda x: (x[0], x[1], x[2]))
+        picked = [(delta[-1][1], delta[-1][2]), (delta[0][1], delta[0][2])] if delta else []
+        return [r for i, r in enumerate(picked) if r not in VIDEO_ROUTES and r not in picked[:i]]
 
     def run(self, name: str) -> None:
         if name not in EXPERIMENTS:

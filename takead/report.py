@@ -85,7 +85,7 @@ class Report:
         rows = self.rows_table1()
         if "il" not in rows:
             return "_Not run yet: `takead experiment il` (and `baselines`, `takead`)._"
-        head = ["method", "seeds", *[c for c, _ in COLS], "time-outs", "L2 (m, open loop)",
+        head = ["method", "seeds", *[c for c, _ in COLS], "time-outs", "blocked", "L2 (m, open loop)",
                 *[a.replace("_", " ").title() for a in ABILITIES], "Mean"]
         lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         for row in ("idm", "il", *VARIANTS, "expert"):
@@ -95,6 +95,7 @@ class Report:
             cells = [ROW_NAMES[row], str(len(docs))]
             cells += [_ms([d[k] for d in docs]) for _, k in COLS]
             cells.append(_ms([d["timeouts"] for d in docs], 1))
+            cells.append(_ms([d["infractions"].get("blocked", 0) for d in docs], 1))
             l2 = [d["l2"] for d in docs if d.get("l2") is not None]
             cells.append(_ms(l2, 3) if l2 else "—")
             cells += [_ms([d["abilities"][a] for d in docs]) for a in (*ABILITIES, "mean")]
@@ -231,14 +232,16 @@ class Report:
         return "\n".join(lines)
 
     def table4(self) -> str:
-        lines = ["| policy | variant | DS | SR (%) | RC | IS | time-outs |", "|---|---|---|---|---|---|---|"]
+        lines = ["| policy | variant | DS | SR (%) | RC | IS | time-outs | blocked | vehicle collisions |",
+                 "|---|---|---|---|---|---|---|---|---|"]
         found = False
         for row in ("il", "takead"):
             for d in _load(self.work / f"ablation-{row}.json") or []:
                 found = True
                 self.records.append({"table": "IV", "row": row, **d})
+                inf = d.get("infractions", {})
                 lines.append(f"| {row} | {d['variant']} | {d['ds']:.2f} | {d['sr']:.2f} | {d['rc']:.2f} | "
-                             f"{d['is']:.3f} | {d['timeouts']} |")
+                             f"{d['is']:.3f} | {d['timeouts']} | {inf.get('blocked', 0)} | {inf.get('collision_vehicle', 0)} |")
         return "\n".join(lines) if found else "_Not run yet: `takead experiment ablation`._"
 
     def table3(self) -> str:
@@ -262,9 +265,14 @@ class Report:
             return "_Not run yet: `takead experiment videos`._"
         dest = self.out / "videos"
         dest.mkdir(parents=True, exist_ok=True)
-        lines = ["| route | IL | TakeAD |", "|---|---|---|"]
+        s0 = self.cfg.seeds[0]
+        scores = {}
+        for row, path in (("il", self.work / f"il-s{s0}"), ("takead", self.work / f"takead-s{s0}" / f"round-{self.cfg.table_round:02d}")):
+            for r in (_load(path / "eval.json") or {}).get("routes", []):
+                scores[(f"{r['scenario']}-{r['seed']}", row)] = f"{r['score']:.1f} ({r['ended']})"
+        lines = ["| route | score IL → TakeAD | IL | TakeAD |", "|---|---|---|---|"]
         for route in sorted({g.name.rsplit("-", 1)[0] for g in gifs}):
-            cells = []
+            cells = [f"{scores.get((route, 'il'), '—')} → {scores.get((route, 'takead'), '—')}"]
             for row in ("il", "takead"):
                 src = d / f"{route}-{row}.gif"
                 if src.is_file():

@@ -34,7 +34,9 @@ def test_every_experiment_leaves_its_products(experiment):
               "ablation-takead.json", "zeroshot.json", *[f"t5-{n}-s0/round-01/eval.json" for n in
                                                          ("dagger-only", "simpo-only", "trajectory-only", "control-only")]):
         assert (w / p).is_file(), p
-    assert len(list((w / "videos").glob("*.gif"))) == 6
+    gifs = sorted(g.name for g in (w / "videos").glob("*.gif"))
+    routes = {g.rsplit("-", 1)[0] for g in gifs}
+    assert 3 <= len(routes) <= 5 and gifs == sorted(f"{r}-{k}.gif" for r in routes for k in ("il", "takead"))
     assert len(json.loads((w / "eval-idm.json").read_text())["routes"]) == 4
     t5 = json.loads((w / "t5-simpo-only-s0" / "run.json").read_text())
     assert "learner.dagger=false" in t5["overrides"] and "learner.seed=0" in t5["overrides"]
@@ -63,7 +65,8 @@ def test_report_fills_every_table_and_ships_checkpoints(experiment, tmp_path):
             ("lr-schedule", "TakeAD + stall trigger (ours)")} <= tables
     assert all("ds" in r and "sr" in r for r in records if r["table"] not in ("headline", "wall-times", "lr-schedule"))
     assert "| takead | `takead experiment takead` | 1 |" in text and "| il | `takead experiment il` | 2 |" in text
-    assert (out / "fig4_rounds.png").is_file() and len(list((out / "videos").glob("*.gif"))) == 6
+    assert (out / "fig4_rounds.png").is_file()
+    assert sorted(g.name for g in (out / "videos").glob("*.gif")) == sorted(g.name for g in (experiment / "videos").glob("*.gif"))
     for name in ("il", "takead", "takead-stall"):
         ck = out / "checkpoints" / name
         assert sorted(p.name for p in ck.iterdir()) == ["config.json", "model.safetensors", "vocab.safetensors"]
