@@ -162,8 +162,8 @@ class Report:
         fig, axes = plt.subplots(1, 2, figsize=(9, 3.4), sharex=True)
         for ax, (key, label) in zip(axes, (("ds", "DS"), ("sr", "SR (%)"))):
             for row, per_seed in per_row.items():
-                n = min(len(v) for v in per_seed.values())
-                vals = np.array([[v[r][key] for r in range(n)] for v in per_seed.values()])
+                n = max(len(v) for v in per_seed.values())  # the runs that got furthest (others still running)
+                vals = np.array([[v[r][key] for r in range(n)] for v in per_seed.values() if len(v) == n])
                 m, sd = vals.mean(0), vals.std(0, ddof=1) if len(vals) > 1 else np.zeros(n)
                 ax.plot(range(n), m, "o-", label=f"{ROW_NAMES[row]} ({len(vals)} seed{'s' if len(vals) > 1 else ''})")
                 ax.fill_between(range(n), m - sd, m + sd, alpha=0.2)
