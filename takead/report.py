@@ -289,7 +289,7 @@ class Report:
         times = dict(_load(self.work / TIMES) or {})
         for run in sorted(self.work.glob("*-s[0-9]*")) + sorted(self.work.glob("t5-*")):
             stages = (_load(run / "progress.json") or {}).get("seconds")
-            if stages and (run / "run.json").is_file():
+            if stages and (run / "summary.json").is_file():  # finished runs only
                 times[run.name] = sum(stages.values())
         groups = [("demos", "`takead experiment il` (first step)", lambda k: k == "demos"),
                   ("baselines", "`takead experiment baselines`", lambda k: k.startswith("eval-")),
