@@ -157,9 +157,8 @@ class RolloutWorker:
         mine: PolicyOutput = slot.driver.control(slot.obs, dist, i)
         expert = slot.expert.act(env)  # every step: the shadow expert keeps its own state
         driver, trigger, started = slot.monitor.decide(
-            mine.control.steer, expert.control.steer,
-            lambda: slot.expert.collision_risk(("trajectory", mine.plan, PLAN_DT)),
-            float(env.vehicle.speed), expert.control.throttle > 0 and expert.control.brake <= 0)
+            mine.control.steer, expert.control,
+            lambda: slot.expert.collision_risk(("trajectory", mine.plan, PLAN_DT)), float(env.vehicle.speed))
         if driver == "expert":
             seg = slot.monitor.segment
             if started:

@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 
 from takead.config import TakeoverConfig
+from takead.control import Control
 
 TRIGGERS = ("collision_risk", "steer", "stall")
 __all__ = ["TakeoverConfig", "TakeoverMonitor", "discard_reason", "TRIGGERS"]
@@ -42,12 +43,10 @@ class TakeoverMonitor:
     def active(self) -> bool:
         return self.left > 0
 
-    def decide(self, policy_steer: float, expert_steer: float, risk, speed: float = math.inf,
-               expert_goes: bool = False) -> tuple[str, str | None, bool]:
-        """``(driver, trigger, started)`` for this step. ``risk`` is a zero-argument callable,
-        asked only when the policy drives and the risk trigger is on (it costs a forecast query);
-        ``speed`` (the ego's true speed) and ``expert_goes`` (the expert's control would drive off)
-        feed the stall trigger."""
+    def decide(self, policy_steer: float, expert: Control, risk, speed: float = math.inf) -> tuple[str, str | None, bool]:
+        """``(driver, trigger, started)`` for this step, given the shadow expert's ``Control``.
+        ``risk`` is a zero-argument callable, asked only when the policy drives and the risk trigger
+        is on (it costs a forecast query); ``speed`` (the ego's true speed) feeds the stall trigger."""
         self.still = self.still + 1 if speed < self.cfg.stall_speed else 0
         if self.left > 0:
             self.left -= 1
@@ -56,9 +55,9 @@ class TakeoverMonitor:
         trigger = None
         if cfg.risk_trigger and risk():
             trigger = "collision_risk"
-        elif cfg.steer_trigger and abs(policy_steer - expert_steer) > cfg.steer_threshold:
+        elif cfg.steer_trigger and abs(policy_steer - expert.steer) > cfg.steer_threshold:
             trigger = "steer"
-        elif cfg.stall_trigger and expert_goes and self.still >= self.stall_steps:
+        elif cfg.stall_trigger and self.still >= self.stall_steps and expert.throttle > 0 and expert.brake <= 0:
             trigger = "stall"
         if trigger is None:
             return "policy", None, False

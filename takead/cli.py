@@ -194,8 +194,8 @@ class _ShadowTakeovers:
         action = self.policy.act(env, obs)
         mine, e = self.policy.last, self.expert.act(env)
         driver, trigger, started = self.monitor.decide(
-            mine.control.steer, e.control.steer, lambda: self.expert.collision_risk(("trajectory", mine.plan, PLAN_DT)),
-            float(env.vehicle.speed), e.control.throttle > 0 and e.control.brake <= 0)
+            mine.control.steer, e.control, lambda: self.expert.collision_risk(("trajectory", mine.plan, PLAN_DT)),
+            float(env.vehicle.speed))
         self.active.append(driver == "expert")
         self.triggers.append(trigger if started else None)
         return action

@@ -272,8 +272,8 @@ class Runner:
         """The test routes whose score post-optimisation raised most and lowered most (one each)."""
         il, td = (json.loads((ckpts[k] / "eval.json").read_text())["routes"] for k in ("il", "takead"))
         before = {(r["scenario"], r["seed"]): r["score"] for r in il}
-        delta = sorted(((r["score"] - before[(r["scenario"], r["seed"])], r["scenario"], r["seed"]) for r in td
-                        if (r["scenario"], r["seed"]) in before), key=lambda x: (x[0], x[1], x[2]))
+        delta = sorted((r["score"] - before[(r["scenario"], r["seed"])], r["scenario"], r["seed"]) for r in td
+                       if (r["scenario"], r["seed"]) in before)
         picked = [(delta[-1][1], delta[-1][2]), (delta[0][1], delta[0][2])] if delta else []
         return [r for i, r in enumerate(picked) if r not in VIDEO_ROUTES and r not in picked[:i]]
 

@@ -70,15 +70,14 @@ class Report:
             self.records += [{"table": "I/II", "row": row, **d} for d in docs]
         return rows
 
+    def run_rounds(self, name: str) -> list[dict] | None:
+        """The round records of the run ``name`` (its summary.json, or progress.json while running)."""
+        run = self.work / name
+        return _load(run / "summary.json") or (_load(run / "progress.json") or {}).get("rounds")
+
     def rounds(self, row: str = "takead") -> dict[int, list[dict]]:
-        """Per seed: the round records of ``{row}-s{seed}/summary.json`` (or progress.json while running)."""
-        out = {}
-        for s in self.cfg.seeds:
-            run = self.work / f"{row}-s{s}"
-            doc = _load(run / "summary.json") or (_load(run / "progress.json") or {}).get("rounds")
-            if doc:
-                out[s] = doc
-        return out
+        """Per seed: the round records of ``{row}-s{seed}``."""
+        return {s: doc for s in self.cfg.seeds if (doc := self.run_rounds(f"{row}-s{s}"))}
 
     # -- tables ---------------------------------------------------------------------------------------
     def table1(self) -> str:
@@ -182,8 +181,7 @@ class Report:
         """Seed 0's runs with constant learning rates (``takead experiment constant-lr``) against the
         cosine-annealed ones: DS / time-outs per round, and how much DS swings from round to round."""
         s0 = self.cfg.seeds[0]
-        runs = [(ROW_NAMES[row], sched, _load(self.work / f"{pre}{row}-s{s0}" / "summary.json")
-                 or (_load(self.work / f"{pre}{row}-s{s0}" / "progress.json") or {}).get("rounds"))
+        runs = [(ROW_NAMES[row], sched, self.run_rounds(f"{pre}{row}-s{s0}"))
                 for row in VARIANTS for sched, pre in (("constant", "const-"), ("cosine", ""))]
         runs = [r for r in runs if r[2]]
         if not any(sched == "constant" for _, sched, _ in runs):

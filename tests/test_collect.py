@@ -11,6 +11,7 @@ from actors.rollout import RolloutWorker, Segment, takeover_schema, train_routes
 from actors.takeover import TakeoverMonitor, discard_reason
 from learner.store import ReplayStore
 from takead.config import ConfigError, RolloutConfig, TakeoverConfig
+from takead.control import Control
 from takead.data import DataError
 from takead.metrics import Infraction
 from takead.policy.agent import PolicyConfig
@@ -18,18 +19,23 @@ from takead.policy.checkpoint import load_checkpoint, weights_blob
 from takead.policy.dataset import load_samples
 
 
+def ctrl(steer: float = 0.0, throttle: float = 0.0, brake: float = 0.0) -> Control:
+    """The shadow expert's control."""
+    return Control(throttle, brake, steer)
+
+
 def test_monitor_triggers_and_holds_for_two_seconds():
     m = TakeoverMonitor(TakeoverConfig(), dt=0.2)
     calm = lambda: False  # noqa: E731
-    assert m.decide(0.1, 0.0, calm) == ("policy", None, False)  # 0.1 <= 0.2: no takeover
-    assert m.decide(0.35, 0.1, calm) == ("expert", "steer", True)  # 0.25 > 0.2
-    held = [m.decide(0.0, 0.0, calm) for _ in range(12)]
+    assert m.decide(0.1, ctrl(0.0), calm) == ("policy", None, False)  # 0.1 <= 0.2: no takeover
+    assert m.decide(0.35, ctrl(0.1), calm) == ("expert", "steer", True)  # 0.25 > 0.2
+    held = [m.decide(0.0, ctrl(0.0), calm) for _ in range(12)]
     assert [d for d, _, _ in held] == ["expert"] * 9 + ["policy"] * 3  # 10 steps = 2 s in all
-    assert m.decide(0.0, 0.0, lambda: True) == ("expert", "collision_risk", True)
+    assert m.decide(0.0, ctrl(0.0), lambda: True) == ("expert", "collision_risk", True)
     assert m.counts == {"collision_risk": 1, "steer": 1, "stall": 0} and m.segment == 1
     asked = []
     off = TakeoverMonitor(TakeoverConfig(risk_trigger=False, steer_threshold=0.5), dt=0.2)
-    assert off.decide(0.4, 0.0, lambda: asked.append(1) or True)[0] == "policy" and not asked
+    assert off.decide(0.4, ctrl(0.0), lambda: asked.append(1) or True)[0] == "policy" and not asked
     with pytest.raises(ConfigError, match="TakeoverConfig.duration"):
         TakeoverConfig(duration=0)
 
@@ -37,14 +43,14 @@ def test_monitor_triggers_and_holds_for_two_seconds():
 def test_stall_trigger_fires_after_standing_still_while_the_expert_would_go():
     calm = lambda: False  # noqa: E731
     off = TakeoverMonitor(TakeoverConfig(), dt=0.2)  # the paper's triggers: a stalled ego is never taken over
-    assert all(off.decide(0.0, 0.0, calm, 0.0, True)[0] == "policy" for _ in range(20))
+    assert all(off.decide(0.0, ctrl(throttle=0.7), calm, 0.0)[0] == "policy" for _ in range(20))
     m = TakeoverMonitor(TakeoverConfig(stall_trigger=True, stall_after=1.0), dt=0.2)
-    waits = [m.decide(0.0, 0.0, calm, 0.0, False) for _ in range(8)]  # the expert would wait too (a red light)
+    waits = [m.decide(0.0, ctrl(brake=1.0), calm, 0.0) for _ in range(8)]  # the expert would wait too (a red light)
     assert all(d == "policy" for d, _, _ in waits)
-    assert m.decide(0.0, 0.0, calm, 0.0, True) == ("expert", "stall", True)  # still for >= 1 s and the expert goes
+    assert m.decide(0.0, ctrl(throttle=0.7), calm, 0.0) == ("expert", "stall", True)  # still for >= 1 s and the expert goes
     m.left = 0
-    assert m.decide(0.0, 0.0, calm, 3.0, True)[0] == "policy"  # moving again: the count restarts
-    assert [m.decide(0.0, 0.0, calm, 0.1, True)[1] for _ in range(5)] == [None] * 4 + ["stall"]
+    assert m.decide(0.0, ctrl(throttle=0.7), calm, 3.0)[0] == "policy"  # moving again: the count restarts
+    assert [m.decide(0.0, ctrl(throttle=0.7), calm, 0.1)[1] for _ in range(5)] == [None] * 4 + ["stall"]
     assert m.counts["stall"] == 2
     with pytest.raises(ConfigError, match="TakeoverConfig.stall_after"):
         TakeoverConfig(stall_after=-1)
@@ -207,7 +213,7 @@ def _drive_with_monitor(scenario, seed, policy_steer, steps=400):
     out = []
     for _ in range(steps):
         e = expert.act(env)
-        decision = monitor.decide(policy_steer(e), e.control.steer,
+        decision = monitor.decide(policy_steer(e), e.control,
                                   lambda: expert.collision_risk(("trajectory", e.plan, PLAN_DT)))
         out.append((decision, e.control.steer))
         monitor.left = 0  # only the trigger logic is under test: never hold
