@@ -23,15 +23,31 @@ EGO_MARGIN_WIDTH = 0.4  # [m] ... and this (left + right)
 
 
 def boxes_overlap(c1, h1, l1, w1, c2, h2, l2, w2) -> np.ndarray:
-    """Do oriented rectangles overlap? Separating-axis test, broadcast over leading dims.
+    """Do oriented rectangles overlap? Broadcast over leading dims.
 
-    ``c`` centres (..., 2), ``h`` headings, ``l``/``w`` lengths and widths.
-    """
+    ``c`` centres (..., 2), ``h`` headings, ``l``/``w`` lengths and widths. Pairs whose circumscribed
+    circles do not meet cannot overlap and are answered at once; the separating-axis test runs on the
+    rest only (most of a forecast's pairs are far apart). The answer is exactly that of
+    :func:`separating_axes` on every pair."""
+    d = np.asarray(c2, float) - np.asarray(c1, float)
+    shape = np.broadcast_shapes(d.shape[:-1], *(np.shape(x) for x in (h1, l1, w1, h2, l2, w2)))
+    reach = 0.5 * (np.hypot(l1, w1) + np.hypot(l2, w2)) + 1e-6  # the margin keeps rounding on the safe side
+    near = np.broadcast_to(np.einsum("...i,...i->...", d, d) <= reach * reach, shape)
+    out = np.zeros(shape, dtype=bool)
+    if near.any():
+        pick = lambda x: np.broadcast_to(x, shape)[near]  # noqa: E731
+        out[near] = separating_axes(np.broadcast_to(d, (*shape, 2))[near], pick(h1), pick(l1), pick(w1), pick(h2),
+                                    pick(l2), pick(w2))
+    return out
+
+
+def separating_axes(d, h1, l1, w1, h2, l2, w2) -> np.ndarray:
+    """The separating-axis test of two oriented rectangles, centre offset ``d`` (..., 2) from the first
+    to the second, broadcast over leading dims: True where they overlap."""
     u1 = np.stack([np.cos(h1), np.sin(h1)], -1)
     v1 = np.stack([-np.sin(h1), np.cos(h1)], -1)
     u2 = np.stack([np.cos(h2), np.sin(h2)], -1)
     v2 = np.stack([-np.sin(h2), np.cos(h2)], -1)
-    d = c2 - c1
     separated = np.zeros(np.broadcast_shapes(d.shape[:-1], np.shape(l1), np.shape(l2)), dtype=bool)
     for a in (u1, v1, u2, v2):
         dist = np.abs(np.sum(d * a, -1))

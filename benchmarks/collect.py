@@ -1,16 +1,21 @@
-"""Collection throughput against the bare simulator, and its scaling from 1 to 2 actors.
+"""Collection throughput against the bare simulator and against RLlib's samplers, 1 and 2 at once.
 
-    python -m benchmarks.collect --policy CKPT_DIR [--steps 600] [--repeats 3] [--envs 1 4]
+    python -m benchmarks.collect --policy CKPT_DIR [--steps 1000] [--repeats 3] [--envs 1 4 16]
 
-In one run, on the same training routes (the rollout actors' scenario mix) and Ray actors of one
-CPU each:
+Every group below lives for the whole run (started once, so start-up is outside the figures) and
+runs on the rollout actors' training routes, each actor on its own slot (the same routes for the
+same slot in every group); only one group runs at a time:
 
-* **bare**: ``env.step`` with a constant action (keep speed and lane), episodes reset as they end;
-* **ours**: a rollout actor — policy (batched over its envs) + shadow expert + takeover monitor +
-  recording + streaming segments to the replay store actor;
+* **bare**: ``env.step`` of the same scenario envs and observation config with a constant action
+  (keep speed and lane), as many envs per actor as the rollout actor it is compared with, stepped
+  in turn, a fresh env per episode, as the rollout actor makes one;
+* **ours**: a rollout actor — the policy (batched over its envs) + the shadow expert + the takeover
+  monitor + recording + streaming segments to the replay store actor;
+* **RLlib** (when the ``bench`` group is installed): PPO's EnvRunners with a torch MLP of the same
+  parameter count, policy only (:mod:`benchmarks.rllib`).
 
-each with 1 actor and with 2 actors side by side. Env steps/s per actor is the median over
-``--repeats`` runs (min–max given); the ratios are ours ÷ bare and 2 actors ÷ 1 actor.
+Each actor times its own work (Ray's call overhead is outside every figure). A figure is the
+median over ``--repeats`` runs (min–max); every ratio is taken per run, then its median.
 """
 
 from __future__ import annotations
@@ -19,11 +24,14 @@ import argparse
 import statistics
 import tempfile
 import time
+from dataclasses import asdict
 
 import numpy as np
 import ray
 
 from actors.rollout import takeover_schema, train_routes
+from benchmarks import rllib
+from benchmarks.common import Figure, Section, Target, ratios
 from learner.system import start_rollout_actor, start_store
 from takead.config import RolloutConfig, TakeoverConfig
 from takead.policy.agent import policy_config
@@ -31,82 +39,130 @@ from takead.policy.checkpoint import load_checkpoint, pack_checkpoint
 from takead.runtime import init_ray
 from takead.scenarios import make_env
 
+ROUND = 1  # the training routes of round 1 (what the first round's actors drive)
+
 
 class BareActor:
-    """The simulator alone: constant action, same routes as the rollout actor of ``slot``."""
+    """The simulator alone: ``envs`` envs stepped in turn with a constant action, on the routes of
+    rollout ``slot`` (as a rollout actor with ``envs`` envs drives them)."""
 
-    def __init__(self, round_: int, rollout: dict, slot: int):
-        self.routes = train_routes(slot, round_, RolloutConfig(**rollout))
-        self._new()
+    def __init__(self, perception: dict, slot: int, envs: int):
+        self.perception = perception
+        self.routes = train_routes(slot, ROUND, RolloutConfig(envs=envs))
+        self.envs = [self._new() for _ in range(envs)]
 
     def _new(self):
         spec = next(self.routes)
-        self.env = make_env(spec).unwrapped
-        self.env.reset(seed=spec.seed)
+        env = make_env(spec, perception=self.perception).unwrapped
+        env.reset(seed=spec.seed)
+        return env
 
     def run(self, steps: int) -> float:
+        """``steps`` env steps in all (``steps // envs`` per env); returns env steps/s."""
         action = np.array([0.2, 0.0])  # throttle that about holds speed, no steering
+        per_env = max(steps // len(self.envs), 1)
         t0 = time.perf_counter()
-        for _ in range(steps):
-            _, _, term, trunc, _ = self.env.step(action)
-            if term or trunc:
-                self._new()
-        return steps / (time.perf_counter() - t0)
+        for _ in range(per_env):
+            for i, env in enumerate(self.envs):
+                _, _, term, trunc, _ = env.step(action)
+                if term or trunc:
+                    self.envs[i] = self._new()
+        return per_env * len(self.envs) / (time.perf_counter() - t0)
 
 
-def measure(actors: list, steps: int, ours: bool) -> list[float]:
-    """Env steps/s of each actor, all running at once."""
-    if ours:  # the actors time their own run() (as the bare ones do): Ray's call overhead is outside both
-        before = ray.get([a.run.remote(1) for a in actors])  # warm
-        after = ray.get([a.run.remote(steps) for a in actors])
+class _Ours:
+    def __init__(self, actors: list, envs: int):
+        self.actors, self.envs = actors, envs
+
+    def rates(self, steps: int) -> list[float]:
+        before = ray.get([a.run.remote(1) for a in self.actors])  # the actors time their own run()
+        after = ray.get([a.run.remote(max(steps // self.envs, 1)) for a in self.actors])
         return [(b["env_steps"] - a["env_steps"]) / (b["seconds"] - a["seconds"]) for a, b in zip(before, after)]
-    ray.get([a.run.remote(5) for a in actors])
-    return ray.get([a.run.remote(steps) for a in actors])
+
+
+class _Bare:
+    def __init__(self, actors: list):
+        self.actors = actors
+
+    def rates(self, steps: int) -> list[float]:
+        ray.get([a.run.remote(5) for a in self.actors])
+        return ray.get([a.run.remote(steps) for a in self.actors])
+
+
+def section(policy: str, steps: int, repeats: int, envs: tuple[int, ...] = (1, 4, 16), log=print) -> Section:
+    init_ray(num_cpus=32)  # logical CPUs: every group stays alive; only one runs at a time (2 cores here)
+    ckpt = load_checkpoint(policy)
+    perception = asdict(ckpt.observation)
+    params = sum(p.numel() for p in ckpt.model.parameters())
+    packed = ray.put(pack_checkpoint(ckpt))
+    store = start_store(tempfile.mkdtemp(prefix="takead-bench-store-"), takeover_schema(ckpt))
+    groups: dict[str, object] = {}
+    for n in (1, 2):
+        for e in envs:
+            groups[f"bare x{n} envs={e}"] = _Bare([ray.remote(num_cpus=1)(BareActor).remote(perception, s, e)
+                                                   for s in range(n)])
+            cfg = RolloutConfig(envs=e)
+            groups[f"ours x{n} envs={e}"] = _Ours([
+                start_rollout_actor(store, packed, f"bench-x{n}-e{e}-{s}", s, ROUND, policy_config(ckpt),
+                                    TakeoverConfig(), cfg) for s in range(n)], e)
+    missing = rllib.available()
+    rl_params = 0
+    if not missing:
+        for n in (1, 2):
+            g = rllib.RLlibSampler(n, params, perception)
+            groups[f"rllib x{n}"], rl_params = g, g.params
+    log(f"collection: {len(groups)} groups started")
+    figs = {k: Figure() for k in groups}
+    for rep in range(repeats):
+        for k, g in groups.items():
+            figs[k].add(statistics.mean(g.rates(steps)))
+        log(f"  repeat {rep + 1}/{repeats}: " + ", ".join(f"{k} {f.values[-1]:.0f}" for k, f in figs.items()))
+    for g in groups.values():
+        if isinstance(g, rllib.RLlibSampler):
+            g.stop()
+        else:
+            for a in g.actors:
+                ray.kill(a)
+    ray.kill(store)
+
+    rows, targets = [], []
+    for k, f in figs.items():
+        n = int(k.split("x")[1].split()[0])
+        e = k.split("envs=")[1] if "envs=" in k else "1"
+        bare = ratios(f, figs[f"bare x{n} envs={e}"])
+        peer = ratios(f, figs[f"rllib x{n}"]) if f"rllib x{n}" in figs and not k.startswith("rllib") else None
+        scale = ratios(Figure([2 * v for v in f.values]), figs[k.replace("x2", "x1")]) if n == 2 else None
+        rows.append([k, f.fmt(1), bare.fmt(2), peer.fmt(2) if peer else "—", scale.fmt(2) if scale else "—"])
+    best = max(envs, key=lambda e: figs[f"ours x1 envs={e}"].median)
+    for n in (1, 2):
+        r = ratios(figs[f"ours x{n} envs={best}"], figs[f"bare x{n} envs={best}"]).median
+        targets.append(Target(f"collection ÷ bare, {n} actor{'s' * (n > 1)} (envs={best})", "≥ 0.90", r, r >= 0.9))
+    s = ratios(Figure([2 * v for v in figs[f"ours x2 envs={best}"].values]), figs[f"ours x1 envs={best}"]).median
+    targets.append(Target(f"2 actors ÷ 1 actor (envs={best}, total)", "≥ 1.80", s, s >= 1.8))
+    if not missing:
+        for n in (1, 2):
+            r = ratios(figs[f"ours x{n} envs={best}"], figs[f"rllib x{n}"]).median
+            targets.append(Target(f"collection (with expert) ÷ RLlib (policy only), x{n}", "≥ 1.00", r, r >= 1.0))
+    notes = [f"Our policy: {params:,} parameters; RLlib's sampling module: "
+             + (f"{rl_params:,} parameters (PPO default MLP)." if not missing else f"not measured — {missing}.")]
+    return Section(
+        "Collection: env steps/s per actor",
+        f"{steps} env steps per actor per run, {repeats} runs; the training routes of round {ROUND}. "
+        "bare = `env.step` with a constant action; ours = policy + shadow expert + takeover monitor + "
+        "recording + streaming to the store actor; rllib = PPO EnvRunners (policy only). "
+        "Median (min–max) over runs; ratios per run, then their median.",
+        ["what", "env steps/s per actor", "÷ bare (same actors)", "÷ RLlib (same actors)", "2 actors ÷ 1 (total)"],
+        rows, targets, notes)
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--policy", required=True, help="checkpoint directory (e.g. the IL policy)")
+    p.add_argument("--policy", required=True, help="checkpoint directory (e.g. results/checkpoints/il)")
     p.add_argument("--steps", type=int, default=1000, help="env steps per actor per run")
     p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--envs", type=int, nargs="+", default=[1, 4], help="envs per rollout actor to measure")
+    p.add_argument("--envs", type=int, nargs="+", default=[1, 4, 16], help="envs per rollout actor to measure")
     args = p.parse_args(argv)
-    init_ray(num_cpus=2)
-    ckpt = load_checkpoint(args.policy)
-    packed = ray.put(pack_checkpoint(ckpt))
-    store = start_store(tempfile.mkdtemp(prefix="takead-bench-store-"), takeover_schema(ckpt))
-    base = RolloutConfig()
-    results: dict[str, list[float]] = {}
-    for rep in range(args.repeats):
-        for n in (1, 2):
-            # every actor drives the whole scenario mix in the same order (its own seeds): the same
-            # work per actor whether 1 or 2 run, so the ratios compare like with like
-            gens = [rep * 2 + i for i in range(n)]
-            bare = [ray.remote(num_cpus=1)(BareActor).remote(1, base.__dict__, g) for g in gens]
-            results.setdefault(f"bare x{n}", []).append(statistics.mean(measure(bare, args.steps, False)))
-            for a in bare:
-                ray.kill(a)
-            for envs in args.envs:
-                cfg = RolloutConfig(envs=envs, seed_base=base.seed_base)
-                ours = [start_rollout_actor(store, packed, f"actor-{g}", g, 1, policy_config(ckpt), TakeoverConfig(),
-                                            cfg) for g in gens]
-                per_env_steps = max(args.steps // envs, 1)
-                rates = measure(ours, per_env_steps, True)
-                results.setdefault(f"ours x{n} envs={envs}", []).append(statistics.mean(rates))
-                for a in ours:
-                    ray.kill(a)
-        print(f"repeat {rep + 1}/{args.repeats}: " + ", ".join(f"{k} {v[-1]:.1f}" for k, v in results.items()))
-    med = {k: statistics.median(v) for k, v in results.items()}
-    rng = {k: f"{min(v):.1f}–{max(v):.1f}" for k, v in results.items()}
-    print("\n| what | env steps/s per actor (median) | min–max | ÷ bare (same actors) | 2 actors ÷ 1 actor (total) |")
-    print("|---|---|---|---|---|")
-    for k in results:
-        n = int(k.split("x")[1].split()[0])
-        bare = med[f"bare x{n}"]
-        one = k.replace("x2", "x1")
-        scale = f"{2 * med[k] / med[one]:.2f}" if n == 2 else "—"
-        print(f"| {k} | {med[k]:.1f} | {rng[k]} | {med[k] / bare:.2f} | {scale} |")
-    ray.kill(store)
+    print(section(args.policy, args.steps, args.repeats, tuple(args.envs)).markdown())
     return 0
 
 

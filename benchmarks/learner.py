@@ -1,6 +1,6 @@
 """Learner throughput (DAgger, SimPO) against a bare PyTorch loop, and weight broadcast time.
 
-    python -m benchmarks.learner [--preset default] [--samples 4096] [--repeats 3] [--actors 2]
+    python -m benchmarks.learner [--preset default] [--samples 4096] [--repeats 3] [--actors 2 8]
 
 Same model (the preset's size), same synthetic samples, same run:
 
@@ -14,13 +14,13 @@ Same model (the preset's size), same synthetic samples, same run:
 from __future__ import annotations
 
 import argparse
-import statistics
 import time
 
 import numpy as np
 import ray
 import torch
 
+from benchmarks.common import Figure, Section, Target, ratios
 from benchmarks.policy import synthetic
 from learner.learner import Learner
 from takead.config import LearnerConfig, ObservationConfig
@@ -61,16 +61,11 @@ def bare_loop(model, batches, loss_fn, lr) -> float:
     return n / (time.perf_counter() - t0)
 
 
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--preset", default="default")
-    p.add_argument("--samples", type=int, default=4096)
-    p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--actors", type=int, default=2)
-    args = p.parse_args(argv)
-    preset = load_preset(args.preset)
+def section(preset_name: str = "default", samples: int = 4096, repeats: int = 3, actors: tuple[int, ...] = (2, 8),
+            log=print) -> Section:
+    preset = load_preset(preset_name)
     mcfg = preset.model
-    data = synthetic(args.samples, mcfg)
+    data = synthetic(samples, mcfg)
     vocab = torch.from_numpy(Vocabulary.fit(data.data["expert/plan"].numpy(), mcfg.vocab_size).centers)
     cfg = LearnerConfig(**{**preset.learner.__dict__, "dagger_epochs": 1, "simpo_epochs": 1, "device": "cpu"})
     batches = [data.batch(np.arange(i, min(i + cfg.batch_size, len(data)))) for i in range(0, len(data), cfg.batch_size)]
@@ -79,8 +74,8 @@ def main(argv=None) -> int:
         torch.manual_seed(seed)
         return DrivingModel(mcfg, vocab)
 
-    rows = {}
-    for rep in range(args.repeats + 1):  # the first round warms up
+    figs = {(stage, who): Figure() for stage in ("dagger", "simpo") for who in ("ours", "bare")}
+    for rep in range(repeats + 1):  # the first round warms up
         for stage in ("dagger", "simpo"):
             learner = Learner(Checkpoint(fresh(rep), ObservationConfig()), cfg)
             ours = getattr(learner, stage)(data)["samples_per_s"]
@@ -88,31 +83,51 @@ def main(argv=None) -> int:
             bare = bare_loop(ref.model, batches, getattr(ref, f"{stage}_loss"),
                              cfg.dagger_lr if stage == "dagger" else cfg.simpo_lr)
             if rep:
-                rows.setdefault(stage, []).append((ours, bare))
-    init_ray(num_cpus=max(args.actors, 1))
+                figs[stage, "ours"].add(ours)
+                figs[stage, "bare"].add(bare)
+        log(f"  learner repeat {rep}/{repeats}: dagger {ours:.0f} samples/s")
+    rows, targets = [], []
+    for stage in ("dagger", "simpo"):
+        r = ratios(figs[stage, "ours"], figs[stage, "bare"])
+        rows.append([f"{stage} (samples/s)", figs[stage, "ours"].fmt(0), figs[stage, "bare"].fmt(0), r.fmt(2)])
+        targets.append(Target(f"learner {stage} ÷ bare PyTorch loop", "≥ 0.90", r.median, r.median >= 0.9))
+    init_ray(num_cpus=32)  # logical: the weight-holding actors are idle but for the load
     ckpt = Checkpoint(fresh(0), ObservationConfig())
     packed = pack_checkpoint(ckpt)
-    actors = [ray.remote(num_cpus=1)(WeightsActor).remote(packed) for _ in range(args.actors)]
-    ray.get([a.load.remote(0, packed["weights"]) for a in actors])
-    times = []
-    for v in range(1, args.repeats + 2):
-        t0 = time.perf_counter()
-        ref = ray.put(packed["weights"])  # once, whatever the number of actors
-        ray.get([a.load.remote(v, ref) for a in actors])
-        times.append(time.perf_counter() - t0)
-    times = times[1:]
-    print(f"preset {args.preset}: {sum(q.numel() for q in ckpt.model.parameters())} parameters, "
-          f"batch {cfg.batch_size}, {args.samples} samples, torch threads {torch.get_num_threads()}")
-    print("| what | ours samples/s (median, min–max) | bare samples/s (median, min–max) | ours ÷ bare |")
-    print("|---|---|---|---|")
-    for stage, pairs in rows.items():
-        o, b = [x for x, _ in pairs], [y for _, y in pairs]
-        r = [x / y for x, y in pairs]
-        print(f"| {stage} | {statistics.median(o):.0f} ({min(o):.0f}–{max(o):.0f}) | "
-              f"{statistics.median(b):.0f} ({min(b):.0f}–{max(b):.0f}) | {statistics.median(r):.2f} "
-              f"({min(r):.2f}–{max(r):.2f}) |")
-    print(f"| broadcast to {args.actors} actors | {1000 * statistics.median(times):.1f} ms median "
-          f"({1000 * min(times):.1f}–{1000 * max(times):.1f}), {len(packed['weights']) / 1e6:.2f} MB | | |")
+    mb = len(packed["weights"]) / 1e6
+    for n in actors:
+        holders = [ray.remote(num_cpus=1)(WeightsActor).remote(packed) for _ in range(n)]
+        ray.get([a.load.remote(0, packed["weights"]) for a in holders])
+        f = Figure()
+        for v in range(1, repeats + 2):
+            t0 = time.perf_counter()
+            ref = ray.put(packed["weights"])  # once, whatever the number of actors
+            ray.get([a.load.remote(v, ref) for a in holders])
+            if v > 1:
+                f.add(1000 * (time.perf_counter() - t0))
+        for a in holders:
+            ray.kill(a)
+        rows.append([f"broadcast to {n} actors (ms, {mb:.2f} MB)", f.fmt(1), "—", "—"])
+        targets.append(Target(f"broadcast to {n} actors (s)", "< 0.5", f.median / 1000, f.median < 500))
+    return Section(
+        "Learner and weight broadcast",
+        f"Preset `{preset_name}` model ({sum(q.numel() for q in ckpt.model.parameters()):,} parameters), "
+        f"{samples} synthetic samples, batch {cfg.batch_size}, one epoch per figure, torch threads "
+        f"{torch.get_num_threads()}. Ours = `Learner.dagger` / `Learner.simpo` (shuffled gathers, losses, "
+        "clipping, LR schedule, metrics, version lag); bare = the same loss functions over batches sliced "
+        "beforehand, backward, AdamW. Broadcast = one `ray.put` of the safetensors weights, then every actor "
+        "loading it into its `PolicyNet`, until all acknowledge.",
+        ["what", "ours", "bare", "ours ÷ bare"], rows, targets)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--preset", default="default")
+    p.add_argument("--samples", type=int, default=4096)
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--actors", type=int, nargs="+", default=[2, 8])
+    args = p.parse_args(argv)
+    print(section(args.preset, args.samples, args.repeats, tuple(args.actors)).markdown())
     return 0
 
 

@@ -92,7 +92,7 @@ class Learner:
     def dagger_loss(self, batch) -> tuple[torch.Tensor, dict]:
         """KL of the enabled branches to the expert, for one batch."""
         cfg = self.cfg
-        out = self.model(batch.obs)
+        out = self.model(batch.obs, heads=False)  # the perception heads take no part in post-optimisation
         total, m = 0.0, {}
         if cfg.trajectory:
             target, nearest = vocab_targets(batch.plan, self.model.vocab, cfg.target_temperature)
@@ -108,7 +108,7 @@ class Learner:
         """The preference loss of the enabled branches, for one batch: y_w = the expert's choice
         (the entry nearest its plan; its bins), y_l = the current argmax."""
         cfg = self.cfg
-        out = self.model(batch.obs)
+        out = self.model(batch.obs, heads=False)  # the perception heads take no part in post-optimisation
         total, m = out.traj_logits.sum() * 0.0, {}
         if cfg.trajectory:
             _, nearest = vocab_targets(batch.plan, self.model.vocab, 1.0)

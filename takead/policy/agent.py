@@ -108,6 +108,7 @@ class PolicyNet:
         self.cfg, self.device = cfg, torch.device(device)
         self.version = ckpt.version
         self.gen = torch.Generator(device=self.device).manual_seed(seed) if cfg.temperature > 0 else None
+        self._traj_pos: torch.Tensor | None = None  # the vocabulary's query part, per weight version
 
     def load_state(self, version: int, state: dict[str, torch.Tensor]) -> None:
         """New weights (``version`` must not go back: stale weights are refused)."""
@@ -115,6 +116,7 @@ class PolicyNet:
             raise ValueError(f"stale weights: version {version} is older than the loaded version {self.version}")
         self.model.load_state_dict({**state, "vocab": self.model.vocab}, strict=True)
         self.version = version
+        self._traj_pos = None
 
     @torch.inference_mode()
     def __call__(self, observations: list[dict[str, np.ndarray]]) -> Distributions:
@@ -124,7 +126,9 @@ class PolicyNet:
                     raise ValueError(f"observation {i}: field {k!r} has NaN/inf (refused)")
         obs = {k: torch.as_tensor(np.stack([o[k] for o in observations]), dtype=torch.float32, device=self.device)
                for k in OBS_KEYS}
-        out = self.model(obs)
+        if self._traj_pos is None:
+            self._traj_pos = self.model.traj_positions()
+        out = self.model(obs, heads=False, traj_pos=self._traj_pos)  # driving needs the branches only
         cfg = self.cfg
         tlp = trajectory_log_probs(out.traj_logits)
         clp = control_log_probs(out.ctrl_logits)

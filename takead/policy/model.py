@@ -90,9 +90,9 @@ class ModelOutput:
 
     traj_logits: Tensor  # (B, K) pre-sigmoid trajectory scores
     ctrl_logits: tuple[Tensor, Tensor, Tensor]  # (B, 5), (B, 2), (B, 9)
-    det: Tensor  # (B, N_a, 8 + 1) denoised agent state + existence logit
-    pred: Tensor  # (B, N_a, modes, P, 2) future positions [m], ego frame
-    pred_logits: Tensor  # (B, N_a, modes)
+    det: Tensor | None  # (B, N_a, 8 + 1) denoised agent state + existence logit (None: heads off)
+    pred: Tensor | None  # (B, N_a, modes, P, 2) future positions [m], ego frame
+    pred_logits: Tensor | None  # (B, N_a, modes)
 
 
 def trajectory_log_probs(traj_logits: Tensor) -> Tensor:
@@ -196,19 +196,28 @@ class DrivingModel(nn.Module):
         n = 1 + cfg.n_agents
         return x[:, :n], agent_pad, x[:, n:], lane_pad
 
-    def forward(self, obs: dict[str, Tensor]) -> ModelOutput:
+    def traj_positions(self) -> Tensor:
+        """``MLP(posenc(V_k))``, the vocabulary's part of the trajectory queries ``(K, d)``: it depends
+        on the weights only, so inference computes it once per weight version."""
+        return self.traj_pos(posenc(self.vocab.flatten(1) / POS_SCALE))
+
+    def forward(self, obs: dict[str, Tensor], heads: bool = True, traj_pos: Tensor | None = None) -> ModelOutput:
+        """``heads=False`` skips the perception heads (training needs them, driving does not);
+        ``traj_pos``: :meth:`traj_positions` computed before for these weights. Neither changes the
+        branches' outputs by a bit."""
         cfg = self.cfg
         a_tok, a_pad, m_tok, m_pad = self.encode(obs)
         b = a_tok.shape[0]
-        # perception heads on the agent slots (not the ego token)
-        slots = a_tok[:, 1:]
-        det = self.det_head(slots)
-        pred = self.pred_head(slots).view(b, cfg.n_agents, cfg.modes, cfg.plan_points * 2 + 1)
-        pred_logits = pred[..., -1]
-        pred = pred[..., :-1].view(b, cfg.n_agents, cfg.modes, cfg.plan_points, 2) * POS_SCALE
+        det = pred = pred_logits = None
+        if heads:  # perception heads on the agent slots (not the ego token)
+            slots = a_tok[:, 1:]
+            det = self.det_head(slots)
+            pred = self.pred_head(slots).view(b, cfg.n_agents, cfg.modes, cfg.plan_points * 2 + 1)
+            pred_logits = pred[..., -1]
+            pred = pred[..., :-1].view(b, cfg.n_agents, cfg.modes, cfg.plan_points, 2) * POS_SCALE
         cmd = obs["command"]
         # trajectory branch
-        pos = self.traj_pos(posenc(self.vocab.flatten(1) / POS_SCALE))  # (K, d)
+        pos = self.traj_positions() if traj_pos is None else traj_pos  # (K, d)
         q = (self.traj_embed + pos)[None] + self.traj_cmd(cmd)[:, None]
         traj_logits = self.traj_fuse(q, a_tok, a_pad, m_tok, m_pad)
         # control branch

@@ -124,7 +124,7 @@ def validate(model: DrivingModel, data: SampleTensors, cfg: PretrainConfig, devi
     n = 0
     for batch in data.batches(512, device, shuffle=False):
         _, m = stage_loss(model, batch, "control", cfg)
-        out = model(batch.obs)
+        out = model(batch.obs, heads=False)
         plan = model.vocab[trajectory_log_probs(out.traj_logits).argmax(-1)]
         err = (plan - batch.plan).norm(dim=-1)  # (B, P)
         m["l2/mean"] = err.mean().item()

@@ -1,0 +1,118 @@
+"""The peer: RLlib's own samplers (EnvRunners) on our training scenario mix, policy only.
+
+Needs the optional ``bench`` dependency group (``pip install -e '.[bench]'``: ``ray[rllib]`` of our
+Ray's version, which pins gymnasium 1.2.2). :func:`available` says whether it is installed; the
+suite (``python -m benchmarks``) then reports the RLlib rows as missing instead of failing.
+
+RLlib runs PPO's default torch module (an MLP policy and value net, sized so that its parameter
+count matches our policy's) on :class:`MixEnv`: the rollout actors' routes in the same order, the
+observation flattened (RLlib's default encoder needs a flat vector), the same continuous action.
+Each EnvRunner times its own ``sample()`` call, as our actors time their own ``run()``: Ray's call
+overhead is outside both figures.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import gymnasium as gym
+import numpy as np
+
+from actors.rollout import train_routes
+from takead.config import RolloutConfig
+from takead.scenarios import make_env
+
+
+def available() -> str:
+    """'' when RLlib is importable, else why not."""
+    try:
+        import ray.rllib  # noqa: F401
+    except ImportError as e:  # the bench group is optional
+        return f"ray[rllib] not installed ({e.name}): pip install -e '.[bench]'"
+    return ""
+
+
+class MixEnv(gym.Env):
+    """One gymnasium env over a rollout slot's training routes (a fresh scenario env per episode).
+
+    ``config``: ``slot`` (the first rollout slot; RLlib's ``worker_index`` is added), ``round``,
+    ``perception`` (the observation config of our policy, as a dict)."""
+
+    def __init__(self, config: dict | None = None):
+        config = dict(config or {})
+        slot = int(config.get("slot", 0)) + max(int(getattr(config, "worker_index", 0)) - 1, 0)
+        self.perception = dict(config.get("perception", {}))
+        self.routes = train_routes(slot, int(config.get("round", 1)), RolloutConfig())
+        self.env = None
+        self._next()
+        self.observation_space = gym.spaces.flatten_space(self.env.observation_space)
+        self.action_space = self.env.action_space
+        self._space = self.env.observation_space
+
+    def _next(self):
+        self.route = next(self.routes)
+        if self.env is not None:
+            self.env.close()
+        self.env = make_env(self.route, perception=self.perception)
+
+    def reset(self, *, seed=None, options=None):
+        if getattr(self, "_started", False):
+            self._next()
+        self._started = True
+        obs, info = self.env.reset(seed=self.route.seed)
+        return gym.spaces.flatten(self._space, obs), info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(np.asarray(action, dtype=np.float32))
+        return gym.spaces.flatten(self._space, obs), float(reward), terminated, truncated, {}
+
+
+def hidden_for(params: int, obs_dim: int, act_dim: int) -> int:
+    """The width ``h`` of PPO's default ``[h, h]`` MLP whose sampling module (what an EnvRunner runs:
+    the encoder ``obs·h + h + h·h + h`` and the policy head ``h → 2·act``, no value net) has about
+    ``params`` parameters."""
+    a, b, c = 1.0, obs_dim + 2 + 2 * act_dim, 2 * act_dim - params
+    return max(int(round((-b + math.sqrt(b * b - 4 * a * c)) / (2 * a))), 1)
+
+
+def _timed_sample(runner, steps: int) -> tuple[int, float]:
+    t0 = time.perf_counter()
+    episodes = runner.sample(num_timesteps=steps)
+    return sum(len(e) for e in episodes), time.perf_counter() - t0
+
+
+class RLlibSampler:
+    """PPO's EnvRunnerGroup of ``runners`` remote EnvRunners (one CPU, one env each)."""
+
+    def __init__(self, runners: int, params: int, perception: dict, slot: int = 0):
+        import torch
+        from ray.rllib.algorithms.ppo import PPOConfig
+        from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
+
+        probe = MixEnv({"slot": slot, "perception": perception})
+        h = hidden_for(params, probe.observation_space.shape[0], probe.action_space.shape[0])
+        probe.env.close()
+        config = (PPOConfig()
+                  .environment(MixEnv, env_config={"slot": slot, "perception": perception})
+                  .framework("torch")
+                  .env_runners(num_env_runners=runners, num_envs_per_env_runner=1, num_cpus_per_env_runner=1,
+                               rollout_fragment_length=100)
+                  .learners(num_learners=0)
+                  .rl_module(model_config=DefaultModelConfig(fcnet_hiddens=[h, h], vf_share_layers=False))
+                  .debugging(log_level="ERROR"))
+        self.algo = config.build_algo()
+        module = self.algo.get_module()
+        self.params = sum(p.numel() for p in module.parameters()) if isinstance(module, torch.nn.Module) else 0
+        self.hidden = h
+        self.runners = runners
+
+    def rates(self, steps: int) -> list[float]:
+        """Env steps/s of each EnvRunner, all sampling ``steps`` at once."""
+        group = self.algo.env_runner_group
+        group.foreach_env_runner(lambda r: _timed_sample(r, 20), local_env_runner=False)  # warm
+        out = group.foreach_env_runner(lambda r: _timed_sample(r, steps), local_env_runner=False)
+        return [n / s for n, s in out]
+
+    def stop(self) -> None:
+        self.algo.stop()
