@@ -90,7 +90,10 @@ class _Bare:
 
 
 def section(policy: str, steps: int, repeats: int, envs: tuple[int, ...] = (1, 4, 16), log=print) -> Section:
-    init_ray(num_cpus=32)  # logical CPUs: every group stays alive; only one runs at a time (2 cores here)
+    init_ray(num_cpus=32)  # logical CPUs: every group stays alive; only one runs at a time
+    peer_envs = sorted({1, max(envs)})  # RLlib with one env per runner and with as many as our largest
+    n_actors = 6 * len(envs) + 3 * len(peer_envs)  # 1 + 2 actors of bare and ours per envs, RLlib's 1 + 2 runners
+    cpus = min(1.0, ray.cluster_resources().get("CPU", 1.0) / n_actors)  # what each reserves, to fit them all
     ckpt = load_checkpoint(policy)
     perception = asdict(ckpt.observation)
     params = sum(p.numel() for p in ckpt.model.parameters())
@@ -99,9 +102,9 @@ def section(policy: str, steps: int, repeats: int, envs: tuple[int, ...] = (1, 4
     groups: dict[str, object] = {}
     for n in (1, 2):
         for e in envs:
-            groups[f"bare x{n} envs={e}"] = _Bare([ray.remote(num_cpus=1)(BareActor).remote(perception, s, e)
+            groups[f"bare x{n} envs={e}"] = _Bare([ray.remote(num_cpus=cpus)(BareActor).remote(perception, s, e)
                                                    for s in range(n)])
-            cfg = RolloutConfig(envs=e)
+            cfg = RolloutConfig(envs=e, num_cpus=cpus)
             groups[f"ours x{n} envs={e}"] = _Ours([
                 start_rollout_actor(store, packed, f"bench-x{n}-e{e}-{s}", s, ROUND, policy_config(ckpt),
                                     TakeoverConfig(), cfg) for s in range(n)], e)
@@ -109,8 +112,9 @@ def section(policy: str, steps: int, repeats: int, envs: tuple[int, ...] = (1, 4
     rl_params = 0
     if not missing:
         for n in (1, 2):
-            g = rllib.RLlibSampler(n, params, perception)
-            groups[f"rllib x{n}"], rl_params = g, g.params
+            for e in peer_envs:
+                g = rllib.RLlibSampler(n, params, perception, cpus=cpus, envs=e)
+                groups[f"rllib x{n} envs={e}"], rl_params = g, g.params
     log(f"collection: {len(groups)} groups started")
     figs = {k: Figure() for k in groups}
     for rep in range(repeats):
@@ -128,9 +132,10 @@ def section(policy: str, steps: int, repeats: int, envs: tuple[int, ...] = (1, 4
     rows, targets = [], []
     for k, f in figs.items():
         n = int(k.split("x")[1].split()[0])
-        e = k.split("envs=")[1] if "envs=" in k else "1"
+        e = k.split("envs=")[1]
         bare = ratios(f, figs[f"bare x{n} envs={e}"])
-        peer = ratios(f, figs[f"rllib x{n}"]) if f"rllib x{n}" in figs and not k.startswith("rllib") else None
+        peer_key = f"rllib x{n} envs={e}"
+        peer = ratios(f, figs[peer_key]) if peer_key in figs and k.startswith("ours") else None
         scale = ratios(Figure([2 * v for v in f.values]), figs[k.replace("x2", "x1")]) if n == 2 else None
         rows.append([k, f.fmt(1), bare.fmt(2), peer.fmt(2) if peer else "—", scale.fmt(2) if scale else "—"])
     best = max(envs, key=lambda e: figs[f"ours x1 envs={e}"].median)
@@ -141,15 +146,17 @@ def section(policy: str, steps: int, repeats: int, envs: tuple[int, ...] = (1, 4
     targets.append(Target(f"2 actors ÷ 1 actor (envs={best}, total)", "≥ 1.80", s, s >= 1.8))
     if not missing:
         for n in (1, 2):
-            r = ratios(figs[f"ours x{n} envs={best}"], figs[f"rllib x{n}"]).median
-            targets.append(Target(f"collection (with expert) ÷ RLlib (policy only), x{n}", "≥ 1.00", r, r >= 1.0))
+            e = best if best in peer_envs else max(envs)
+            r = ratios(figs[f"ours x{n} envs={e}"], figs[f"rllib x{n} envs={e}"]).median
+            targets.append(Target(f"collection (with expert) ÷ RLlib (policy only), x{n} envs={e}", "≥ 1.00", r,
+                                  r >= 1.0))
     notes = [f"Our policy: {params:,} parameters; RLlib's sampling module: "
              + (f"{rl_params:,} parameters (PPO default MLP)." if not missing else f"not measured — {missing}.")]
     return Section(
         "Collection: env steps/s per actor",
         f"{steps} env steps per actor per run, {repeats} runs; the training routes of round {ROUND}. "
         "bare = `env.step` with a constant action; ours = policy + shadow expert + takeover monitor + "
-        "recording + streaming to the store actor; rllib = PPO EnvRunners (policy only). "
+        "recording + streaming to the store actor; rllib = PPO EnvRunners (policy only, `envs` = `num_envs_per_env_runner`). "
         "Median (min–max) over runs; ratios per run, then their median.",
         ["what", "env steps/s per actor", "÷ bare (same actors)", "÷ RLlib (same actors)", "2 actors ÷ 1 (total)"],
         rows, targets, notes)

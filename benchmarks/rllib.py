@@ -36,12 +36,14 @@ def available() -> str:
 class MixEnv(gym.Env):
     """One gymnasium env over a rollout slot's training routes (a fresh scenario env per episode).
 
-    ``config``: ``slot`` (the first rollout slot; RLlib's ``worker_index`` is added), ``round``,
+    ``config``: ``slot`` (the first rollout slot; RLlib's runner and sub-env indices pick one per env), ``round``,
     ``perception`` (the observation config of our policy, as a dict)."""
 
     def __init__(self, config: dict | None = None):
         config = dict(config or {})
-        slot = int(config.get("slot", 0)) + max(int(getattr(config, "worker_index", 0)) - 1, 0)
+        # a slot of its own per EnvRunner (worker_index from 1) and sub-env (vector_index): distinct routes
+        runner = max(int(getattr(config, "worker_index", 0)) - 1, 0)
+        slot = int(config.get("slot", 0)) + 64 * runner + int(getattr(config, "vector_index", 0))
         self.perception = dict(config.get("perception", {}))
         self.routes = train_routes(slot, int(config.get("round", 1)), RolloutConfig())
         self.env = None
@@ -83,9 +85,10 @@ def _timed_sample(runner, steps: int) -> tuple[int, float]:
 
 
 class RLlibSampler:
-    """PPO's EnvRunnerGroup of ``runners`` remote EnvRunners (one CPU, one env each)."""
+    """PPO's EnvRunnerGroup of ``runners`` remote EnvRunners (``envs`` envs each, ``cpus`` reserved each)."""
 
-    def __init__(self, runners: int, params: int, perception: dict, slot: int = 0):
+    def __init__(self, runners: int, params: int, perception: dict, slot: int = 0, cpus: float = 1.0,
+                 envs: int = 1):
         import torch
         from ray.rllib.algorithms.ppo import PPOConfig
         from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
@@ -96,8 +99,8 @@ class RLlibSampler:
         config = (PPOConfig()
                   .environment(MixEnv, env_config={"slot": slot, "perception": perception})
                   .framework("torch")
-                  .env_runners(num_env_runners=runners, num_envs_per_env_runner=1, num_cpus_per_env_runner=1,
-                               rollout_fragment_length=100)
+                  .env_runners(num_env_runners=runners, num_envs_per_env_runner=envs, num_cpus_per_env_runner=cpus,
+                               rollout_fragment_length="auto")
                   .learners(num_learners=0)
                   .rl_module(model_config=DefaultModelConfig(fcnet_hiddens=[h, h], vf_share_layers=False))
                   .debugging(log_level="ERROR"))

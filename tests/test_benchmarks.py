@@ -1,0 +1,102 @@
+"""The benchmark suite runs end to end on tiny budgets and reports what it measured (no timing is
+asserted: only that every figure is measured, paired and put in its table)."""
+
+import json
+import math
+
+import pytest
+
+from benchmarks.common import Figure, Section, Target, ratios
+
+
+def test_figures_are_medians_with_ranges_and_ratios_are_paired_per_run():
+    f = Figure([3.0, 1.0, 2.0])
+    assert f.median == 2.0 and f.fmt(1) == "2.0 (1.0–3.0)"
+    assert Figure().fmt() == "—" and math.isnan(Figure().median)
+    r = ratios(Figure([2.0, 4.0, 9.0]), Figure([1.0, 4.0, 3.0]))
+    assert r.values == [2.0, 1.0, 3.0]  # per run, not median ÷ median (which would be 4 / 3)
+    with pytest.raises(ValueError, match="unpaired"):
+        ratios(Figure([1.0]), Figure([1.0, 2.0]))
+    s = Section("T", "about", ["a", "b"], [["x", "1"]], [Target("t", "≥ 1", 0.5, False)])
+    md = s.markdown()
+    assert md.startswith("## T") and "| x | 1 |" in md
+    assert Target("t", "≥ 1", 0.5, False).row()[-1] == "**missed**"
+
+
+def test_rllib_peer_is_sized_like_our_policy():
+    from benchmarks.rllib import available, hidden_for
+
+    h = hidden_for(290_905, 530, 2)
+    count = 530 * h + h + h * h + h + h * 4 + 4  # encoder [h, h] + the Gaussian policy head (mean, log std)
+    assert abs(count - 290_905) / 290_905 < 0.01
+    msg = available()
+    assert msg == "" or "pip install -e '.[bench]'" in msg
+
+
+def test_cli_refuses_unknown_sections_and_a_missing_checkpoint(tmp_path, capsys):
+    from benchmarks.__main__ import main
+
+    with pytest.raises(SystemExit):
+        main(["--only", "collect,nonsense"])
+    assert "unknown section(s) ['nonsense']" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["--policy", str(tmp_path)])
+    assert "no model.safetensors" in capsys.readouterr().err
+
+
+def test_store_section_measures_real_segments(tiny_ckpt):
+    from benchmarks.store import section
+
+    s = section(tiny_ckpt, segments=12, repeats=2, log=lambda m: None)
+    assert [r[0] for r in s.rows] == ["write", "read"]
+    for row in s.rows:
+        assert all(float(c.split()[0]) > 0 for c in row[1:])
+    assert "12 real takeover segments" in s.about
+
+
+def test_learner_and_evaluation_sections(tiny_ckpt, ray_local):
+    from benchmarks.evaluation import section as evaluation
+    from benchmarks.learner import section as learner
+
+    s = learner("smoke", samples=128, repeats=2, actors=(2,), log=lambda m: None)
+    assert [r[0].split(" (")[0] for r in s.rows] == ["dagger", "simpo", "broadcast to 2 actors"]
+    assert {t.what for t in s.targets} >= {"learner dagger ÷ bare PyTorch loop", "broadcast to 2 actors (s)"}
+    e = evaluation(tiny_ckpt, routes=2, repeats=2, log=lambda m: None)
+    assert [r[0] for r in e.rows] == ["1 worker", "2 workers"]
+    assert float(e.rows[0][1].split()[0]) > 0
+
+
+def test_collect_section_compares_like_with_like(tiny_ckpt, ray_local):
+    from benchmarks.collect import section
+
+    s = section(tiny_ckpt, steps=20, repeats=2, envs=(1, 2), log=lambda m: None)
+    names = [r[0] for r in s.rows]
+    for n in (1, 2):
+        for e in (1, 2):
+            assert f"bare x{n} envs={e}" in names and f"ours x{n} envs={e}" in names
+    by = {r[0]: r for r in s.rows}
+    assert by["bare x1 envs=1"][2].startswith("1.00")  # bare ÷ bare
+    assert by["ours x2 envs=2"][4] != "—"  # scaling is given for 2 actors
+    assert any(t.what.startswith("2 actors ÷ 1 actor") for t in s.targets)
+
+
+def test_memory_sampler_puts_each_process_in_its_role_and_round(tmp_path, ray_local):
+    import ray
+
+    from benchmarks.memory import Sampler
+    from takead.config import ObservationConfig
+    from takead.evaluate import RouteWorker
+
+    progress = tmp_path / "progress.json"
+    sampler = Sampler(progress)
+    sampler._sample()
+    assert sampler.peaks == {}  # before round 0's evaluation: nothing to attribute yet
+    worker = ray.remote(num_cpus=0)(RouteWorker).remote("idm", ObservationConfig())
+    ray.get(worker.__ray_ready__.remote())
+    progress.write_text(json.dumps({"done": ["r0/eval", "r1/collect"]}))
+    sampler._sample()
+    progress.write_text(json.dumps({"done": ["r0/eval", "r1/collect", "r1/learn", "r1/eval"]}))
+    sampler._sample()
+    ray.kill(worker)
+    assert {("RouteWorker", 1), ("RouteWorker", 2), ("driver", 1), ("driver", 2)} <= set(sampler.peaks)
+    assert all(v > 10 for v in sampler.peaks.values())  # MiB: real processes
