@@ -1,2 +1,3 @@
-"""Performance harness (never run as tests). Each module prints ratios against a baseline
-measured in the same run: absolute figures on shared machines swing by tens of percent."""
+"""Performance harness: ``python -m benchmarks`` runs the whole suite (``benchmarks/RESULTS.md``);
+each section also runs alone (``python -m benchmarks.collect`` …). Every figure is printed with its
+baseline measured in the same run: absolute figures on shared machines swing by tens of percent."""
