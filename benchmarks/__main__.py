@@ -5,7 +5,8 @@
 
 Sections (each also runs alone as ``python -m benchmarks.NAME``):
 
-* ``collect``   env steps/s: the bare simulator, our collection, RLlib's EnvRunners; 1 and 2 actors
+* ``collect``   env steps/s: the bare simulator, our collection, RLlib's EnvRunners; 1 and 2 actors;
+                and where a collection step's time goes
 * ``learner``   DAgger / SimPO samples/s against a bare PyTorch loop; weight broadcast to all actors
 * ``store``     replay store write / read MB/s against plain file I/O of the same bytes
 * ``evaluation`` test routes per minute, 1 and 2 workers
@@ -40,20 +41,23 @@ BUDGETS = {
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def run_section(name: str, policy: str, quick: bool) -> Section:
+def run_section(name: str, policy: str, quick: bool) -> list[Section]:
     kw = BUDGETS[name][quick]
     if name == "collect":
-        from benchmarks.collect import section
-    elif name == "learner":
+        from benchmarks.collect import breakdown, section
+
+        return [section(policy, **kw), breakdown(policy, 2 * kw["steps"], max(kw["envs"]), kw["repeats"])]
+    if name == "learner":
         from benchmarks.learner import section
-        return section("default", **kw)
+
+        return [section("default", **kw)]
     elif name == "store":
         from benchmarks.store import section
     elif name == "evaluation":
         from benchmarks.evaluation import section
     else:
         from benchmarks.memory import section
-    return section(policy, **kw)
+    return [section(policy, **kw)]
 
 
 def machine() -> str:
@@ -101,8 +105,9 @@ def main(argv=None) -> int:
     for i, name in enumerate(names, 1):
         print(f"[{i}/{len(names)}] {name} …", flush=True)
         s0 = time.perf_counter()
-        sections.append(run_section(name, args.policy, args.quick))
-        print(sections[-1].markdown(), f"\n({name}: {time.perf_counter() - s0:.0f} s)\n", flush=True)
+        done = run_section(name, args.policy, args.quick)
+        sections += done
+        print("\n\n".join(d.markdown() for d in done), f"\n({name}: {time.perf_counter() - s0:.0f} s)\n", flush=True)
     command = "python -m benchmarks " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
     text = report(sections, command.strip(), time.perf_counter() - t0, args.quick, host)
     print(text)

@@ -24,6 +24,7 @@ import argparse
 import statistics
 import tempfile
 import time
+from contextlib import contextmanager
 from dataclasses import asdict
 
 import numpy as np
@@ -87,6 +88,67 @@ class _Bare:
     def rates(self, steps: int) -> list[float]:
         ray.get([a.run.remote(5) for a in self.actors])
         return ray.get([a.run.remote(steps) for a in self.actors])
+
+
+@contextmanager
+def _timing(totals: dict[str, float]):
+    """Time every call of the parts of a collection step (restored afterwards)."""
+    from actors.expert import Expert
+    from takead.policy.agent import Driver, PolicyNet
+    from takead.scenarios.base import ScenarioEnv
+
+    parts = {"env.step (simulator + observation)": (ScenarioEnv, "step"), "policy forward (batched)": (PolicyNet, "__call__"),
+             "shadow expert (Expert.act)": (Expert, "act"), "collision risk of the plan": (Expert, "collision_risk"),
+             "driver (ensemble, follower, creeping)": (Driver, "control")}
+    saved = {name: getattr(cls, attr) for name, (cls, attr) in parts.items()}
+
+    def wrap(name, fn):
+        def timed(*a, **k):
+            t0 = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                totals[name] = totals.get(name, 0.0) + time.perf_counter() - t0
+        return timed
+
+    for name, (cls, attr) in parts.items():
+        setattr(cls, attr, wrap(name, saved[name]))
+    try:
+        yield
+    finally:
+        for name, (cls, attr) in parts.items():
+            setattr(cls, attr, saved[name])
+
+
+def breakdown(policy: str, steps: int, envs: int, repeats: int) -> Section:
+    """Where one env step of a rollout actor goes (in process, one torch thread)."""
+    import torch
+
+    from actors.rollout import RolloutWorker
+
+    torch.set_num_threads(1)
+    ckpt = load_checkpoint(policy)
+    cfg = RolloutConfig(envs=envs)
+    worker = RolloutWorker("bench", ckpt, policy_config(ckpt), TakeoverConfig(), cfg, ROUND, train_routes(0, ROUND, cfg))
+    worker.run(2)
+    figs: dict[str, Figure] = {}
+    for _ in range(repeats):
+        totals: dict[str, float] = {}
+        n0, t0 = worker.stats.env_steps, time.perf_counter()
+        with _timing(totals):
+            worker.run(max(steps // envs, 1))
+        wall, n = time.perf_counter() - t0, worker.stats.env_steps - n0
+        rest = wall - sum(totals.values())
+        for name, v in [*totals.items(), ("the rest (monitor, recording, segments)", rest), ("total", wall)]:
+            figs.setdefault(name, Figure()).add(1000 * v / n)
+    env = figs["env.step (simulator + observation)"]
+    rows = [[name, f.fmt(3), ratios(f, env).fmt(2)] for name, f in figs.items()]
+    return Section(
+        f"Where a collection step goes (1 rollout worker in process, envs={envs})",
+        f"{steps} env steps per run, {repeats} runs; every part timed around its calls (the risk query runs "
+        "inside the takeover monitor's decision; the rest is the monitor, recording and segment shipping). "
+        "Per env step; the policy forward is one batched call per step of all envs.",
+        ["part", "ms per env step", "÷ env.step"], rows)
 
 
 def section(policy: str, steps: int, repeats: int, envs: tuple[int, ...] = (1, 4, 16), log=print) -> Section:

@@ -100,3 +100,18 @@ def test_memory_sampler_puts_each_process_in_its_role_and_round(tmp_path, ray_lo
     ray.kill(worker)
     assert {("RouteWorker", 1), ("RouteWorker", 2), ("driver", 1), ("driver", 2)} <= set(sampler.peaks)
     assert all(v > 10 for v in sampler.peaks.values())  # MiB: real processes
+
+
+def test_step_breakdown_times_every_part_and_restores_them(tiny_ckpt):
+    from benchmarks.collect import breakdown
+    from takead.policy.agent import PolicyNet
+    from takead.scenarios.base import ScenarioEnv
+
+    step, call = ScenarioEnv.step, PolicyNet.__call__
+    s = breakdown(tiny_ckpt, steps=16, envs=2, repeats=2)
+    assert ScenarioEnv.step is step and PolicyNet.__call__ is call  # instrumentation removed
+    by = {r[0]: r for r in s.rows}
+    assert by["env.step (simulator + observation)"][2].startswith("1.00")
+    total = float(by["total"][1].split()[0])
+    parts = sum(float(r[1].split()[0]) for k, r in by.items() if k != "total")
+    assert abs(parts - total) < 0.05 * total + 0.01  # the parts (with the rest) add up to the step
