@@ -3,8 +3,8 @@
     python -m benchmarks.collect --policy CKPT_DIR [--steps 1000] [--repeats 3] [--envs 1 4 16]
 
 Every group below lives for the whole run (started once, so start-up is outside the figures) and
-runs on the rollout actors' training routes, each actor on its own slot (the same routes for the
-same slot in every group); only one group runs at a time:
+every actor in it drives the training routes of rollout slot 0 in the same order (so 1 and 2
+actors, and bare and ours, do the same work per actor); only one group runs at a time:
 
 * **bare**: ``env.step`` of the same scenario envs and observation config with a constant action
   (keep speed and lane), as many envs per actor as the rollout actor it is compared with, stepped
@@ -126,7 +126,8 @@ def breakdown(policy: str, steps: int, envs: int, repeats: int) -> Section:
 
     from actors.rollout import RolloutWorker
 
-    torch.set_num_threads(1)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # as a rollout actor runs (restored at the end)
     ckpt = load_checkpoint(policy)
     cfg = RolloutConfig(envs=envs)
     worker = RolloutWorker("bench", ckpt, policy_config(ckpt), TakeoverConfig(), cfg, ROUND, train_routes(0, ROUND, cfg))
@@ -141,6 +142,7 @@ def breakdown(policy: str, steps: int, envs: int, repeats: int) -> Section:
         rest = wall - sum(totals.values())
         for name, v in [*totals.items(), ("the rest (monitor, recording, segments)", rest), ("total", wall)]:
             figs.setdefault(name, Figure()).add(1000 * v / n)
+    torch.set_num_threads(threads)
     env = figs["env.step (simulator + observation)"]
     rows = [[name, f.fmt(3), ratios(f, env).fmt(2)] for name, f in figs.items()]
     return Section(
@@ -151,9 +153,11 @@ def breakdown(policy: str, steps: int, envs: int, repeats: int) -> Section:
         ["part", "ms per env step", "÷ env.step"], rows)
 
 
-def section(policy: str, steps: int, repeats: int, envs: tuple[int, ...] = (1, 4, 16), log=print) -> Section:
+def section(policy: str, steps: int, repeats: int, envs: tuple[int, ...] = (1, 4, 16),
+            peer_envs: tuple[int, ...] | None = None, log=print) -> Section:
+    """``peer_envs``: envs per RLlib EnvRunner to measure (default 1 and ``max(envs)``)."""
     init_ray(num_cpus=32)  # logical CPUs: every group stays alive; only one runs at a time
-    peer_envs = sorted({1, max(envs)})  # RLlib with one env per runner and with as many as our largest
+    peer_envs = sorted(peer_envs or {1, max(envs)})  # RLlib: one env per runner and as many as our largest
     n_actors = 6 * len(envs) + 3 * len(peer_envs)  # 1 + 2 actors of bare and ours per envs, RLlib's 1 + 2 runners
     cpus = min(1.0, ray.cluster_resources().get("CPU", 1.0) / n_actors)  # what each reserves, to fit them all
     ckpt = load_checkpoint(policy)
@@ -164,12 +168,12 @@ def section(policy: str, steps: int, repeats: int, envs: tuple[int, ...] = (1, 4
     groups: dict[str, object] = {}
     for n in (1, 2):
         for e in envs:
-            groups[f"bare x{n} envs={e}"] = _Bare([ray.remote(num_cpus=cpus)(BareActor).remote(perception, s, e)
-                                                   for s in range(n)])
+            groups[f"bare x{n} envs={e}"] = _Bare([ray.remote(num_cpus=cpus)(BareActor).remote(perception, 0, e)
+                                                   for _ in range(n)])
             cfg = RolloutConfig(envs=e, num_cpus=cpus)
             groups[f"ours x{n} envs={e}"] = _Ours([
-                start_rollout_actor(store, packed, f"bench-x{n}-e{e}-{s}", s, ROUND, policy_config(ckpt),
-                                    TakeoverConfig(), cfg) for s in range(n)], e)
+                start_rollout_actor(store, packed, f"bench-x{n}-e{e}-{i}", 0, ROUND, policy_config(ckpt),
+                                    TakeoverConfig(), cfg) for i in range(n)], e)
     missing = rllib.available()
     rl_params = 0
     if not missing:

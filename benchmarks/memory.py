@@ -70,7 +70,8 @@ class Sampler(threading.Thread):
             self._sample()
 
 
-def section(policy: str, rounds: int = 3, samples: int = 300, eval_routes: int = 7, log=print) -> Section:
+def section(policy: str, rounds: int = 3, samples: int = 300, eval_routes: int = 7, demos: int = 600,
+            log=print) -> Section:
     from actors.demo import collect_demos
     from learner.run import run
     from takead.runtime import init_ray
@@ -79,13 +80,13 @@ def section(policy: str, rounds: int = 3, samples: int = 300, eval_routes: int =
     with tempfile.TemporaryDirectory(prefix="takead-bench-mem-") as tmp:
         init = Path(tmp) / "init"  # a copy: round 0's evaluation writes its eval.json beside the weights
         shutil.copytree(policy, init)
-        demos = Path(tmp) / "demos"
-        collect_demos(str(demos), 600, 2, scene=False)
+        demo_dir = Path(tmp) / "demos"
+        collect_demos(str(demo_dir), demos, 2, scene=False)
         out = Path(tmp) / "run"
         sampler = Sampler(out / "progress.json")
         sampler.start()
         run(str(out), "default", [f"run.samples={samples}", f"run.eval_routes={eval_routes}", "learner.dagger_epochs=1",
-                                  "learner.simpo_epochs=1"], rounds=rounds, demos=str(demos), init=str(init),
+                                  "learner.simpo_epochs=1"], rounds=rounds, demos=str(demo_dir), init=str(init),
             log=lambda m: None)
         sampler.stop.set()
         sampler.join()
@@ -101,7 +102,7 @@ def section(policy: str, rounds: int = 3, samples: int = 300, eval_routes: int =
         targets.append(Target(f"{name} peak RSS, round {rounds} ÷ round 1", "≤ 1.10", growth, growth <= 1.10))
     return Section(
         f"Memory: peak RSS (MiB) per round over {rounds} rounds",
-        f"A complete `takead run` from the checkpoint (600 demo samples, {samples} takeover samples per round, "
+        f"A complete `takead run` from the checkpoint ({demos} demo samples, {samples} takeover samples per round, "
         f"one DAgger and one SimPO epoch, {eval_routes} evaluation routes per round, 2 rollout actors), every "
         "process sampled twice a second. Rollout actors, the learner and evaluation workers are new processes "
         "each round; the store and the driver live through the run.",

@@ -5,7 +5,7 @@ Ray's version, which pins gymnasium 1.2.2). :func:`available` says whether it is
 suite (``python -m benchmarks``) then reports the RLlib rows as missing instead of failing.
 
 RLlib runs PPO's default torch module (an MLP policy and value net, sized so that its parameter
-count matches our policy's) on :class:`MixEnv`: the rollout actors' routes in the same order, the
+count matches our policy's) on :class:`MixEnv`: a rollout actor's routes in the same order, the
 observation flattened (RLlib's default encoder needs a flat vector), the same continuous action.
 Each EnvRunner times its own ``sample()`` call, as our actors time their own ``run()``: Ray's call
 overhead is outside both figures.
@@ -33,19 +33,23 @@ def available() -> str:
     return ""
 
 
+_ROUTES: dict[tuple[int, int], object] = {}  # per process: (slot, round) -> its route sequence
+
+
 class MixEnv(gym.Env):
     """One gymnasium env over a rollout slot's training routes (a fresh scenario env per episode).
 
-    ``config``: ``slot`` (the first rollout slot; RLlib's runner and sub-env indices pick one per env), ``round``,
+    ``config``: ``slot`` (the rollout slot whose routes every EnvRunner drives, its sub-envs in turn), ``round``,
     ``perception`` (the observation config of our policy, as a dict)."""
 
     def __init__(self, config: dict | None = None):
         config = dict(config or {})
-        # a slot of its own per EnvRunner (worker_index from 1) and sub-env (vector_index): distinct routes
-        runner = max(int(getattr(config, "worker_index", 0)) - 1, 0)
-        slot = int(config.get("slot", 0)) + 64 * runner + int(getattr(config, "vector_index", 0))
+        # the sub-envs of one EnvRunner draw from one route sequence, as the envs of a rollout actor do
+        key = (int(config.get("slot", 0)), int(config.get("round", 1)))
+        if key not in _ROUTES:
+            _ROUTES[key] = train_routes(*key, RolloutConfig())
         self.perception = dict(config.get("perception", {}))
-        self.routes = train_routes(slot, int(config.get("round", 1)), RolloutConfig())
+        self.routes = _ROUTES[key]
         self.env = None
         self._next()
         self.observation_space = gym.spaces.flatten_space(self.env.observation_space)
