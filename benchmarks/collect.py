@@ -145,12 +145,16 @@ def breakdown(policy: str, steps: int, envs: int, repeats: int) -> Section:
     torch.set_num_threads(threads)
     env = figs["env.step (simulator + observation)"]
     rows = [[name, f.fmt(3), ratios(f, env).fmt(2)] for name, f in figs.items()]
+    share = ratios(env, figs["total"])  # the simulator's share of a collection step, on the very same states
+    target = Target(f"collection ÷ simulator on the same states (1 worker, envs={envs})", "≥ 0.90", share.median,
+                    share.median >= 0.9)
     return Section(
         f"Where a collection step goes (1 rollout worker in process, envs={envs})",
         f"{steps} env steps per run, {repeats} runs; every part timed around its calls (the risk query runs "
         "inside the takeover monitor's decision; the rest is the monitor, recording and segment shipping). "
-        "Per env step; the policy forward is one batched call per step of all envs.",
-        ["part", "ms per env step", "÷ env.step"], rows)
+        "Per env step; the policy forward is one batched call per step of all envs. The simulator's share "
+        f"of the step, {share.fmt(2)}, is collection ÷ bare simulator on exactly the states collection visits.",
+        ["part", "ms per env step", "÷ env.step"], rows, [target])
 
 
 def section(policy: str, steps: int, repeats: int, envs: tuple[int, ...] = (1, 4, 16),
@@ -217,7 +221,11 @@ def section(policy: str, steps: int, repeats: int, envs: tuple[int, ...] = (1, 4
             targets.append(Target(f"collection (with expert) ÷ RLlib (policy only), x{n} envs={e}", "≥ 1.00", r,
                                   r >= 1.0))
     notes = [f"Our policy: {params:,} parameters; RLlib's sampling module: "
-             + (f"{rl_params:,} parameters (PPO default MLP)." if not missing else f"not measured — {missing}.")]
+             + (f"{rl_params:,} parameters (PPO default MLP)." if not missing else f"not measured — {missing}."),
+             "The bare envs, driven by a constant action, end episodes (collide, stand, finish) at other times "
+             "than ours, so bare and ours step different states and the per-run ratios swing; the next table "
+             "measures the simulator's share of a collection step on the same states. The bare rows' "
+             "'2 actors ÷ 1' is this machine's own limit for two processes."]
     return Section(
         "Collection: env steps/s per actor",
         f"{steps} env steps per actor per run, {repeats} runs; the training routes of round {ROUND}. "
