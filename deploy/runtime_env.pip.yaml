@@ -25,5 +25,6 @@ pip:
   - "imageio>=2.30"
   - "matplotlib>=3.8"
   - "tensorboard>=2.15"
+  - "psutil>=5.9"
 env_vars:
   PYTHONUNBUFFERED: "1"
