@@ -51,6 +51,7 @@ class MixEnv(gym.Env):
         self.perception = dict(config.get("perception", {}))
         self.routes = _ROUTES[key]
         self.env = None
+        self._started = False  # the first reset drives the route made here; later ones the next route
         self._next()
         self.observation_space = gym.spaces.flatten_space(self.env.observation_space)
         self.action_space = self.env.action_space
@@ -63,7 +64,7 @@ class MixEnv(gym.Env):
         self.env = make_env(self.route, perception=self.perception)
 
     def reset(self, *, seed=None, options=None):
-        if getattr(self, "_started", False):
+        if self._started:
             self._next()
         self._started = True
         obs, info = self.env.reset(seed=self.route.seed)

@@ -115,3 +115,22 @@ def test_step_breakdown_times_every_part_and_restores_them(tiny_ckpt):
     total = float(by["total"][1].split()[0])
     parts = sum(float(r[1].split()[0]) for k, r in by.items() if k != "total")
     assert abs(parts - total) < 0.05 * total + 0.01  # the parts (with the rest) add up to the step
+
+
+def test_rllib_env_drives_a_rollout_slots_routes_with_a_flat_observation():
+    """The peer's env needs no RLlib: the rollout actor's routes in order, one flat vector per step."""
+    import numpy as np
+
+    from actors.rollout import train_routes
+    from benchmarks.rllib import MixEnv
+    from takead.config import RolloutConfig
+
+    env = MixEnv({"slot": 3, "round": 1})
+    want = train_routes(3, 1, RolloutConfig())
+    first = next(want)
+    obs, _ = env.reset()
+    assert env.route == first and obs.shape == env.observation_space.shape == (530,)
+    obs, reward, term, trunc, _ = env.step(np.zeros(2, dtype=np.float32))
+    assert obs.dtype == np.float32 and np.isfinite(obs).all() and isinstance(reward, float)
+    env.reset()  # an episode later: the slot's next route
+    assert env.route == next(want)

@@ -20,7 +20,7 @@ import torch
 from takead.config import _check
 from takead.losses import control_kl, detection_loss, prediction_loss, trajectory_kl
 from takead.policy.dataset import Batch, SampleTensors, balance_weights, vocab_targets
-from takead.policy.model import DrivingModel, ModelConfig, trajectory_log_probs
+from takead.policy.model import DrivingModel, ModelConfig, ModelOutput, trajectory_log_probs
 from takead.policy.vocab import Vocabulary
 
 STAGES = ("perception", "trajectory", "control")
@@ -94,9 +94,11 @@ def resolve_device(name: str) -> torch.device:
     return torch.device(name)
 
 
-def stage_loss(model: DrivingModel, batch: Batch, stage: str, cfg: PretrainConfig) -> tuple[torch.Tensor, dict]:
-    """The loss of ``stage`` (its own head + ``aux_weight`` × the earlier ones) and its metrics."""
-    out = model(batch.obs)
+def stage_loss(model: DrivingModel, batch: Batch, stage: str, cfg: PretrainConfig,
+               out: ModelOutput | None = None) -> tuple[torch.Tensor, dict]:
+    """The loss of ``stage`` (its own head + ``aux_weight`` × the earlier ones) and its metrics;
+    ``out``: the model's output for ``batch`` when the caller already has it."""
+    out = model(batch.obs) if out is None else out
     level = STAGES.index(stage)
     det, m_det = detection_loss(out.det, batch.truth)
     pred, m_pred = prediction_loss(out.pred, out.pred_logits, batch.future, batch.future_valid)
@@ -123,8 +125,8 @@ def validate(model: DrivingModel, data: SampleTensors, cfg: PretrainConfig, devi
     sums: dict[str, float] = defaultdict(float)
     n = 0
     for batch in data.batches(512, device, shuffle=False):
-        _, m = stage_loss(model, batch, "control", cfg)
-        out = model(batch.obs, heads=False)
+        out = model(batch.obs)  # one forward for every loss and the L2
+        _, m = stage_loss(model, batch, "control", cfg, out)
         plan = model.vocab[trajectory_log_probs(out.traj_logits).argmax(-1)]
         err = (plan - batch.plan).norm(dim=-1)  # (B, P)
         m["l2/mean"] = err.mean().item()
