@@ -4,7 +4,8 @@
 ARG BASE=rayproject/ray:2.60.0-py311-cpu
 FROM ${BASE}
 COPY --chown=ray:users pyproject.toml README.md /home/ray/takead/
+COPY --chown=ray:users deploy/constraints.txt /home/ray/takead/deploy/
 COPY --chown=ray:users takead /home/ray/takead/takead
 COPY --chown=ray:users actors /home/ray/takead/actors
 COPY --chown=ray:users learner /home/ray/takead/learner
-RUN pip install --no-cache-dir /home/ray/takead
+RUN pip install --no-cache-dir -c /home/ray/takead/deploy/constraints.txt /home/ray/takead

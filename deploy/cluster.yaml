@@ -74,7 +74,7 @@ rsync_exclude:
   - "**/__pycache__"
 
 setup_commands:
-  - pip install -q -e ~/takead
+  - pip install -q -c ~/takead/deploy/constraints.txt -e ~/takead
   - grep -q RAY_AUTH_MODE ~/.bashrc || echo 'export RAY_AUTH_MODE=token' >> ~/.bashrc
 
 head_start_ray_commands:

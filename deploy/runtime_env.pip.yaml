@@ -1,6 +1,7 @@
 # runtime_env.yaml plus the project's dependencies installed per job (for nodes that only have
 # Ray: a plain rayproject/ray:2.60.0-py311 image). Kept equal to pyproject.toml's dependencies
-# (tests/test_deploy.py checks). The first job on a node builds the environment (minutes), later
+# but Ray and its OpenTelemetry exporter, which the node's own Ray install provides (the node's
+# metrics agent exports the metrics; tests/test_deploy.py checks). The first job on a node builds the environment (minutes), later
 # jobs reuse it.
 #
 #   ray job submit --address http://127.0.0.1:8265 --runtime-env deploy/runtime_env.pip.yaml -- python -m takead run ...

@@ -2,7 +2,9 @@
 
 Components create their metrics with :func:`metric` (``ray.util.metrics``: Ray's metrics agent on
 each node serves them to Prometheus). The Grafana dashboard in ``deploy/grafana/`` is checked
-against this table (``tests/test_deploy.py``), and a live test checks that Ray really exports them.
+against this table (``tests/test_deploy.py``), and ``tests/test_telemetry.py`` checks on a live Ray
+instance that every name the dashboard and ``deploy/README.md`` query is exported exactly so (the
+names depend on the installed OpenTelemetry pair: install through ``deploy/constraints.txt``).
 
 Ray prefixes every name with ``ray_`` on the Prometheus endpoint; a counter gets ``_total`` and a
 histogram ``_bucket``/``_sum``/``_count`` (see :func:`prometheus_names`).

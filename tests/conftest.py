@@ -1,9 +1,12 @@
 """Shared fixtures. Every Ray instance a test starts stays on loopback addresses."""
 
 import os
+import uuid
 import warnings
 
 import pytest
+
+from support import RUN_MARK, stray_processes
 
 os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
 os.environ.setdefault("TAKEAD_NODE_IP", "127.0.0.2")
@@ -19,7 +22,18 @@ def _free_port() -> int:
 
 
 os.environ.setdefault("TAKEAD_METRICS_PORT", str(_free_port()))
+os.environ[RUN_MARK] = uuid.uuid4().hex
 warnings.filterwarnings("ignore", category=DeprecationWarning)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def no_process_outlives_its_module():
+    """After each module: nothing a test started runs on detached from this process (a Ray node or
+    job left by a `takead` subprocess or a cluster test). The session's own Ray instance is checked
+    when it stops."""
+    yield
+    left = stray_processes(RUN_MARK, os.environ[RUN_MARK], descendants=False)
+    assert not left, f"processes started by this module's tests outlived it (now killed):\n{left}"
 
 
 @pytest.fixture(scope="session")
@@ -33,6 +47,8 @@ def ray_local():
     assert ray.util.get_node_ip_address().startswith("127."), "Ray must stay on loopback in tests"
     yield ray
     ray.shutdown()
+    left = stray_processes(RUN_MARK, os.environ[RUN_MARK], descendants=True)
+    assert not left, f"processes of the local Ray instance outlived ray.shutdown() (now killed):\n{left}"
 
 
 @pytest.fixture(scope="session")

@@ -21,6 +21,8 @@ from pathlib import Path
 
 import pytest
 
+from support import RUN_MARK, processes_with, stray_processes
+
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
 pytestmark = [pytest.mark.ray, pytest.mark.timeout(1500)]
@@ -37,16 +39,21 @@ def _ports(host: str, names: list[str]) -> dict[str, int]:
 
 
 class LocalCluster:
-    """Two Ray nodes as separate process trees; stopped by their own processes, never `ray stop`."""
+    """Two Ray nodes as separate process trees; stopped by their own processes, never `ray stop`.
+    Every process of the cluster (nodes, workers, job drivers in their own sessions) carries
+    ``TAKEAD_TEST_CLUSTER`` in its environment, which is how :meth:`stop` finds what is left."""
 
     NODE_PORTS = ["metrics-export-port", "dashboard-agent-listen-port", "dashboard-agent-grpc-port",
                   "runtime-env-agent-port", "node-manager-port", "object-manager-port"]
 
     def __init__(self):
         self.temp = Path(tempfile.mkdtemp(prefix="takead-rt-", dir="/tmp"))  # short: unix socket paths
-        self.env = {k: v for k, v in os.environ.items() if not k.startswith(("RAY_", "TAKEAD_"))}
+        self.env = {k: v for k, v in os.environ.items() if not k.startswith(("RAY_", "TAKEAD_")) or k == RUN_MARK}
+        self.mark = uuid.uuid4().hex
         self.env.update(RAY_AUTH_MODE="token", RAY_AUTH_TOKEN=uuid.uuid4().hex, RAY_USAGE_STATS_ENABLED="0",
-                        PATH=f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}", PYTHONUNBUFFERED="1")
+                        PATH=f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}", PYTHONUNBUFFERED="1",
+                        TAKEAD_TEST_CLUSTER=self.mark)
+        self.jobs: list[str] = []  # every job submitted, stopped after each test
         self.gcs_port, self.dash_port = _free_port("127.0.0.2"), _free_port("127.0.0.1")
         self.gcs = f"127.0.0.2:{self.gcs_port}"
         self.dashboard = f"http://127.0.0.1:{self.dash_port}"
@@ -123,7 +130,16 @@ class LocalCluster:
                        if line.startswith(name + "{") or line.startswith(name + " ")]
         return values
 
+    def stop_jobs(self) -> None:
+        """`ray job stop` every job submitted that is still running (it waits for each to stop)."""
+        for job in self.jobs:
+            status = self.ray("job", "status", "--address", self.dashboard, job, check=False)
+            if any(w in status.stdout + status.stderr for w in ("RUNNING", "PENDING")):
+                self.ray("job", "stop", "--address", self.dashboard, job, check=False, timeout=120)
+        self.jobs.clear()
+
     def stop(self) -> None:
+        """Stop the nodes, then anything of the cluster still running; fail naming what was left."""
         for p in reversed(self.procs):  # worker first, then head
             p.send_signal(signal.SIGTERM)
         for p in self.procs:
@@ -136,8 +152,10 @@ class LocalCluster:
                 os.killpg(p.pid, signal.SIGKILL)
             except (ProcessLookupError, PermissionError):
                 pass
-        subprocess.run(["pkill", "-KILL", "-f", str(self.temp)], check=False)
+        left = stray_processes("TAKEAD_TEST_CLUSTER", self.mark, descendants=False, grace=10)
+        left += stray_processes("TAKEAD_TEST_CLUSTER", self.mark, descendants=True, grace=0)
         shutil.rmtree(self.temp, ignore_errors=True)
+        assert not left, f"processes of the test cluster outlived its nodes (now killed):\n{left}"
 
 
 @pytest.fixture(scope="module")
@@ -149,7 +167,15 @@ def cluster():
         c.stop()
 
 
+@pytest.fixture(autouse=True)
+def stop_jobs_after_each_test(cluster):
+    """A test that fails mid-way leaves no job behind to hold the next test's resources."""
+    yield
+    cluster.stop_jobs()
+
+
 def _submit(cluster: LocalCluster, job_id: str, *entrypoint: str, wait: bool = True) -> subprocess.CompletedProcess:
+    cluster.jobs.append(job_id)
     return cluster.ray("job", "submit", "--address", cluster.dashboard, "--submission-id", job_id,
                        "--runtime-env", "deploy/runtime_env.yaml", "--entrypoint-resources", '{"learner": 1}',
                        *([] if wait else ["--no-wait"]), "--", *entrypoint, timeout=1200)
@@ -194,6 +220,9 @@ def test_scale_the_rollout_pool_one_two_one_while_collecting(cluster, tiny_ckpt,
 
     s1, live1 = running(1)
     assert set(live1) == {"actor-0"} and s1["pool"]["target"] == 1
+    marked = [" ".join(p.cmdline()) for p in processes_with("TAKEAD_TEST_CLUSTER", cluster.mark)]
+    assert any("takead collect" in c for c in marked) and any("ray::RolloutActor" in c for c in marked), \
+        "the job's driver and the actors carry the cluster's marker (how the teardown finds what is left)"
 
     assert json.loads(cluster.takead("scale", "--address", cluster.gcs, "--actors", "2").stdout)["before"] == 1
     s2, live2 = running(2)

@@ -10,6 +10,7 @@ import pytest
 from actors.rollout import RolloutWorker, Segment, takeover_schema, train_routes
 from actors.takeover import TakeoverMonitor, discard_reason
 from learner.store import ReplayStore
+from support import local_metrics_url, wait_for_metrics
 from takead.config import ConfigError, RolloutConfig, TakeoverConfig
 from takead.control import Control
 from takead.data import DataError
@@ -175,28 +176,10 @@ def test_collect_round_on_ray_with_two_actors(ray_local, tiny_ckpt, tmp_path, ca
     assert live["status"]["stored"] == doc["stored"] and live["store"]["stats"]["1"]["samples"] == doc["stored"]
     ray_local.kill(store)
     ray_local.kill(control)
-    _assert_metrics_exported(["ray_takead_env_steps_total", "ray_takead_takeovers_total",
-                              "ray_takead_segments_stored_total", "ray_takead_store_write_seconds_bucket",
-                              "ray_takead_collect_samples_per_s", "ray_takead_rollout_target"])
+    wait_for_metrics(local_metrics_url(), ["ray_takead_env_steps_total", "ray_takead_takeovers_total",
+                                           "ray_takead_segments_stored_total", "ray_takead_store_write_seconds_bucket",
+                                           "ray_takead_collect_samples_per_s", "ray_takead_rollout_target"])
     assert len(load_samples(*sorted(str(p) for p in (tmp_path / "store" / "round-001").glob("*.mcap")))) == doc["stored"]
-
-def _assert_metrics_exported(names, timeout=60.0):
-    """The figures reach the node's Prometheus endpoint (Ray's exporter, on loopback)."""
-    import os
-    import time
-    import urllib.request
-
-    url = f"http://127.0.0.2:{os.environ['TAKEAD_METRICS_PORT']}/metrics"
-    deadline, text = time.time() + timeout, ""
-    while time.time() < deadline:
-        try:
-            text = urllib.request.urlopen(url, timeout=5).read().decode()
-        except OSError:
-            text = ""
-        if all(n in text for n in names):
-            return
-        time.sleep(2)
-    raise AssertionError(f"missing from {url}: {[n for n in names if n not in text]}")
 
 
 def _drive_with_monitor(scenario, seed, policy_steer, steps=400):

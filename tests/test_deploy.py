@@ -245,7 +245,9 @@ def test_runtime_envs_parse_and_ship_the_code_without_bulk(name):
     assert env["working_dir"] == "." and {".git", ".venv", "runs"} <= set(env["excludes"])
     if "pip" in env:
         deps = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]
-        assert env["pip"] == [d for d in deps if not d.startswith("ray")], "keep in step with pyproject.toml"
+        # Ray itself and its metrics exporter come with the node (its Ray install serves the metrics)
+        job_deps = [d for d in deps if not d.startswith(("ray", "opentelemetry"))]
+        assert env["pip"] == job_deps, "keep in step with pyproject.toml"
 
 
 def test_the_dockerfile_installs_the_packages_pyproject_declares():
@@ -253,6 +255,7 @@ def test_the_dockerfile_installs_the_packages_pyproject_declares():
     pkgs = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]["find"]["include"]
     for pkg in pkgs:
         assert f"COPY --chown=ray:users {pkg.rstrip('*')} " in text, pkg
+    assert "pip install --no-cache-dir -c /home/ray/takead/deploy/constraints.txt" in text, "install through the lock"
     base = re.search(r"ARG BASE=rayproject/ray:([\d.]+)-py(\d+)", text)
     assert base and base.group(1) == ray.__version__ and base.group(2) == "311"
     assert os.path.exists(ROOT / "README.md")
