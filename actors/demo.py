@@ -2,7 +2,8 @@
 
 One shard per route, ``demo-<scenario>-<seed>.mcap``. Workers return each shard as MCAP bytes and
 the driver writes it (to a temporary name, renamed when complete), so on a multi-node cluster every
-shard lands on the driver's node, next to the learner; ``index.jsonl`` lists every finished route (kept or discarded). A rerun with the
+shard lands on the driver's node, next to the learner; ``index.jsonl`` lists every finished route (kept or
+discarded). A rerun with the
 same directory skips what is there and adds shards until the requested number of samples is
 reached, so interrupted collection resumes without duplicates. Routes where the expert itself
 commits an infraction are discarded (counted in the index), as the paper's inspection step.
@@ -11,7 +12,6 @@ commits an infraction are discarded (counted in the index), as the paper's inspe
 from __future__ import annotations
 
 import json
-import os
 import tempfile
 import time
 from collections.abc import Callable, Iterator
@@ -22,6 +22,8 @@ from actors.expert import Expert
 from actors.recording import EpisodeRecorder, demo_schema
 from takead.config import ObservationConfig
 from takead.data import SampleWriter, count_samples
+from takead.errors import InputError
+from takead.io import write_bytes
 from takead.scenarios import SCENARIOS, TEST_SEED_BASE, RouteSpec, make_env
 
 INDEX = "index.jsonl"
@@ -118,9 +120,9 @@ def collect_demos(out_dir: str, samples: int, workers: int = 1, split: str = "tr
                   progress: Callable[[int, DemoResult | None], None] | None = None) -> list[DemoResult]:
     """Drive the expert until ``out_dir`` holds at least ``samples`` samples; returns every route."""
     if samples < 1:
-        raise ValueError(f"--samples must be >= 1, got {samples}")
+        raise InputError(f"--samples must be >= 1, got {samples}")
     if workers < 1:
-        raise ValueError(f"--workers must be >= 1, got {workers}")
+        raise InputError(f"--workers must be >= 1, got {workers}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     done = load_index(out)
@@ -133,9 +135,7 @@ def collect_demos(out_dir: str, samples: int, workers: int = 1, split: str = "tr
     def finished(r: DemoResult, data: bytes | None) -> None:
         nonlocal total
         if data is not None:  # the shard first, then its index line: a crash between leaves a shard load_index adopts
-            tmp = out / (r.file + ".tmp")
-            tmp.write_bytes(data)
-            os.replace(tmp, out / r.file)
+            write_bytes(out / r.file, data)
         results.append(r)
         with open(out / INDEX, "a") as f:
             f.write(json.dumps(asdict(r)) + "\n")

@@ -25,9 +25,16 @@ from dataclasses import dataclass
 import numpy as np
 from highway_env.road.lane import CircularLane
 
-from actors.forecast import (TrafficForecast, lane_sequence, positions_along, predict_object,
-                             rollout_held_control, trajectory_in_world)
+from actors.forecast import (
+    TrafficForecast,
+    lane_sequence,
+    positions_along,
+    predict_object,
+    rollout_held_control,
+    trajectory_in_world,
+)
 from takead.control import ACC_RANGE, STEER_RANGE, Control, from_bins, from_physical, to_action, to_bins
+from takead.errors import InputError
 from takead.scenarios.route import LANE_FOLLOW, RouteTracker
 from takead.scenarios.traffic import RED, STOP, YELLOW
 
@@ -455,7 +462,7 @@ class ExpertPolicy:
 
     def reset(self, env, tracker=None) -> None:
         if tracker is None:
-            raise ValueError("the expert needs a route: it runs on the scenario suite, not on --env")
+            raise InputError("the expert needs a route: it runs on the scenario suite, not on --env")
         self.expert.reset(env, tracker)
 
     def act(self, env, obs) -> np.ndarray:

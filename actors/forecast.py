@@ -144,7 +144,7 @@ class TrafficForecast:
     now: np.ndarray  # (N, 4): x, y, heading, speed at the time of the forecast
 
     @classmethod
-    def of(cls, env, horizon: float = 3.0, dt: float = 0.2, radius: float = 80.0) -> "TrafficForecast":
+    def of(cls, env, horizon: float = 3.0, dt: float = 0.2, radius: float = 80.0) -> TrafficForecast:
         ego, road = env.vehicle, env.road
         times = np.arange(1, int(round(horizon / dt)) + 1) * dt
         objects = [o for o in [*road.vehicles, *road.objects]
@@ -159,7 +159,7 @@ class TrafficForecast:
         now = np.array([[*o.position, o.heading, o.speed] for o in objects], dtype=float).reshape(n, 4)
         return cls(times, positions, headings, lengths, widths, objects, now)
 
-    def upto(self, horizon: float) -> "TrafficForecast":
+    def upto(self, horizon: float) -> TrafficForecast:
         k = int(np.searchsorted(self.times, horizon + 1e-9))
         return TrafficForecast(self.times[:k], self.positions[:, :k], self.headings[:, :k], self.lengths,
                                self.widths, self.objects, self.now)

@@ -11,8 +11,8 @@ import numpy as np
 from highway_env.vehicle.objects import Landmark
 
 from actors.expert import PLAN_DT, PLAN_POINTS, ExpertOutput
-from takead.data import sample_schema
 from takead.config import ObservationConfig
+from takead.data import sample_schema
 from takead.perception import observation_space
 
 VEHICLE_RGBA = (0.35, 0.6, 0.95, 1.0)

@@ -16,9 +16,9 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 from safetensors.torch import load as load_safetensors
 
-from actors.expert import PLAN_DT, Expert
 from actors.recording import EpisodeRecorder, demo_schema
-from actors.takeover import TakeoverMonitor, discard_reason
+from actors.shadow import ShadowExpert
+from actors.takeover import discard_reason
 from takead.config import RolloutConfig, TakeoverConfig
 from takead.data import SampleSchema
 from takead.policy.agent import Distributions, Driver, PolicyConfig, PolicyNet, PolicyOutput
@@ -93,16 +93,14 @@ def train_routes(slot: int, round_: int, cfg: RolloutConfig) -> Iterator[RouteSp
 class _Slot:
     """One env and everything that follows its episode."""
 
-    def __init__(self, spec: RouteSpec, worker: "RolloutWorker"):
+    def __init__(self, spec: RouteSpec, worker: RolloutWorker):
         w = worker
         self.spec = spec
         self.env = make_env(spec, perception=asdict(w.observation)).unwrapped
         self.obs, _ = self.env.reset(seed=spec.seed)
-        self.expert = Expert()
-        self.expert.reset(self.env, self.env.tracker)
-        dt = 1.0 / self.env.config["policy_frequency"]
-        self.driver = Driver(w.policy_cfg, dt)
-        self.monitor = TakeoverMonitor(w.takeover_cfg, dt)
+        self.shadow = ShadowExpert(self.env, self.env.tracker, w.takeover_cfg)
+        self.monitor = self.shadow.monitor
+        self.driver = Driver(w.policy_cfg, 1.0 / self.env.config["policy_frequency"])
         meta = {"scenario": spec.scenario, "seed": spec.seed, "split": spec.split, "round": w.round,
                 "actor": w.actor, "driver": "expert"}
         self.recorder = EpisodeRecorder(meta, scene=False)
@@ -155,11 +153,9 @@ class RolloutWorker:
     def _step(self, slot: _Slot, dist: Distributions, i: int) -> None:
         env, st = slot.env, self.stats
         mine: PolicyOutput = slot.driver.control(slot.obs, dist, i)
-        expert = slot.expert.act(env)  # every step: the shadow expert keeps its own state
-        driver, trigger, started = slot.monitor.decide(
-            mine.control.steer, expert.control,
-            lambda: slot.expert.collision_risk(("trajectory", mine.plan, PLAN_DT)), float(env.vehicle.speed))
-        if driver == "expert":
+        shadow = slot.shadow.step(env, mine)  # every step: the shadow expert keeps its own state
+        trigger, started, expert = shadow.trigger, shadow.started, shadow.expert
+        if shadow.driver == "expert":
             seg = slot.monitor.segment
             if started:
                 env.route_log.takeovers += 1

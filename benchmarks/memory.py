@@ -73,7 +73,7 @@ class Sampler(threading.Thread):
 def section(policy: str, rounds: int = 3, samples: int = 300, eval_routes: int = 7, demos: int = 600,
             log=print) -> Section:
     from actors.demo import collect_demos
-    from learner.run import run
+    from learner.run import RunRequest, run
     from takead.runtime import init_ray
 
     init_ray(num_cpus=2)
@@ -85,9 +85,9 @@ def section(policy: str, rounds: int = 3, samples: int = 300, eval_routes: int =
         out = Path(tmp) / "run"
         sampler = Sampler(out / "progress.json")
         sampler.start()
-        run(str(out), "default", [f"run.samples={samples}", f"run.eval_routes={eval_routes}", "learner.dagger_epochs=1",
-                                  "learner.simpo_epochs=1"], rounds=rounds, demos=str(demo_dir), init=str(init),
-            log=lambda m: None)
+        run(RunRequest(str(out), "default", (f"run.samples={samples}", f"run.eval_routes={eval_routes}",
+                                             "learner.dagger_epochs=1", "learner.simpo_epochs=1"),
+                       rounds=rounds, demos=str(demo_dir), init=str(init)), log=lambda m: None)
         sampler.stop.set()
         sampler.join()
     peaks = sampler.peaks

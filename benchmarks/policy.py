@@ -89,7 +89,8 @@ def bench_training(model_cfg, data: SampleTensors, cfg: PretrainConfig, repeats:
     device = torch.device("cpu")
     ours, bare = [], []
     n_batches = math.ceil(len(data) / cfg.batch_size)
-    slices: list[Batch] = [data.batch(np.arange(i, min(i + cfg.batch_size, len(data)))) for i in range(0, len(data), cfg.batch_size)]
+    slices: list[Batch] = [data.batch(np.arange(i, min(i + cfg.batch_size, len(data))))
+                           for i in range(0, len(data), cfg.batch_size)]
     for r in range(repeats + 1):  # interleaved; the first pair warms up
         torch.manual_seed(r)
         model = DrivingModel(model_cfg, vocab)

@@ -21,7 +21,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from actors.rollout import RolloutWorker, Segment, takeover_schema, train_routes
+from actors.rollout import RolloutWorker, Segment, train_routes
 from benchmarks.common import Figure, Section, ratios
 from learner.store import ReplayStore
 from takead.config import RolloutConfig, TakeoverConfig

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import itertools
 import json
-import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -21,9 +20,11 @@ from pathlib import Path
 import ray
 
 from actors.rollout import takeover_schema
-from takead.config import RolloutConfig, TakeoverConfig
 from learner.pool import request_rollout_resources, start_control
 from learner.system import rollout_resources, start_rollout_actor, start_store
+from takead.config import RolloutConfig, TakeoverConfig
+from takead.errors import InputError
+from takead.io import write_json
 from takead.policy.agent import PolicyConfig
 from takead.policy.checkpoint import Checkpoint, pack_checkpoint
 
@@ -79,16 +80,13 @@ class CollectStatus:
 
 
 def write_status(run_dir: str | Path, status: CollectStatus) -> None:
-    path = Path(run_dir) / STATUS
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(status.to_json(), indent=1))
-    os.replace(tmp, path)
+    write_json(Path(run_dir) / STATUS, status.to_json())
 
 
 def read_status(run_dir: str | Path) -> dict:
     path = Path(run_dir) / STATUS
     if not path.is_file():
-        raise FileNotFoundError(f"{run_dir}: no {STATUS} (no collection has run there)")
+        raise InputError(f"{run_dir}: no {STATUS} (no collection has run there)")
     return json.loads(path.read_text())
 
 
@@ -109,7 +107,7 @@ def collect(ckpt: Checkpoint, round_: int, samples: int, actors: int, run_dir: s
     ``actors`` is the pool's initial size; with ``control`` (a :class:`learner.pool.PoolControl`
     that outlives the round, as in ``takead run``) the size it holds wins."""
     if samples < 1 or actors < 1:
-        raise ValueError(f"samples and actors must be >= 1, got {samples}, {actors}")
+        raise InputError(f"samples and actors must be >= 1, got {samples}, {actors}")
     run = Path(run_dir)
     run.mkdir(parents=True, exist_ok=True)
     own_store, own_control = store is None, control is None

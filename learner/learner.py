@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import time
 from collections import defaultdict
 from pathlib import Path
@@ -25,6 +24,7 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from takead.config import LearnerConfig
+from takead.io import atomic_path, write_json
 from takead.losses import control_kl, simpo_loss, trajectory_kl
 from takead.policy.checkpoint import Checkpoint, weights_blob
 from takead.policy.dataset import SampleTensors, vocab_targets
@@ -145,12 +145,11 @@ class Learner:
         tensors = {f"{i}.{k}": v.detach().cpu().contiguous() for i, st in sd["state"].items() for k, v in st.items()
                    if torch.is_tensor(v)}
         tensors["torch_rng"] = torch.get_rng_state()
-        save_file(tensors, str(d / "optimizer.safetensors.tmp"))
-        os.replace(d / "optimizer.safetensors.tmp", d / "optimizer.safetensors")
+        with atomic_path(d / "optimizer.safetensors") as tmp:
+            save_file(tensors, str(tmp))
         doc = {"param_groups": sd["param_groups"], "step": self.step, "version": self.version,
                "numpy_rng": self.rng.bit_generator.state}
-        (d / "learner.json.tmp").write_text(json.dumps(doc))
-        os.replace(d / "learner.json.tmp", d / "learner.json")
+        write_json(d / "learner.json", doc, indent=None)
 
     def load_state(self, directory: str | Path) -> None:
         d = Path(directory)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import ray
 
+from takead.errors import InputError
 from takead.telemetry import metric
 
 CONTROL_NAME = "takead-control"
@@ -52,7 +53,7 @@ class PoolControl:
 
 def _checked(actors: int, slots: int) -> int:
     if not isinstance(actors, int) or isinstance(actors, bool) or not 1 <= actors <= slots:
-        raise ValueError(f"rollout actors must be an integer in 1..{slots} (rollout.slots), got {actors!r}")
+        raise InputError(f"rollout actors must be an integer in 1..{slots} (rollout.slots), got {actors!r}")
     return actors
 
 
@@ -78,7 +79,7 @@ def get_control():
     try:
         return ray.get_actor(CONTROL_NAME, namespace=NAMESPACE)
     except ValueError:
-        raise ValueError(f"no {CONTROL_NAME} actor in this Ray cluster: is `takead run` or `takead collect` "
+        raise InputError(f"no {CONTROL_NAME} actor in this Ray cluster: is `takead run` or `takead collect` "
                          "running there?") from None
 
 
@@ -87,3 +88,21 @@ def request_rollout_resources(actors: int, bundle: dict) -> None:
     from ray.autoscaler.sdk import request_resources
 
     request_resources(bundles=[dict(bundle) for _ in range(actors)])
+
+
+def scale(actors: int) -> int:
+    """Resize the running collection's pool (``takead scale``); returns the previous target."""
+    return ray.get(get_control().scale.remote(actors))
+
+
+def live_figures() -> dict:
+    """The running collection's figures, asked through the cluster (``takead status --address``):
+    the control's target and status, and the store's figures (None if no store runs)."""
+    from learner.system import NAMESPACE, STORE_NAME
+
+    doc = ray.get(get_control().figures.remote())
+    try:
+        doc["store"] = ray.get(ray.get_actor(STORE_NAME, namespace=NAMESPACE).figures.remote())
+    except ValueError:
+        doc["store"] = None
+    return doc

@@ -13,31 +13,56 @@ already holds.
 from __future__ import annotations
 
 import json
-import os
 import time
 from collections.abc import Callable
-from dataclasses import asdict
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import ray
 
+from takead.errors import InputError
+from takead.io import write_json
 from takead.presets import Preset, load_preset
 
 PROGRESS, SUMMARY, RUNCFG = "progress.json", "summary.json", "run.json"
 
 
+@dataclass(frozen=True)
+class RunRequest:
+    """What ``takead run`` is asked for: a preset with overrides, and the run's inputs."""
+
+    out: str
+    """The run directory."""
+    preset: str = "default"
+    overrides: tuple[str, ...] = ()
+    """``section.field=value`` on top of the preset."""
+    rounds: int | None = None
+    """``run.rounds`` (None: the preset's)."""
+    actors: int | None = None
+    """``run.actors`` (None: the preset's); the one setting a resumed run may change."""
+    demos: str | None = None
+    """A demonstration directory to use (recorded there if short; None: ``OUT/demos``)."""
+    init: str | None = None
+    """Start from this checkpoint instead of pre-training."""
+
+    def config(self) -> Preset:
+        extra = [f"run.{k}={v}" for k, v in (("rounds", self.rounds), ("actors", self.actors)) if v is not None]
+        return load_preset(self.preset, [*self.overrides, *extra])
+
+
 class Progress:
-    def __init__(self, out: Path):
+    """The run's ``progress.json``: completed stages, per-round results, per-stage wall times."""
+
+    def __init__(self, out: Path, before_stage: Callable[[str], None] | None = None):
         self.path = out / PROGRESS
         doc = json.loads(self.path.read_text()) if self.path.exists() else {"done": [], "rounds": []}
         self.done: list[str] = doc["done"]
         self.rounds: list[dict] = doc["rounds"]
         self.seconds: dict[str, float] = doc.get("seconds", {})  # wall time of each finished stage
+        self.before_stage = before_stage
 
     def save(self) -> None:
-        tmp = self.path.with_suffix(".tmp")
-        tmp.write_text(json.dumps({"done": self.done, "rounds": self.rounds, "seconds": self.seconds}, indent=1))
-        os.replace(tmp, self.path)
+        write_json(self.path, {"done": self.done, "rounds": self.rounds, "seconds": self.seconds})
 
     def stage(self, key: str, fn: Callable[[], None], log) -> None:
         if key in self.done:
@@ -45,8 +70,8 @@ class Progress:
             return
         t0 = time.perf_counter()
         log(f"[bold]{key}[/] …")
-        if os.environ.get("TAKEAD_FAIL_STAGE") == key:  # fault injection for the resume tests
-            raise RuntimeError(f"injected failure in stage {key} (TAKEAD_FAIL_STAGE)")
+        if self.before_stage is not None:  # the test seam: a hook that may raise to simulate a crash here
+            self.before_stage(key)
         fn()
         self.done.append(key)
         self.seconds[key] = round(time.perf_counter() - t0, 1)
@@ -61,24 +86,21 @@ def round_dir(out: Path, r: int) -> Path:
 def _evaluate(ckpt_dir: Path, preset: Preset, r: int, extra: dict, reuse: bool = False) -> dict:
     """Evaluate a round's checkpoint on the test split (``reuse``: keep an ``eval.json`` the
     checkpoint already has for exactly these routes, e.g. an ``--init`` checkpoint evaluated before)."""
-    from takead.evaluate import evaluate, report
+    from takead.evaluate import evaluate_to_file
     from takead.scenarios import split_routes
 
     specs = split_routes("test", None, preset.run.eval_routes or None)
     old = ckpt_dir / "eval.json"
-    if reuse and old.is_file():
-        doc = json.loads(old.read_text())
-        same = [(x["scenario"], x["seed"]) for x in doc.get("routes", [])] == [(s.scenario, s.seed) for s in specs]
-        if same and doc.get("split") == "test":
-            return {"round": r, **{k: v for k, v in doc.items() if k != "routes"}, **extra}
-    logs = evaluate(str(ckpt_dir), specs, workers=preset.run.eval_workers)
-    doc = report(str(ckpt_dir), logs, {"split": "test"})
-    (ckpt_dir / "eval.json").write_text(json.dumps(doc, indent=1))
+    doc = json.loads(old.read_text()) if reuse and old.is_file() else None
+    same = doc is not None and doc.get("split") == "test" and \
+        [(x["scenario"], x["seed"]) for x in doc.get("routes", [])] == [(s.scenario, s.seed) for s in specs]
+    if not same:
+        doc = evaluate_to_file(str(ckpt_dir), specs, old, workers=preset.run.eval_workers, extra={"split": "test"})
     return {"round": r, **{k: v for k, v in doc.items() if k != "routes"}, **extra}
 
 
 def write_summary(out: Path, rounds: list[dict]) -> None:
-    (out / SUMMARY).write_text(json.dumps(rounds, indent=1))
+    write_json(out / SUMMARY, rounds)
     import matplotlib
 
     matplotlib.use("Agg")
@@ -98,9 +120,47 @@ def write_summary(out: Path, rounds: list[dict]) -> None:
     plt.close(fig)
 
 
-def run(out_dir: str, preset_name: str = "default", overrides: list[str] | None = None, rounds: int | None = None,
-        actors: int | None = None, demos: str | None = None, init: str | None = None, resume: bool = False,
-        auto_resume: bool = False, log: Callable[[str], None] = print, live=None) -> list[dict]:
+def _same_path(a: str | None, b: str | None) -> bool:
+    return (a is None) == (b is None) and (a is None or Path(a).resolve() == Path(b).resolve())
+
+
+def _resolve(request: RunRequest, resume: bool, auto_resume: bool) -> tuple[RunRequest, bool]:
+    """The request a run continues (``--resume``; ``--auto-resume`` when ``out`` holds the same run),
+    or ``request`` for a new run; refuses what would mix two runs."""
+    out = Path(request.out)
+    saved_doc = json.loads((out / RUNCFG).read_text()) if (out / RUNCFG).is_file() else None
+    saved = None
+    if saved_doc is not None:
+        fields = {**saved_doc["request"], "out": request.out}
+        saved = RunRequest(**{**fields, "overrides": tuple(fields["overrides"])})
+    if auto_resume and saved is not None:  # a retried job: continue the run it started, if it is this one
+        def key(cfg: dict) -> dict:  # the resolved config, whatever the pool size
+            return {**cfg, "run": {k: v for k, v in cfg["run"].items() if k != "actors"}}
+
+        asked = json.loads(json.dumps(asdict(request.config()), default=str))
+        if key(asked) != key(saved_doc["config"]) or not _same_path(saved.demos, request.demos) \
+                or not _same_path(saved.init, request.init):
+            raise InputError(f"--auto-resume {out}: it holds another run (preset {saved.preset!r} with "
+                             f"{list(saved.overrides)}, rounds {saved.rounds}, demos {saved.demos}, init {saved.init}); "
+                             f"asked for {request.preset!r} with {list(request.overrides)}, rounds {request.rounds}, "
+                             f"demos {request.demos}, init {request.init}: use another --out")
+        resume = True
+    if resume:
+        if saved is None:
+            raise InputError(f"--resume {out}: no {RUNCFG} (not a run directory)")
+        return replace(saved, actors=request.actors if request.actors is not None else saved.actors), True
+    if (out / PROGRESS).exists():
+        raise InputError(f"{out} already holds a run; continue it with --resume or choose another --out")
+    return request, False
+
+
+def run(request: RunRequest, resume: bool = False, auto_resume: bool = False, log: Callable[[str], None] = print,
+        on_status: Callable | None = None, before_stage: Callable[[str], None] | None = None) -> list[dict]:
+    """Run (or continue) the rounds of ``request``; returns the per-round results.
+
+    ``on_status`` gets each collection's :class:`learner.collect.CollectStatus` as it changes;
+    ``before_stage`` is called with each stage's key before it runs (a test seam: raising there
+    is a crash at that stage)."""
     from actors.demo import collect_demos
     from actors.rollout import takeover_schema
     from learner.collect import collect
@@ -110,39 +170,14 @@ def run(out_dir: str, preset_name: str = "default", overrides: list[str] | None 
     from takead.policy.checkpoint import load_checkpoint, pack_checkpoint
     from takead.runtime import init_ray
 
-    out = Path(out_dir)
-    if auto_resume and (out / RUNCFG).is_file():  # a retried job: continue the run it started
-        saved = json.loads((out / RUNCFG).read_text())
-        asked = [*(overrides or []), *([f"run.rounds={rounds}"] if rounds is not None else [])]
-        kept = [o for o in saved["overrides"] if not o.startswith("run.actors=")]
-        same = lambda a, b: (a is None) == (b is None) and (a is None or Path(a).resolve() == Path(b).resolve())  # noqa: E731
-        if saved["preset"] != preset_name or kept != asked or not same(saved["demos"], demos) \
-                or not same(saved["init"], init):
-            raise ValueError(f"--auto-resume {out}: it holds a run of preset {saved['preset']!r} with "
-                             f"{kept}, demos {saved['demos']}, init {saved['init']}; asked for {preset_name!r} "
-                             f"with {asked}, demos {demos}, init {init}: use another --out")
-        resume = True
-    if resume:
-        if not (out / RUNCFG).is_file():
-            raise FileNotFoundError(f"--resume {out}: no {RUNCFG} (not a run directory)")
-        saved = json.loads((out / RUNCFG).read_text())
-        preset_name, overrides, demos, init = saved["preset"], saved["overrides"], saved["demos"], saved["init"]
-        if actors is not None:  # a resumed run may use a different pool size; nothing else changes
-            overrides = [*overrides, f"run.actors={actors}"]
-    else:
-        if (out / PROGRESS).exists():
-            raise FileExistsError(f"{out} already holds a run; continue it with --resume or choose another --out")
-        overrides = list(overrides or [])
-        if rounds is not None:
-            overrides.append(f"run.rounds={rounds}")
-        if actors is not None:
-            overrides.append(f"run.actors={actors}")
-    preset = load_preset(preset_name, overrides)
+    request, resume = _resolve(request, resume, auto_resume)
+    out, demos, init = Path(request.out), request.demos, request.init
+    preset = request.config()
     out.mkdir(parents=True, exist_ok=True)
     if not resume:
-        (out / RUNCFG).write_text(json.dumps({"preset": preset_name, "overrides": overrides, "demos": demos,
-                                              "init": init, "config": asdict(preset)}, indent=1, default=str))
-    prog = Progress(out)
+        write_json(out / RUNCFG, {"request": {k: v for k, v in asdict(request).items() if k != "out"},
+                                  "config": asdict(preset)})
+    prog = Progress(out, before_stage)
     cfg = preset.run
     init_ray(num_cpus=max(cfg.actors, cfg.eval_workers))
     demo_dir = demos or str(out / "demos")
@@ -171,26 +206,13 @@ def run(out_dir: str, preset_name: str = "default", overrides: list[str] | None 
         for r in range(1, cfg.rounds + 1):
             prev = first if r == 1 else round_dir(out, r - 1)
             ckpt = load_checkpoint(prev)
-            collected: dict = {}
 
             def do_collect():
-                from learner.cli import status_view
-
-                fail_partial = os.environ.get("TAKEAD_FAIL_STAGE") == f"r{r}/collect:partial"
-
-                def on_update(s):
-                    if live:
-                        live.update(status_view(s.to_json()))
-                    if fail_partial and 0 < s.stored < cfg.samples:  # fault injection: die mid-collection
-                        raise RuntimeError(f"injected failure in stage r{r}/collect after {s.stored} samples")
-
                 status = collect(ckpt, r, cfg.samples, cfg.actors, str(out), preset.rollout, preset.takeover,
                                  policy_config(ckpt), demos=demo_dir, store=store, control=control,
-                                 on_update=on_update)
-                doc = status.to_json()
-                (round_dir(out, r)).mkdir(parents=True, exist_ok=True)
-                (round_dir(out, r) / "collect.json").write_text(json.dumps(doc, indent=1))
-                collected.update(doc)
+                                 on_update=on_status)
+                round_dir(out, r).mkdir(parents=True, exist_ok=True)
+                write_json(round_dir(out, r) / "collect.json", status.to_json())
 
             prog.stage(f"r{r}/collect", do_collect, log)
 

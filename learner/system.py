@@ -22,8 +22,8 @@ import ray
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
 from actors.rollout import RolloutWorker, Segment, train_routes
-from takead.config import RolloutConfig, TakeoverConfig
 from learner.store import ReplayStore
+from takead.config import RolloutConfig, TakeoverConfig
 from takead.data import SampleSchema
 from takead.policy.agent import PolicyConfig
 from takead.policy.checkpoint import unpack_checkpoint
@@ -287,19 +287,11 @@ def start_learner(packed_ref, cfg, tensorboard: str | None = None, state_dir: st
 def _pretrain(demo_dir: str, ckpt_dir: str, tensorboard: str, model_cfg, pretrain_cfg, policy: dict,
               threads: int) -> dict:
     import torch
-    from torch.utils.tensorboard import SummaryWriter
 
-    from takead.config import ObservationConfig
-    from takead.policy.checkpoint import Checkpoint, save_checkpoint
-    from takead.policy.dataset import load_samples
-    from takead.policy.train import pretrain
+    from takead.policy.train import pretrain_checkpoint
 
     torch.set_num_threads(threads)
-    writer = SummaryWriter(tensorboard)
-    model, report = pretrain(load_samples(demo_dir), model_cfg, pretrain_cfg, writer=writer, log=print)
-    writer.close()
-    save_checkpoint(ckpt_dir, Checkpoint(model, ObservationConfig(), policy, 0, report))
-    return report
+    return pretrain_checkpoint(demo_dir, ckpt_dir, model_cfg, pretrain_cfg, policy, tensorboard, log=print)
 
 
 def pretrain_remote(demo_dir: str, ckpt_dir: str, tensorboard: str, model_cfg, pretrain_cfg, policy: dict) -> dict:

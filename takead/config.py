@@ -11,8 +11,10 @@ import math
 from dataclasses import dataclass, fields
 from typing import Any, TypeVar
 
+from takead.errors import InputError
 
-class ConfigError(ValueError):
+
+class ConfigError(InputError):
     """A configuration value is missing, unknown or out of range."""
 
 

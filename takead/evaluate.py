@@ -18,9 +18,11 @@ from gymnasium.envs.registration import load_env_creator
 from highway_env.vehicle.behavior import IDMVehicle
 
 from takead.config import ConfigError, ObservationConfig
+from takead.errors import InputError
+from takead.io import write_json
 from takead.metrics import RouteLog, route_record, summarize
 from takead.perception import SceneObservation, SceneObserver
-from takead.policies import Policy, make_policy
+from takead.policies import Policy, is_checkpoint, make_policy
 from takead.scenarios import RouteSpec, check_scenario, make_env
 from takead.scenarios.base import ACTION_CONFIG
 from takead.scenarios.monitor import InfractionMonitor
@@ -53,11 +55,11 @@ class ExternalSpec:
 def _env_class(env_id: str):
     if env_id not in gym.registry:
         known = sorted(k for k in gym.registry if "-v" in k and ("highway" in str(gym.registry[k].entry_point)))
-        raise KeyError(f"unknown env id {env_id!r}; highway-env ids: {', '.join(known)}")
+        raise InputError(f"unknown env id {env_id!r}; highway-env ids: {', '.join(known)}")
     entry = gym.registry[env_id].entry_point
     cls = load_env_creator(entry) if isinstance(entry, str) else entry
     if not (isinstance(cls, type) and hasattr(cls, "default_config")):
-        raise KeyError(f"{env_id!r} is not a highway-env environment")
+        raise InputError(f"{env_id!r} is not a highway-env environment")
     return cls, dict(gym.registry[env_id].kwargs or {})
 
 
@@ -212,3 +214,34 @@ def report(policy: str, logs: Iterable[RouteLog], extra: dict | None = None) -> 
     out = {"policy": policy, **summarize(logs), "routes": [route_record(log) for log in logs]}
     out.update(extra or {})
     return out
+
+
+def evaluate_to_file(policy: str, specs: list, path, workers: int = 1, extra: dict | None = None,
+                     progress: Callable[[int, int, RouteLog], None] | None = None) -> dict:
+    """Evaluate and write the report (``takead eval``'s JSON) to ``path``, whole or not at all."""
+    doc = report(policy, evaluate(policy, specs, workers=workers, progress=progress), extra)
+    write_json(path, doc)
+    return doc
+
+
+ABLATIONS = (  # the paper's Table IV rows: (label, policy config overrides of a checkpoint)
+    ("trajectory only", "mode=trajectory&creeping=false"),
+    ("control only", "mode=control&creeping=false"),
+    ("hybrid", "mode=hybrid&creeping=false"),
+    ("hybrid + creeping", "mode=hybrid&creeping=true"),
+)
+
+
+def ablate(checkpoint: str, specs: list, workers: int = 1, split: str = "test",
+           log: Callable[[str], None] = lambda s: None) -> list[dict]:
+    """Table IV: the checkpoint with each :data:`ABLATIONS` variant of its driving config; one report
+    per variant (without the per-route records)."""
+    if not is_checkpoint(checkpoint):
+        raise InputError(f"--policy {checkpoint!r} is not a checkpoint directory")
+    rows = []
+    for label, query in ABLATIONS:
+        spec = f"{checkpoint}?{query}"
+        out = report(spec, evaluate(spec, specs, workers=workers), {"variant": label, "split": split})
+        log(f"{label}: DS {out['ds']:.2f}, SR {out['sr']:.2f}")
+        rows.append({k: v for k, v in out.items() if k != "routes"})
+    return rows

@@ -20,12 +20,14 @@ the figures and ``results/checkpoints/``.
 from __future__ import annotations
 
 import json
-import os
 import time
 from collections.abc import Callable
 from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from takead.errors import InputError
+from takead.io import atomic_path, write_json
 
 # Table V: post-optimisation strategies (learner switches); "both" is the TakeAD run itself
 STRATEGIES: dict[str, list[str]] = {
@@ -71,15 +73,9 @@ class ExperimentConfig:
 
     def __post_init__(self) -> None:
         if not self.seeds or len(set(self.seeds)) != len(self.seeds):
-            raise ValueError(f"seeds must be distinct and non-empty, got {self.seeds}")
+            raise InputError(f"seeds must be distinct and non-empty, got {self.seeds}")
         if not 1 <= self.table_round <= self.rounds:
-            raise ValueError(f"table_round {self.table_round} must be in 1..rounds ({self.rounds})")
-
-
-def _write_json(path: Path, doc) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(doc, indent=1))
-    os.replace(tmp, path)
+            raise InputError(f"table_round {self.table_round} must be in 1..rounds ({self.rounds})")
 
 
 @contextmanager
@@ -91,11 +87,11 @@ def timed(work: Path, key: str):
     path = work / TIMES
     doc = json.loads(path.read_text()) if path.is_file() else {}
     doc[key] = round(doc.get(key, 0.0) + time.perf_counter() - t0, 1)
-    _write_json(path, doc)
+    write_json(path, doc)
 
 
 def _eval(policy: str, out: Path, cfg: ExperimentConfig, extra: dict | None = None) -> dict:
-    from takead.evaluate import evaluate, report
+    from takead.evaluate import evaluate_to_file
     from takead.scenarios import split_routes
 
     if out.is_file():
@@ -103,10 +99,8 @@ def _eval(policy: str, out: Path, cfg: ExperimentConfig, extra: dict | None = No
     cfg.log(f"evaluating {policy} -> {out}")
     work = Path(cfg.work)
     with timed(work, str(out.relative_to(work)) if out.is_relative_to(work) else out.name):
-        logs = evaluate(policy, split_routes("test", None, cfg.eval_routes), workers=cfg.workers)
-        doc = report(policy, logs, {"split": "test", **(extra or {})})
-        _write_json(out, doc)
-    return doc
+        return evaluate_to_file(policy, split_routes("test", None, cfg.eval_routes), out, cfg.workers,
+                                {"split": "test", **(extra or {})})
 
 
 class Runner:
@@ -135,16 +129,20 @@ class Runner:
         return d
 
     def il(self, seed: int) -> Path:
-        from takead.cli import main
+        from dataclasses import asdict
+
+        from takead.policy.train import pretrain_checkpoint
+        from takead.presets import load_preset
 
         out = self.work / f"il-s{seed}"
         if not (out / "config.json").is_file():
             self.cfg.log(f"pre-training il-s{seed}")
-            args = ["pretrain", "--preset", self.cfg.preset, "--data", str(self.demos()), "--out", str(out), "--quiet",
-                    "--set", f"pretrain.seed={seed}", *[a for o in self.cfg.overrides for a in ("--set", o)]]
+            demos = self.demos()
+            preset = load_preset(self.cfg.preset, [*self.cfg.overrides, f"pretrain.seed={seed}"])
             with timed(self.work, f"il-s{seed}/pretrain"):
-                if main(args) != 0:
-                    raise RuntimeError(f"pre-training il-s{seed} failed")
+                pretrain_checkpoint(str(demos), str(out), preset.model, preset.pretrain, asdict(preset.policy),
+                                    str(out / "tensorboard"), meta={"data": str(demos.resolve()),
+                                                                    "preset": self.cfg.preset})
         _eval(str(out), out / "eval.json", self.cfg, {"row": "il", "seed": seed})
         self.l2(out, seed)
         return out
@@ -168,12 +166,12 @@ class Runner:
         _, val = self._demo_samples.split(pre.val_fraction, seed)
         m = validate(load_checkpoint(ckpt_dir).model, val, pre, torch.device("cpu"))
         doc = {k: v for k, v in m.items() if k.startswith("l2/")} | {"val_samples": len(val)}
-        _write_json(out, doc)
+        write_json(out, doc)
         return doc
 
     def takead(self, seed: int, name: str | None = None, extra: list[str] | None = None,
                rounds: int | None = None) -> Path:
-        from learner.run import run
+        from learner.run import RunRequest, run
 
         init = self.il(seed)
         out = self.work / (name or f"takead-s{seed}")
@@ -181,8 +179,8 @@ class Runner:
         if self.cfg.eval_routes:
             overrides.append(f"run.eval_routes={self.cfg.eval_routes}")
         self.cfg.log(f"post-optimising {out.name} from {init.name}")
-        run(str(out), self.cfg.preset, overrides, rounds or self.cfg.rounds, self.cfg.actors, str(self.demos()),
-            str(init), auto_resume=True, log=self.cfg.log)
+        run(RunRequest(str(out), self.cfg.preset, tuple(overrides), rounds or self.cfg.rounds, self.cfg.actors,
+                       str(self.demos()), str(init)), auto_resume=True, log=self.cfg.log)
         last = rounds or self.cfg.rounds
         for r in sorted({min(self.cfg.table_round, last), last}):  # the tables' round and the last one
             self.l2(out / f"round-{r:02d}", seed)
@@ -221,18 +219,16 @@ class Runner:
                 self.takead(seed, f"t5-{name}-s{seed}", extra, self.cfg.strategy_rounds)
 
     def ablation(self) -> None:
-        from takead.cli import main
+        from takead.evaluate import ablate
+        from takead.scenarios import split_routes
 
         ckpts = self.final_pair()
         for row, ckpt in ckpts.items():
             out = self.work / f"ablation-{row}.json"
             if not out.is_file():
-                args = ["ablate-policy", "--policy", str(ckpt), "--workers", str(self.cfg.workers), "--json", str(out)]
-                if self.cfg.eval_routes:
-                    args += ["--routes", str(self.cfg.eval_routes)]
                 with timed(self.work, out.name):
-                    if main(args) != 0:
-                        raise RuntimeError(f"ablation of {ckpt} failed")
+                    write_json(out, ablate(str(ckpt), split_routes("test", None, self.cfg.eval_routes),
+                                           self.cfg.workers, log=self.cfg.log))
 
     def zeroshot(self) -> None:
         from takead.evaluate import ExternalSpec, evaluate, report
@@ -249,10 +245,11 @@ class Runner:
                     with timed(self.work, f"zeroshot/{key}"):
                         rep = report(str(ckpt), evaluate(str(ckpt), specs, workers=self.cfg.workers), {"env": env, "row": row})
                     doc[key] = {k: v for k, v in rep.items() if k != "routes"}
-                    _write_json(out, doc)
+                    write_json(out, doc)
 
     def videos(self) -> None:
-        from takead.cli import main
+        from actors.render import render_gif
+        from takead.scenarios import RouteSpec
 
         ckpts = self.final_pair()
         d = self.work / "videos"
@@ -261,12 +258,9 @@ class Runner:
             for row, ckpt in ckpts.items():
                 out = d / f"{scenario}-{route_seed}-{row}.gif"
                 if not out.is_file():
-                    tmp = out.with_suffix(".tmp.gif")
-                    with timed(self.work, f"videos/{out.name}"):
-                        if main(["render", "--scenario", scenario, "--seed", str(route_seed), "--policy", str(ckpt),
-                                 "--every", "2", "--takeovers", "--out", str(tmp)]) != 0:
-                            raise RuntimeError(f"rendering {out.name} failed")
-                    os.replace(tmp, out)
+                    with timed(self.work, f"videos/{out.name}"), atomic_path(out) as tmp:
+                        render_gif(str(ckpt), RouteSpec(scenario, route_seed, "test"), str(tmp), every=2,
+                                   takeovers=True)
 
     def changed_routes(self, ckpts: dict[str, Path]) -> list[tuple[str, int]]:
         """The test routes whose score post-optimisation raised most and lowered most (one each)."""
@@ -279,8 +273,9 @@ class Runner:
 
     def run(self, name: str) -> None:
         if name not in EXPERIMENTS:
-            raise ValueError(f"unknown experiment {name!r}; one of {', '.join(EXPERIMENTS)}")
-        steps = {"baselines": [self.baselines], "il": [self.all_il], "takead": [self.all_takead], "stall": [self.all_stall], "constant-lr": [self.constant_lr],
+            raise InputError(f"unknown experiment {name!r}; one of {', '.join(EXPERIMENTS)}")
+        steps = {"baselines": [self.baselines], "il": [self.all_il], "takead": [self.all_takead], "stall": [self.all_stall],
+                 "constant-lr": [self.constant_lr],
                  "strategies": [self.strategies], "ablation": [self.ablation], "zeroshot": [self.zeroshot],
                  "videos": [self.videos]}
         steps["all"] = [f for k in EXPERIMENTS[:-1] for f in steps[k]]

@@ -44,7 +44,7 @@ class LaneCache:
     on_route: np.ndarray  # (L,) bool
 
     @classmethod
-    def build(cls, network, spacing: float, route_edges: set | None = None) -> "LaneCache":
+    def build(cls, network, spacing: float, route_edges: set | None = None) -> LaneCache:
         points, owner, indices, limits, on_route = [], [], [], [], []
         for k, (index, lane) in enumerate(network.lanes_dict().items()):
             s = np.append(np.arange(0.0, lane.length, spacing), lane.length)

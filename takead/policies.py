@@ -5,7 +5,8 @@ learned policy may use), and returns the normalised continuous action ``[acceler
 in ``[-1, 1]²`` (highway-env's ContinuousAction: ±5 m/s², ±π/4 rad).
 
 Built-in: ``idm`` (highway-env's IDM + MOBIL driving the ego through continuous control) and
-``constant`` (hold speed and lane). The expert plugs into :func:`make_policy` through the registry :data:`POLICIES`; a checkpoint directory
+``constant`` (hold speed and lane). The expert plugs into :func:`make_policy` through the registry
+:data:`POLICIES`; a checkpoint directory
 is a policy too.
 """
 
@@ -16,6 +17,8 @@ from typing import Protocol
 
 import numpy as np
 from highway_env.vehicle.behavior import IDMVehicle
+
+from takead.errors import InputError
 
 ACC_RANGE = 5.0
 STEER_RANGE = np.pi / 4
@@ -124,4 +127,4 @@ def make_policy(spec: str) -> Policy:
             importlib.import_module(module)
     if spec in POLICIES:
         return POLICIES[spec]()
-    raise ValueError(f"unknown policy {spec!r}; known: {', '.join(POLICIES)}")
+    raise InputError(f"unknown policy {spec!r}; known: {', '.join(POLICIES)}")

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import yaml
 
-from takead.config import ConfigError, LearnerConfig, parse_overrides, RolloutConfig, RunConfig, TakeoverConfig, from_dict
+from takead.config import ConfigError, LearnerConfig, RolloutConfig, RunConfig, TakeoverConfig, from_dict, parse_overrides
 from takead.policy.agent import PolicyConfig
 from takead.policy.model import ModelConfig
 from takead.policy.train import DemoConfig, PretrainConfig

@@ -16,7 +16,8 @@ import statistics
 from pathlib import Path
 
 from actors.takeover import TRIGGERS
-from takead.experiments import STRATEGIES, TIMES, ZERO_SHOT, ExperimentConfig
+from takead.errors import InputError
+from takead.experiments import TIMES, ZERO_SHOT, ExperimentConfig
 from takead.metrics import ABILITIES
 
 COLS = [("DS", "ds"), ("SR (%)", "sr"), ("Efficiency", "efficiency"), ("Comfort", "comfort")]
@@ -265,7 +266,8 @@ class Report:
         dest.mkdir(parents=True, exist_ok=True)
         s0 = self.cfg.seeds[0]
         scores = {}
-        for row, path in (("il", self.work / f"il-s{s0}"), ("takead", self.work / f"takead-s{s0}" / f"round-{self.cfg.table_round:02d}")):
+        table_ckpt = self.work / f"takead-s{s0}" / f"round-{self.cfg.table_round:02d}"
+        for row, path in (("il", self.work / f"il-s{s0}"), ("takead", table_ckpt)):
             for r in (_load(path / "eval.json") or {}).get("routes", []):
                 scores[(f"{r['scenario']}-{r['seed']}", row)] = f"{r['score']:.1f} ({r['ended']})"
         lines = ["| route | score IL → TakeAD | IL | TakeAD |", "|---|---|---|---|"]
@@ -333,7 +335,7 @@ class Report:
         for name, body in blocks.items():
             pat = re.compile(rf"(<!-- BEGIN {name} -->\n).*?(<!-- END {name} -->)", re.S)
             if not pat.search(text):
-                raise ValueError(f"{readme}: no <!-- BEGIN {name} --> … <!-- END {name} --> block to fill")
+                raise InputError(f"{readme}: no <!-- BEGIN {name} --> … <!-- END {name} --> block to fill")
             text = pat.sub(lambda m: m.group(1) + body + "\n" + m.group(2), text)
         readme.write_text(text)
         (self.out / "results.json").write_text(json.dumps(self.records, indent=1, default=str) + "\n")

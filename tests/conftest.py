@@ -5,7 +5,6 @@ import uuid
 import warnings
 
 import pytest
-
 from support import RUN_MARK, stray_processes
 
 os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")

@@ -7,7 +7,6 @@ import time
 import uuid
 
 import psutil
-
 from support import processes_with, stray_processes
 
 

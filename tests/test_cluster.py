@@ -20,7 +20,6 @@ import uuid
 from pathlib import Path
 
 import pytest
-
 from support import RUN_MARK, processes_with, stray_processes
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -71,7 +70,7 @@ class LocalCluster:
         self.procs.append(subprocess.Popen(cmd, stdout=open(log, "w"), stderr=subprocess.STDOUT, env=self.env,
                                            start_new_session=True, cwd=self.temp))
 
-    def start(self) -> "LocalCluster":
+    def start(self) -> LocalCluster:
         lo = int(Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split()[0])
         base = max(lo - 12000, 10000) + (os.getpid() % 50) * 200  # below the kernel's ephemeral ports
         self._start("head", ["--head", "--port", str(self.gcs_port), "--dashboard-host", "127.0.0.1",

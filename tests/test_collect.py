@@ -6,11 +6,11 @@ import sys
 
 import numpy as np
 import pytest
+from support import local_metrics_url, wait_for_metrics
 
 from actors.rollout import RolloutWorker, Segment, takeover_schema, train_routes
 from actors.takeover import TakeoverMonitor, discard_reason
 from learner.store import ReplayStore
-from support import local_metrics_url, wait_for_metrics
 from takead.config import ConfigError, RolloutConfig, TakeoverConfig
 from takead.control import Control
 from takead.data import DataError

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
 import shutil
@@ -31,7 +30,6 @@ from takead.data import (
     read_samples,
     sample_schema,
 )
-from takead.data.cli import add_data_parser
 from takead.data.scene import SCENE_JSON_SCHEMA
 
 OBS = {"agents": (16, 10), "lanes": (12, 10, 2), "lane_attrs": (12, 10), "ego": (3,), "command": (7,)}
@@ -407,10 +405,9 @@ def test_inspect(written, schema):
 
 
 def run_cli(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(prog="takead")
-    add_data_parser(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(argv)
-    return args.fn(args)
+    from takead.cli import main
+
+    return main(argv)
 
 
 def test_cli(tmp_path, written, capsys):

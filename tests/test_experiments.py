@@ -39,7 +39,7 @@ def test_every_experiment_leaves_its_products(experiment):
     assert 3 <= len(routes) <= 5 and gifs == sorted(f"{r}-{k}.gif" for r in routes for k in ("il", "takead"))
     assert len(json.loads((w / "eval-idm.json").read_text())["routes"]) == 4
     t5 = json.loads((w / "t5-simpo-only-s0" / "run.json").read_text())
-    assert "learner.dagger=false" in t5["overrides"] and "learner.seed=0" in t5["overrides"]
+    assert "learner.dagger=false" in t5["request"]["overrides"] and "learner.seed=0" in t5["request"]["overrides"]
     stall = json.loads((w / "stall-s0" / "run.json").read_text())
     assert stall["config"]["takeover"]["stall_trigger"] is True
     assert json.loads((w / "takead-s0" / "run.json").read_text())["config"]["takeover"]["stall_trigger"] is False

@@ -7,8 +7,7 @@ from highway_env.vehicle.kinematics import Vehicle
 from highway_env.vehicle.objects import Obstacle
 
 from actors.expert import Expert
-from takead.control import (BRAKE_BINS, STEER_BINS, THROTTLE_BINS, Control, from_bins, from_physical, to_action,
-                            to_bins)
+from takead.control import BRAKE_BINS, STEER_BINS, THROTTLE_BINS, Control, from_bins, from_physical, to_action, to_bins
 from takead.scenarios import make_env
 from takead.scenarios.traffic import NPCVehicle, StopLine
 

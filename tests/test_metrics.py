@@ -3,8 +3,7 @@
 import numpy as np
 import pytest
 
-from takead.metrics import (COMFORT_WINDOW, Infraction, RouteLog, comfort, efficiency, route_score, route_success,
-                            summarize)
+from takead.metrics import COMFORT_WINDOW, Infraction, RouteLog, comfort, efficiency, route_score, route_success, summarize
 
 
 def make_log(completion=100.0, infractions=(), ended="completed", distance=100.0, off_road=0.0, abilities=("merging",),

@@ -1,4 +1,5 @@
-"""`takead run` end to end on the smoke preset, a failure mid-run, and --resume."""
+"""`takead run` end to end on the smoke preset, a failure mid-run (through the round loop's stage
+hook, in this process), and `takead run --resume` (the command, in its own process)."""
 
 import json
 import os
@@ -15,10 +16,24 @@ def _takead(*args, env_extra=None, timeout=600):
                           timeout=timeout)
 
 
+class Crash(Exception):
+    pass
+
+
+def _crash_before(stage: str):
+    def hook(key: str) -> None:
+        if key == stage:
+            raise Crash(f"injected failure in stage {key}")
+    return hook
+
+
 @pytest.fixture(scope="module")
 def crashed_then_resumed(tmp_path_factory):
+    from learner.run import RunRequest, run
+
     out = tmp_path_factory.mktemp("run") / "smoke"
-    first = _takead("run", "--preset", "smoke", "--out", str(out), "--quiet", env_extra={"TAKEAD_FAIL_STAGE": "r2/learn"})
+    with pytest.raises(Crash) as first:
+        run(RunRequest(str(out), "smoke"), log=lambda s: None, before_stage=_crash_before("r2/learn"))
     progress_after_crash = json.loads((out / "progress.json").read_text())
     store_after_crash = [json.loads(x) for x in (out / "store" / "index.jsonl").read_text().splitlines()]
     second = _takead("run", "--resume", str(out), "--quiet")
@@ -27,7 +42,7 @@ def crashed_then_resumed(tmp_path_factory):
 
 def test_a_failure_mid_run_stops_with_a_clear_error(crashed_then_resumed):
     _, first, progress, _, _ = crashed_then_resumed
-    assert first.returncode != 0 and "injected failure in stage r2/learn" in first.stderr
+    assert "injected failure in stage r2/learn" in str(first.value)
     assert progress["done"] == ["demos", "pretrain", "r0/eval", "r1/collect", "r1/learn", "r1/eval", "r2/collect"]
 
 
@@ -60,10 +75,16 @@ def test_actors_drive_the_broadcast_version(crashed_then_resumed):
 
 
 def test_resume_after_a_failure_during_collection(tmp_path):
+    from learner.run import RunRequest, run
+
     out = tmp_path / "smoke"
-    first = _takead("run", "--preset", "smoke", "--out", str(out), "--quiet", "--set", "run.rounds=1",
-                    env_extra={"TAKEAD_FAIL_STAGE": "r1/collect:partial"})
-    assert first.returncode != 0 and "injected failure in stage r1/collect" in first.stderr
+
+    def die_mid_collection(status) -> None:  # the round loop's collection callback
+        if 0 < status.stored < status.target:
+            raise Crash(f"injected failure in stage r{status.round}/collect after {status.stored} samples")
+
+    with pytest.raises(Crash, match="injected failure in stage r1/collect"):
+        run(RunRequest(str(out), "smoke", rounds=1), log=lambda s: None, on_status=die_mid_collection)
     before = [json.loads(x) for x in (out / "store" / "index.jsonl").read_text().splitlines()]
     assert 0 < sum(r["samples"] for r in before) < 150
     second = _takead("run", "--resume", str(out), "--quiet")

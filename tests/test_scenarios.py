@@ -4,6 +4,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
+from takead.errors import InputError
 from takead.metrics import ABILITIES
 from takead.perception import AGENT_FEATURES, LANE_FEATURES
 from takead.scenarios import SCENARIOS, TEST_SEED_BASE, env_id, make_env, split_routes
@@ -26,7 +27,7 @@ def test_splits_are_disjoint_and_first_n_spread_over_types():
     assert {r.scenario for r in first} == set(SCENARIOS)
     with pytest.raises(ValueError):
         split_routes("test", n=0)
-    with pytest.raises(KeyError):
+    with pytest.raises(InputError):
         split_routes("test", scenario="nope")
 
 

@@ -14,8 +14,8 @@ import re
 from pathlib import Path
 
 import pytest
-
 from support import local_metrics_url, wait_for_metrics
+
 from takead.telemetry import METRICS, metric, prometheus_names
 
 DEPLOY = Path(__file__).resolve().parents[1] / "deploy"

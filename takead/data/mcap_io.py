@@ -12,9 +12,10 @@ import io
 import json
 import os
 from collections import Counter
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 from mcap.reader import SeekingReader
@@ -32,6 +33,7 @@ from takead.data.schema import (
     DataError,
     SampleSchema,
 )
+from takead.io import atomic_path
 
 SAMPLE_TOPIC = "/takead/sample"
 SCENE_TOPIC = "/takead/scene"
@@ -117,7 +119,7 @@ class SampleWriter:
         finally:
             self._file.close()
 
-    def __enter__(self) -> "SampleWriter":
+    def __enter__(self) -> SampleWriter:
         return self
 
     def __exit__(self, *exc: Any) -> None:
@@ -319,23 +321,18 @@ def _scan(path: PathLike) -> tuple[dict[int, Schema], dict[int, Channel], list[M
 
 def _write_recovered(out: Path, schemas: dict[int, Schema], channels: dict[int, Channel], messages: list[Message]) -> None:
     """Write ``messages`` with the same schemas and channels to ``out`` (via a temporary file)."""
-    tmp = out.with_name(out.name + ".tmp")
-    try:
-        with open(tmp, "wb") as f:
-            w = Writer(f, compression=CompressionType.ZSTD)
-            w.start(profile="", library="takead recover")
-            sid = {old: w.register_schema(s.name, s.encoding, s.data) for old, s in schemas.items()}
-            cid = {old: w.register_channel(c.topic, c.message_encoding, sid.get(c.schema_id, 0), dict(c.metadata))
-                   for old, c in channels.items()}
-            for m in messages:
-                w.add_message(cid[m.channel_id], log_time=m.log_time, data=m.data, publish_time=m.publish_time,
-                              sequence=m.sequence)
-            w.finish()
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, out)
-    finally:
-        tmp.unlink(missing_ok=True)
+    with atomic_path(out) as tmp, open(tmp, "wb") as f:
+        w = Writer(f, compression=CompressionType.ZSTD)
+        w.start(profile="", library="takead recover")
+        sid = {old: w.register_schema(s.name, s.encoding, s.data) for old, s in schemas.items()}
+        cid = {old: w.register_channel(c.topic, c.message_encoding, sid.get(c.schema_id, 0), dict(c.metadata))
+               for old, c in channels.items()}
+        for m in messages:
+            w.add_message(cid[m.channel_id], log_time=m.log_time, data=m.data, publish_time=m.publish_time,
+                          sequence=m.sequence)
+        w.finish()
+        f.flush()
+        os.fsync(f.fileno())
 
 
 def check_file(path: PathLike, recover: bool = True) -> CheckResult:

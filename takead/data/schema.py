@@ -17,11 +17,14 @@ from __future__ import annotations
 import json
 import math
 import struct
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
+
+from takead.errors import InputError
 
 SCHEMA_NAME = "takead.Sample"
 SCHEMA_ENCODING = "takead-schema-json"
@@ -37,7 +40,7 @@ _LEN = struct.Struct("<I")
 _DTYPES = frozenset({"|b1", "|i1", "|u1", "<i2", "<u2", "<i4", "<u4", "<i8", "<u8", "<f2", "<f4", "<f8"})
 
 
-class DataError(ValueError):
+class DataError(InputError):
     """A sample, schema or file that does not match what it claims to be."""
 
 
@@ -122,7 +125,7 @@ class SampleSchema:
         return json.dumps(doc, separators=(",", ":")).encode()
 
     @classmethod
-    def from_json(cls, data: bytes, where: str) -> "SampleSchema":
+    def from_json(cls, data: bytes, where: str) -> SampleSchema:
         """Parse and validate :meth:`to_json` output; ``where`` (a file name) prefixes every error."""
         try:
             doc = json.loads(bytes(data).decode("utf-8"))
@@ -198,7 +201,8 @@ class SampleSchema:
         elif target.kind == "b" and src.kind == "b":
             out = arr.astype(target)
         else:
-            raise DataError(f"field {f.name!r}: expected dtype {target.str} ({target.name}), got {src.str} ({src.name}), which does not cast safely")
+            raise DataError(f"field {f.name!r}: expected dtype {target.str} ({target.name}), got {src.str} ({src.name}), "
+                            "which does not cast safely")
         if target.kind == "f" and not np.isfinite(out).all():
             raise DataError(f"field {f.name!r}: contains NaN or inf (or values beyond {target.name} range)")
         return out
@@ -242,7 +246,8 @@ class SampleSchema:
         }
         return arrays, meta
 
-    def decode_many(self, messages: Sequence[bytes], fields: Sequence[str] | None = None) -> tuple[dict[str, np.ndarray], list[dict]]:
+    def decode_many(self, messages: Sequence[bytes], fields: Sequence[str] | None = None
+                    ) -> tuple[dict[str, np.ndarray], list[dict]]:
         """Decode many messages into arrays stacked along a new first axis (one copy per field)."""
         specs = self.fields if fields is None else tuple(self.by_name[n] for n in fields)
         buf = np.empty((len(messages), self.record_size), dtype=np.uint8)

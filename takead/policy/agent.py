@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from takead.config import ConfigError, _check, from_dict, parse_overrides
-from takead.control import STEER_BINS, THROTTLE_BINS, BRAKE_BINS, Control, to_action
+from takead.control import BRAKE_BINS, STEER_BINS, THROTTLE_BINS, Control, to_action
 from takead.data.schema import OBS_KEYS
 from takead.policy.checkpoint import Checkpoint, load_checkpoint
 from takead.policy.model import control_log_probs, trajectory_log_probs
@@ -60,7 +60,8 @@ class PolicyConfig:
         for k in ("creep_after", "creep_duration", "leader_distance", "leader_half_width"):
             _check(getattr(self, k) > 0, n, k, getattr(self, k), "must be > 0")
         _check(0 <= self.creep_throttle <= 1, n, "creep_throttle", self.creep_throttle, "must be in [0, 1]")
-        _check(isinstance(self.threads, int) and self.threads >= 0, n, "threads", self.threads, "must be >= 0 (0 = torch default)")
+        _check(isinstance(self.threads, int) and self.threads >= 0, n, "threads", self.threads,
+               "must be >= 0 (0 = torch default)")
 
 
 @dataclass
@@ -192,7 +193,7 @@ class LearnedPolicy:
         self.last: PolicyOutput | None = None
 
     @classmethod
-    def load(cls, spec: str, device: str = "cpu") -> "LearnedPolicy":
+    def load(cls, spec: str, device: str = "cpu") -> LearnedPolicy:
         """``DIR`` or ``DIR?key=value&...`` (policy config overrides, e.g. ``?mode=trajectory&creeping=false``)."""
         path, _, query = spec.partition("?")
         overrides = parse_overrides([i for i in query.split("&") if i], f"policy {spec!r}: override")

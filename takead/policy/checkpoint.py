@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -24,6 +23,8 @@ from safetensors.torch import load as load_bytes
 from safetensors.torch import load_file, save, save_file
 
 from takead.config import ConfigError, ObservationConfig, from_dict
+from takead.errors import InputError
+from takead.io import atomic_path
 from takead.policy.model import DrivingModel, ModelConfig
 
 FORMAT = "takead-checkpoint"
@@ -31,7 +32,7 @@ FORMAT_VERSION = 1
 WEIGHTS, VOCAB, CONFIG = "model.safetensors", "vocab.safetensors", "config.json"
 
 
-class CheckpointError(ValueError):
+class CheckpointError(InputError):
     """A checkpoint that is missing, corrupt, or does not match its config."""
 
 
@@ -52,12 +53,6 @@ def _sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def _replace_write(path: Path, write) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    write(tmp)
-    os.replace(tmp, path)
-
-
 def state_without_vocab(model: DrivingModel) -> dict[str, torch.Tensor]:
     return {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items() if k != "vocab"}
 
@@ -66,14 +61,17 @@ def save_checkpoint(directory: str | Path, ckpt: Checkpoint) -> Path:
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
     weights = state_without_vocab(ckpt.model)
-    _replace_write(d / WEIGHTS, lambda p: save_file(weights, str(p), metadata={"format": FORMAT}))
-    _replace_write(d / VOCAB, lambda p: save_file({"centers": ckpt.model.vocab.detach().cpu().contiguous()}, str(p)))
+    with atomic_path(d / WEIGHTS) as tmp:
+        save_file(weights, str(tmp), metadata={"format": FORMAT})
+    with atomic_path(d / VOCAB) as tmp:
+        save_file({"centers": ckpt.model.vocab.detach().cpu().contiguous()}, str(tmp))
     doc = {
         "format": FORMAT, "format_version": FORMAT_VERSION, "version": int(ckpt.version),
         "model": asdict(ckpt.model.cfg), "observation": asdict(ckpt.observation), "policy": dict(ckpt.policy),
         "files": {WEIGHTS: _sha256(d / WEIGHTS), VOCAB: _sha256(d / VOCAB)}, "meta": ckpt.meta,
     }
-    _replace_write(d / CONFIG, lambda p: p.write_text(json.dumps(doc, indent=1, sort_keys=True)))
+    with atomic_path(d / CONFIG) as tmp:
+        tmp.write_text(json.dumps(doc, indent=1, sort_keys=True))
     return d
 
 

@@ -47,17 +47,17 @@ class SampleTensors:
         return {k: tuple(self.data[f"obs/{k}"].shape[1:]) for k in OBS_KEYS}
 
     @staticmethod
-    def concat(parts: list["SampleTensors"]) -> "SampleTensors":
+    def concat(parts: list[SampleTensors]) -> SampleTensors:
         """One set of the samples of ``parts`` (the fields they all have)."""
         keys = set.intersection(*(set(p.data) for p in parts))
         return SampleTensors({k: torch.cat([p.data[k] for p in parts]) for k in keys},
                              [r for p in parts for r in p.routes])
 
-    def subset(self, index: np.ndarray) -> "SampleTensors":
+    def subset(self, index: np.ndarray) -> SampleTensors:
         idx = torch.as_tensor(index, dtype=torch.long)
         return SampleTensors({k: v[idx] for k, v in self.data.items()}, [self.routes[i] for i in index])
 
-    def split(self, val_fraction: float, seed: int = 0) -> tuple["SampleTensors", "SampleTensors"]:
+    def split(self, val_fraction: float, seed: int = 0) -> tuple[SampleTensors, SampleTensors]:
         """Train/validation split by route (no route contributes to both)."""
         routes = sorted(set(self.routes))
         rng = np.random.default_rng(seed)

@@ -215,3 +215,30 @@ def pretrain(data: SampleTensors, model_cfg: ModelConfig, cfg: PretrainConfig, p
             ", ".join(f"{k} {v:.3f}" for k, v in metrics.items() if k in ("loss", "traj/acc", "l2/mean", "ctrl/steer_acc",
                                                                            "det/pos_err_m", "pred/minade_m")))
     return model.cpu().eval(), report
+
+
+def pretrain_checkpoint(demo_dir: str, out: str, model_cfg: ModelConfig, cfg: PretrainConfig, policy: dict,
+                        tensorboard: str | None = None, progress: ProgressFn | None = None,
+                        log: Callable[[str], None] = lambda s: None, meta: dict | None = None) -> dict:
+    """Pre-train on the demonstrations in ``demo_dir`` and write the round-0 checkpoint ``out``
+    (``policy``: its driving config). The report, with ``meta`` and ``total_seconds`` (``meta``'s
+    ``demo_seconds`` plus this call) added, is stored in the checkpoint and returned."""
+    from torch.utils.tensorboard import SummaryWriter
+
+    from takead.config import ObservationConfig
+    from takead.policy.checkpoint import Checkpoint, save_checkpoint
+    from takead.policy.dataset import load_samples
+
+    t0 = time.perf_counter()
+    data = load_samples(demo_dir)
+    log(f"{len(data)} samples from {len(set(data.routes))} routes in {demo_dir}")
+    writer = SummaryWriter(tensorboard) if tensorboard else None
+    try:
+        model, report = pretrain(data, model_cfg, cfg, progress, writer, log=log)
+    finally:
+        if writer is not None:
+            writer.close()
+    report.update(meta or {})
+    report["total_seconds"] = round(report.get("demo_seconds", 0.0) + time.perf_counter() - t0, 1)
+    save_checkpoint(out, Checkpoint(model, ObservationConfig(), policy, 0, report))
+    return report

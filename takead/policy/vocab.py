@@ -30,7 +30,7 @@ class Vocabulary:
     centers: np.ndarray
 
     @classmethod
-    def fit(cls, trajs: np.ndarray, k: int, iters: int = 50, seed: int = 0, sample: int = 50_000) -> "Vocabulary":
+    def fit(cls, trajs: np.ndarray, k: int, iters: int = 50, seed: int = 0, sample: int = 50_000) -> Vocabulary:
         """k-means++ initialisation, then Lloyd iterations (deterministic for a seed)."""
         trajs = np.asarray(trajs, dtype=np.float64)
         if trajs.ndim != 3 or trajs.shape[-1] != 2:

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import gymnasium as gym
 
+from takead.errors import InputError
 from takead.scenarios.base import SPLITS, ScenarioEnv, ScenarioType
 from takead.scenarios.catalog import SCENARIO_TYPES
 
@@ -43,7 +44,7 @@ def env_id(scenario: str) -> str:
 
 def check_scenario(name: str) -> ScenarioType:
     if name not in SCENARIOS:
-        raise KeyError(f"unknown scenario {name!r}; known scenarios: {', '.join(SCENARIOS)}")
+        raise InputError(f"unknown scenario {name!r}; known scenarios: {', '.join(SCENARIOS)}")
     return SCENARIOS[name]
 
 
@@ -54,7 +55,7 @@ def split_routes(split: str, scenario: str | None = None, n: int | None = None, 
     lists ``train_per_type`` routes per type (collection draws further seeds as it needs).
     """
     if split not in SPLITS:
-        raise KeyError(f"unknown split {split!r}; known splits: {', '.join(SPLITS)}")
+        raise InputError(f"unknown split {split!r}; known splits: {', '.join(SPLITS)}")
     types = [check_scenario(scenario)] if scenario else list(SCENARIOS.values())
     per_type = {t.name: (t.test_routes if split == "test" else train_per_type) for t in types}
     base = TEST_SEED_BASE if split == "test" else 0
@@ -65,7 +66,7 @@ def split_routes(split: str, scenario: str | None = None, n: int | None = None, 
                 routes.append(RouteSpec(t.name, base + k, split))
     if n is not None:
         if n < 1:
-            raise ValueError(f"--routes must be >= 1, got {n}")
+            raise InputError(f"--routes must be >= 1, got {n}")
         routes = routes[:n]
     return routes
 

@@ -10,6 +10,7 @@ from highway_env.envs.common.abstract import AbstractEnv
 from highway_env.envs.common.action import action_factory
 
 from takead.config import ObservationConfig, from_dict
+from takead.errors import InputError
 from takead.metrics import RouteLog
 from takead.scenarios.monitor import InfractionMonitor
 from takead.scenarios.route import Route, RouteTracker
@@ -52,8 +53,8 @@ class Params:
 class Event:
     """A scripted event, fired once at the first step where ``when(env)`` holds."""
 
-    when: Callable[["ScenarioEnv"], bool]
-    do: Callable[["ScenarioEnv"], None]
+    when: Callable[[ScenarioEnv], bool]
+    do: Callable[[ScenarioEnv], None]
     fired: bool = False
 
 
@@ -73,7 +74,7 @@ class ScenarioType:
     name: str
     abilities: tuple[str, ...]
     description: str
-    build: Callable[["ScenarioEnv", Params], Setup]
+    build: Callable[[ScenarioEnv, Params], Setup]
     test_routes: int = 8
 
 
@@ -115,9 +116,9 @@ class ScenarioEnv(AbstractEnv):
     def _reset(self) -> None:
         name, split = self.config["scenario"], self.config["split"]
         if name not in self.scenario_types:
-            raise ValueError(f"unknown scenario {name!r}; known: {sorted(self.scenario_types)}")
+            raise InputError(f"unknown scenario {name!r}; known: {sorted(self.scenario_types)}")
         if split not in SPLITS:
-            raise ValueError(f"unknown split {split!r}; known: {SPLITS}")
+            raise InputError(f"unknown split {split!r}; known: {SPLITS}")
         spec = self.scenario_types[name]
         params = Params(self.np_random, split)
         setup = spec.build(self, params)

@@ -85,7 +85,8 @@ def merge(env, p: Params) -> Setup:
           (0.75 * limit, 0.9 * limit))
     _fill(road, rng, ("c", "d"), range(lanes), 0, 150, (35, 60), (0.75 * limit, 0.9 * limit))
     ego = _ego(env, road, ("j", "k", 0), p.uniform("ego_s", (30, 70)), p.uniform("ego_speed", (15, 19)))
-    route = Route(net, [Leg(("j", "k")), Leg(("k", "b")), Leg(("b", "c"), lanes=tuple(range(lanes - 1, -1, -1))), Leg(("c", "d"))],
+    route = Route(net, [Leg(("j", "k")), Leg(("k", "b")), Leg(("b", "c"), lanes=tuple(range(lanes - 1, -1, -1))),
+                        Leg(("c", "d"))],
                   start_s=ego.lane.local_coordinates(ego.position)[0], end_s=150.0)
     return Setup(road, ego, route, duration=35.0)
 
@@ -204,7 +205,8 @@ def hard_brake(env, p: Params) -> Setup:
     rng, ego_s = p.rng, 60.0
     leader = _npc(road, ("a", "b", ego_lane), ego_s + p.uniform("gap", (25, 38), (22, 36)), v, lane_change=False)
     others = [i for i in range(lanes) if i != ego_lane]
-    _fill(road, rng, ("a", "b"), others, ego_s - 60, ego_s + 300, (30, 50), (0.85 * v, 1.05 * v), avoid=[(i, ego_s, 12) for i in others])
+    _fill(road, rng, ("a", "b"), others, ego_s - 60, ego_s + 300, (30, 50), (0.85 * v, 1.05 * v),
+          avoid=[(i, ego_s, 12) for i in others])
     ego = _ego(env, road, ("a", "b", ego_lane), ego_s, v)
     t_brake, decel = p.uniform("brake_time", (2, 6)), p.uniform("deceleration", (4.5, 6.5), (5.0, 7.0))
     t_go = t_brake + v / decel + p.uniform("standstill", (2, 4))

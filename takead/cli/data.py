@@ -1,4 +1,4 @@
-"""``takead data inspect|check``: look into and repair sample files. Wired in by ``takead.cli``."""
+"""``takead data inspect|check``: look into and repair sample files."""
 
 from __future__ import annotations
 
@@ -7,51 +7,13 @@ import json
 import sys
 from pathlib import Path
 
+from takead.cli import views
 from takead.data.mcap_io import check_file, inspect, mcap_files
 from takead.data.schema import DataError
 
 
-def _console():
-    """Tables on stdout, never cut: at least 150 columns when not on a (wider) terminal."""
-    from rich.console import Console
-
-    console = Console()
-    return console if console.is_terminal and console.width >= 150 else Console(width=150)
-
-
 def _error(cmd: str, msg: str) -> None:
     print(f"takead data {cmd}: error: {msg}", file=sys.stderr)
-
-
-def _num(v) -> str:
-    if v is None:
-        return "—"
-    return f"{v:.4g}" if isinstance(v, float) else str(v)
-
-
-def _print_file(console, info: dict) -> None:
-    from rich.table import Table
-
-    t = info["time"]
-    console.print(f"[bold]{info['path']}[/bold]: {info['samples']} samples, {info['messages']} messages, "
-                  f"schema {info['schema']['name']} v{info['schema']['version']}, "
-                  f"log time {t['start_ns']} .. {t['end_ns']} ns ({t['duration_s']:.3f} s)")
-    ch = Table(title="channels")
-    for col in ("topic", "messages", "schema", "encoding"):
-        ch.add_column(col, justify="right" if col == "messages" else "left")
-    for c in info["channels"]:
-        ch.add_row(c["topic"], str(c["messages"]), str(c["schema"]), c["message_encoding"])
-    console.print(ch)
-    ft = Table(title="fields")
-    for col in ("field", "shape", "dtype", "mean", "std", "min", "max"):
-        ft.add_column(col, justify="left" if col in ("field", "shape", "dtype") else "right")
-    for name, d in info["fields"].items():
-        ft.add_row(name, str(tuple(d["shape"])), d["dtype"], *(_num(d.get(k)) for k in ("mean", "std", "min", "max")))
-    console.print(ft)
-    for col, counts in info["fields"].get("expert/bins", {}).get("value_counts", {}).items():
-        console.print(f"expert/bins {col}: " + ", ".join(f"{v}: {c}" for v, c in counts.items()))
-    for key in ("scenario", "trigger"):
-        console.print(f"{key}: " + (", ".join(f"{v} {c}" for v, c in info[key].items()) or "—"))
 
 
 def cmd_inspect(args: argparse.Namespace) -> int:
@@ -67,9 +29,9 @@ def cmd_inspect(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(result, indent=2))
     else:
-        console = _console()
+        out = views.stdout()
         for info in result["files"]:
-            _print_file(console, info)
+            views.print_sample_file(out, info)
     return 0
 
 
@@ -96,8 +58,8 @@ def cmd_check(args: argparse.Namespace) -> int:
     return 0 if all_ok else 1
 
 
-def add_data_parser(subparsers) -> argparse.ArgumentParser:
-    """Add ``data inspect PATH [--json]`` and ``data check PATH [--no-recover]`` to ``subparsers``."""
+def add_parsers(subparsers) -> None:
+    """``data inspect PATH [--json]`` and ``data check PATH [--no-recover]``."""
     p = subparsers.add_parser("data", help="inspect and check/recover MCAP sample files")
     sub = p.add_subparsers(dest="data_command", required=True)
     i = sub.add_parser("inspect", help="channels, schema, time range and per-field statistics")
@@ -108,4 +70,3 @@ def add_data_parser(subparsers) -> argparse.ArgumentParser:
     c.add_argument("path", help="an .mcap file or a directory of them")
     c.add_argument("--no-recover", action="store_true", help="only report, write no recovered file")
     c.set_defaults(fn=cmd_check)
-    return p

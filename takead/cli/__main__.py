@@ -1,0 +1,5 @@
+import sys
+
+from takead.cli import main
+
+sys.exit(main())

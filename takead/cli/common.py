@@ -1,0 +1,20 @@
+"""What every command module shares: the usage error and the repeated arguments."""
+
+from __future__ import annotations
+
+from takead.errors import InputError
+
+
+class UsageError(InputError):
+    """A bad command-line value: printed as one line, exit status 2."""
+
+
+def at_least_one(flag: str, value: int | None) -> None:
+    if value is not None and value < 1:
+        raise UsageError(f"{flag} must be >= 1, got {value}")
+
+
+def add_preset_args(p, default: str = "default") -> None:
+    p.add_argument("--preset", default=default, help="smoke | default | paper | path/to/preset.yaml")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
+                   help="override a preset field, e.g. --set pretrain.batch_size=64 (repeatable)")

@@ -1,0 +1,134 @@
+"""``takead eval | scenarios | render | ablate-policy``: closed-loop evaluation and its views."""
+
+from __future__ import annotations
+
+import json
+import time
+
+from takead.cli import views
+from takead.cli.common import UsageError, at_least_one
+
+
+def _specs(args):
+    from takead.evaluate import ExternalSpec, external_config
+    from takead.scenarios import split_routes
+
+    if args.env:
+        try:
+            config = json.loads(args.config)
+        except json.JSONDecodeError as exc:
+            raise UsageError(f"--config is not valid JSON ({exc.msg} at position {exc.pos}): {args.config!r}") from None
+        if not isinstance(config, dict):
+            raise UsageError(f"--config must be a JSON object, got {type(config).__name__}")
+        external_config(args.env, config)  # validates the id and every key before any work
+        at_least_one("--episodes", args.episodes)
+        return [ExternalSpec(args.env, args.seed + k, json.dumps(config, sort_keys=True)) for k in range(args.episodes)]
+    at_least_one("--routes", args.routes)
+    return split_routes(args.split, args.scenario, args.routes)
+
+
+def cmd_eval(args) -> int:
+    from takead.evaluate import evaluate, report
+    from takead.io import write_json
+    from takead.policies import make_policy
+
+    make_policy(args.policy)
+    specs = _specs(args)
+    at_least_one("--workers", args.workers)
+    console = views.console()
+    t0 = time.perf_counter()
+    with views.count_progress("eval", args.policy, len(specs), args.quiet) as update:
+        logs = evaluate(args.policy, specs, workers=args.workers,
+                        progress=lambda i, n, log: update(i, f"{args.policy} {log.scenario}"))
+    wall = time.perf_counter() - t0
+    out = report(args.policy, logs, {"split": "zero-shot" if args.env else args.split})
+    errors = [r for r in out["routes"] if r["ended"] == "error"]
+    stdout = views.stdout()
+    stdout.print(views.eval_table(out, f"{args.policy} on {args.env or args.split} ({len(logs)} routes, {wall:.0f} s)"))
+    stdout.print(views.per_type_table(out))
+    if errors:
+        console.print(f"[red]{len(errors)} route(s) failed to run (scored 0); first: {errors[0]['error'].splitlines()[0]}")
+    if args.json:  # deterministic: the same routes and seeds give the same file, whatever --workers
+        write_json(args.json, out)
+        console.print(f"wrote {args.json} ({wall:.0f} s with {args.workers} worker(s))")
+    return 0
+
+
+def cmd_scenarios(args) -> int:
+    from takead.scenarios import SCENARIOS, env_id
+
+    views.stdout().print(views.scenarios_table(SCENARIOS, env_id))
+    print(f"{len(SCENARIOS)} types, {sum(s.test_routes for s in SCENARIOS.values())} test routes")
+    return 0
+
+
+def cmd_render(args) -> int:
+    from actors.render import render_gif
+    from takead.evaluate import ExternalSpec
+    from takead.metrics import route_score
+    from takead.scenarios import RouteSpec, check_scenario
+
+    if args.env:
+        spec = ExternalSpec(args.env, args.seed)
+    else:
+        check_scenario(args.scenario)
+        spec = RouteSpec(args.scenario, args.seed, args.split)
+    r = render_gif(args.policy, spec, args.out, args.every, args.takeovers)
+    note = f", shadow takeovers {r.takeovers} ({r.takeover_steps} steps)" if args.takeovers else ""
+    print(f"wrote {args.out}: {r.frames} frames, ended {r.log.ended}, score {route_score(r.log):.1f}, "
+          f"infractions {[i.kind for i in r.log.infractions]}{note}")
+    return 0
+
+
+def cmd_ablate_policy(args) -> int:
+    from takead.evaluate import ablate
+    from takead.io import write_json
+
+    specs = _specs(args)
+    rows = ablate(args.policy, specs, args.workers, args.split, log=views.console().print)
+    views.stdout().print(views.ablation_table(
+        rows, f"control branch and safety creeping ablation ({len(specs)} {args.split} routes)"))
+    if args.json:
+        write_json(args.json, rows)
+    return 0
+
+
+def add_parsers(sub) -> None:
+    e = sub.add_parser("eval", help="closed-loop evaluation with Bench2Drive-style metrics")
+    e.add_argument("--policy", default="idm", help="idm | constant | expert | expert-binned | a checkpoint directory "
+                   "(DIR or DIR?mode=trajectory&creeping=false)")
+    e.add_argument("--split", default="test", choices=["train", "test"])
+    e.add_argument("--scenario", help="only this scenario type")
+    e.add_argument("--routes", type=int, help="the first N routes of the split, spread over scenario types")
+    e.add_argument("--workers", type=int, default=2, help="parallel route workers (Ray actors; 1 = in process)")
+    e.add_argument("--json", help="write the report as JSON here")
+    e.add_argument("--env", help="any highway-env id (zero-shot), instead of the suite")
+    e.add_argument("--config", default="{}", help="JSON config for --env")
+    e.add_argument("--episodes", type=int, default=10, help="episodes for --env")
+    e.add_argument("--seed", type=int, default=0, help="first seed for --env")
+    e.add_argument("--quiet", action="store_true", help="no progress bar")
+    e.set_defaults(fn=cmd_eval)
+
+    s = sub.add_parser("scenarios", help="list the scenario types, their abilities and split sizes")
+    s.set_defaults(fn=cmd_scenarios)
+
+    ab = sub.add_parser("ablate-policy", help="Table IV: trajectory only / control only / hybrid / hybrid + creeping")
+    ab.add_argument("--policy", required=True, help="checkpoint directory")
+    ab.add_argument("--split", default="test", choices=["train", "test"])
+    ab.add_argument("--scenario", help="only this scenario type")
+    ab.add_argument("--routes", type=int, help="the first N routes of the split")
+    ab.add_argument("--workers", type=int, default=2)
+    ab.add_argument("--json", help="write the rows as JSON here")
+    ab.set_defaults(fn=cmd_ablate_policy, env=None)
+
+    r = sub.add_parser("render", help="write a short video (GIF) of one route")
+    r.add_argument("--scenario", default="hard_brake")
+    r.add_argument("--seed", type=int, default=1_000_000)
+    r.add_argument("--split", default="test", choices=["train", "test"])
+    r.add_argument("--env", help="any highway-env id instead of a scenario")
+    r.add_argument("--policy", default="idm")
+    r.add_argument("--every", type=int, default=1, help="keep every k-th frame")
+    r.add_argument("--takeovers", action="store_true",
+                   help="run the expert in shadow mode; red border while it would have taken over (checkpoint policies)")
+    r.add_argument("--out", default="clip.gif")
+    r.set_defaults(fn=cmd_render)

@@ -1,0 +1,68 @@
+"""``takead experiment | report``: the paper's experiments (resumable) and the results report."""
+
+from __future__ import annotations
+
+import time
+
+from takead.cli import views
+from takead.cli.common import UsageError
+
+
+def _seeds(text: str) -> tuple[int, ...]:
+    try:
+        return tuple(int(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise UsageError(f"--seeds must be comma-separated integers, got {text!r}") from None
+
+
+def cmd_experiment(args) -> int:
+    from takead.experiments import ExperimentConfig, Runner
+
+    cfg = ExperimentConfig(work=args.work, preset=args.preset, seeds=_seeds(args.seeds), rounds=args.rounds,
+                           table_round=args.table_round, strategy_rounds=args.strategy_rounds, actors=args.actors,
+                           workers=args.workers, zero_shot_episodes=args.episodes, overrides=tuple(args.set),
+                           eval_routes=args.eval_routes, log=views.console().print)
+    t0 = time.perf_counter()
+    Runner(cfg).run(args.name)
+    print(f"experiment {args.name} done in {time.perf_counter() - t0:.0f} s; products in {args.work}")
+    return 0
+
+
+def cmd_report(args) -> int:
+    from takead.experiments import ExperimentConfig
+    from takead.report import Report
+
+    cfg = ExperimentConfig(args.work, seeds=_seeds(args.seeds), rounds=args.rounds, table_round=args.table_round,
+                           strategy_rounds=args.strategy_rounds)
+    blocks = Report(cfg, args.out).write()
+    missing = [k for k, v in blocks.items() if v.startswith("_Not run yet")]
+    print(f"wrote {args.out}/README.md, results.json" + (f"; not run yet: {', '.join(missing)}" if missing else ""))
+    return 0
+
+
+def add_parsers(sub) -> None:
+    from takead.experiments import EXPERIMENTS
+
+    x = sub.add_parser("experiment", help="reproduce a table or figure of the paper (resumable; see results/README.md)")
+    x.add_argument("name", metavar="NAME", help=" | ".join(EXPERIMENTS))
+    x.add_argument("--work", default="results/work", help="work directory (every product; rerun to resume)")
+    x.add_argument("--preset", default="default")
+    x.add_argument("--seeds", default="0,1,2", help="comma-separated seeds of the headline rows")
+    x.add_argument("--rounds", type=int, default=5, help="post-optimisation rounds of the TakeAD runs")
+    x.add_argument("--table-round", type=int, default=4, help="the round the tables report")
+    x.add_argument("--strategy-rounds", type=int, default=1, help="rounds of each Table V variant (the paper: 1)")
+    x.add_argument("--actors", type=int, default=2)
+    x.add_argument("--workers", type=int, default=2, help="evaluation / demo workers")
+    x.add_argument("--eval-routes", type=int, help="evaluate on the first N test routes only")
+    x.add_argument("--episodes", type=int, default=20, help="episodes per zero-shot environment")
+    x.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE", help="override for every run")
+    x.set_defaults(fn=cmd_experiment)
+
+    rp = sub.add_parser("report", help="results/README.md tables, results.json, figures, checkpoints from the work directory")
+    rp.add_argument("--work", default="results/work")
+    rp.add_argument("--out", default="results")
+    rp.add_argument("--seeds", default="0,1,2")
+    rp.add_argument("--table-round", type=int, default=4)
+    rp.add_argument("--strategy-rounds", type=int, default=1)
+    rp.add_argument("--rounds", type=int, default=5)
+    rp.set_defaults(fn=cmd_report)

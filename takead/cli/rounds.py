@@ -1,0 +1,135 @@
+"""``takead run | collect | status | scale``: the round loop, one collection round, and the
+running collection's figures and pool size."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+
+from rich.live import Live
+
+from takead.cli import views
+from takead.cli.common import UsageError, add_preset_args
+
+
+def cmd_run(args) -> int:
+    from learner.run import RunRequest, run
+
+    out = args.resume or args.out
+    if not out:
+        raise UsageError("give --out RUN_DIR (a new run) or --resume RUN_DIR")
+    request = RunRequest(out, args.preset, tuple(args.set), args.rounds, args.actors, args.demos, args.init)
+    t0 = time.perf_counter()
+    with Live(console=views.console(), refresh_per_second=2, transient=True) as live:
+        rounds = run(request, resume=bool(args.resume), auto_resume=args.auto_resume, log=live.console.print,
+                     on_status=None if args.quiet else lambda s: live.update(views.status_view(s.to_json())))
+    views.stdout().print(views.rounds_table(rounds, f"TakeAD rounds in {out} ({time.perf_counter() - t0:.0f} s)"))
+    print(f"wrote {out}/summary.json and {out}/rounds.png")
+    return 0
+
+
+def cmd_collect(args) -> int:
+    from learner.collect import collect
+    from takead.policy.agent import policy_config
+    from takead.policy.checkpoint import load_checkpoint
+    from takead.presets import load_preset
+    from takead.runtime import init_ray
+
+    preset = load_preset(args.preset, args.set)
+    ckpt = load_checkpoint(args.policy)
+    if args.samples < 1 or args.actors < 1:
+        raise UsageError(f"--samples and --actors must be >= 1, got {args.samples}, {args.actors}")
+    rollout = preset.rollout if args.envs is None else dataclasses.replace(preset.rollout, envs=args.envs)
+    init_ray(num_cpus=args.actors if args.num_cpus is None else args.num_cpus)
+    t0 = time.perf_counter()
+    with Live(console=views.console(), refresh_per_second=2, transient=False) as live:
+        status = collect(ckpt, args.round, args.samples, args.actors, args.out, rollout, preset.takeover,
+                         policy_config(ckpt), demos=args.demos,
+                         on_update=None if args.quiet else lambda s: live.update(views.status_view(s.to_json())))
+    doc = status.to_json()
+    print(json.dumps({"round": doc["round"], "stored": doc["stored"], "new": doc["new"],
+                      "seconds": round(time.perf_counter() - t0, 1), "totals": doc["totals"],
+                      "by_trigger": doc["store"].get("round", {}).get("by_trigger", {})}))
+    return 0
+
+
+def cmd_status(args) -> int:
+    from rich.console import Console
+
+    from learner.collect import read_status
+
+    if args.address:
+        from learner.pool import live_figures
+        from takead.runtime import init_ray
+
+        init_ray(address=args.address)
+        doc = live_figures()
+        if args.json:
+            print(json.dumps(doc, indent=1, default=str))
+        elif doc["status"]:
+            Console(width=150).print(views.status_view(doc["status"]))
+        else:
+            print(f"target {doc['target']} rollout actors; no collection round has reported yet")
+        return 0
+    if not args.run_dir:
+        raise UsageError("give a RUN_DIR, or --address auto for the collection running in this Ray cluster")
+    doc = read_status(args.run_dir)
+    if args.json:
+        print(json.dumps(doc, indent=1))
+    else:
+        Console(width=150).print(views.status_view(doc))
+        age = time.time() - doc["updated"]
+        print(f"updated {age:.0f} s ago" + ("" if doc["done"] else " (running)"))
+    return 0
+
+
+def cmd_scale(args) -> int:
+    from learner.pool import scale
+    from takead.runtime import init_ray
+
+    if args.actors < 1:
+        raise UsageError(f"--actors must be >= 1, got {args.actors}")
+    init_ray(address=args.address)
+    print(json.dumps({"actors": args.actors, "before": scale(args.actors)}))
+    return 0
+
+
+def add_parsers(sub) -> None:
+    r = sub.add_parser("run", help="everything: demos, pre-training, rounds of collect/DAgger/SimPO/eval (resumable)")
+    r.add_argument("--rounds", type=int, help="post-optimisation rounds (default from the preset)")
+    r.add_argument("--actors", type=int, help="rollout actors (default from the preset)")
+    r.add_argument("--out", help="new run directory")
+    r.add_argument("--resume", metavar="RUN_DIR", help="continue a run from its last completed stage")
+    r.add_argument("--auto-resume", action="store_true",
+                   help="with --out: continue the run there if it holds one with the same settings (job retries)")
+    r.add_argument("--demos", help="use this demonstration directory (recorded there if short)")
+    r.add_argument("--init", help="start from this checkpoint instead of pre-training")
+    add_preset_args(r)
+    r.add_argument("--quiet", action="store_true", help="no live collection view")
+    r.set_defaults(fn=cmd_run)
+
+    c = sub.add_parser("collect", help="one round of takeover collection with Ray rollout actors -> RUN_DIR/store")
+    c.add_argument("--policy", required=True, help="checkpoint directory driving the rollouts")
+    c.add_argument("--round", type=int, default=1, help="round number (shards go to store/round-RRR)")
+    c.add_argument("--samples", type=int, default=2000,
+                   help="stop once the round holds this many takeover samples (resumes a partial round)")
+    c.add_argument("--actors", type=int, default=2, help="rollout actors (one CPU each)")
+    c.add_argument("--envs", type=int, help="envs per actor (batched policy forward); default from the preset")
+    c.add_argument("--out", required=True, help="run directory (store/, collect-status.json)")
+    c.add_argument("--demos", help="demonstration directory (recorded in the store for DAgger)")
+    add_preset_args(c)
+    c.add_argument("--num-cpus", type=int, help="CPUs of the local Ray instance (default: --actors)")
+    c.add_argument("--quiet", action="store_true", help="no live view")
+    c.set_defaults(fn=cmd_collect)
+
+    s = sub.add_parser("status", help="figures of a running or finished collection")
+    s.add_argument("run_dir", nargs="?", help="run directory")
+    s.add_argument("--address", help="ask the collection running in a Ray cluster instead (e.g. auto)")
+    s.add_argument("--json", action="store_true")
+    s.set_defaults(fn=cmd_status)
+
+    k = sub.add_parser("scale", help="resize the rollout pool of the collection running in a Ray cluster")
+    k.add_argument("--actors", type=int, required=True, help="rollout actors wanted (the autoscaler is asked for them)")
+    k.add_argument("--address", default="auto", help="the cluster (default: auto, this node's cluster; or RAY_ADDRESS)")
+    k.set_defaults(fn=cmd_scale)
