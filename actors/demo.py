@@ -25,6 +25,7 @@ from takead.data import SampleWriter, count_samples
 from takead.errors import InputError
 from takead.io import write_bytes
 from takead.scenarios import SCENARIOS, TEST_SEED_BASE, RouteSpec, make_env
+from takead.workers import PoolFactory, local_pool, run_all
 
 INDEX = "index.jsonl"
 
@@ -45,7 +46,7 @@ def shard_name(spec: RouteSpec) -> str:
 
 
 class DemoWorker:
-    """Drives routes with the expert; returns one MCAP shard (bytes) per kept route (plain class; Ray-able)."""
+    """Drives routes with the expert; returns one MCAP shard (bytes) per kept route (a pool worker)."""
 
     def __init__(self, perception: ObservationConfig | None = None, scene: bool = True, actor: str = "demo-0"):
         self.perception = perception or ObservationConfig()
@@ -117,8 +118,10 @@ def load_index(out: Path) -> dict[tuple[str, int], DemoResult]:
 
 def collect_demos(out_dir: str, samples: int, workers: int = 1, split: str = "train",
                   perception: ObservationConfig | None = None, scene: bool = True,
-                  progress: Callable[[int, DemoResult | None], None] | None = None) -> list[DemoResult]:
-    """Drive the expert until ``out_dir`` holds at least ``samples`` samples; returns every route."""
+                  progress: Callable[[int, DemoResult | None], None] | None = None,
+                  pools: PoolFactory = local_pool) -> list[DemoResult]:
+    """Drive the expert on ``workers`` workers of ``pools`` until ``out_dir`` holds at least
+    ``samples`` samples; returns every route."""
     if samples < 1:
         raise InputError(f"--samples must be >= 1, got {samples}")
     if workers < 1:
@@ -143,29 +146,7 @@ def collect_demos(out_dir: str, samples: int, workers: int = 1, split: str = "tr
         if progress:
             progress(total, r)
 
-    if workers == 1:
-        worker = DemoWorker(perception, scene)
-        while total < samples:
-            finished(*worker.run(next(todo)))
-        return results
-    import ray
-
-    from takead.runtime import init_ray
-
-    init_ray(num_cpus=workers)
-    remote = ray.remote(num_cpus=1)(DemoWorker)
-    actors = [remote.remote(perception, scene, f"demo-{i}") for i in range(workers)]
-    pending = {}
-    try:
-        for a in actors:
-            pending[a.run.remote(next(todo))] = a
-        while pending:
-            ready, _ = ray.wait(list(pending), num_returns=1)
-            actor = pending.pop(ready[0])
-            finished(*ray.get(ready[0]))
-            if total < samples:  # keep every worker busy until enough samples are stored
-                pending[actor.run.remote(next(todo))] = actor
-    finally:
-        for a in actors:
-            ray.kill(a)
+    if total < samples:  # every worker busy until enough samples are stored; what is running finishes
+        args = [(perception, scene, f"demo-{i}") for i in range(workers)]
+        run_all(pools(DemoWorker, args), todo, workers, lambda result: finished(*result) or total < samples)
     return results

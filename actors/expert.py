@@ -33,7 +33,7 @@ from actors.forecast import (
     rollout_held_control,
     trajectory_in_world,
 )
-from takead.control import ACC_RANGE, STEER_RANGE, Control, from_bins, from_physical, to_action, to_bins
+from takead.control import ACC_RANGE, STEER_RANGE, Control, from_bins, from_physical, normalised_action, to_action, to_bins
 from takead.errors import InputError
 from takead.scenarios.route import LANE_FOLLOW, RouteTracker
 from takead.scenarios.traffic import RED, STOP, YELLOW
@@ -430,7 +430,7 @@ class Expert:
         c, s = np.cos(ego.heading), np.sin(ego.heading)
         d = plan_w - ego.position
         plan = np.stack([d[:, 0] * c + d[:, 1] * s, -d[:, 0] * s + d[:, 1] * c], -1).astype(np.float32)
-        action = np.clip(np.array([acceleration / ACC_RANGE, angle / STEER_RANGE]), -1, 1)
+        action = normalised_action(acceleration, angle)
         return ExpertOutput(action, acceleration, angle, control, to_bins(control), plan, reason)
 
     # -- the takeover monitor's collision trigger --------------------------------------------------

@@ -12,11 +12,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from actors.policies import make_policy
 from actors.shadow import ShadowedPolicy
 from takead.errors import InputError
 from takead.evaluate import ExternalSpec, run_route
 from takead.metrics import RouteLog
-from takead.policies import is_checkpoint, make_policy
+from takead.policy import is_checkpoint
 from takead.scenarios import RouteSpec
 
 
@@ -44,7 +45,7 @@ def render_gif(policy: str, spec: RouteSpec | ExternalSpec, out: str, every: int
     os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")  # "dummy" renders black frames
     if takeovers and (isinstance(spec, ExternalSpec) or not is_checkpoint(policy.partition("?")[0])):
         raise InputError("--takeovers needs a checkpoint --policy on a scenario route (the expert needs the route)")
-    driver = ShadowedPolicy(make_policy(policy)) if takeovers else policy
+    driver = ShadowedPolicy(make_policy(policy)) if takeovers else make_policy(policy)
     frames: list = []
     log = run_route(driver, spec, render=True, frames=frames)
     if log.ended == "error":

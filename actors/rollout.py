@@ -1,5 +1,5 @@
 """The rollout worker: the current policy drives training routes, the expert shadows it, takeover
-segments go to a sink (the replay store). A plain class; :mod:`learner.system` wraps it in Ray.
+segments go to a sink (the replay store). A plain class; :mod:`learner.roles` wraps it in Ray.
 
 One worker runs ``envs`` envs side by side and batches the policy's forward pass across them.
 Every sample is stamped with the policy version that produced it; weights arrive as

@@ -33,7 +33,7 @@ import ray
 from actors.rollout import takeover_schema, train_routes
 from benchmarks import rllib
 from benchmarks.common import Figure, Section, Target, ratios
-from learner.system import start_rollout_actor, start_store
+from learner.roles import start_rollout_actor, start_store
 from takead.config import RolloutConfig, TakeoverConfig
 from takead.policy.agent import policy_config
 from takead.policy.checkpoint import load_checkpoint, pack_checkpoint

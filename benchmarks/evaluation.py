@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import time
 
+from actors.policies import policy_spec
 from benchmarks.common import Figure, Section, ratios
 from takead.evaluate import RouteWorker
 from takead.policy.checkpoint import load_checkpoint
@@ -19,23 +20,28 @@ from takead.scenarios import split_routes
 
 
 def section(policy: str, routes: int = 8, repeats: int = 3, log=print) -> Section:
-    import ray
-    from ray.util import ActorPool
-
-    from takead.runtime import init_ray
+    from learner.roles import RayPool
 
     specs = split_routes("test", n=routes)
     perception = load_checkpoint(policy).observation
-    init_ray(num_cpus=2)
+    args = (policy_spec(policy), perception)
     t0 = time.perf_counter()
-    remote = ray.remote(num_cpus=1)(RouteWorker)
-    pool = [remote.remote(policy, perception) for _ in range(2)]
-    ray.get([a.run.remote(specs[0]) for a in pool])  # started and warm (the policy loaded)
+    pool = RayPool(RouteWorker, [args] * 2)
+    for _ in range(2):  # started and warm (the policy loaded)
+        pool.submit((0, specs[0]))
+    while pool.has_next():
+        pool.get_next_unordered()
     startup = time.perf_counter() - t0
-    local = RouteWorker(policy, perception)
-    local.run(specs[0])
-    runners = {1: lambda: [local.run(s) for s in specs],
-               2: lambda: list(ActorPool(pool).map(lambda a, s: a.run.remote(s), specs))}
+    local = RouteWorker(*args)
+    local.run((0, specs[0]))
+
+    def on_pool() -> list:
+        for item in enumerate(specs):
+            pool.submit(item)
+        done = dict(pool.get_next_unordered() for _ in specs)
+        return [done[i] for i in range(len(specs))]
+
+    runners = {1: lambda: [local.run(item)[1] for item in enumerate(specs)], 2: on_pool}
     figs: dict[int, tuple[Figure, Figure]] = {w: (Figure(), Figure()) for w in runners}
     for rep in range(repeats):
         for w, go in runners.items():
@@ -49,8 +55,7 @@ def section(policy: str, routes: int = 8, repeats: int = 3, log=print) -> Sectio
             figs[w][1].add(sum(len(g.ego_x) for g in logs) / dt)
         log(f"  eval repeat {rep + 1}/{repeats}: " + ", ".join(f"{w} worker(s) {figs[w][0].values[-1]:.1f} routes/min"
                                                             for w in figs))
-    for a in pool:
-        ray.kill(a)
+    pool.close()
     rows = []
     for w, (rpm, sps) in figs.items():
         scale = ratios(rpm, figs[1][0]).fmt(2) if w > 1 else "—"

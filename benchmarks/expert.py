@@ -20,9 +20,9 @@ import numpy as np
 
 from actors.expert import Expert
 from actors.forecast import TrafficForecast
+from takead.baselines import IDMPolicy
 from takead.config import ObservationConfig
 from takead.evaluate import ExternalSpec, make_external_env
-from takead.policies import IDMPolicy
 from takead.scenarios import SCENARIOS, RouteSpec, make_env
 
 STRAIGHT = np.array([[7.5 * k, 0.0] for k in range(1, 7)])

@@ -20,8 +20,7 @@ from pathlib import Path
 import ray
 
 from actors.rollout import takeover_schema
-from learner.pool import request_rollout_resources, start_control
-from learner.system import rollout_resources, start_rollout_actor, start_store
+from learner.roles import request_rollout_resources, rollout_resources, start_control, start_rollout_actor, start_store
 from takead.config import RolloutConfig, TakeoverConfig
 from takead.errors import InputError
 from takead.io import write_json

@@ -1,6 +1,6 @@
 """The learner: DAgger on the aggregated data, then SimPO on the round's takeovers (paper §III-B).
 
-A plain class (:mod:`learner.system` may place it on a GPU as a Ray actor). Each round:
+A plain class (:mod:`learner.roles` may place it on a GPU as a Ray actor). Each round:
 
 * **DAgger**: KL of both branches to the expert on demos ∪ every takeover round so far;
 * **SimPO**: on the current round only, the expert's choice (the vocabulary entry nearest its

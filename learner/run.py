@@ -86,7 +86,9 @@ def round_dir(out: Path, r: int) -> Path:
 def _evaluate(ckpt_dir: Path, preset: Preset, r: int, extra: dict, reuse: bool = False) -> dict:
     """Evaluate a round's checkpoint on the test split (``reuse``: keep an ``eval.json`` the
     checkpoint already has for exactly these routes, e.g. an ``--init`` checkpoint evaluated before)."""
+    from learner.roles import pools
     from takead.evaluate import evaluate_to_file
+    from takead.policy import checkpoint_policy
     from takead.scenarios import split_routes
 
     specs = split_routes("test", None, preset.run.eval_routes or None)
@@ -95,7 +97,8 @@ def _evaluate(ckpt_dir: Path, preset: Preset, r: int, extra: dict, reuse: bool =
     same = doc is not None and doc.get("split") == "test" and \
         [(x["scenario"], x["seed"]) for x in doc.get("routes", [])] == [(s.scenario, s.seed) for s in specs]
     if not same:
-        doc = evaluate_to_file(str(ckpt_dir), specs, old, workers=preset.run.eval_workers, extra={"split": "test"})
+        workers = preset.run.eval_workers
+        doc = evaluate_to_file(checkpoint_policy(str(ckpt_dir)), specs, old, workers, pools(workers), {"split": "test"})
     return {"round": r, **{k: v for k, v in doc.items() if k != "routes"}, **extra}
 
 
@@ -164,8 +167,7 @@ def run(request: RunRequest, resume: bool = False, auto_resume: bool = False, lo
     from actors.demo import collect_demos
     from actors.rollout import takeover_schema
     from learner.collect import collect
-    from learner.pool import request_rollout_resources, start_control
-    from learner.system import pretrain_remote, start_learner, start_store
+    from learner.roles import pools, pretrain_remote, request_rollout_resources, start_control, start_learner, start_store
     from takead.policy.agent import policy_config
     from takead.policy.checkpoint import load_checkpoint, pack_checkpoint
     from takead.runtime import init_ray
@@ -183,7 +185,8 @@ def run(request: RunRequest, resume: bool = False, auto_resume: bool = False, lo
     demo_dir = demos or str(out / "demos")
 
     if not init:
-        prog.stage("demos", lambda: collect_demos(demo_dir, preset.demos.samples, cfg.actors, scene=False), log)
+        prog.stage("demos", lambda: collect_demos(demo_dir, preset.demos.samples, cfg.actors, scene=False,
+                                                  pools=pools(cfg.actors)), log)
 
         def do_pretrain():
             pretrain_remote(demo_dir, str(round_dir(out, 0)), str(out / "tensorboard" / "pretrain"), preset.model,

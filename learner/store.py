@@ -1,5 +1,5 @@
 """The replay store: takeover segments as MCAP shards per round, an index, stats, and the data
-the learner samples (a plain class; :mod:`learner.system` makes it one Ray actor).
+the learner samples (a plain class; :mod:`learner.roles` makes it one Ray actor).
 
 Layout under ``root``::
 

@@ -55,11 +55,15 @@ def acceleration_of(throttle: float, brake: float) -> float:
     return THROTTLE_ACC * float(np.clip(throttle, 0, 1)) - COAST
 
 
+def normalised_action(acceleration: float, angle: float) -> np.ndarray:
+    """highway-env's ContinuousAction for an acceleration [m/s²] and a wheel angle [rad]."""
+    return np.clip(np.array([acceleration / ACC_RANGE, angle / STEER_RANGE]), -1.0, 1.0)
+
+
 def to_action(control: Control, speed: float) -> np.ndarray:
     """The env action for a control at the ego's speed."""
     acc = acceleration_of(control.throttle, control.brake)
-    angle = float(np.clip(control.steer, -1, 1)) * _angle_gain(speed)
-    return np.clip(np.array([acc / ACC_RANGE, angle / STEER_RANGE]), -1.0, 1.0)
+    return normalised_action(acc, float(np.clip(control.steer, -1, 1)) * _angle_gain(speed))
 
 
 def from_physical(acceleration: float, angle: float, speed: float) -> Control:

@@ -1,7 +1,7 @@
-"""Closed-loop evaluation: run a policy on routes (in parallel on Ray) and score them.
+"""Closed-loop evaluation: run a policy on routes and score them.
 
-``run_route`` is a plain function: one route, one process. ``evaluate`` runs many, in this
-process (``workers=1``) or on a pool of Ray actors (``workers>1``, Ray's ``ActorPool``), and
+``run_route`` is a plain function: one route, one process. ``evaluate`` runs many through a
+worker pool (:mod:`takead.workers`: this process, or Ray actors from ``learner.roles.pools``) and
 returns the same results in the same order either way: every route is seeded by its own spec.
 """
 
@@ -22,10 +22,11 @@ from takead.errors import InputError
 from takead.io import write_json
 from takead.metrics import RouteLog, route_record, summarize
 from takead.perception import SceneObservation, SceneObserver
-from takead.policies import Policy, is_checkpoint, make_policy
+from takead.policy import Policy, PolicySpec, checkpoint_policy, is_checkpoint
 from takead.scenarios import RouteSpec, check_scenario, make_env
 from takead.scenarios.base import ACTION_CONFIG
 from takead.scenarios.monitor import InfractionMonitor
+from takead.workers import PoolFactory, local_pool, run_all
 
 # highway-env's intersection env changes IDM class constants for the whole process: snapshot
 # them at import and restore before every route, so that results do not depend on what ran before.
@@ -132,12 +133,11 @@ def _run(env, policy: Policy, monitor: InfractionMonitor, obs, external: bool, o
     return monitor.log
 
 
-def run_route(policy: Policy | str, spec: RouteSpec | ExternalSpec, perception: ObservationConfig | None = None,
+def run_route(policy: Policy, spec: RouteSpec | ExternalSpec, perception: ObservationConfig | None = None,
               render: bool = False, frames: list | None = None) -> RouteLog:
     """Drive one route closed-loop and return its log. Errors become an ``error`` log (score 0)."""
     perception = perception or ObservationConfig()
     _restore_idm_constants()
-    policy = make_policy(policy) if isinstance(policy, str) else policy
     render_mode = "rgb_array" if render else None
     on_step = (lambda e: frames.append(e.render())) if frames is not None else None
     try:
@@ -167,45 +167,33 @@ def run_route(policy: Policy | str, spec: RouteSpec | ExternalSpec, perception: 
 
 # -- many routes --------------------------------------------------------------------------------
 class RouteWorker:
-    """Runs routes for one policy; its Ray wrapper is applied in :func:`evaluate`."""
+    """Runs ``(index, route)`` items for one policy (built afresh for every route)."""
 
-    def __init__(self, policy: str, perception: ObservationConfig):
-        self.policy_spec, self.perception = policy, perception
+    def __init__(self, policy: PolicySpec, perception: ObservationConfig):
+        self.policy, self.perception = policy, perception
 
-    def run(self, spec) -> RouteLog:
-        return run_route(self.policy_spec, spec, self.perception)
+    def run(self, item: tuple[int, RouteSpec | ExternalSpec]) -> tuple[int, RouteLog]:
+        index, spec = item
+        return index, run_route(self.policy.make(), spec, self.perception)
 
 
-def evaluate(policy: str, specs: list, workers: int = 1, perception: ObservationConfig | None = None,
+def evaluate(policy: PolicySpec, specs: list, workers: int = 1, pools: PoolFactory = local_pool,
+             perception: ObservationConfig | None = None,
              progress: Callable[[int, int, RouteLog], None] | None = None) -> list[RouteLog]:
-    """Run every spec; results come back in the order of ``specs`` whatever ``workers`` is."""
+    """Run every spec on ``workers`` workers of ``pools``; results come back in the order of
+    ``specs`` whatever the pool."""
     perception = perception or ObservationConfig()
-    make_policy(policy)  # fail fast on an unknown policy, before any worker starts
-    logs: list[RouteLog] = []
-    if workers <= 1:
-        worker = RouteWorker(policy, perception)
-        for spec in specs:
-            logs.append(worker.run(spec))
-            if progress:
-                progress(len(logs), len(specs), logs[-1])
-        return logs
-    import ray
-    from ray.util import ActorPool
+    policy.make()  # fail fast on a policy that cannot be built, before any worker starts
+    logs: dict[int, RouteLog] = {}
 
-    from takead.runtime import init_ray
+    def done(result: tuple[int, RouteLog]) -> bool:
+        logs[result[0]] = result[1]
+        if progress:
+            progress(len(logs), len(specs), result[1])
+        return True
 
-    init_ray(num_cpus=workers)
-    remote = ray.remote(num_cpus=1)(RouteWorker)
-    actors = [remote.remote(policy, perception) for _ in range(workers)]
-    try:
-        for log in ActorPool(actors).map(lambda a, s: a.run.remote(s), specs):
-            logs.append(log)
-            if progress:
-                progress(len(logs), len(specs), log)
-    finally:
-        for a in actors:
-            ray.kill(a)
-    return logs
+    run_all(pools(RouteWorker, [(policy, perception)] * workers), enumerate(specs), workers, done)
+    return [logs[i] for i in range(len(specs))]
 
 
 def report(policy: str, logs: Iterable[RouteLog], extra: dict | None = None) -> dict:
@@ -216,10 +204,10 @@ def report(policy: str, logs: Iterable[RouteLog], extra: dict | None = None) -> 
     return out
 
 
-def evaluate_to_file(policy: str, specs: list, path, workers: int = 1, extra: dict | None = None,
-                     progress: Callable[[int, int, RouteLog], None] | None = None) -> dict:
+def evaluate_to_file(policy: PolicySpec, specs: list, path, workers: int = 1, pools: PoolFactory = local_pool,
+                     extra: dict | None = None) -> dict:
     """Evaluate and write the report (``takead eval``'s JSON) to ``path``, whole or not at all."""
-    doc = report(policy, evaluate(policy, specs, workers=workers, progress=progress), extra)
+    doc = report(policy.name, evaluate(policy, specs, workers, pools), extra)
     write_json(path, doc)
     return doc
 
@@ -232,7 +220,7 @@ ABLATIONS = (  # the paper's Table IV rows: (label, policy config overrides of a
 )
 
 
-def ablate(checkpoint: str, specs: list, workers: int = 1, split: str = "test",
+def ablate(checkpoint: str, specs: list, workers: int = 1, pools: PoolFactory = local_pool, split: str = "test",
            log: Callable[[str], None] = lambda s: None) -> list[dict]:
     """Table IV: the checkpoint with each :data:`ABLATIONS` variant of its driving config; one report
     per variant (without the per-route records)."""
@@ -240,8 +228,8 @@ def ablate(checkpoint: str, specs: list, workers: int = 1, split: str = "test",
         raise InputError(f"--policy {checkpoint!r} is not a checkpoint directory")
     rows = []
     for label, query in ABLATIONS:
-        spec = f"{checkpoint}?{query}"
-        out = report(spec, evaluate(spec, specs, workers=workers), {"variant": label, "split": split})
+        spec = checkpoint_policy(f"{checkpoint}?{query}")
+        out = report(spec.name, evaluate(spec, specs, workers, pools), {"variant": label, "split": split})
         log(f"{label}: DS {out['ds']:.2f}, SR {out['sr']:.2f}")
         rows.append({k: v for k, v in out.items() if k != "routes"})
     return rows

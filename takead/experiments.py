@@ -91,6 +91,8 @@ def timed(work: Path, key: str):
 
 
 def _eval(policy: str, out: Path, cfg: ExperimentConfig, extra: dict | None = None) -> dict:
+    from actors.policies import policy_spec
+    from learner.roles import pools
     from takead.evaluate import evaluate_to_file
     from takead.scenarios import split_routes
 
@@ -99,8 +101,8 @@ def _eval(policy: str, out: Path, cfg: ExperimentConfig, extra: dict | None = No
     cfg.log(f"evaluating {policy} -> {out}")
     work = Path(cfg.work)
     with timed(work, str(out.relative_to(work)) if out.is_relative_to(work) else out.name):
-        return evaluate_to_file(policy, split_routes("test", None, cfg.eval_routes), out, cfg.workers,
-                                {"split": "test", **(extra or {})})
+        return evaluate_to_file(policy_spec(policy), split_routes("test", None, cfg.eval_routes), out, cfg.workers,
+                                pools(cfg.workers), {"split": "test", **(extra or {})})
 
 
 class Runner:
@@ -117,6 +119,7 @@ class Runner:
     # -- products -------------------------------------------------------------------------------
     def demos(self) -> Path:
         from actors.demo import collect_demos
+        from learner.roles import pools
 
         d = self.work / "demos"
         if not self._demos_ready:
@@ -124,7 +127,8 @@ class Runner:
 
             have = sum(r.samples for r in load_index(d).values() if r.status == "kept") if d.is_dir() else 0
             with timed(self.work, "demos") if have < self.preset.demos.samples else nullcontext():
-                collect_demos(str(d), self.preset.demos.samples, self.cfg.workers, scene=False)
+                collect_demos(str(d), self.preset.demos.samples, self.cfg.workers, scene=False,
+                              pools=pools(self.cfg.workers))
             self._demos_ready = True
         return d
 
@@ -219,6 +223,7 @@ class Runner:
                 self.takead(seed, f"t5-{name}-s{seed}", extra, self.cfg.strategy_rounds)
 
     def ablation(self) -> None:
+        from learner.roles import pools
         from takead.evaluate import ablate
         from takead.scenarios import split_routes
 
@@ -228,10 +233,12 @@ class Runner:
             if not out.is_file():
                 with timed(self.work, out.name):
                     write_json(out, ablate(str(ckpt), split_routes("test", None, self.cfg.eval_routes),
-                                           self.cfg.workers, log=self.cfg.log))
+                                           self.cfg.workers, pools(self.cfg.workers), log=self.cfg.log))
 
     def zeroshot(self) -> None:
+        from learner.roles import pools
         from takead.evaluate import ExternalSpec, evaluate, report
+        from takead.policy import checkpoint_policy
 
         ckpts = self.final_pair()
         out = self.work / "zeroshot.json"
@@ -243,7 +250,8 @@ class Runner:
                     self.cfg.log(f"zero-shot {key}")
                     specs = [ExternalSpec(env, k) for k in range(self.cfg.zero_shot_episodes)]
                     with timed(self.work, f"zeroshot/{key}"):
-                        rep = report(str(ckpt), evaluate(str(ckpt), specs, workers=self.cfg.workers), {"env": env, "row": row})
+                        logs = evaluate(checkpoint_policy(str(ckpt)), specs, self.cfg.workers, pools(self.cfg.workers))
+                        rep = report(str(ckpt), logs, {"env": env, "row": row})
                     doc[key] = {k: v for k, v in rep.items() if k != "routes"}
                     write_json(out, doc)
 

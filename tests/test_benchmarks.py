@@ -83,6 +83,7 @@ def test_collect_section_compares_like_with_like(tiny_ckpt, ray_local):
 def test_memory_sampler_puts_each_process_in_its_role_and_round(tmp_path, ray_local):
     import ray
 
+    from actors.policies import policy_spec
     from benchmarks.memory import Sampler
     from takead.config import ObservationConfig
     from takead.evaluate import RouteWorker
@@ -91,7 +92,7 @@ def test_memory_sampler_puts_each_process_in_its_role_and_round(tmp_path, ray_lo
     sampler = Sampler(progress)
     sampler._sample()
     assert sampler.peaks == {}  # before round 0's evaluation: nothing to attribute yet
-    worker = ray.remote(num_cpus=0)(RouteWorker).remote("idm", ObservationConfig())
+    worker = ray.remote(num_cpus=0)(RouteWorker).remote(policy_spec("idm"), ObservationConfig())
     ray.get(worker.__ray_ready__.remote())
     progress.write_text(json.dumps({"done": ["r0/eval", "r1/collect"]}))
     sampler._sample()

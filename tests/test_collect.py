@@ -152,8 +152,7 @@ def test_store_refuses_a_bad_segment_and_keeps_what_it_has(worker_segments, tmp_
 @pytest.mark.ray
 def test_collect_round_on_ray_with_two_actors(ray_local, tiny_ckpt, tmp_path, capsys):
     from learner.collect import collect, read_status
-    from learner.pool import start_control
-    from learner.system import start_store
+    from learner.roles import start_control, start_store
     from takead.cli import main
 
     ck = load_checkpoint(tiny_ckpt)
@@ -225,7 +224,7 @@ def test_a_policy_that_follows_the_expert_never_triggers(scenario):
 def test_back_pressure_bounds_the_segments_in_flight(ray_local):
     import time
 
-    from learner.system import BoundedSink
+    from learner.roles import BoundedSink
 
     @ray_local.remote(num_cpus=0)
     class SlowStore:
@@ -245,7 +244,7 @@ def test_back_pressure_bounds_the_segments_in_flight(ray_local):
 
 def test_dagger_data_is_demos_and_every_round_with_takeover_weights(worker_segments, tmp_path):
     from actors.recording import demo_schema
-    from learner.system import dagger_data
+    from learner.roles import dagger_data
     from takead.data import SampleWriter
 
     _, segs, _, ck = worker_segments

@@ -4,6 +4,8 @@ import json
 
 import pytest
 
+from actors.policies import make_policy, policy_spec
+from learner.roles import RayPool
 from takead.evaluate import ExternalSpec, evaluate, report, run_route
 from takead.metrics import route_record
 from takead.scenarios import RouteSpec, split_routes
@@ -15,30 +17,30 @@ def _doc(logs):
 
 def test_same_seed_twice_gives_the_same_json():
     specs = split_routes("test", n=14)
-    assert _doc(evaluate("idm", specs)) == _doc(evaluate("idm", specs))
+    assert _doc(evaluate(policy_spec("idm"), specs)) == _doc(evaluate(policy_spec("idm"), specs))
 
 
 @pytest.mark.ray
 def test_one_or_two_ray_workers_give_the_same_json(ray_local):
     specs = split_routes("test", n=16)
-    assert _doc(evaluate("idm", specs, workers=1)) == _doc(evaluate("idm", specs, workers=2))
+    assert _doc(evaluate(policy_spec("idm"), specs, 1)) == _doc(evaluate(policy_spec("idm"), specs, 2, RayPool))
 
 
 def test_constant_scores_below_idm_on_emergency_brake_routes():
     specs = split_routes("test", scenario="hard_brake", n=4)
-    idm = report("idm", evaluate("idm", specs))
-    constant = report("constant", evaluate("constant", specs))
+    idm = report("idm", evaluate(policy_spec("idm"), specs))
+    constant = report("constant", evaluate(policy_spec("constant"), specs))
     assert constant["ds"] < idm["ds"]
 
 
 def test_a_route_that_fails_to_run_scores_zero_and_says_why():
-    log = run_route("idm", ExternalSpec("highway-fast-v0", 0, json.dumps({"lanes_count": "many"})))
+    log = run_route(make_policy("idm"), ExternalSpec("highway-fast-v0", 0, json.dumps({"lanes_count": "many"})))
     assert log.ended == "error" and "TypeError" in log.error
     assert route_record(log)["score"] == 0.0
 
 
 def test_zero_shot_on_a_highway_env_env():
-    log = run_route("idm", ExternalSpec("highway-fast-v0", 0, json.dumps({"duration": 8})))
+    log = run_route(make_policy("idm"), ExternalSpec("highway-fast-v0", 0, json.dumps({"duration": 8})))
     assert log.ended in ("completed", "collision")
     assert log.completion > 0 and log.distance > 50
     assert RouteSpec("merge", 1, "test").env_id == "takead/merge-v0"

@@ -67,10 +67,11 @@ def test_a_checkpoint_with_a_bad_policy_override_is_refused(trained, capsys):
 
 
 def test_inference_is_deterministic(trained):
+    from actors.policies import make_policy
     from takead.evaluate import run_route
     from takead.scenarios import RouteSpec
 
     spec = RouteSpec("cut_in", 1_000_000, "test")
-    a = run_route(str(trained / "ckpt"), spec)
-    b = run_route(str(trained / "ckpt"), spec)
+    a = run_route(make_policy(str(trained / "ckpt")), spec)
+    b = run_route(make_policy(str(trained / "ckpt")), spec)
     assert a.ended != "error" and a.distance == b.distance and a.completion == b.completion

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from takead.policies import IDMPolicy
+from takead.baselines import IDMPolicy
 from takead.scenarios import make_env
 from takead.scenarios.traffic import NPCVehicle, StopLine
 

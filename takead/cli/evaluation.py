@@ -28,17 +28,18 @@ def _specs(args):
 
 
 def cmd_eval(args) -> int:
+    from actors.policies import policy_spec
+    from learner.roles import pools
     from takead.evaluate import evaluate, report
     from takead.io import write_json
-    from takead.policies import make_policy
 
-    make_policy(args.policy)
+    policy = policy_spec(args.policy)
     specs = _specs(args)
     at_least_one("--workers", args.workers)
     console = views.console()
     t0 = time.perf_counter()
     with views.count_progress("eval", args.policy, len(specs), args.quiet) as update:
-        logs = evaluate(args.policy, specs, workers=args.workers,
+        logs = evaluate(policy, specs, args.workers, pools(args.workers),
                         progress=lambda i, n, log: update(i, f"{args.policy} {log.scenario}"))
     wall = time.perf_counter() - t0
     out = report(args.policy, logs, {"split": "zero-shot" if args.env else args.split})
@@ -81,11 +82,12 @@ def cmd_render(args) -> int:
 
 
 def cmd_ablate_policy(args) -> int:
+    from learner.roles import pools
     from takead.evaluate import ablate
     from takead.io import write_json
 
     specs = _specs(args)
-    rows = ablate(args.policy, specs, args.workers, args.split, log=views.console().print)
+    rows = ablate(args.policy, specs, args.workers, pools(args.workers), args.split, log=views.console().print)
     views.stdout().print(views.ablation_table(
         rows, f"control branch and safety creeping ablation ({len(specs)} {args.split} routes)"))
     if args.json:

@@ -60,7 +60,7 @@ def cmd_status(args) -> int:
     from learner.collect import read_status
 
     if args.address:
-        from learner.pool import live_figures
+        from learner.roles import live_figures
         from takead.runtime import init_ray
 
         init_ray(address=args.address)
@@ -85,7 +85,7 @@ def cmd_status(args) -> int:
 
 
 def cmd_scale(args) -> int:
-    from learner.pool import scale
+    from learner.roles import scale
     from takead.runtime import init_ray
 
     if args.actors < 1:

@@ -15,9 +15,10 @@ def record_demos(out: str, samples: int, workers: int, quiet: bool, split: str =
     """``collect_demos`` behind the demo progress bar; returns every route and the samples ``out``
     held before (it resumes)."""
     from actors.demo import collect_demos
+    from learner.roles import pools
 
     with views.demo_progress(out, samples, quiet) as bar:
-        results = collect_demos(out, samples, workers, split, scene=scene, progress=bar)
+        results = collect_demos(out, samples, workers, split, scene=scene, progress=bar, pools=pools(workers))
     return results, bar.held or 0
 
 

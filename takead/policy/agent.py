@@ -5,7 +5,7 @@ and top-1 choices (:class:`Distributions`); it holds no per-episode state. :clas
 the per-env state (PID, creeping counter) and turns one observation's distributions into one
 control (paper §III-C): PID on the chosen trajectory, the control branch's chosen bins, the
 ensemble (mean throttle, mean steer, max brake), then safety creeping. :class:`LearnedPolicy` is
-both for one env, behind :class:`takead.policies.Policy`.
+both for one env, behind :class:`takead.policy.Policy`.
 """
 
 from __future__ import annotations

@@ -1,4 +1,6 @@
-"""Who talks to whom, on Ray. ``ray.remote`` is applied here and nowhere else.
+"""The Ray roles of the system: who runs where and talks to whom. ``ray.remote`` is applied here
+and nowhere else; every role is a plain class or function elsewhere, so each also runs in one
+process (ARCHITECTURE.md).
 
 * the driver (``takead run``, or a ``ray job submit`` entrypoint) owns the run directory; the
   replay store (one named actor, ``takead-store``) and the learner are pinned to the driver's node,
@@ -16,18 +18,25 @@ node's metrics agent).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import asdict
 
 import ray
+from ray.autoscaler.sdk import request_resources
+from ray.util import ActorPool
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
 from actors.rollout import RolloutWorker, Segment, train_routes
+from learner.pool import CONTROL_NAME, PoolControl
 from learner.store import ReplayStore
 from takead.config import RolloutConfig, TakeoverConfig
 from takead.data import SampleSchema
+from takead.errors import InputError
 from takead.policy.agent import PolicyConfig
 from takead.policy.checkpoint import unpack_checkpoint
+from takead.runtime import init_ray
 from takead.telemetry import metric
+from takead.workers import PoolFactory, local_pool
 
 NAMESPACE = "takead"
 STORE_NAME = "takead-store"
@@ -300,3 +309,74 @@ def pretrain_remote(demo_dir: str, ckpt_dir: str, tensorboard: str, model_cfg, p
     opts, threads = learner_options(pretrain_cfg.device)
     task = ray.remote(_pretrain).options(max_retries=0, **opts)
     return ray.get(task.remote(demo_dir, ckpt_dir, tensorboard, model_cfg, pretrain_cfg, policy, threads))
+
+
+def start_control(actors: int, slots: int):
+    """The named control actor on the driver's node; owned by the driver (it goes when the driver
+    does), so a second collection in the same cluster is refused by name."""
+    try:
+        return ray.remote(PoolControl).options(
+            name=CONTROL_NAME, namespace=NAMESPACE, num_cpus=0, max_restarts=0,
+            scheduling_strategy=NodeAffinitySchedulingStrategy(driver_node(), soft=False)).remote(actors, slots)
+    except ValueError as exc:
+        raise RuntimeError(f"another collection already runs in this Ray cluster ({CONTROL_NAME} exists): {exc}") from None
+
+
+def get_control():
+    """The running collection's control actor (``ValueError`` naming the problem if none runs)."""
+    from learner.roles import NAMESPACE
+
+    try:
+        return ray.get_actor(CONTROL_NAME, namespace=NAMESPACE)
+    except ValueError:
+        raise InputError(f"no {CONTROL_NAME} actor in this Ray cluster: is `takead run` or `takead collect` "
+                         "running there?") from None
+
+
+def request_rollout_resources(actors: int, bundle: dict) -> None:
+    """Ask the autoscaler for ``actors`` rollout bundles (replaces any earlier request; 0 clears it)."""
+    request_resources(bundles=[dict(bundle) for _ in range(actors)])
+
+
+def scale(actors: int) -> int:
+    """Resize the running collection's pool (``takead scale``); returns the previous target."""
+    return ray.get(get_control().scale.remote(actors))
+
+
+def live_figures() -> dict:
+    """The running collection's figures, asked through the cluster (``takead status --address``):
+    the control's target and status, and the store's figures (None if no store runs)."""
+    doc = ray.get(get_control().figures.remote())
+    try:
+        doc["store"] = ray.get(ray.get_actor(STORE_NAME, namespace=NAMESPACE).figures.remote())
+    except ValueError:
+        doc["store"] = None
+    return doc
+
+# -- worker pools (evaluation routes, demonstrations) ----------------------------------------------
+class RayPool:
+    """A :class:`takead.workers.WorkerPool` of Ray actors, one CPU each (Ray's ``ActorPool``)."""
+
+    def __init__(self, worker_class: type, worker_args: Sequence[tuple]):
+        init_ray(num_cpus=len(worker_args))
+        remote = ray.remote(num_cpus=1)(worker_class)
+        self.actors = [remote.remote(*args) for args in worker_args]
+        self.pool = ActorPool(self.actors)
+
+    def submit(self, item) -> None:
+        self.pool.submit(lambda actor, value: actor.run.remote(value), item)
+
+    def has_next(self) -> bool:
+        return self.pool.has_next()
+
+    def get_next_unordered(self):
+        return self.pool.get_next_unordered()
+
+    def close(self) -> None:
+        for a in self.actors:
+            ray.kill(a)
+
+
+def pools(workers: int) -> PoolFactory:
+    """Ray actors for ``workers`` > 1, this process otherwise (what every ``--workers`` means)."""
+    return RayPool if workers > 1 else local_pool
