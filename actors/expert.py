@@ -33,13 +33,21 @@ from actors.forecast import (
     rollout_held_control,
     trajectory_in_world,
 )
-from takead.control import ACC_RANGE, STEER_RANGE, Control, from_bins, from_physical, normalised_action, to_action, to_bins
+from takead.control import (
+    ACC_RANGE,
+    PLAN_DT,
+    PLAN_POINTS,
+    STEER_RANGE,
+    Control,
+    from_bins,
+    from_physical,
+    normalised_action,
+    to_action,
+    to_bins,
+)
 from takead.errors import InputError
-from takead.scenarios.route import LANE_FOLLOW, RouteTracker
-from takead.scenarios.traffic import RED, STOP, YELLOW
-
-PLAN_DT = 0.5
-PLAN_POINTS = 6  # 3 s of plan, the layout of the policy's trajectory vocabulary
+from takead.road.route import LANE_FOLLOW, RouteTracker
+from takead.road.traffic import RED, STOP, YELLOW
 
 
 @dataclass(frozen=True)

@@ -20,6 +20,7 @@ from actors.recording import EpisodeRecorder, demo_schema
 from actors.shadow import ShadowExpert
 from actors.takeover import discard_reason
 from takead.config import RolloutConfig, TakeoverConfig
+from takead.control import N_BRAKE, N_STEER, N_THROTTLE
 from takead.data import SampleSchema
 from takead.policy.agent import Distributions, Driver, PolicyConfig, PolicyNet, PolicyOutput
 from takead.policy.checkpoint import Checkpoint
@@ -28,7 +29,7 @@ from takead.scenarios import SCENARIOS, RouteSpec, make_env
 
 def policy_fields(vocab_size: int, plan_points: int = 6) -> dict[str, tuple]:
     """The ``policy/*`` fields of a takeover sample: distributions, choices, plan and control."""
-    return {"traj_probs": (vocab_size,), "throttle_probs": (5,), "brake_probs": (2,), "steer_probs": (9,),
+    return {"traj_probs": (vocab_size,), "throttle_probs": (N_THROTTLE,), "brake_probs": (N_BRAKE,), "steer_probs": (N_STEER,),
             "traj_index": (1,), "bins": (3,), "plan": (plan_points, 2), "control": (3,)}
 
 

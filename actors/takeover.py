@@ -1,7 +1,7 @@
 """The takeover monitor: when the shadow expert takes the wheel, and for how long (paper §III-B).
 
 Every step the policy drives, the monitor compares it with the expert running in shadow mode.
-Triggers (DESIGN.md §5): the expert forecasts that the policy's plan collides
+Triggers: the expert forecasts that the policy's plan collides
 (``collision_risk``), or the policy's steer differs from the expert's by more than
 ``steer_threshold`` (both in the normalised steer unit of :mod:`takead.control`); optionally (not
 in the paper) the ego has stood still for ``stall_after`` s while the expert would drive off

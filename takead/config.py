@@ -72,7 +72,7 @@ def parse_overrides(items: list[str], what: str = "--set") -> dict:
     return out
 
 
-def _check(cond: bool, cls: str, name: str, value: Any, why: str) -> None:
+def check_field(cond: bool, cls: str, name: str, value: Any, why: str) -> None:
     if not cond:
         raise ConfigError(f"{cls}.{name} = {value!r}: {why}")
 
@@ -117,15 +117,15 @@ class ObservationConfig:
         n = type(self).__name__
         for name in ("max_agents", "max_lanes", "lane_points"):
             v = getattr(self, name)
-            _check(isinstance(v, int) and v >= 1, n, name, v, "must be an integer >= 1")
-        _check(self.lane_points >= 2, n, "lane_points", self.lane_points, "must be >= 2")
+            check_field(isinstance(v, int) and v >= 1, n, name, v, "must be an integer >= 1")
+        check_field(self.lane_points >= 2, n, "lane_points", self.lane_points, "must be >= 2")
         for name in ("front", "back", "side", "lane_spacing"):
             v = getattr(self, name)
-            _check(isinstance(v, (int, float)) and math.isfinite(v) and v > 0, n, name, v, "must be > 0")
+            check_field(isinstance(v, (int, float)) and math.isfinite(v) and v > 0, n, name, v, "must be > 0")
         for name in ("pos_noise", "pos_noise_per_m", "vel_noise", "heading_noise"):
             v = getattr(self, name)
-            _check(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0, n, name, v, "must be >= 0")
-        _check(0 <= self.dropout < 1, n, "dropout", self.dropout, "must be in [0, 1)")
+            check_field(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0, n, name, v, "must be >= 0")
+        check_field(0 <= self.dropout < 1, n, "dropout", self.dropout, "must be in [0, 1)")
 
 
 @dataclass(frozen=True)
@@ -155,14 +155,14 @@ class TakeoverConfig:
 
     def __post_init__(self) -> None:
         n = type(self).__name__
-        _check(math.isfinite(self.duration) and self.duration > 0, n, "duration", self.duration, "must be > 0")
-        _check(math.isfinite(self.steer_threshold) and self.steer_threshold >= 0, n, "steer_threshold",
+        check_field(math.isfinite(self.duration) and self.duration > 0, n, "duration", self.duration, "must be > 0")
+        check_field(math.isfinite(self.steer_threshold) and self.steer_threshold >= 0, n, "steer_threshold",
                self.steer_threshold, "must be >= 0")
         for k in ("stall_speed", "stall_after"):
             v = getattr(self, k)
-            _check(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0, n, k, v, "must be >= 0")
+            check_field(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0, n, k, v, "must be >= 0")
         for k in ("risk_trigger", "steer_trigger", "stuck_allowed", "stall_trigger"):
-            _check(isinstance(getattr(self, k), bool), n, k, getattr(self, k), "must be true or false")
+            check_field(isinstance(getattr(self, k), bool), n, k, getattr(self, k), "must be true or false")
 
 
 @dataclass(frozen=True)
@@ -189,12 +189,12 @@ class RolloutConfig:
 
     def __post_init__(self) -> None:
         n = type(self).__name__
-        _check(isinstance(self.num_cpus, (int, float)) and self.num_cpus > 0, n, "num_cpus", self.num_cpus, "must be > 0")
-        _check(isinstance(self.resource, str) and self.resource not in ("CPU", "GPU", "memory"), n, "resource",
+        check_field(isinstance(self.num_cpus, (int, float)) and self.num_cpus > 0, n, "num_cpus", self.num_cpus, "must be > 0")
+        check_field(isinstance(self.resource, str) and self.resource not in ("CPU", "GPU", "memory"), n, "resource",
                self.resource, "must be a custom resource name (CPUs are num_cpus)")
         for k in ("envs", "chunk_steps", "max_inflight", "round_stride", "slots"):
-            _check(isinstance(getattr(self, k), int) and getattr(self, k) >= 1, n, k, getattr(self, k), "must be >= 1")
-        _check(isinstance(self.seed_base, int) and 0 <= self.seed_base < 1_000_000, n, "seed_base", self.seed_base,
+            check_field(isinstance(getattr(self, k), int) and getattr(self, k) >= 1, n, k, getattr(self, k), "must be >= 1")
+        check_field(isinstance(self.seed_base, int) and 0 <= self.seed_base < 1_000_000, n, "seed_base", self.seed_base,
                "must be a training seed (0 <= seed < 1,000,000)")
 
 
@@ -230,17 +230,17 @@ class LearnerConfig:
     def __post_init__(self) -> None:
         n = type(self).__name__
         for k in ("dagger", "simpo", "trajectory", "control"):
-            _check(isinstance(getattr(self, k), bool), n, k, getattr(self, k), "must be true or false")
-        _check(self.trajectory or self.control, n, "control", self.control, "at least one branch must be trained")
-        _check(self.lr_schedule in ("cosine", "constant"), n, "lr_schedule", self.lr_schedule, "must be cosine or constant")
+            check_field(isinstance(getattr(self, k), bool), n, k, getattr(self, k), "must be true or false")
+        check_field(self.trajectory or self.control, n, "control", self.control, "at least one branch must be trained")
+        check_field(self.lr_schedule in ("cosine", "constant"), n, "lr_schedule", self.lr_schedule, "must be cosine or constant")
         for k in ("dagger_epochs", "simpo_epochs", "batch_size"):
-            _check(isinstance(getattr(self, k), int) and getattr(self, k) >= 0, n, k, getattr(self, k), "must be >= 0")
+            check_field(isinstance(getattr(self, k), int) and getattr(self, k) >= 0, n, k, getattr(self, k), "must be >= 0")
         for k in ("dagger_lr", "simpo_lr", "beta", "target_temperature", "takeover_weight"):
             v = getattr(self, k)
-            _check(isinstance(v, (int, float)) and math.isfinite(v) and v > 0, n, k, v, "must be > 0")
+            check_field(isinstance(v, (int, float)) and math.isfinite(v) and v > 0, n, k, v, "must be > 0")
         for k in ("gamma", "weight_decay", "grad_clip"):
             v = getattr(self, k)
-            _check(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0, n, k, v, "must be >= 0")
+            check_field(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0, n, k, v, "must be >= 0")
 
 
 @dataclass(frozen=True)
@@ -260,5 +260,6 @@ class RunConfig:
     def __post_init__(self) -> None:
         n = type(self).__name__
         for k in ("rounds", "samples", "actors", "eval_workers"):
-            _check(isinstance(getattr(self, k), int) and getattr(self, k) >= 1, n, k, getattr(self, k), "must be >= 1")
-        _check(isinstance(self.eval_routes, int) and self.eval_routes >= 0, n, "eval_routes", self.eval_routes, "must be >= 0")
+            check_field(isinstance(getattr(self, k), int) and getattr(self, k) >= 1, n, k, getattr(self, k), "must be >= 1")
+        check_field(isinstance(self.eval_routes, int) and self.eval_routes >= 0, n, "eval_routes", self.eval_routes,
+                    "must be >= 0")

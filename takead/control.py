@@ -11,7 +11,7 @@ The policy and the expert both speak CARLA-style controls; the env takes a norma
   at every speed: 0.1 is a gentle lane-keeping correction (0.8 m/s²) on a highway and a wide
   curve in town, 0.5 a junction turn at low speed.
 
-Bins (DESIGN.md §5): throttle {0, .3, .5, .7, 1}, brake {0, 1}, steer Think2Drive's
+Bins: throttle {0, .3, .5, .7, 1}, brake {0, 1}, steer Think2Drive's
 {±.5, ±.3, ±.2, ±.1, 0}.
 """
 
@@ -25,6 +25,9 @@ THROTTLE_BINS = np.array([0.0, 0.3, 0.5, 0.7, 1.0])
 BRAKE_BINS = np.array([0.0, 1.0])
 STEER_BINS = np.array([-0.5, -0.3, -0.2, -0.1, 0.0, 0.1, 0.2, 0.3, 0.5])
 N_THROTTLE, N_BRAKE, N_STEER = len(THROTTLE_BINS), len(BRAKE_BINS), len(STEER_BINS)
+
+PLAN_DT = 0.5  # a plan is PLAN_POINTS ego-frame points PLAN_DT apart (the expert's plans, the vocabulary's)
+PLAN_POINTS = 6
 
 ACC_RANGE = 5.0  # env acceleration for action 1 [m/s²]
 STEER_RANGE = np.pi / 4  # env steering for action 1 [rad]

@@ -1,4 +1,4 @@
-"""Bench2Drive-style closed-loop metrics, computed from per-route logs (DESIGN.md §6).
+"""Bench2Drive-style closed-loop metrics, computed from per-route logs.
 
 Everything here is a pure function of :class:`RouteLog` records, so each metric can be tested on
 hand-built logs.
@@ -33,7 +33,7 @@ PENALTIES = {
 }
 """Penalty coefficient per infraction event (Bench2Drive's, plus speeding and blocking)."""
 
-# nuPlan's comfort bounds (DESIGN.md §6)
+# nuPlan's comfort bounds
 COMFORT_BOUNDS = {
     "lon_acc": (-4.05, 2.40),
     "lat_acc": (-4.89, 4.89),

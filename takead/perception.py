@@ -11,7 +11,7 @@ frame for a vehicle heading along +x (positive steering turns right).
   resampled to ``P`` points, with :data:`LANE_FEATURES` (speed limit, on-route flag, regulation
   state one-hot and stop-line position).
 * ``ego`` ``(3,)``: speed [m/s], acceleration [m/s²], steering (normalised to [-1, 1]).
-* ``command`` ``(7,)``: one-hot of :data:`takead.scenarios.route.COMMANDS`.
+* ``command`` ``(7,)``: one-hot of :data:`takead.road.route.COMMANDS`.
 """
 
 from __future__ import annotations
@@ -24,8 +24,8 @@ from highway_env.envs.common.observation import ObservationType
 from highway_env.vehicle.objects import Landmark
 
 from takead.config import ObservationConfig
-from takead.scenarios.route import COMMANDS, LANE_FOLLOW, RouteTracker
-from takead.scenarios.traffic import REGULATION_STATES
+from takead.road.route import COMMANDS, LANE_FOLLOW, RouteTracker
+from takead.road.traffic import REGULATION_STATES
 
 AGENT_FEATURES = ("x", "y", "vx", "vy", "cos_h", "sin_h", "length", "width", "emergency", "valid")
 LANE_FEATURES = ("valid", "speed_limit", "on_route", *(f"reg_{s}" for s in REGULATION_STATES), "reg_x", "reg_y")

@@ -8,8 +8,8 @@ from highway_env.vehicle.objects import Obstacle
 
 from actors.expert import Expert
 from takead.control import BRAKE_BINS, STEER_BINS, THROTTLE_BINS, Control, from_bins, from_physical, to_action, to_bins
+from takead.road.traffic import NPCVehicle, StopLine
 from takead.scenarios import make_env
-from takead.scenarios.traffic import NPCVehicle, StopLine
 
 
 class FakeEnv:

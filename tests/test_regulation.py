@@ -3,8 +3,8 @@
 import numpy as np
 
 from takead.baselines import IDMPolicy
+from takead.road.traffic import NPCVehicle, StopLine
 from takead.scenarios import make_env
-from takead.scenarios.traffic import NPCVehicle, StopLine
 
 ALWAYS_RED = dict(green=0.0, yellow=0.0, red=1000.0)
 ALWAYS_GREEN = dict(green=1000.0, yellow=0.0, red=1.0)

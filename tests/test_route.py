@@ -3,7 +3,7 @@
 import numpy as np
 from highway_env.road.road import RoadNetwork
 
-from takead.scenarios.route import CHANGE_LEFT, CHANGE_RIGHT, LANE_FOLLOW, RIGHT, Leg, Route, RouteTracker
+from takead.road.route import CHANGE_LEFT, CHANGE_RIGHT, LANE_FOLLOW, RIGHT, Leg, Route, RouteTracker
 
 
 def exit_network():

@@ -16,15 +16,14 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 import torch
 
-from takead.config import ConfigError, _check, from_dict, parse_overrides
-from takead.control import BRAKE_BINS, STEER_BINS, THROTTLE_BINS, Control, to_action
+from takead.config import ConfigError, check_field, from_dict, parse_overrides
+from takead.control import BRAKE_BINS, PLAN_DT, STEER_BINS, THROTTLE_BINS, Control, to_action
 from takead.data.schema import OBS_KEYS
 from takead.policy.checkpoint import Checkpoint, load_checkpoint
 from takead.policy.model import control_log_probs, trajectory_log_probs
 from takead.policy.tracking import Creeper, FollowerConfig, TrajectoryFollower, ensemble
 
 MODES = ("hybrid", "trajectory", "control")
-PLAN_DT = 0.5
 
 
 @dataclass(frozen=True)
@@ -53,14 +52,14 @@ class PolicyConfig:
 
     def __post_init__(self) -> None:
         n = type(self).__name__
-        _check(self.mode in MODES, n, "mode", self.mode, f"must be one of {MODES}")
-        _check(isinstance(self.creeping, bool), n, "creeping", self.creeping, "must be true or false")
-        _check(math.isfinite(self.temperature) and self.temperature >= 0, n, "temperature", self.temperature, "must be >= 0")
-        _check(isinstance(self.top_k, int) and self.top_k >= 0, n, "top_k", self.top_k, "must be an integer >= 0")
+        check_field(self.mode in MODES, n, "mode", self.mode, f"must be one of {MODES}")
+        check_field(isinstance(self.creeping, bool), n, "creeping", self.creeping, "must be true or false")
+        check_field(math.isfinite(self.temperature) and self.temperature >= 0, n, "temperature", self.temperature, "must be >= 0")
+        check_field(isinstance(self.top_k, int) and self.top_k >= 0, n, "top_k", self.top_k, "must be an integer >= 0")
         for k in ("creep_after", "creep_duration", "leader_distance", "leader_half_width"):
-            _check(getattr(self, k) > 0, n, k, getattr(self, k), "must be > 0")
-        _check(0 <= self.creep_throttle <= 1, n, "creep_throttle", self.creep_throttle, "must be in [0, 1]")
-        _check(isinstance(self.threads, int) and self.threads >= 0, n, "threads", self.threads,
+            check_field(getattr(self, k) > 0, n, k, getattr(self, k), "must be > 0")
+        check_field(0 <= self.creep_throttle <= 1, n, "creep_throttle", self.creep_throttle, "must be in [0, 1]")
+        check_field(isinstance(self.threads, int) and self.threads >= 0, n, "threads", self.threads,
                "must be >= 0 (0 = torch default)")
 
 

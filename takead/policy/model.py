@@ -25,7 +25,7 @@ import torch
 from torch import Tensor, nn
 from torch.nn import functional as F
 
-from takead.config import ConfigError, _check
+from takead.config import ConfigError, check_field
 from takead.control import N_BRAKE, N_STEER, N_THROTTLE
 
 CONTROL_GROUPS = (N_THROTTLE, N_BRAKE, N_STEER)
@@ -69,9 +69,10 @@ class ModelConfig:
         for name in ("d_model", "heads", "encoder_layers", "ffn", "modes", "vocab_size", "plan_points", "n_agents",
                      "agent_features", "n_lanes", "lane_points", "lane_features", "ego_features", "commands"):
             v = getattr(self, name)
-            _check(isinstance(v, int) and not isinstance(v, bool) and v >= 1, n, name, v, "must be an integer >= 1")
-        _check(isinstance(self.ego_action_inputs, bool), n, "ego_action_inputs", self.ego_action_inputs, "must be true or false")
-        _check(self.d_model % self.heads == 0, n, "heads", self.heads, f"must divide d_model = {self.d_model}")
+            check_field(isinstance(v, int) and not isinstance(v, bool) and v >= 1, n, name, v, "must be an integer >= 1")
+        check_field(isinstance(self.ego_action_inputs, bool), n, "ego_action_inputs", self.ego_action_inputs,
+                    "must be true or false")
+        check_field(self.d_model % self.heads == 0, n, "heads", self.heads, f"must divide d_model = {self.d_model}")
 
     def check_observation(self, shapes: dict[str, tuple]) -> None:
         """Refuse observation shapes that this model was not built for, naming the field."""

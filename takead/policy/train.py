@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from takead.config import _check
+from takead.config import check_field
 from takead.losses import control_kl, detection_loss, prediction_loss, trajectory_kl
 from takead.policy.dataset import Batch, SampleTensors, balance_weights, vocab_targets
 from takead.policy.model import DrivingModel, ModelConfig, ModelOutput, trajectory_log_probs
@@ -34,7 +34,7 @@ class DemoConfig:
     """Stop once the demo directory holds this many samples."""
 
     def __post_init__(self) -> None:
-        _check(isinstance(self.samples, int) and self.samples >= 1, "DemoConfig", "samples", self.samples, "must be >= 1")
+        check_field(isinstance(self.samples, int) and self.samples >= 1, "DemoConfig", "samples", self.samples, "must be >= 1")
 
 
 @dataclass(frozen=True)
@@ -72,16 +72,16 @@ class PretrainConfig:
         n = type(self).__name__
         for k in ("perception_epochs", "trajectory_epochs", "control_epochs"):
             v = getattr(self, k)
-            _check(isinstance(v, int) and v >= 0, n, k, v, "must be an integer >= 0")
-        _check(isinstance(self.batch_size, int) and self.batch_size >= 1, n, "batch_size", self.batch_size, "must be >= 1")
+            check_field(isinstance(v, int) and v >= 0, n, k, v, "must be an integer >= 0")
+        check_field(isinstance(self.batch_size, int) and self.batch_size >= 1, n, "batch_size", self.batch_size, "must be >= 1")
         for k in ("lr", "target_temperature"):
             v = getattr(self, k)
-            _check(isinstance(v, (int, float)) and math.isfinite(v) and v > 0, n, k, v, "must be > 0")
+            check_field(isinstance(v, (int, float)) and math.isfinite(v) and v > 0, n, k, v, "must be > 0")
         for k in ("weight_decay", "grad_clip", "aux_weight", "balance"):
             v = getattr(self, k)
-            _check(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0, n, k, v, "must be >= 0")
-        _check(0 <= self.val_fraction < 1, n, "val_fraction", self.val_fraction, "must be in [0, 1)")
-        _check(self.device == "auto" or self.device.startswith(("cpu", "cuda", "mps")), n, "device", self.device,
+            check_field(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0, n, k, v, "must be >= 0")
+        check_field(0 <= self.val_fraction < 1, n, "val_fraction", self.val_fraction, "must be in [0, 1)")
+        check_field(self.device == "auto" or self.device.startswith(("cpu", "cuda", "mps")), n, "device", self.device,
                "must be auto, cpu, cuda[:i] or mps")
 
     def epochs(self, stage: str) -> int:

@@ -16,13 +16,12 @@ from dataclasses import dataclass
 import gymnasium as gym
 
 from takead.errors import InputError
-from takead.scenarios.base import SPLITS, ScenarioEnv, ScenarioType
-from takead.scenarios.catalog import SCENARIO_TYPES
+from takead.scenarios.base import ScenarioEnv
+from takead.scenarios.catalog import SCENARIOS
+from takead.scenarios.types import SPLITS, ScenarioType
 
 TEST_SEED_BASE = 1_000_000
 
-SCENARIOS: dict[str, ScenarioType] = {s.name: s for s in SCENARIO_TYPES}
-ScenarioEnv.scenario_types = SCENARIOS
 
 
 @dataclass(frozen=True)

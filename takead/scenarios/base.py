@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass, field
-
 import numpy as np
 from highway_env.envs.common.abstract import AbstractEnv
 from highway_env.envs.common.action import action_factory
@@ -12,10 +9,11 @@ from highway_env.envs.common.action import action_factory
 from takead.config import ObservationConfig, from_dict
 from takead.errors import InputError
 from takead.metrics import RouteLog
+from takead.perception import SceneObservation, SceneObserver
+from takead.road.route import RouteTracker
+from takead.scenarios.catalog import SCENARIOS
 from takead.scenarios.monitor import InfractionMonitor
-from takead.scenarios.route import Route, RouteTracker
-
-SPLITS = ("train", "test")
+from takead.scenarios.types import SPLITS, Params
 
 ACTION_CONFIG = {
     "type": "ContinuousAction",
@@ -25,63 +23,9 @@ ACTION_CONFIG = {
 }
 
 
-class Params:
-    """Draws a scenario's parameters from the split's range; records what it drew."""
-
-    def __init__(self, rng: np.random.Generator, split: str):
-        self.rng, self.split, self.values = rng, split, {}
-
-    def uniform(self, name: str, train: tuple[float, float], test: tuple[float, float] | None = None) -> float:
-        lo, hi = test if (self.split == "test" and test is not None) else train
-        value = float(self.rng.uniform(lo, hi))
-        self.values[name] = value
-        return value
-
-    def integer(self, name: str, train: tuple[int, int], test: tuple[int, int] | None = None) -> int:
-        lo, hi = test if (self.split == "test" and test is not None) else train
-        value = int(self.rng.integers(lo, hi + 1))
-        self.values[name] = value
-        return value
-
-    def choice(self, name: str, options):
-        value = options[int(self.rng.integers(len(options)))]
-        self.values[name] = value
-        return value
-
-
-@dataclass
-class Event:
-    """A scripted event, fired once at the first step where ``when(env)`` holds."""
-
-    when: Callable[[ScenarioEnv], bool]
-    do: Callable[[ScenarioEnv], None]
-    fired: bool = False
-
-
-@dataclass
-class Setup:
-    """What a scenario builder returns: the road (with vehicles on it), the ego, the route."""
-
-    road: object
-    ego: object
-    route: Route
-    duration: float  # time limit [s]
-    events: list[Event] = field(default_factory=list)
-
-
-@dataclass(frozen=True)
-class ScenarioType:
-    name: str
-    abilities: tuple[str, ...]
-    description: str
-    build: Callable[[ScenarioEnv, Params], Setup]
-    test_routes: int = 8
-
-
 class ScenarioEnv(AbstractEnv):
     """A route of the TakeAD suite. Config keys: ``scenario``, ``split``, ``perception``."""
 
-    scenario_types: dict[str, ScenarioType] = {}
 
     @classmethod
     def default_config(cls) -> dict:
@@ -102,8 +46,6 @@ class ScenarioEnv(AbstractEnv):
         return config
 
     def define_spaces(self) -> None:
-        from takead.perception import SceneObservation, SceneObserver  # perception imports the suite's routes
-
         self.action_type = action_factory(self, self.config["action"])
         self.action_space = self.action_type.space()
         if not hasattr(self, "observer"):
@@ -115,11 +57,11 @@ class ScenarioEnv(AbstractEnv):
     # -- episode ------------------------------------------------------------------------------------
     def _reset(self) -> None:
         name, split = self.config["scenario"], self.config["split"]
-        if name not in self.scenario_types:
-            raise InputError(f"unknown scenario {name!r}; known: {sorted(self.scenario_types)}")
+        if name not in SCENARIOS:
+            raise InputError(f"unknown scenario {name!r}; known: {sorted(SCENARIOS)}")
         if split not in SPLITS:
             raise InputError(f"unknown split {split!r}; known: {SPLITS}")
-        spec = self.scenario_types[name]
+        spec = SCENARIOS[name]
         params = Params(self.np_random, split)
         setup = spec.build(self, params)
         self.road, self.vehicle = setup.road, setup.ego

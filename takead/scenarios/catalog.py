@@ -14,9 +14,9 @@ from highway_env.road.lane import CircularLane, LineType, SineLane, StraightLane
 from highway_env.road.road import RoadNetwork
 from highway_env.vehicle.objects import Obstacle
 
-from takead.scenarios.base import Event, Params, ScenarioType, Setup
-from takead.scenarios.route import LEFT, RIGHT, STRAIGHT, Leg, Route
-from takead.scenarios.traffic import CrossingAgent, EmergencyVehicle, NPCVehicle, ScenarioRoad, StopLine
+from takead.road.route import LEFT, RIGHT, STRAIGHT, Leg, Route
+from takead.road.traffic import CrossingAgent, EmergencyVehicle, NPCVehicle, ScenarioRoad, StopLine
+from takead.scenarios.types import Event, Params, ScenarioType, Setup
 
 W = StraightLane.DEFAULT_WIDTH  # 4 m
 
@@ -453,3 +453,5 @@ SCENARIO_TYPES = [
     ScenarioType("stop_sign", ("traffic_sign", "give_way"), "full stop at a stop line, then give way", stop_sign),
     ScenarioType("speed_limit", ("traffic_sign",), "speed-limit zones", speed_limit),
 ]
+
+SCENARIOS: dict[str, ScenarioType] = {s.name: s for s in SCENARIO_TYPES}

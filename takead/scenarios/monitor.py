@@ -11,8 +11,8 @@ import numpy as np
 from highway_env.vehicle.objects import Landmark, Obstacle
 
 from takead.metrics import Infraction, RouteLog
-from takead.scenarios.route import RouteTracker
-from takead.scenarios.traffic import RED, STOP
+from takead.road.route import RouteTracker
+from takead.road.traffic import RED, STOP
 
 SPEEDING_TOLERANCE = 1.1  # over 110 % of the limit (+0.5 m/s) ...
 SPEEDING_GRACE = 1.0  # ... for more than 1 s is one speeding event [s]

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# Navigation commands, in the order of the policy's one-hot (DESIGN.md §4).
+# Navigation commands, in the order of the policy's one-hot.
 COMMANDS = ("LaneFollow", "ChangeLaneLeft", "ChangeLaneRight", "Left", "Right", "Straight", "Void")
 LANE_FOLLOW, CHANGE_LEFT, CHANGE_RIGHT, LEFT, RIGHT, STRAIGHT, VOID = range(7)
 

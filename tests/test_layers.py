@@ -1,0 +1,119 @@
+"""The layering of ARCHITECTURE.md stays true: imports go only downward, there is no import cycle,
+and ``ray.remote`` is applied in ``learner/roles.py`` only.
+
+Every ``import`` of every module counts, also those inside functions (a lazy import is still a
+dependency), and importing ``a.b.c`` depends on the package ``a.b`` too (Python runs its
+``__init__``).
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+LAYERS = ("core", "actors", "learner", "app")  # bottom to top
+APP = ("takead.cli", "takead.experiments", "takead.report", "takead.__main__")
+RAY_ROLES = "learner.roles"
+
+
+def layer(module: str) -> str:
+    if module.startswith(APP):
+        return "app"
+    return {"takead": "core", "actors": "actors", "learner": "learner"}[module.split(".")[0]]
+
+
+def sources() -> dict[str, str]:
+    out = {}
+    for package in ("takead", "actors", "learner"):
+        for path in sorted((ROOT / package).rglob("*.py")):
+            parts = path.relative_to(ROOT).with_suffix("").parts
+            out[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path.read_text()
+    return out
+
+
+def dependencies(srcs: dict[str, str]) -> dict[str, set[str]]:
+    """Module → the project modules it imports (and their parent packages)."""
+    def resolve(name: str) -> str | None:
+        while name and name not in srcs:
+            name = name.rpartition(".")[0]
+        return name or None
+
+    deps: dict[str, set[str]] = {m: set() for m in srcs}
+    for module, text in srcs.items():
+        for node in ast.walk(ast.parse(text)):
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                names = [f"{node.module}.{a.name}" for a in node.names]
+            else:
+                continue
+            for name in names:
+                target = resolve(name)
+                while target:
+                    if target != module and not module.startswith(target + "."):  # a package's own modules
+                        deps[module].add(target)
+                    target = resolve(target.rpartition(".")[0])
+    return deps
+
+
+def cycles(deps: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    out = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in sorted(deps[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(deps):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def violations(srcs: dict[str, str]) -> list[str]:
+    deps = dependencies(srcs)
+    bad = [f"{m} ({layer(m)}) imports {d} ({layer(d)})" for m, ds in sorted(deps.items()) for d in sorted(ds)
+           if LAYERS.index(layer(d)) > LAYERS.index(layer(m))]
+    bad += [f"import cycle: {' -> '.join(c)}" for c in cycles(deps)]
+    for m, text in sorted(srcs.items()):
+        remote = [n for n in ast.walk(ast.parse(text)) if isinstance(n, ast.Attribute) and n.attr == "remote"
+                  and isinstance(n.value, ast.Name) and n.value.id == "ray"]
+        if remote and m != RAY_ROLES:
+            bad.append(f"{m} applies ray.remote (only {RAY_ROLES} does)")
+    return bad
+
+
+def test_imports_go_only_downward_without_cycles():
+    srcs = sources()
+    assert {layer(m) for m in srcs} == set(LAYERS)
+    assert not violations(srcs), "\n".join(violations(srcs))
+
+
+def test_the_check_catches_an_upward_import_a_cycle_and_a_stray_ray_remote():
+    srcs = sources()
+    srcs["takead.evaluate"] += "\n\ndef _bad():\n    from learner.roles import pools\n"
+    srcs["takead.metrics"] += "\nimport takead.evaluate\n"
+    srcs["actors.demo"] += "\nimport ray\nWorker = ray.remote(object)\n"
+    found = violations(srcs)
+    assert "takead.evaluate (core) imports learner.roles (learner)" in found
+    assert any(v.startswith("import cycle:") and "takead.metrics" in v for v in found)
+    assert "actors.demo applies ray.remote (only learner.roles does)" in found
