@@ -1,0 +1,2 @@
+"""What acts in the simulator: the privileged expert, the shadow expert and takeover monitor,
+rollout and demonstration workers, recording, renders, every policy by name (ARCHITECTURE.md)."""

@@ -20,7 +20,7 @@ from pathlib import Path
 
 from actors.expert import Expert
 from actors.recording import EpisodeRecorder, demo_schema
-from takead.config import ObservationConfig
+from takead.config import ExpertConfig, ObservationConfig
 from takead.data import SampleWriter, count_samples
 from takead.errors import InputError
 from takead.io import write_bytes
@@ -48,8 +48,9 @@ def shard_name(spec: RouteSpec) -> str:
 class DemoWorker:
     """Drives routes with the expert; returns one MCAP shard (bytes) per kept route (a pool worker)."""
 
-    def __init__(self, perception: ObservationConfig | None = None, scene: bool = True, actor: str = "demo-0"):
-        self.perception = perception or ObservationConfig()
+    def __init__(self, perception: ObservationConfig | None = None, scene: bool = True, actor: str = "demo-0",
+                 expert: ExpertConfig | None = None):
+        self.perception, self.expert = perception or ObservationConfig(), expert
         self.scene = scene
         self.actor = actor
         self.schema = demo_schema(self.perception)
@@ -59,7 +60,7 @@ class DemoWorker:
         try:
             env = make_env(spec, perception=asdict(self.perception)).unwrapped
             obs, _ = env.reset(seed=spec.seed)
-            expert = Expert()
+            expert = Expert(self.expert)
             expert.reset(env, env.tracker)
             meta = {"scenario": spec.scenario, "seed": spec.seed, "split": spec.split, "round": 0,
                     "policy_version": 0, "actor": self.actor, "trigger": "demo", "segment": -1, "driver": "expert"}
@@ -91,7 +92,7 @@ class DemoWorker:
                               seconds=time.perf_counter() - t0), None
 
 
-def train_routes(split: str = "train") -> Iterator[RouteSpec]:
+def demo_routes(split: str = "train") -> Iterator[RouteSpec]:
     """Every route of the split in seed order, interleaved over scenario types."""
     seeds = range(TEST_SEED_BASE) if split == "train" else range(TEST_SEED_BASE, 2 * TEST_SEED_BASE)
     return (RouteSpec(name, seed, split) for seed in seeds for name in SCENARIOS)
@@ -119,7 +120,7 @@ def load_index(out: Path) -> dict[tuple[str, int], DemoResult]:
 def collect_demos(out_dir: str, samples: int, workers: int = 1, split: str = "train",
                   perception: ObservationConfig | None = None, scene: bool = True,
                   progress: Callable[[int, DemoResult | None], None] | None = None,
-                  pools: PoolFactory = local_pool) -> list[DemoResult]:
+                  pools: PoolFactory = local_pool, expert: ExpertConfig | None = None) -> list[DemoResult]:
     """Drive the expert on ``workers`` workers of ``pools`` until ``out_dir`` holds at least
     ``samples`` samples; returns every route."""
     if samples < 1:
@@ -130,7 +131,7 @@ def collect_demos(out_dir: str, samples: int, workers: int = 1, split: str = "tr
     out.mkdir(parents=True, exist_ok=True)
     done = load_index(out)
     total = sum(r.samples for r in done.values() if r.status == "kept")
-    todo = (s for s in train_routes(split) if (s.scenario, s.seed) not in done)
+    todo = (s for s in demo_routes(split) if (s.scenario, s.seed) not in done)
     if progress:
         progress(total, None)
     results = list(done.values())
@@ -147,6 +148,6 @@ def collect_demos(out_dir: str, samples: int, workers: int = 1, split: str = "tr
             progress(total, r)
 
     if total < samples:  # every worker busy until enough samples are stored; what is running finishes
-        args = [(perception, scene, f"demo-{i}") for i in range(workers)]
+        args = [(perception, scene, f"demo-{i}", expert) for i in range(workers)]
         run_all(pools(DemoWorker, args), todo, workers, lambda result: finished(*result) or total < samples)
     return results

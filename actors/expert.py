@@ -33,6 +33,7 @@ from actors.forecast import (
     rollout_held_control,
     trajectory_in_world,
 )
+from takead.config import ExpertConfig
 from takead.control import (
     ACC_RANGE,
     PLAN_DT,
@@ -48,32 +49,6 @@ from takead.control import (
 from takead.errors import InputError
 from takead.road.route import LANE_FOLLOW, RouteTracker
 from takead.road.traffic import RED, STOP, YELLOW
-
-
-@dataclass(frozen=True)
-class ExpertConfig:
-    """Tuning of the expert."""
-
-    risk_horizon: float = 2.0
-    """Horizon of ``collision_risk`` (the takeover trigger) [s]."""
-    plan_horizon: float = 3.0
-    """Horizon of the expert's own forecast check [s]."""
-    a_max: float = 2.0
-    """IDM maximum acceleration [m/s²]."""
-    b_comfort: float = 3.0
-    """IDM comfortable deceleration [m/s²]."""
-    time_gap: float = 1.3
-    """IDM time headway [s]."""
-    min_gap: float = 3.0
-    """IDM jam distance, bumper to bumper [m]."""
-    turn_lat_acc: float = 2.5
-    """Lateral acceleration allowed in junction curves [m/s²]."""
-    zone_decel: float = 1.5
-    """Deceleration used to reach a lower speed limit at its start [m/s²]."""
-    yield_window: float = 1.5
-    """Give way when another vehicle would be where the ego will be within ± this [s]."""
-    yield_distance: float = 45.0
-    """Start checking a junction's conflicts this far before its entry [m]."""
 
 
 @dataclass

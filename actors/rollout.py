@@ -19,10 +19,10 @@ from safetensors.torch import load as load_safetensors
 from actors.recording import EpisodeRecorder, demo_schema
 from actors.shadow import ShadowExpert
 from actors.takeover import discard_reason
-from takead.config import RolloutConfig, TakeoverConfig
+from takead.config import ExpertConfig, PolicyConfig, RolloutConfig, TakeoverConfig
 from takead.control import N_BRAKE, N_STEER, N_THROTTLE
 from takead.data import SampleSchema
-from takead.policy.agent import Distributions, Driver, PolicyConfig, PolicyNet, PolicyOutput
+from takead.policy.agent import Distributions, Driver, PolicyNet, PolicyOutput
 from takead.policy.checkpoint import Checkpoint
 from takead.scenarios import SCENARIOS, RouteSpec, make_env
 
@@ -73,8 +73,9 @@ class RolloutStats:
         return self.env_steps / self.seconds if self.seconds > 0 else 0.0
 
 
-def train_routes(slot: int, round_: int, cfg: RolloutConfig) -> Iterator[RouteSpec]:
-    """The training routes of one rollout slot in a round, interleaved over scenario types.
+def slot_routes(slot: int, round_: int, cfg: RolloutConfig) -> Iterator[RouteSpec]:
+    """The training routes of one rollout slot (an actor's share of a round's routes, one of
+    ``rollout.slots``), interleaved over scenario types.
 
     Every actor a round starts (first, scaled up, or replacing a failed one) gets a fresh slot, so
     routes are disjoint between actors, rounds and replacements, whatever the pool's size does."""
@@ -91,15 +92,15 @@ def train_routes(slot: int, round_: int, cfg: RolloutConfig) -> Iterator[RouteSp
         j += cfg.slots
 
 
-class _Slot:
-    """One env and everything that follows its episode."""
+class _Episode:
+    """One env of a worker and everything that follows the episode running on it."""
 
     def __init__(self, spec: RouteSpec, worker: RolloutWorker):
         w = worker
         self.spec = spec
         self.env = make_env(spec, perception=asdict(w.observation)).unwrapped
         self.obs, _ = self.env.reset(seed=spec.seed)
-        self.shadow = ShadowExpert(self.env, self.env.tracker, w.takeover_cfg)
+        self.shadow = ShadowExpert(self.env, self.env.tracker, w.takeover_cfg, w.expert_cfg)
         self.monitor = self.shadow.monitor
         self.driver = Driver(w.policy_cfg, 1.0 / self.env.config["policy_frequency"])
         meta = {"scenario": spec.scenario, "seed": spec.seed, "split": spec.split, "round": w.round,
@@ -116,8 +117,8 @@ class RolloutWorker:
 
     def __init__(self, actor: str, ckpt: Checkpoint, policy_cfg: PolicyConfig, takeover_cfg: TakeoverConfig,
                  cfg: RolloutConfig, round_: int, routes: Iterator[RouteSpec],
-                 sink: Callable[[Segment], None] | None = None):
-        self.actor, self.round, self.cfg = actor, round_, cfg
+                 sink: Callable[[Segment], None] | None = None, expert: ExpertConfig | None = None):
+        self.actor, self.round, self.cfg, self.expert_cfg = actor, round_, cfg, expert
         self.policy_cfg, self.takeover_cfg = policy_cfg, takeover_cfg
         self.observation = ckpt.observation
         if policy_cfg.threads:  # actors run side by side: one torch thread each by default
@@ -130,7 +131,7 @@ class RolloutWorker:
         self.sink = sink or (lambda seg: None)
         self.stats = RolloutStats(actor, policy_version=ckpt.version)
         self._km_done = 0.0
-        self.slots = [_Slot(next(self.routes), self) for _ in range(cfg.envs)]
+        self.episodes = [_Episode(next(self.routes), self) for _ in range(cfg.envs)]
 
     # -- weights ----------------------------------------------------------------------------------
     def set_weights(self, version: int, blob: bytes) -> int:
@@ -144,74 +145,74 @@ class RolloutWorker:
         """Drive ``steps`` policy steps per env (default ``cfg.chunk_steps``); returns cumulative stats."""
         t0 = time.perf_counter()
         for _ in range(steps or self.cfg.chunk_steps):
-            dist = self.net([s.obs for s in self.slots])
-            for i, slot in enumerate(self.slots):
-                self._step(slot, dist, i)
+            dist = self.net([s.obs for s in self.episodes])
+            for i, ep in enumerate(self.episodes):
+                self._step(ep, dist, i)
         self.stats.seconds += time.perf_counter() - t0
-        self.stats.km = self._km_done + sum(s.env.route_log.distance for s in self.slots) / 1000
+        self.stats.km = self._km_done + sum(s.env.route_log.distance for s in self.episodes) / 1000
         return self.stats
 
-    def _step(self, slot: _Slot, dist: Distributions, i: int) -> None:
-        env, st = slot.env, self.stats
-        mine: PolicyOutput = slot.driver.control(slot.obs, dist, i)
-        shadow = slot.shadow.step(env, mine)  # every step: the shadow expert keeps its own state
+    def _step(self, ep: _Episode, dist: Distributions, i: int) -> None:
+        env, st = ep.env, self.stats
+        mine: PolicyOutput = ep.driver.control(ep.obs, dist, i)
+        shadow = ep.shadow.step(env, mine)  # every step: the shadow expert keeps its own state
         trigger, started, expert = shadow.trigger, shadow.started, shadow.expert
         if shadow.driver == "expert":
-            seg = slot.monitor.segment
+            seg = ep.monitor.segment
             if started:
                 env.route_log.takeovers += 1
                 st.takeovers[trigger] = st.takeovers.get(trigger, 0) + 1
-                slot.windows[seg] = [env.time, env.time, []]
-            slot.windows[seg][1] = env.time
-            slot.windows[seg][2].append(float(env.vehicle.speed))
+                ep.windows[seg] = [env.time, env.time, []]
+            ep.windows[seg][1] = env.time
+            ep.windows[seg][2].append(float(env.vehicle.speed))
             c = mine.control
             policy = {"traj_probs": dist.traj_probs[i], "throttle_probs": dist.throttle_probs[i],
                       "brake_probs": dist.brake_probs[i], "steer_probs": dist.steer_probs[i],
                       "traj_index": np.array([mine.traj_index]), "bins": np.array(mine.bins), "plan": mine.plan,
                       "control": np.array([c.throttle, c.brake, c.steer])}
-            slot.recorded[seg] = slot.recorded.get(seg, 0) + 1
-            slot.recorder.record(env, slot.obs, env.observer.truth, expert, slot.step,
+            ep.recorded[seg] = ep.recorded.get(seg, 0) + 1
+            ep.recorder.record(env, ep.obs, env.observer.truth, expert, ep.step,
                                  {"trigger": trigger, "segment": seg, "policy_version": self.net.version},
                                  policy)
             action = expert.action
         else:
-            slot.recorder.track(env)
+            ep.recorder.track(env)
             st.policy_steps += 1
             action = mine.action
-        slot.obs, _, terminated, truncated, _ = env.step(action)
+        ep.obs, _, terminated, truncated, _ = env.step(action)
         st.env_steps += 1
-        slot.step += 1
+        ep.step += 1
         dt = 1.0 / env.config["policy_frequency"]
         if terminated or truncated:
             st.episodes += 1
             self._km_done += env.route_log.distance / 1000  # the monitor already measures the distance
-            self._ship(slot, slot.recorder.finish(dt), dt, episode_over=True)
-            self.slots[self.slots.index(slot)] = _Slot(next(self.routes), self)
-        elif slot.recorder.samples:
-            self._ship(slot, slot.recorder.pop_ready(dt), dt, episode_over=False)
+            self._ship(ep, ep.recorder.finish(dt), dt, episode_over=True)
+            self.episodes[self.episodes.index(ep)] = _Episode(next(self.routes), self)
+        elif ep.recorder.samples:
+            self._ship(ep, ep.recorder.pop_ready(dt), dt, episode_over=False)
 
-    def _ship(self, slot: _Slot, samples: list, dt: float, episode_over: bool) -> None:
+    def _ship(self, ep: _Episode, samples: list, dt: float, episode_over: bool) -> None:
         """Send every segment whose samples are all complete (futures filled): check it against the
         infraction log, then send it kept (encoded) or as a discard record."""
-        st, log = self.stats, slot.env.route_log
+        st, log = self.stats, ep.env.route_log
         for arrays, meta, _ in samples:
-            slot.ready.setdefault(meta["segment"], []).append((arrays, meta))
-        for seg in sorted(slot.ready):
-            items = slot.ready[seg]
-            if not episode_over and (len(items) < slot.recorded[seg] or (seg == slot.monitor.segment and slot.monitor.active)):
+            ep.ready.setdefault(meta["segment"], []).append((arrays, meta))
+        for seg in sorted(ep.ready):
+            items = ep.ready[seg]
+            if not episode_over and (len(items) < ep.recorded[seg] or (seg == ep.monitor.segment and ep.monitor.active)):
                 continue
-            del slot.ready[seg]
-            start, end, speeds = slot.windows[seg]
+            del ep.ready[seg]
+            start, end, speeds = ep.windows[seg]
             reason = discard_reason(log.infractions, start, end + dt, speeds, self.takeover_cfg)
             meta = items[0][1]
             if reason:
                 st.discarded[reason] = st.discarded.get(reason, 0) + 1
-                self.sink(Segment(self.actor, self.round, meta["policy_version"], meta["trigger"], slot.spec.scenario,
-                                  slot.spec.seed, seg, [], discarded=reason))
+                self.sink(Segment(self.actor, self.round, meta["policy_version"], meta["trigger"], ep.spec.scenario,
+                                  ep.spec.seed, seg, [], discarded=reason))
                 continue
             encoded = [self.schema.encode(a, m) for a, m in items]
             st.segments += 1
             st.samples += len(encoded)
-            self.sink(Segment(self.actor, self.round, meta["policy_version"], meta["trigger"], slot.spec.scenario,
-                              slot.spec.seed, seg, encoded))
+            self.sink(Segment(self.actor, self.round, meta["policy_version"], meta["trigger"], ep.spec.scenario,
+                              ep.spec.seed, seg, encoded))
 

@@ -14,7 +14,7 @@ import numpy as np
 
 from actors.expert import PLAN_DT, Expert, ExpertOutput
 from actors.takeover import TakeoverMonitor
-from takead.config import TakeoverConfig
+from takead.config import ExpertConfig, TakeoverConfig
 from takead.policy.agent import PolicyOutput
 
 
@@ -29,8 +29,8 @@ class ShadowStep:
 class ShadowExpert:
     """The expert and the takeover monitor of one episode."""
 
-    def __init__(self, env, tracker, takeover: TakeoverConfig):
-        self.expert = Expert()
+    def __init__(self, env, tracker, takeover: TakeoverConfig, expert: ExpertConfig | None = None):
+        self.expert = Expert(expert)
         self.expert.reset(env, tracker)
         self.monitor = TakeoverMonitor(takeover, 1.0 / env.config["policy_frequency"])
 

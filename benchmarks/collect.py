@@ -30,7 +30,7 @@ from dataclasses import asdict
 import numpy as np
 import ray
 
-from actors.rollout import takeover_schema, train_routes
+from actors.rollout import slot_routes, takeover_schema
 from benchmarks import rllib
 from benchmarks.common import Figure, Section, Target, ratios
 from learner.roles import start_rollout_actor, start_store
@@ -49,7 +49,7 @@ class BareActor:
 
     def __init__(self, perception: dict, slot: int, envs: int):
         self.perception = perception
-        self.routes = train_routes(slot, ROUND, RolloutConfig(envs=envs))
+        self.routes = slot_routes(slot, ROUND, RolloutConfig(envs=envs))
         self.envs = [self._new() for _ in range(envs)]
 
     def _new(self):
@@ -130,7 +130,7 @@ def breakdown(policy: str, steps: int, envs: int, repeats: int) -> Section:
     torch.set_num_threads(1)  # as a rollout actor runs (restored at the end)
     ckpt = load_checkpoint(policy)
     cfg = RolloutConfig(envs=envs)
-    worker = RolloutWorker("bench", ckpt, policy_config(ckpt), TakeoverConfig(), cfg, ROUND, train_routes(0, ROUND, cfg))
+    worker = RolloutWorker("bench", ckpt, policy_config(ckpt), TakeoverConfig(), cfg, ROUND, slot_routes(0, ROUND, cfg))
     worker.run(2)
     figs: dict[str, Figure] = {}
     for _ in range(repeats):

@@ -21,10 +21,10 @@ import ray
 import torch
 
 from benchmarks.common import Figure, Section, Target, ratios
-from benchmarks.policy import synthetic
 from learner.learner import Learner
 from takead.config import LearnerConfig, ObservationConfig
 from takead.policy.checkpoint import Checkpoint, pack_checkpoint, unpack_checkpoint
+from takead.policy.dataset import synthetic_samples
 from takead.policy.model import DrivingModel
 from takead.policy.vocab import Vocabulary
 from takead.presets import load_preset
@@ -35,7 +35,8 @@ class WeightsActor:
     """An actor holding a policy, as a rollout actor does (without its envs)."""
 
     def __init__(self, packed: dict):
-        from takead.policy.agent import PolicyConfig, PolicyNet
+        from takead.config import PolicyConfig
+        from takead.policy.agent import PolicyNet
 
         torch.set_num_threads(1)
         self.net = PolicyNet(unpack_checkpoint(packed), PolicyConfig())
@@ -65,7 +66,7 @@ def section(preset_name: str = "default", samples: int = 4096, repeats: int = 3,
             log=print) -> Section:
     preset = load_preset(preset_name)
     mcfg = preset.model
-    data = synthetic(samples, mcfg)
+    data = synthetic_samples(samples, mcfg)
     vocab = torch.from_numpy(Vocabulary.fit(data.data["expert/plan"].numpy(), mcfg.vocab_size).centers)
     cfg = LearnerConfig(**{**preset.learner.__dict__, "dagger_epochs": 1, "simpo_epochs": 1, "device": "cpu"})
     batches = [data.batch(np.arange(i, min(i + cfg.batch_size, len(data)))) for i in range(0, len(data), cfg.batch_size)]

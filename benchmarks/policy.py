@@ -25,35 +25,13 @@ import time
 import numpy as np
 import torch
 
-from takead.config import ObservationConfig
-from takead.policy.agent import PolicyConfig, PolicyNet
+from takead.config import ObservationConfig, PolicyConfig, PretrainConfig
+from takead.policy.agent import PolicyNet
 from takead.policy.checkpoint import Checkpoint
-from takead.policy.dataset import Batch, SampleTensors
+from takead.policy.dataset import Batch, SampleTensors, synthetic_samples
 from takead.policy.model import DrivingModel
-from takead.policy.train import PretrainConfig, stage_loss, train_stage
+from takead.policy.train import stage_loss, train_stage
 from takead.presets import load_preset
-
-
-def synthetic(n: int, cfg, seed: int = 0) -> SampleTensors:
-    """Random samples of the real shapes (about half the agent slots and most lanes valid)."""
-    g = torch.Generator().manual_seed(seed)
-    agents = torch.randn(n, cfg.n_agents, cfg.agent_features, generator=g) * 10
-    agents[..., -1] = (torch.rand(n, cfg.n_agents, generator=g) > 0.5).float()
-    attrs = torch.rand(n, cfg.n_lanes, cfg.lane_features, generator=g)
-    attrs[..., 0] = (attrs[..., 0] > 0.2).float()
-    cmd = torch.zeros(n, cfg.commands)
-    cmd[torch.arange(n), torch.randint(0, cfg.commands, (n,), generator=g)] = 1
-    plan = torch.cumsum(torch.rand(n, cfg.plan_points, 2, generator=g) * torch.tensor([8.0, 0.5]), dim=1)
-    data = {
-        "obs/agents": agents, "obs/lanes": torch.randn(n, cfg.n_lanes, cfg.lane_points, 2, generator=g) * 15,
-        "obs/lane_attrs": attrs, "obs/ego": torch.rand(n, cfg.ego_features, generator=g) * 20, "obs/command": cmd,
-        "expert/plan": plan,
-        "expert/bins": torch.stack([torch.randint(0, k, (n,), generator=g) for k in (5, 2, 9)], -1),
-        "truth/agents": agents.clone(),
-        "truth/future": torch.randn(n, cfg.n_agents, cfg.plan_points, 2, generator=g) * 10,
-        "truth/future_valid": (torch.rand(n, cfg.n_agents, cfg.plan_points, generator=g) > 0.3).float(),
-    }
-    return SampleTensors(data, [("synthetic", i // 100) for i in range(n)])
 
 
 def timed(fn, repeats: int) -> list[float]:
@@ -128,7 +106,7 @@ def main(argv=None) -> int:
         torch.set_num_threads(args.threads)
     preset = load_preset(args.preset)
     mcfg = preset.model
-    data = synthetic(max(args.samples, mcfg.vocab_size * 4), mcfg)
+    data = synthetic_samples(max(args.samples, mcfg.vocab_size * 4), mcfg)
     torch.manual_seed(0)
     from takead.policy.vocab import Vocabulary
 

@@ -19,7 +19,7 @@ import time
 import gymnasium as gym
 import numpy as np
 
-from actors.rollout import train_routes
+from actors.rollout import slot_routes
 from takead.config import RolloutConfig
 from takead.scenarios import make_env
 
@@ -47,7 +47,7 @@ class MixEnv(gym.Env):
         # the sub-envs of one EnvRunner draw from one route sequence, as the envs of a rollout actor do
         key = (int(config.get("slot", 0)), int(config.get("round", 1)))
         if key not in _ROUTES:
-            _ROUTES[key] = train_routes(*key, RolloutConfig())
+            _ROUTES[key] = slot_routes(*key, RolloutConfig())
         self.perception = dict(config.get("perception", {}))
         self.routes = _ROUTES[key]
         self.env = None

@@ -21,10 +21,9 @@ import ray
 
 from actors.rollout import takeover_schema
 from learner.roles import request_rollout_resources, rollout_resources, start_control, start_rollout_actor, start_store
-from takead.config import RolloutConfig, TakeoverConfig
+from takead.config import ExpertConfig, PolicyConfig, RolloutConfig, TakeoverConfig
 from takead.errors import InputError
 from takead.io import write_json
-from takead.policy.agent import PolicyConfig
 from takead.policy.checkpoint import Checkpoint, pack_checkpoint
 
 STATUS = "collect-status.json"
@@ -97,14 +96,122 @@ def _refresh(status: CollectStatus, store, round_: int) -> None:
     status.updated = time.time()
 
 
+class Collection:
+    """One round's pool of rollout actors: it follows the control's target, keeps one chunk in
+    flight per actor, and publishes the status after every chunk, until the store holds
+    ``samples`` takeover samples of the round."""
+
+    def __init__(self, ckpt: Checkpoint, round_: int, samples: int, run_dir: Path, rollout: RolloutConfig,
+                 takeover: TakeoverConfig, policy: PolicyConfig, store, control,
+                 on_update: Callable[[CollectStatus], None] | None, expert: ExpertConfig | None = None):
+        self.round, self.samples, self.run_dir, self.expert = round_, samples, run_dir, expert
+        self.rollout, self.takeover, self.policy = rollout, takeover, policy
+        self.store, self.control, self.on_update = store, control, on_update
+        ray.get(store.set_latest_version.remote(ckpt.version))
+        before = ray.get(store.figures.remote())["stats"].get(round_, {}).get("samples", 0)
+        self.status = CollectStatus(round_, samples, before, stored=before)
+        self.packed = ray.put(pack_checkpoint(ckpt)) if before < samples else None
+        self.bundle = rollout_resources(rollout)
+        self.slots = itertools.count()  # every actor started gets a fresh slot (its own routes)
+        self.generation: dict[int, int] = {}  # pool index -> actors started for it
+        self.pool: dict = {}  # actor handle -> (index, name)
+        self.reported: set = set()  # actors that returned a chunk
+        self.pending: dict = {}  # chunk ref -> actor handle
+        self.requested: int | None = None  # rollout bundles asked of the autoscaler
+
+    def launch(self, i: int) -> None:
+        g = self.generation[i] = self.generation.get(i, -1) + 1
+        name = f"actor-{i}" + (f".{g}" if g else "")
+        a = start_rollout_actor(self.store, self.packed, name, next(self.slots), self.round, self.policy, self.takeover,
+                                self.rollout, self.expert)
+        self.pool[a] = (i, name)
+        self.pending[a.run.remote()] = a
+
+    def remove(self, actor, state: str) -> None:
+        _, name = self.pool.pop(actor)
+        self.reported.discard(actor)
+        if name in self.status.actors:
+            self.status.actors[name]["state"] = state
+        ray.kill(actor, no_restart=True)
+
+    def resize(self) -> int:
+        """Meet the control's target (returned): start missing indices; drop surplus actors that never reported."""
+        status = self.status
+        target = status.pool_target = ray.get(self.control.target_actors.remote())
+        if target != self.requested:
+            request_rollout_resources(target, self.bundle)
+            self.requested = target
+        live = {i for i, _ in self.pool.values()}
+        for i in range(target):
+            if i not in live and status.stored < self.samples:
+                self.launch(i)
+        for a, (i, _) in list(self.pool.items()):
+            if a not in self.reported and (i >= target or status.stored >= self.samples):
+                for ref in [r for r, x in self.pending.items() if x is a]:
+                    del self.pending[ref]
+                self.remove(a, "retired")
+        status.pending = sum(a not in self.reported for a in self.pool)
+        return target
+
+    def publish(self) -> None:
+        write_status(self.run_dir, self.status)
+        self.control.report.remote(self.status.to_json())
+        if self.on_update:
+            self.on_update(self.status)
+
+    def run(self) -> CollectStatus:
+        status = self.status
+        if status.stored < self.samples:
+            try:
+                self.resize()
+                while self.pending:
+                    self.step()
+                _refresh(status, self.store, self.round)
+                ray.get(self.store.close.remote())
+            finally:
+                for a in list(self.pool):
+                    ray.kill(a, no_restart=True)
+        status.done, status.updated, status.pending = True, time.time(), 0
+        self.publish()
+        return status
+
+    def step(self) -> None:
+        """Wait (at most a second) for one chunk; refresh the figures and give the actor its next one."""
+        status = self.status
+        ready, _ = ray.wait(list(self.pending), num_returns=1, timeout=1.0)
+        if not ready:  # nobody finished a chunk this second: follow the target anyway
+            self.resize()
+            return
+        actor = self.pending.pop(ready[0])
+        i, name = self.pool[actor]
+        try:
+            stats = ray.get(ready[0])
+        except ray.exceptions.RayActorError:  # died (killed, OOM, node lost): replaced by resize()
+            status.failures += 1
+            self.remove(actor, "failed")
+            self.resize()
+            return
+        self.reported.add(actor)
+        status.actors[name] = {**stats, "state": "running", "index": i}
+        _refresh(status, self.store, self.round)
+        if status.stored < self.samples and i < self.resize():
+            self.pending[actor.run.remote()] = actor
+        else:  # surplus after a scale-down, or the round is complete: everything sent is acknowledged
+            ray.get(actor.retire.remote())
+            self.remove(actor, "retired")
+        self.publish()
+
+
 def collect(ckpt: Checkpoint, round_: int, samples: int, actors: int, run_dir: str, rollout: RolloutConfig,
             takeover: TakeoverConfig, policy: PolicyConfig, demos: str | None = None,
-            on_update: Callable[[CollectStatus], None] | None = None, store=None, control=None) -> CollectStatus:
+            on_update: Callable[[CollectStatus], None] | None = None, store=None, control=None,
+            expert: ExpertConfig | None = None) -> CollectStatus:
     """Collect until the store holds ``samples`` takeover samples of ``round_`` (what an interrupted
     collection of the round already stored counts: a resumed round is not collected twice).
 
     ``actors`` is the pool's initial size; with ``control`` (a :class:`learner.pool.PoolControl`
-    that outlives the round, as in ``takead run``) the size it holds wins."""
+    actor that outlives the round, as in ``takead run``) the size it holds wins. A store or control
+    not given is started for this round and stopped after it."""
     if samples < 1 or actors < 1:
         raise InputError(f"samples and actors must be >= 1, got {samples}, {actors}")
     run = Path(run_dir)
@@ -112,97 +219,12 @@ def collect(ckpt: Checkpoint, round_: int, samples: int, actors: int, run_dir: s
     own_store, own_control = store is None, control is None
     store = store or start_store(str(run / "store"), takeover_schema(ckpt), demos)
     control = control or start_control(actors, rollout.slots)
-    ray.get(store.set_latest_version.remote(ckpt.version))
-    before = ray.get(store.figures.remote())["stats"].get(round_, {}).get("samples", 0)
-    status = CollectStatus(round_, samples, before, stored=before)
-    if status.stored >= samples:  # the round is complete already (a resumed run)
-        status.done, status.updated = True, time.time()
-        write_status(run, status)
-        return status
-    packed = ray.put(pack_checkpoint(ckpt))
-    bundle = rollout_resources(rollout)
-    slots = itertools.count()
-    generation: dict[int, int] = {}
-    pool: dict = {}  # actor handle -> (index, name)
-    reported: set = set()  # actors that returned a chunk
-    pending: dict = {}  # chunk ref -> actor handle
-    requested = None
-
-    def launch(i: int) -> None:
-        g = generation[i] = generation.get(i, -1) + 1
-        name = f"actor-{i}" + (f".{g}" if g else "")
-        a = start_rollout_actor(store, packed, name, next(slots), round_, policy, takeover, rollout)
-        pool[a] = (i, name)
-        pending[a.run.remote()] = a
-
-    def remove(actor, state: str) -> None:
-        _, name = pool.pop(actor)
-        reported.discard(actor)
-        if name in status.actors:
-            status.actors[name]["state"] = state
-        ray.kill(actor, no_restart=True)
-
-    def resize() -> int:
-        """Meet the control's target (returned): start missing indices; drop surplus actors that never reported."""
-        nonlocal requested
-        target = status.pool_target = ray.get(control.target_actors.remote())
-        if target != requested:
-            request_rollout_resources(target, bundle)
-            requested = target
-        live = {i for i, _ in pool.values()}
-        for i in range(target):
-            if i not in live and status.stored < samples:
-                launch(i)
-        for a, (i, _) in list(pool.items()):
-            if a not in reported and (i >= target or status.stored >= samples):
-                for ref in [r for r, x in pending.items() if x is a]:
-                    del pending[ref]
-                remove(a, "retired")
-        status.pending = sum(a not in reported for a in pool)
-        return target
-
-    def publish() -> None:
-        write_status(run, status)
-        control.report.remote(status.to_json())
-        if on_update:
-            on_update(status)
-
     try:
-        resize()
-        while pending:
-            ready, _ = ray.wait(list(pending), num_returns=1, timeout=1.0)
-            if not ready:  # nobody finished a chunk this second: follow the target anyway
-                resize()
-                continue
-            actor = pending.pop(ready[0])
-            i, name = pool[actor]
-            try:
-                stats = ray.get(ready[0])
-            except ray.exceptions.RayActorError:  # died (killed, OOM, node lost): replaced by resize()
-                status.failures += 1
-                remove(actor, "failed")
-                resize()
-                continue
-            reported.add(actor)
-            status.actors[name] = {**stats, "state": "running", "index": i}
-            _refresh(status, store, round_)
-            if status.stored < samples and i < resize():
-                pending[actor.run.remote()] = actor
-            else:  # surplus after a scale-down, or the round is complete: everything sent is acknowledged
-                ray.get(actor.retire.remote())
-                remove(actor, "retired")
-            publish()
-        _refresh(status, store, round_)
-        ray.get(store.close.remote())
+        return Collection(ckpt, round_, samples, run, rollout, takeover, policy, store, control, on_update,
+                          expert).run()
     finally:
-        for a in list(pool):
-            ray.kill(a, no_restart=True)
         if own_store:  # a store of its own lives for this collection only (``takead run`` keeps one)
             ray.kill(store, no_restart=True)
         if own_control:
-            request_rollout_resources(0, bundle)
-    status.done, status.updated, status.pending = True, time.time(), 0
-    publish()
-    if own_control:
-        ray.kill(control, no_restart=True)
-    return status
+            request_rollout_resources(0, rollout_resources(rollout))
+            ray.kill(control, no_restart=True)

@@ -23,6 +23,7 @@ import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
 
+from learner.store import DaggerSources
 from takead.config import LearnerConfig
 from takead.io import atomic_path, write_json
 from takead.losses import control_kl, simpo_loss, trajectory_kl
@@ -165,3 +166,17 @@ class Learner:
         torch.set_rng_state(tensors["torch_rng"])
         self.rng.bit_generator.state = doc["numpy_rng"]
         self.step, self.version = doc["step"], doc["version"]
+
+
+def dagger_data(sources: DaggerSources, takeover_weight: float) -> SampleTensors:
+    """Demos ∪ takeover shards as one training set; takeover samples weighted ``takeover_weight``."""
+    from takead.policy.dataset import load_samples
+
+    parts = [load_samples(*group, with_versions=True) for group in (sources.demos, sources.takeovers) if group]
+    data = SampleTensors.concat(parts)
+    if takeover_weight != 1.0 and sources.takeovers:
+        n_demo = len(parts[0]) if sources.demos else 0
+        w = torch.ones(len(data))
+        w[n_demo:] = takeover_weight
+        data.data["weight"] = w
+    return data

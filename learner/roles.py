@@ -26,13 +26,12 @@ from ray.autoscaler.sdk import request_resources
 from ray.util import ActorPool
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
-from actors.rollout import RolloutWorker, Segment, train_routes
+from actors.rollout import RolloutWorker, Segment, slot_routes
 from learner.pool import CONTROL_NAME, PoolControl
-from learner.store import ReplayStore
-from takead.config import RolloutConfig, TakeoverConfig
+from learner.store import DaggerSources, ReplayStore
+from takead.config import ExpertConfig, PolicyConfig, RolloutConfig, TakeoverConfig
 from takead.data import SampleSchema
 from takead.errors import InputError
-from takead.policy.agent import PolicyConfig
 from takead.policy.checkpoint import unpack_checkpoint
 from takead.runtime import init_ray
 from takead.telemetry import metric
@@ -127,7 +126,7 @@ class RolloutActor:
     """A :class:`RolloutWorker` with its sink and metrics (a Ray actor)."""
 
     def __init__(self, store, packed: dict, actor: str, slot: int, round_: int, policy: dict, takeover: dict,
-                 rollout: dict, threads: int = 1):
+                 rollout: dict, expert: dict | None = None, threads: int = 1):
         import torch
 
         torch.set_num_threads(threads)
@@ -138,7 +137,8 @@ class RolloutActor:
         self.sink = BoundedSink(store, self.cfg.max_inflight)
         self.worker = RolloutWorker(actor, ckpt, from_dict(PolicyConfig, policy, "policy"),
                                     from_dict(TakeoverConfig, takeover, "takeover"), self.cfg, round_,
-                                    train_routes(slot, round_, self.cfg), self.sink)
+                                    slot_routes(slot, round_, self.cfg), self.sink,
+                                    from_dict(ExpertConfig, expert, "expert"))
         self.m_steps = metric("takead_env_steps")
         self.m_episodes = metric("takead_episodes")
         self.m_takeovers = metric("takead_takeovers")
@@ -202,14 +202,15 @@ def rollout_resources(rollout: RolloutConfig) -> dict:
 
 
 def start_rollout_actor(store, packed_ref, name: str, slot: int, round_: int, policy: PolicyConfig,
-                        takeover: TakeoverConfig, rollout: RolloutConfig):
+                        takeover: TakeoverConfig, rollout: RolloutConfig, expert: ExpertConfig | None = None):
     """One rollout actor. ``packed_ref`` is one object-store reference shared by all actors (never
     a copy per actor). A failed actor is replaced by the driver (a new slot)."""
     custom = rollout_resources(rollout)
     cpus = custom.pop("CPU")
     return ray.remote(RolloutActor).options(name=f"takead-rollout-r{round_}-{name}", namespace=NAMESPACE,
                                             num_cpus=cpus, resources=custom, max_restarts=0).remote(
-        store, packed_ref, name, slot, round_, asdict(policy), asdict(takeover), asdict(rollout))
+        store, packed_ref, name, slot, round_, asdict(policy), asdict(takeover), asdict(rollout),
+        asdict(expert or ExpertConfig()))
 
 
 class LearnerActor:
@@ -242,7 +243,8 @@ class LearnerActor:
             if "version_lag" in m:
                 self.m_lag.set(m["version_lag"], {"stage": stage})
 
-    def train_round(self, dagger_sources: list[str], simpo_sources: list[str]) -> dict:
+    def train_round(self, dagger_sources: DaggerSources, simpo_sources: list[str]) -> dict:
+        from learner.learner import dagger_data
         from takead.policy.dataset import load_samples
 
         out = {}
@@ -266,25 +268,6 @@ class LearnerActor:
         if self.learner.writer is not None:
             self.learner.writer.flush()
         return version
-
-
-def dagger_data(sources: list[str], takeover_weight: float):
-    """Demos ∪ takeover shards as one training set; takeover samples weighted ``takeover_weight``
-    (shards of the store live under ``round-RRR/``; anything else is demonstrations)."""
-    import torch
-
-    from takead.policy.dataset import SampleTensors, load_samples
-
-    takeovers = [s for s in sources if "round-" in s]
-    demos = [s for s in sources if s not in takeovers]
-    parts = [load_samples(*group, with_versions=True) for group in (demos, takeovers) if group]
-    data = SampleTensors.concat(parts)
-    if takeover_weight != 1.0 and takeovers:
-        n_demo = len(parts[0]) if demos else 0
-        w = torch.ones(len(data))
-        w[n_demo:] = takeover_weight
-        data.data["weight"] = w
-    return data
 
 
 def start_learner(packed_ref, cfg, tensorboard: str | None = None, state_dir: str | None = None):

@@ -20,9 +20,19 @@ from pathlib import Path
 
 import ray
 
+from actors.demo import collect_demos
+from actors.rollout import takeover_schema
+from learner.collect import CollectStatus, collect
+from learner.roles import pools, pretrain_remote, request_rollout_resources, start_control, start_learner, start_store
 from takead.errors import InputError
+from takead.evaluate import evaluate_to_file
 from takead.io import write_json
+from takead.policy import checkpoint_policy
+from takead.policy.agent import policy_config
+from takead.policy.checkpoint import load_checkpoint, pack_checkpoint
 from takead.presets import Preset, load_preset
+from takead.runtime import init_ray
+from takead.scenarios import split_routes
 
 PROGRESS, SUMMARY, RUNCFG = "progress.json", "summary.json", "run.json"
 
@@ -86,11 +96,6 @@ def round_dir(out: Path, r: int) -> Path:
 def _evaluate(ckpt_dir: Path, preset: Preset, r: int, extra: dict, reuse: bool = False) -> dict:
     """Evaluate a round's checkpoint on the test split (``reuse``: keep an ``eval.json`` the
     checkpoint already has for exactly these routes, e.g. an ``--init`` checkpoint evaluated before)."""
-    from learner.roles import pools
-    from takead.evaluate import evaluate_to_file
-    from takead.policy import checkpoint_policy
-    from takead.scenarios import split_routes
-
     specs = split_routes("test", None, preset.run.eval_routes or None)
     old = ckpt_dir / "eval.json"
     doc = json.loads(old.read_text()) if reuse and old.is_file() else None
@@ -157,96 +162,100 @@ def _resolve(request: RunRequest, resume: bool, auto_resume: bool) -> tuple[RunR
     return request, False
 
 
+class RoundLoop:
+    """The stages of one run, each a method; :meth:`run` calls them through :class:`Progress`."""
+
+    def __init__(self, request: RunRequest, preset: Preset, prog: Progress, log: Callable[[str], None],
+                 on_status: Callable[[CollectStatus], None] | None):
+        self.out, self.preset, self.prog, self.log, self.on_status = Path(request.out), preset, prog, log, on_status
+        self.init = request.init
+        self.demo_dir = request.demos or str(self.out / "demos")
+        self.first = Path(request.init) if request.init else round_dir(self.out, 0)
+
+    def run(self) -> list[dict]:
+        cfg, prog, log = self.preset.run, self.prog, self.log
+        if not self.init:
+            prog.stage("demos", self.demos, log)
+            prog.stage("pretrain", self.pretrain, log)
+        prog.stage("r0/eval", lambda: self.record(0, self.first, {}), log)
+        self.store = start_store(str(self.out / "store"), takeover_schema(load_checkpoint(self.first)), self.demo_dir)
+        self.control = start_control(cfg.actors, self.preset.rollout.slots)  # `takead scale` resizes the pool
+        try:
+            for r in range(1, cfg.rounds + 1):
+                prog.stage(f"r{r}/collect", lambda: self.collect(r), log)
+                prog.stage(f"r{r}/learn", lambda: self.learn(r), log)
+                prog.stage(f"r{r}/eval", lambda: self.evaluate(r), log)
+        finally:
+            request_rollout_resources(0, {})
+            ray.kill(self.control, no_restart=True)
+            ray.kill(self.store)
+        write_summary(self.out, prog.rounds)
+        return prog.rounds
+
+    def previous(self, r: int) -> Path:
+        return self.first if r == 1 else round_dir(self.out, r - 1)
+
+    def demos(self) -> None:
+        actors = self.preset.run.actors
+        collect_demos(self.demo_dir, self.preset.demos.samples, actors, scene=False, pools=pools(actors),
+                      expert=self.preset.expert)
+
+    def pretrain(self) -> None:
+        p = self.preset
+        pretrain_remote(self.demo_dir, str(round_dir(self.out, 0)), str(self.out / "tensorboard" / "pretrain"), p.model,
+                        p.pretrain, asdict(p.policy))
+
+    def record(self, r: int, ckpt_dir: Path, extra: dict) -> None:
+        doc = _evaluate(ckpt_dir, self.preset, r, extra, reuse=r == 0 and bool(self.init))
+        self.prog.rounds = sorted([x for x in self.prog.rounds if x["round"] != r] + [doc], key=lambda x: x["round"])
+        self.log(f"round {r}: DS {doc['ds']:.2f}, SR {doc['sr']:.2f}")
+
+    def collect(self, r: int) -> None:
+        cfg, ckpt = self.preset.run, load_checkpoint(self.previous(r))
+        status = collect(ckpt, r, cfg.samples, cfg.actors, str(self.out), self.preset.rollout, self.preset.takeover,
+                         policy_config(ckpt), demos=self.demo_dir, store=self.store, control=self.control,
+                         on_update=self.on_status, expert=self.preset.expert)
+        round_dir(self.out, r).mkdir(parents=True, exist_ok=True)
+        write_json(round_dir(self.out, r) / "collect.json", status.to_json())
+
+    def learn(self, r: int) -> None:
+        prev = self.previous(r)
+        packed = ray.put(pack_checkpoint(load_checkpoint(prev)))
+        state = str(prev) if (prev / "learner.json").exists() else None
+        learner = start_learner(packed, self.preset.learner, str(self.out / "tensorboard" / "learner"), state)
+        try:
+            dagger_src = ray.get(self.store.dagger_sources.remote(r))
+            simpo_src = ray.get(self.store.simpo_sources.remote(r))
+            losses = ray.get(learner.train_round.remote(dagger_src, simpo_src))
+            meta = {"round": r, "losses": losses, "store": ray.get(self.store.figures.remote())["stats"]}
+            ray.get(learner.checkpoint.remote(str(round_dir(self.out, r)), json.loads(json.dumps(meta, default=str))))
+        finally:
+            ray.kill(learner)
+        for stage, m in losses.items():
+            self.log(f"  {stage}: " + ", ".join(f"{k} {v:.4g}" for k, v in m.items() if isinstance(v, float)))
+
+    def evaluate(self, r: int) -> None:
+        c = json.loads((round_dir(self.out, r) / "collect.json").read_text())
+        extra = {"takeover_samples": c["stored"], "takeovers": c["totals"]["takeovers"],
+                 "collection_takeovers_per_km": c["totals"]["takeovers_per_km"], "discarded": c["totals"]["discarded"]}
+        self.record(r, round_dir(self.out, r), extra)
+
+
 def run(request: RunRequest, resume: bool = False, auto_resume: bool = False, log: Callable[[str], None] = print,
-        on_status: Callable | None = None, before_stage: Callable[[str], None] | None = None) -> list[dict]:
+        on_status: Callable[[CollectStatus], None] | None = None,
+        before_stage: Callable[[str], None] | None = None) -> list[dict]:
     """Run (or continue) the rounds of ``request``; returns the per-round results.
 
     ``on_status`` gets each collection's :class:`learner.collect.CollectStatus` as it changes;
     ``before_stage`` is called with each stage's key before it runs (a test seam: raising there
     is a crash at that stage)."""
-    from actors.demo import collect_demos
-    from actors.rollout import takeover_schema
-    from learner.collect import collect
-    from learner.roles import pools, pretrain_remote, request_rollout_resources, start_control, start_learner, start_store
-    from takead.policy.agent import policy_config
-    from takead.policy.checkpoint import load_checkpoint, pack_checkpoint
-    from takead.runtime import init_ray
-
     request, resume = _resolve(request, resume, auto_resume)
-    out, demos, init = Path(request.out), request.demos, request.init
+    out = Path(request.out)
     preset = request.config()
     out.mkdir(parents=True, exist_ok=True)
     if not resume:
         write_json(out / RUNCFG, {"request": {k: v for k, v in asdict(request).items() if k != "out"},
                                   "config": asdict(preset)})
-    prog = Progress(out, before_stage)
     cfg = preset.run
     init_ray(num_cpus=max(cfg.actors, cfg.eval_workers))
-    demo_dir = demos or str(out / "demos")
-
-    if not init:
-        prog.stage("demos", lambda: collect_demos(demo_dir, preset.demos.samples, cfg.actors, scene=False,
-                                                  pools=pools(cfg.actors)), log)
-
-        def do_pretrain():
-            pretrain_remote(demo_dir, str(round_dir(out, 0)), str(out / "tensorboard" / "pretrain"), preset.model,
-                            preset.pretrain, asdict(preset.policy))
-
-        prog.stage("pretrain", do_pretrain, log)
-    first = Path(init) if init else round_dir(out, 0)
-
-    def record(r: int, ckpt_dir: Path, extra: dict) -> None:
-        doc = _evaluate(ckpt_dir, preset, r, extra, reuse=r == 0 and bool(init))
-        prog.rounds = [x for x in prog.rounds if x["round"] != r] + [doc]
-        prog.rounds.sort(key=lambda x: x["round"])
-        x = prog.rounds[-1]
-        log(f"round {r}: DS {x['ds']:.2f}, SR {x['sr']:.2f}")
-
-    prog.stage("r0/eval", lambda: record(0, first, {}), log)
-    store = start_store(str(out / "store"), takeover_schema(load_checkpoint(first)), demo_dir)
-    control = start_control(cfg.actors, preset.rollout.slots)  # `takead scale` resizes the pool through it
-    try:
-        for r in range(1, cfg.rounds + 1):
-            prev = first if r == 1 else round_dir(out, r - 1)
-            ckpt = load_checkpoint(prev)
-
-            def do_collect():
-                status = collect(ckpt, r, cfg.samples, cfg.actors, str(out), preset.rollout, preset.takeover,
-                                 policy_config(ckpt), demos=demo_dir, store=store, control=control,
-                                 on_update=on_status)
-                round_dir(out, r).mkdir(parents=True, exist_ok=True)
-                write_json(round_dir(out, r) / "collect.json", status.to_json())
-
-            prog.stage(f"r{r}/collect", do_collect, log)
-
-            def do_learn():
-                packed = ray.put(pack_checkpoint(ckpt))
-                state = str(prev) if (prev / "learner.json").exists() else None
-                learner = start_learner(packed, preset.learner, str(out / "tensorboard" / "learner"), state)
-                try:
-                    dagger_src = ray.get(store.dagger_sources.remote(r))
-                    simpo_src = ray.get(store.simpo_sources.remote(r))
-                    losses = ray.get(learner.train_round.remote(dagger_src, simpo_src))
-                    meta = {"round": r, "losses": losses, "store": ray.get(store.figures.remote())["stats"]}
-                    ray.get(learner.checkpoint.remote(str(round_dir(out, r)), json.loads(json.dumps(meta, default=str))))
-                finally:
-                    ray.kill(learner)
-                for stage, m in losses.items():
-                    log(f"  {stage}: " + ", ".join(f"{k} {v:.4g}" for k, v in m.items() if isinstance(v, float)))
-
-            prog.stage(f"r{r}/learn", do_learn, log)
-
-            def do_eval():
-                c = json.loads((round_dir(out, r) / "collect.json").read_text())
-                extra = {"takeover_samples": c["stored"], "takeovers": c["totals"]["takeovers"],
-                         "collection_takeovers_per_km": c["totals"]["takeovers_per_km"],
-                         "discarded": c["totals"]["discarded"]}
-                record(r, round_dir(out, r), extra)
-
-            prog.stage(f"r{r}/eval", do_eval, log)
-    finally:
-        request_rollout_resources(0, {})
-        ray.kill(control, no_restart=True)
-        ray.kill(store)
-    write_summary(out, prog.rounds)
-    return prog.rounds
+    return RoundLoop(request, preset, Progress(out, before_stage), log, on_status).run()

@@ -31,6 +31,14 @@ from takead.data import DataError, SampleSchema, SampleWriter, check_file, count
 from takead.data.mcap_io import mcap_files
 
 
+@dataclass(frozen=True)
+class DaggerSources:
+    """DAgger's data, by kind: demonstration directories and takeover shards (MCAP paths)."""
+
+    demos: list[str]
+    takeovers: list[str]
+
+
 @dataclass
 class SegmentRecord:
     """One index line."""
@@ -202,9 +210,9 @@ class ReplayStore:
                 out += [str(p) for p in mcap_files(d) if not p.name.endswith(".recovered.mcap")]
         return out
 
-    def dagger_sources(self, round_: int) -> list[str]:
+    def dagger_sources(self, round_: int) -> DaggerSources:
         """DAgger's data: every demonstration and every takeover round up to ``round_``."""
-        return ([self.demos] if self.demos else []) + self.shards(list(range(round_ + 1)))
+        return DaggerSources([self.demos] if self.demos else [], self.shards(list(range(round_ + 1))))
 
     def simpo_sources(self, round_: int) -> list[str]:
         """SimPO's data: the current round only."""

@@ -8,9 +8,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from typing import Any, TypeVar
 
+from takead.control import COAST, THROTTLE_ACC
 from takead.errors import InputError
 
 
@@ -263,3 +264,211 @@ class RunConfig:
             check_field(isinstance(getattr(self, k), int) and getattr(self, k) >= 1, n, k, getattr(self, k), "must be >= 1")
         check_field(isinstance(self.eval_routes, int) and self.eval_routes >= 0, n, "eval_routes", self.eval_routes,
                     "must be >= 0")
+
+
+MODES = ("hybrid", "trajectory", "control")
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Sizes of the model. Observation sizes must match the :class:`ObservationConfig` used."""
+
+    d_model: int = 64
+    """Token width C."""
+    heads: int = 4
+    """Attention heads (must divide ``d_model``)."""
+    encoder_layers: int = 2
+    """Self-attention layers of the scene encoder."""
+    ffn: int = 128
+    """Hidden width of the feed-forward blocks."""
+    modes: int = 6
+    """N_mod: future modes per agent of the prediction head."""
+    vocab_size: int = 256
+    """k: entries of the trajectory vocabulary."""
+    plan_points: int = 6
+    """Waypoints per trajectory (0.5 s apart)."""
+    n_agents: int = 16
+    agent_features: int = 10
+    n_lanes: int = 12
+    lane_points: int = 10
+    lane_features: int = 10
+    ego_features: int = 3
+    commands: int = 7
+    ego_action_inputs: bool = False
+    """Feed the ego's last acceleration and steer (observation ``ego[1:]``) to the model. Off by
+    default: the previous action predicts the next one so well that imitation learns to copy it
+    and never starts or stops on its own (the copycat problem, Wen et al. 2020); speed stays."""
+
+    def __post_init__(self) -> None:
+        n = type(self).__name__
+        for name in ("d_model", "heads", "encoder_layers", "ffn", "modes", "vocab_size", "plan_points", "n_agents",
+                     "agent_features", "n_lanes", "lane_points", "lane_features", "ego_features", "commands"):
+            v = getattr(self, name)
+            check_field(isinstance(v, int) and not isinstance(v, bool) and v >= 1, n, name, v, "must be an integer >= 1")
+        check_field(isinstance(self.ego_action_inputs, bool), n, "ego_action_inputs", self.ego_action_inputs,
+                    "must be true or false")
+        check_field(self.d_model % self.heads == 0, n, "heads", self.heads, f"must divide d_model = {self.d_model}")
+
+    def check_observation(self, shapes: dict[str, tuple]) -> None:
+        """Refuse observation shapes that this model was not built for, naming the field."""
+        want = {"agents": (self.n_agents, self.agent_features), "lanes": (self.n_lanes, self.lane_points, 2),
+                "lane_attrs": (self.n_lanes, self.lane_features), "ego": (self.ego_features,),
+                "command": (self.commands,)}
+        for k, shape in want.items():
+            got = tuple(shapes.get(k, ()))
+            if got != shape:
+                raise ConfigError(f"observation {k!r} has shape {got}, the model expects {shape}")
+
+
+@dataclass(frozen=True)
+class FollowerConfig:
+    """Gains of the trajectory follower (TCP/Transfuser-style, tuned on highway-env)."""
+
+    speed_kp: float = 0.25
+    speed_ki: float = 0.05
+    speed_kd: float = 0.1
+    angle_kp: float = 1.0
+    angle_ki: float = 0.0
+    angle_kd: float = 0.2
+    lookahead: float = 1.0
+    """Look-ahead time for the aim point [s] (at least ``min_lookahead`` metres)."""
+    min_lookahead: float = 5.0
+    brake_speed: float = 0.4
+    """Brake when the trajectory asks for less than this speed [m/s] ..."""
+    brake_ratio: float = 1.15
+    """... or when we are this much faster than it asks for."""
+    max_throttle: float = 1.0
+    hold_throttle: float = COAST / THROTTLE_ACC
+    """Feed-forward throttle that holds the speed (cancels the coasting deceleration), so the PID
+    needs no steady-state error to cruise."""
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    """How the model's outputs become a control (every piece switchable, paper Table IV)."""
+
+    mode: str = "hybrid"
+    """``hybrid`` (ensemble of both branches), ``trajectory`` (PID on the trajectory only) or
+    ``control`` (control branch only)."""
+    creeping: bool = True
+    """Safety creeping: no leader and still for ``creep_after`` s → throttle 0.7 for 1 s."""
+    creep_after: float = 2.5
+    creep_duration: float = 1.0
+    creep_throttle: float = 0.7
+    temperature: float = 0.0
+    """0 = top-1 (the default); > 0 samples from the distributions sharpened/flattened by it."""
+    top_k: int = 0
+    """With ``temperature > 0``: sample among the ``top_k`` most likely only (0 = all)."""
+    leader_distance: float = 30.0
+    """A valid observed agent within this distance ahead [m] ..."""
+    leader_half_width: float = 2.0
+    """... and this lateral offset [m] is a leader (creeping stays off)."""
+    threads: int = 1
+    """torch threads for inference (1 per actor: actors run side by side)."""
+    follower: FollowerConfig = field(default_factory=FollowerConfig)
+
+    def __post_init__(self) -> None:
+        n = type(self).__name__
+        check_field(self.mode in MODES, n, "mode", self.mode, f"must be one of {MODES}")
+        check_field(isinstance(self.creeping, bool), n, "creeping", self.creeping, "must be true or false")
+        check_field(math.isfinite(self.temperature) and self.temperature >= 0, n, "temperature", self.temperature, "must be >= 0")
+        check_field(isinstance(self.top_k, int) and self.top_k >= 0, n, "top_k", self.top_k, "must be an integer >= 0")
+        for k in ("creep_after", "creep_duration", "leader_distance", "leader_half_width"):
+            check_field(getattr(self, k) > 0, n, k, getattr(self, k), "must be > 0")
+        check_field(0 <= self.creep_throttle <= 1, n, "creep_throttle", self.creep_throttle, "must be in [0, 1]")
+        check_field(isinstance(self.threads, int) and self.threads >= 0, n, "threads", self.threads,
+               "must be >= 0 (0 = torch default)")
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    """Expert demonstrations recorded before pre-training."""
+
+    samples: int = 20000
+    """Stop once the demo directory holds this many samples."""
+
+    def __post_init__(self) -> None:
+        check_field(isinstance(self.samples, int) and self.samples >= 1, "DemoConfig", "samples", self.samples, "must be >= 1")
+
+
+@dataclass(frozen=True)
+class PretrainConfig:
+    """Three-stage imitation pre-training."""
+
+    perception_epochs: int = 8
+    """Stage 1: detection denoising + multi-modal prediction."""
+    trajectory_epochs: int = 3
+    """Stage 2: + trajectory branch (KL to the vocabulary targets)."""
+    control_epochs: int = 3
+    """Stage 3: + control branch (KL to the expert's bins)."""
+    batch_size: int = 128
+    lr: float = 2e-4
+    """Initial learning rate of every stage's cosine schedule."""
+    weight_decay: float = 0.01
+    grad_clip: float = 1.0
+    """Max global gradient norm (0 = off)."""
+    aux_weight: float = 1.0
+    """Weight of the earlier stages' losses in the later stages."""
+    target_temperature: float = 1.0
+    """τ of the trajectory target softmax(−d²/τ) [m²]."""
+    balance: float = 0.5
+    """Weight each sample by the frequency of its expert bins to the power −balance in the branch
+    losses (0 = off): braking is 3 % of the demos, steering 16 %."""
+    val_fraction: float = 0.1
+    """Share of demo routes held out for validation."""
+    seed: int = 0
+    device: str = "auto"
+    """``auto`` (a GPU when present, else CPU), ``cpu``, ``cuda``, ``cuda:1`` ..."""
+    threads: int = 0
+    """torch CPU threads (0 = torch's default)."""
+
+    def __post_init__(self) -> None:
+        n = type(self).__name__
+        for k in ("perception_epochs", "trajectory_epochs", "control_epochs"):
+            v = getattr(self, k)
+            check_field(isinstance(v, int) and v >= 0, n, k, v, "must be an integer >= 0")
+        check_field(isinstance(self.batch_size, int) and self.batch_size >= 1, n, "batch_size", self.batch_size, "must be >= 1")
+        for k in ("lr", "target_temperature"):
+            v = getattr(self, k)
+            check_field(isinstance(v, (int, float)) and math.isfinite(v) and v > 0, n, k, v, "must be > 0")
+        for k in ("weight_decay", "grad_clip", "aux_weight", "balance"):
+            v = getattr(self, k)
+            check_field(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0, n, k, v, "must be >= 0")
+        check_field(0 <= self.val_fraction < 1, n, "val_fraction", self.val_fraction, "must be in [0, 1)")
+        check_field(self.device == "auto" or self.device.startswith(("cpu", "cuda", "mps")), n, "device", self.device,
+               "must be auto, cpu, cuda[:i] or mps")
+
+    def epochs(self, stage: str) -> int:
+        return getattr(self, f"{stage}_epochs")
+
+
+@dataclass(frozen=True)
+class ExpertConfig:
+    """Tuning of the expert."""
+
+    risk_horizon: float = 2.0
+    """Horizon of ``collision_risk`` (the takeover trigger) [s]."""
+    plan_horizon: float = 3.0
+    """Horizon of the expert's own forecast check [s]."""
+    a_max: float = 2.0
+    """IDM maximum acceleration [m/s²]."""
+    b_comfort: float = 3.0
+    """IDM comfortable deceleration [m/s²]."""
+    time_gap: float = 1.3
+    """IDM time headway [s]."""
+    min_gap: float = 3.0
+    """IDM jam distance, bumper to bumper [m]."""
+    turn_lat_acc: float = 2.5
+    """Lateral acceleration allowed in junction curves [m/s²]."""
+    zone_decel: float = 1.5
+    """Deceleration used to reach a lower speed limit at its start [m/s²]."""
+    yield_window: float = 1.5
+    """Give way when another vehicle would be where the ego will be within ± this [s]."""
+    yield_distance: float = 45.0
+    """Start checking a junction's conflicts this far before its entry [m]."""
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            check_field(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0,
+                        "ExpertConfig", f.name, v, "must be a number > 0")

@@ -12,10 +12,20 @@ from pathlib import Path
 
 import yaml
 
-from takead.config import ConfigError, LearnerConfig, RolloutConfig, RunConfig, TakeoverConfig, from_dict, parse_overrides
-from takead.policy.agent import PolicyConfig
-from takead.policy.model import ModelConfig
-from takead.policy.train import DemoConfig, PretrainConfig
+from takead.config import (
+    ConfigError,
+    DemoConfig,
+    ExpertConfig,
+    LearnerConfig,
+    ModelConfig,
+    PolicyConfig,
+    PretrainConfig,
+    RolloutConfig,
+    RunConfig,
+    TakeoverConfig,
+    from_dict,
+    parse_overrides,
+)
 
 PRESET_DIR = Path(__file__).parent / "presets"
 
@@ -32,6 +42,8 @@ class Preset:
     rollout: RolloutConfig = field(default_factory=RolloutConfig)
     learner: LearnerConfig = field(default_factory=LearnerConfig)
     run: RunConfig = field(default_factory=RunConfig)
+    expert: ExpertConfig = field(default_factory=ExpertConfig)
+    """The privileged expert of the demonstrations and of the rollouts' shadow mode."""
 
 
 def preset_names() -> list[str]:

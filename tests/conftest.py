@@ -56,9 +56,9 @@ def tiny_ckpt(tmp_path_factory):
     import numpy as np
     import torch
 
-    from takead.config import ObservationConfig
+    from takead.config import ModelConfig, ObservationConfig
     from takead.policy.checkpoint import Checkpoint, save_checkpoint
-    from takead.policy.model import DrivingModel, ModelConfig
+    from takead.policy.model import DrivingModel
 
     torch.manual_seed(0)
     speeds = np.linspace(0, 25, 16)

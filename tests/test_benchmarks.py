@@ -122,12 +122,12 @@ def test_rllib_env_drives_a_rollout_slots_routes_with_a_flat_observation():
     """The peer's env needs no RLlib: the rollout actor's routes in order, one flat vector per step."""
     import numpy as np
 
-    from actors.rollout import train_routes
+    from actors.rollout import slot_routes
     from benchmarks.rllib import MixEnv
     from takead.config import RolloutConfig
 
     env = MixEnv({"slot": 3, "round": 1})
-    want = train_routes(3, 1, RolloutConfig())
+    want = slot_routes(3, 1, RolloutConfig())
     first = next(want)
     obs, _ = env.reset()
     assert env.route == first and obs.shape == env.observation_space.shape == (530,)

@@ -258,7 +258,7 @@ def test_scale_the_rollout_pool_one_two_one_while_collecting(cluster, tiny_ckpt,
 def test_ray_job_submit_runs_takead_run_smoke(cluster, tmp_path):
     out = tmp_path / "run"
     p = _submit(cluster, "takead-smoke", "takead", "run", "--preset", "smoke", "--out", str(out), "--quiet",
-                "--auto-resume", "--set", "rollout.resource=rollout")
+                "--auto-resume", "--set", "rollout.resource=rollout", "--set", "run.eval_routes=4")
     assert "Job 'takead-smoke' succeeded" in p.stdout + p.stderr, p.stdout[-3000:] + p.stderr[-3000:]
     assert "Job 'takead-smoke' succeeded" in _job_status(cluster, "takead-smoke")
     logs = cluster.ray("job", "logs", "--address", cluster.dashboard, "takead-smoke").stdout
@@ -279,6 +279,6 @@ def test_ray_job_submit_runs_takead_run_smoke(cluster, tmp_path):
     assert {nodes[t["node_id"]] for t in tasks if t["name"] == "_pretrain"} == {"127.0.0.2"}  # pre-training too
     # a retried job with the same command continues the finished run instead of starting over
     again = _submit(cluster, "takead-smoke-retry", "takead", "run", "--preset", "smoke", "--out", str(out),
-                    "--quiet", "--auto-resume", "--set", "rollout.resource=rollout")
+                    "--quiet", "--auto-resume", "--set", "rollout.resource=rollout", "--set", "run.eval_routes=4")
     assert "done before, skipped" in again.stdout + again.stderr
     assert json.loads((out / "summary.json").read_text()) == rounds

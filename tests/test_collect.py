@@ -8,14 +8,13 @@ import numpy as np
 import pytest
 from support import local_metrics_url, wait_for_metrics
 
-from actors.rollout import RolloutWorker, Segment, takeover_schema, train_routes
+from actors.rollout import RolloutWorker, Segment, slot_routes, takeover_schema
 from actors.takeover import TakeoverMonitor, discard_reason
 from learner.store import ReplayStore
-from takead.config import ConfigError, RolloutConfig, TakeoverConfig
+from takead.config import ConfigError, PolicyConfig, RolloutConfig, TakeoverConfig
 from takead.control import Control
 from takead.data import DataError
 from takead.metrics import Infraction
-from takead.policy.agent import PolicyConfig
 from takead.policy.checkpoint import load_checkpoint, weights_blob
 from takead.policy.dataset import load_samples
 
@@ -71,7 +70,7 @@ def worker_segments(tiny_ckpt):
     ck = load_checkpoint(tiny_ckpt)
     cfg = RolloutConfig(envs=2)
     segs = []
-    w = RolloutWorker("a0", ck, PolicyConfig(), TakeoverConfig(), cfg, 1, train_routes(0, 1, cfg), segs.append)
+    w = RolloutWorker("a0", ck, PolicyConfig(), TakeoverConfig(), cfg, 1, slot_routes(0, 1, cfg), segs.append)
     stats = w.run(120)
     return w, segs, stats, ck
 
@@ -141,12 +140,12 @@ def test_store_refuses_a_bad_segment_and_keeps_what_it_has(worker_segments, tmp_
     store.add(Segment(**{**good.__dict__, "index": 91, "samples": [], "discarded": "collision_vehicle"}))
     st = store.stats()[1]
     assert st["samples"] == len(good.samples) and st["discarded"] == {"collision_vehicle": 1}
-    assert store.dagger_sources(1)[0] == "demos/" and store.samples_on_disk(1) == len(good.samples)
+    assert store.dagger_sources(1).demos == ["demos/"] and store.samples_on_disk(1) == len(good.samples)
     store.add(Segment(**{**good.__dict__, "round": 2}))
     store.add(Segment(**{**good.__dict__, "round": 3}))
     rounds_of = lambda files: sorted({int(f.split("round-")[1][:3]) for f in files if "round-" in f})  # noqa: E731
-    assert rounds_of(store.dagger_sources(2)) == [1, 2] and "demos/" in store.dagger_sources(2)  # DAgger: all so far
-    assert rounds_of(store.simpo_sources(2)) == [2] and rounds_of(store.dagger_sources(3)) == [1, 2, 3]  # SimPO: current
+    assert rounds_of(store.dagger_sources(2).takeovers) == [1, 2]  # DAgger: all so far
+    assert rounds_of(store.simpo_sources(2)) == [2] and rounds_of(store.dagger_sources(3).takeovers) == [1, 2, 3]  # SimPO
 
 
 @pytest.mark.ray
@@ -244,7 +243,8 @@ def test_back_pressure_bounds_the_segments_in_flight(ray_local):
 
 def test_dagger_data_is_demos_and_every_round_with_takeover_weights(worker_segments, tmp_path):
     from actors.recording import demo_schema
-    from learner.roles import dagger_data
+    from learner.learner import dagger_data
+    from learner.store import DaggerSources
     from takead.data import SampleWriter
 
     _, segs, _, ck = worker_segments
@@ -265,4 +265,4 @@ def test_dagger_data_is_demos_and_every_round_with_takeover_weights(worker_segme
     assert len(data) == n_demo + n_takeover
     assert data.data["weight"].tolist() == [1.0] * n_demo + [3.0] * n_takeover
     assert "weight" not in dagger_data(store.dagger_sources(2), 1.0).data
-    assert len(dagger_data(store.simpo_sources(2), 1.0)) == len(kept[2].samples)
+    assert len(dagger_data(DaggerSources([], store.simpo_sources(2)), 1.0)) == len(kept[2].samples)

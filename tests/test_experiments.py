@@ -14,7 +14,7 @@ from takead.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 ARGS = ["--preset", "smoke", "--seeds", "0", "--rounds", "1", "--table-round", "1", "--strategy-rounds", "1",
-        "--eval-routes", "4", "--episodes", "1", "--workers", "2", "--actors", "2", "--set", "run.samples=60"]
+        "--eval-routes", "4", "--episodes", "1", "--workers", "1", "--actors", "2", "--set", "run.samples=60"]
 pytestmark = pytest.mark.timeout(2400)  # the module's fixture runs every experiment once
 
 

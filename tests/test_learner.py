@@ -5,9 +5,9 @@ import pytest
 import torch
 
 from learner.learner import Learner
-from takead.config import ConfigError, LearnerConfig
+from takead.config import ConfigError, LearnerConfig, PolicyConfig
 from takead.losses import simpo_loss
-from takead.policy.agent import PolicyConfig, PolicyNet
+from takead.policy.agent import PolicyNet
 from takead.policy.checkpoint import load_checkpoint
 
 
@@ -31,9 +31,9 @@ def test_simpo_prefers_the_expert_over_the_current_argmax():
 
 
 def _data(ck, n=256, seed=0):
-    from benchmarks.policy import synthetic
+    from takead.policy.dataset import synthetic_samples
 
-    data = synthetic(n, ck.model.cfg, seed)
+    data = synthetic_samples(n, ck.model.cfg, seed)
     data.data["expert/plan"] = ck.model.vocab[torch.randint(0, ck.model.cfg.vocab_size, (n,))] + 0.05
     return data
 

@@ -35,7 +35,7 @@ def test_collision_prefilter_answers_exactly_as_the_separating_axis_test():
 
 
 def _model(seed: int) -> DrivingModel:
-    from takead.policy.model import ModelConfig
+    from takead.config import ModelConfig
 
     torch.manual_seed(seed)
     vocab = torch.cumsum(torch.rand(16, 6, 2), dim=1)
@@ -43,10 +43,10 @@ def _model(seed: int) -> DrivingModel:
 
 
 def _observations(n: int, seed: int = 0) -> list[dict]:
-    from benchmarks.policy import synthetic
-    from takead.policy.model import ModelConfig
+    from takead.config import ModelConfig
+    from takead.policy.dataset import synthetic_samples
 
-    data = synthetic(n, ModelConfig(vocab_size=16), seed)
+    data = synthetic_samples(n, ModelConfig(vocab_size=16), seed)
     return [{k: data.data[f"obs/{k}"][i].numpy() for k in ("agents", "lanes", "lane_attrs", "ego", "command")}
             for i in range(n)]
 
@@ -63,8 +63,8 @@ def _reference(model: DrivingModel, observations: list[dict]):
 
 
 def test_inference_without_heads_and_with_cached_queries_is_bit_identical():
-    from takead.config import ObservationConfig
-    from takead.policy.agent import PolicyConfig, PolicyNet
+    from takead.config import ObservationConfig, PolicyConfig
+    from takead.policy.agent import PolicyNet
     from takead.policy.checkpoint import Checkpoint
 
     model = _model(0)
@@ -85,13 +85,12 @@ def test_inference_without_heads_and_with_cached_queries_is_bit_identical():
 
 @pytest.mark.parametrize("stage", ["dagger", "simpo"])
 def test_learner_losses_without_the_heads_are_bit_identical(stage, monkeypatch):
-    from benchmarks.policy import synthetic
     from learner.learner import Learner
-    from takead.config import LearnerConfig, ObservationConfig
+    from takead.config import LearnerConfig, ModelConfig, ObservationConfig
     from takead.policy.checkpoint import Checkpoint
-    from takead.policy.model import ModelConfig
+    from takead.policy.dataset import synthetic_samples
 
-    data = synthetic(32, ModelConfig(vocab_size=16))
+    data = synthetic_samples(32, ModelConfig(vocab_size=16))
     batch = data.batch(np.arange(32))
     results = []
     for heads in (False, True):
@@ -114,16 +113,15 @@ def test_learner_losses_without_the_heads_are_bit_identical(stage, monkeypatch):
 def test_a_rollout_is_bit_identical_with_every_fast_path_off(tiny_ckpt, monkeypatch):
     """Same routes, same policy: the encoded takeover segments and the statistics are identical
     whether the rollout uses the fast paths or the plain ones."""
-    from actors.rollout import RolloutWorker, train_routes
-    from takead.config import RolloutConfig, TakeoverConfig
-    from takead.policy.agent import PolicyConfig
+    from actors.rollout import RolloutWorker, slot_routes
+    from takead.config import PolicyConfig, RolloutConfig, TakeoverConfig
     from takead.policy.checkpoint import load_checkpoint
 
     def rollout():
         cfg = RolloutConfig(envs=2)
         segs = []
         w = RolloutWorker("a0", load_checkpoint(tiny_ckpt), PolicyConfig(), TakeoverConfig(), cfg, 1,
-                          train_routes(0, 1, cfg), segs.append)
+                          slot_routes(0, 1, cfg), segs.append)
         st = w.run(60)
         return [(s.trigger, s.scenario, s.seed, s.index, s.discarded, s.samples) for s in segs], \
             (st.env_steps, st.policy_steps, st.episodes, dict(st.takeovers), st.samples)

@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 from takead.cli import main
+from takead.config import PretrainConfig
 from takead.policy.checkpoint import load_checkpoint
 from takead.policy.dataset import load_samples
-from takead.policy.train import STAGES, PretrainConfig, pretrain
+from takead.policy.train import STAGES, pretrain
 from takead.presets import load_preset
 
 TINY = ["demos.samples=300", "model.vocab_size=16", "model.d_model=16", "model.ffn=32", "pretrain.batch_size=32"]

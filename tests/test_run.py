@@ -16,6 +16,9 @@ def _takead(*args, env_extra=None, timeout=600):
                           timeout=timeout)
 
 
+FAST = ("run.eval_routes=4",)  # the smoke preset with fewer evaluation routes
+
+
 class Crash(Exception):
     pass
 
@@ -33,7 +36,7 @@ def crashed_then_resumed(tmp_path_factory):
 
     out = tmp_path_factory.mktemp("run") / "smoke"
     with pytest.raises(Crash) as first:
-        run(RunRequest(str(out), "smoke"), log=lambda s: None, before_stage=_crash_before("r2/learn"))
+        run(RunRequest(str(out), "smoke", FAST), log=lambda s: None, before_stage=_crash_before("r2/learn"))
     progress_after_crash = json.loads((out / "progress.json").read_text())
     store_after_crash = [json.loads(x) for x in (out / "store" / "index.jsonl").read_text().splitlines()]
     second = _takead("run", "--resume", str(out), "--quiet")
@@ -84,7 +87,7 @@ def test_resume_after_a_failure_during_collection(tmp_path):
             raise Crash(f"injected failure in stage r{status.round}/collect after {status.stored} samples")
 
     with pytest.raises(Crash, match="injected failure in stage r1/collect"):
-        run(RunRequest(str(out), "smoke", rounds=1), log=lambda s: None, on_status=die_mid_collection)
+        run(RunRequest(str(out), "smoke", FAST, rounds=1), log=lambda s: None, on_status=die_mid_collection)
     before = [json.loads(x) for x in (out / "store" / "index.jsonl").read_text().splitlines()]
     assert 0 < sum(r["samples"] for r in before) < 150
     second = _takead("run", "--resume", str(out), "--quiet")

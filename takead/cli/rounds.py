@@ -45,7 +45,7 @@ def cmd_collect(args) -> int:
     t0 = time.perf_counter()
     with Live(console=views.console(), refresh_per_second=2, transient=False) as live:
         status = collect(ckpt, args.round, args.samples, args.actors, args.out, rollout, preset.takeover,
-                         policy_config(ckpt), demos=args.demos,
+                         policy_config(ckpt), demos=args.demos, expert=preset.expert,
                          on_update=None if args.quiet else lambda s: live.update(views.status_view(s.to_json())))
     doc = status.to_json()
     print(json.dumps({"round": doc["round"], "stored": doc["stored"], "new": doc["new"],

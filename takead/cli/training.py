@@ -10,15 +10,16 @@ from takead.cli import views
 from takead.cli.common import add_preset_args
 
 
-def record_demos(out: str, samples: int, workers: int, quiet: bool, split: str = "train", scene: bool = False
-                 ) -> tuple[list, int]:
+def record_demos(out: str, samples: int, workers: int, quiet: bool, split: str = "train", scene: bool = False,
+                 expert=None) -> tuple[list, int]:
     """``collect_demos`` behind the demo progress bar; returns every route and the samples ``out``
     held before (it resumes)."""
     from actors.demo import collect_demos
     from learner.roles import pools
 
     with views.demo_progress(out, samples, quiet) as bar:
-        results = collect_demos(out, samples, workers, split, scene=scene, progress=bar, pools=pools(workers))
+        results = collect_demos(out, samples, workers, split, scene=scene, progress=bar, pools=pools(workers),
+                                expert=expert)
     return results, bar.held or 0
 
 
@@ -52,7 +53,7 @@ def cmd_pretrain(args) -> int:
     console = views.console()
     t0 = time.perf_counter()
     if args.collect:
-        record_demos(args.data, preset.demos.samples, args.workers, args.quiet)
+        record_demos(args.data, preset.demos.samples, args.workers, args.quiet, expert=preset.expert)
     t_demo = time.perf_counter() - t0
     tb = args.tensorboard or os.path.join(args.out, "tensorboard")
     with views.pretrain_progress(args.quiet) as progress:

@@ -11,56 +11,17 @@ both for one env, behind :class:`takead.policy.Policy`.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 
 import numpy as np
 import torch
 
-from takead.config import ConfigError, check_field, from_dict, parse_overrides
+from takead.config import ConfigError, PolicyConfig, from_dict, parse_overrides
 from takead.control import BRAKE_BINS, PLAN_DT, STEER_BINS, THROTTLE_BINS, Control, to_action
 from takead.data.schema import OBS_KEYS
 from takead.policy.checkpoint import Checkpoint, load_checkpoint
 from takead.policy.model import control_log_probs, trajectory_log_probs
-from takead.policy.tracking import Creeper, FollowerConfig, TrajectoryFollower, ensemble
-
-MODES = ("hybrid", "trajectory", "control")
-
-
-@dataclass(frozen=True)
-class PolicyConfig:
-    """How the model's outputs become a control (every piece switchable, paper Table IV)."""
-
-    mode: str = "hybrid"
-    """``hybrid`` (ensemble of both branches), ``trajectory`` (PID on the trajectory only) or
-    ``control`` (control branch only)."""
-    creeping: bool = True
-    """Safety creeping: no leader and still for ``creep_after`` s → throttle 0.7 for 1 s."""
-    creep_after: float = 2.5
-    creep_duration: float = 1.0
-    creep_throttle: float = 0.7
-    temperature: float = 0.0
-    """0 = top-1 (the default); > 0 samples from the distributions sharpened/flattened by it."""
-    top_k: int = 0
-    """With ``temperature > 0``: sample among the ``top_k`` most likely only (0 = all)."""
-    leader_distance: float = 30.0
-    """A valid observed agent within this distance ahead [m] ..."""
-    leader_half_width: float = 2.0
-    """... and this lateral offset [m] is a leader (creeping stays off)."""
-    threads: int = 1
-    """torch threads for inference (1 per actor: actors run side by side)."""
-    follower: FollowerConfig = field(default_factory=FollowerConfig)
-
-    def __post_init__(self) -> None:
-        n = type(self).__name__
-        check_field(self.mode in MODES, n, "mode", self.mode, f"must be one of {MODES}")
-        check_field(isinstance(self.creeping, bool), n, "creeping", self.creeping, "must be true or false")
-        check_field(math.isfinite(self.temperature) and self.temperature >= 0, n, "temperature", self.temperature, "must be >= 0")
-        check_field(isinstance(self.top_k, int) and self.top_k >= 0, n, "top_k", self.top_k, "must be an integer >= 0")
-        for k in ("creep_after", "creep_duration", "leader_distance", "leader_half_width"):
-            check_field(getattr(self, k) > 0, n, k, getattr(self, k), "must be > 0")
-        check_field(0 <= self.creep_throttle <= 1, n, "creep_throttle", self.creep_throttle, "must be in [0, 1]")
-        check_field(isinstance(self.threads, int) and self.threads >= 0, n, "threads", self.threads,
-               "must be >= 0 (0 = torch default)")
+from takead.policy.tracking import Creeper, TrajectoryFollower, ensemble
 
 
 @dataclass

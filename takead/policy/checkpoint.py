@@ -22,10 +22,10 @@ from safetensors import SafetensorError
 from safetensors.torch import load as load_bytes
 from safetensors.torch import load_file, save, save_file
 
-from takead.config import ConfigError, ObservationConfig, from_dict
+from takead.config import ConfigError, ModelConfig, ObservationConfig, from_dict
 from takead.errors import InputError
 from takead.io import atomic_path
-from takead.policy.model import DrivingModel, ModelConfig
+from takead.policy.model import DrivingModel
 
 FORMAT = "takead-checkpoint"
 FORMAT_VERSION = 1

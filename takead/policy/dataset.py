@@ -14,6 +14,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from takead.config import ModelConfig
+from takead.control import N_BRAKE, N_STEER, N_THROTTLE
 from takead.data import DataError, read_dir, read_samples
 from takead.data.schema import OBS_KEYS
 
@@ -130,3 +132,27 @@ def vocab_targets(plan: Tensor, vocab: Tensor, temperature: float) -> tuple[Tens
     torch twin of :meth:`takead.policy.vocab.Vocabulary.targets`)."""
     d = (plan[:, None] - vocab[None]).norm(dim=-1).mean(-1)  # (B, K)
     return torch.softmax(-(d**2) / temperature, dim=-1), d.argmin(-1)
+
+
+def synthetic_samples(n: int, cfg: ModelConfig, seed: int = 0) -> SampleTensors:
+    """Random samples of the shapes ``cfg`` takes (about half the agent slots and most lanes valid):
+    for tests and benchmarks of training and inference that need no simulator."""
+
+    g = torch.Generator().manual_seed(seed)
+    agents = torch.randn(n, cfg.n_agents, cfg.agent_features, generator=g) * 10
+    agents[..., -1] = (torch.rand(n, cfg.n_agents, generator=g) > 0.5).float()
+    attrs = torch.rand(n, cfg.n_lanes, cfg.lane_features, generator=g)
+    attrs[..., 0] = (attrs[..., 0] > 0.2).float()
+    cmd = torch.zeros(n, cfg.commands)
+    cmd[torch.arange(n), torch.randint(0, cfg.commands, (n,), generator=g)] = 1
+    plan = torch.cumsum(torch.rand(n, cfg.plan_points, 2, generator=g) * torch.tensor([8.0, 0.5]), dim=1)
+    data = {
+        "obs/agents": agents, "obs/lanes": torch.randn(n, cfg.n_lanes, cfg.lane_points, 2, generator=g) * 15,
+        "obs/lane_attrs": attrs, "obs/ego": torch.rand(n, cfg.ego_features, generator=g) * 20, "obs/command": cmd,
+        "expert/plan": plan,
+        "expert/bins": torch.stack([torch.randint(0, k, (n,), generator=g) for k in (N_THROTTLE, N_BRAKE, N_STEER)], -1),
+        "truth/agents": agents.clone(),
+        "truth/future": torch.randn(n, cfg.n_agents, cfg.plan_points, 2, generator=g) * 10,
+        "truth/future_valid": (torch.rand(n, cfg.n_agents, cfg.plan_points, generator=g) > 0.3).float(),
+    }
+    return SampleTensors(data, [("synthetic", i // 100) for i in range(n)])

@@ -25,7 +25,7 @@ import torch
 from torch import Tensor, nn
 from torch.nn import functional as F
 
-from takead.config import ConfigError, check_field
+from takead.config import ConfigError, ModelConfig
 from takead.control import N_BRAKE, N_STEER, N_THROTTLE
 
 CONTROL_GROUPS = (N_THROTTLE, N_BRAKE, N_STEER)
@@ -34,55 +34,6 @@ POS_SCALE = 20.0  # metres per unit inside the model
 SPEED_SCALE = 20.0  # m/s per unit
 
 
-@dataclass(frozen=True)
-class ModelConfig:
-    """Sizes of the model. Observation sizes must match the :class:`ObservationConfig` used."""
-
-    d_model: int = 64
-    """Token width C."""
-    heads: int = 4
-    """Attention heads (must divide ``d_model``)."""
-    encoder_layers: int = 2
-    """Self-attention layers of the scene encoder."""
-    ffn: int = 128
-    """Hidden width of the feed-forward blocks."""
-    modes: int = 6
-    """N_mod: future modes per agent of the prediction head."""
-    vocab_size: int = 256
-    """k: entries of the trajectory vocabulary."""
-    plan_points: int = 6
-    """Waypoints per trajectory (0.5 s apart)."""
-    n_agents: int = 16
-    agent_features: int = 10
-    n_lanes: int = 12
-    lane_points: int = 10
-    lane_features: int = 10
-    ego_features: int = 3
-    commands: int = 7
-    ego_action_inputs: bool = False
-    """Feed the ego's last acceleration and steer (observation ``ego[1:]``) to the model. Off by
-    default: the previous action predicts the next one so well that imitation learns to copy it
-    and never starts or stops on its own (the copycat problem, Wen et al. 2020); speed stays."""
-
-    def __post_init__(self) -> None:
-        n = type(self).__name__
-        for name in ("d_model", "heads", "encoder_layers", "ffn", "modes", "vocab_size", "plan_points", "n_agents",
-                     "agent_features", "n_lanes", "lane_points", "lane_features", "ego_features", "commands"):
-            v = getattr(self, name)
-            check_field(isinstance(v, int) and not isinstance(v, bool) and v >= 1, n, name, v, "must be an integer >= 1")
-        check_field(isinstance(self.ego_action_inputs, bool), n, "ego_action_inputs", self.ego_action_inputs,
-                    "must be true or false")
-        check_field(self.d_model % self.heads == 0, n, "heads", self.heads, f"must divide d_model = {self.d_model}")
-
-    def check_observation(self, shapes: dict[str, tuple]) -> None:
-        """Refuse observation shapes that this model was not built for, naming the field."""
-        want = {"agents": (self.n_agents, self.agent_features), "lanes": (self.n_lanes, self.lane_points, 2),
-                "lane_attrs": (self.n_lanes, self.lane_features), "ego": (self.ego_features,),
-                "command": (self.commands,)}
-        for k, shape in want.items():
-            got = tuple(shapes.get(k, ()))
-            if got != shape:
-                raise ConfigError(f"observation {k!r} has shape {got}, the model expects {shape}")
 
 
 @dataclass

@@ -12,11 +12,11 @@ safety creeping (paper §III-A and §III-C).
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass
 
 import numpy as np
 
-from takead.control import COAST, LAT_ACC_UNIT, THROTTLE_ACC, Control
+from takead.config import FollowerConfig
+from takead.control import LAT_ACC_UNIT, Control
 
 
 class PID:
@@ -31,27 +31,6 @@ class PID:
         return self.kp * error + self.ki * integral + self.kd * derivative
 
 
-@dataclass(frozen=True)
-class FollowerConfig:
-    """Gains of the trajectory follower (TCP/Transfuser-style, tuned on highway-env)."""
-
-    speed_kp: float = 0.25
-    speed_ki: float = 0.05
-    speed_kd: float = 0.1
-    angle_kp: float = 1.0
-    angle_ki: float = 0.0
-    angle_kd: float = 0.2
-    lookahead: float = 1.0
-    """Look-ahead time for the aim point [s] (at least ``min_lookahead`` metres)."""
-    min_lookahead: float = 5.0
-    brake_speed: float = 0.4
-    """Brake when the trajectory asks for less than this speed [m/s] ..."""
-    brake_ratio: float = 1.15
-    """... or when we are this much faster than it asks for."""
-    max_throttle: float = 1.0
-    hold_throttle: float = COAST / THROTTLE_ACC
-    """Feed-forward throttle that holds the speed (cancels the coasting deceleration), so the PID
-    needs no steady-state error to cruise."""
 
 
 class TrajectoryFollower:

@@ -12,80 +12,21 @@ import math
 import time
 from collections import defaultdict
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 import torch
 
-from takead.config import check_field
+from takead.config import ModelConfig, PretrainConfig
 from takead.losses import control_kl, detection_loss, prediction_loss, trajectory_kl
 from takead.policy.dataset import Batch, SampleTensors, balance_weights, vocab_targets
-from takead.policy.model import DrivingModel, ModelConfig, ModelOutput, trajectory_log_probs
+from takead.policy.model import DrivingModel, ModelOutput, trajectory_log_probs
 from takead.policy.vocab import Vocabulary
 
 STAGES = ("perception", "trajectory", "control")
 
 
-@dataclass(frozen=True)
-class DemoConfig:
-    """Expert demonstrations recorded before pre-training."""
-
-    samples: int = 20000
-    """Stop once the demo directory holds this many samples."""
-
-    def __post_init__(self) -> None:
-        check_field(isinstance(self.samples, int) and self.samples >= 1, "DemoConfig", "samples", self.samples, "must be >= 1")
 
 
-@dataclass(frozen=True)
-class PretrainConfig:
-    """Three-stage imitation pre-training."""
-
-    perception_epochs: int = 8
-    """Stage 1: detection denoising + multi-modal prediction."""
-    trajectory_epochs: int = 3
-    """Stage 2: + trajectory branch (KL to the vocabulary targets)."""
-    control_epochs: int = 3
-    """Stage 3: + control branch (KL to the expert's bins)."""
-    batch_size: int = 128
-    lr: float = 2e-4
-    """Initial learning rate of every stage's cosine schedule."""
-    weight_decay: float = 0.01
-    grad_clip: float = 1.0
-    """Max global gradient norm (0 = off)."""
-    aux_weight: float = 1.0
-    """Weight of the earlier stages' losses in the later stages."""
-    target_temperature: float = 1.0
-    """τ of the trajectory target softmax(−d²/τ) [m²]."""
-    balance: float = 0.5
-    """Weight each sample by the frequency of its expert bins to the power −balance in the branch
-    losses (0 = off): braking is 3 % of the demos, steering 16 %."""
-    val_fraction: float = 0.1
-    """Share of demo routes held out for validation."""
-    seed: int = 0
-    device: str = "auto"
-    """``auto`` (a GPU when present, else CPU), ``cpu``, ``cuda``, ``cuda:1`` ..."""
-    threads: int = 0
-    """torch CPU threads (0 = torch's default)."""
-
-    def __post_init__(self) -> None:
-        n = type(self).__name__
-        for k in ("perception_epochs", "trajectory_epochs", "control_epochs"):
-            v = getattr(self, k)
-            check_field(isinstance(v, int) and v >= 0, n, k, v, "must be an integer >= 0")
-        check_field(isinstance(self.batch_size, int) and self.batch_size >= 1, n, "batch_size", self.batch_size, "must be >= 1")
-        for k in ("lr", "target_temperature"):
-            v = getattr(self, k)
-            check_field(isinstance(v, (int, float)) and math.isfinite(v) and v > 0, n, k, v, "must be > 0")
-        for k in ("weight_decay", "grad_clip", "aux_weight", "balance"):
-            v = getattr(self, k)
-            check_field(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0, n, k, v, "must be >= 0")
-        check_field(0 <= self.val_fraction < 1, n, "val_fraction", self.val_fraction, "must be in [0, 1)")
-        check_field(self.device == "auto" or self.device.startswith(("cpu", "cuda", "mps")), n, "device", self.device,
-               "must be auto, cpu, cuda[:i] or mps")
-
-    def epochs(self, stage: str) -> int:
-        return getattr(self, f"{stage}_epochs")
 
 
 def resolve_device(name: str) -> torch.device:
