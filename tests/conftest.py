@@ -1,6 +1,7 @@
 """Shared fixtures. Every Ray instance a test starts stays on loopback addresses."""
 
 import os
+import signal
 import uuid
 import warnings
 
@@ -23,6 +24,15 @@ def _free_port() -> int:
 os.environ.setdefault("TAKEAD_METRICS_PORT", str(_free_port()))
 os.environ[RUN_MARK] = uuid.uuid4().hex
 warnings.filterwarnings("ignore", category=DeprecationWarning)
+
+
+def _terminated(signum, frame):
+    raise KeyboardInterrupt(f"pytest got signal {signum}")
+
+
+# A run ended by SIGTERM (a CI time-out, `kill`) still runs its fixtures' teardowns, which stop the
+# Ray nodes and jobs the tests started (they live in sessions of their own and would outlive it).
+signal.signal(signal.SIGTERM, _terminated)
 
 
 @pytest.fixture(scope="module", autouse=True)
