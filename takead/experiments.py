@@ -145,7 +145,7 @@ class Runner:
             preset = load_preset(self.cfg.preset, [*self.cfg.overrides, f"pretrain.seed={seed}"])
             with timed(self.work, f"il-s{seed}/pretrain"):
                 pretrain_checkpoint(str(demos), str(out), preset.model, preset.pretrain, asdict(preset.policy),
-                                    str(out / "tensorboard"), meta={"data": str(demos.resolve()),
+                                    str(out / "tensorboard"), meta={"data": str(demos.relative_to(self.work)),
                                                                     "preset": self.cfg.preset})
         _eval(str(out), out / "eval.json", self.cfg, {"row": "il", "seed": seed})
         self.l2(out, seed)
