@@ -171,6 +171,7 @@ class RoundLoop:
         self.init = request.init
         self.demo_dir = request.demos or str(self.out / "demos")
         self.first = Path(request.init) if request.init else round_dir(self.out, 0)
+        self._store = self._control = None
 
     def run(self) -> list[dict]:
         cfg, prog, log = self.preset.run, self.prog, self.log
@@ -178,19 +179,27 @@ class RoundLoop:
             prog.stage("demos", self.demos, log)
             prog.stage("pretrain", self.pretrain, log)
         prog.stage("r0/eval", lambda: self.record(0, self.first, {}), log)
-        self.store = start_store(str(self.out / "store"), takeover_schema(load_checkpoint(self.first)), self.demo_dir)
-        self.control = start_control(cfg.actors, self.preset.rollout.slots)  # `takead scale` resizes the pool
         try:
             for r in range(1, cfg.rounds + 1):
                 prog.stage(f"r{r}/collect", lambda: self.collect(r), log)
                 prog.stage(f"r{r}/learn", lambda: self.learn(r), log)
                 prog.stage(f"r{r}/eval", lambda: self.evaluate(r), log)
         finally:
-            request_rollout_resources(0, {})
-            ray.kill(self.control, no_restart=True)
-            ray.kill(self.store)
+            if self._store is not None:
+                request_rollout_resources(0, {})
+                ray.kill(self._control, no_restart=True)
+                ray.kill(self._store)
         write_summary(self.out, prog.rounds)
         return prog.rounds
+
+    def services(self):
+        """The replay store and the pool control, started by the first stage that needs them (a
+        resumed run whose rounds are all done starts neither)."""
+        if self._store is None:
+            self._store = start_store(str(self.out / "store"), takeover_schema(load_checkpoint(self.first)),
+                                      self.demo_dir)
+            self._control = start_control(self.preset.run.actors, self.preset.rollout.slots)  # `takead scale` resizes it
+        return self._store, self._control
 
     def previous(self, r: int) -> Path:
         return self.first if r == 1 else round_dir(self.out, r - 1)
@@ -212,8 +221,9 @@ class RoundLoop:
 
     def collect(self, r: int) -> None:
         cfg, ckpt = self.preset.run, load_checkpoint(self.previous(r))
+        store, control = self.services()
         status = collect(ckpt, r, cfg.samples, cfg.actors, str(self.out), self.preset.rollout, self.preset.takeover,
-                         policy_config(ckpt), demos=self.demo_dir, store=self.store, control=self.control,
+                         policy_config(ckpt), demos=self.demo_dir, store=store, control=control,
                          on_update=self.on_status, expert=self.preset.expert)
         round_dir(self.out, r).mkdir(parents=True, exist_ok=True)
         write_json(round_dir(self.out, r) / "collect.json", status.to_json())
@@ -222,12 +232,13 @@ class RoundLoop:
         prev = self.previous(r)
         packed = ray.put(pack_checkpoint(load_checkpoint(prev)))
         state = str(prev) if (prev / "learner.json").exists() else None
+        store, _ = self.services()
         learner = start_learner(packed, self.preset.learner, str(self.out / "tensorboard" / "learner"), state)
         try:
-            dagger_src = ray.get(self.store.dagger_sources.remote(r))
-            simpo_src = ray.get(self.store.simpo_sources.remote(r))
+            dagger_src = ray.get(store.dagger_sources.remote(r))
+            simpo_src = ray.get(store.simpo_sources.remote(r))
             losses = ray.get(learner.train_round.remote(dagger_src, simpo_src))
-            meta = {"round": r, "losses": losses, "store": ray.get(self.store.figures.remote())["stats"]}
+            meta = {"round": r, "losses": losses, "store": ray.get(store.figures.remote())["stats"]}
             ray.get(learner.checkpoint.remote(str(round_dir(self.out, r)), json.loads(json.dumps(meta, default=str))))
         finally:
             ray.kill(learner)

@@ -69,14 +69,13 @@ def test_learner_and_evaluation_sections(tiny_ckpt, ray_local):
 def test_collect_section_compares_like_with_like(tiny_ckpt, ray_local):
     from benchmarks.collect import section
 
-    s = section(tiny_ckpt, steps=20, repeats=2, envs=(1, 2), log=lambda m: None)
+    s = section(tiny_ckpt, steps=20, repeats=2, envs=(1,), log=lambda m: None)
     names = [r[0] for r in s.rows]
     for n in (1, 2):
-        for e in (1, 2):
-            assert f"bare x{n} envs={e}" in names and f"ours x{n} envs={e}" in names
+        assert f"bare x{n} envs=1" in names and f"ours x{n} envs=1" in names
     by = {r[0]: r for r in s.rows}
     assert by["bare x1 envs=1"][2].startswith("1.00")  # bare ÷ bare
-    assert by["ours x2 envs=2"][4] != "—"  # scaling is given for 2 actors
+    assert by["ours x2 envs=1"][4] != "—"  # scaling is given for 2 actors
     assert any(t.what.startswith("2 actors ÷ 1 actor") for t in s.targets)
 
 

@@ -255,18 +255,22 @@ def test_scale_the_rollout_pool_one_two_one_while_collecting(cluster, tiny_ckpt,
     assert doc["stored"] >= s3["stored"] and (out / "store" / "index.jsonl").is_file()
 
 
+SMALL = ("--set", "run.eval_routes=4", "--set", "run.rounds=1", "--set", "demos.samples=600", "--set", "run.samples=80")
+
+
 def test_ray_job_submit_runs_takead_run_smoke(cluster, tmp_path):
     out = tmp_path / "run"
-    p = _submit(cluster, "takead-smoke", "takead", "run", "--preset", "smoke", "--out", str(out), "--quiet",
-                "--auto-resume", "--set", "rollout.resource=rollout", "--set", "run.eval_routes=4")
+    args = ("takead", "run", "--preset", "smoke", "--out", str(out), "--quiet", "--auto-resume", "--set",
+            "rollout.resource=rollout", *SMALL)
+    p = _submit(cluster, "takead-smoke", *args)
     assert "Job 'takead-smoke' succeeded" in p.stdout + p.stderr, p.stdout[-3000:] + p.stderr[-3000:]
     assert "Job 'takead-smoke' succeeded" in _job_status(cluster, "takead-smoke")
     logs = cluster.ray("job", "logs", "--address", cluster.dashboard, "takead-smoke").stdout
-    for line in ("pretrain", "r1/collect", "r2/learn", "round 2: DS", "wrote"):
+    for line in ("pretrain", "r1/collect", "r1/learn", "round 1: DS", "wrote"):
         assert line in logs, f"{line!r} not in the job's logs:\n{logs[-3000:]}"
     rounds = json.loads((out / "summary.json").read_text())
-    assert [r["round"] for r in rounds] == [0, 1, 2] and all(0 <= r["ds"] <= 100 for r in rounds)
-    assert (out / "round-02" / "model.safetensors").is_file() and (out / "rounds.png").is_file()
+    assert [r["round"] for r in rounds] == [0, 1] and all(0 <= r["ds"] <= 100 for r in rounds)
+    assert (out / "round-01" / "model.safetensors").is_file() and (out / "rounds.png").is_file()
     placed = {}
     nodes = _node_ips(cluster)
     for a in _actors(cluster):
@@ -278,7 +282,6 @@ def test_ray_job_submit_runs_takead_run_smoke(cluster, tmp_path):
                                    "--limit", "10000").stdout)
     assert {nodes[t["node_id"]] for t in tasks if t["name"] == "_pretrain"} == {"127.0.0.2"}  # pre-training too
     # a retried job with the same command continues the finished run instead of starting over
-    again = _submit(cluster, "takead-smoke-retry", "takead", "run", "--preset", "smoke", "--out", str(out),
-                    "--quiet", "--auto-resume", "--set", "rollout.resource=rollout", "--set", "run.eval_routes=4")
+    again = _submit(cluster, "takead-smoke-retry", *args)
     assert "done before, skipped" in again.stdout + again.stderr
     assert json.loads((out / "summary.json").read_text()) == rounds

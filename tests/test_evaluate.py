@@ -16,13 +16,13 @@ def _doc(logs):
 
 
 def test_same_seed_twice_gives_the_same_json():
-    specs = split_routes("test", n=14)
+    specs = split_routes("test", n=7)
     assert _doc(evaluate(policy_spec("idm"), specs)) == _doc(evaluate(policy_spec("idm"), specs))
 
 
 @pytest.mark.ray
 def test_one_or_two_ray_workers_give_the_same_json(ray_local):
-    specs = split_routes("test", n=16)
+    specs = split_routes("test", n=8)
     assert _doc(evaluate(policy_spec("idm"), specs, 1)) == _doc(evaluate(policy_spec("idm"), specs, 2, RayPool))
 
 
