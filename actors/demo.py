@@ -19,12 +19,13 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from actors.expert import Expert
+from actors.noise import Perturbation
 from actors.recording import EpisodeRecorder, demo_schema
-from takead.config import ExpertConfig, ObservationConfig
+from takead.config import ExpertConfig, NoiseConfig, ObservationConfig
 from takead.data import SampleWriter, count_samples
 from takead.errors import InputError
 from takead.io import write_bytes
-from takead.scenarios import SCENARIOS, TEST_SEED_BASE, RouteSpec, make_env
+from takead.scenarios import SCENARIOS, TEST_SEED_BASE, VAL_SEED_BASE, RouteSpec, make_env
 from takead.workers import PoolFactory, local_pool, run_all
 
 INDEX = "index.jsonl"
@@ -49,8 +50,8 @@ class DemoWorker:
     """Drives routes with the expert; returns one MCAP shard (bytes) per kept route (a pool worker)."""
 
     def __init__(self, perception: ObservationConfig | None = None, scene: bool = True, actor: str = "demo-0",
-                 expert: ExpertConfig | None = None):
-        self.perception, self.expert = perception or ObservationConfig(), expert
+                 expert: ExpertConfig | None = None, noise: NoiseConfig | None = None):
+        self.perception, self.expert, self.noise = perception or ObservationConfig(), expert, noise or NoiseConfig()
         self.scene = scene
         self.actor = actor
         self.schema = demo_schema(self.perception)
@@ -62,14 +63,19 @@ class DemoWorker:
             obs, _ = env.reset(seed=spec.seed)
             expert = Expert(self.expert)
             expert.reset(env, env.tracker)
+            perturb = Perturbation(self.noise, spec.scenario, spec.seed, env.route_log.dt)
             meta = {"scenario": spec.scenario, "seed": spec.seed, "split": spec.split, "round": 0,
-                    "policy_version": 0, "actor": self.actor, "trigger": "demo", "segment": -1, "driver": "expert"}
+                    "policy_version": 0, "actor": self.actor, "trigger": "demo", "segment": -1,
+                    "driver": "expert+noise" if perturb.active else "expert"}
             rec = EpisodeRecorder(meta, scene=self.scene)
             step = 0
             while True:
-                out = expert.act(env)
-                rec.record(env, obs, env.observer.truth, out, step)
-                obs, _, terminated, truncated, _ = env.step(out.action)
+                out = expert.act(env)  # the label: the expert's action at the state reached, perturbed or not
+                action, perturbed = perturb(out.action, float(env.vehicle.speed))
+                extra = {"perturbed": True, "executed_acceleration": float(action[0]),
+                         "executed_steering": float(action[1])} if perturbed else None
+                rec.record(env, obs, env.observer.truth, out, step, extra)
+                obs, _, terminated, truncated, _ = env.step(action)
                 step += 1
                 if terminated or truncated:
                     break
@@ -94,7 +100,10 @@ class DemoWorker:
 
 def demo_routes(split: str = "train") -> Iterator[RouteSpec]:
     """Every route of the split in seed order, interleaved over scenario types."""
-    seeds = range(TEST_SEED_BASE) if split == "train" else range(TEST_SEED_BASE, 2 * TEST_SEED_BASE)
+    if split not in ("train", "test"):
+        raise InputError(f"demonstrations of the {split!r} split: only train (or test) routes are recorded; "
+                         "the val split stays unseen by training")
+    seeds = range(VAL_SEED_BASE) if split == "train" else range(TEST_SEED_BASE, 2 * TEST_SEED_BASE)
     return (RouteSpec(name, seed, split) for seed in seeds for name in SCENARIOS)
 
 
@@ -120,7 +129,8 @@ def load_index(out: Path) -> dict[tuple[str, int], DemoResult]:
 def collect_demos(out_dir: str, samples: int, workers: int = 1, split: str = "train",
                   perception: ObservationConfig | None = None, scene: bool = True,
                   progress: Callable[[int, DemoResult | None], None] | None = None,
-                  pools: PoolFactory = local_pool, expert: ExpertConfig | None = None) -> list[DemoResult]:
+                  pools: PoolFactory = local_pool, expert: ExpertConfig | None = None,
+                  noise: NoiseConfig | None = None) -> list[DemoResult]:
     """Drive the expert on ``workers`` workers of ``pools`` until ``out_dir`` holds at least
     ``samples`` samples; returns every route."""
     if samples < 1:
@@ -148,6 +158,6 @@ def collect_demos(out_dir: str, samples: int, workers: int = 1, split: str = "tr
             progress(total, r)
 
     if total < samples:  # every worker busy until enough samples are stored; what is running finishes
-        args = [(perception, scene, f"demo-{i}", expert) for i in range(workers)]
+        args = [(perception, scene, f"demo-{i}", expert, noise) for i in range(workers)]
         run_all(pools(DemoWorker, args), todo, workers, lambda result: finished(*result) or total < samples)
     return results

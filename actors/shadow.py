@@ -51,6 +51,7 @@ class ShadowedPolicy:
     def __init__(self, policy, takeover: TakeoverConfig | None = None):
         self.policy, self.takeover = policy, takeover or TakeoverConfig()
         self.name = getattr(policy, "name", "policy")
+        self.observation = getattr(policy, "observation", None)  # what the wrapped policy sees
         self.active: list[bool] = []
         self.triggers: list[str | None] = []
 

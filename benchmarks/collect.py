@@ -101,6 +101,8 @@ def _timing(totals: dict[str, float]):
              "shadow expert (Expert.act)": (Expert, "act"), "collision risk of the plan": (Expert, "collision_risk"),
              "driver (ensemble, follower, creeping)": (Driver, "control")}
     saved = {name: getattr(cls, attr) for name, (cls, attr) in parts.items()}
+    for name in parts:  # a part not called in a run (no plan to check, say) took 0 s there
+        totals.setdefault(name, 0.0)
 
     def wrap(name, fn):
         def timed(*a, **k):

@@ -82,6 +82,9 @@ def check_field(cond: bool, cls: str, name: str, value: Any, why: str) -> None:
 class ObservationConfig:
     """What the policy sees: an imperfect, range-limited, vectorised view in the ego frame.
 
+    v2 (this default) sees 80 m ahead and 40 m behind and hears sirens; v1 checkpoints (40 m /
+    20 m, no siren) keep their own observation, stored with their weights.
+
     The ego frame has x forward and y to the right (highway-env's convention: positive
     steering turns right). This is fixed by the benchmark: every reported number uses the
     defaults below.
@@ -93,10 +96,15 @@ class ObservationConfig:
     """N_m: lane centreline polylines, nearest first."""
     lane_points: int = 10
     """P: points per polyline, resampled uniformly over the part inside the box."""
-    front: float = 40.0
-    """Box extent ahead of the ego [m] (60 m × 30 m box: 40 ahead, 20 behind, 15 each side)."""
-    back: float = 20.0
+    front: float = 80.0
+    """Box extent ahead of the ego [m] (120 m × 30 m box: 80 ahead, 40 behind, 15 each side; v1:
+    40 and 20, shorter than what the expert reacts to, so its passing decisions were unlearnable)."""
+    back: float = 40.0
     """Box extent behind the ego [m]."""
+    siren_range: float = 120.0
+    """An ego feature ``siren``: 1 while an emergency vehicle is behind the ego within this range
+    [m] — what a driver hears, and how far back the expert makes way for one. 0 = no such
+    feature (v1 observations: ``ego`` has 3 values)."""
     side: float = 15.0
     """Box half-width [m]."""
     pos_noise: float = 0.2
@@ -120,6 +128,8 @@ class ObservationConfig:
             v = getattr(self, name)
             check_field(isinstance(v, int) and v >= 1, n, name, v, "must be an integer >= 1")
         check_field(self.lane_points >= 2, n, "lane_points", self.lane_points, "must be >= 2")
+        check_field(isinstance(self.siren_range, (int, float)) and math.isfinite(self.siren_range)
+                    and self.siren_range >= 0, n, "siren_range", self.siren_range, "must be >= 0 (0 = off)")
         for name in ("front", "back", "side", "lane_spacing"):
             v = getattr(self, name)
             check_field(isinstance(v, (int, float)) and math.isfinite(v) and v > 0, n, name, v, "must be > 0")
@@ -173,7 +183,8 @@ class RolloutConfig:
     envs: int = 1
     """Envs per actor (one batched policy forward per step across them)."""
     seed_base: int = 500_000
-    """Takeover routes are training seeds from here (demos use seeds from 0), ``round_stride`` apart per round."""
+    """Takeover routes are training seeds from here (demos use seeds from 0, the val split 400,000–400,999),
+    ``round_stride`` apart per round."""
     round_stride: int = 50_000
     chunk_steps: int = 100
     """Env steps per ``run`` call: one Ray call per chunk, never per step."""
@@ -195,8 +206,9 @@ class RolloutConfig:
                self.resource, "must be a custom resource name (CPUs are num_cpus)")
         for k in ("envs", "chunk_steps", "max_inflight", "round_stride", "slots"):
             check_field(isinstance(getattr(self, k), int) and getattr(self, k) >= 1, n, k, getattr(self, k), "must be >= 1")
-        check_field(isinstance(self.seed_base, int) and 0 <= self.seed_base < 1_000_000, n, "seed_base", self.seed_base,
-               "must be a training seed (0 <= seed < 1,000,000)")
+        check_field(isinstance(self.seed_base, int) and 401_000 <= self.seed_base < 1_000_000, n, "seed_base",
+                    self.seed_base, "must be a rollout training seed (401,000 <= seed < 1,000,000: below are the "
+                    "demonstrations' seeds and the validation split's, takead.scenarios.VAL_SEED_END)")
 
 
 @dataclass(frozen=True)
@@ -267,6 +279,7 @@ class RunConfig:
 
 
 MODES = ("hybrid", "trajectory", "control")
+ENSEMBLES = ("mean", "prefer-trajectory", "prefer-control")
 
 
 @dataclass(frozen=True)
@@ -292,7 +305,8 @@ class ModelConfig:
     n_lanes: int = 12
     lane_points: int = 10
     lane_features: int = 10
-    ego_features: int = 3
+    ego_features: int = 4
+    """speed, acceleration, steer (+ siren, with ``observation.siren_range`` > 0)."""
     commands: int = 7
     ego_action_inputs: bool = False
     """Feed the ego's last acceleration and steer (observation ``ego[1:]``) to the model. Off by
@@ -338,9 +352,29 @@ class FollowerConfig:
     brake_ratio: float = 1.15
     """... or when we are this much faster than it asks for."""
     max_throttle: float = 1.0
+    steer_model: str = "bicycle"
+    """How a curvature becomes steer: ``bicycle`` (the wheel angle the env's bicycle model needs,
+    through the same angle gain as the bins) or ``lateral`` (v1: ``v²·κ / 8 m/s²``, which
+    under-steers below ~6 m/s where the angle gain is capped)."""
     hold_throttle: float = COAST / THROTTLE_ACC
     """Feed-forward throttle that holds the speed (cancels the coasting deceleration), so the PID
     needs no steady-state error to cruise."""
+
+    brake_model: str = "binary"
+    """``binary`` (v1: brake 1 whenever it brakes) or ``graded``: the brake that reaches the plan's
+    speed in ``brake_time`` (coasting first), and for a standing plan the one that stops within
+    the plan's distance; full brake only to hold a standstill."""
+    brake_time: float = 1.0
+    """[s] over which a ``graded`` brake closes the gap to the plan's speed."""
+
+    def __post_init__(self) -> None:
+        n = type(self).__name__
+        check_field(self.steer_model in ("bicycle", "lateral"), n, "steer_model", self.steer_model,
+                    "must be bicycle or lateral")
+        check_field(self.brake_model in ("graded", "binary"), n, "brake_model", self.brake_model,
+                    "must be graded or binary")
+        check_field(isinstance(self.brake_time, (int, float)) and self.brake_time > 0, n, "brake_time", self.brake_time,
+                    "must be > 0")
 
 
 @dataclass(frozen=True)
@@ -365,11 +399,21 @@ class PolicyConfig:
     """... and this lateral offset [m] is a leader (creeping stays off)."""
     threads: int = 1
     """torch threads for inference (1 per actor: actors run side by side)."""
+    ensemble: str = "mean"
+    """How ``hybrid`` joins the branches: ``mean`` (paper Eq. (10): mean throttle and steer, max
+    brake), or, when the branches disagree (steer ``ensemble_apart`` or more apart, or one
+    braking and the other not), the whole control of one branch — ``prefer-trajectory`` /
+    ``prefer-control`` — so the car never drives between two manoeuvres; they agree: Eq. (10)."""
+    ensemble_apart: float = 0.2
+    """Steer units (1 = 8 m/s² lateral) from which the branches disagree."""
     follower: FollowerConfig = field(default_factory=FollowerConfig)
 
     def __post_init__(self) -> None:
         n = type(self).__name__
         check_field(self.mode in MODES, n, "mode", self.mode, f"must be one of {MODES}")
+        check_field(self.ensemble in ENSEMBLES, n, "ensemble", self.ensemble, f"must be one of {ENSEMBLES}")
+        check_field(isinstance(self.ensemble_apart, (int, float)) and self.ensemble_apart > 0, n, "ensemble_apart",
+                    self.ensemble_apart, "must be > 0")
         check_field(isinstance(self.creeping, bool), n, "creeping", self.creeping, "must be true or false")
         check_field(math.isfinite(self.temperature) and self.temperature >= 0, n, "temperature", self.temperature, "must be >= 0")
         check_field(isinstance(self.top_k, int) and self.top_k >= 0, n, "top_k", self.top_k, "must be an integer >= 0")
@@ -381,11 +425,38 @@ class PolicyConfig:
 
 
 @dataclass(frozen=True)
+class NoiseConfig:
+    """DART-style recovery data: on a share of the demonstration routes the *executed* action is
+    perturbed in bursts, while every sample keeps the expert's label at the state it reached — so
+    the demos show how to come back from off-centre, too-fast and too-slow states."""
+
+    share: float = 0.0
+    """Share of demo routes driven with perturbations (chosen per route, from its seed; 0 = none)."""
+    rate: float = 0.25
+    """Bursts per second of driving (a burst starts with probability ``rate·dt`` per step)."""
+    duration: float = 1.0
+    """Length of a burst [s]."""
+    steer: float = 0.15
+    """Largest steer offset of a burst (steer units, 1 = 8 m/s² lateral), drawn uniformly ±."""
+    accel: float = 1.5
+    """Largest acceleration offset of a burst [m/s²], drawn uniformly ±."""
+
+    def __post_init__(self) -> None:
+        n = type(self).__name__
+        check_field(isinstance(self.share, (int, float)) and 0 <= self.share <= 1, n, "share", self.share,
+                    "must be in [0, 1]")
+        for k in ("rate", "duration", "steer", "accel"):
+            v = getattr(self, k)
+            check_field(isinstance(v, (int, float)) and not isinstance(v, bool) and v >= 0, n, k, v, "must be >= 0")
+
+
+@dataclass(frozen=True)
 class DemoConfig:
     """Expert demonstrations recorded before pre-training."""
 
     samples: int = 20000
     """Stop once the demo directory holds this many samples."""
+    noise: NoiseConfig = field(default_factory=NoiseConfig)
 
     def __post_init__(self) -> None:
         check_field(isinstance(self.samples, int) and self.samples >= 1, "DemoConfig", "samples", self.samples, "must be >= 1")

@@ -52,6 +52,16 @@ def _angle_gain(speed: float) -> float:
     return min(STEER_RANGE, WHEELBASE * LAT_ACC_UNIT / (v * v))
 
 
+def steer_for_curvature(curvature: float, speed: float) -> float:
+    """The steer (unclipped) whose wheel angle drives a path of this curvature [1/m] at this speed.
+
+    highway-env's bicycle model: yaw rate = v·sin β / (L/2), tan β = tan δ / 2, so a path of
+    curvature κ needs sin β = κ·L/2 and δ = atan(2·tan β); the steer is δ over :func:`_angle_gain`,
+    which is capped at π/4 per unit steer below ~6.3 m/s (where ``v²·κ / LAT_ACC_UNIT`` under-steers)."""
+    beta = float(np.arcsin(np.clip(curvature * WHEELBASE / 2, -1.0, 1.0)))
+    return float(np.arctan(2 * np.tan(beta))) / _angle_gain(speed)
+
+
 def acceleration_of(throttle: float, brake: float) -> float:
     if brake > 0:
         return -COAST - (BRAKE_DECEL - COAST) * float(np.clip(brake, 0, 1))

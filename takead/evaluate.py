@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import traceback
+from collections import deque
 from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass
 
@@ -112,31 +113,47 @@ def make_external_env(spec: ExternalSpec, perception: ObservationConfig, render_
 
 
 # -- one route ----------------------------------------------------------------------------------
+RECENT_STEPS = 10  # the window of decisions summarised at an infraction (2 s at 5 Hz)
+
+
 def _run(env, policy: Policy, monitor: InfractionMonitor, obs, external: bool, on_step=None,
          max_steps: int = 10_000) -> RouteLog:
     """The closed loop. Scenario envs update their own monitor in ``step``; external ones don't."""
     policy.reset(env, monitor.tracker)
+    explain = getattr(policy, "explain", None)  # a policy that says what its last step decided
+    log, seen, decision = monitor.log, 0, None
+    recent: deque[bool] = deque(maxlen=RECENT_STEPS)  # did the branches disagree, in the last steps
     for _ in range(max_steps):
         obs, _, terminated, truncated, _ = env.step(policy.act(env, obs))
+        decision = explain() if explain is not None else None
         if external:
             monitor.update()
         if on_step is not None:
             on_step(env)
+        if decision is not None:
+            recent.append(bool(decision.get("disagree")))
+            for inf in log.infractions[seen:]:
+                log.decisions.append({"at": inf.kind, "step": inf.step, **decision, "recent_disagree": sum(recent),
+                                      "recent_steps": len(recent)})
+        seen = len(log.infractions)
         if monitor.done:
             break
         if terminated or truncated:  # an external env ended the episode on its own terms
             crashed = env.vehicle.crashed
-            monitor.log.ended = "collision" if crashed else "completed"
+            log.ended = "collision" if crashed else "completed"
             if not crashed:
-                monitor.log.completion = 100.0
+                log.completion = 100.0
             break
-    return monitor.log
+    if decision is not None:
+        log.decisions.append({"at": f"end:{log.ended}", "step": max(len(log.ego_speed) - 1, 0), **decision,
+                              "recent_disagree": sum(recent), "recent_steps": len(recent)})
+    return log
 
 
 def run_route(policy: Policy, spec: RouteSpec | ExternalSpec, perception: ObservationConfig | None = None,
               render: bool = False, frames: list | None = None) -> RouteLog:
     """Drive one route closed-loop and return its log. Errors become an ``error`` log (score 0)."""
-    perception = perception or ObservationConfig()
+    perception = perception or getattr(policy, "observation", None) or ObservationConfig()
     _restore_idm_constants()
     render_mode = "rgb_array" if render else None
     on_step = (lambda e: frames.append(e.render())) if frames is not None else None
@@ -182,8 +199,9 @@ def evaluate(policy: PolicySpec, specs: list, workers: int = 1, pools: PoolFacto
              progress: Callable[[int, int, RouteLog], None] | None = None) -> list[RouteLog]:
     """Run every spec on ``workers`` workers of ``pools``; results come back in the order of
     ``specs`` whatever the pool."""
-    perception = perception or ObservationConfig()
-    policy.make()  # fail fast on a policy that cannot be built, before any worker starts
+    probe = policy.make()  # fail fast on a policy that cannot be built, before any worker starts
+    # what the policy was trained to see (a checkpoint's own observation), else today's default
+    perception = perception or getattr(probe, "observation", None) or ObservationConfig()
     logs: dict[int, RouteLog] = {}
 
     def done(result: tuple[int, RouteLog]) -> bool:

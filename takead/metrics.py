@@ -81,6 +81,9 @@ class RouteLog:
     efficiency_samples: list[float] = field(default_factory=list)
     takeovers: int = 0
     error: str = ""
+    decisions: list[dict] = field(default_factory=list)
+    """What the policy decided at each infraction and at the end (policies that explain themselves:
+    the learned one's branches), for the failure breakdown."""
 
     @property
     def off_road_pct(self) -> float:
@@ -168,6 +171,7 @@ def route_record(log: RouteLog) -> dict:
         "steps": max(len(log.ego_speed) - 1, 0),
         "takeovers": log.takeovers,
         "error": log.error,
+        "decisions": log.decisions,
     }
 
 

@@ -29,7 +29,11 @@ from takead.road.traffic import REGULATION_STATES
 
 AGENT_FEATURES = ("x", "y", "vx", "vy", "cos_h", "sin_h", "length", "width", "emergency", "valid")
 LANE_FEATURES = ("valid", "speed_limit", "on_route", *(f"reg_{s}" for s in REGULATION_STATES), "reg_x", "reg_y")
-EGO_FEATURES = ("speed", "acceleration", "steer")
+EGO_FEATURES = ("speed", "acceleration", "steer", "siren")  # siren only with ObservationConfig.siren_range > 0
+
+
+def ego_features(cfg: ObservationConfig) -> tuple[str, ...]:
+    return EGO_FEATURES if cfg.siren_range > 0 else EGO_FEATURES[:3]
 STEERING_RANGE = np.pi / 4  # highway-env's ContinuousAction default, used to normalise steering
 
 
@@ -65,7 +69,7 @@ def observation_space(cfg: ObservationConfig) -> spaces.Dict:
         "agents": box(cfg.max_agents, len(AGENT_FEATURES)),
         "lanes": box(cfg.max_lanes, cfg.lane_points, 2),
         "lane_attrs": box(cfg.max_lanes, len(LANE_FEATURES)),
-        "ego": box(len(EGO_FEATURES)),
+        "ego": box(len(ego_features(cfg))),
         "command": box(len(COMMANDS)),
     })
 
@@ -107,12 +111,20 @@ class SceneObserver:
         command = np.zeros(len(COMMANDS), dtype=np.float32)
         command[self.tracker.command() if self.tracker else LANE_FOLLOW] = 1.0
         action = getattr(ego, "action", None) or {}
-        ego_state = np.array(
-            [ego.speed, action.get("acceleration", 0.0), action.get("steering", 0.0) / STEERING_RANGE],
-            dtype=np.float32,
-        )
+        values = [ego.speed, action.get("acceleration", 0.0), action.get("steering", 0.0) / STEERING_RANGE]
+        if self.cfg.siren_range > 0:
+            values.append(self._siren(road, ego, origin, heading))
+        ego_state = np.array(values, dtype=np.float32)
         self.truth = {"agents": truth, "agent_ids": ids}
         return {"agents": agents, "lanes": lanes, "lane_attrs": attrs, "ego": ego_state, "command": command}
+
+    def _siren(self, road, ego, origin, heading) -> float:
+        """1.0 while an emergency vehicle is behind the ego within ``siren_range`` (heard, not seen)."""
+        sirens = [v.position for v in road.vehicles if v is not ego and getattr(v, "is_emergency", False)]
+        if not sirens:
+            return 0.0
+        xy = _to_ego(np.asarray(sirens, dtype=np.float64), origin, heading)
+        return float(np.any((xy[:, 0] < 0) & (np.hypot(xy[:, 0], xy[:, 1]) <= self.cfg.siren_range)))
 
     # -- agents -------------------------------------------------------------------------------
     def _agents(self, road, ego, origin, heading):

@@ -129,7 +129,7 @@ def test_rllib_env_drives_a_rollout_slots_routes_with_a_flat_observation():
     want = slot_routes(3, 1, RolloutConfig())
     first = next(want)
     obs, _ = env.reset()
-    assert env.route == first and obs.shape == env.observation_space.shape == (530,)
+    assert env.route == first and obs.shape == env.observation_space.shape == (16 * 10 + 12 * 10 * 2 + 12 * 10 + 4 + 7,)
     obs, reward, term, trunc, _ = env.step(np.zeros(2, dtype=np.float32))
     assert obs.dtype == np.float32 and np.isfinite(obs).all() and isinstance(reward, float)
     env.reset()  # an episode later: the slot's next route

@@ -44,3 +44,45 @@ def test_demo_command(tmp_path, capsys):
     assert "samples/s" in out and "samples per ability" in out
     assert main(["data", "check", str(tmp_path)]) == 0
     assert main(["demo", "--samples", "0", "--out", str(tmp_path)]) == 2
+
+
+def test_noise_injected_demos_carry_the_experts_label_at_the_perturbed_state(tmp_path):
+    """DART: on a perturbed route the executed action differs from the label in bursts, and every
+    label is what the expert itself does at the state reached (a replay of the executed actions
+    with a fresh expert gives the same labels, step by step)."""
+    from dataclasses import asdict
+
+    from actors.demo import DemoWorker
+    from actors.expert import Expert
+    from takead.config import NoiseConfig, ObservationConfig
+    from takead.scenarios import RouteSpec, make_env
+
+    spec = RouteSpec("merge", 3, "train")
+    worker = DemoWorker(scene=False, noise=NoiseConfig(share=1.0, rate=0.5))
+    result, data = worker.run(spec)
+    assert result.status in ("kept", "discarded")
+    if data is None:  # the perturbation made the expert fail this route; the labels are still checked below
+        worker = DemoWorker(scene=False, noise=NoiseConfig(share=1.0, rate=0.5, steer=0.05, accel=0.5))
+        result, data = worker.run(spec)
+    assert result.status == "kept", result
+    (tmp_path / "demo.mcap").write_bytes(data)
+    batch = read_samples(tmp_path / "demo.mcap")
+    perturbed = [i for i, m in enumerate(batch.meta) if m.get("perturbed")]
+    assert perturbed and len(perturbed) < len(batch)
+    assert {m["driver"] for m in batch.meta} == {"expert+noise"}
+
+    env = make_env(spec, perception=asdict(ObservationConfig())).unwrapped
+    env.reset(seed=spec.seed)
+    expert = Expert()
+    expert.reset(env, env.tracker)
+    for i, meta in enumerate(batch.meta):
+        label = batch.arrays["expert/action"][i]
+        out = expert.act(env)
+        np.testing.assert_allclose(out.action, label, atol=1e-6)  # the expert's action at this very state
+        executed = np.array([meta["executed_acceleration"], meta["executed_steering"]]) if meta.get("perturbed") \
+            else out.action
+        if meta.get("perturbed"):
+            assert np.abs(executed - label).max() > 1e-4
+        env.step(executed)
+    clean, _ = DemoWorker(scene=False, noise=NoiseConfig(share=0.0)).run(spec)
+    assert clean.status == "kept"

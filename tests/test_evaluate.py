@@ -43,4 +43,4 @@ def test_zero_shot_on_a_highway_env_env():
     log = run_route(make_policy("idm"), ExternalSpec("highway-fast-v0", 0, json.dumps({"duration": 8})))
     assert log.ended in ("completed", "collision")
     assert log.completion > 0 and log.distance > 50
-    assert RouteSpec("merge", 1, "test").env_id == "takead/merge-v0"
+    assert RouteSpec("merge", 1_000_001, "test").env_id == "takead/merge-v0"

@@ -36,7 +36,7 @@ def _obs(b=4, seed=0, empty=False):
     cmd = torch.zeros(b, 7)
     cmd[:, 0] = 1
     return {"agents": agents, "lanes": torch.randn(b, 12, 10, 2, generator=g) * 10, "lane_attrs": attrs,
-            "ego": torch.tensor([[10.0, 0.0, 0.0]]).repeat(b, 1), "command": cmd}
+            "ego": torch.tensor([[10.0, 0.0, 0.0, 0.0]]).repeat(b, 1), "command": cmd}
 
 
 def _model(seed=0):
@@ -63,7 +63,7 @@ def test_model_refuses_a_vocabulary_or_observation_of_the_wrong_shape():
     with pytest.raises(ConfigError, match="vocabulary has shape"):
         DrivingModel(CFG, torch.zeros(5, 6, 2))
     with pytest.raises(ConfigError, match="'agents' has shape"):
-        CFG.check_observation({"agents": (8, 10), "lanes": (12, 10, 2), "lane_attrs": (12, 10), "ego": (3,),
+        CFG.check_observation({"agents": (8, 10), "lanes": (12, 10, 2), "lane_attrs": (12, 10), "ego": (4,),
                                "command": (7,)})
     with pytest.raises(ConfigError, match="heads"):
         ModelConfig(d_model=16, heads=3)
@@ -216,7 +216,7 @@ def _dist(traj_speed=10.0, bins=(3, 0, 6)):
 
 def test_driver_modes_follow_the_paper():
     obs = _np_obs()
-    obs["ego"] = np.array([10.0, 0.0, 0.0], np.float32)
+    obs["ego"] = np.array([10.0, 0.0, 0.0, 0.0], np.float32)
     obs["agents"][:, -1] = 0
     branch = Control(float(THROTTLE_BINS[3]), float(BRAKE_BINS[0]), float(STEER_BINS[6]))
     traj = TrajectoryFollower(0.5).control(_dist().plans[0], 10.0)
@@ -229,7 +229,7 @@ def test_driver_modes_follow_the_paper():
 
 def test_creeping_in_the_driver_needs_no_leader():
     obs = _np_obs()
-    obs["ego"] = np.array([0.0, 0.0, 0.0], np.float32)
+    obs["ego"] = np.array([0.0, 0.0, 0.0, 0.0], np.float32)
     obs["agents"][:, -1] = 0
     still = _dist(traj_speed=0.0, bins=(0, 1, 4))
     drv = Driver(PolicyConfig(), 0.2)

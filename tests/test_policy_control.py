@@ -80,3 +80,68 @@ def test_creeping_fires_only_with_no_leader_after_2_5_s():
     assert all(c(idle, speed=0.0, leader_ahead=True) == idle for _ in range(30))  # a leader: never
     c = Creeper(dt=0.2)
     assert all(c(idle, speed=3.0, leader_ahead=False) == idle for _ in range(30))  # moving: never
+
+
+def _arc(curvature: float, speed: float) -> np.ndarray:
+    """A plan along a circle of this curvature at this speed (ego frame, x forward, y right)."""
+    s = speed * 0.5 * np.arange(1, 7)
+    return np.stack([np.sin(curvature * s) / curvature, (1 - np.cos(curvature * s)) / curvature], -1)
+
+
+@pytest.mark.parametrize("speed,curvature", [(3.0, 0.125), (5.0, 0.06), (10.0, 0.02), (25.0, 0.002)])
+def test_the_follower_turns_at_the_plans_rate_at_every_speed(speed, curvature):
+    """The chosen plan's heading is reached: the wheel angle the follower commands makes the env's
+    own bicycle model turn at the plan's yaw rate (v·κ), also below 7 m/s where the angle gain is
+    capped (v1's ``v²·κ / 8`` asked for 0.2–0.5× the angle there)."""
+    from takead.config import FollowerConfig
+
+    def yaw_rate(model: str) -> float:
+        follower = TrajectoryFollower(dt=0.5, cfg=FollowerConfig(steer_model=model))
+        for _ in range(5):  # the angle PID's derivative term settles on a steady plan
+            control = follower.control(_arc(curvature, speed), speed)
+        accel, angle = to_action(control, speed) * [ACC_RANGE, STEER_RANGE]
+        ego = Vehicle(Road(RoadNetwork.straight_road_network(1)), [0.0, 0.0], heading=0.0, speed=speed)
+        ego.act({"acceleration": 0.0, "steering": angle})
+        ego.step(0.05)
+        return ego.heading / 0.05
+
+    assert yaw_rate("bicycle") == pytest.approx(speed * curvature, rel=0.08)
+    if speed < 6:
+        assert yaw_rate("lateral") < 0.6 * speed * curvature  # the bug this pins
+
+
+@pytest.mark.parametrize("rule", ["prefer-trajectory", "prefer-control"])
+def test_an_arbitrated_ensemble_never_drives_between_two_disagreeing_branches(rule):
+    from takead.policy.tracking import branches_disagree
+
+    rng = np.random.default_rng(0)
+    split = 0
+    for _ in range(2000):
+        a = Control(*rng.choice([0.0, 0.3, 0.5, 0.7, 1.0], 1), rng.choice([0.0, 1.0]), rng.uniform(-0.5, 0.5))
+        b = Control(rng.uniform(0, 1), rng.uniform(0, 1), rng.uniform(-1, 1))
+        out = ensemble(a, b, rule)
+        if branches_disagree(a, b):
+            split += 1
+            assert out == (b if rule == "prefer-trajectory" else a)
+        else:
+            assert out == ensemble(a, b, "mean")
+    assert split > 500
+    apart = Control(0.7, 0.0, 0.0), Control(0.0, 0.0, -0.3)  # keep the lane vs change lanes (a train route's case)
+    assert ensemble(*apart, "mean").steer == pytest.approx(-0.15)  # Eq. (10): half a lane change
+    assert ensemble(*apart, rule).steer in (0.0, -0.3)
+
+
+def test_graded_braking_closes_the_gap_to_the_plan_without_locking():
+    from takead.config import FollowerConfig
+
+    def brake(speed, plan_speed):
+        f = TrajectoryFollower(dt=0.5, cfg=FollowerConfig(brake_model="graded"))
+        plan = np.stack([plan_speed * 0.5 * np.arange(1, 7), np.zeros(6)], -1)
+        return f.control(plan, speed).brake
+
+    assert brake(10.0, 8.0) == pytest.approx(((10 - 8) / 1.0 - 1.0) / 4.0)  # 2 m/s in 1 s, coasting gives 1 m/s²
+    assert brake(10.0, 9.0) == 0.0  # coasting alone closes it: no brake
+    assert brake(0.2, 0.0) == 1.0  # hold a standstill
+    assert brake(3.0, 0.0) == 1.0  # a standing plan (stop within 0.5 m) from 3 m/s: full brake
+    assert brake(1.0, 0.0) == 0.0  # from 1 m/s coasting stops within it: no lock-up on a creeping car
+    assert TrajectoryFollower(dt=0.5).control(np.stack([8 * 0.5 * np.arange(1, 7), np.zeros(6)], -1), 10.0).brake == 1.0

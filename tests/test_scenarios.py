@@ -7,7 +7,7 @@ import pytest
 from takead.errors import InputError
 from takead.metrics import ABILITIES
 from takead.perception import AGENT_FEATURES, LANE_FEATURES
-from takead.scenarios import SCENARIOS, TEST_SEED_BASE, env_id, make_env, split_routes
+from takead.scenarios import SCENARIOS, TEST_SEED_BASE, VAL_SEED_BASE, VAL_SEED_END, RouteSpec, env_id, make_env, split_routes
 
 
 def test_suite_covers_twelve_types_and_every_ability():
@@ -29,6 +29,42 @@ def test_splits_are_disjoint_and_first_n_spread_over_types():
         split_routes("test", n=0)
     with pytest.raises(InputError):
         split_routes("test", scenario="nope")
+
+
+def test_the_validation_split_is_disjoint_from_every_other_seed_range():
+    import itertools
+
+    from actors.demo import demo_routes
+    from actors.rollout import slot_routes
+    from takead.config import ConfigError, RolloutConfig
+
+    val = split_routes("val")
+    assert {r.scenario for r in val} == set(SCENARIOS) and len(val) >= 8 * len(SCENARIOS)
+    assert all(r.split == "val" and VAL_SEED_BASE <= r.seed < VAL_SEED_END for r in val)
+    keys = {(r.scenario, r.seed) for r in val}
+    assert not keys & {(r.scenario, r.seed) for r in split_routes("train", train_per_type=500)}
+    assert not keys & {(r.scenario, r.seed) for r in split_routes("test")}
+    assert max(r.seed for r in split_routes("test")) < 2 * TEST_SEED_BASE
+    demos = demo_routes("train")  # demonstrations: train seeds from 0, and never the val block
+    assert [r.seed for r in itertools.islice(demos, 3 * len(SCENARIOS))][-1] == 2
+    with pytest.raises(InputError, match="val split stays unseen"):
+        demo_routes("val")
+    lowest = RolloutConfig(seed_base=VAL_SEED_END)  # takeover rollouts start above the val block
+    assert min(r.seed for r in itertools.islice(slot_routes(0, 0, lowest), 50)) >= VAL_SEED_END
+    with pytest.raises(ConfigError, match="seed_base"):
+        RolloutConfig(seed_base=VAL_SEED_END - 1)
+    with pytest.raises(InputError, match="belongs to the val split, not train"):
+        RouteSpec("merge", VAL_SEED_BASE + 1, "train")
+    with pytest.raises(InputError, match="belongs to the train split, not val"):
+        RouteSpec("merge", 7, "val")
+
+
+def test_val_routes_draw_from_the_train_ranges():
+    a = make_env("hard_brake", "train").unwrapped
+    b = make_env("hard_brake", "val").unwrapped
+    a.reset(seed=VAL_SEED_BASE + 2)
+    b.reset(seed=VAL_SEED_BASE + 2)
+    assert a.params == b.params
 
 
 def test_train_and_test_parameters_come_from_different_ranges():

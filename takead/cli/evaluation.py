@@ -1,4 +1,4 @@
-"""``takead eval | scenarios | render | ablate-policy``: closed-loop evaluation and its views."""
+"""``takead eval | breakdown | scenarios | render | ablate-policy``: closed-loop evaluation and its views."""
 
 from __future__ import annotations
 
@@ -55,11 +55,50 @@ def cmd_eval(args) -> int:
     return 0
 
 
+def _eval_doc(path: str) -> dict:
+    from pathlib import Path
+
+    p = Path(path)
+    if not p.is_file():
+        raise UsageError(f"{path}: no such evaluation file (write one with takead eval --json)")
+    try:
+        doc = json.loads(p.read_text())
+    except json.JSONDecodeError as exc:
+        raise UsageError(f"{path}: not JSON ({exc.msg} at line {exc.lineno})") from None
+    if not isinstance(doc, dict) or not isinstance(doc.get("routes"), list):
+        raise UsageError(f"{path}: not a takead eval report (no 'routes' list)")
+    return doc
+
+
+def cmd_breakdown(args) -> int:
+    from takead.breakdown import breakdown, markdown, paired_delta
+
+    doc = _eval_doc(args.eval)
+    delta = None
+    if args.vs:
+        try:
+            delta = paired_delta(_eval_doc(args.vs), doc)
+        except ValueError as exc:
+            raise UsageError(f"{args.eval} vs {args.vs}: {exc}") from None
+    title = f"## Failures of {doc.get('policy', args.eval)} ({doc.get('split', '?')}, {len(doc['routes'])} routes)"
+    if args.vs:
+        title += f", Δ against {args.vs}"
+    text = f"{title}\n\n{markdown(breakdown(doc), delta)}"
+    print(text)
+    if args.md:
+        from takead.io import atomic_path
+
+        with atomic_path(args.md) as tmp:
+            tmp.write_text(text)
+    return 0
+
+
 def cmd_scenarios(args) -> int:
     from takead.scenarios import SCENARIOS, env_id
 
     views.stdout().print(views.scenarios_table(SCENARIOS, env_id))
-    print(f"{len(SCENARIOS)} types, {sum(s.test_routes for s in SCENARIOS.values())} test routes")
+    print(f"{len(SCENARIOS)} types, {sum(s.test_routes for s in SCENARIOS.values())} test routes, "
+          f"{sum(s.val_routes for s in SCENARIOS.values())} val routes")
     return 0
 
 
@@ -99,7 +138,7 @@ def add_parsers(sub) -> None:
     e = sub.add_parser("eval", help="closed-loop evaluation with Bench2Drive-style metrics")
     e.add_argument("--policy", default="idm", help="idm | constant | expert | expert-binned | a checkpoint directory "
                    "(DIR or DIR?mode=trajectory&creeping=false)")
-    e.add_argument("--split", default="test", choices=["train", "test"])
+    e.add_argument("--split", default="test", choices=["train", "val", "test"])
     e.add_argument("--scenario", help="only this scenario type")
     e.add_argument("--routes", type=int, help="the first N routes of the split, spread over scenario types")
     e.add_argument("--workers", type=int, default=2, help="parallel route workers (Ray actors; 1 = in process)")
@@ -111,12 +150,19 @@ def add_parsers(sub) -> None:
     e.add_argument("--quiet", action="store_true", help="no progress bar")
     e.set_defaults(fn=cmd_eval)
 
+    b = sub.add_parser("breakdown", help="why routes fail: per scenario type, how failed routes ended, their "
+                       "infractions and what the policy's branches did (from takead eval --json)")
+    b.add_argument("eval", help="an evaluation JSON (takead eval --json)")
+    b.add_argument("--vs", help="a baseline evaluation of the same routes: adds the paired ΔDS / ΔSR per type")
+    b.add_argument("--md", help="also write the table here (Markdown)")
+    b.set_defaults(fn=cmd_breakdown)
+
     s = sub.add_parser("scenarios", help="list the scenario types, their abilities and split sizes")
     s.set_defaults(fn=cmd_scenarios)
 
     ab = sub.add_parser("ablate-policy", help="Table IV: trajectory only / control only / hybrid / hybrid + creeping")
     ab.add_argument("--policy", required=True, help="checkpoint directory")
-    ab.add_argument("--split", default="test", choices=["train", "test"])
+    ab.add_argument("--split", default="test", choices=["train", "val", "test"])
     ab.add_argument("--scenario", help="only this scenario type")
     ab.add_argument("--routes", type=int, help="the first N routes of the split")
     ab.add_argument("--workers", type=int, default=2)
@@ -126,7 +172,7 @@ def add_parsers(sub) -> None:
     r = sub.add_parser("render", help="write a short video (GIF) of one route")
     r.add_argument("--scenario", default="hard_brake")
     r.add_argument("--seed", type=int, default=1_000_000)
-    r.add_argument("--split", default="test", choices=["train", "test"])
+    r.add_argument("--split", default="test", choices=["train", "val", "test"])
     r.add_argument("--env", help="any highway-env id instead of a scenario")
     r.add_argument("--policy", default="idm")
     r.add_argument("--every", type=int, default=1, help="keep every k-th frame")

@@ -11,7 +11,7 @@ from takead.cli.common import add_preset_args
 
 
 def record_demos(out: str, samples: int, workers: int, quiet: bool, split: str = "train", scene: bool = False,
-                 expert=None) -> tuple[list, int]:
+                 expert=None, noise=None) -> tuple[list, int]:
     """``collect_demos`` behind the demo progress bar; returns every route and the samples ``out``
     held before (it resumes)."""
     from actors.demo import collect_demos
@@ -19,7 +19,7 @@ def record_demos(out: str, samples: int, workers: int, quiet: bool, split: str =
 
     with views.demo_progress(out, samples, quiet) as bar:
         results = collect_demos(out, samples, workers, split, scene=scene, progress=bar, pools=pools(workers),
-                                expert=expert)
+                                expert=expert, noise=noise)
     return results, bar.held or 0
 
 
@@ -27,7 +27,11 @@ def cmd_demo(args) -> int:
     from takead.scenarios import SCENARIOS
 
     t0 = time.perf_counter()
-    results, held = record_demos(args.out, args.samples, args.workers, args.quiet, args.split, scene=not args.no_scene)
+    from takead.config import NoiseConfig
+
+    noise = NoiseConfig(share=args.noise_share)
+    results, held = record_demos(args.out, args.samples, args.workers, args.quiet, args.split, scene=not args.no_scene,
+                                 noise=noise)
     wall = time.perf_counter() - t0
     kept = [r for r in results if r.status == "kept"]
     table, per_ability = views.demo_table(results, SCENARIOS, args.out)
@@ -53,7 +57,8 @@ def cmd_pretrain(args) -> int:
     console = views.console()
     t0 = time.perf_counter()
     if args.collect:
-        record_demos(args.data, preset.demos.samples, args.workers, args.quiet, expert=preset.expert)
+        record_demos(args.data, preset.demos.samples, args.workers, args.quiet, expert=preset.expert,
+                     noise=preset.demos.noise)
     t_demo = time.perf_counter() - t0
     tb = args.tensorboard or os.path.join(args.out, "tensorboard")
     with views.pretrain_progress(args.quiet) as progress:
@@ -68,11 +73,14 @@ def cmd_pretrain(args) -> int:
 
 def add_parsers(sub) -> None:
     d = sub.add_parser("demo", help="record expert demonstrations on the training routes (MCAP, resumable)")
-    d.add_argument("--split", default="train", choices=["train", "test"])
+    d.add_argument("--split", default="train", choices=["train", "test"],
+                   help="val is never recorded: it stays unseen by training")
     d.add_argument("--samples", type=int, default=20000, help="stop once the directory holds this many samples")
     d.add_argument("--workers", type=int, default=2, help="parallel expert workers (Ray actors; 1 = in process)")
     d.add_argument("--out", required=True, help="directory of MCAP shards (rerun to resume)")
     d.add_argument("--no-scene", action="store_true", help="do not write the Foxglove scene channel")
+    d.add_argument("--noise-share", type=float, default=0.0,
+                   help="DART recovery data: share of routes driven with perturbed actions (labels stay the expert's)")
     d.add_argument("--quiet", action="store_true")
     d.set_defaults(fn=cmd_demo)
 

@@ -79,11 +79,11 @@ def ablation_table(rows: list[dict], title: str) -> Table:
 
 def scenarios_table(scenarios: dict, env_id: Callable[[str], str]) -> Table:
     t = Table(title="TakeAD scenario suite")
-    for col in ("type", "gymnasium id", "abilities", "test routes", "train routes", "description"):
+    for col in ("type", "gymnasium id", "abilities", "test routes", "val routes", "train routes", "description"):
         t.add_column(col)
     for s in scenarios.values():
-        t.add_row(s.name, env_id(s.name), ", ".join(s.abilities), str(s.test_routes), "unbounded (seeds < 1e6)",
-                  s.description)
+        t.add_row(s.name, env_id(s.name), ", ".join(s.abilities), str(s.test_routes), str(s.val_routes),
+                  "unbounded (seeds < 1e6)", s.description)
     return t
 
 

@@ -31,7 +31,9 @@ SCHEMA_ENCODING = "takead-schema-json"
 MESSAGE_ENCODING = "takead-raw-v1"
 VERSION = 1
 
-META_KEYS = ("scenario", "seed", "split", "step", "time", "round", "policy_version", "actor", "trigger", "segment", "driver")
+META_KEYS = ("scenario", "seed", "split", "step", "time", "round", "policy_version", "actor", "trigger", "segment", "driver",
+             "perturbed", "executed_acceleration", "executed_steering")
+# the last three only on demo steps whose executed (normalised) action was perturbed (DART); the label stays the expert's
 OBS_KEYS = ("agents", "lanes", "lane_attrs", "ego", "command")
 BIN_COLUMNS = ("throttle", "brake", "steer")  # the columns of ``expert/bins``
 

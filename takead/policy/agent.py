@@ -21,7 +21,7 @@ from takead.control import BRAKE_BINS, PLAN_DT, STEER_BINS, THROTTLE_BINS, Contr
 from takead.data.schema import OBS_KEYS
 from takead.policy.checkpoint import Checkpoint, load_checkpoint
 from takead.policy.model import control_log_probs, trajectory_log_probs
-from takead.policy.tracking import Creeper, TrajectoryFollower, ensemble
+from takead.policy.tracking import Creeper, TrajectoryFollower, branches_disagree, ensemble
 
 
 @dataclass
@@ -49,6 +49,16 @@ class PolicyOutput:
     control: Control
     action: np.ndarray
     creeping: bool
+
+    def summary(self, apart: float = 0.2) -> dict:
+        """Plain numbers (JSON): the branches' and the executed control, whether the branches
+        disagreed (:func:`branches_disagree`), the plan's end point."""
+        def c(x: Control) -> list[float]:
+            return [round(x.throttle, 3), round(x.brake, 3), round(x.steer, 3)]
+
+        return {"control_branch": c(self.control_branch), "trajectory_branch": c(self.trajectory_control),
+                "executed": c(self.control), "disagree": branches_disagree(self.control_branch, self.trajectory_control, apart),
+                "plan_end": [round(float(v), 2) for v in self.plan[-1]], "creeping": self.creeping}
 
 
 def _choose(log_probs: torch.Tensor, temperature: float, top_k: int, gen: torch.Generator | None) -> torch.Tensor:
@@ -124,7 +134,8 @@ class Driver:
         branch = Control(float(THROTTLE_BINS[t]), float(BRAKE_BINS[b]), float(STEER_BINS[s]))
         plan = dist.plans[i]
         traj = self.follower.control(plan, speed)
-        control = ensemble(branch, traj) if cfg.mode == "hybrid" else traj if cfg.mode == "trajectory" else branch
+        control = ensemble(branch, traj, cfg.ensemble, cfg.ensemble_apart) if cfg.mode == "hybrid" \
+            else traj if cfg.mode == "trajectory" else branch
         creeping = False
         if cfg.creeping:
             crept = self.creeper(control, speed, has_leader(obs["agents"], cfg.leader_distance, cfg.leader_half_width))
@@ -171,4 +182,8 @@ class LearnedPolicy:
         dist = self.net([obs])
         self.last = self.driver.control(obs, dist)
         return self.last.action
+
+    def explain(self) -> dict | None:
+        """The last step's decision: each branch's control, the executed one, the chosen plan's end."""
+        return None if self.last is None else self.last.summary(self.cfg.ensemble_apart)
 

@@ -118,13 +118,24 @@ def check_state(model: torch.nn.Module, state: dict[str, torch.Tensor], where: s
         raise CheckpointError(f"{where}: weights do not match the model of its config: " + "; ".join(problems))
 
 
+V1_OBSERVATION = {"siren_range": 0.0}
+"""Observation fields added after v1, with the value a checkpoint that lacks them was trained with."""
+
+
+def stored_observation(doc, where: str) -> ObservationConfig:
+    """A checkpoint's observation config; fields it predates get their v1 value, not today's default."""
+    if isinstance(doc, dict):
+        doc = {**V1_OBSERVATION, **doc}
+    return from_dict(ObservationConfig, doc, where)
+
+
 def load_checkpoint(directory: str | Path, device: str | torch.device = "cpu") -> Checkpoint:
     d = Path(directory)
     doc = read_config(d)
     files = doc.get("files", {})
     try:
         model_cfg = from_dict(ModelConfig, doc.get("model"), f"{d / CONFIG}: model")
-        obs_cfg = from_dict(ObservationConfig, doc.get("observation"), f"{d / CONFIG}: observation")
+        obs_cfg = stored_observation(doc.get("observation"), f"{d / CONFIG}: observation")
     except ConfigError as exc:
         raise CheckpointError(str(exc)) from None
     vocab = _load_tensors(d / VOCAB, files.get(VOCAB))
@@ -167,7 +178,7 @@ def unpack_checkpoint(blob: dict[str, bytes], device: str | torch.device = "cpu"
         raise CheckpointError(f"packed checkpoint: format {doc.get('format')!r} v{doc.get('format_version')!r}")
     try:
         model = DrivingModel(from_dict(ModelConfig, doc["model"], "packed checkpoint: model"), vocab["centers"])
-        obs = from_dict(ObservationConfig, doc["observation"], "packed checkpoint: observation")
+        obs = stored_observation(doc["observation"], "packed checkpoint: observation")
     except (ConfigError, KeyError) as exc:
         raise CheckpointError(str(exc)) from None
     check_state(model, state, "packed checkpoint")

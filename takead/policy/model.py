@@ -125,9 +125,10 @@ class DrivingModel(nn.Module):
         """Agent tokens (ego first) with padding mask, map tokens with padding mask."""
         cfg = self.cfg
         agents, lanes, attrs = obs["agents"], obs["lanes"], obs["lane_attrs"]
-        ego = obs["ego"] / obs["ego"].new_tensor([SPEED_SCALE, 5.0, 1.0])
+        extra = [1.0] * (cfg.ego_features - 3)  # the siren flag, when the observation has it
+        ego = obs["ego"] / obs["ego"].new_tensor([SPEED_SCALE, 5.0, 1.0, *extra])
         if not cfg.ego_action_inputs:
-            ego = ego * ego.new_tensor([1.0, 0.0, 0.0])
+            ego = ego * ego.new_tensor([1.0, 0.0, 0.0, *extra])
         b = agents.shape[0]
         ego_tok = self.ego_in(torch.cat([ego, obs["command"]], dim=-1))[:, None]
         # relative velocity to the ego (which drives along +x at its speed): closing speed is

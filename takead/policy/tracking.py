@@ -4,8 +4,9 @@ safety creeping (paper §III-A and §III-C).
 * :class:`TrajectoryFollower` turns a planned trajectory (ego frame, x forward, y right,
   waypoints ``dt`` apart) into ``(throttle, brake, steer)``: a PID on the speed the first waypoints
   ask for, and pure pursuit (with a PID on the angle error) to a look-ahead waypoint, the curvature
-  mapped to the steer unit of :mod:`takead.control` (lateral acceleration).
-* :func:`ensemble`: throttle and steer = mean of the two branches, brake = max.
+  turned into the steer whose wheel angle drives that curvature (:func:`takead.control.steer_for_curvature`).
+* :func:`ensemble`: throttle and steer = mean of the two branches, brake = max (Eq. (10)), or one
+  branch's whole control when they disagree (``policy.ensemble``).
 * :class:`Creeper`: with no leading vehicle and the ego still for 2.5 s, throttle 0.7 for 1 s.
 """
 
@@ -16,7 +17,7 @@ from collections import deque
 import numpy as np
 
 from takead.config import FollowerConfig
-from takead.control import LAT_ACC_UNIT, Control
+from takead.control import BRAKE_DECEL, COAST, LAT_ACC_UNIT, Control, steer_for_curvature
 
 
 class PID:
@@ -46,11 +47,12 @@ class TrajectoryFollower:
         cfg = self.cfg
         pts = np.vstack([[0.0, 0.0], np.asarray(trajectory, dtype=np.float64)])
         desired = float(np.linalg.norm(pts[2] - pts[0]) / (2 * self.dt))  # speed over the first second
-        brake = desired < cfg.brake_speed or speed > cfg.brake_ratio * desired + 0.5
-        throttle = 0.0 if brake else float(np.clip(cfg.hold_throttle + self.speed_pid.step(desired - speed), 0.0,
-                                                          cfg.max_throttle))
-        if brake:
+        braking = desired < cfg.brake_speed or speed > cfg.brake_ratio * desired + 0.5
+        throttle = 0.0 if braking else float(np.clip(cfg.hold_throttle + self.speed_pid.step(desired - speed), 0.0,
+                                                            cfg.max_throttle))
+        if braking:
             self.speed_pid.step(desired - speed)
+        brake = float(braking) if cfg.brake_model == "binary" or not braking else self._graded_brake(pts, desired, speed)
         ahead = max(cfg.min_lookahead, cfg.lookahead * max(speed, desired))
         dist = np.linalg.norm(pts[1:], axis=1)
         k = int(np.argmax(dist >= ahead)) + 1 if np.any(dist >= ahead) else len(pts) - 1
@@ -58,12 +60,41 @@ class TrajectoryFollower:
         alpha = float(np.arctan2(aim[1], aim[0])) if np.linalg.norm(aim) > 0.5 else 0.0
         alpha = self.angle_pid.step(alpha)
         curvature = 2.0 * np.sin(alpha) / max(np.linalg.norm(aim), 1.0)
-        steer = float(np.clip(max(speed, 1.0) ** 2 * curvature / LAT_ACC_UNIT, -1.0, 1.0))
-        return Control(throttle, 1.0 if brake else 0.0, steer)
+        if cfg.steer_model == "bicycle":
+            steer = float(np.clip(steer_for_curvature(curvature, speed), -1.0, 1.0))
+        else:
+            steer = float(np.clip(max(speed, 1.0) ** 2 * curvature / LAT_ACC_UNIT, -1.0, 1.0))
+        return Control(throttle, brake, steer)
+
+    def _graded_brake(self, pts: np.ndarray, desired: float, speed: float) -> float:
+        """The brake that reaches the plan's speed in ``brake_time`` — or, for a standing plan,
+        stops within the plan's distance — given that coasting alone decelerates by ``COAST``."""
+        cfg = self.cfg
+        if desired < cfg.brake_speed:
+            if speed < cfg.brake_speed:
+                return 1.0  # hold the standstill
+            room = max(float(np.linalg.norm(pts[-1])), 0.5)
+            decel = speed * speed / (2 * room)
+        else:
+            decel = (speed - desired) / cfg.brake_time
+        return float(np.clip((decel - COAST) / (BRAKE_DECEL - COAST), 0.0, 1.0))
 
 
-def ensemble(ctrl: Control, traj: Control) -> Control:
-    """The paper's Eq. (10): mean throttle, mean steer, max brake."""
+def branches_disagree(ctrl: Control, traj: Control, apart: float = 0.2) -> bool:
+    """The two branches ask for different manoeuvres: steer ``apart`` or more apart, or one brakes
+    (≥ 0.5) and the other does not."""
+    return abs(ctrl.steer - traj.steer) >= apart or (ctrl.brake >= 0.5) != (traj.brake >= 0.5)
+
+
+def ensemble(ctrl: Control, traj: Control, rule: str = "mean", apart: float = 0.2) -> Control:
+    """Join the control branch's and the trajectory branch's controls.
+
+    ``mean`` is the paper's Eq. (10): mean throttle, mean steer, max brake. ``prefer-trajectory`` /
+    ``prefer-control``: the same while the branches agree; when they disagree
+    (:func:`branches_disagree`), that branch's whole control — never a control between two
+    manoeuvres (e.g. half a lane change at the throttle of keeping the lane)."""
+    if rule != "mean" and branches_disagree(ctrl, traj, apart):
+        return traj if rule == "prefer-trajectory" else ctrl
     return Control((ctrl.throttle + traj.throttle) / 2, max(ctrl.brake, traj.brake), (ctrl.steer + traj.steer) / 2)
 
 

@@ -4,9 +4,14 @@ Every scenario type is registered as ``takead/<name>-v0`` (continuous control). 
 ``(scenario, seed, split)`` triple: ``gym.make(f"takead/{name}-v0", config={"split": split})``
 then ``reset(seed=seed)`` reproduces it exactly.
 
-Splits are fixed and disjoint: test routes use seeds ``TEST_SEED_BASE + k`` (``k <`` the type's
-``test_routes``) and the test parameter ranges; train routes use seeds below ``TEST_SEED_BASE``
-and the train ranges.
+Splits are fixed and disjoint, by seed:
+
+* ``train``: seeds in ``[0, VAL_SEED_BASE)`` (demonstrations, from 0 up) and
+  ``[VAL_SEED_END, TEST_SEED_BASE)`` (takeover rollouts, ``rollout.seed_base`` up), train ranges;
+* ``val``: seeds ``VAL_SEED_BASE + k`` (``k <`` the type's ``val_routes``), the *train*
+  parameter ranges: where every choice (a fix, a hyperparameter, a checkpoint) is made;
+* ``test``: seeds ``TEST_SEED_BASE + k`` (``k <`` the type's ``test_routes``) and the test
+  parameter ranges: run once per reported row.
 """
 
 from __future__ import annotations
@@ -21,6 +26,15 @@ from takead.scenarios.catalog import SCENARIOS
 from takead.scenarios.types import SPLITS, ScenarioType
 
 TEST_SEED_BASE = 1_000_000
+VAL_SEED_BASE = 400_000
+VAL_SEED_END = 401_000  # seeds reserved for the validation split (train seeds skip them)
+
+
+def split_of_seed(seed: int) -> str:
+    """The split a seed belongs to (``val`` for the whole reserved block)."""
+    if seed >= TEST_SEED_BASE:
+        return "test"
+    return "val" if VAL_SEED_BASE <= seed < VAL_SEED_END else "train"
 
 
 
@@ -31,6 +45,13 @@ class RouteSpec:
     scenario: str
     seed: int
     split: str
+
+    def __post_init__(self) -> None:
+        if self.split not in SPLITS:
+            raise InputError(f"route {self.scenario}/{self.seed}: unknown split {self.split!r}; known: {', '.join(SPLITS)}")
+        if split_of_seed(self.seed) != self.split:
+            raise InputError(f"route {self.scenario}/{self.seed}: seed {self.seed} belongs to the "
+                             f"{split_of_seed(self.seed)} split, not {self.split} (the splits' seeds are disjoint)")
 
     @property
     def env_id(self) -> str:
@@ -50,14 +71,16 @@ def check_scenario(name: str) -> ScenarioType:
 def split_routes(split: str, scenario: str | None = None, n: int | None = None, train_per_type: int = 50) -> list[RouteSpec]:
     """The routes of a split, interleaved over scenario types (so the first N cover every type).
 
-    The test split is fixed (``test_routes`` per type). The train split is unbounded; here it
-    lists ``train_per_type`` routes per type (collection draws further seeds as it needs).
+    The val and test splits are fixed (``val_routes`` / ``test_routes`` per type). The train split
+    is unbounded; here it lists ``train_per_type`` routes per type (collection draws further seeds
+    as it needs).
     """
     if split not in SPLITS:
         raise InputError(f"unknown split {split!r}; known splits: {', '.join(SPLITS)}")
     types = [check_scenario(scenario)] if scenario else list(SCENARIOS.values())
-    per_type = {t.name: (t.test_routes if split == "test" else train_per_type) for t in types}
-    base = TEST_SEED_BASE if split == "test" else 0
+    count = {"train": lambda t: train_per_type, "val": lambda t: t.val_routes, "test": lambda t: t.test_routes}[split]
+    per_type = {t.name: count(t) for t in types}
+    base = {"train": 0, "val": VAL_SEED_BASE, "test": TEST_SEED_BASE}[split]
     routes = []
     for k in range(max(per_type.values())):
         for t in types:
@@ -85,5 +108,5 @@ for _name in SCENARIOS:
         gym.register(env_id(_name), entry_point="takead.scenarios.base:ScenarioEnv",
                      kwargs={"config": {"scenario": _name}})
 
-__all__ = ["SCENARIOS", "RouteSpec", "ScenarioEnv", "TEST_SEED_BASE", "check_scenario", "env_id",
-           "make_env", "split_routes"]
+__all__ = ["SCENARIOS", "RouteSpec", "ScenarioEnv", "TEST_SEED_BASE", "VAL_SEED_BASE", "VAL_SEED_END", "check_scenario",
+           "env_id", "make_env", "split_of_seed", "split_routes"]

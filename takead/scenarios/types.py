@@ -11,7 +11,7 @@ from highway_env.envs.common.abstract import AbstractEnv
 
 from takead.road.route import Route
 
-SPLITS = ("train", "test")
+SPLITS = ("train", "val", "test")  # val: held-out seeds with the train parameter ranges
 
 
 class Params:
@@ -65,3 +65,4 @@ class ScenarioType:
     description: str
     build: Callable[[AbstractEnv, Params], Setup]
     test_routes: int = 8
+    val_routes: int = 8
