@@ -12,7 +12,7 @@ import zlib
 import numpy as np
 
 from takead.config import NoiseConfig
-from takead.control import ACC_RANGE, STEER_RANGE, _angle_gain
+from takead.control import ACC_RANGE, STEER_RANGE, angle_gain
 
 
 def route_rng(scenario: str, seed: int) -> np.random.Generator:
@@ -42,5 +42,5 @@ class Perturbation:
             return action, False
         self.left -= 1
         acc, steer = self.offset
-        delta = np.array([acc / ACC_RANGE, steer * _angle_gain(speed) / STEER_RANGE])
+        delta = np.array([acc / ACC_RANGE, steer * angle_gain(speed) / STEER_RANGE])
         return np.clip(np.asarray(action, dtype=np.float64) + delta, -1.0, 1.0), True

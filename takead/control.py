@@ -46,7 +46,7 @@ class Control:
     steer: float
 
 
-def _angle_gain(speed: float) -> float:
+def angle_gain(speed: float) -> float:
     """Wheel angle [rad] per unit steer at this speed."""
     v = max(abs(speed), MIN_SPEED)
     return min(STEER_RANGE, WHEELBASE * LAT_ACC_UNIT / (v * v))
@@ -56,10 +56,10 @@ def steer_for_curvature(curvature: float, speed: float) -> float:
     """The steer (unclipped) whose wheel angle drives a path of this curvature [1/m] at this speed.
 
     highway-env's bicycle model: yaw rate = v·sin β / (L/2), tan β = tan δ / 2, so a path of
-    curvature κ needs sin β = κ·L/2 and δ = atan(2·tan β); the steer is δ over :func:`_angle_gain`,
+    curvature κ needs sin β = κ·L/2 and δ = atan(2·tan β); the steer is δ over :func:`angle_gain`,
     which is capped at π/4 per unit steer below ~6.3 m/s (where ``v²·κ / LAT_ACC_UNIT`` under-steers)."""
     beta = float(np.arcsin(np.clip(curvature * WHEELBASE / 2, -1.0, 1.0)))
-    return float(np.arctan(2 * np.tan(beta))) / _angle_gain(speed)
+    return float(np.arctan(2 * np.tan(beta))) / angle_gain(speed)
 
 
 def acceleration_of(throttle: float, brake: float) -> float:
@@ -76,7 +76,7 @@ def normalised_action(acceleration: float, angle: float) -> np.ndarray:
 def to_action(control: Control, speed: float) -> np.ndarray:
     """The env action for a control at the ego's speed."""
     acc = acceleration_of(control.throttle, control.brake)
-    return normalised_action(acc, float(np.clip(control.steer, -1, 1)) * _angle_gain(speed))
+    return normalised_action(acc, float(np.clip(control.steer, -1, 1)) * angle_gain(speed))
 
 
 def from_physical(acceleration: float, angle: float, speed: float) -> Control:
@@ -85,7 +85,7 @@ def from_physical(acceleration: float, angle: float, speed: float) -> Control:
         throttle, brake = (acceleration + COAST) / THROTTLE_ACC, 0.0
     else:
         throttle, brake = 0.0, (-acceleration - COAST) / (BRAKE_DECEL - COAST)
-    steer = angle / _angle_gain(speed)
+    steer = angle / angle_gain(speed)
     return Control(float(np.clip(throttle, 0, 1)), float(np.clip(brake, 0, 1)), float(np.clip(steer, -1, 1)))
 
 
