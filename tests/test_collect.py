@@ -172,11 +172,12 @@ def test_collect_round_on_ray_with_two_actors(ray_local, tiny_ckpt, tmp_path, ca
     assert main(["status", "--address", "auto", "--json"]) == 0
     live = json.loads(capsys.readouterr().out)
     assert live["status"]["stored"] == doc["stored"] and live["store"]["stats"]["1"]["samples"] == doc["stored"]
-    ray_local.kill(store)
-    ray_local.kill(control)
+    # while the store and the control live: a gauge of a killed actor may leave the export before it is scraped
     wait_for_metrics(local_metrics_url(), ["ray_takead_env_steps_total", "ray_takead_takeovers_total",
                                            "ray_takead_segments_stored_total", "ray_takead_store_write_seconds_bucket",
                                            "ray_takead_collect_samples_per_s", "ray_takead_rollout_target"])
+    ray_local.kill(store)
+    ray_local.kill(control)
     assert len(load_samples(*sorted(str(p) for p in (tmp_path / "store" / "round-001").glob("*.mcap")))) == doc["stored"]
 
 
