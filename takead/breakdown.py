@@ -71,7 +71,8 @@ def breakdown(doc: dict) -> list[TypeBreakdown]:
         if r["success"]:
             b.successes += 1
             continue
-        b.ended[r["ended"]] += 1
+        off_road = r["ended"] == "completed" and not r["infractions"] and r.get("off_road_pct", 0) > 0
+        b.ended["completed off-road" if off_road else r["ended"]] += 1  # no infraction: the off-road share cost it
         b.infractions.update(i["kind"] for i in r["infractions"])
         d = _failure_decision(r)
         if d is not None:

@@ -30,6 +30,8 @@ def test_breakdown_counts_endings_infractions_and_branch_decisions():
     assert (cut.explained, cut.disagree, cut.disagree_before, cut.braking, cut.creeping) == (1, 1, 1, 0, 0)
     assert (stop.explained, stop.disagree, stop.disagree_before, stop.braking, stop.creeping) == (1, 0, 0, 1, 1)
     assert disagree(APART) and not disagree(AGREE)
+    off = {"routes": [{**_route("exit", 3, 96.0, False, "completed"), "off_road_pct": 4.0}]}
+    assert breakdown(off)[0].ended == {"completed off-road": 1}
     new = {"routes": [_route("cut_in", 1, 90.0, True, "completed"), _route("stop_sign", 1, 50.0, False, "timeout"),
                       _route("merge", 9, 100.0, True, "completed")]}  # merge/9 is not in the base: not paired
     delta = paired_delta(doc, new)
