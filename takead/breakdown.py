@@ -84,25 +84,38 @@ def breakdown(doc: dict) -> list[TypeBreakdown]:
     return list(rows.values())
 
 
+def _paired(base: dict, new: dict) -> list[tuple[str, float, float]]:
+    """(type, Δscore, Δsuccess) for every route (scenario, seed) both evaluations ran."""
+    before = {(r["scenario"], r["seed"]): r for r in base["routes"]}
+    out = [(r["scenario"], r["score"] - before[k]["score"], float(r["success"]) - float(before[k]["success"]))
+           for r in new["routes"] if (k := (r["scenario"], r["seed"])) in before]
+    if not out:
+        raise ValueError("the two evaluations share no route (scenario, seed)")
+    return out
+
+
 def paired_delta(base: dict, new: dict) -> dict[str, tuple[float, float, int]]:
     """Per type (and ``all``): (ΔDS, ΔSR, routes) of ``new`` − ``base`` over the routes both ran."""
-    before = {(r["scenario"], r["seed"]): r for r in base["routes"]}
     acc: dict[str, list] = {}
-    for r in new["routes"]:
-        b = before.get((r["scenario"], r["seed"]))
-        if b is None:
-            continue
-        for key in (r["scenario"], "all"):
+    for scenario, ds, sr in _paired(base, new):
+        for key in (scenario, "all"):
             a = acc.setdefault(key, [0.0, 0.0, 0])
-            a[0] += r["score"] - b["score"]
-            a[1] += float(r["success"]) - float(b["success"])
-            a[2] += 1
-    if not acc:
-        raise ValueError("the two evaluations share no route (scenario, seed)")
+            a[0], a[1], a[2] = a[0] + ds, a[1] + sr, a[2] + 1
     return {k: (d / n, 100.0 * s / n, n) for k, (d, s, n) in acc.items()}  # scores 0–100, success 0/1
 
 
-def markdown(rows: list[TypeBreakdown], delta: dict | None = None, top: int = 3) -> str:
+def paired_interval(base: dict, new: dict, resamples: int = 2000, seed: int = 0) -> tuple[float, float]:
+    """95 % interval of ΔDS over the shared routes: a bootstrap over routes (paired, fixed seed)."""
+    import numpy as np
+
+    d = np.array([ds for _, ds, _ in _paired(base, new)])
+    means = d[np.random.default_rng(seed).integers(0, len(d), (resamples, len(d)))].mean(axis=1)
+    lo, hi = np.percentile(means, [2.5, 97.5])
+    return float(lo), float(hi)  # scores 0–100, success 0/1
+
+
+def markdown(rows: list[TypeBreakdown], delta: dict | None = None, top: int = 3,
+             interval: tuple[float, float] | None = None) -> str:
     """The breakdown as a Markdown table."""
     head = ["type", "routes", "SR %", "DS", "failed routes ended", "infractions",
             "branches disagreed at / before the failure, braking, creeping (of failed, explained)"]
@@ -122,5 +135,6 @@ def markdown(rows: list[TypeBreakdown], delta: dict | None = None, top: int = 3)
         lines.append("| " + " | ".join(cells) + " |")
     if delta is not None and "all" in delta:
         d = delta["all"]
-        lines.append(f"\nPaired over {d[2]} routes: ΔDS {d[0]:+.2f}, ΔSR {d[1]:+.1f}.")
+        ci = f" (95 % route bootstrap [{interval[0]:+.2f}, {interval[1]:+.2f}])" if interval else ""
+        lines.append(f"\nPaired over {d[2]} routes: ΔDS {d[0]:+.2f}{ci}, ΔSR {d[1]:+.1f}.")
     return "\n".join(lines) + "\n"

@@ -3,7 +3,7 @@ infraction and at the end; ``takead breakdown`` tabulates them per scenario type
 
 import json
 
-from takead.breakdown import breakdown, disagree, markdown, paired_delta
+from takead.breakdown import breakdown, disagree, markdown, paired_delta, paired_interval
 from takead.cli import main
 
 
@@ -36,6 +36,8 @@ def test_breakdown_counts_endings_infractions_and_branch_decisions():
                       _route("merge", 9, 100.0, True, "completed")]}  # merge/9 is not in the base: not paired
     delta = paired_delta(doc, new)
     assert delta["all"] == (35.0, 50.0, 2) and delta["cut_in"] == (70.0, 100.0, 1)
+    lo, hi = paired_interval(doc, new)
+    assert lo <= 35.0 <= hi and (lo, hi) == paired_interval(doc, new)  # around the mean, reproducible
     table = markdown(breakdown(new), delta)
     assert "| cut_in | 1 | 100 | 90.0 |" in table and "Paired over 2 routes: ΔDS +35.00, ΔSR +50.0." in table
 
@@ -57,7 +59,8 @@ def test_a_learned_policy_explains_each_infraction_and_the_end(tiny_ckpt, tmp_pa
     path.write_text(json.dumps(report("tiny", logs, {"split": "val"})))
     assert main(["breakdown", str(path), "--vs", str(path), "--md", str(tmp_path / "b.md")]) == 0
     out = capsys.readouterr().out
-    assert "Failures of tiny (val, 3 routes)" in out and "Paired over 3 routes: ΔDS +0.00" in out
+    assert "Failures of tiny (val, 3 routes)" in out
+    assert "Paired over 3 routes: ΔDS +0.00 (95 % route bootstrap [+0.00, +0.00])" in out
     assert (tmp_path / "b.md").read_text().strip() == out.strip()
     (tmp_path / "bad.json").write_text("{}")
     assert main(["breakdown", str(tmp_path / "bad.json")]) == 2

@@ -71,19 +71,20 @@ def _eval_doc(path: str) -> dict:
 
 
 def cmd_breakdown(args) -> int:
-    from takead.breakdown import breakdown, markdown, paired_delta
+    from takead.breakdown import breakdown, markdown, paired_delta, paired_interval
 
     doc = _eval_doc(args.eval)
-    delta = None
+    delta = interval = None
     if args.vs:
         try:
-            delta = paired_delta(_eval_doc(args.vs), doc)
+            base = _eval_doc(args.vs)
+            delta, interval = paired_delta(base, doc), paired_interval(base, doc)
         except ValueError as exc:
             raise UsageError(f"{args.eval} vs {args.vs}: {exc}") from None
     title = f"## Failures of {doc.get('policy', args.eval)} ({doc.get('split', '?')}, {len(doc['routes'])} routes)"
     if args.vs:
         title += f", Δ against {args.vs}"
-    text = f"{title}\n\n{markdown(breakdown(doc), delta)}"
+    text = f"{title}\n\n{markdown(breakdown(doc), delta, interval=interval)}"
     print(text)
     if args.md:
         from takead.io import atomic_path
