@@ -2,6 +2,11 @@
 segments go to a sink (the replay store). A plain class; :mod:`learner.roles` wraps it in Ray.
 
 One worker runs ``envs`` envs side by side and batches the policy's forward pass across them.
+Samples are of three kinds (``meta.kind``), every one labelled by the shadow expert at its state:
+``takeover`` (the expert drove), ``pre`` (the policy drove, within ``takeover.pre_window`` s
+before a trigger: its own mistake states; sent with that takeover's segment) and, with
+``takeover.record_policy``, ``policy`` (every other step the policy drove; sent in segments of
+kind ``policy``).
 Every sample is stamped with the policy version that produced it; weights arrive as
 ``(version, safetensors bytes)`` and older versions are refused. Segments are encoded with the
 sample schema before they leave (bytes, never pickled objects).
@@ -10,6 +15,7 @@ sample schema before they leave (bytes, never pickled objects).
 from __future__ import annotations
 
 import time
+from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
 
@@ -25,6 +31,8 @@ from takead.data import SampleSchema
 from takead.policy.agent import Distributions, Driver, PolicyNet, PolicyOutput
 from takead.policy.checkpoint import Checkpoint
 from takead.scenarios import SCENARIOS, RouteSpec, make_env
+
+POLICY_SEGMENT = 25  # policy-kind samples per segment sent (5 s of driving at 5 Hz)
 
 
 def policy_fields(vocab_size: int, plan_points: int = 6) -> dict[str, tuple]:
@@ -50,6 +58,7 @@ class Segment:
     index: int  # segment number within its episode
     samples: list[bytes]
     discarded: str = ""  # why the segment was dropped (its samples are then not sent)
+    kind: str = "takeover"  # or "policy": a batch of the policy's own steps (takeover.record_policy)
 
 
 @dataclass
@@ -63,6 +72,9 @@ class RolloutStats:
     takeovers: dict[str, int] = field(default_factory=dict)
     segments: int = 0
     samples: int = 0
+    """Samples of kept takeover segments (their ``pre`` samples included)."""
+    policy_samples: int = 0
+    """Samples of the policy's own steps sent (``takeover.record_policy``)."""
     discarded: dict[str, int] = field(default_factory=dict)
     policy_version: int = 0
     seconds: float = 0.0
@@ -81,7 +93,10 @@ def slot_routes(slot: int, round_: int, cfg: RolloutConfig) -> Iterator[RouteSpe
     routes are disjoint between actors, rounds and replacements, whatever the pool's size does."""
     if not 0 <= slot < cfg.slots:
         raise ValueError(f"rollout slot {slot} out of range: a round may start at most rollout.slots={cfg.slots} actors")
-    names = list(SCENARIOS)
+    unknown = [x for x in cfg.scenarios if x not in SCENARIOS]
+    if unknown:
+        raise ValueError(f"rollout.scenarios: unknown scenario type(s) {unknown}; known: {', '.join(SCENARIOS)}")
+    names = list(cfg.scenarios or SCENARIOS)
     base = cfg.seed_base + round_ * cfg.round_stride
     j = slot
     while True:
@@ -110,6 +125,11 @@ class _Episode:
         self.windows: dict[int, list] = {}  # segment -> [start time, end time, speeds]
         self.recorded: dict[int, int] = {}  # segment -> samples recorded
         self.ready: dict[int, list] = {}  # segment -> samples whose futures are complete
+        dt = 1.0 / self.env.config["policy_frequency"]
+        # the meta of the policy's latest recorded steps: claimed as ``pre`` by the next trigger
+        self.pre: deque[dict] = deque(maxlen=int(round(w.takeover_cfg.pre_window / dt)))
+        self.policy_ready: list = []  # policy-kind samples whose futures are complete
+        self.policy_segments = 0
 
 
 class RolloutWorker:
@@ -152,31 +172,45 @@ class RolloutWorker:
         self.stats.km = self._km_done + sum(s.env.route_log.distance for s in self.episodes) / 1000
         return self.stats
 
+    def _records_policy_steps(self) -> bool:
+        return self.takeover_cfg.pre_window > 0 or self.takeover_cfg.record_policy
+
     def _step(self, ep: _Episode, dist: Distributions, i: int) -> None:
         env, st = ep.env, self.stats
         mine: PolicyOutput = ep.driver.control(ep.obs, dist, i)
         shadow = ep.shadow.step(env, mine)  # every step: the shadow expert keeps its own state
         trigger, started, expert = shadow.trigger, shadow.started, shadow.expert
+        c = mine.control
+        policy = {"traj_probs": dist.traj_probs[i], "throttle_probs": dist.throttle_probs[i],
+                  "brake_probs": dist.brake_probs[i], "steer_probs": dist.steer_probs[i],
+                  "traj_index": np.array([mine.traj_index]), "bins": np.array(mine.bins), "plan": mine.plan,
+                  "control": np.array([c.throttle, c.brake, c.steer])}
         if shadow.driver == "expert":
             seg = ep.monitor.segment
             if started:
                 env.route_log.takeovers += 1
                 st.takeovers[trigger] = st.takeovers.get(trigger, 0) + 1
                 ep.windows[seg] = [env.time, env.time, []]
+                claimed = [m for m in ep.pre if m["kind"] == "policy"]  # the policy's steps just before
+                for m in claimed:
+                    m.update(kind="pre", segment=seg, trigger=trigger)
+                ep.recorded[seg] = len(claimed)
+                ep.pre.clear()
             ep.windows[seg][1] = env.time
             ep.windows[seg][2].append(float(env.vehicle.speed))
-            c = mine.control
-            policy = {"traj_probs": dist.traj_probs[i], "throttle_probs": dist.throttle_probs[i],
-                      "brake_probs": dist.brake_probs[i], "steer_probs": dist.steer_probs[i],
-                      "traj_index": np.array([mine.traj_index]), "bins": np.array(mine.bins), "plan": mine.plan,
-                      "control": np.array([c.throttle, c.brake, c.steer])}
             ep.recorded[seg] = ep.recorded.get(seg, 0) + 1
             ep.recorder.record(env, ep.obs, env.observer.truth, expert, ep.step,
-                                 {"trigger": trigger, "segment": seg, "policy_version": self.net.version},
-                                 policy)
+                                 {"trigger": trigger, "segment": seg, "policy_version": self.net.version,
+                                  "kind": "takeover"}, policy)
             action = expert.action
         else:
-            ep.recorder.track(env)
+            if self._records_policy_steps():  # labelled by the expert at the policy's own state
+                ep.recorder.record(env, ep.obs, env.observer.truth, expert, ep.step,
+                                     {"trigger": "", "segment": -1, "policy_version": self.net.version,
+                                      "kind": "policy", "driver": "policy"}, policy)
+                ep.pre.append(ep.recorder.samples[-1][1])
+            else:
+                ep.recorder.track(env)
             st.policy_steps += 1
             action = mine.action
         ep.obs, _, terminated, truncated, _ = env.step(action)
@@ -193,10 +227,14 @@ class RolloutWorker:
 
     def _ship(self, ep: _Episode, samples: list, dt: float, episode_over: bool) -> None:
         """Send every segment whose samples are all complete (futures filled): check it against the
-        infraction log, then send it kept (encoded) or as a discard record."""
+        infraction log, then send it kept (encoded) or as a discard record. The policy's own steps
+        no trigger claimed go out in ``policy`` segments (``record_policy``) or are dropped."""
         st, log = self.stats, ep.env.route_log
         for arrays, meta, _ in samples:
-            ep.ready.setdefault(meta["segment"], []).append((arrays, meta))
+            if meta["segment"] >= 0:
+                ep.ready.setdefault(meta["segment"], []).append((arrays, meta))
+            elif self.takeover_cfg.record_policy:  # complete: no later trigger can claim it any more
+                ep.policy_ready.append((arrays, meta))
         for seg in sorted(ep.ready):
             items = ep.ready[seg]
             if not episode_over and (len(items) < ep.recorded[seg] or (seg == ep.monitor.segment and ep.monitor.active)):
@@ -204,7 +242,7 @@ class RolloutWorker:
             del ep.ready[seg]
             start, end, speeds = ep.windows[seg]
             reason = discard_reason(log.infractions, start, end + dt, speeds, self.takeover_cfg)
-            meta = items[0][1]
+            meta = next(m for _, m in items if m["kind"] == "takeover")
             if reason:
                 st.discarded[reason] = st.discarded.get(reason, 0) + 1
                 self.sink(Segment(self.actor, self.round, meta["policy_version"], meta["trigger"], ep.spec.scenario,
@@ -215,4 +253,10 @@ class RolloutWorker:
             st.samples += len(encoded)
             self.sink(Segment(self.actor, self.round, meta["policy_version"], meta["trigger"], ep.spec.scenario,
                               ep.spec.seed, seg, encoded))
-
+        if ep.policy_ready and (episode_over or len(ep.policy_ready) >= POLICY_SEGMENT):
+            items, ep.policy_ready = ep.policy_ready, []
+            st.policy_samples += len(items)
+            self.sink(Segment(self.actor, self.round, items[0][1]["policy_version"], "policy", ep.spec.scenario,
+                              ep.spec.seed, ep.policy_segments, [self.schema.encode(a, m) for a, m in items],
+                              kind="policy"))
+            ep.policy_segments += 1

@@ -2,9 +2,12 @@
 
 A plain class (:mod:`learner.roles` may place it on a GPU as a Ray actor). Each round:
 
-* **DAgger**: KL of both branches to the expert on demos ∪ every takeover round so far;
+* **DAgger**: KL of both branches to the expert on demos ∪ every takeover round so far (optionally
+  bin-balanced as in pre-training, with per-kind weights and a fixed rollout share per batch);
 * **SimPO**: on the current round only, the expert's choice (the vocabulary entry nearest its
-  plan; its bins) preferred over the current policy's argmax, recomputed at every step;
+  plan; its bins) preferred over the current policy's argmax, recomputed at every step (optionally
+  with its own optimiser state, averaged over the disagreeing samples only); the agreement with
+  the expert and the mean margin are measured before and after;
 * **publish**: the next version's weights as ``(version, safetensors bytes)``.
 
 Stages and branches are switches (the paper's Table V). Every step logs its losses and the
@@ -28,7 +31,7 @@ from takead.config import LearnerConfig
 from takead.io import atomic_path, write_json
 from takead.losses import control_kl, simpo_loss, trajectory_kl
 from takead.policy.checkpoint import Checkpoint, weights_blob
-from takead.policy.dataset import SampleTensors, vocab_targets
+from takead.policy.dataset import KINDS, SampleTensors, balance_weights, vocab_targets
 from takead.policy.model import control_log_probs, trajectory_log_probs
 from takead.policy.train import resolve_device
 
@@ -40,6 +43,8 @@ class Learner:
         self.model = ckpt.model.to(self.device)
         self.version = ckpt.version
         self.opt = torch.optim.AdamW(self.model.parameters(), lr=cfg.dagger_lr, weight_decay=cfg.weight_decay)
+        self.simpo_opt = self.opt if cfg.simpo_optimizer == "shared" else \
+            torch.optim.AdamW(self.model.parameters(), lr=cfg.simpo_lr, weight_decay=cfg.weight_decay)
         self.rng = np.random.default_rng(cfg.seed)
         self.step = 0
 
@@ -50,40 +55,56 @@ class Learner:
             return base
         return base * 0.5 * (1 + math.cos(math.pi * k / max(total, 1)))
 
-    def _epochs(self, data: SampleTensors, epochs: int, lr: float, loss_fn, tag: str, progress=None) -> dict:
+    def _orders(self, data: SampleTensors, epochs: int, share: float) -> list[np.ndarray]:
+        """Every batch's sample indices, epoch after epoch (:func:`mixed_batches` with a rollout share)."""
+        bs = max(self.cfg.batch_size, 1)
+        kinds = data.data.get("meta/kind")
+        if share > 0 and kinds is not None:
+            rollout = kinds != KINDS.index("demo")
+            demo_idx, roll_idx = np.flatnonzero(~rollout.numpy()), np.flatnonzero(rollout.numpy())
+            if len(demo_idx) and len(roll_idx):
+                return [b for _ in range(epochs) for b in mixed_batches(demo_idx, roll_idx, bs, share, self.rng)]
+        out = []
+        for _ in range(epochs):
+            order = self.rng.permutation(len(data))
+            out += [order[i:i + bs] for i in range(0, len(order), bs)]
+        return out
+
+    def _epochs(self, data: SampleTensors, epochs: int, lr: float, loss_fn, tag: str, progress=None,
+                opt: torch.optim.Optimizer | None = None, share: float = 0.0) -> dict:
+        opt = opt or self.opt
         self.model.train()
         sums: dict[str, float] = defaultdict(float)
         n, t0 = 0, time.perf_counter()
         versions = data.data.get("meta/policy_version")
-        total = epochs * math.ceil(len(data) / max(self.cfg.batch_size, 1))
-        k = 0
-        for _ in range(epochs):
-            order = self.rng.permutation(len(data))
-            for i in range(0, len(order), self.cfg.batch_size):
-                idx = order[i:i + self.cfg.batch_size]
-                for g in self.opt.param_groups:
-                    g["lr"] = self._lr(lr, k, total)
-                batch = data.batch(idx, self.device)
-                loss, m = loss_fn(batch)
-                m["lr"] = self.opt.param_groups[0]["lr"]
-                self.opt.zero_grad(set_to_none=True)
-                if loss.requires_grad:
-                    loss.backward()
-                    if self.cfg.grad_clip:
-                        torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.cfg.grad_clip)
-                    self.opt.step()
-                if versions is not None:
-                    m["version_lag"] = float(self.version - versions[torch.as_tensor(idx)].float().mean())
-                self.step += 1
-                k += 1
+        kinds = data.data.get("meta/kind")
+        batches = self._orders(data, epochs, share)
+        total = len(batches)
+        for k, idx in enumerate(batches):
+            for g in opt.param_groups:
+                g["lr"] = self._lr(lr, k, total)
+            batch = data.batch(idx, self.device)
+            loss, m = loss_fn(batch)
+            m["lr"] = opt.param_groups[0]["lr"]
+            opt.zero_grad(set_to_none=True)
+            if loss.requires_grad:
+                loss.backward()
+                if self.cfg.grad_clip:
+                    torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.cfg.grad_clip)
+                opt.step()
+            if versions is not None:
+                m["version_lag"] = float(self.version - versions[torch.as_tensor(idx)].float().mean())
+            if kinds is not None:
+                m["rollout_share"] = float((kinds[torch.as_tensor(idx)] != KINDS.index("demo")).float().mean())
+            self.step += 1
+            for key, v in m.items():
+                sums[key] += v * len(idx)
+            n += len(idx)
+            if self.writer is not None and self.step % 10 == 0:
                 for key, v in m.items():
-                    sums[key] += v * len(idx)
-                n += len(idx)
-                if self.writer is not None and self.step % 10 == 0:
-                    for key, v in m.items():
-                        self.writer.add_scalar(f"{tag}/{key}", v, self.step)
-                if progress:
-                    progress(tag, k, total, m)
+                    self.writer.add_scalar(f"{tag}/{key}", v, self.step)
+            if progress:
+                progress(tag, k + 1, total, m)
         self.model.eval()
         out = {key: v / max(n, 1) for key, v in sums.items()}
         out["samples_per_s"] = n / max(time.perf_counter() - t0, 1e-9)
@@ -113,25 +134,63 @@ class Learner:
         total, m = out.traj_logits.sum() * 0.0, {}
         if cfg.trajectory:
             _, nearest = vocab_targets(batch.plan, self.model.vocab, 1.0)
-            loss, mt = simpo_loss(trajectory_log_probs(out.traj_logits), nearest, cfg.beta, cfg.gamma)
+            lp = trajectory_log_probs(out.traj_logits)
+            loss, mt = simpo_loss(lp, nearest, cfg.beta, cfg.gamma, self._pairs(lp, nearest))
             total = total + loss
             m.update({f"traj/{k}": v for k, v in mt.items()})
         if cfg.control:
             for name, lp, y in zip(("throttle", "brake", "steer"), control_log_probs(out.ctrl_logits),
                                    batch.bins.unbind(-1)):
-                loss, mc = simpo_loss(lp, y, cfg.beta, cfg.gamma)
+                loss, mc = simpo_loss(lp, y, cfg.beta, cfg.gamma, self._pairs(lp, y))
                 total = total + loss
                 m.update({f"{name}/{k}": v for k, v in mc.items()})
         m["loss"] = float(total.item())
         return total, m
 
+    def _pairs(self, log_probs: torch.Tensor, preferred: torch.Tensor) -> torch.Tensor | None:
+        """SimPO's per-sample weights: ``disagree`` keeps only the samples whose expert choice is
+        not already the argmax (a batch of agreeing samples then weighs 0 overall: no step)."""
+        if self.cfg.simpo_pairs == "all":
+            return None
+        w = (log_probs.detach().argmax(-1) != preferred).float()
+        return w if w.sum() > 0 else w + 1e-12  # all agree: the loss is 0 anyway; avoid 0/0
+
+    @torch.no_grad()
+    def preference_metrics(self, data: SampleTensors) -> dict:
+        """On ``data``, per enabled head: how often the policy's argmax is the expert's choice
+        (``agree``) and the mean SimPO margin β·(log π(y_w) − log π(y_l)) (``margin``, ≤ 0)."""
+        self.model.eval()
+        sums: dict[str, float] = defaultdict(float)
+        for i in range(0, len(data), 256):
+            batch = data.batch(np.arange(i, min(i + 256, len(data))), self.device)
+            out = self.model(batch.obs, heads=False)
+            heads = []
+            if self.cfg.trajectory:
+                heads.append(("traj", trajectory_log_probs(out.traj_logits),
+                              vocab_targets(batch.plan, self.model.vocab, 1.0)[1]))
+            if self.cfg.control:
+                heads += list(zip(("throttle", "brake", "steer"), control_log_probs(out.ctrl_logits), batch.bins.unbind(-1)))
+            for name, lp, y in heads:
+                _, m = simpo_loss(lp, y, self.cfg.beta, self.cfg.gamma)
+                sums[f"{name}/agree"] += m["agree"] * len(y)
+                sums[f"{name}/margin"] += m["margin"] * len(y)
+        return {k: v / max(len(data), 1) for k, v in sums.items()}
+
     def dagger(self, data: SampleTensors, progress=None) -> dict:
         """Imitation (KL) of the enabled branches on the aggregated data."""
-        return self._epochs(data, self.cfg.dagger_epochs, self.cfg.dagger_lr, self.dagger_loss, "dagger", progress)
+        return self._epochs(data, self.cfg.dagger_epochs, self.cfg.dagger_lr, self.dagger_loss, "dagger", progress,
+                            share=self.cfg.takeover_share)
 
     def simpo(self, data: SampleTensors, progress=None) -> dict:
-        """Preference optimisation of the enabled branches on the current round's takeovers."""
-        return self._epochs(data, self.cfg.simpo_epochs, self.cfg.simpo_lr, self.simpo_loss, "simpo", progress)
+        """Preference optimisation of the enabled branches on the current round's takeovers, with
+        the agreement and margin on them before and after (``before/…``, ``after/…``)."""
+        before = self.preference_metrics(data)
+        out = self._epochs(data, self.cfg.simpo_epochs, self.cfg.simpo_lr, self.simpo_loss, "simpo", progress,
+                           opt=self.simpo_opt)
+        after = self.preference_metrics(data)
+        out.update({f"before/{k}": v for k, v in before.items()})
+        out.update({f"after/{k}": v for k, v in after.items()})
+        return out
 
     def publish(self) -> tuple[int, bytes]:
         """The next version's weights, ``(version, safetensors bytes)``, for one ``ray.put``."""
@@ -142,41 +201,76 @@ class Learner:
     def save_state(self, directory: str | Path) -> None:
         d = Path(directory)
         d.mkdir(parents=True, exist_ok=True)
-        sd = self.opt.state_dict()
-        tensors = {f"{i}.{k}": v.detach().cpu().contiguous() for i, st in sd["state"].items() for k, v in st.items()
-                   if torch.is_tensor(v)}
-        tensors["torch_rng"] = torch.get_rng_state()
-        with atomic_path(d / "optimizer.safetensors") as tmp:
-            save_file(tensors, str(tmp))
-        doc = {"param_groups": sd["param_groups"], "step": self.step, "version": self.version,
-               "numpy_rng": self.rng.bit_generator.state}
+        doc = {"step": self.step, "version": self.version, "numpy_rng": self.rng.bit_generator.state}
+        for name, opt in self._optimizers().items():
+            sd = opt.state_dict()
+            tensors = {f"{i}.{k}": v.detach().cpu().contiguous() for i, st in sd["state"].items() for k, v in st.items()
+                       if torch.is_tensor(v)}
+            if name == "optimizer":
+                tensors["torch_rng"] = torch.get_rng_state()
+            with atomic_path(d / f"{name}.safetensors") as tmp:
+                save_file(tensors, str(tmp))
+            doc["param_groups" if name == "optimizer" else f"{name}_param_groups"] = sd["param_groups"]
         write_json(d / "learner.json", doc, indent=None)
+
+    def _optimizers(self) -> dict[str, torch.optim.Optimizer]:
+        """The optimiser states to save, by file stem (SimPO's only when it has its own)."""
+        return {"optimizer": self.opt, **({"simpo_optimizer": self.simpo_opt} if self.simpo_opt is not self.opt else {})}
 
     def load_state(self, directory: str | Path) -> None:
         d = Path(directory)
         doc = json.loads((d / "learner.json").read_text())
-        tensors = load_file(str(d / "optimizer.safetensors"))
-        state: dict = {}
-        for key, v in tensors.items():
-            if key == "torch_rng":
-                continue
-            i, name = key.split(".", 1)
-            state.setdefault(int(i), {})[name] = v.to(self.device)
-        self.opt.load_state_dict({"state": state, "param_groups": doc["param_groups"]})
-        torch.set_rng_state(tensors["torch_rng"])
+        for name, opt in self._optimizers().items():
+            path = d / f"{name}.safetensors"
+            if name != "optimizer" and not path.is_file():
+                continue  # a state saved with a shared SimPO optimiser: this one starts fresh
+            tensors = load_file(str(path))
+            state: dict = {}
+            for key, v in tensors.items():
+                if key == "torch_rng":
+                    continue
+                i, field = key.split(".", 1)
+                state.setdefault(int(i), {})[field] = v.to(self.device)
+            groups = doc["param_groups" if name == "optimizer" else f"{name}_param_groups"]
+            opt.load_state_dict({"state": state, "param_groups": groups})
+            if name == "optimizer":
+                torch.set_rng_state(tensors["torch_rng"])
         self.rng.bit_generator.state = doc["numpy_rng"]
         self.step, self.version = doc["step"], doc["version"]
 
 
-def dagger_data(sources: DaggerSources, takeover_weight: float) -> SampleTensors:
-    """Demos ∪ takeover shards as one training set; takeover samples weighted ``takeover_weight``."""
+def mixed_batches(demo_idx: np.ndarray, rollout_idx: np.ndarray, batch_size: int, share: float,
+                  rng: np.random.Generator) -> list[np.ndarray]:
+    """One epoch of batches, each ``round(share · batch_size)`` (at least 1) rollout samples and the
+    rest demos: every demo once (shuffled), the rollout samples cycled in reshuffled passes."""
+    k = min(max(1, int(round(share * batch_size))), batch_size - 1)
+    demos = rng.permutation(demo_idx)
+    n = int(np.ceil(len(demos) / (batch_size - k)))
+    need = n * k
+    passes = [rng.permutation(rollout_idx) for _ in range(int(np.ceil(need / len(rollout_idx))))]
+    rollout = np.concatenate(passes)[:need]
+    return [np.concatenate([demos[i * (batch_size - k):(i + 1) * (batch_size - k)], rollout[i * k:(i + 1) * k]])
+            for i in range(n)]
+
+
+def dagger_data(sources: DaggerSources, cfg: LearnerConfig) -> SampleTensors:
+    """Demos ∪ takeover shards as one training set, each sample weighted by its kind
+    (``takeover_weight``, ``pre_weight``, ``policy_weight``; demos 1) times its bin-balance weight
+    (``balance``, as pre-training's)."""
     from takead.policy.dataset import load_samples
 
-    parts = [load_samples(*group, with_versions=True) for group in (sources.demos, sources.takeovers) if group]
+    parts = []
+    if sources.demos:
+        demos = load_samples(*sources.demos, with_versions=True)
+        demos.data["meta/kind"].zero_()  # a demonstration directory holds demos, whatever its samples' meta say
+        parts.append(demos)
+    if sources.takeovers:
+        parts.append(load_samples(*sources.takeovers, with_versions=True))
     data = SampleTensors.concat(parts)
-    if takeover_weight != 1.0 and sources.takeovers:
-        n_demo = len(parts[0]) if sources.demos else 0
-        w = torch.ones(len(data))
-        w[n_demo:] = takeover_weight
+    per_kind = torch.tensor([1.0, cfg.takeover_weight, cfg.pre_weight, cfg.policy_weight])
+    w = per_kind[data.data["meta/kind"]]
+    if cfg.balance:
+        w = w * balance_weights(data.data["expert/bins"], cfg.balance)
+    if not torch.all(w == 1.0):
         data.data["weight"] = w
     return data

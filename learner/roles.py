@@ -250,7 +250,7 @@ class LearnerActor:
         out = {}
         cfg = self.learner.cfg
         if cfg.dagger and cfg.dagger_epochs:
-            out["dagger"] = self.learner.dagger(dagger_data(dagger_sources, cfg.takeover_weight), self._progress)
+            out["dagger"] = self.learner.dagger(dagger_data(dagger_sources, cfg), self._progress)
         if cfg.simpo and cfg.simpo_epochs and simpo_sources:
             out["simpo"] = self.learner.simpo(load_samples(*simpo_sources, with_versions=True), self._progress)
         for stage, m in out.items():

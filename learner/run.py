@@ -2,6 +2,12 @@
 
     demos → pre-training (round 0) → evaluate → for each round r:
         broadcast weights → collect takeovers → DAgger + SimPO → checkpoint (round r) → evaluate
+    → the round with the best DS on ``run.eval_split`` (val) → evaluated once on the test split
+
+Every round is evaluated on the validation split (``eval-val.json`` in its directory), the run's
+round is chosen there (``chosen.json``), and only that round is evaluated on the test split
+(``eval.json``): no choice sees the test split. With ``run.collect_below`` a round collects only
+on the scenario types the previous round scored below it on (the paper's DS < 60).
 
 ``RUN_DIR/progress.json`` lists the completed stages and the per-round results; a stage is
 marked only once its output is durable (demo shards, checkpoint directory, store index), so
@@ -34,7 +40,13 @@ from takead.presets import Preset, load_preset
 from takead.runtime import init_ray
 from takead.scenarios import split_routes
 
-PROGRESS, SUMMARY, RUNCFG = "progress.json", "summary.json", "run.json"
+PROGRESS, SUMMARY, RUNCFG, CHOSEN = "progress.json", "summary.json", "run.json", "chosen.json"
+
+
+def eval_name(split: str) -> str:
+    """A checkpoint's evaluation file on ``split`` (``eval.json`` is the test split's, as ``takead
+    experiment`` and the report read it)."""
+    return "eval.json" if split == "test" else f"eval-{split}.json"
 
 
 @dataclass(frozen=True)
@@ -93,18 +105,28 @@ def round_dir(out: Path, r: int) -> Path:
     return out / f"round-{r:02d}"
 
 
-def _evaluate(ckpt_dir: Path, preset: Preset, r: int, extra: dict, reuse: bool = False) -> dict:
-    """Evaluate a round's checkpoint on the test split (``reuse``: keep an ``eval.json`` the
-    checkpoint already has for exactly these routes, e.g. an ``--init`` checkpoint evaluated before)."""
-    specs = split_routes("test", None, preset.run.eval_routes or None)
-    old = ckpt_dir / "eval.json"
+def _evaluate(ckpt_dir: Path, preset: Preset, r: int, extra: dict, reuse: bool = False, split: str | None = None) -> dict:
+    """Evaluate a round's checkpoint on ``split`` (default ``run.eval_split``; ``reuse``: keep an
+    evaluation the checkpoint already has for exactly these routes, e.g. an ``--init`` checkpoint
+    evaluated before)."""
+    split = split or preset.run.eval_split
+    specs = split_routes(split, None, preset.run.eval_routes or None)
+    old = ckpt_dir / eval_name(split)
     doc = json.loads(old.read_text()) if reuse and old.is_file() else None
-    same = doc is not None and doc.get("split") == "test" and \
+    same = doc is not None and doc.get("split") == split and \
         [(x["scenario"], x["seed"]) for x in doc.get("routes", [])] == [(s.scenario, s.seed) for s in specs]
     if not same:
         workers = preset.run.eval_workers
-        doc = evaluate_to_file(checkpoint_policy(str(ckpt_dir)), specs, old, workers, pools(workers), {"split": "test"})
+        doc = evaluate_to_file(checkpoint_policy(str(ckpt_dir)), specs, old, workers, pools(workers), {"split": split})
     return {"round": r, **{k: v for k, v in doc.items() if k != "routes"}, **extra}
+
+
+def weak_types(eval_doc: dict, below: float) -> list[str]:
+    """The scenario types whose mean route score in ``eval_doc`` is below ``below`` (DS)."""
+    scores: dict[str, list[float]] = {}
+    for route in eval_doc["routes"]:
+        scores.setdefault(route["scenario"], []).append(route["score"])
+    return [t for t, v in scores.items() if sum(v) / len(v) < below]
 
 
 def write_summary(out: Path, rounds: list[dict]) -> None:
@@ -122,7 +144,7 @@ def write_summary(out: Path, rounds: list[dict]) -> None:
     ax.set_xticks(xs)
     ax.grid(alpha=0.3)
     ax.legend()
-    ax.set_title("closed loop, test split")
+    ax.set_title(f"closed loop, {rounds[0].get('split', 'test')} split")
     fig.tight_layout()
     fig.savefig(out / "rounds.png", dpi=120)
     plt.close(fig)
@@ -184,6 +206,8 @@ class RoundLoop:
                 prog.stage(f"r{r}/collect", lambda: self.collect(r), log)
                 prog.stage(f"r{r}/learn", lambda: self.learn(r), log)
                 prog.stage(f"r{r}/eval", lambda: self.evaluate(r), log)
+            if cfg.test_chosen and cfg.eval_split != "test":
+                prog.stage("test", self.test_chosen, log)
         finally:
             if self._store is not None:
                 request_rollout_resources(0, {})
@@ -219,14 +243,26 @@ class RoundLoop:
         self.prog.rounds = sorted([x for x in self.prog.rounds if x["round"] != r] + [doc], key=lambda x: x["round"])
         self.log(f"round {r}: DS {doc['ds']:.2f}, SR {doc['sr']:.2f}")
 
+    def rollout(self, r: int):
+        """Round ``r``'s rollout config: with ``run.collect_below``, only the types the previous
+        round's evaluation scored below it on (every type if none)."""
+        below, rollout = self.preset.run.collect_below, self.preset.rollout
+        if not below:
+            return rollout
+        doc = json.loads((self.previous(r) / eval_name(self.preset.run.eval_split)).read_text())
+        weak = weak_types(doc, below)
+        self.log(f"round {r}: collecting on {', '.join(weak) or 'every type (none below ' + str(below) + ')'}")
+        return replace(rollout, scenarios=tuple(weak))
+
     def collect(self, r: int) -> None:
         cfg, ckpt = self.preset.run, load_checkpoint(self.previous(r))
         store, control = self.services()
-        status = collect(ckpt, r, cfg.samples, cfg.actors, str(self.out), self.preset.rollout, self.preset.takeover,
+        rollout = self.rollout(r)
+        status = collect(ckpt, r, cfg.samples, cfg.actors, str(self.out), rollout, self.preset.takeover,
                          policy_config(ckpt), demos=self.demo_dir, store=store, control=control,
                          on_update=self.on_status, expert=self.preset.expert)
         round_dir(self.out, r).mkdir(parents=True, exist_ok=True)
-        write_json(round_dir(self.out, r) / "collect.json", status.to_json())
+        write_json(round_dir(self.out, r) / "collect.json", {**status.to_json(), "scenarios": list(rollout.scenarios)})
 
     def learn(self, r: int) -> None:
         prev = self.previous(r)
@@ -250,6 +286,18 @@ class RoundLoop:
         extra = {"takeover_samples": c["stored"], "takeovers": c["totals"]["takeovers"],
                  "collection_takeovers_per_km": c["totals"]["takeovers_per_km"], "discarded": c["totals"]["discarded"]}
         self.record(r, round_dir(self.out, r), extra)
+
+    def test_chosen(self) -> None:
+        """The round with the best DS on ``eval_split`` (the earliest of equals), evaluated once on
+        the test split; ``chosen.json`` records both."""
+        best = max(self.prog.rounds, key=lambda x: (x["ds"], -x["round"]))
+        ckpt = self.first if best["round"] == 0 else round_dir(self.out, best["round"])
+        test = _evaluate(ckpt, self.preset, best["round"], {}, reuse=True, split="test")
+        write_json(self.out / CHOSEN, {"round": best["round"], "chosen_by": f"best DS on {self.preset.run.eval_split}",
+                                       "checkpoint": str(ckpt.relative_to(self.out)) if ckpt.is_relative_to(self.out)
+                                       else str(ckpt), self.preset.run.eval_split: best, "test": test})
+        self.log(f"chosen round {best['round']} (DS {best['ds']:.2f} on {self.preset.run.eval_split}): "
+                 f"test DS {test['ds']:.2f}, SR {test['sr']:.2f}")
 
 
 def run(request: RunRequest, resume: bool = False, auto_resume: bool = False, log: Callable[[str], None] = print,

@@ -54,6 +54,7 @@ class SegmentRecord:
     shard: str = ""  # relative path; empty when discarded
     discarded: str = ""  # the reason, when discarded
     time: float = 0.0
+    kind: str = "takeover"  # or "policy": the policy's own steps (takeover.record_policy)
 
 
 class ReplayStore:
@@ -164,7 +165,7 @@ class ReplayStore:
 
     @staticmethod
     def _key(rec: SegmentRecord) -> tuple:
-        return rec.round, rec.actor, rec.scenario, rec.seed, rec.segment
+        return rec.round, rec.actor, rec.scenario, rec.seed, rec.segment, rec.kind
 
     def _index(self, rec: SegmentRecord) -> None:
         with open(self.index_path, "a") as f:
@@ -180,7 +181,7 @@ class ReplayStore:
         t0 = time.perf_counter()
         rec = SegmentRecord(seg.round, seg.actor, seg.trigger, seg.scenario, seg.seed, seg.index,
                             seg.policy_version, len(seg.samples), discarded=getattr(seg, "discarded", ""),
-                            time=time.time())
+                            time=time.time(), kind=getattr(seg, "kind", "takeover"))
         if self._key(rec) in self.keys:  # resent after a store restart: already durable
             return {"round": rec.round, "shard": "", "samples": 0, "discarded": rec.discarded, "duplicate": True,
                     "seconds": time.perf_counter() - t0}
@@ -219,13 +220,18 @@ class ReplayStore:
         return self.shards([round_])
 
     def stats(self) -> dict:
-        """Per round: stored segments and samples, by trigger, discards by reason; shards on disk."""
+        """Per round: stored takeover segments and samples (their ``pre`` samples included), by
+        trigger, discards by reason, the policy's own samples (``policy_samples``); shards on disk."""
         rounds: dict[int, dict] = defaultdict(lambda: {"segments": 0, "samples": 0, "by_trigger": defaultdict(int),
-                                                       "discarded": defaultdict(int), "policy_versions": set()})
+                                                       "discarded": defaultdict(int), "policy_versions": set(),
+                                                       "policy_samples": 0})
         for r in self.records:
             s = rounds[r.round]
             if r.discarded:
                 s["discarded"][r.discarded] += 1
+            elif r.kind == "policy":
+                s["policy_samples"] += r.samples
+                s["policy_versions"].add(r.policy_version)
             else:
                 s["segments"] += 1
                 s["samples"] += r.samples
@@ -235,7 +241,8 @@ class ReplayStore:
         for k in sorted(rounds):
             s = rounds[k]
             out[k] = {"segments": s["segments"], "samples": s["samples"], "by_trigger": dict(s["by_trigger"]),
-                      "discarded": dict(s["discarded"]), "policy_versions": sorted(s["policy_versions"])}
+                      "discarded": dict(s["discarded"]), "policy_versions": sorted(s["policy_versions"]),
+                      "policy_samples": s["policy_samples"]}
         return out
 
     def samples_on_disk(self, round_: int) -> int:

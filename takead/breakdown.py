@@ -138,3 +138,53 @@ def markdown(rows: list[TypeBreakdown], delta: dict | None = None, top: int = 3,
         ci = f" (95 % route bootstrap [{interval[0]:+.2f}, {interval[1]:+.2f}])" if interval else ""
         lines.append(f"\nPaired over {d[2]} routes: ΔDS {d[0]:+.2f}{ci}, ΔSR {d[1]:+.1f}.")
     return "\n".join(lines) + "\n"
+
+
+# -- what each takeover trigger catches (``takead triggers``) ------------------------------------
+LATERAL_BINS = ((0.0, 0.5), (0.5, 1.5), (1.5, float("inf")))
+"""|Lateral offset of the ego from its lane centre| [m] at a takeover start: centred, off-centre, between lanes."""
+
+
+@dataclass
+class TriggerRow:
+    """One trigger's takeover starts over a shadowed evaluation."""
+
+    trigger: str
+    starts: int = 0
+    routes: set = field(default_factory=set)
+    """(scenario, seed) of the routes it fired on."""
+    in_failed: int = 0
+    """Starts on routes the policy then failed."""
+    lateral: list = field(default_factory=lambda: [0] * len(LATERAL_BINS))
+    by_type: Counter = field(default_factory=Counter)
+
+
+def trigger_rows(doc: dict, triggers: tuple[str, ...]) -> tuple[list[TriggerRow], int]:
+    """Per trigger: its starts, on which routes and types, at which lateral offset, on failed
+    routes or not — from a shadowed evaluation's per-route ``takeover_events``; and the number of
+    routes the evaluation drove."""
+    rows = {t: TriggerRow(t) for t in triggers}
+    for r in doc["routes"]:
+        for e in r.get("takeover_events") or []:
+            row = rows.setdefault(e["trigger"], TriggerRow(e["trigger"]))
+            row.starts += 1
+            row.routes.add((r["scenario"], r["seed"]))
+            row.in_failed += not r["success"]
+            row.by_type[r["scenario"]] += 1
+            off = abs(e["lateral"])
+            row.lateral[next(i for i, (lo, hi) in enumerate(LATERAL_BINS) if lo <= off < hi)] += 1
+    return list(rows.values()), len(doc["routes"])
+
+
+def trigger_markdown(rows: list[TriggerRow], routes: int, top: int = 4) -> str:
+    bins = " / ".join(f"<{hi:g}" if lo == 0 else (f">{lo:g}" if hi == float("inf") else f"{lo:g}–{hi:g}")
+                      for lo, hi in LATERAL_BINS)
+    head = ["trigger", "takeover starts", "per route", "routes it fired on", "on routes then failed",
+            f"|lateral offset| {bins} m", "scenario types (most starts)"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for t in rows:
+        share = f"{100.0 * t.in_failed / t.starts:.0f} %" if t.starts else "—"
+        lines.append("| " + " | ".join([
+            t.trigger, str(t.starts), f"{t.starts / max(routes, 1):.2f}", str(len(t.routes)), share,
+            " / ".join(str(n) for n in t.lateral), ", ".join(f"{k} {v}" for k, v in t.by_type.most_common(top)) or "—"]) + " |")
+    return "\n".join(lines) + "\n"

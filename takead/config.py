@@ -163,16 +163,44 @@ class TakeoverConfig:
     """Speed [m/s] below which the ego counts as standing still, for the stall trigger."""
     stall_after: float = 1.0
     """Seconds standing still before the stall trigger may fire."""
+    plan_trigger: bool = False
+    """Not one of the paper's triggers (off by default): trigger when the policy's chosen plan leaves
+    the expert's plan sideways by more than ``plan_threshold`` metres within ``plan_horizon`` seconds —
+    a missed lane change or overtake, a turn cut or run wide, a drift off the lane centre."""
+    plan_threshold: float = 1.0
+    """Lateral distance [m] between the two plans' waypoints (same time) that fires the plan trigger."""
+    plan_horizon: float = 2.0
+    """The plan trigger compares the waypoints up to this time [s] (at most the plans' 3 s)."""
+    speed_trigger: bool = False
+    """Not one of the paper's triggers (off by default): trigger when the speed the policy's plan asks
+    for over its first second differs from the expert's plan's by more than ``speed_threshold`` —
+    going where the expert stops or brakes hard, standing or crawling where it drives on."""
+    speed_threshold: float = 3.0
+    """Speed difference [m/s] between the two plans (over their first second) that fires the speed trigger."""
+    pre_window: float = 0.0
+    """Seconds of the policy's own driving just before each trigger to record too, each step labelled
+    by the shadow expert at the policy's state (kind ``pre``: HG-DAgger with context; at most 3 s).
+    0 = the paper: only the steps the expert drives (kind ``takeover``)."""
+    record_policy: bool = False
+    """Full DAgger: also record every step the policy drives, labelled by the shadow expert (kind
+    ``policy``; no extra simulation). They do not count towards a round's takeover samples."""
 
     def __post_init__(self) -> None:
         n = type(self).__name__
         check_field(math.isfinite(self.duration) and self.duration > 0, n, "duration", self.duration, "must be > 0")
         check_field(math.isfinite(self.steer_threshold) and self.steer_threshold >= 0, n, "steer_threshold",
                self.steer_threshold, "must be >= 0")
-        for k in ("stall_speed", "stall_after"):
+        for k in ("stall_speed", "stall_after", "plan_threshold", "speed_threshold"):
             v = getattr(self, k)
-            check_field(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0, n, k, v, "must be >= 0")
-        for k in ("risk_trigger", "steer_trigger", "stuck_allowed", "stall_trigger"):
+            check_field(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= 0, n, k, v,
+                        "must be a number >= 0")
+        check_field(isinstance(self.plan_horizon, (int, float)) and 0.5 <= self.plan_horizon <= 3.0, n, "plan_horizon",
+                    self.plan_horizon, "must be in [0.5, 3] s (the plans' waypoints are 0.5 s apart, 3 s long)")
+        check_field(isinstance(self.pre_window, (int, float)) and not isinstance(self.pre_window, bool)
+                    and 0 <= self.pre_window <= 3.0, n, "pre_window", self.pre_window,
+                    "must be in [0, 3] s (a sample leaves the actor once its 3 s future is known)")
+        for k in ("risk_trigger", "steer_trigger", "stuck_allowed", "stall_trigger", "plan_trigger", "speed_trigger",
+                  "record_policy"):
             check_field(isinstance(getattr(self, k), bool), n, k, getattr(self, k), "must be true or false")
 
 
@@ -198,6 +226,8 @@ class RolloutConfig:
     resource: str = ""
     """A custom resource each actor also asks one unit of (e.g. ``rollout``, declared by the cluster's
     rollout node type), so that rollout actors land on rollout nodes only; empty: CPUs only."""
+    scenarios: tuple[str, ...] = ()
+    """Collect on these scenario types only (empty: every type); ``run.collect_below`` sets it per round."""
 
     def __post_init__(self) -> None:
         n = type(self).__name__
@@ -206,6 +236,8 @@ class RolloutConfig:
                self.resource, "must be a custom resource name (CPUs are num_cpus)")
         for k in ("envs", "chunk_steps", "max_inflight", "round_stride", "slots"):
             check_field(isinstance(getattr(self, k), int) and getattr(self, k) >= 1, n, k, getattr(self, k), "must be >= 1")
+        check_field(isinstance(self.scenarios, tuple) and all(isinstance(x, str) for x in self.scenarios), n, "scenarios",
+                    self.scenarios, "must be a list of scenario type names")
         check_field(isinstance(self.seed_base, int) and 401_000 <= self.seed_base < 1_000_000, n, "seed_base",
                     self.seed_base, "must be a rollout training seed (401,000 <= seed < 1,000,000: below are the "
                     "demonstrations' seeds and the validation split's, takead.scenarios.VAL_SEED_END)")
@@ -226,8 +258,24 @@ class LearnerConfig:
     takeover_weight: float = 1.0
     """DAgger loss weight of a takeover sample relative to a demo sample (1 = the paper's plain
     union of the data)."""
+    pre_weight: float = 1.0
+    """DAgger loss weight of a ``pre`` sample (the policy's own step before a trigger, ``takeover.pre_window``)."""
+    policy_weight: float = 1.0
+    """DAgger loss weight of a ``policy`` sample (any policy step, ``takeover.record_policy``)."""
+    balance: float = 0.0
+    """DAgger weights each sample by the frequency of its expert bins to the power −balance, as
+    pre-training does (``pretrain.balance``); 0 = the paper's plain KL."""
+    takeover_share: float = 0.0
+    """Share of every DAgger batch drawn from the rollout samples (takeover, pre, policy), the rest
+    from the demos; an epoch is one pass over the demos. 0 = the paper: batches of the plain union."""
     simpo_epochs: int = 10
     simpo_lr: float = 1e-6
+    simpo_optimizer: str = "shared"
+    """``shared``: SimPO steps DAgger's AdamW (its moments carry over; the paper is silent);
+    ``own``: SimPO has its own AdamW state, saved and resumed with the learner's."""
+    simpo_pairs: str = "all"
+    """``all``: the loss is averaged over every sample, those whose expert choice already is the
+    argmax counting 0 (the paper's mean); ``disagree``: averaged over the others only."""
     beta: float = 0.1
     gamma: float = 0.1
     lr_schedule: str = "cosine"
@@ -246,12 +294,17 @@ class LearnerConfig:
             check_field(isinstance(getattr(self, k), bool), n, k, getattr(self, k), "must be true or false")
         check_field(self.trajectory or self.control, n, "control", self.control, "at least one branch must be trained")
         check_field(self.lr_schedule in ("cosine", "constant"), n, "lr_schedule", self.lr_schedule, "must be cosine or constant")
+        check_field(self.simpo_optimizer in ("shared", "own"), n, "simpo_optimizer", self.simpo_optimizer,
+                    "must be shared or own")
+        check_field(self.simpo_pairs in ("all", "disagree"), n, "simpo_pairs", self.simpo_pairs, "must be all or disagree")
+        check_field(isinstance(self.takeover_share, (int, float)) and not isinstance(self.takeover_share, bool)
+                    and 0 <= self.takeover_share < 1, n, "takeover_share", self.takeover_share, "must be in [0, 1)")
         for k in ("dagger_epochs", "simpo_epochs", "batch_size"):
             check_field(isinstance(getattr(self, k), int) and getattr(self, k) >= 0, n, k, getattr(self, k), "must be >= 0")
-        for k in ("dagger_lr", "simpo_lr", "beta", "target_temperature", "takeover_weight"):
+        for k in ("dagger_lr", "simpo_lr", "beta", "target_temperature", "takeover_weight", "pre_weight", "policy_weight"):
             v = getattr(self, k)
             check_field(isinstance(v, (int, float)) and math.isfinite(v) and v > 0, n, k, v, "must be > 0")
-        for k in ("gamma", "weight_decay", "grad_clip"):
+        for k in ("gamma", "weight_decay", "grad_clip", "balance"):
             v = getattr(self, k)
             check_field(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0, n, k, v, "must be >= 0")
 
@@ -267,8 +320,17 @@ class RunConfig:
     actors: int = 2
     """Rollout actors."""
     eval_routes: int = 0
-    """Test routes evaluated after every round (0 = the whole test split)."""
+    """Routes of ``eval_split`` evaluated after every round (0 = the whole split)."""
     eval_workers: int = 2
+    eval_split: str = "val"
+    """The split every round is evaluated on, and the run's round chosen by (best DS): ``val``; ``test``
+    evaluates every round on the test split (how the v1 results were made; no choice then)."""
+    test_chosen: bool = True
+    """After the last round, evaluate the round chosen on ``eval_split`` once on the test split
+    (its ``eval.json``; ``chosen.json`` says which round and why)."""
+    collect_below: float = 0.0
+    """Collect each round only on the scenario types whose DS in the previous round's evaluation is
+    below this (the paper: 60); 0 = on every type."""
 
     def __post_init__(self) -> None:
         n = type(self).__name__
@@ -276,6 +338,10 @@ class RunConfig:
             check_field(isinstance(getattr(self, k), int) and getattr(self, k) >= 1, n, k, getattr(self, k), "must be >= 1")
         check_field(isinstance(self.eval_routes, int) and self.eval_routes >= 0, n, "eval_routes", self.eval_routes,
                     "must be >= 0")
+        check_field(self.eval_split in ("val", "test"), n, "eval_split", self.eval_split, "must be val or test")
+        check_field(isinstance(self.test_chosen, bool), n, "test_chosen", self.test_chosen, "must be true or false")
+        check_field(isinstance(self.collect_below, (int, float)) and not isinstance(self.collect_below, bool)
+                    and 0 <= self.collect_below <= 100, n, "collect_below", self.collect_below, "must be in [0, 100] (DS)")
 
 
 MODES = ("hybrid", "trajectory", "control")

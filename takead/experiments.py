@@ -5,7 +5,7 @@ product, each written atomically or resumable by the command that makes it, so a
 experiment continues where it stopped and a finished one is skipped:
 
     demos/            expert demonstrations (shared by every seed)
-    eval-idm.json, eval-expert.json               baselines on the test split
+    eval-{idm,expert,expert-binned}.json          baselines on the test split
     il-s{S}/          imitation checkpoint of seed S (+ eval.json, l2.json)
     takead-s{S}/      ``takead run`` from il-s{S} (rounds 0..R: round-RR/eval.json, collect.json)
     stall-s{S}/       the same with the stall trigger (not in the paper: ``takeover.stall_trigger``)
@@ -46,6 +46,9 @@ ZERO_SHOT = ("highway-fast-v0", "merge-v0", "roundabout-v0", "intersection-v0")
 # adds the route post-optimisation improved most and the one it worsened most)
 VIDEO_ROUTES = (("obstacle_overtake", 1_000_002), ("two_way_overtake", 1_000_001), ("hard_brake", 1_000_000))
 TIMES = "times.json"
+# Table I/II's reference rows: the rule-based baseline, the privileged expert, and the expert through
+# the policy's control bins (what the bins can drive)
+BASELINES = ("idm", "expert", "expert-binned")
 EXPERIMENTS = ("baselines", "il", "takead", "stall", "constant-lr", "strategies", "ablation", "zeroshot", "videos", "all")
 
 
@@ -186,8 +189,10 @@ class Runner:
         run(RunRequest(str(out), self.cfg.preset, tuple(overrides), rounds or self.cfg.rounds, self.cfg.actors,
                        str(self.demos()), str(init)), auto_resume=True, log=self.cfg.log)
         last = rounds or self.cfg.rounds
-        for r in sorted({min(self.cfg.table_round, last), last}):  # the tables' round and the last one
-            self.l2(out / f"round-{r:02d}", seed)
+        for r in sorted({min(self.cfg.table_round, last), last}):  # the tables' round and the last one, fixed in
+            d = out / f"round-{r:02d}"  # advance: the run chose its own round on val, these are on the test split
+            _eval(str(d), d / "eval.json", self.cfg, {"row": out.name.rsplit("-s", 1)[0], "seed": seed, "round": r})
+            self.l2(d, seed)
         return out
 
     def final_pair(self) -> dict[str, Path]:
@@ -197,7 +202,7 @@ class Runner:
 
     # -- experiments ----------------------------------------------------------------------------
     def baselines(self) -> None:
-        for name in ("idm", "expert"):
+        for name in BASELINES:
             _eval(name, self.work / f"eval-{name}.json", self.cfg, {"row": name})
 
     def all_il(self) -> None:
@@ -227,7 +232,12 @@ class Runner:
         from takead.evaluate import ablate
         from takead.scenarios import split_routes
 
-        ckpts = self.final_pair()
+        # the IL checkpoint always; the TakeAD one once its run has finished (``all`` runs it first)
+        seed = self.cfg.seeds[0]
+        ckpts = {"il": self.il(seed)}
+        takead = self.work / f"takead-s{seed}" / f"round-{self.cfg.table_round:02d}"
+        if (takead / "config.json").is_file():
+            ckpts["takead"] = takead
         for row, ckpt in ckpts.items():
             out = self.work / f"ablation-{row}.json"
             if not out.is_file():

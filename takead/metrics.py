@@ -80,6 +80,9 @@ class RouteLog:
     ego_speed: list[float] = field(default_factory=list)
     efficiency_samples: list[float] = field(default_factory=list)
     takeovers: int = 0
+    takeover_events: list[dict] = field(default_factory=list)
+    """Each takeover start of a shadowed evaluation (``takead triggers``): trigger, step, the ego's
+    lateral offset from its lane centre [m] and speed [m/s] then."""
     error: str = ""
     decisions: list[dict] = field(default_factory=list)
     """What the policy decided at each infraction and at the end (policies that explain themselves:
@@ -170,6 +173,7 @@ def route_record(log: RouteLog) -> dict:
         "commands": list(log.commands),
         "steps": max(len(log.ego_speed) - 1, 0),
         "takeovers": log.takeovers,
+        "takeover_events": log.takeover_events,
         "error": log.error,
         "decisions": log.decisions,
     }

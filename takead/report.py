@@ -4,7 +4,12 @@ Writes ``results/results.json`` (one record per row and seed, with ``takead eval
 ``results/fig4_rounds.png``, copies the final IL and TakeAD checkpoints to
 ``results/checkpoints/{il,takead}`` and fills the generated blocks of ``results/README.md``
 (between ``<!-- BEGIN name -->`` and ``<!-- END name -->``; the prose around them is hand-written).
-A table whose runs are missing says which command makes them.
+
+A block whose products are not in the work directory keeps what it showed (and its records in
+``results.json``), so regenerating one table never blanks the others; on a page with nothing yet,
+it says which command makes them. ``results/before.json`` (if present) holds the rows of an earlier
+generation of the pipeline (``il-v1``, ``takead-v1``, …): Tables I/II and IV show them below the
+current rows, so a reader sees what changed.
 """
 
 from __future__ import annotations
@@ -23,7 +28,16 @@ from takead.metrics import ABILITIES
 COLS = [("DS", "ds"), ("SR (%)", "sr"), ("Efficiency", "efficiency"), ("Comfort", "comfort")]
 VARIANTS = ("takead", "stall")  # run directories {row}-s{seed}: the paper's triggers, + the stall trigger
 ROW_NAMES = {"idm": "IDM (rule-based baseline)", "il": "TakeAD w.o. post (IL)", "takead": "TakeAD (paper's triggers)",
-             "stall": "TakeAD + stall trigger (ours)", "expert": "Expert (privileged, the PDM-Lite row)"}
+             "stall": "TakeAD + stall trigger (ours)", "expert-binned": "Expert through the policy's control bins",
+             "expert": "Expert (privileged, the PDM-Lite row)",
+             "il-v1": "before: IL v1", "takead-v1": "before: TakeAD v1 (paper's triggers, from IL v1)",
+             "stall-v1": "before: TakeAD v1 + stall trigger"}
+SHORT = {"collision_risk": "risk"}
+BEFORE = "before.json"
+# the results.json tables behind each README block (what a kept block carries over)
+BLOCK_TABLES = {"table-1": ("I/II", "headline"), "rounds": ("fig4",), "table-3": ("III",), "table-4": ("IV",),
+                "table-5": ("V",), "lr-schedule": ("lr-schedule",), "videos": (), "wall-times": ("wall-times",)}
+NOT_RUN = "_Not run yet"
 
 
 def _load(path: Path):
@@ -45,14 +59,22 @@ def _ms(values: list, digits: int = 2) -> str:
 
 
 class Report:
-    def __init__(self, cfg: ExperimentConfig, out: str = "results"):
+    def __init__(self, cfg: ExperimentConfig, out: str = "results", before: str | None = None):
         self.cfg, self.work, self.out = cfg, Path(cfg.work), Path(out)
         self.records: list[dict] = []
+        self.kept: list[str] = []  # blocks left as they were (no products in the work directory)
+        path = Path(before) if before else self.out / BEFORE
+        self.before: list[dict] = _load(path) or []
+        if not isinstance(self.before, list) or not all(isinstance(r, dict) and "table" in r for r in self.before):
+            raise InputError(f"{path}: not a list of result records (each with a 'table')")
+
+    def before_rows(self, table: str) -> list[dict]:
+        return [r for r in self.before if r["table"] == table]
 
     # -- gathering --------------------------------------------------------------------------------
     def rows_table1(self) -> dict[str, list[dict]]:
         rows: dict[str, list[dict]] = {}
-        for name in ("idm", "expert"):
+        for name in ("idm", "expert", "expert-binned"):
             doc = _load(self.work / f"eval-{name}.json")
             if doc:
                 rows[name] = [{**_strip(doc), "l2": None if name == "idm" else 0.0}]
@@ -67,6 +89,16 @@ class Report:
                 if td:
                     l2 = _load(final / "l2.json") or {}
                     rows.setdefault(row, []).append({**_strip(td), "seed": s, "l2": l2.get("l2/mean")})
+        for row, docs in rows.items():
+            self.records += [{"table": "I/II", "row": row, **d} for d in docs]
+        return rows
+
+    def before_table1(self) -> dict[str, list[dict]]:
+        """Table I/II rows of the earlier generation (``before.json``), by row."""
+        rows: dict[str, list[dict]] = {}
+        for r in self.before_rows("I/II"):
+            if r["row"] in ROW_NAMES and r["row"].endswith("-v1"):
+                rows.setdefault(r["row"], []).append({k: v for k, v in r.items() if k not in ("table", "row")})
         for row, docs in rows.items():
             self.records += [{"table": "I/II", "row": row, **d} for d in docs]
         return rows
@@ -88,8 +120,9 @@ class Report:
         head = ["method", "seeds", *[c for c, _ in COLS], "time-outs", "blocked", "L2 (m, open loop)",
                 *[a.replace("_", " ").title() for a in ABILITIES], "Mean"]
         lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-        for row in ("idm", "il", *VARIANTS, "expert"):
-            docs = rows.get(row)
+        before = self.before_table1()
+        for row in ("idm", "il", *VARIANTS, "expert-binned", "expert", *before):
+            docs = rows.get(row) or before.get(row)
             if not docs:
                 continue
             cells = [ROW_NAMES[row], str(len(docs))]
@@ -135,7 +168,8 @@ class Report:
         if not per_row:
             return "_Not run yet: `takead experiment takead`._"
         lines = ["| run | round | seeds | DS | SR (%) | time-outs | takeover samples | takeovers / km (collection) | "
-                 "by trigger (risk / steer / stall) | discarded |", "|---|---|---|---|---|---|---|---|---|---|"]
+                 f"by trigger ({' / '.join(SHORT.get(t, t) for t in TRIGGERS)}) | discarded |",
+                 "|---|---|---|---|---|---|---|---|---|---|"]
         for row, per_seed in per_row.items():
             for r in range(max(len(v) for v in per_seed.values())):
                 docs = [v[r] for v in per_seed.values() if len(v) > r]
@@ -172,7 +206,9 @@ class Report:
             ax.set_xticks(range(n))
             ax.grid(alpha=0.3)
         axes[0].legend(fontsize=8)
-        fig.suptitle("closed loop, test split (112 routes), mean ± std over seeds", fontsize=10)
+        first = next(iter(next(iter(per_row.values())).values()))[0]
+        fig.suptitle(f"closed loop, {first.get('split', 'test')} split ({first.get('n_routes', '?')} routes), "
+                     "mean ± std over seeds", fontsize=10)
         fig.tight_layout()
         self.out.mkdir(parents=True, exist_ok=True)
         fig.savefig(self.out / "fig4_rounds.png", dpi=120)
@@ -234,13 +270,14 @@ class Report:
         lines = ["| policy | variant | DS | SR (%) | RC | IS | time-outs | blocked | vehicle collisions |",
                  "|---|---|---|---|---|---|---|---|---|"]
         found = False
-        for row in ("il", "takead"):
-            for d in _load(self.work / f"ablation-{row}.json") or []:
-                found = True
-                self.records.append({"table": "IV", "row": row, **d})
-                inf = d.get("infractions", {})
-                lines.append(f"| {row} | {d['variant']} | {d['ds']:.2f} | {d['sr']:.2f} | {d['rc']:.2f} | "
-                             f"{d['is']:.3f} | {d['timeouts']} | {inf.get('blocked', 0)} | {inf.get('collision_vehicle', 0)} |")
+        current = [(row, d) for row in ("il", "takead") for d in _load(self.work / f"ablation-{row}.json") or []]
+        before = [(r["row"], r) for r in self.before_rows("IV") if r["row"].endswith("-v1")]
+        for row, d in current + (before if current else []):
+            found = True
+            self.records.append({**d, "table": "IV", "row": row})
+            inf = d.get("infractions", {})
+            lines.append(f"| {row} | {d['variant']} | {d['ds']:.2f} | {d['sr']:.2f} | {d['rc']:.2f} | "
+                         f"{d['is']:.3f} | {d['timeouts']} | {inf.get('blocked', 0)} | {inf.get('collision_vehicle', 0)} |")
         return "\n".join(lines) if found else "_Not run yet: `takead experiment ablation`._"
 
     def table3(self) -> str:
@@ -283,9 +320,11 @@ class Report:
             lines.append(f"| {route} | " + " | ".join(cells) + " |")
         return "\n".join(lines)
 
-    def wall_times(self) -> str:
+    def wall_times(self, previous: list[dict] | None = None) -> str:
         """Wall time of each experiment's products on this machine: ``times.json`` (written by the
-        runner) and each ``takead run``'s per-stage seconds (its progress.json)."""
+        runner) and each ``takead run``'s per-stage seconds (its progress.json); a group with no
+        product in this work directory keeps its ``previous`` record (the last report's)."""
+        kept = {r["row"]: r["seconds"] for r in previous or [] if r.get("table") == "wall-times"}
         times = dict(_load(self.work / TIMES) or {})
         for run in sorted(self.work.glob("*-s[0-9]*")) + sorted(self.work.glob("t5-*")):
             stages = (_load(run / "progress.json") or {}).get("seconds")
@@ -303,12 +342,12 @@ class Report:
                   ("videos", "`takead experiment videos`", lambda k: k.startswith("videos/"))]
         lines = ["| products | command | timed products | wall time (min) | per product (min) |", "|---|---|---|---|---|"]
         for name, cmd, match in groups:
-            got = {k: v for k, v in times.items() if match(k)}
+            got = {k: v for k, v in times.items() if match(k)} or kept.get(name)
             if got:
                 tot = sum(got.values())
                 self.records.append({"table": "wall-times", "row": name, "seconds": got})
                 lines.append(f"| {name} | {cmd} | {len(got)} | {tot / 60:.1f} | {tot / 60 / len(got):.1f} |")
-        return "\n".join(lines) if len(lines) > 2 else "_No timed products yet._"
+        return "\n".join(lines) if len(lines) > 2 else f"{NOT_RUN}: no timed products._"
 
     # -- output ---------------------------------------------------------------------------------------
     def checkpoints(self) -> list[str]:
@@ -326,17 +365,29 @@ class Report:
         return copied
 
     def write(self) -> dict[str, str]:
+        """Fill every block of ``README.md`` and write ``results.json``; returns each block's body
+        (a kept block's is the text it kept)."""
+        previous = _load(self.out / "results.json") or []
         blocks = {"table-1": self.table1(), "rounds": self.table_rounds(), "table-3": self.table3(),
                   "table-4": self.table4(), "table-5": self.table5(), "lr-schedule": self.lr_schedule(), "videos": self.videos(),
-                  "wall-times": self.wall_times()}
+                  "wall-times": self.wall_times(previous)}
         self.out.mkdir(parents=True, exist_ok=True)
         readme = self.out / "README.md"
         text = readme.read_text() if readme.is_file() else ""
         for name, body in blocks.items():
-            pat = re.compile(rf"(<!-- BEGIN {name} -->\n).*?(<!-- END {name} -->)", re.S)
-            if not pat.search(text):
+            pat = re.compile(rf"(<!-- BEGIN {name} -->\n)(.*?)(<!-- END {name} -->)", re.S)
+            m = pat.search(text)
+            if not m:
                 raise InputError(f"{readme}: no <!-- BEGIN {name} --> … <!-- END {name} --> block to fill")
-            text = pat.sub(lambda m: m.group(1) + body + "\n" + m.group(2), text)
+            shown = m.group(2).strip()
+            if body.startswith(NOT_RUN) and shown and not shown.startswith(NOT_RUN):  # keep what it showed
+                blocks[name] = shown
+                self.kept.append(name)
+                tables = BLOCK_TABLES[name]
+                self.records = [r for r in self.records if r.get("table") not in tables]
+                self.records += [r for r in previous if r.get("table") in tables]
+                continue
+            text = text[:m.start()] + m.group(1) + body + "\n" + m.group(3) + text[m.end():]
         readme.write_text(text)
         (self.out / "results.json").write_text(json.dumps(self.records, indent=1, default=str) + "\n")
         self.checkpoints()

@@ -6,12 +6,13 @@ import sys
 
 import numpy as np
 import pytest
+import torch
 from support import local_metrics_url, wait_for_metrics
 
 from actors.rollout import RolloutWorker, Segment, slot_routes, takeover_schema
 from actors.takeover import TakeoverMonitor, discard_reason
 from learner.store import ReplayStore
-from takead.config import ConfigError, PolicyConfig, RolloutConfig, TakeoverConfig
+from takead.config import ConfigError, LearnerConfig, PolicyConfig, RolloutConfig, TakeoverConfig
 from takead.control import Control
 from takead.data import DataError
 from takead.metrics import Infraction
@@ -32,7 +33,7 @@ def test_monitor_triggers_and_holds_for_two_seconds():
     held = [m.decide(0.0, ctrl(0.0), calm) for _ in range(12)]
     assert [d for d, _, _ in held] == ["expert"] * 9 + ["policy"] * 3  # 10 steps = 2 s in all
     assert m.decide(0.0, ctrl(0.0), lambda: True) == ("expert", "collision_risk", True)
-    assert m.counts == {"collision_risk": 1, "steer": 1, "stall": 0} and m.segment == 1
+    assert m.counts == {"collision_risk": 1, "steer": 1, "plan": 0, "speed": 0, "stall": 0} and m.segment == 1
     asked = []
     off = TakeoverMonitor(TakeoverConfig(risk_trigger=False, steer_threshold=0.5), dt=0.2)
     assert off.decide(0.4, ctrl(0.0), lambda: asked.append(1) or True)[0] == "policy" and not asked
@@ -54,6 +55,38 @@ def test_stall_trigger_fires_after_standing_still_while_the_expert_would_go():
     assert m.counts["stall"] == 2
     with pytest.raises(ConfigError, match="TakeoverConfig.stall_after"):
         TakeoverConfig(stall_after=-1)
+
+
+def plan(y: float = 0.0, speed: float = 10.0, lateral_from: int = 0):
+    """An ego-frame plan at ``speed``, ``y`` metres to the side from waypoint ``lateral_from`` on."""
+    t = np.arange(1, 7) * 0.5
+    return np.stack([speed * t, np.where(np.arange(6) >= lateral_from, y, 0.0)], axis=1)
+
+
+def test_plan_trigger_fires_on_a_sideways_gap_within_its_horizon_only():
+    calm = lambda: False  # noqa: E731
+    cfg = TakeoverConfig(plan_trigger=True, plan_threshold=1.0, plan_horizon=2.0, steer_trigger=False)
+    m = TakeoverMonitor(cfg, dt=0.2)
+    assert m.decide(0.0, ctrl(), calm, 10.0, (plan(0.5), plan())) == ("policy", None, False)  # 0.5 m <= 1 m
+    assert m.decide(0.0, ctrl(), calm, 10.0, (plan(3.5, lateral_from=4), plan()))[1] is None  # only after 2 s
+    assert m.decide(0.0, ctrl(), calm, 10.0, (plan(), plan(-3.5, lateral_from=2))) == ("expert", "plan", True)
+    assert m.counts["plan"] == 1
+    off = TakeoverMonitor(TakeoverConfig(steer_trigger=False), dt=0.2)  # the paper's triggers: no plan trigger
+    assert off.decide(0.0, ctrl(), calm, 10.0, (plan(), plan(-3.5)))[0] == "policy"
+    assert TakeoverMonitor(cfg, dt=0.2).decide(0.0, ctrl(), calm, 10.0)[0] == "policy"  # no plans: silent
+    with pytest.raises(ConfigError, match="TakeoverConfig.plan_horizon"):
+        TakeoverConfig(plan_horizon=5.0)
+
+
+def test_speed_trigger_fires_when_one_plan_goes_and_the_other_stops():
+    calm = lambda: False  # noqa: E731
+    m = TakeoverMonitor(TakeoverConfig(speed_trigger=True, speed_threshold=3.0, steer_trigger=False), dt=0.2)
+    assert m.decide(0.0, ctrl(), calm, 10.0, (plan(speed=10.0), plan(speed=8.0)))[1] is None  # 2 m/s apart
+    assert m.decide(0.0, ctrl(), calm, 10.0, (plan(speed=12.0), plan(speed=0.0))) == ("expert", "speed", True)
+    m.left = 0
+    assert m.decide(0.0, ctrl(), calm, 0.0, (plan(speed=0.0), plan(speed=6.0)))[1] == "speed"  # stands, expert goes
+    with pytest.raises(ConfigError, match="TakeoverConfig.speed_threshold"):
+        TakeoverConfig(speed_threshold=-1.0)
 
 
 def test_segments_where_the_expert_fails_are_discarded():
@@ -85,9 +118,49 @@ def test_rollout_worker_emits_stamped_segments(worker_segments):
         assert 1 <= len(seg.samples) <= 10 and seg.round == 1 and seg.trigger in ("steer", "collision_risk")
         arrays, meta = schema.decode(seg.samples[0])
         assert meta["policy_version"] == 0 and meta["driver"] == "expert" and meta["trigger"] == seg.trigger
+        assert meta["kind"] == "takeover" and seg.kind == "takeover"
         assert np.isclose(arrays["policy/traj_probs"].sum(), 1, atol=1e-4) and arrays["policy/bins"].shape == (3,)
     routes = [(s.scenario, s.seed) for s in segs]
     assert all(seed >= 550_000 for _, seed in routes)  # round 1's training seeds, away from the demos'
+
+
+def test_pre_trigger_and_policy_samples_carry_the_experts_label_at_the_policys_state(tiny_ckpt, monkeypatch):
+    from actors.shadow import ShadowExpert
+
+    labels: dict[tuple, list] = {}  # (scenario, seed) -> the shadow expert's bins at each step
+    step = ShadowExpert.step
+
+    def logged(self, env, mine):
+        out = step(self, env, mine)
+        labels.setdefault((env.route_log.scenario, env.route_log.seed), []).append(out.expert.bins)
+        return out
+
+    monkeypatch.setattr(ShadowExpert, "step", logged)
+    ck = load_checkpoint(tiny_ckpt)
+    cfg = RolloutConfig(envs=2)
+    # the speed trigger, not the steer one: a random policy then drives often enough to have steps of its own
+    take = TakeoverConfig(pre_window=1.0, record_policy=True, steer_trigger=False, speed_trigger=True, speed_threshold=10.0)
+    segs = []
+    w = RolloutWorker("a0", ck, PolicyConfig(), take, cfg, 1, slot_routes(0, 1, cfg), segs.append)
+    stats = w.run(120)
+    schema = takeover_schema(ck)
+    decoded = [(seg, [schema.decode(b) for b in seg.samples]) for seg in segs if not seg.discarded]
+    kinds = {m["kind"] for _, items in decoded for _, m in items}
+    assert kinds == {"takeover", "pre", "policy"}
+    for seg, items in decoded:
+        metas = [m for _, m in items]
+        if seg.kind == "policy":
+            assert {m["kind"] for m in metas} == {"policy"} and all(m["driver"] == "policy" for m in metas)
+        else:  # a takeover segment: the policy's last steps (<= 1 s = 5 steps), then the expert's
+            pre = [m for m in metas if m["kind"] == "pre"]
+            assert len(pre) <= 5 and all(m["driver"] == "policy" and m["trigger"] == seg.trigger for m in pre)
+            assert [m["kind"] for m in metas] == ["pre"] * len(pre) + ["takeover"] * (len(metas) - len(pre))
+            steps = [m["step"] for m in metas]
+            assert steps == list(range(steps[0], steps[0] + len(steps)))  # contiguous: the policy's, then the expert's
+        for arrays, m in items:  # every label: the shadow expert's at that step, whoever drove
+            assert tuple(arrays["expert/bins"]) == tuple(labels[(m["scenario"], m["seed"])][m["step"]])
+    assert stats.policy_samples == sum(len(s.samples) for s in segs if s.kind == "policy") > 0
+    assert stats.samples == sum(len(s.samples) for s in segs if s.kind == "takeover" and not s.discarded)
 
 
 def test_rollout_worker_refuses_stale_weights(worker_segments):
@@ -262,8 +335,15 @@ def test_dagger_data_is_demos_and_every_round_with_takeover_weights(worker_segme
     store.add(Segment(**{**kept[1].__dict__, "round": 1}))
     store.add(Segment(**{**kept[2].__dict__, "round": 2}))
     n_demo, n_takeover = len(kept[0].samples), len(kept[1].samples) + len(kept[2].samples)
-    data = dagger_data(store.dagger_sources(2), 3.0)
+    data = dagger_data(store.dagger_sources(2), LearnerConfig(takeover_weight=3.0))
     assert len(data) == n_demo + n_takeover
     assert data.data["weight"].tolist() == [1.0] * n_demo + [3.0] * n_takeover
-    assert "weight" not in dagger_data(store.dagger_sources(2), 1.0).data
-    assert len(dagger_data(DaggerSources([], store.simpo_sources(2)), 1.0)) == len(kept[2].samples)
+    assert data.data["meta/kind"].tolist() == [0] * n_demo + [1] * n_takeover  # demo, takeover (KINDS)
+    assert "weight" not in dagger_data(store.dagger_sources(2), LearnerConfig()).data
+    assert len(dagger_data(DaggerSources([], store.simpo_sources(2)), LearnerConfig())) == len(kept[2].samples)
+    # bin-balanced as in pre-training: rarer expert bins weigh more, the kind weight on top
+    from takead.policy.dataset import balance_weights
+
+    balanced = dagger_data(store.dagger_sources(2), LearnerConfig(takeover_weight=3.0, balance=0.5)).data
+    base = balance_weights(balanced["expert/bins"], 0.5)
+    assert torch.allclose(balanced["weight"], base * torch.tensor([1.0] * n_demo + [3.0] * n_takeover))

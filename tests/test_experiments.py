@@ -5,6 +5,7 @@ reloads, and a rerun redoes nothing."""
 from __future__ import annotations
 
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -29,7 +30,8 @@ def experiment(tmp_path_factory):
 @pytest.mark.ray
 def test_every_experiment_leaves_its_products(experiment):
     w = experiment
-    for p in ("eval-idm.json", "eval-expert.json", "il-s0/eval.json", "il-s0/l2.json", "takead-s0/summary.json",
+    for p in ("eval-idm.json", "eval-expert.json", "eval-expert-binned.json",
+              "il-s0/eval.json", "il-s0/l2.json", "takead-s0/summary.json",
               "takead-s0/round-01/eval.json", "takead-s0/round-01/l2.json", "stall-s0/round-01/eval.json",
               "const-takead-s0/round-01/eval.json", "const-stall-s0/round-01/eval.json", "ablation-il.json",
               "ablation-takead.json", "zeroshot.json", *[f"t5-{n}-s0/round-01/eval.json" for n in
@@ -65,7 +67,9 @@ def test_report_fills_every_table_and_ships_checkpoints(experiment, tmp_path):
             ("fig4", "stall"), ("headline", "takead"), ("headline", "stall"), ("lr-schedule", "TakeAD (paper's triggers)"),
             ("lr-schedule", "TakeAD + stall trigger (ours)")} <= tables
     assert all("ds" in r and "sr" in r for r in records if r["table"] not in ("headline", "wall-times", "lr-schedule"))
-    assert "| takead | `takead experiment takead` | 1 |" in text and "| il | `takead experiment il` | 2 |" in text
+    # the run, and its test-split evaluation of the tables' round unless the run chose that round itself
+    assert re.search(r"\| takead \| `takead experiment takead` \| [12] \|", text)
+    assert "| il | `takead experiment il` | 2 |" in text
     assert (out / "fig4_rounds.png").is_file()
     assert sorted(g.name for g in (out / "videos").glob("*.gif")) == sorted(g.name for g in (experiment / "videos").glob("*.gif"))
     for name in ("il", "takead", "takead-stall"):

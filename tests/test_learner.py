@@ -108,3 +108,81 @@ def test_each_stage_anneals_its_learning_rate_from_the_initial_one(tiny_ckpt):
     assert flat == [1e-3] * 4
     with pytest.raises(ConfigError, match="LearnerConfig.lr_schedule"):
         LearnerConfig(lr_schedule="linear")
+
+
+def _with_kinds(data, rollout: int):
+    """The last ``rollout`` samples marked as takeovers (KINDS index 1), the rest demos."""
+    kinds = torch.zeros(len(data), dtype=torch.long)
+    kinds[len(data) - rollout:] = 1
+    data.data["meta/kind"] = kinds
+    return data
+
+
+def test_mixed_batches_hold_the_rollout_share_and_pass_over_every_demo_once():
+    from learner.learner import mixed_batches
+
+    rng = np.random.default_rng(0)
+    demos, rollout = np.arange(0, 200), np.arange(200, 210)
+    batches = mixed_batches(demos, rollout, 64, 0.3, rng)
+    k = round(0.3 * 64)
+    assert all(np.sum(b >= 200) == k for b in batches)  # the share, in every batch
+    seen = np.concatenate([b[b < 200] for b in batches])
+    assert sorted(seen.tolist()) == demos.tolist()  # each demo once per epoch
+    drawn = np.concatenate([b[b >= 200] for b in batches])
+    counts = np.bincount(drawn - 200, minlength=10)
+    assert counts.max() - counts.min() <= 1  # the few rollout samples cycled evenly
+
+
+def test_dagger_batches_carry_the_configured_takeover_share(tiny_ckpt):
+    ck = load_checkpoint(tiny_ckpt)
+    data = _with_kinds(_data(ck, 256), 16)
+    shares: list[float] = []
+    cfg = LearnerConfig(dagger_epochs=1, dagger_lr=1e-4, batch_size=32, takeover_share=0.25, device="cpu")
+    out = Learner(ck, cfg).dagger(data, lambda tag, k, n, m: shares.append(m["rollout_share"]))
+    assert shares and all(s == pytest.approx(0.25) for s in shares) and out["rollout_share"] == pytest.approx(0.25)
+    plain: list[float] = []  # the paper: batches of the union, about 16/256 rollout samples each
+    Learner(load_checkpoint(tiny_ckpt), LearnerConfig(dagger_epochs=1, batch_size=32, device="cpu")).dagger(
+        data, lambda tag, k, n, m: plain.append(m["rollout_share"]))
+    assert np.mean(plain) == pytest.approx(16 / 256)
+    with pytest.raises(ConfigError, match="LearnerConfig.takeover_share"):
+        LearnerConfig(takeover_share=1.0)
+
+
+def test_simpo_with_its_own_optimiser_leaves_daggers_state_and_resumes(tiny_ckpt, tmp_path):
+    from takead.policy.checkpoint import Checkpoint, save_checkpoint
+
+    ck = load_checkpoint(tiny_ckpt)
+    data = _data(ck, 128)
+    cfg = LearnerConfig(dagger_epochs=1, dagger_lr=1e-3, simpo_epochs=1, simpo_lr=1e-3, batch_size=32, device="cpu",
+                        simpo_optimizer="own")
+    a = Learner(ck, cfg)
+    a.dagger(data)
+    moments = {k: v.clone() for k, v in a.opt.state[next(iter(a.model.parameters()))].items()}
+    out = a.simpo(data)
+    kept = a.opt.state[next(iter(a.model.parameters()))]
+    assert all(torch.equal(moments[k], kept[k]) for k in moments)  # SimPO did not touch DAgger's moments
+    assert a.simpo_opt is not a.opt and len(a.simpo_opt.state) > 0
+    assert {"before/traj/agree", "after/traj/agree", "before/steer/margin", "after/steer/margin"} <= set(out)
+    a.save_state(tmp_path)
+    assert (tmp_path / "simpo_optimizer.safetensors").is_file()
+    save_checkpoint(tmp_path / "ckpt", Checkpoint(a.model, ck.observation, {}, a.version))
+    b = Learner(load_checkpoint(tmp_path / "ckpt"), cfg)
+    b.load_state(tmp_path)
+    ra, rb = a.simpo(data), b.simpo(data)  # the same next SimPO epoch: same moments, same shuffles
+    assert ra["loss"] == pytest.approx(rb["loss"], rel=1e-5)
+    sa, sb = a.model.state_dict(), b.model.state_dict()
+    assert all(torch.allclose(sa[k], sb[k], atol=1e-6) for k in sa)
+    shared = Learner(load_checkpoint(tiny_ckpt), LearnerConfig(device="cpu"))
+    assert shared.simpo_opt is shared.opt  # the default: one AdamW for both stages (as before)
+
+
+def test_simpo_over_disagreeing_pairs_only_is_the_mean_of_the_nonzero_terms(tiny_ckpt):
+    ck = load_checkpoint(tiny_ckpt)
+    data = _data(ck, 64)
+    batch = data.batch(np.arange(64))
+    learner = {p: Learner(load_checkpoint(tiny_ckpt), LearnerConfig(device="cpu", simpo_pairs=p, trajectory=False))
+               for p in ("all", "disagree")}
+    (la, ma), (ld, md) = (learner[p].simpo_loss(batch) for p in ("all", "disagree"))
+    agree = md["steer/agree"]
+    assert 0 < agree < 1  # some samples agree already: "all" dilutes the loss by them
+    assert la.item() < ld.item()

@@ -56,10 +56,16 @@ def test_eval_and_ablation_run_a_checkpoint(trained, tmp_path, capsys):
     doc = json.loads(out.read_text())
     assert doc["policy"] == ckpt and doc["n_routes"] == 2 and all(r["ended"] != "error" for r in doc["routes"])
     abl = tmp_path / "ablation.json"
-    assert main(["ablate-policy", "--policy", ckpt, "--routes", "1", "--workers", "1", "--json", str(abl)]) == 0
+    assert main(["ablate-policy", "--policy", ckpt, "--routes", "1", "--workers", "1", "--json", str(abl),
+                 "--paper-only"]) == 0
     rows = json.loads(abl.read_text())
     assert [r["variant"] for r in rows] == ["trajectory only", "control only", "hybrid", "hybrid + creeping"]
     assert "hybrid + creeping" in capsys.readouterr().out
+    # the full table adds the control-layer options, each one a distinct policy config
+    from takead.evaluate import ABLATIONS, PAPER_ABLATIONS
+
+    assert [label for label, _ in ABLATIONS[:PAPER_ABLATIONS]] == [r["variant"] for r in rows]
+    assert len({q for _, q in ABLATIONS}) == len(ABLATIONS) and any("ensemble=mean" in q for _, q in ABLATIONS)
 
 
 def test_a_checkpoint_with_a_bad_policy_override_is_refused(trained, capsys):

@@ -89,9 +89,20 @@ def test_resume_finishes_without_recollecting(crashed_twice_then_resumed):
     for r in (1, 2):
         ck = json.loads((out / f"round-{r:02d}" / "config.json").read_text())
         assert ck["version"] == r and (out / f"round-{r:02d}" / "optimizer.safetensors").exists()
-    assert "TakeAD rounds" in finished.stdout
+    assert "TakeAD rounds" in finished.stdout and "val split" in finished.stdout
+    # every round evaluated on val, the run's round chosen there, and only that one on the test split
+    assert {r["split"] for r in summary} == {"val"}
+    chosen = json.loads((out / "chosen.json").read_text())
+    best = max(summary, key=lambda r: (r["ds"], -r["round"]))
+    assert chosen["round"] == best["round"] and chosen["val"]["ds"] == best["ds"] and chosen["test"]["split"] == "test"
+    test_eval = json.loads((out / chosen["checkpoint"] / "eval.json").read_text())
+    assert test_eval["split"] == "test" and {x["split"] for x in test_eval["routes"]} == {"test"}
+    for r in (1, 2):
+        assert json.loads((out / f"round-{r:02d}" / "eval-val.json").read_text())["split"] == "val"
+    assert f"chosen: round {chosen['round']}" in finished.stdout
     progress = json.loads((out / "progress.json").read_text())
     assert set(progress["seconds"]) == set(progress["done"]) and all(v >= 0 for v in progress["seconds"].values())
+    assert progress["done"][-1] == "test"
     assert progress["seconds"]["r2/collect"] > 0  # kept from before the crash
 
 

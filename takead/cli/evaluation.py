@@ -1,12 +1,13 @@
-"""``takead eval | breakdown | scenarios | render | ablate-policy``: closed-loop evaluation and its views."""
+"""``takead eval | breakdown | triggers | scenarios | render | ablate-policy``: closed-loop evaluation and its views."""
 
 from __future__ import annotations
 
 import json
 import time
+from functools import partial
 
 from takead.cli import views
-from takead.cli.common import UsageError, at_least_one
+from takead.cli.common import UsageError, add_preset_args, at_least_one
 
 
 def _specs(args):
@@ -94,6 +95,43 @@ def cmd_breakdown(args) -> int:
     return 0
 
 
+def cmd_triggers(args) -> int:
+    from dataclasses import asdict
+
+    from actors.shadow import shadowed_checkpoint
+    from actors.takeover import TRIGGERS
+    from learner.roles import pools
+    from takead.breakdown import trigger_markdown, trigger_rows
+    from takead.evaluate import evaluate_to_file, report
+    from takead.policy import PolicySpec, is_checkpoint
+    from takead.presets import load_preset
+
+    if not is_checkpoint(args.policy):
+        raise UsageError(f"--policy {args.policy!r} is not a checkpoint directory")
+    preset = load_preset(args.preset, args.set)
+    spec = PolicySpec(args.policy, partial(shadowed_checkpoint, args.policy, asdict(preset.takeover), asdict(preset.expert)))
+    specs = _specs(args)
+    extra = {"split": args.split, "takeover": asdict(preset.takeover)}
+    if args.json:
+        doc = evaluate_to_file(spec, specs, args.json, args.workers, pools(args.workers), extra)
+    else:
+        from takead.evaluate import evaluate
+
+        doc = report(spec.name, evaluate(spec, specs, args.workers, pools(args.workers)), extra)
+    on = [t for t in TRIGGERS if t == "collision_risk" and preset.takeover.risk_trigger
+          or getattr(preset.takeover, f"{t}_trigger", False)]
+    rows, routes = trigger_rows(doc, tuple(on))
+    text = (f"## What each takeover trigger catches: {args.policy} driving {routes} {args.split} routes, "
+            f"the expert in shadow (triggers on: {', '.join(on) or 'none'})\n\n{trigger_markdown(rows, routes)}")
+    print(text)
+    if args.md:
+        from takead.io import atomic_path
+
+        with atomic_path(args.md) as tmp:
+            tmp.write_text(text)
+    return 0
+
+
 def cmd_scenarios(args) -> int:
     from takead.scenarios import SCENARIOS, env_id
 
@@ -127,7 +165,8 @@ def cmd_ablate_policy(args) -> int:
     from takead.io import write_json
 
     specs = _specs(args)
-    rows = ablate(args.policy, specs, args.workers, pools(args.workers), args.split, log=views.console().print)
+    rows = ablate(args.policy, specs, args.workers, pools(args.workers), args.split, log=views.console().print,
+                  paper_only=args.paper_only)
     views.stdout().print(views.ablation_table(
         rows, f"control branch and safety creeping ablation ({len(specs)} {args.split} routes)"))
     if args.json:
@@ -158,16 +197,30 @@ def add_parsers(sub) -> None:
     b.add_argument("--md", help="also write the table here (Markdown)")
     b.set_defaults(fn=cmd_breakdown)
 
+    t = sub.add_parser("triggers", help="what each takeover trigger catches: the policy keeps driving with the "
+                       "expert in shadow; takeover starts per trigger by scenario type, lateral offset and outcome")
+    t.add_argument("--policy", required=True, help="checkpoint directory")
+    t.add_argument("--split", default="val", choices=["train", "val", "test"])
+    t.add_argument("--scenario", help="only this scenario type")
+    t.add_argument("--routes", type=int, help="the first N routes of the split, spread over scenario types")
+    t.add_argument("--workers", type=int, default=2)
+    t.add_argument("--json", help="also write the shadowed evaluation (per-route takeover_events) here")
+    t.add_argument("--md", help="also write the table here (Markdown)")
+    add_preset_args(t)
+    t.set_defaults(fn=cmd_triggers, env=None)
+
     s = sub.add_parser("scenarios", help="list the scenario types, their abilities and split sizes")
     s.set_defaults(fn=cmd_scenarios)
 
-    ab = sub.add_parser("ablate-policy", help="Table IV: trajectory only / control only / hybrid / hybrid + creeping")
+    ab = sub.add_parser("ablate-policy", help="Table IV: trajectory only / control only / hybrid (Eq. 10) / "
+                        "hybrid + creeping, then the control-layer options (ensemble arbitration, graded brake, v1 steer)")
     ab.add_argument("--policy", required=True, help="checkpoint directory")
     ab.add_argument("--split", default="test", choices=["train", "val", "test"])
     ab.add_argument("--scenario", help="only this scenario type")
     ab.add_argument("--routes", type=int, help="the first N routes of the split")
     ab.add_argument("--workers", type=int, default=2)
     ab.add_argument("--json", help="write the rows as JSON here")
+    ab.add_argument("--paper-only", action="store_true", help="only the paper's four rows")
     ab.set_defaults(fn=cmd_ablate_policy, env=None)
 
     r = sub.add_parser("render", help="write a short video (GIF) of one route")

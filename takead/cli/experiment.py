@@ -34,9 +34,11 @@ def cmd_report(args) -> int:
 
     cfg = ExperimentConfig(args.work, seeds=_seeds(args.seeds), rounds=args.rounds, table_round=args.table_round,
                            strategy_rounds=args.strategy_rounds)
-    blocks = Report(cfg, args.out).write()
+    report = Report(cfg, args.out, args.before)
+    blocks = report.write()
     missing = [k for k, v in blocks.items() if v.startswith("_Not run yet")]
-    print(f"wrote {args.out}/README.md, results.json" + (f"; not run yet: {', '.join(missing)}" if missing else ""))
+    print(f"wrote {args.out}/README.md, results.json" + (f"; not run yet: {', '.join(missing)}" if missing else "")
+          + (f"; kept as they were (no products in {args.work}): {', '.join(report.kept)}" if report.kept else ""))
     return 0
 
 
@@ -65,4 +67,6 @@ def add_parsers(sub) -> None:
     rp.add_argument("--table-round", type=int, default=4)
     rp.add_argument("--strategy-rounds", type=int, default=1)
     rp.add_argument("--rounds", type=int, default=5)
+    rp.add_argument("--before", help="rows of an earlier generation shown below Tables I/II and IV "
+                    "(default OUT/before.json, if present)")
     rp.set_defaults(fn=cmd_report)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
+from pathlib import Path
 
 from rich.live import Live
 
@@ -24,8 +25,15 @@ def cmd_run(args) -> int:
     with Live(console=views.console(), refresh_per_second=2, transient=True) as live:
         rounds = run(request, resume=bool(args.resume), auto_resume=args.auto_resume, log=live.console.print,
                      on_status=None if args.quiet else lambda s: live.update(views.status_view(s.to_json())))
-    views.stdout().print(views.rounds_table(rounds, f"TakeAD rounds in {out} ({time.perf_counter() - t0:.0f} s)"))
+    split = rounds[0].get("split", "test") if rounds else "test"
+    views.stdout().print(views.rounds_table(rounds, f"TakeAD rounds in {out}, {split} split "
+                                                    f"({time.perf_counter() - t0:.0f} s)"))
     print(f"wrote {out}/summary.json and {out}/rounds.png")
+    chosen = Path(out) / "chosen.json"
+    if chosen.is_file():
+        c = json.loads(chosen.read_text())
+        print(f"chosen: round {c['round']} ({c['chosen_by']}); on the test split DS {c['test']['ds']:.2f}, "
+              f"SR {c['test']['sr']:.2f} ({c['checkpoint']}/eval.json)")
     return 0
 
 

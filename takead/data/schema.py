@@ -32,7 +32,9 @@ MESSAGE_ENCODING = "takead-raw-v1"
 VERSION = 1
 
 META_KEYS = ("scenario", "seed", "split", "step", "time", "round", "policy_version", "actor", "trigger", "segment", "driver",
-             "perturbed", "executed_acceleration", "executed_steering")
+             "perturbed", "executed_acceleration", "executed_steering", "kind")
+# "kind" (rollout samples): takeover (the expert drove), pre (the policy drove, just before a trigger),
+# policy (any other step the policy drove); every label is the expert's at the sample's state
 # the last three only on demo steps whose executed (normalised) action was perturbed (DART); the label stays the expert's
 OBS_KEYS = ("agents", "lanes", "lane_attrs", "ego", "command")
 BIN_COLUMNS = ("throttle", "brake", "steer")  # the columns of ``expert/bins``

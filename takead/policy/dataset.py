@@ -21,6 +21,20 @@ from takead.data.schema import OBS_KEYS
 
 FIELDS = [*(f"obs/{k}" for k in OBS_KEYS), "expert/plan", "expert/bins", "truth/agents", "truth/future",
           "truth/future_valid"]
+KINDS = ("demo", "takeover", "pre", "policy")
+"""What a sample is (``meta/kind`` holds the index): an expert demonstration; a rollout step the
+expert drove (a takeover); the policy's own step just before a trigger; any other policy step.
+Every label is the expert's at the sample's state."""
+
+
+def sample_kind(meta: dict) -> int:
+    """The :data:`KINDS` index of a sample from its metadata (shards written before samples had a
+    ``kind``: a rollout sample with a trigger is a takeover, anything else a demo)."""
+    kind = meta.get("kind") or ("takeover" if meta.get("trigger") else "demo")
+    if kind not in KINDS:
+        raise DataError(f"sample of {meta.get('scenario')}#{meta.get('seed')} step {meta.get('step')}: "
+                        f"unknown kind {kind!r} (one of {', '.join(KINDS)})")
+    return KINDS.index(kind)
 
 
 @dataclass
@@ -94,10 +108,12 @@ def _check_finite(arrays: dict[str, np.ndarray], meta: list[dict], where: str) -
 
 def load_samples(*sources: str | Path, max_samples: int = 0, with_versions: bool = False) -> SampleTensors:
     """Samples of MCAP files and/or directories of shards (NaN/inf refused, by file and sample);
-    ``with_versions`` keeps each sample's policy version (``meta/policy_version``, demos 0)."""
+    ``with_versions`` keeps each sample's policy version (``meta/policy_version``, demos 0) and its
+    kind (``meta/kind``, a :data:`KINDS` index)."""
     data: dict[str, list[np.ndarray]] = {k: [] for k in FIELDS}
     routes: list[tuple[str, int]] = []
     versions: list[int] = []
+    kinds: list[int] = []
     for src in sources:
         batch = read_dir(src, FIELDS) if Path(src).is_dir() else read_samples(src, FIELDS)
         _check_finite(batch.arrays, batch.meta, str(src))
@@ -105,6 +121,8 @@ def load_samples(*sources: str | Path, max_samples: int = 0, with_versions: bool
             data[k].append(batch.arrays[k])
         routes += [(m.get("scenario", "?"), int(m.get("seed", -1))) for m in batch.meta]
         versions += [int(m.get("policy_version", 0)) for m in batch.meta]
+        if with_versions:
+            kinds += [sample_kind(m) for m in batch.meta]
     if not routes:
         raise DataError(f"no samples in {[str(s) for s in sources]}")
     out = {k: torch.from_numpy(np.concatenate(v)) for k, v in data.items()}
@@ -112,6 +130,7 @@ def load_samples(*sources: str | Path, max_samples: int = 0, with_versions: bool
     out["truth/future_valid"] = out["truth/future_valid"].float()
     if with_versions:
         out["meta/policy_version"] = torch.tensor(versions, dtype=torch.long)
+        out["meta/kind"] = torch.tensor(kinds, dtype=torch.long)
     tensors = SampleTensors(out, routes)
     if max_samples and len(tensors) > max_samples:
         tensors = tensors.subset(np.arange(max_samples))

@@ -1,6 +1,8 @@
 # The highway-env default: fits 2 CPU cores in under 45 minutes end to end (demos included).
 demos:
   samples: 60000
+  noise:
+    share: 0.5  # DART recovery data on half the demo routes (kept on val: results/README.md, "Strong imitation")
 model:
   d_model: 64
   ffn: 128

@@ -1,0 +1,88 @@
+"""``takead report`` from a partial work directory: the blocks it has products for are regenerated
+(with an earlier generation's rows from ``before.json`` below Tables I/II and IV); every other block
+keeps what it showed and its records. No simulator: the products are written here."""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+from pathlib import Path
+
+import pytest
+
+from takead.errors import InputError
+from takead.experiments import ExperimentConfig
+from takead.metrics import ABILITIES
+from takead.report import Report
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def doc(ds: float, **extra) -> dict:
+    return {"policy": "p", "ds": ds, "sr": ds / 2, "efficiency": 100.0, "comfort": 80.0, "rc": 90.0, "is": 0.8,
+            "timeouts": 1, "infractions": {"blocked": 0, "collision_vehicle": 2},
+            "abilities": {**{a: ds for a in ABILITIES}, "mean": ds}, "routes": [], **extra}
+
+
+def block(text: str, name: str) -> str:
+    return re.search(rf"<!-- BEGIN {name} -->\n(.*?)<!-- END {name} -->", text, re.S).group(1)
+
+
+@pytest.fixture
+def work(tmp_path):
+    w = tmp_path / "work"
+    (w / "il-s0").mkdir(parents=True)
+    for name, ds in (("idm", 79.0), ("expert", 95.0), ("expert-binned", 93.0)):
+        (w / f"eval-{name}.json").write_text(json.dumps(doc(ds)))
+    (w / "il-s0" / "eval.json").write_text(json.dumps(doc(66.0)))
+    (w / "il-s0" / "l2.json").write_text(json.dumps({"l2/mean": 1.2}))
+    (w / "ablation-il.json").write_text(json.dumps([{**doc(60.0), "variant": "hybrid"}]))
+    return w
+
+
+def test_a_partial_work_directory_regenerates_its_tables_and_keeps_the_others(work, tmp_path):
+    out = tmp_path / "results"
+    out.mkdir()
+    shutil.copy(ROOT / "results" / "README.md", out / "README.md")
+    before_text = (out / "README.md").read_text()
+    previous = [{"table": "III", "row": "il-v1", "env": "merge-v0", "ds": 49.2, "sr": 0.0},
+                {"table": "I/II", "row": "il", "ds": 1.0, "sr": 0.0}]  # a table-1 record: replaced, not kept
+    (out / "results.json").write_text(json.dumps(previous))
+    (out / "before.json").write_text(json.dumps([{"table": "I/II", "row": "il-v1", "seed": 0, **doc(55.0), "l2": 1.3},
+                                                 {"table": "IV", "row": "il-v1", **doc(52.0), "variant": "hybrid"}]))
+    report = Report(ExperimentConfig(str(work), seeds=(0,)), str(out))
+    report.write()
+    text = (out / "README.md").read_text()
+    t1 = block(text, "table-1")
+    rows = [line.split(" | ")[0].lstrip("| ") for line in t1.splitlines() if line.startswith("| ") and "---" not in line]
+    assert rows[1:] == ["IDM (rule-based baseline)", "TakeAD w.o. post (IL)", "Expert through the policy's control bins",
+                        "Expert (privileged, the PDM-Lite row)", "before: IL v1"]
+    assert "| TakeAD w.o. post (IL) | 1 | 66.00 |" in t1 and "| before: IL v1 | 1 | 55.00 |" in t1
+    t4 = block(text, "table-4")
+    assert "| il | hybrid | 60.00 |" in t4 and "| il-v1 | hybrid | 52.00 |" in t4
+    # no products for these: kept word for word, with their records
+    for name in ("rounds", "table-3", "table-5", "lr-schedule", "videos"):
+        assert block(text, name) == block(before_text, name), name
+        assert name in report.kept
+    assert "table-1" not in report.kept and "table-4" not in report.kept
+    records = json.loads((out / "results.json").read_text())
+    got = {(r["table"], r["row"]) for r in records}
+    assert {("I/II", "il"), ("I/II", "il-v1"), ("I/II", "expert-binned"), ("IV", "il"), ("IV", "il-v1"),
+            ("III", "il-v1")} <= got
+    assert [r["ds"] for r in records if (r["table"], r["row"]) == ("I/II", "il")] == [66.0]
+
+
+def test_an_empty_page_says_what_to_run_and_a_bad_before_file_is_named(work, tmp_path):
+    out = tmp_path / "results"
+    out.mkdir()
+    names = ("table-1", "rounds", "table-3", "table-4", "table-5", "lr-schedule", "videos", "wall-times")
+    (out / "README.md").write_text("".join(f"<!-- BEGIN {n} -->\n<!-- END {n} -->\n" for n in names))
+    Report(ExperimentConfig(str(work), seeds=(0,)), str(out)).write()
+    text = (out / "README.md").read_text()
+    assert "_Not run yet: `takead experiment takead`._" in block(text, "rounds")
+    assert "TakeAD w.o. post (IL)" in block(text, "table-1")
+    bad = tmp_path / "before.json"
+    bad.write_text(json.dumps({"il": 1}))
+    with pytest.raises(InputError, match="before.json: not a list of result records"):
+        Report(ExperimentConfig(str(work), seeds=(0,)), str(out), str(bad))
