@@ -182,7 +182,9 @@ class Runner:
 
         init = self.il(seed)
         out = self.work / (name or f"takead-s{seed}")
-        overrides = [*self.cfg.overrides, f"learner.seed={seed}", *(extra or [])]
+        # the tables read fixed rounds on the test split (below), chosen in advance: the run's own
+        # val-chosen round is not tested here
+        overrides = [*self.cfg.overrides, f"learner.seed={seed}", "run.test_chosen=false", *(extra or [])]
         if self.cfg.eval_routes:
             overrides.append(f"run.eval_routes={self.cfg.eval_routes}")
         self.cfg.log(f"post-optimising {out.name} from {init.name}")
