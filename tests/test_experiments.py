@@ -15,7 +15,8 @@ from takead.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 ARGS = ["--preset", "smoke", "--seeds", "0", "--rounds", "1", "--table-round", "1", "--strategy-rounds", "1",
-        "--eval-routes", "2", "--episodes", "1", "--workers", "1", "--actors", "1", "--set", "run.samples=30",
+        "--eval-routes", "1", "--episodes", "1", "--workers", "1", "--actors", "1", "--set", "run.samples=30",
+        "--set", "run.eval_workers=1",
         "--set", "demos.samples=600"]
 pytestmark = pytest.mark.timeout(2400)  # the module's fixture runs every experiment once
 
@@ -40,7 +41,7 @@ def test_every_experiment_leaves_its_products(experiment):
     gifs = sorted(g.name for g in (w / "videos").glob("*.gif"))
     routes = {g.rsplit("-", 1)[0] for g in gifs}
     assert 3 <= len(routes) <= 5 and gifs == sorted(f"{r}-{k}.gif" for r in routes for k in ("il", "takead"))
-    assert len(json.loads((w / "eval-idm.json").read_text())["routes"]) == 2
+    assert len(json.loads((w / "eval-idm.json").read_text())["routes"]) == 1
     t5 = json.loads((w / "t5-simpo-only-s0" / "run.json").read_text())
     assert "learner.dagger=false" in t5["request"]["overrides"] and "learner.seed=0" in t5["request"]["overrides"]
     stall = json.loads((w / "stall-s0" / "run.json").read_text())

@@ -17,7 +17,7 @@ def _takead(*args, timeout=600):
 
 
 TARGET = 100  # takeover samples per round
-FAST = ("run.eval_routes=4", "demos.samples=800", f"run.samples={TARGET}")  # the smoke preset, smaller
+FAST = ("run.eval_routes=4", "run.eval_workers=1", "demos.samples=800", f"run.samples={TARGET}")  # smoke, smaller
 
 
 class Crash(Exception):
