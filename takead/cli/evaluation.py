@@ -10,6 +10,16 @@ from takead.cli import views
 from takead.cli.common import UsageError, add_preset_args, at_least_one
 
 
+def _emit(text: str, md: str | None) -> None:
+    """Print a Markdown report, and write it to ``md`` too (atomically) if given."""
+    print(text)
+    if md:
+        from takead.io import atomic_path
+
+        with atomic_path(md) as tmp:
+            tmp.write_text(text)
+
+
 def _specs(args):
     from takead.evaluate import ExternalSpec, external_config
     from takead.scenarios import split_routes
@@ -86,12 +96,7 @@ def cmd_breakdown(args) -> int:
     if args.vs:
         title += f", Δ against {args.vs}"
     text = f"{title}\n\n{markdown(breakdown(doc), delta, interval=interval)}"
-    print(text)
-    if args.md:
-        from takead.io import atomic_path
-
-        with atomic_path(args.md) as tmp:
-            tmp.write_text(text)
+    _emit(text, args.md)
     return 0
 
 
@@ -123,12 +128,7 @@ def cmd_triggers(args) -> int:
     rows, routes = trigger_rows(doc, tuple(on))
     text = (f"## What each takeover trigger catches: {args.policy} driving {routes} {args.split} routes, "
             f"the expert in shadow (triggers on: {', '.join(on) or 'none'})\n\n{trigger_markdown(rows, routes)}")
-    print(text)
-    if args.md:
-        from takead.io import atomic_path
-
-        with atomic_path(args.md) as tmp:
-            tmp.write_text(text)
+    _emit(text, args.md)
     return 0
 
 
