@@ -41,6 +41,15 @@ def policy_fields(vocab_size: int, plan_points: int = 6) -> dict[str, tuple]:
             "traj_index": (1,), "bins": (3,), "plan": (plan_points, 2), "control": (3,)}
 
 
+def _policy_fields(dist: Distributions, i: int, mine: PolicyOutput) -> dict[str, np.ndarray]:
+    """The ``policy/*`` arrays of env ``i``'s step (built only for a step that is recorded)."""
+    c = mine.control
+    return {"traj_probs": dist.traj_probs[i], "throttle_probs": dist.throttle_probs[i],
+            "brake_probs": dist.brake_probs[i], "steer_probs": dist.steer_probs[i],
+            "traj_index": np.array([mine.traj_index]), "bins": np.array(mine.bins), "plan": mine.plan,
+            "control": np.array([c.throttle, c.brake, c.steer])}
+
+
 def takeover_schema(ckpt: Checkpoint) -> SampleSchema:
     return demo_schema(ckpt.observation, policy_fields(ckpt.model.cfg.vocab_size, ckpt.model.cfg.plan_points))
 
@@ -180,11 +189,6 @@ class RolloutWorker:
         mine: PolicyOutput = ep.driver.control(ep.obs, dist, i)
         shadow = ep.shadow.step(env, mine)  # every step: the shadow expert keeps its own state
         trigger, started, expert = shadow.trigger, shadow.started, shadow.expert
-        c = mine.control
-        policy = {"traj_probs": dist.traj_probs[i], "throttle_probs": dist.throttle_probs[i],
-                  "brake_probs": dist.brake_probs[i], "steer_probs": dist.steer_probs[i],
-                  "traj_index": np.array([mine.traj_index]), "bins": np.array(mine.bins), "plan": mine.plan,
-                  "control": np.array([c.throttle, c.brake, c.steer])}
         if shadow.driver == "expert":
             seg = ep.monitor.segment
             if started:
@@ -201,13 +205,13 @@ class RolloutWorker:
             ep.recorded[seg] = ep.recorded.get(seg, 0) + 1
             ep.recorder.record(env, ep.obs, env.observer.truth, expert, ep.step,
                                  {"trigger": trigger, "segment": seg, "policy_version": self.net.version,
-                                  "kind": "takeover"}, policy)
+                                  "kind": "takeover"}, _policy_fields(dist, i, mine))
             action = expert.action
         else:
             if self._records_policy_steps():  # labelled by the expert at the policy's own state
                 ep.recorder.record(env, ep.obs, env.observer.truth, expert, ep.step,
                                      {"trigger": "", "segment": -1, "policy_version": self.net.version,
-                                      "kind": "policy", "driver": "policy"}, policy)
+                                      "kind": "policy", "driver": "policy"}, _policy_fields(dist, i, mine))
                 ep.pre.append(ep.recorder.samples[-1][1])
             else:
                 ep.recorder.track(env)
