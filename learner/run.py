@@ -295,7 +295,7 @@ class RoundLoop:
         test = _evaluate(ckpt, self.preset, best["round"], {}, reuse=True, split="test")
         write_json(self.out / CHOSEN, {"round": best["round"], "chosen_by": f"best DS on {self.preset.run.eval_split}",
                                        "checkpoint": str(ckpt.relative_to(self.out)) if ckpt.is_relative_to(self.out)
-                                       else str(ckpt), self.preset.run.eval_split: best, "test": test})
+                                       else str(ckpt.resolve()), self.preset.run.eval_split: best, "test": test})
         self.log(f"chosen round {best['round']} (DS {best['ds']:.2f} on {self.preset.run.eval_split}): "
                  f"test DS {test['ds']:.2f}, SR {test['sr']:.2f}")
 

@@ -7,10 +7,12 @@ experiment continues where it stopped and a finished one is skipped:
     demos/            expert demonstrations (shared by every seed)
     eval-{idm,expert,expert-binned}.json          baselines on the test split
     il-s{S}/          imitation checkpoint of seed S (+ eval.json, l2.json)
-    takead-s{S}/      ``takead run`` from il-s{S} (rounds 0..R: round-RR/eval.json, collect.json)
-    stall-s{S}/       the same with the stall trigger (not in the paper: ``takeover.stall_trigger``)
-    const-{takead,stall}-s0/  both with constant learning rates instead of cosine annealing
-    t5-{variant}-s{S}/  Table V: post-optimisation variants from il-s{S} (``strategy_rounds`` rounds)
+    takead-s{S}/      ``takead run`` from il-s{S} with the preset's post-optimisation (this project's):
+                      every round evaluated on val (round-RR/eval-val.json), the round chosen there
+                      evaluated once on test (chosen.json, and that round's eval.json)
+    takead-paper-s{S}/  the same with the paper's post-optimisation (``presets.PAPER_POST``)
+    t5-{variant}-s{S}/  Table V: post-optimisation variants from il-s{S} (``strategy_rounds`` rounds,
+                      the last one tested)
     ablation-{il,takead}.json, zeroshot.json, videos/
 
 ``takead report`` turns the work directory into ``results/README.md``'s tables, ``results.json``,
@@ -36,20 +38,18 @@ STRATEGIES: dict[str, list[str]] = {
     "trajectory-only": ["learner.control=false"],
     "control-only": ["learner.trajectory=false"],
 }
-# Beyond the paper: the extra takeover trigger for a stalled ego (results/README.md, "Inertia")
-STALL = ["takeover.stall_trigger=true"]
-# Our first implementation kept the initial learning rates constant (seed 0, both trigger sets)
-CONSTANT_LR = ["learner.lr_schedule=constant"]
 # Table III: highway-env environments outside the scenario suite (zero-shot)
 ZERO_SHOT = ("highway-fast-v0", "merge-v0", "roundabout-v0", "intersection-v0")
 # Fig. 5: hard test routes shown before/after post-optimisation (fixed in advance; the videos step
 # adds the route post-optimisation improved most and the one it worsened most)
 VIDEO_ROUTES = (("obstacle_overtake", 1_000_002), ("two_way_overtake", 1_000_001), ("hard_brake", 1_000_000))
 TIMES = "times.json"
+CHOSEN = "chosen.json"  # learner.run.CHOSEN: which round a run chose on val
 # Table I/II's reference rows: the rule-based baseline, the privileged expert, and the expert through
 # the policy's control bins (what the bins can drive)
 BASELINES = ("idm", "expert", "expert-binned")
-EXPERIMENTS = ("baselines", "il", "takead", "stall", "constant-lr", "strategies", "ablation", "zeroshot", "videos", "all")
+EXPERIMENTS = ("baselines", "il", "takead", "takead-paper", "strategies", "ablation", "zeroshot", "videos", "all")
+PAPER_ROW = "takead-paper"
 
 
 @dataclass(frozen=True)
@@ -60,9 +60,9 @@ class ExperimentConfig:
     preset: str = "default"
     seeds: tuple[int, ...] = (0, 1, 2)
     """Seeds of the headline rows (IL and TakeAD): pre-training seed (and validation split), learner seed."""
-    rounds: int = 5
-    """Post-optimisation rounds of the TakeAD runs (Fig. 4 shows 0..rounds; the tables use round ``table_round``)."""
-    table_round: int = 4
+    rounds: int | None = None
+    """Post-optimisation rounds of the TakeAD runs (None: the preset's ``run.rounds``); the tables
+    report the round each run chose on val."""
     strategy_rounds: int = 1
     """Rounds of each Table V variant (the paper's Table V is one round: its both-stages row, 65.85, is Fig. 4's round 1)."""
     actors: int = 2
@@ -77,8 +77,8 @@ class ExperimentConfig:
     def __post_init__(self) -> None:
         if not self.seeds or len(set(self.seeds)) != len(self.seeds):
             raise InputError(f"seeds must be distinct and non-empty, got {self.seeds}")
-        if not 1 <= self.table_round <= self.rounds:
-            raise InputError(f"table_round {self.table_round} must be in 1..rounds ({self.rounds})")
+        if self.rounds is not None and self.rounds < 1:
+            raise InputError(f"rounds must be >= 1, got {self.rounds}")
 
 
 @contextmanager
@@ -106,6 +106,15 @@ def _eval(policy: str, out: Path, cfg: ExperimentConfig, extra: dict | None = No
     with timed(work, str(out.relative_to(work)) if out.is_relative_to(work) else out.name):
         return evaluate_to_file(policy_spec(policy), split_routes("test", None, cfg.eval_routes), out, cfg.workers,
                                 pools(cfg.workers), {"split": "test", **(extra or {})})
+
+
+def chosen_checkpoint(run_dir: Path) -> Path:
+    """The checkpoint of the round a finished ``takead run`` chose on val (its ``chosen.json``)."""
+    path = run_dir / CHOSEN
+    if not path.is_file():
+        raise InputError(f"{path}: missing (the run has not finished, or ran with run.test_chosen=false)")
+    ckpt = Path(json.loads(path.read_text())["checkpoint"])
+    return ckpt if ckpt.is_absolute() else run_dir / ckpt
 
 
 class Runner:
@@ -178,29 +187,35 @@ class Runner:
 
     def takead(self, seed: int, name: str | None = None, extra: list[str] | None = None,
                rounds: int | None = None) -> Path:
+        """``takead run`` from il-s{seed}; returns the run directory. A headline run (``rounds``
+        None) evaluates every round on val and the round chosen there once on test (the tables read
+        that); a Table V run (``rounds`` given) tests its last round, fixed in advance."""
         from learner.run import RunRequest, run
 
         init = self.il(seed)
         out = self.work / (name or f"takead-s{seed}")
-        # the tables read fixed rounds on the test split (below), chosen in advance: the run's own
-        # val-chosen round is not tested here
-        overrides = [*self.cfg.overrides, f"learner.seed={seed}", "run.test_chosen=false", *(extra or [])]
+        overrides = [*self.cfg.overrides, f"learner.seed={seed}", *(extra or [])]
+        if rounds is not None:
+            overrides.append("run.test_chosen=false")
         if self.cfg.eval_routes:
             overrides.append(f"run.eval_routes={self.cfg.eval_routes}")
         self.cfg.log(f"post-optimising {out.name} from {init.name}")
         run(RunRequest(str(out), self.cfg.preset, tuple(overrides), rounds or self.cfg.rounds, self.cfg.actors,
                        str(self.demos()), str(init)), auto_resume=True, log=self.cfg.log)
-        last = rounds or self.cfg.rounds
-        for r in sorted({min(self.cfg.table_round, last), last}):  # the tables' round and the last one, fixed in
-            d = out / f"round-{r:02d}"  # advance: the run chose its own round on val, these are on the test split
-            _eval(str(d), d / "eval.json", self.cfg, {"row": out.name.rsplit("-s", 1)[0], "seed": seed, "round": r})
-            self.l2(d, seed)
+        final = out / f"round-{rounds:02d}" if rounds is not None else chosen_checkpoint(out)
+        _eval(str(final), final / "eval.json", self.cfg, {"row": out.name.rsplit("-s", 1)[0], "seed": seed})
+        self.l2(final, seed)
         return out
 
+    def paper_overrides(self) -> list[str]:
+        from takead.presets import paper_post_overrides
+
+        return paper_post_overrides(self.preset)
+
     def final_pair(self) -> dict[str, Path]:
-        """The first seed's IL checkpoint and its TakeAD checkpoint of the tables' round."""
+        """The first seed's IL checkpoint and its TakeAD checkpoint of the round chosen on val."""
         seed = self.cfg.seeds[0]
-        return {"il": self.il(seed), "takead": self.takead(seed) / f"round-{self.cfg.table_round:02d}"}
+        return {"il": self.il(seed), "takead": chosen_checkpoint(self.takead(seed))}
 
     # -- experiments ----------------------------------------------------------------------------
     def baselines(self) -> None:
@@ -215,19 +230,15 @@ class Runner:
         for s in self.cfg.seeds:
             self.takead(s)
 
-    def all_stall(self) -> None:
+    def all_paper(self) -> None:
         for s in self.cfg.seeds:
-            self.takead(s, f"stall-s{s}", STALL)
-
-    def constant_lr(self) -> None:
-        seed = self.cfg.seeds[0]
-        self.takead(seed, f"const-takead-s{seed}", CONSTANT_LR)
-        self.takead(seed, f"const-stall-s{seed}", [*STALL, *CONSTANT_LR])
+            self.takead(s, f"{PAPER_ROW}-s{s}", self.paper_overrides())
 
     def strategies(self) -> None:
         for seed in self.cfg.seeds:
             for name, extra in STRATEGIES.items():
                 self.takead(seed, f"t5-{name}-s{seed}", extra, self.cfg.strategy_rounds)
+            self.takead(seed, f"t5-both-s{seed}", [], self.cfg.strategy_rounds)
 
     def ablation(self) -> None:
         from learner.roles import pools
@@ -237,9 +248,8 @@ class Runner:
         # the IL checkpoint always; the TakeAD one once its run has finished (``all`` runs it first)
         seed = self.cfg.seeds[0]
         ckpts = {"il": self.il(seed)}
-        takead = self.work / f"takead-s{seed}" / f"round-{self.cfg.table_round:02d}"
-        if (takead / "config.json").is_file():
-            ckpts["takead"] = takead
+        if (self.work / f"takead-s{seed}" / CHOSEN).is_file():
+            ckpts["takead"] = chosen_checkpoint(self.work / f"takead-s{seed}")
         for row, ckpt in ckpts.items():
             out = self.work / f"ablation-{row}.json"
             if not out.is_file():
@@ -294,8 +304,7 @@ class Runner:
     def run(self, name: str) -> None:
         if name not in EXPERIMENTS:
             raise InputError(f"unknown experiment {name!r}; one of {', '.join(EXPERIMENTS)}")
-        steps = {"baselines": [self.baselines], "il": [self.all_il], "takead": [self.all_takead], "stall": [self.all_stall],
-                 "constant-lr": [self.constant_lr],
+        steps = {"baselines": [self.baselines], "il": [self.all_il], "takead": [self.all_takead], PAPER_ROW: [self.all_paper],
                  "strategies": [self.strategies], "ablation": [self.ablation], "zeroshot": [self.zeroshot],
                  "videos": [self.videos]}
         steps["all"] = [f for k in EXPERIMENTS[:-1] for f in steps[k]]

@@ -22,13 +22,13 @@ from pathlib import Path
 
 from actors.takeover import TRIGGERS
 from takead.errors import InputError
-from takead.experiments import TIMES, ZERO_SHOT, ExperimentConfig
+from takead.experiments import CHOSEN, PAPER_ROW, TIMES, ZERO_SHOT, ExperimentConfig, chosen_checkpoint
 from takead.metrics import ABILITIES
 
 COLS = [("DS", "ds"), ("SR (%)", "sr"), ("Efficiency", "efficiency"), ("Comfort", "comfort")]
-VARIANTS = ("takead", "stall")  # run directories {row}-s{seed}: the paper's triggers, + the stall trigger
-ROW_NAMES = {"idm": "IDM (rule-based baseline)", "il": "TakeAD w.o. post (IL)", "takead": "TakeAD (paper's triggers)",
-             "stall": "TakeAD + stall trigger (ours)", "expert-binned": "Expert through the policy's control bins",
+VARIANTS = ("takead", PAPER_ROW)  # run directories {row}-s{seed}: this project's post-optimisation, the paper's
+ROW_NAMES = {"idm": "IDM (rule-based baseline)", "il": "TakeAD w.o. post (IL)", "takead": "TakeAD (this project)",
+             PAPER_ROW: "TakeAD (paper's settings)", "expert-binned": "Expert through the policy's control bins",
              "expert": "Expert (privileged, the PDM-Lite row)",
              "il-v1": "before: IL v1", "takead-v1": "before: TakeAD v1 (paper's triggers, from IL v1)",
              "stall-v1": "before: TakeAD v1 + stall trigger"}
@@ -36,7 +36,9 @@ SHORT = {"collision_risk": "risk"}
 BEFORE = "before.json"
 # the results.json tables behind each README block (what a kept block carries over)
 BLOCK_TABLES = {"table-1": ("I/II", "headline"), "rounds": ("fig4",), "table-3": ("III",), "table-4": ("IV",),
-                "table-5": ("V",), "lr-schedule": ("lr-schedule",), "videos": (), "wall-times": ("wall-times",)}
+                "table-5": ("V",), "videos": (), "wall-times": ("wall-times",)}
+# blocks of an earlier generation that no experiment makes any more: kept verbatim, with their records
+FROZEN = {"lr-schedule": ("lr-schedule",)}
 NOT_RUN = "_Not run yet"
 
 
@@ -46,6 +48,23 @@ def _load(path: Path):
 
 def _strip(doc: dict) -> dict:
     return {k: v for k, v in doc.items() if k != "routes"}
+
+
+def paired_interval(pairs: list[tuple[list[dict], list[dict]]], resamples: int = 2000,
+                    seed: int = 0) -> tuple[float, float, float]:
+    """Mean per-route score difference (after − before) over the routes of every pair of evaluations
+    (matched by scenario and route seed), and its 95 % bootstrap interval over those routes."""
+    import random
+
+    diffs = []
+    for before, after in pairs:
+        b = {(r["scenario"], r["seed"]): r["score"] for r in before}
+        diffs += [r["score"] - b[(r["scenario"], r["seed"])] for r in after if (r["scenario"], r["seed"]) in b]
+    if not diffs:
+        raise InputError("no route is in both evaluations: nothing to pair")
+    rng = random.Random(seed)
+    means = sorted(statistics.fmean(rng.choices(diffs, k=len(diffs))) for _ in range(resamples))
+    return statistics.fmean(diffs), means[int(0.025 * resamples)], means[int(0.975 * resamples) - 1]
 
 
 def _ms(values: list, digits: int = 2) -> str:
@@ -84,14 +103,20 @@ class Report:
                 l2 = _load(self.work / f"il-s{s}" / "l2.json") or {}
                 rows.setdefault("il", []).append({**_strip(il), "seed": s, "l2": l2.get("l2/mean")})
             for row in VARIANTS:
-                final = self.work / f"{row}-s{s}" / f"round-{self.cfg.table_round:02d}"
-                td = _load(final / "eval.json")
+                final = self.final(row, s)
+                td = _load(final / "eval.json") if final else None
                 if td:
                     l2 = _load(final / "l2.json") or {}
-                    rows.setdefault(row, []).append({**_strip(td), "seed": s, "l2": l2.get("l2/mean")})
+                    rows.setdefault(row, []).append({**_strip(td), "seed": s, "l2": l2.get("l2/mean"),
+                                                     "round": _load(self.work / f"{row}-s{s}" / CHOSEN)["round"]})
         for row, docs in rows.items():
             self.records += [{"table": "I/II", "row": row, **d} for d in docs]
         return rows
+
+    def final(self, row: str, seed: int) -> Path | None:
+        """The checkpoint the tables report for ``{row}-s{seed}``: the round its run chose on val."""
+        run = self.work / f"{row}-s{seed}"
+        return chosen_checkpoint(run) if (run / CHOSEN).is_file() else None
 
     def before_table1(self) -> dict[str, list[dict]]:
         """Table I/II rows of the earlier generation (``before.json``), by row."""
@@ -137,7 +162,8 @@ class Report:
         return "\n".join(lines)
 
     def headline(self, rows: dict[str, list[dict]]) -> list[str]:
-        """Each variant against IL, paired by seed, and the share of the IL-to-expert DS gap it closes."""
+        """Each variant against IL, paired by seed (mean ± std) and by route (a bootstrap interval over
+        the routes of every seed), the share of the IL-to-expert DS gap it closes, the rounds chosen."""
         il = {d["seed"]: d for d in rows.get("il", [])}
         expert = rows.get("expert", [None])[0]
         out = []
@@ -147,20 +173,19 @@ class Report:
                 continue
             dds = [t["ds"] - i["ds"] for i, t in pairs]
             dsr = [t["sr"] - i["sr"] for i, t in pairs]
-            line = f"- {ROW_NAMES[row]} − IL (paired by seed, n = {len(pairs)}): DS {_ms(dds)}, SR {_ms(dsr)} points"
+            routes = [(_load(self.work / f"il-s{t['seed']}" / "eval.json")["routes"],
+                       _load(self.final(row, t["seed"]) / "eval.json")["routes"]) for _, t in pairs]
+            mean, lo, hi = paired_interval(routes)
+            line = (f"- {ROW_NAMES[row]} − IL (paired by seed, n = {len(pairs)}): DS {_ms(dds)}, SR {_ms(dsr)} points; "
+                    f"by route ({sum(len(a) for a, _ in routes)} pairs) DS {mean:+.2f} [95 % {lo:+.2f}, {hi:+.2f}]")
             if expert:
                 gap = [(t["ds"] - i["ds"]) / (expert["ds"] - i["ds"]) * 100 for i, t in pairs]
                 line += f"; closes {_ms(gap, 1)} % of the IL-to-expert DS gap"
-            # every round after the IL one, per seed: one checkpoint's score swings with the round
-            runs = [v for v in self.rounds(row).values() if len(v) > 1]
-            if runs:
-                per_seed = [(statistics.mean(x["ds"] for x in v[1:]) - v[0]["ds"],
-                             statistics.mean(x["sr"] for x in v[1:]) - v[0]["sr"]) for v in runs]
-                line += (f". Averaged over rounds 1–{max(len(v) for v in runs) - 1} instead of one round: "
-                         f"DS {_ms([a for a, _ in per_seed])}, SR {_ms([b for _, b in per_seed])}")
+            line += "; round chosen on val: " + ", ".join(f"seed {t['seed']} → {t['round']}" for _, t in pairs)
             out.append(line + ".")
             self.records.append({"table": "headline", "row": row, "seeds": [i["seed"] for i, _ in pairs],
-                                 "delta_ds": dds, "delta_sr": dsr})
+                                 "rounds": [t["round"] for _, t in pairs], "delta_ds": dds, "delta_sr": dsr,
+                                 "delta_ds_by_route": {"mean": mean, "ci95": [lo, hi]}})
         return out
 
     def table_rounds(self) -> str:
@@ -214,27 +239,6 @@ class Report:
         fig.savefig(self.out / "fig4_rounds.png", dpi=120)
         plt.close(fig)
 
-    def lr_schedule(self) -> str:
-        """Seed 0's runs with constant learning rates (``takead experiment constant-lr``) against the
-        cosine-annealed ones: DS / time-outs per round, and how much DS swings from round to round."""
-        s0 = self.cfg.seeds[0]
-        runs = [(ROW_NAMES[row], sched, self.run_rounds(f"{pre}{row}-s{s0}"))
-                for row in VARIANTS for sched, pre in (("constant", "const-"), ("cosine", ""))]
-        runs = [r for r in runs if r[2]]
-        if not any(sched == "constant" for _, sched, _ in runs):
-            return "_Not run yet: `takead experiment constant-lr`._"
-        n = max(len(v) for _, _, v in runs)
-        lines = ["| run (seed 0) | learning rate | " + " | ".join(f"round {r}" for r in range(n))
-                 + " | mean ΔDS over rounds ≥ 1 | std of DS over rounds ≥ 1 |", "|---|---|" + "---|" * (n + 2)]
-        for name, sched, v in runs:
-            self.records.append({"table": "lr-schedule", "row": name, "schedule": sched, "seed": s0, "rounds": v})
-            cells = [f"{x['ds']:.1f} ({x['timeouts']})" for x in v] + ["…"] * (n - len(v))
-            later = [x["ds"] for x in v[1:]]
-            mean = f"{statistics.mean(later) - v[0]['ds']:+.2f}" if later else "—"
-            std = f"{statistics.stdev(later):.2f}" if len(later) > 1 else "—"
-            lines.append(f"| {name} | {sched} | " + " | ".join(cells) + f" | {mean} | {std} |")
-        return "\n".join(lines) + "\n\nEach cell: DS (time-outs of 112 routes)."
-
     def table5(self) -> str:
         """The paper's Table V layout: which stage runs on which branch, after ``strategy_rounds`` rounds,
         mean ± std over seeds and the paired difference to each seed's IL policy."""
@@ -245,8 +249,7 @@ class Report:
                 ("3", "simpo-only", (no, yes, no, yes), lambda s: self.work / f"t5-simpo-only-s{s}" / r),
                 ("4", "trajectory-only", (yes, yes, no, no), lambda s: self.work / f"t5-trajectory-only-s{s}" / r),
                 ("5", "control-only", (no, no, yes, yes), lambda s: self.work / f"t5-control-only-s{s}" / r),
-                ("6", "both (TakeAD)", (yes, yes, yes, yes), lambda s: self.work / f"takead-s{s}" / r),
-                ("6 + stall", "both + stall trigger (ours)", (yes, yes, yes, yes), lambda s: self.work / f"stall-s{s}" / r)]
+                ("6", "both (TakeAD)", (yes, yes, yes, yes), lambda s: self.work / f"t5-both-s{s}" / r)]
         il = {s: _load(self.work / f"il-s{s}" / "eval.json") for s in self.cfg.seeds}
         found = {k: {s: d for s in self.cfg.seeds if (d := _load(path(s) / "eval.json"))} for k, _, _, path in rows}
         if not any(found[k] for k in ("2", "3", "4", "5")):
@@ -303,8 +306,9 @@ class Report:
         dest.mkdir(parents=True, exist_ok=True)
         s0 = self.cfg.seeds[0]
         scores = {}
-        table_ckpt = self.work / f"takead-s{s0}" / f"round-{self.cfg.table_round:02d}"
-        for row, path in (("il", self.work / f"il-s{s0}"), ("takead", table_ckpt)):
+        for row, path in (("il", self.work / f"il-s{s0}"), ("takead", self.final("takead", s0))):
+            if path is None:
+                continue
             for r in (_load(path / "eval.json") or {}).get("routes", []):
                 scores[(f"{r['scenario']}-{r['seed']}", row)] = f"{r['score']:.1f} ({r['ended']})"
         lines = ["| route | score IL → TakeAD | IL | TakeAD |", "|---|---|---|---|"]
@@ -334,8 +338,7 @@ class Report:
                   ("baselines", "`takead experiment baselines`", lambda k: k.startswith("eval-")),
                   ("il", "`takead experiment il`", lambda k: k.startswith("il-s")),
                   ("takead", "`takead experiment takead`", lambda k: k.startswith("takead-s")),
-                  ("stall", "`takead experiment stall`", lambda k: k.startswith("stall-s")),
-                  ("constant-lr", "`takead experiment constant-lr`", lambda k: k.startswith("const-")),
+                  (PAPER_ROW, f"`takead experiment {PAPER_ROW}`", lambda k: k.startswith(f"{PAPER_ROW}-s")),
                   ("strategies", "`takead experiment strategies`", lambda k: k.startswith("t5-")),
                   ("ablation", "`takead experiment ablation`", lambda k: k.startswith("ablation-")),
                   ("zeroshot", "`takead experiment zeroshot`", lambda k: k.startswith("zeroshot/")),
@@ -353,10 +356,9 @@ class Report:
     def checkpoints(self) -> list[str]:
         s0 = self.cfg.seeds[0]
         copied = []
-        for name, src in (("il", self.work / f"il-s{s0}"),
-                          ("takead", self.work / f"takead-s{s0}" / f"round-{self.cfg.table_round:02d}"),
-                          ("takead-stall", self.work / f"stall-s{s0}" / f"round-{self.cfg.table_round:02d}")):
-            if (src / "config.json").is_file():
+        for name, src in (("il", self.work / f"il-s{s0}"), ("takead", self.final("takead", s0)),
+                          (PAPER_ROW, self.final(PAPER_ROW, s0))):
+            if src is not None and (src / "config.json").is_file():
                 dest = self.out / "checkpoints" / name
                 dest.mkdir(parents=True, exist_ok=True)
                 for f in ("model.safetensors", "vocab.safetensors", "config.json"):
@@ -369,7 +371,7 @@ class Report:
         (a kept block's is the text it kept)."""
         previous = _load(self.out / "results.json") or []
         blocks = {"table-1": self.table1(), "rounds": self.table_rounds(), "table-3": self.table3(),
-                  "table-4": self.table4(), "table-5": self.table5(), "lr-schedule": self.lr_schedule(), "videos": self.videos(),
+                  "table-4": self.table4(), "table-5": self.table5(), "videos": self.videos(),
                   "wall-times": self.wall_times(previous)}
         self.out.mkdir(parents=True, exist_ok=True)
         readme = self.out / "README.md"
@@ -389,6 +391,7 @@ class Report:
                 continue
             text = text[:m.start()] + m.group(1) + body + "\n" + m.group(3) + text[m.end():]
         readme.write_text(text)
+        self.records += [r for r in previous if any(r.get("table") in t for t in FROZEN.values())]
         (self.out / "results.json").write_text(json.dumps(self.records, indent=1, default=str) + "\n")
         self.checkpoints()
         return blocks

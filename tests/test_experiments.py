@@ -7,14 +7,17 @@ from __future__ import annotations
 import json
 import re
 import shutil
+from dataclasses import asdict
 from pathlib import Path
 
 import pytest
 
 from takead.cli import main
+from takead.config import LearnerConfig, TakeoverConfig
+from takead.experiments import chosen_checkpoint
 
 ROOT = Path(__file__).resolve().parents[1]
-ARGS = ["--preset", "smoke", "--seeds", "0", "--rounds", "1", "--table-round", "1", "--strategy-rounds", "1",
+ARGS = ["--preset", "smoke", "--seeds", "0", "--rounds", "1", "--strategy-rounds", "1",
         "--eval-routes", "1", "--episodes", "1", "--workers", "1", "--actors", "1", "--set", "run.samples=30",
         "--set", "run.eval_workers=1",
         "--set", "demos.samples=600"]
@@ -32,23 +35,25 @@ def experiment(tmp_path_factory):
 def test_every_experiment_leaves_its_products(experiment):
     w = experiment
     for p in ("eval-idm.json", "eval-expert.json", "eval-expert-binned.json",
-              "il-s0/eval.json", "il-s0/l2.json", "takead-s0/summary.json",
-              "takead-s0/round-01/eval.json", "takead-s0/round-01/l2.json", "stall-s0/round-01/eval.json",
-              "const-takead-s0/round-01/eval.json", "const-stall-s0/round-01/eval.json", "ablation-il.json",
+              "il-s0/eval.json", "il-s0/l2.json", "takead-s0/summary.json", "takead-s0/chosen.json",
+              "takead-s0/round-01/eval-val.json", "takead-paper-s0/chosen.json", "ablation-il.json",
               "ablation-takead.json", "zeroshot.json", *[f"t5-{n}-s0/round-01/eval.json" for n in
-                                                         ("dagger-only", "simpo-only", "trajectory-only", "control-only")]):
+                                                         ("dagger-only", "simpo-only", "trajectory-only", "control-only",
+                                                          "both")]):
         assert (w / p).is_file(), p
+    for row in ("takead", "takead-paper"):  # the round chosen on val is tested (round 0: the IL itself)
+        chosen = chosen_checkpoint(w / f"{row}-s0")
+        assert (chosen / "eval.json").is_file() and (chosen / "l2.json").is_file()
+        assert json.loads((chosen / "eval.json").read_text())["split"] == "test"
     gifs = sorted(g.name for g in (w / "videos").glob("*.gif"))
     routes = {g.rsplit("-", 1)[0] for g in gifs}
     assert 3 <= len(routes) <= 5 and gifs == sorted(f"{r}-{k}.gif" for r in routes for k in ("il", "takead"))
     assert len(json.loads((w / "eval-idm.json").read_text())["routes"]) == 1
     t5 = json.loads((w / "t5-simpo-only-s0" / "run.json").read_text())
     assert "learner.dagger=false" in t5["request"]["overrides"] and "learner.seed=0" in t5["request"]["overrides"]
-    stall = json.loads((w / "stall-s0" / "run.json").read_text())
-    assert stall["config"]["takeover"]["stall_trigger"] is True
-    assert json.loads((w / "takead-s0" / "run.json").read_text())["config"]["takeover"]["stall_trigger"] is False
-    const = json.loads((w / "const-stall-s0" / "run.json").read_text())["config"]
-    assert const["learner"]["lr_schedule"] == "constant" and const["takeover"]["stall_trigger"] is True
+    paper = json.loads((w / "takead-paper-s0" / "run.json").read_text())["config"]
+    assert paper["takeover"] == asdict(TakeoverConfig()) and paper["run"]["collect_below"] == 60
+    assert paper["learner"] == asdict(LearnerConfig(seed=0))
 
 
 @pytest.mark.ray
@@ -56,24 +61,23 @@ def test_report_fills_every_table_and_ships_checkpoints(experiment, tmp_path):
     out = tmp_path / "results"
     out.mkdir()
     shutil.copy(ROOT / "results" / "README.md", out / "README.md")
-    assert main(["report", "--work", str(experiment), "--out", str(out), "--seeds", "0", "--table-round", "1",
-                 "--strategy-rounds", "1", "--rounds", "1"]) == 0
+    assert main(["report", "--work", str(experiment), "--out", str(out), "--seeds", "0", "--strategy-rounds", "1"]) == 0
     text = (out / "README.md").read_text()
     assert "Not run yet" not in text and "TakeAD w.o. post (IL)" in text and "dagger-only" in text
-    assert "TakeAD + stall trigger (ours) − IL (paired by seed, n = 1)" in text and "of the IL-to-expert DS gap" in text
+    assert "TakeAD (paper's settings) − IL (paired by seed, n = 1)" in text and "of the IL-to-expert DS gap" in text
+    assert "round chosen on val: seed 0 →" in text
     records = json.loads((out / "results.json").read_text())
     tables = {(r["table"], r["row"]) for r in records}
     assert {("I/II", "idm"), ("I/II", "il"), ("I/II", "takead"), ("I/II", "expert"), ("IV", "il"),
-            ("IV", "takead"), ("III", "il"), ("III", "takead"), ("fig4", "takead"), ("I/II", "stall"),
-            ("fig4", "stall"), ("headline", "takead"), ("headline", "stall"), ("lr-schedule", "TakeAD (paper's triggers)"),
-            ("lr-schedule", "TakeAD + stall trigger (ours)")} <= tables
+            ("IV", "takead"), ("III", "il"), ("III", "takead"), ("fig4", "takead"), ("I/II", "takead-paper"),
+            ("fig4", "takead-paper"), ("headline", "takead"), ("headline", "takead-paper"), ("V", "both (TakeAD)")} <= tables
     assert all("ds" in r and "sr" in r for r in records if r["table"] not in ("headline", "wall-times", "lr-schedule"))
     # the run, and its test-split evaluation of the tables' round unless the run chose that round itself
     assert re.search(r"\| takead \| `takead experiment takead` \| [12] \|", text)
     assert "| il | `takead experiment il` | 2 |" in text
     assert (out / "fig4_rounds.png").is_file()
     assert sorted(g.name for g in (out / "videos").glob("*.gif")) == sorted(g.name for g in (experiment / "videos").glob("*.gif"))
-    for name in ("il", "takead", "takead-stall"):
+    for name in ("il", "takead", "takead-paper"):
         ck = out / "checkpoints" / name
         assert sorted(p.name for p in ck.iterdir()) == ["config.json", "model.safetensors", "vocab.safetensors"]
         assert main(["eval", "--policy", str(ck), "--routes", "2", "--workers", "1", "--quiet"]) == 0

@@ -268,6 +268,22 @@ def test_presets_load_and_refuse_unknown_keys():
         load_preset("nope")
 
 
+def test_paper_post_overrides_turn_any_preset_back_into_the_papers_post_optimisation():
+    from dataclasses import asdict
+
+    from takead.config import LearnerConfig, TakeoverConfig
+    from takead.presets import paper_post_overrides
+
+    mine = ["takeover.plan_trigger=true", "takeover.pre_window=2", "learner.simpo_pairs=disagree",
+            "learner.simpo_lr=1e-5", "learner.seed=3", "run.samples=99"]
+    over = paper_post_overrides(load_preset("default", mine))
+    assert "learner.seed=0" not in " ".join(over) and not any(o.startswith("run.samples") for o in over)
+    paper = load_preset("default", [*mine, *over])
+    assert asdict(paper.takeover) == asdict(TakeoverConfig())
+    assert asdict(paper.learner) == asdict(LearnerConfig(seed=3)) and paper.run.collect_below == 60
+    assert paper.run.samples == 99 and paper_post_overrides(paper) == []  # budgets stay; nothing left to change
+
+
 def test_balance_weights_favour_rare_manoeuvres_and_average_one():
     from takead.policy.dataset import balance_weights
 

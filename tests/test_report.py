@@ -47,6 +47,7 @@ def test_a_partial_work_directory_regenerates_its_tables_and_keeps_the_others(wo
     shutil.copy(ROOT / "results" / "README.md", out / "README.md")
     before_text = (out / "README.md").read_text()
     previous = [{"table": "III", "row": "il-v1", "env": "merge-v0", "ds": 49.2, "sr": 0.0},
+                {"table": "lr-schedule", "row": "TakeAD v1", "schedule": "constant", "rounds": []},
                 {"table": "I/II", "row": "il", "ds": 1.0, "sr": 0.0}]  # a table-1 record: replaced, not kept
     (out / "results.json").write_text(json.dumps(previous))
     (out / "before.json").write_text(json.dumps([{"table": "I/II", "row": "il-v1", "seed": 0, **doc(55.0), "l2": 1.3},
@@ -62,14 +63,15 @@ def test_a_partial_work_directory_regenerates_its_tables_and_keeps_the_others(wo
     t4 = block(text, "table-4")
     assert "| il | hybrid | 60.00 |" in t4 and "| il-v1 | hybrid | 52.00 |" in t4
     # no products for these: kept word for word, with their records
-    for name in ("rounds", "table-3", "table-5", "lr-schedule", "videos"):
+    for name in ("rounds", "table-3", "table-5", "videos"):
         assert block(text, name) == block(before_text, name), name
         assert name in report.kept
+    assert block(text, "lr-schedule") == block(before_text, "lr-schedule")  # v1's: no experiment makes it any more
     assert "table-1" not in report.kept and "table-4" not in report.kept
     records = json.loads((out / "results.json").read_text())
     got = {(r["table"], r["row"]) for r in records}
     assert {("I/II", "il"), ("I/II", "il-v1"), ("I/II", "expert-binned"), ("IV", "il"), ("IV", "il-v1"),
-            ("III", "il-v1")} <= got
+            ("III", "il-v1"), ("lr-schedule", "TakeAD v1")} <= got
     assert [r["ds"] for r in records if (r["table"], r["row"]) == ("I/II", "il")] == [66.0]
 
 
@@ -86,3 +88,36 @@ def test_an_empty_page_says_what_to_run_and_a_bad_before_file_is_named(work, tmp
     bad.write_text(json.dumps({"il": 1}))
     with pytest.raises(InputError, match="before.json: not a list of result records"):
         Report(ExperimentConfig(str(work), seeds=(0,)), str(out), str(bad))
+
+
+def routes(scores: list[float]) -> list[dict]:
+    return [{"scenario": "merge", "seed": i, "score": x} for i, x in enumerate(scores)]
+
+
+def test_the_tables_read_the_round_each_run_chose_on_val_paired_by_route(work, tmp_path):
+    (work / "il-s0" / "eval.json").write_text(json.dumps(doc(66.0, routes=routes([60.0, 70.0, 68.0]))))
+    run = work / "takead-s0"
+    for r, ds in ((1, 90.0), (2, 75.0)):  # round 1 scores best on test, but val chose round 2
+        (run / f"round-{r:02d}").mkdir(parents=True)
+        (run / f"round-{r:02d}" / "eval.json").write_text(json.dumps(doc(ds, routes=routes([ds - 5, ds, ds + 5]))))
+    (run / "chosen.json").write_text(json.dumps({"round": 2, "checkpoint": "round-02", "chosen_by": "best DS on val"}))
+    out = tmp_path / "results"
+    out.mkdir()
+    shutil.copy(ROOT / "results" / "README.md", out / "README.md")
+    Report(ExperimentConfig(str(work), seeds=(0,)), str(out)).write()
+    t1 = block((out / "README.md").read_text(), "table-1")
+    assert "| TakeAD (this project) | 1 | 75.00 |" in t1
+    assert "TakeAD (this project) − IL (paired by seed, n = 1): DS 9.00" in t1
+    assert "by route (3 pairs) DS +9.00 [95 % +5.00, +12.00]" in t1 and "seed 0 → 2" in t1
+    head = [r for r in json.loads((out / "results.json").read_text()) if r["table"] == "headline"]
+    assert head[0]["rounds"] == [2] and head[0]["delta_ds_by_route"]["mean"] == pytest.approx(9.0)
+
+
+def test_paired_interval_matches_routes_and_refuses_disjoint_evaluations():
+    from takead.report import paired_interval
+
+    before, after = routes([50.0, 60.0]), routes([55.0, 60.0, 99.0])[:2]
+    mean, lo, hi = paired_interval([(before, after)])
+    assert mean == 2.5 and lo <= mean <= hi and 0.0 <= lo and hi <= 5.0
+    with pytest.raises(InputError, match="no route is in both"):
+        paired_interval([(before, [{"scenario": "exit", "seed": 0, "score": 1.0}])])

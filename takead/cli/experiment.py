@@ -19,7 +19,7 @@ def cmd_experiment(args) -> int:
     from takead.experiments import ExperimentConfig, Runner
 
     cfg = ExperimentConfig(work=args.work, preset=args.preset, seeds=_seeds(args.seeds), rounds=args.rounds,
-                           table_round=args.table_round, strategy_rounds=args.strategy_rounds, actors=args.actors,
+                           strategy_rounds=args.strategy_rounds, actors=args.actors,
                            workers=args.workers, zero_shot_episodes=args.episodes, overrides=tuple(args.set),
                            eval_routes=args.eval_routes, log=views.console().print)
     t0 = time.perf_counter()
@@ -32,8 +32,7 @@ def cmd_report(args) -> int:
     from takead.experiments import ExperimentConfig
     from takead.report import Report
 
-    cfg = ExperimentConfig(args.work, seeds=_seeds(args.seeds), rounds=args.rounds, table_round=args.table_round,
-                           strategy_rounds=args.strategy_rounds)
+    cfg = ExperimentConfig(args.work, seeds=_seeds(args.seeds), strategy_rounds=args.strategy_rounds)
     report = Report(cfg, args.out, args.before)
     blocks = report.write()
     missing = [k for k, v in blocks.items() if v.startswith("_Not run yet")]
@@ -50,8 +49,8 @@ def add_parsers(sub) -> None:
     x.add_argument("--work", default="results/work", help="work directory (every product; rerun to resume)")
     x.add_argument("--preset", default="default")
     x.add_argument("--seeds", default="0,1,2", help="comma-separated seeds of the headline rows")
-    x.add_argument("--rounds", type=int, default=5, help="post-optimisation rounds of the TakeAD runs")
-    x.add_argument("--table-round", type=int, default=4, help="the round the tables report")
+    x.add_argument("--rounds", type=int, help="post-optimisation rounds of the TakeAD runs (default: the preset's "
+                   "run.rounds); the tables report the round each run chose on val")
     x.add_argument("--strategy-rounds", type=int, default=1, help="rounds of each Table V variant (the paper: 1)")
     x.add_argument("--actors", type=int, default=2)
     x.add_argument("--workers", type=int, default=2, help="evaluation / demo workers")
@@ -64,9 +63,7 @@ def add_parsers(sub) -> None:
     rp.add_argument("--work", default="results/work")
     rp.add_argument("--out", default="results")
     rp.add_argument("--seeds", default="0,1,2")
-    rp.add_argument("--table-round", type=int, default=4)
-    rp.add_argument("--strategy-rounds", type=int, default=1)
-    rp.add_argument("--rounds", type=int, default=5)
+    rp.add_argument("--strategy-rounds", type=int, default=1, help="the round Table V reads (its runs' last)")
     rp.add_argument("--before", help="rows of an earlier generation shown below Tables I/II and IV "
                     "(default OUT/before.json, if present)")
     rp.set_defaults(fn=cmd_report)
