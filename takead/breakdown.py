@@ -106,12 +106,18 @@ def paired_delta(base: dict, new: dict) -> dict[str, tuple[float, float, int]]:
 
 def paired_interval(base: dict, new: dict, resamples: int = 2000, seed: int = 0) -> tuple[float, float]:
     """95 % interval of ΔDS over the shared routes: a bootstrap over routes (paired, fixed seed)."""
+    return pooled_interval([(base, new)], resamples, seed)[1:]
+
+
+def pooled_interval(pairs: list[tuple[dict, dict]], resamples: int = 2000, seed: int = 0) -> tuple[float, float, float]:
+    """Mean ΔDS and its 95 % bootstrap interval over the shared routes of every ``(base, new)`` pair of
+    evaluations, pooled (e.g. one pair per seed)."""
     import numpy as np
 
-    d = np.array([ds for _, ds, _ in _paired(base, new)])
+    d = np.array([ds for base, new in pairs for _, ds, _ in _paired(base, new)])
     means = d[np.random.default_rng(seed).integers(0, len(d), (resamples, len(d)))].mean(axis=1)
     lo, hi = np.percentile(means, [2.5, 97.5])
-    return float(lo), float(hi)  # scores 0–100, success 0/1
+    return float(d.mean()), float(lo), float(hi)  # scores 0–100
 
 
 def markdown(rows: list[TypeBreakdown], delta: dict | None = None, top: int = 3,

@@ -207,11 +207,6 @@ class Runner:
         self.l2(final, seed)
         return out
 
-    def paper_overrides(self) -> list[str]:
-        from takead.presets import paper_post_overrides
-
-        return paper_post_overrides(self.preset)
-
     def final_pair(self) -> dict[str, Path]:
         """The first seed's IL checkpoint and its TakeAD checkpoint of the round chosen on val."""
         seed = self.cfg.seeds[0]
@@ -231,8 +226,10 @@ class Runner:
             self.takead(s)
 
     def all_paper(self) -> None:
+        from takead.presets import paper_post_overrides
+
         for s in self.cfg.seeds:
-            self.takead(s, f"{PAPER_ROW}-s{s}", self.paper_overrides())
+            self.takead(s, f"{PAPER_ROW}-s{s}", paper_post_overrides(self.preset))
 
     def strategies(self) -> None:
         for seed in self.cfg.seeds:

@@ -21,6 +21,7 @@ import statistics
 from pathlib import Path
 
 from actors.takeover import TRIGGERS
+from takead.breakdown import pooled_interval
 from takead.errors import InputError
 from takead.experiments import CHOSEN, PAPER_ROW, TIMES, ZERO_SHOT, ExperimentConfig, chosen_checkpoint
 from takead.metrics import ABILITIES
@@ -48,23 +49,6 @@ def _load(path: Path):
 
 def _strip(doc: dict) -> dict:
     return {k: v for k, v in doc.items() if k != "routes"}
-
-
-def paired_interval(pairs: list[tuple[list[dict], list[dict]]], resamples: int = 2000,
-                    seed: int = 0) -> tuple[float, float, float]:
-    """Mean per-route score difference (after − before) over the routes of every pair of evaluations
-    (matched by scenario and route seed), and its 95 % bootstrap interval over those routes."""
-    import random
-
-    diffs = []
-    for before, after in pairs:
-        b = {(r["scenario"], r["seed"]): r["score"] for r in before}
-        diffs += [r["score"] - b[(r["scenario"], r["seed"])] for r in after if (r["scenario"], r["seed"]) in b]
-    if not diffs:
-        raise InputError("no route is in both evaluations: nothing to pair")
-    rng = random.Random(seed)
-    means = sorted(statistics.fmean(rng.choices(diffs, k=len(diffs))) for _ in range(resamples))
-    return statistics.fmean(diffs), means[int(0.025 * resamples)], means[int(0.975 * resamples) - 1]
 
 
 def _ms(values: list, digits: int = 2) -> str:
@@ -173,11 +157,11 @@ class Report:
                 continue
             dds = [t["ds"] - i["ds"] for i, t in pairs]
             dsr = [t["sr"] - i["sr"] for i, t in pairs]
-            routes = [(_load(self.work / f"il-s{t['seed']}" / "eval.json")["routes"],
-                       _load(self.final(row, t["seed"]) / "eval.json")["routes"]) for _, t in pairs]
-            mean, lo, hi = paired_interval(routes)
+            evals = [(_load(self.work / f"il-s{t['seed']}" / "eval.json"), _load(self.final(row, t["seed"]) / "eval.json"))
+                     for _, t in pairs]
+            mean, lo, hi = pooled_interval(evals)
             line = (f"- {ROW_NAMES[row]} − IL (paired by seed, n = {len(pairs)}): DS {_ms(dds)}, SR {_ms(dsr)} points; "
-                    f"by route ({sum(len(a) for a, _ in routes)} pairs) DS {mean:+.2f} [95 % {lo:+.2f}, {hi:+.2f}]")
+                    f"by route ({sum(len(a['routes']) for a, _ in evals)} pairs) DS {mean:+.2f} [95 % {lo:+.2f}, {hi:+.2f}]")
             if expert:
                 gap = [(t["ds"] - i["ds"]) / (expert["ds"] - i["ds"]) * 100 for i, t in pairs]
                 line += f"; closes {_ms(gap, 1)} % of the IL-to-expert DS gap"

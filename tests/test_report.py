@@ -91,7 +91,7 @@ def test_an_empty_page_says_what_to_run_and_a_bad_before_file_is_named(work, tmp
 
 
 def routes(scores: list[float]) -> list[dict]:
-    return [{"scenario": "merge", "seed": i, "score": x} for i, x in enumerate(scores)]
+    return [{"scenario": "merge", "seed": i, "score": x, "success": x == 100.0} for i, x in enumerate(scores)]
 
 
 def test_the_tables_read_the_round_each_run_chose_on_val_paired_by_route(work, tmp_path):
@@ -113,11 +113,11 @@ def test_the_tables_read_the_round_each_run_chose_on_val_paired_by_route(work, t
     assert head[0]["rounds"] == [2] and head[0]["delta_ds_by_route"]["mean"] == pytest.approx(9.0)
 
 
-def test_paired_interval_matches_routes_and_refuses_disjoint_evaluations():
-    from takead.report import paired_interval
 
-    before, after = routes([50.0, 60.0]), routes([55.0, 60.0, 99.0])[:2]
-    mean, lo, hi = paired_interval([(before, after)])
-    assert mean == 2.5 and lo <= mean <= hi and 0.0 <= lo and hi <= 5.0
-    with pytest.raises(InputError, match="no route is in both"):
-        paired_interval([(before, [{"scenario": "exit", "seed": 0, "score": 1.0}])])
+def test_pooled_interval_pools_the_routes_of_every_pair():
+    from takead.breakdown import paired_interval, pooled_interval
+
+    il, new = doc(0, routes=routes([50.0, 60.0])), doc(0, routes=routes([55.0, 60.0]))
+    mean, lo, hi = pooled_interval([(il, new), (il, doc(0, routes=routes([50.0, 70.0])))])
+    assert mean == 3.75 and 0.0 <= lo <= mean <= hi <= 10.0
+    assert pooled_interval([(il, new)])[1:] == paired_interval(il, new)
