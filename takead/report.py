@@ -48,7 +48,9 @@ def _load(path: Path):
 
 
 def _strip(doc: dict) -> dict:
-    return {k: v for k, v in doc.items() if k != "routes"}
+    """An evaluation's summary without its per-route records and without the tags the experiment
+    wrote into it (``row``, ``seed``): the report names each row and seed itself."""
+    return {k: v for k, v in doc.items() if k not in ("routes", "row", "seed")}
 
 
 def _ms(values: list, digits: int = 2) -> str:

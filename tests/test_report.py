@@ -95,11 +95,13 @@ def routes(scores: list[float]) -> list[dict]:
 
 
 def test_the_tables_read_the_round_each_run_chose_on_val_paired_by_route(work, tmp_path):
-    (work / "il-s0" / "eval.json").write_text(json.dumps(doc(66.0, routes=routes([60.0, 70.0, 68.0]))))
+    # tagged as `takead experiment` tags them: the report names rows itself, whatever the tags say
+    (work / "il-s0" / "eval.json").write_text(json.dumps(doc(66.0, routes=routes([60.0, 70.0, 68.0]), row="il", seed=0)))
     run = work / "takead-s0"
     for r, ds in ((1, 90.0), (2, 75.0)):  # round 1 scores best on test, but val chose round 2
         (run / f"round-{r:02d}").mkdir(parents=True)
-        (run / f"round-{r:02d}" / "eval.json").write_text(json.dumps(doc(ds, routes=routes([ds - 5, ds, ds + 5]))))
+        tagged = doc(ds, routes=routes([ds - 5, ds, ds + 5]), row="il", seed=0)
+        (run / f"round-{r:02d}" / "eval.json").write_text(json.dumps(tagged))
     (run / "chosen.json").write_text(json.dumps({"round": 2, "checkpoint": "round-02", "chosen_by": "best DS on val"}))
     out = tmp_path / "results"
     out.mkdir()
@@ -109,7 +111,10 @@ def test_the_tables_read_the_round_each_run_chose_on_val_paired_by_route(work, t
     assert "| TakeAD (this project) | 1 | 75.00 |" in t1
     assert "TakeAD (this project) − IL (paired by seed, n = 1): DS 9.00" in t1
     assert "by route (3 pairs) DS +9.00 [95 % +5.00, +12.00]" in t1 and "seed 0 → 2" in t1
-    head = [r for r in json.loads((out / "results.json").read_text()) if r["table"] == "headline"]
+    records = json.loads((out / "results.json").read_text())
+    assert {(r["row"], r["ds"]) for r in records if r["table"] == "I/II" and r.get("seed") == 0} == {("il", 66.0),
+                                                                                                 ("takead", 75.0)}
+    head = [r for r in records if r["table"] == "headline"]
     assert head[0]["rounds"] == [2] and head[0]["delta_ds_by_route"]["mean"] == pytest.approx(9.0)
 
 
