@@ -8,6 +8,7 @@ importable by name (a class or module-level function) so that Ray workers can bu
 from __future__ import annotations
 
 from collections.abc import Callable
+from pathlib import Path
 
 from actors.expert import BinnedExpertPolicy, ExpertPolicy
 from takead.baselines import ConstantPolicy, IDMPolicy
@@ -28,6 +29,10 @@ def policy_spec(spec: str) -> PolicySpec:
         return checkpoint_policy(spec)
     if spec in POLICIES:
         return PolicySpec(spec, POLICIES[spec])
+    path = spec.partition("?")[0]
+    if "/" in path or Path(path).exists():  # meant as a checkpoint, not as a name
+        why = "it has no config.json" if Path(path).is_dir() else "no such directory"
+        raise InputError(f"--policy {spec!r}: not a checkpoint directory ({why})")
     raise InputError(f"unknown policy {spec!r}; known: {', '.join(POLICIES)}, or a checkpoint directory")
 
 

@@ -13,7 +13,8 @@ on the scenario types the previous round scored below it on (the paper's DS < 60
 marked only once its output is durable (demo shards, checkpoint directory, store index), so
 ``takead run --resume RUN_DIR`` after a crash at any point redoes at most the stage that was
 running — and a collection continues to the round's target without re-collecting what the store
-already holds.
+already holds. ``--resume RUN_DIR --rounds N`` adds rounds to a run, finished or not (the round
+to test is then chosen again over all of them).
 """
 
 from __future__ import annotations
@@ -59,7 +60,7 @@ class RunRequest:
     overrides: tuple[str, ...] = ()
     """``section.field=value`` on top of the preset."""
     rounds: int | None = None
-    """``run.rounds`` (None: the preset's)."""
+    """``run.rounds`` (None: the preset's); a resumed run may raise it (more rounds)."""
     actors: int | None = None
     """``run.actors`` (None: the preset's); the one setting a resumed run may change."""
     demos: str | None = None
@@ -178,7 +179,12 @@ def _resolve(request: RunRequest, resume: bool, auto_resume: bool) -> tuple[RunR
     if resume:
         if saved is None:
             raise InputError(f"--resume {out}: no {RUNCFG} (not a run directory)")
-        return replace(saved, actors=request.actors if request.actors is not None else saved.actors), True
+        rounds = saved_doc["config"]["run"]["rounds"]
+        if request.rounds is not None and request.rounds < rounds:
+            raise InputError(f"--resume {out} --rounds {request.rounds}: the run was asked for {rounds} rounds; "
+                             "a resumed run can add rounds, not drop them")
+        return replace(saved, actors=request.actors if request.actors is not None else saved.actors,
+                       rounds=request.rounds if request.rounds is not None else saved.rounds), True
     if (out / PROGRESS).exists():
         raise InputError(f"{out} already holds a run; continue it with --resume or choose another --out")
     return request, False
@@ -312,9 +318,14 @@ def run(request: RunRequest, resume: bool = False, auto_resume: bool = False, lo
     out = Path(request.out)
     preset = request.config()
     out.mkdir(parents=True, exist_ok=True)
-    if not resume:
+    prog = Progress(out, before_stage)
+    saved = json.loads((out / RUNCFG).read_text()) if resume else None
+    if saved is None or saved["config"]["run"]["rounds"] != preset.run.rounds:  # new, or extended by --rounds
+        if saved is not None:
+            log(f"extending {out} from {saved['config']['run']['rounds']} to {preset.run.rounds} rounds")
+            prog.done = [k for k in prog.done if k != "test"]  # the round to test is chosen again
         write_json(out / RUNCFG, {"request": {k: v for k, v in asdict(request).items() if k != "out"},
                                   "config": asdict(preset)})
     cfg = preset.run
     init_ray(num_cpus=max(cfg.actors, cfg.eval_workers))
-    return RoundLoop(request, preset, Progress(out, before_stage), log, on_status).run()
+    return RoundLoop(request, preset, prog, log, on_status).run()

@@ -41,11 +41,38 @@ def from_dict(cls: type[T], data: dict[str, Any] | None, where: str = "") -> T:
             value = from_dict(type(default), value, f"{where or cls.__name__}.{name}")
         elif isinstance(default, tuple) and isinstance(value, list):
             value = tuple(value)
+        else:
+            value = _typed(value, default, f"{where or cls.__name__}.{name}")
         kwargs[name] = value
     try:
         return cls(**kwargs)
     except TypeError as exc:
         raise ConfigError(f"{where or cls.__name__}: {exc}") from None
+
+
+def _typed(value: Any, default: Any, where: str) -> Any:
+    """``value`` for a field whose default is ``default``, refused by name if it has the wrong type
+    (before any range check: ``batch_size=64.5`` is not an integer, ``lr=fast`` not a number)."""
+    def wrong(kind: str) -> ConfigError:
+        return ConfigError(f"{where} = {value!r}: must be {kind}, got {type(value).__name__}")
+
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise wrong("true or false")
+    elif isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise wrong("an integer")
+    elif isinstance(default, float):
+        if isinstance(value, str):  # YAML 1.1 reads 1e-5 as a string
+            try:
+                return float(value)
+            except ValueError:
+                raise wrong("a number") from None
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise wrong("a number")
+    elif isinstance(default, str) and not isinstance(value, str):
+        raise wrong("a string")
+    return value
 
 
 def parse_overrides(items: list[str], what: str = "--set") -> dict:

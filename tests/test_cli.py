@@ -41,6 +41,13 @@ def test_scenario_filter(capsys):
     (["eval", "--env", "highway-v0", "--config", "{lanes: 3"], "--config is not valid JSON"),
     (["eval", "--env", "highway-v0", "--config", '{"lanes": 3}'], "highway-v0 has no key(s) ['lanes']"),
     (["eval", "--policy", "pilot"], "unknown policy 'pilot'"),
+    (["eval", "--policy", "/nonexistent/ckpt"], "--policy '/nonexistent/ckpt': not a checkpoint directory (no such directory)"),
+    (["eval", "--policy", "results/checkpoints/il?temperature=abc", "--routes", "1"],
+     "policy.temperature = 'abc': must be a number, got str"),
+    (["pretrain", "--data", "d", "--out", "o", "--set", "pretrain.batch_size=64.5"],
+     "pretrain.batch_size = 64.5: must be an integer, got float"),
+    (["pretrain", "--data", "d", "--out", "o", "--set", "pretrain.lr=fast"], "pretrain.lr = 'fast': must be a number, got str"),
+    (["run", "--out", "o", "--set", "takeover.plan_trigger=maybe"], "takeover.plan_trigger = 'maybe': must be true or false"),
     (["render", "--scenario", "nope"], "unknown scenario 'nope'"),
 ])
 def test_bad_input_gets_a_clear_error_and_exit_2(args, message, capsys):
@@ -70,3 +77,12 @@ def test_render_writes_a_gif(tmp_path, capsys):
 def test_console_script_exit_code():
     proc = subprocess.run([sys.executable, "-m", "takead.cli", "eval", "--routes", "0"], capture_output=True, text=True)
     assert proc.returncode == 2 and "--routes must be >= 1" in proc.stderr
+
+
+def test_version_and_a_missing_subcommand_are_named(capsys):
+    with pytest.raises(SystemExit) as version:
+        main(["--version"])
+    assert version.value.code == 0 and capsys.readouterr().out.startswith("takead 0.")
+    with pytest.raises(SystemExit) as missing:
+        main(["data"])
+    assert missing.value.code == 2 and "required: {inspect,check}" in capsys.readouterr().err

@@ -116,3 +116,26 @@ def test_run_refuses_to_overwrite_a_run(crashed_twice_then_resumed):
     out = crashed_twice_then_resumed[0]
     again = _takead("run", "--preset", "smoke", "--out", str(out), "--quiet")
     assert again.returncode == 2 and "--resume" in again.stderr
+
+
+def test_resume_adds_rounds_to_a_finished_run_and_refuses_to_drop_them(crashed_twice_then_resumed):
+    from learner.run import RunRequest, run
+    from takead.errors import InputError
+
+    out = crashed_twice_then_resumed[0]  # finished: 2 rounds, its chosen round tested (this test runs last)
+    with pytest.raises(InputError, match="can add rounds, not drop them"):
+        run(RunRequest(str(out), rounds=1), resume=True, log=lambda s: None)
+    started: list[str] = []
+
+    def stop_at_round_3(key: str) -> None:
+        started.append(key)
+        if key == "r3/collect":
+            raise Crash(key)
+
+    logs: list[str] = []
+    with pytest.raises(Crash):
+        run(RunRequest(str(out), rounds=3), resume=True, log=logs.append, before_stage=stop_at_round_3)
+    assert started == ["r3/collect"]  # rounds 1–2 are kept, round 3 is the next stage
+    assert any("extending" in line and "from 2 to 3 rounds" in line for line in logs)
+    assert json.loads((out / "run.json").read_text())["config"]["run"]["rounds"] == 3
+    assert "test" not in json.loads((out / "progress.json").read_text())["done"]  # chosen again after round 3

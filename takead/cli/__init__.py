@@ -11,6 +11,7 @@ import argparse
 import sys
 import warnings
 
+from takead import __version__
 from takead.cli import data, evaluation, experiment, rounds, training
 from takead.errors import InputError
 
@@ -20,6 +21,7 @@ GROUPS = (evaluation, training, data, rounds, experiment)
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="takead", description="TakeAD on highway-env: imitation pre-training, takeover "
                                 "collection on Ray and preference post-optimisation, closed-loop evaluation")
+    p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
     for group in GROUPS:
         group.add_parsers(sub)

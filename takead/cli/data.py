@@ -61,7 +61,7 @@ def cmd_check(args: argparse.Namespace) -> int:
 def add_parsers(subparsers) -> None:
     """``data inspect PATH [--json]`` and ``data check PATH [--no-recover]``."""
     p = subparsers.add_parser("data", help="inspect and check/recover MCAP sample files")
-    sub = p.add_subparsers(dest="data_command", required=True)
+    sub = p.add_subparsers(dest="data_command", title="subcommands", required=True)
     i = sub.add_parser("inspect", help="channels, schema, time range and per-field statistics")
     i.add_argument("path", help="an .mcap file or a directory of them")
     i.add_argument("--json", action="store_true", help="print JSON instead of tables")
@@ -70,3 +70,4 @@ def add_parsers(subparsers) -> None:
     c.add_argument("path", help="an .mcap file or a directory of them")
     c.add_argument("--no-recover", action="store_true", help="only report, write no recovered file")
     c.set_defaults(fn=cmd_check)
+    sub.metavar = "{" + ",".join(sub.choices) + "}"  # what a missing subcommand error names

@@ -105,7 +105,8 @@ def cmd_scale(args) -> int:
 
 def add_parsers(sub) -> None:
     r = sub.add_parser("run", help="everything: demos, pre-training, rounds of collect/DAgger/SimPO/eval (resumable)")
-    r.add_argument("--rounds", type=int, help="post-optimisation rounds (default from the preset)")
+    r.add_argument("--rounds", type=int, help="post-optimisation rounds (default from the preset; with "
+                   "--resume: extend the run to this many rounds)")
     r.add_argument("--actors", type=int, help="rollout actors (default from the preset)")
     r.add_argument("--out", help="new run directory")
     r.add_argument("--resume", metavar="RUN_DIR", help="continue a run from its last completed stage")
