@@ -130,6 +130,25 @@ def weak_types(eval_doc: dict, below: float) -> list[str]:
     return [t for t, v in scores.items() if sum(v) / len(v) < below]
 
 
+def write_round_scalars(logdir: Path, doc: dict) -> None:
+    """One round's closed-loop and collection figures as TensorBoard scalars (step = round), beside
+    the pre-training and learner losses: ``closed_loop/<split>/…`` (DS, SR, the Bench2Drive terms,
+    each ability) and ``collection/…`` (takeover samples, takeovers per km and per trigger, env steps/s)."""
+    from torch.utils.tensorboard import SummaryWriter
+
+    r, split = doc["round"], doc.get("split", "test")
+    scalars = {f"closed_loop/{split}/{k}": doc[k] for k in ("ds", "sr", "efficiency", "comfort", "rc", "is", "timeouts")}
+    scalars.update({f"closed_loop/{split}/ability/{a}": v for a, v in doc["abilities"].items() if v is not None})
+    for k, name in (("takeover_samples", "takeover_samples"), ("collection_takeovers_per_km", "takeovers_per_km"),
+                    ("collection_env_steps_per_s", "env_steps_per_s")):
+        if doc.get(k) is not None:
+            scalars[f"collection/{name}"] = doc[k]
+    scalars.update({f"collection/takeovers/{t}": n for t, n in doc.get("takeovers", {}).items()})
+    with SummaryWriter(str(logdir)) as w:
+        for tag, v in scalars.items():
+            w.add_scalar(tag, float(v), r)
+
+
 def write_summary(out: Path, rounds: list[dict]) -> None:
     write_json(out / SUMMARY, rounds)
     import matplotlib
@@ -247,6 +266,7 @@ class RoundLoop:
     def record(self, r: int, ckpt_dir: Path, extra: dict) -> None:
         doc = _evaluate(ckpt_dir, self.preset, r, extra, reuse=r == 0 and bool(self.init))
         self.prog.rounds = sorted([x for x in self.prog.rounds if x["round"] != r] + [doc], key=lambda x: x["round"])
+        write_round_scalars(self.out / "tensorboard" / "rounds", doc)
         self.log(f"round {r}: DS {doc['ds']:.2f}, SR {doc['sr']:.2f}")
 
     def rollout(self, r: int):
@@ -290,7 +310,8 @@ class RoundLoop:
     def evaluate(self, r: int) -> None:
         c = json.loads((round_dir(self.out, r) / "collect.json").read_text())
         extra = {"takeover_samples": c["stored"], "takeovers": c["totals"]["takeovers"],
-                 "collection_takeovers_per_km": c["totals"]["takeovers_per_km"], "discarded": c["totals"]["discarded"]}
+                 "collection_takeovers_per_km": c["totals"]["takeovers_per_km"], "discarded": c["totals"]["discarded"],
+                 "collection_env_steps_per_s": c["totals"].get("mean_env_steps_per_s")}
         self.record(r, round_dir(self.out, r), extra)
 
     def test_chosen(self) -> None:

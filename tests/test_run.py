@@ -106,6 +106,21 @@ def test_resume_finishes_without_recollecting(crashed_twice_then_resumed):
     assert progress["seconds"]["r2/collect"] > 0  # kept from before the crash
 
 
+def test_every_round_is_in_tensorboard(crashed_twice_then_resumed):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    out = crashed_twice_then_resumed[0]
+    acc = EventAccumulator(str(out / "tensorboard" / "rounds"))
+    acc.Reload()
+    tags = set(acc.Tags()["scalars"])
+    assert {"closed_loop/val/ds", "closed_loop/val/sr", "closed_loop/val/ability/merging", "collection/takeover_samples",
+            "collection/env_steps_per_s", "collection/takeovers_per_km"} <= tags
+    summary = json.loads((out / "summary.json").read_text())
+    ds = {e.step: e.value for e in acc.Scalars("closed_loop/val/ds")}  # the resumed rounds are logged once more
+    assert ds == pytest.approx({r["round"]: r["ds"] for r in summary})
+    assert sorted({e.step for e in acc.Scalars("collection/takeover_samples")}) == [1, 2]
+
+
 def test_actors_drive_the_broadcast_version(crashed_twice_then_resumed):
     index = _index(crashed_twice_then_resumed[0])
     assert {r["policy_version"] for r in index if r["round"] == 1} == {0}  # the IL policy
