@@ -86,3 +86,18 @@ def test_version_and_a_missing_subcommand_are_named(capsys):
     with pytest.raises(SystemExit) as missing:
         main(["data"])
     assert missing.value.code == 2 and "required: {inspect,check}" in capsys.readouterr().err
+
+
+def test_config_show_prints_the_resolved_preset_with_each_fields_help(capsys, tmp_path):
+    from takead.presets import load_preset
+
+    code, out, _ = run(["config", "show", "--preset", "smoke", "--set", "learner.takeover_share=0.3"], capsys)
+    assert code == 0 and "takeover_share: 0.3" in out
+    lines = out.splitlines()
+    at = lines.index("  takeover_share: 0.3")
+    assert lines[at - 1].startswith("  # ") and "from the rollout samples" in " ".join(lines[at - 3:at])
+    saved = tmp_path / "resolved.yaml"
+    saved.write_text(out)
+    assert load_preset(str(saved)) == load_preset("smoke", ["learner.takeover_share=0.3"])  # a valid preset file
+    code, _, err = run(["config", "show", "--set", "learner.takeover_share=high"], capsys)
+    assert code == 2 and "learner.takeover_share = 'high': must be a number" in err

@@ -12,10 +12,10 @@ import sys
 import warnings
 
 from takead import __version__
-from takead.cli import data, evaluation, experiment, rounds, training
+from takead.cli import configs, data, evaluation, experiment, rounds, training
 from takead.errors import InputError
 
-GROUPS = (evaluation, training, data, rounds, experiment)
+GROUPS = (evaluation, training, data, rounds, experiment, configs)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -17,4 +17,5 @@ def at_least_one(flag: str, value: int | None) -> None:
 def add_preset_args(p, default: str = "default") -> None:
     p.add_argument("--preset", default=default, help="smoke | default | paper | path/to/preset.yaml")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
-                   help="override a preset field, e.g. --set pretrain.batch_size=64 (repeatable)")
+                   help="override a preset field, e.g. --set pretrain.batch_size=64 (repeatable); "
+                        "`takead config show` lists every field with its help")
