@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -430,8 +431,17 @@ def test_cli(tmp_path, written, capsys):
     assert "failed: " in capsys.readouterr().out and not (d / "b.recovered.mcap").exists()
     assert run_cli(["data", "check", str(d)]) == 1
     out = capsys.readouterr().out.splitlines()
-    assert out[0].startswith("ok: ") and out[1].startswith("recovered ") and "b.recovered.mcap" in out[1]
+    assert out[0].startswith("ok: ") and out[1].startswith(f"recovered {d / 'b.mcap'}: kept ")
+    assert re.search(r"kept (\d+) messages, how many were lost is unknown|kept (\d+) of (\d+) messages, lost \d+", out[1])
+    assert out[1].endswith("b.recovered.mcap") and out[2].startswith("  damage: ") and len(out) == 3
     assert (d / "b.recovered.mcap").exists()
+    store = tmp_path / "store"  # a replay store keeps its shards one level down, per round
+    (store / "round-001").mkdir(parents=True)
+    shutil.copyfile(path, store / "round-001" / "shard.mcap")
+    assert run_cli(["data", "check", str(store)]) == 0
+    assert capsys.readouterr().out.startswith(f"ok: {store / 'round-001' / 'shard.mcap'}")
+    assert run_cli(["data", "inspect", str(store), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["files"][0]["samples"] == N
 
     write_foreign(tmp_path / "foreign.mcap")
     assert run_cli(["data", "check", str(tmp_path / "foreign.mcap")]) == 1

@@ -40,9 +40,9 @@ def cmd_check(args: argparse.Namespace) -> int:
     if not Path(args.path).exists():
         _error("check", f"{args.path}: no such file or directory")
         return 2
-    files = mcap_files(args.path)
+    files = [f for f in mcap_files(args.path, recursive=True) if not f.name.endswith(".recovered.mcap")]
     if not files:
-        _error("check", f"{args.path}: no *.mcap files")
+        _error("check", f"{args.path}: no *.mcap files in it or below")
         return 1
     all_ok = True
     for f in files:
@@ -51,8 +51,11 @@ def cmd_check(args: argparse.Namespace) -> int:
         if r.ok:
             print(f"ok: {r.path} ({r.messages} messages)")
         elif r.recovered_path is not None:
-            of = f" of {r.messages}" if r.messages >= 0 else ""
-            print(f"recovered {r.recovered_messages}{of} messages into {r.recovered_path} ({r.error})")
+            n, total = r.recovered_messages, r.messages
+            lost = f"lost {total - n}" if total >= 0 else "how many were lost is unknown (its summary is unreadable)"
+            print(f"recovered {r.path}: kept {n}{f' of {total}' if total >= 0 else ''} messages, {lost} "
+                  f"→ {r.recovered_path}")
+            print(f"  damage: {r.error}")
         else:
             print(f"failed: {r.error}")
     return 0 if all_ok else 1

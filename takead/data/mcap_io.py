@@ -219,11 +219,12 @@ def read_samples(path: PathLike, fields: list[str] | None = None) -> SampleBatch
         return _Opened(path, f).samples(fields)
 
 
-def mcap_files(path: PathLike) -> list[Path]:
-    """``path`` itself if it is a file, else the ``*.mcap`` files directly in it, sorted by name."""
+def mcap_files(path: PathLike, recursive: bool = False) -> list[Path]:
+    """``path`` itself if it is a file, else the ``*.mcap`` files in it (``recursive``: in it and
+    below, e.g. a replay store's ``round-RRR/`` shards), sorted by path."""
     p = Path(path)
     if p.is_dir():
-        return sorted(p.glob("*.mcap"), key=lambda q: q.name)
+        return sorted(p.rglob("*.mcap") if recursive else p.glob("*.mcap"))
     if not p.exists():
         raise DataError(f"{path}: no such file or directory")
     return [p]
@@ -315,7 +316,7 @@ def _scan(path: PathLike) -> tuple[dict[int, Schema], dict[int, Channel], list[M
         except _Foreign:
             raise  # a foreign file, not a damaged one
         except Exception as exc:
-            stop = f"byte {f.tell()} of {os.fstat(f.fileno()).st_size}: {exc or type(exc).__name__}"
+            stop = f"byte {f.tell()} of {os.fstat(f.fileno()).st_size}: {str(exc) or type(exc).__name__}"
     return schemas, channels, messages, stop
 
 
@@ -413,10 +414,11 @@ def inspect_file(path: PathLike) -> dict:
 
 
 def inspect(path: PathLike) -> dict:
-    """:func:`inspect_file` of a file, or of every ``*.mcap`` in a directory: ``{"path", "files": [...]}``."""
-    files = mcap_files(path)
+    """:func:`inspect_file` of a file, or of every ``*.mcap`` in a directory and below (a replay
+    store's ``round-RRR/`` shards): ``{"path", "files": [...]}``."""
+    files = mcap_files(path, recursive=True)
     if not files:
-        raise DataError(f"{path}: no *.mcap files")
+        raise DataError(f"{path}: no *.mcap files in it or below")
     return {"path": str(path), "files": [inspect_file(f) for f in files]}
 
 
