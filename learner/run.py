@@ -102,6 +102,22 @@ class Progress:
         log(f"[bold]{key}[/] done in {time.perf_counter() - t0:.0f} s")
 
 
+def run_stages(out: Path) -> dict | None:
+    """Where the run in ``out`` stands (``takead status``): its stages in order, those done, and the
+    first one not done (running now, or next if the run stopped); None if ``out`` holds no run."""
+    if not (out / RUNCFG).is_file():
+        return None
+    doc = json.loads((out / RUNCFG).read_text())
+    run_cfg, init = doc["config"]["run"], doc["request"].get("init")
+    stages = ([] if init else ["demos", "pretrain"]) + ["r0/eval"]
+    stages += [f"r{r}/{s}" for r in range(1, run_cfg["rounds"] + 1) for s in ("collect", "learn", "eval")]
+    if run_cfg.get("test_chosen") and run_cfg.get("eval_split") != "test":
+        stages.append("test")
+    done = json.loads((out / PROGRESS).read_text())["done"] if (out / PROGRESS).is_file() else []
+    return {"stages": stages, "done": [s for s in stages if s in done],
+            "current": next((s for s in stages if s not in done), None)}
+
+
 def round_dir(out: Path, r: int) -> Path:
     return out / f"round-{r:02d}"
 

@@ -101,3 +101,17 @@ def test_config_show_prints_the_resolved_preset_with_each_fields_help(capsys, tm
     assert load_preset(str(saved)) == load_preset("smoke", ["learner.takeover_share=0.3"])  # a valid preset file
     code, _, err = run(["config", "show", "--set", "learner.takeover_share=high"], capsys)
     assert code == 2 and "learner.takeover_share = 'high': must be a number" in err
+
+
+def test_status_of_a_run_names_its_stage_before_any_collection(capsys, tmp_path):
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    (run_dir / "run.json").write_text(json.dumps({"request": {"init": None}, "config": {
+        "run": {"rounds": 2, "test_chosen": True, "eval_split": "val"}}}))
+    (run_dir / "progress.json").write_text(json.dumps({"done": ["demos"], "rounds": []}))
+    code, out, _ = run(["status", str(run_dir)], capsys)
+    assert code == 0 and "1 of 10 stages done; now (or next): pretrain" in out and "no collection has run there yet" in out
+    code, out, _ = run(["status", str(run_dir), "--json"], capsys)
+    assert json.loads(out)["run_stage"]["current"] == "pretrain"
+    code, _, err = run(["status", str(tmp_path)], capsys)  # no run, no collection
+    assert code == 2 and "no collect-status.json" in err

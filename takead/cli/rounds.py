@@ -82,13 +82,22 @@ def cmd_status(args) -> int:
         return 0
     if not args.run_dir:
         raise UsageError("give a RUN_DIR, or --address auto for the collection running in this Ray cluster")
-    doc = read_status(args.run_dir)
+    from learner.run import run_stages
+
+    stage = run_stages(Path(args.run_dir))
+    doc = read_status(args.run_dir) if stage is None or (Path(args.run_dir) / "collect-status.json").is_file() else None
     if args.json:
-        print(json.dumps(doc, indent=1))
-    else:
-        Console(width=150).print(views.status_view(doc))
-        age = time.time() - doc["updated"]
-        print(f"updated {age:.0f} s ago" + ("" if doc["done"] else " (running)"))
+        print(json.dumps({**(doc or {}), **({"run_stage": stage} if stage else {})}, indent=1))
+        return 0
+    if stage:
+        now = f"now (or next): {stage['current']}" if stage["current"] else "finished"
+        print(f"run {args.run_dir}: {len(stage['done'])} of {len(stage['stages'])} stages done; {now}")
+    if doc is None:
+        print("no collection has run there yet")
+        return 0
+    Console(width=150).print(views.status_view(doc))
+    age = time.time() - doc["updated"]
+    print(f"collection updated {age:.0f} s ago" + ("" if doc["done"] else " (running)"))
     return 0
 
 
