@@ -115,3 +115,19 @@ def test_status_of_a_run_names_its_stage_before_any_collection(capsys, tmp_path)
     assert json.loads(out)["run_stage"]["current"] == "pretrain"
     code, _, err = run(["status", str(tmp_path)], capsys)  # no run, no collection
     assert code == 2 and "no collect-status.json" in err
+
+
+def test_the_per_type_table_names_why_a_route_without_an_infraction_failed():
+    from rich.console import Console
+
+    from takead.cli.views import per_type_table
+
+    def route(success, infractions=(), off_road=0.0, ended="completed"):
+        return {"scenario": "sudden_cut_in", "score": 96.4, "success": success, "completion": 100.0, "ended": ended,
+                "infractions": [{"kind": k} for k in infractions], "off_road_pct": off_road}
+
+    report = {"routes": [route(False, off_road=3.6), route(False, ["collision_vehicle"]), route(True)]}
+    console = Console(width=200, record=True)
+    console.print(per_type_table(report))
+    text = console.export_text()
+    assert "collision_vehicle×1" in text and "off_road×1" in text

@@ -59,6 +59,8 @@ def per_type_table(report: dict) -> Table:
                 kinds[i["kind"]] += 1
             if r["ended"] == "error":
                 kinds["error"] += 1
+            elif not r["success"] and not r["infractions"]:  # failed without an infraction: say why
+                kinds["off_road" if r.get("off_road_pct", 0) > 0 else r["ended"]] += 1
         t.add_row(name, str(len(rs)), f"{sum(r['score'] for r in rs) / len(rs):.1f}",
                   f"{100 * sum(r['success'] for r in rs) / len(rs):.0f}",
                   f"{sum(r['completion'] for r in rs) / len(rs):.1f}",
