@@ -277,21 +277,22 @@ def start_learner(packed_ref, cfg, tensorboard: str | None = None, state_dir: st
 
 
 def _pretrain(demo_dir: str, ckpt_dir: str, tensorboard: str, model_cfg, pretrain_cfg, policy: dict,
-              threads: int) -> dict:
+              threads: int, meta: dict | None) -> dict:
     import torch
 
     from takead.policy.train import pretrain_checkpoint
 
     torch.set_num_threads(threads)
-    return pretrain_checkpoint(demo_dir, ckpt_dir, model_cfg, pretrain_cfg, policy, tensorboard, log=print)
+    return pretrain_checkpoint(demo_dir, ckpt_dir, model_cfg, pretrain_cfg, policy, tensorboard, log=print, meta=meta)
 
 
-def pretrain_remote(demo_dir: str, ckpt_dir: str, tensorboard: str, model_cfg, pretrain_cfg, policy: dict) -> dict:
+def pretrain_remote(demo_dir: str, ckpt_dir: str, tensorboard: str, model_cfg, pretrain_cfg, policy: dict,
+                    meta: dict | None = None) -> dict:
     """Imitation pre-training as a Ray task placed like the learner (driver's node, its GPU if any);
-    the checkpoint is written to ``ckpt_dir`` on that node."""
+    the checkpoint (with ``meta`` in its config) is written to ``ckpt_dir`` on that node."""
     opts, threads = learner_options(pretrain_cfg.device)
     task = ray.remote(_pretrain).options(max_retries=0, **opts)
-    return ray.get(task.remote(demo_dir, ckpt_dir, tensorboard, model_cfg, pretrain_cfg, policy, threads))
+    return ray.get(task.remote(demo_dir, ckpt_dir, tensorboard, model_cfg, pretrain_cfg, policy, threads, meta))
 
 
 def start_control(actors: int, slots: int):

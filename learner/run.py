@@ -232,6 +232,7 @@ class RoundLoop:
                  on_status: Callable[[CollectStatus], None] | None):
         self.out, self.preset, self.prog, self.log, self.on_status = Path(request.out), preset, prog, log, on_status
         self.init = request.init
+        self.provenance = {"preset": request.preset, "overrides": list(request.overrides)}  # in every checkpoint
         self.demo_dir = request.demos or str(self.out / "demos")
         self.first = Path(request.init) if request.init else round_dir(self.out, 0)
         self._store = self._control = None
@@ -277,7 +278,7 @@ class RoundLoop:
     def pretrain(self) -> None:
         p = self.preset
         pretrain_remote(self.demo_dir, str(round_dir(self.out, 0)), str(self.out / "tensorboard" / "pretrain"), p.model,
-                        p.pretrain, asdict(p.policy))
+                        p.pretrain, asdict(p.policy), {**self.provenance, "data": self.demo_dir})
 
     def record(self, r: int, ckpt_dir: Path, extra: dict) -> None:
         doc = _evaluate(ckpt_dir, self.preset, r, extra, reuse=r == 0 and bool(self.init))
@@ -316,7 +317,8 @@ class RoundLoop:
             dagger_src = ray.get(store.dagger_sources.remote(r))
             simpo_src = ray.get(store.simpo_sources.remote(r))
             losses = ray.get(learner.train_round.remote(dagger_src, simpo_src))
-            meta = {"round": r, "losses": losses, "store": ray.get(store.figures.remote())["stats"]}
+            meta = {"round": r, **self.provenance, "losses": losses,
+                    "store": ray.get(store.figures.remote())["stats"]}
             ray.get(learner.checkpoint.remote(str(round_dir(self.out, r)), json.loads(json.dumps(meta, default=str))))
         finally:
             ray.kill(learner)

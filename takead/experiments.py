@@ -154,11 +154,12 @@ class Runner:
         if not (out / "config.json").is_file():
             self.cfg.log(f"pre-training il-s{seed}")
             demos = self.demos()
-            preset = load_preset(self.cfg.preset, [*self.cfg.overrides, f"pretrain.seed={seed}"])
+            overrides = [*self.cfg.overrides, f"pretrain.seed={seed}"]
+            preset = load_preset(self.cfg.preset, overrides)
             with timed(self.work, f"il-s{seed}/pretrain"):
                 pretrain_checkpoint(str(demos), str(out), preset.model, preset.pretrain, asdict(preset.policy),
                                     str(out / "tensorboard"), meta={"data": str(demos.relative_to(self.work)),
-                                                                    "preset": self.cfg.preset})
+                                                                    "preset": self.cfg.preset, "overrides": overrides})
         _eval(str(out), out / "eval.json", self.cfg, {"row": "il", "seed": seed})
         self.l2(out, seed)
         return out

@@ -352,6 +352,18 @@ class Report:
                 copied.append(name)
         return copied
 
+    def _portable(self, record: dict) -> dict:
+        """``record`` with a ``policy`` checkpoint path inside the work directory made relative to it
+        (``takead-s0/round-02``): committed results carry no path of the machine they were made on."""
+        policy = record.get("policy")
+        if isinstance(policy, str) and Path(policy.partition("?")[0]).is_absolute():
+            path, sep, query = policy.partition("?")
+            try:
+                return {**record, "policy": str(Path(path).resolve().relative_to(self.work.resolve())) + sep + query}
+            except ValueError:
+                return record
+        return record
+
     def write(self) -> dict[str, str]:
         """Fill every block of ``README.md`` and write ``results.json``; returns each block's body
         (a kept block's is the text it kept)."""
@@ -378,6 +390,7 @@ class Report:
             text = text[:m.start()] + m.group(1) + body + "\n" + m.group(3) + text[m.end():]
         readme.write_text(text)
         self.records += [r for r in previous if any(r.get("table") in t for t in FROZEN.values())]
+        self.records = [self._portable(r) for r in self.records]
         (self.out / "results.json").write_text(json.dumps(self.records, indent=1, default=str) + "\n")
         self.checkpoints()
         return blocks

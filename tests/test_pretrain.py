@@ -34,6 +34,7 @@ def test_pretrain_writes_a_loadable_checkpoint_with_a_report(trained, capsys):
     assert {"loss", "l2/mean", "l2/3s", "traj/acc", "ctrl/steer_acc", "det/pos_err_m", "pred/minade_m"} <= set(val)
     assert all(np.isfinite(v) for v in val.values())
     assert ck.model.vocab.shape == (16, 6, 2) and ck.policy["mode"] == "hybrid"
+    assert report["preset"] == "smoke" and report["overrides"] == TINY  # what it was trained with
     assert list((trained / "ckpt" / "tensorboard").glob("events.out.tfevents.*"))
 
 

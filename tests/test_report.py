@@ -100,7 +100,7 @@ def test_the_tables_read_the_round_each_run_chose_on_val_paired_by_route(work, t
     run = work / "takead-s0"
     for r, ds in ((1, 90.0), (2, 75.0)):  # round 1 scores best on test, but val chose round 2
         (run / f"round-{r:02d}").mkdir(parents=True)
-        tagged = doc(ds, routes=routes([ds - 5, ds, ds + 5]), row="il", seed=0)
+        tagged = doc(ds, routes=routes([ds - 5, ds, ds + 5]), row="il", seed=0, policy=str(run / f"round-{r:02d}"))
         (run / f"round-{r:02d}" / "eval.json").write_text(json.dumps(tagged))
     (run / "chosen.json").write_text(json.dumps({"round": 2, "checkpoint": "round-02", "chosen_by": "best DS on val"}))
     out = tmp_path / "results"
@@ -114,6 +114,8 @@ def test_the_tables_read_the_round_each_run_chose_on_val_paired_by_route(work, t
     records = json.loads((out / "results.json").read_text())
     assert {(r["row"], r["ds"]) for r in records if r["table"] == "I/II" and r.get("seed") == 0} == {("il", 66.0),
                                                                                                  ("takead", 75.0)}
+    # the checkpoint path is the work directory's, not this machine's
+    assert [r["policy"] for r in records if r["table"] == "I/II" and r["row"] == "takead"] == ["takead-s0/round-02"]
     head = [r for r in records if r["table"] == "headline"]
     assert head[0]["rounds"] == [2] and head[0]["delta_ds_by_route"]["mean"] == pytest.approx(9.0)
 

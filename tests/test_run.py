@@ -89,6 +89,7 @@ def test_resume_finishes_without_recollecting(crashed_twice_then_resumed):
     for r in (1, 2):
         ck = json.loads((out / f"round-{r:02d}" / "config.json").read_text())
         assert ck["version"] == r and (out / f"round-{r:02d}" / "optimizer.safetensors").exists()
+        assert ck["meta"]["preset"] == "smoke" and ck["meta"]["overrides"] == list(FAST)  # what it was trained with
     assert "TakeAD rounds" in finished.stdout and "val split" in finished.stdout
     # every round evaluated on val, the run's round chosen there, and only that one on the test split
     assert {r["split"] for r in summary} == {"val"}

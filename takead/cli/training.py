@@ -65,7 +65,7 @@ def cmd_pretrain(args) -> int:
         report = pretrain_checkpoint(args.data, args.out, preset.model, preset.pretrain, asdict(preset.policy), tb,
                                      progress, log=console.print,
                                      meta={"demo_seconds": round(t_demo, 1), "data": args.data,
-                                           "preset": args.preset})
+                                           "preset": args.preset, "overrides": list(args.set)})
     views.stdout().print(views.pretrain_table(report, STAGES))
     print(f"wrote {args.out} in {report['total_seconds']:.0f} s (demos {t_demo:.0f} s); TensorBoard logs in {tb}")
     return 0
