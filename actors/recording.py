@@ -13,11 +13,14 @@ from highway_env.vehicle.objects import Landmark
 from actors.expert import PLAN_DT, PLAN_POINTS, ExpertOutput
 from takead.config import ObservationConfig
 from takead.data import sample_schema
+from takead.data.scene import scene_update, to_world
 from takead.perception import observation_space
 
 VEHICLE_RGBA = (0.35, 0.6, 0.95, 1.0)
 EGO_RGBA = (0.2, 0.85, 0.3, 1.0)
 STATIC_RGBA = (0.95, 0.8, 0.2, 1.0)
+EXPERT_PLAN_RGBA = (0.1, 0.9, 0.3, 1.0)
+POLICY_PLAN_RGBA = (0.95, 0.25, 0.2, 1.0)
 
 
 def demo_schema(cfg: ObservationConfig | None = None, policy_fields: dict | None = None):
@@ -42,15 +45,38 @@ def scene_of(env, with_lanes: bool) -> dict:
         for lane in env.road.network.lanes_list():
             s = np.linspace(0, lane.length, max(2, int(lane.length // 5) + 1))
             lanes.append([tuple(map(float, lane.position(x, 0))) for x in s])
-    return {"vehicles": vehicles, "lanes": lanes, "frame": "world"}
+    pose = (float(ego.position[0]), float(ego.position[1]), float(ego.heading))
+    return {"vehicles": vehicles, "lanes": lanes, "frame": "world", "ego": pose}
+
+
+def lanes_of(env) -> list:
+    """Every lane centreline of the road network (world frame), for a scene's ``lanes``."""
+    return scene_of(env, with_lanes=True)["lanes"]
+
+
+def segment_scenes(items: list[tuple[dict, dict, dict]], lanes: list) -> list[bytes]:
+    """Encoded SceneUpdates of one stored segment, one per sample: the segment's first clears the
+    view and draws the lanes, every one draws the vehicles, the expert's plan (green), the policy's
+    (red, where recorded) and who drives and why (a label over the ego)."""
+    out, ids = [], set()
+    for k, (arrays, meta, scene) in enumerate(items):
+        x, y, heading = scene["ego"]
+        paths = [("plan/expert", to_world(arrays["expert/plan"], x, y, heading), EXPERT_PLAN_RGBA)]
+        if "policy/plan" in arrays:
+            paths.append(("plan/policy", to_world(arrays["policy/plan"], x, y, heading), POLICY_PLAN_RGBA))
+        label = f"{meta.get('kind', 'demo')}: {meta.get('trigger', '')} ({meta.get('scenario', '')} #{meta.get('seed', '')})"
+        full = {**scene, "lanes": lanes if k == 0 else None, "paths": paths, "labels": [("state", label, x, y)]}
+        update, ids = scene_update(full, int(round(float(meta.get("time", 0.0)) * 1e9)), ids, clear=k == 0)
+        out.append(update.encode())
+    return out
 
 
 class EpisodeRecorder:
     """Collects the samples of one episode and completes their ground-truth futures."""
 
-    def __init__(self, meta: dict, scene: bool = True):
+    def __init__(self, meta: dict, scene: bool = True, lanes: bool = True):
         self.meta = dict(meta)
-        self.scene = scene
+        self.scene, self.lanes = scene, lanes  # lanes: in the scene of the first sample held (demos)
         self.samples: list[tuple[dict, dict, dict | None]] = []
         self.tracks: list[dict[int, np.ndarray]] = []  # per step: uid -> world position
         self.poses: list[tuple[np.ndarray, float]] = []  # per step: ego position, heading
@@ -70,7 +96,7 @@ class EpisodeRecorder:
         for k, v in (policy or {}).items():
             arrays[f"policy/{k}"] = v
         meta = {**self.meta, "step": step, "time": round(float(env.time), 3), **(extra_meta or {})}
-        scene = scene_of(env, with_lanes=not self.samples) if self.scene else None
+        scene = scene_of(env, with_lanes=self.lanes and not self.samples) if self.scene else None
         self.samples.append((arrays, meta, scene))
         self.sample_track.append(len(self.tracks))
         self.track(env)

@@ -22,7 +22,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 from safetensors.torch import load as load_safetensors
 
-from actors.recording import EpisodeRecorder, demo_schema
+from actors.recording import EpisodeRecorder, demo_schema, lanes_of, segment_scenes
 from actors.shadow import ShadowExpert
 from actors.takeover import discard_reason
 from takead.config import ExpertConfig, PolicyConfig, RolloutConfig, TakeoverConfig
@@ -68,6 +68,7 @@ class Segment:
     samples: list[bytes]
     discarded: str = ""  # why the segment was dropped (its samples are then not sent)
     kind: str = "takeover"  # or "policy": a batch of the policy's own steps (takeover.record_policy)
+    scenes: list[bytes] = field(default_factory=list)  # one encoded Foxglove SceneUpdate per sample (rollout.scene)
 
 
 @dataclass
@@ -129,7 +130,8 @@ class _Episode:
         self.driver = Driver(w.policy_cfg, 1.0 / self.env.config["policy_frequency"])
         meta = {"scenario": spec.scenario, "seed": spec.seed, "split": spec.split, "round": w.round,
                 "actor": w.actor, "driver": "expert"}
-        self.recorder = EpisodeRecorder(meta, scene=False)
+        self.recorder = EpisodeRecorder(meta, scene=w.cfg.scene, lanes=False)
+        self._lanes: list | None = None
         self.step = 0
         self.windows: dict[int, list] = {}  # segment -> [start time, end time, speeds]
         self.recorded: dict[int, int] = {}  # segment -> samples recorded
@@ -139,6 +141,14 @@ class _Episode:
         self.pre: deque[dict] = deque(maxlen=int(round(w.takeover_cfg.pre_window / dt)))
         self.policy_ready: list = []  # policy-kind samples whose futures are complete
         self.policy_segments = 0
+
+    def scenes(self, items: list) -> list[bytes]:
+        """The Foxglove scenes of a segment's samples (none unless ``rollout.scene``)."""
+        if not items or items[0][2] is None:
+            return []
+        if self._lanes is None:
+            self._lanes = lanes_of(self.env)
+        return segment_scenes(items, self._lanes)
 
 
 class RolloutWorker:
@@ -234,11 +244,11 @@ class RolloutWorker:
         infraction log, then send it kept (encoded) or as a discard record. The policy's own steps
         no trigger claimed go out in ``policy`` segments (``record_policy``) or are dropped."""
         st, log = self.stats, ep.env.route_log
-        for arrays, meta, _ in samples:
+        for arrays, meta, scene in samples:
             if meta["segment"] >= 0:
-                ep.ready.setdefault(meta["segment"], []).append((arrays, meta))
+                ep.ready.setdefault(meta["segment"], []).append((arrays, meta, scene))
             elif self.takeover_cfg.record_policy:  # complete: no later trigger can claim it any more
-                ep.policy_ready.append((arrays, meta))
+                ep.policy_ready.append((arrays, meta, scene))
         for seg in sorted(ep.ready):
             items = ep.ready[seg]
             if not episode_over and (len(items) < ep.recorded[seg] or (seg == ep.monitor.segment and ep.monitor.active)):
@@ -246,21 +256,21 @@ class RolloutWorker:
             del ep.ready[seg]
             start, end, speeds = ep.windows[seg]
             reason = discard_reason(log.infractions, start, end + dt, speeds, self.takeover_cfg)
-            meta = next(m for _, m in items if m["kind"] == "takeover")
+            meta = next(m for _, m, _ in items if m["kind"] == "takeover")
             if reason:
                 st.discarded[reason] = st.discarded.get(reason, 0) + 1
                 self.sink(Segment(self.actor, self.round, meta["policy_version"], meta["trigger"], ep.spec.scenario,
                                   ep.spec.seed, seg, [], discarded=reason))
                 continue
-            encoded = [self.schema.encode(a, m) for a, m in items]
+            encoded = [self.schema.encode(a, m) for a, m, _ in items]
             st.segments += 1
             st.samples += len(encoded)
             self.sink(Segment(self.actor, self.round, meta["policy_version"], meta["trigger"], ep.spec.scenario,
-                              ep.spec.seed, seg, encoded))
+                              ep.spec.seed, seg, encoded, scenes=ep.scenes(items)))
         if ep.policy_ready and (episode_over or len(ep.policy_ready) >= POLICY_SEGMENT):
             items, ep.policy_ready = ep.policy_ready, []
             st.policy_samples += len(items)
             self.sink(Segment(self.actor, self.round, items[0][1]["policy_version"], "policy", ep.spec.scenario,
-                              ep.spec.seed, ep.policy_segments, [self.schema.encode(a, m) for a, m in items],
-                              kind="policy"))
+                              ep.spec.seed, ep.policy_segments, [self.schema.encode(a, m) for a, m, _ in items],
+                              kind="policy", scenes=ep.scenes(items)))
             ep.policy_segments += 1

@@ -76,6 +76,7 @@ class ReplayStore:
         self.keys: set[tuple] = set()  # (round, actor, scenario, seed, segment): a resent segment is not stored twice
         self.recovered: list[str] = []
         self._writer: SampleWriter | None = None
+        self._next_ns = 0  # where the next segment starts on the shard's playback timeline
         self._writer_round = -1
         self._shard_path: Path | None = None
         self.write_seconds: list[float] = []
@@ -112,7 +113,7 @@ class ReplayStore:
             self.recovered.append(str(path))
 
     def _open(self, round_: int) -> SampleWriter:
-        if self._writer is not None and (self._writer_round != round_ or self._writer.messages >= self.shard_samples):
+        if self._writer is not None and (self._writer_round != round_ or self._writer.samples >= self.shard_samples):
             self.close()
         if self._writer is None:
             d = self.root / f"round-{round_:03d}"
@@ -121,7 +122,8 @@ class ReplayStore:
             while (d / f"shard-{n:04d}.mcap").exists():
                 n += 1
             self._shard_path = d / f"shard-{n:04d}.mcap"
-            self._writer = SampleWriter(self._shard_path, self.schema, scene=False)
+            self._writer = SampleWriter(self._shard_path, self.schema, scene=True)
+            self._next_ns = 0
             self._writer_round = round_
         return self._writer
 
@@ -188,17 +190,31 @@ class ReplayStore:
         if not rec.discarded:
             if not seg.samples:
                 raise DataError(f"segment {seg.actor}/{seg.scenario}#{seg.seed}/{seg.index}: no samples")
-            for data in seg.samples:  # validate all first: a bad segment leaves nothing behind
-                self.schema.decode(data)
+            # validate all first: a bad segment leaves nothing behind
+            metas = [self.schema.decode(data)[1] for data in seg.samples]
+            scenes = getattr(seg, "scenes", None) or [None] * len(seg.samples)
+            if len(scenes) != len(seg.samples):
+                raise DataError(f"segment {seg.actor}/{seg.scenario}#{seg.seed}/{seg.index}: {len(scenes)} scenes "
+                                f"for {len(seg.samples)} samples")
             w = self._open(seg.round)
-            for k, data in enumerate(seg.samples):
-                w.write_encoded(data, int(time.time_ns()) + k)
+            for t, data, scene in zip(self._timeline([float(m.get("time", 0.0)) for m in metas]), seg.samples, scenes):
+                w.write_encoded(data, t, scene=scene)
             w.flush()
             rec.shard = str(self._shard_path.relative_to(self.root))
         self._index(rec)
         self.write_seconds.append(time.perf_counter() - t0)
         return {"round": rec.round, "shard": rec.shard, "samples": rec.samples, "discarded": rec.discarded,
                 "seconds": self.write_seconds[-1]}
+
+    def _timeline(self, times: list[float]) -> list[int]:
+        """Log times of a segment's samples in its shard: the segments one after another with a 1 s
+        gap (never before the wall clock), each at its own pace (its steps' simulation times), so a
+        shard plays back in Foxglove as a sequence of takeovers."""
+        start = max(time.time_ns(), self._next_ns)
+        out = [start + max(int(round((t - times[0]) * 1e9)), k) for k, t in enumerate(times)]
+        out = [max(t, out[k - 1] + 1) if k else t for k, t in enumerate(out)]  # strictly increasing
+        self._next_ns = out[-1] + 1_000_000_000
+        return out
 
     # -- the learner's side -------------------------------------------------------------------------
     def shards(self, rounds: list[int] | None = None) -> list[str]:

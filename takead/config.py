@@ -255,6 +255,9 @@ class RolloutConfig:
     rollout node type), so that rollout actors land on rollout nodes only; empty: CPUs only."""
     scenarios: tuple[str, ...] = ()
     """Collect on these scenario types only (empty: every type); ``run.collect_below`` sets it per round."""
+    scene: bool = True
+    """Store a Foxglove scene with every rollout sample (vehicles, lanes, the expert's and the
+    policy's plans, who drives and why): a takeover shard opens and plays in Foxglove."""
 
     def __post_init__(self) -> None:
         n = type(self).__name__
@@ -263,6 +266,7 @@ class RolloutConfig:
                self.resource, "must be a custom resource name (CPUs are num_cpus)")
         for k in ("envs", "chunk_steps", "max_inflight", "round_stride", "slots"):
             check_field(isinstance(getattr(self, k), int) and getattr(self, k) >= 1, n, k, getattr(self, k), "must be >= 1")
+        check_field(isinstance(self.scene, bool), n, "scene", self.scene, "must be true or false")
         check_field(isinstance(self.scenarios, tuple) and all(isinstance(x, str) for x in self.scenarios), n, "scenarios",
                     self.scenarios, "must be a list of scenario type names")
         check_field(isinstance(self.seed_base, int) and 401_000 <= self.seed_base < 1_000_000, n, "seed_base",

@@ -120,6 +120,7 @@ def test_rollout_worker_emits_stamped_segments(worker_segments):
         assert meta["policy_version"] == 0 and meta["driver"] == "expert" and meta["trigger"] == seg.trigger
         assert meta["kind"] == "takeover" and seg.kind == "takeover"
         assert np.isclose(arrays["policy/traj_probs"].sum(), 1, atol=1e-4) and arrays["policy/bins"].shape == (3,)
+        assert len(seg.scenes) == len(seg.samples)  # one Foxglove scene per sample (rollout.scene)
     routes = [(s.scenario, s.seed) for s in segs]
     assert all(seed >= 550_000 for _, seed in routes)  # round 1's training seeds, away from the demos'
 
@@ -186,19 +187,58 @@ def test_store_acknowledged_segments_survive_a_crash(worker_segments, tmp_path):
         "store = ReplayStore(d['root'], SampleSchema.from_json(base64.b64decode(d['schema']), 's'))\n"
         "for s in d['segs']:\n"
         "    s['samples'] = [base64.b64decode(x) for x in s['samples']]\n"
+        "    s['scenes'] = [base64.b64decode(x) for x in s['scenes']]\n"
         "    store.add(Segment(**s))\n"
         "os._exit(0)\n")
     import base64
     from dataclasses import asdict
 
     payload = {"root": str(root), "schema": base64.b64encode(schema_json).decode(),
-               "segs": [{**asdict(s), "samples": [base64.b64encode(x).decode() for x in s.samples]} for s in kept]}
+               "segs": [{**asdict(s), "samples": [base64.b64encode(x).decode() for x in s.samples],
+                         "scenes": [base64.b64encode(x).decode() for x in s.scenes]} for s in kept]}
     subprocess.run([sys.executable, "-c", code], input=json.dumps(payload), text=True, check=True)
     store = ReplayStore(root, takeover_schema(ck))
     assert store.recovered  # the unfinished shard was recovered from its complete chunks
     n = sum(len(s.samples) for s in kept)
     assert store.stats()[1]["samples"] == n and store.samples_on_disk(1) == n
     assert len(load_samples(*store.simpo_sources(1))) == n
+
+
+def test_a_takeover_shard_plays_in_foxglove(worker_segments, tmp_path):
+    """Stored segments carry their scenes and scalars; the shard's log times put the segments one
+    after another, each at the pace it was driven."""
+    from foxglove.messages import SceneUpdate
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+    from mcap.reader import make_reader
+
+    _, segs, _, ck = worker_segments
+    kept = [s for s in segs if not s.discarded][:2]
+    store = ReplayStore(tmp_path / "store", takeover_schema(ck))
+    for seg in kept:
+        store.add(seg)
+    store.close()
+    pool = descriptor_pool.DescriptorPool()
+    for f in descriptor_pb2.FileDescriptorSet.FromString(SceneUpdate.get_schema().data).file:
+        pool.Add(f)
+    scene_cls = message_factory.GetMessageClass(pool.FindMessageTypeByName("foxglove.SceneUpdate"))
+    shard = next((tmp_path / "store").rglob("*.mcap"))
+    with open(shard, "rb") as f:
+        msgs = [(c.topic, m.log_time, m.data) for _, c, m in make_reader(f).iter_messages(log_time_order=False)]
+    by = {t: [(lt, d) for tt, lt, d in msgs if tt == t] for t in ("/takead/sample", "/takead/scene", "/takead/scalars")}
+    n = sum(len(s.samples) for s in kept)
+    assert [len(v) for v in by.values()] == [n, n, n]
+    times = [lt for lt, _ in by["/takead/sample"]]
+    assert times == sorted(times) and len(set(times)) == n
+    first_gap = times[len(kept[0].samples)] - times[len(kept[0].samples) - 1]
+    assert first_gap >= 1_000_000_000 and times[1] - times[0] == pytest.approx(0.2e9, rel=0.01)  # 5 Hz steps
+    first = scene_cls.FromString(by["/takead/scene"][0][1])
+    assert first.deletions[0].type == 1  # ALL: a segment starts on a clean view
+    ids = {e.id for e in first.entities}
+    assert {"lanes", "plan/expert", "plan/policy", "state"} <= ids and any(e.cubes for e in first.entities)
+    label = next(e for e in first.entities if e.id == "state").texts[0].text
+    assert label.startswith("takeover: ") and kept[0].scenario in label
+    scalars = json.loads(by["/takead/scalars"][0][1])
+    assert scalars["takeover"] == 1.0 and {"policy_throttle", "expert_steer", "policy_top1_traj"} <= set(scalars)
 
 
 def test_store_refuses_a_bad_segment_and_keeps_what_it_has(worker_segments, tmp_path):

@@ -17,6 +17,7 @@ from mcap.writer import Writer
 from takead.data import (
     MESSAGE_ENCODING,
     SAMPLE_TOPIC,
+    SCALARS_TOPIC,
     SCENE_TOPIC,
     SCHEMA_ENCODING,
     SCHEMA_NAME,
@@ -31,7 +32,7 @@ from takead.data import (
     read_samples,
     sample_schema,
 )
-from takead.data.scene import SCENE_JSON_SCHEMA
+from takead.data.scene import SCALARS_JSON_SCHEMA, SCALARS_SCHEMA_NAME, step_scalars
 
 OBS = {"agents": (16, 10), "lanes": (12, 10, 2), "lane_attrs": (12, 10), "ego": (3,), "command": (7,)}
 POLICY = {"traj_scores": (256,), "throttle": (5,), "brake": (2,), "steer": (9,), "action": (2,)}
@@ -64,7 +65,9 @@ def scene_for(i: int) -> dict:
     if i % 10 < 5:  # a vehicle that comes and goes
         vehicles.append((i + 10.0, 3.5, -0.2, 4.5, 1.8, (1.0, 0.5, 0.0, 1.0), "v7"))
     lanes = [[(0.0, 0.0), (100.0, 0.0)], [(0.0, 3.5), (50.0, 3.6), (100.0, 4.0)]] if i == 0 else None
-    return {"vehicles": vehicles, "lanes": lanes, "frame": "world"}
+    extra = {"paths": [("plan/policy", [(0.0, 0.0), (10.0, 0.5)], (1.0, 0.2, 0.2, 1.0))],
+             "labels": [("takeover", "steer", 0.0, 0.0)]} if i == 0 else {}
+    return {"vehicles": vehicles, "lanes": lanes, "frame": "world", **extra}
 
 
 def write_file(path: Path, schema: SampleSchema, n: int = N, chunk_size: int = SMALL_CHUNK, scene: bool = True, seed: int = 0):
@@ -207,7 +210,7 @@ def test_round_trip(tmp_path, policy):
     with pytest.raises(DataError, match="nope"):
         read_samples(path, fields=["nope"])
     r = check_file(path)
-    assert r.ok and r.messages == (2 * N if policy else N) and r.recovered_path is None
+    assert r.ok and r.messages == (3 * N if policy else 2 * N) and r.recovered_path is None  # + scalars, + scene
 
 
 def test_read_dir(tmp_path, schema):
@@ -242,7 +245,7 @@ def test_truncated_files_refused_and_recovered(tmp_path, written, schema):
     path, samples, metas = written
     data = path.read_bytes()
     ends = chunk_ends(path)
-    assert sum(e[1] for e in ends) == 2 * N and sum(e[2] for e in ends) == N
+    assert sum(e[1] for e in ends) == 3 * N and sum(e[2] for e in ends) == N  # sample, scalars, scene
     mid_chunk = (ends[len(ends) // 2 - 1][0] + ends[len(ends) // 2][0]) // 2
     cuts = [len(data) - 8, len(data) - 1, len(data) - 200, ends[-1][0], ends[len(ends) // 3][0], mid_chunk, 400]
     for cut in cuts:
@@ -289,7 +292,7 @@ def test_flush_bounds_crash_loss(tmp_path, schema):
     with pytest.raises(DataError, match="takead data check"):
         read_samples(crashed)
     r = check_file(crashed)
-    assert r.recovered_messages == 50 and r.messages == -1
+    assert r.recovered_messages == 2 * 50 and r.messages == -1  # samples and their scalars
     assert_equal_prefix(read_samples(r.recovered_path), samples, [meta_for(i) for i in range(60)], schema)
     assert len(read_samples(path)) == 60
 
@@ -304,7 +307,7 @@ def test_corrupt_chunk_crc(tmp_path, written, schema):
     with pytest.raises(DataError, match="takead data check"):
         read_samples(bad)
     r = check_file(bad)
-    assert not r.ok and r.messages == 2 * N and r.recovered_messages == sum(e[1] for e in ends[:5])
+    assert not r.ok and r.messages == 3 * N and r.recovered_messages == sum(e[1] for e in ends[:5])
     assert_equal_prefix(read_samples(r.recovered_path), samples, metas, schema)
 
 
@@ -339,34 +342,67 @@ def test_foreign_files_refused(tmp_path, kwargs, needle):
 
 
 # ------------------------------------------------------------------------------ scene
+def _proto_class(schema_rec):
+    """The message class of a protobuf schema record, built from the FileDescriptorSet it carries
+    (what Foxglove does): proves the file is self-describing."""
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+    pool = descriptor_pool.DescriptorPool()
+    for f in descriptor_pb2.FileDescriptorSet.FromString(schema_rec.data).file:
+        pool.Add(f)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(schema_rec.name))
+
+
 def test_scene_messages(written):
     path = written[0]
-    msgs = [(rec.log_time, json.loads(rec.data)) for rec in _records(path, SCENE_TOPIC)]
-    assert len(msgs) == N
     schema_rec = next(r for r in StreamReader(str(path)).records if getattr(r, "name", None) == "foxglove.SceneUpdate")
-    assert schema_rec.encoding == "jsonschema" and json.loads(schema_rec.data) == SCENE_JSON_SCHEMA
-    jsonschema = pytest.importorskip("jsonschema")
-    validator = jsonschema.Draft202012Validator(SCENE_JSON_SCHEMA)
+    assert schema_rec.encoding == "protobuf"
+    scene_cls = _proto_class(schema_rec)
+    msgs = [(rec.log_time, scene_cls.FromString(rec.data)) for rec in _records(path, SCENE_TOPIC)]
+    assert len(msgs) == N
     for t, m in msgs:
-        validator.validate(m)
-        assert set(m) == {"deletions", "entities"}
-        for e in m["entities"]:
-            assert set(e) == {"timestamp", "frame_id", "id", "lifetime", "frame_locked", "metadata", "arrows", "cubes",
-                              "spheres", "cylinders", "lines", "triangles", "texts", "models"}
-            assert e["timestamp"] == {"sec": t // 10**9, "nsec": t % 10**9} and e["frame_id"] == "world"
-            assert e["lifetime"] == {"sec": 0, "nsec": 0} and e["frame_locked"] is False
-    first = {e["id"]: e for e in msgs[0][1]["entities"]}
-    assert set(first) == {"ego", "v7", "lanes"}
-    cube = first["ego"]["cubes"][0]
-    assert cube["size"] == {"x": 5.0, "y": 2.0, "z": 1.5} and cube["color"] == {"r": 0.2, "g": 0.4, "b": 1.0, "a": 1.0}
-    q = cube["pose"]["orientation"]
-    assert (q["x"], q["y"]) == (0.0, 0.0) and np.isclose(q["z"], np.sin(0.05)) and np.isclose(q["w"], np.cos(0.05))
-    lines = first["lanes"]["lines"]
-    assert len(lines) == 2 and lines[0]["type"] == 0 and lines[0]["thickness"] == 0.15
-    assert lines[1]["points"][1] == {"x": 50.0, "y": 3.6, "z": 0.0} and lines[0]["scale_invariant"] is False
-    assert all("lanes" not in {e["id"] for e in m["entities"]} for _, m in msgs[1:])  # lanes are sent once
-    assert msgs[5][1]["deletions"] == [{"timestamp": {"sec": 1, "nsec": 0}, "type": 0, "id": "v7"}]
-    assert msgs[6][1]["deletions"] == []
+        for e in m.entities:
+            assert (e.timestamp.seconds, e.timestamp.nanos) == (t // 10**9, t % 10**9) and e.frame_id == "world"
+            assert (e.lifetime.seconds, e.lifetime.nanos) == (0, 0) and e.frame_locked is False
+    first = {e.id: e for e in msgs[0][1].entities}
+    assert set(first) == {"ego", "v7", "lanes", "plan/policy", "takeover"}
+    cube = first["ego"].cubes[0]
+    assert (cube.size.x, cube.size.y, cube.size.z) == (5.0, 2.0, 1.5)
+    assert (cube.color.r, cube.color.g, cube.color.b, cube.color.a) == pytest.approx((0.2, 0.4, 1.0, 1.0))
+    q = cube.pose.orientation
+    assert (q.x, q.y) == (0.0, 0.0) and np.isclose(q.z, np.sin(0.05)) and np.isclose(q.w, np.cos(0.05))
+    lines = first["lanes"].lines
+    assert len(lines) == 2 and lines[0].type == 0 and lines[0].thickness == pytest.approx(0.15)
+    assert (lines[1].points[1].x, lines[1].points[1].y) == pytest.approx((50.0, 3.6)) and not lines[0].scale_invariant
+    assert [(p.x, p.y) for p in first["plan/policy"].lines[0].points] == [(0.0, 0.0), (10.0, 0.5)]
+    assert first["takeover"].texts[0].text == "steer" and first["takeover"].texts[0].billboard
+    assert all("lanes" not in {e.id for e in m.entities} for _, m in msgs[1:])  # lanes are sent once
+    gone = msgs[5][1].deletions
+    assert [(d.id, d.type, d.timestamp.seconds, d.timestamp.nanos) for d in gone] == [("v7", 0, 1, 0)]
+    assert len(msgs[6][1].deletions) == 0
+
+
+def test_every_sample_has_plotable_scalars(written):
+    path, samples, metas = written
+    schema_rec = next(r for r in StreamReader(str(path)).records if getattr(r, "name", None) == SCALARS_SCHEMA_NAME)
+    assert schema_rec.encoding == "jsonschema" and json.loads(schema_rec.data) == SCALARS_JSON_SCHEMA
+    rows = [json.loads(r.data) for r in _records(path, SCALARS_TOPIC)]
+    assert len(rows) == N
+    first = rows[0]
+    assert first["speed"] == pytest.approx(float(samples[0]["obs/ego"][0]), rel=1e-6)
+    assert [first[f"expert_{k}"] for k in ("throttle", "brake", "steer")] == \
+        pytest.approx([float(v) for v in samples[0]["expert/control"]], rel=1e-6)
+    assert set(first) <= set(SCALARS_JSON_SCHEMA["properties"]) and first["scenario"] == metas[0]["scenario"]
+
+
+def test_rollout_scalars_carry_the_policys_choice_and_the_takeover():
+    arrays = {"obs/ego": np.array([12.0, 0.0, 0.0]), "expert/control": np.array([0.0, 1.0, 0.1]),
+              "policy/control": np.array([0.7, 0.0, 0.0]), "policy/traj_probs": np.array([0.1, 0.6, 0.3]),
+              "policy/brake_probs": np.array([0.8, 0.2])}
+    got = step_scalars(arrays, {"kind": "takeover", "trigger": "speed", "driver": "expert"})
+    assert got["policy_throttle"] == 0.7 and got["expert_brake"] == 1.0 and got["policy_top1_traj"] == 0.6
+    assert got["policy_top1_brake"] == 0.8 and got["takeover"] == 1.0 and got["trigger"] == "speed"
+    assert step_scalars(arrays, {"kind": "policy", "driver": "policy"})["takeover"] == 0.0
 
 
 def _records(path, topic):
@@ -379,7 +415,7 @@ def test_no_scene_channel(tmp_path, schema):
     path = tmp_path / "noscene.mcap"
     write_file(path, schema, n=3, scene=False)
     info = inspect(path)["files"][0]
-    assert [c["topic"] for c in info["channels"]] == [SAMPLE_TOPIC]
+    assert [c["topic"] for c in info["channels"]] == [SAMPLE_TOPIC, SCALARS_TOPIC]
 
 
 # -------------------------------------------------------------------------- inspect / CLI
@@ -388,8 +424,8 @@ def test_inspect(written, schema):
     info = inspect(path)
     assert info["path"] == str(path) and len(info["files"]) == 1
     f = info["files"][0]
-    assert f["samples"] == N and f["messages"] == 2 * N
-    assert {c["topic"]: c["messages"] for c in f["channels"]} == {SAMPLE_TOPIC: N, SCENE_TOPIC: N}
+    assert f["samples"] == N and f["messages"] == 3 * N
+    assert {c["topic"]: c["messages"] for c in f["channels"]} == {SAMPLE_TOPIC: N, SCENE_TOPIC: N, SCALARS_TOPIC: N}
     assert f["schema"] == {"name": SCHEMA_NAME, "version": 1}
     assert f["time"]["start_ns"] == 0 and f["time"]["end_ns"] == (N - 1) * 200_000_000
     ego = np.stack([s["obs/ego"] for s in samples]).astype(np.float32).astype(np.float64)

@@ -2,6 +2,7 @@
 
 from takead.data.mcap_io import (
     SAMPLE_TOPIC,
+    SCALARS_TOPIC,
     SCENE_TOPIC,
     CheckResult,
     SampleBatch,
@@ -29,7 +30,7 @@ from takead.data.schema import (
 )
 
 __all__ = [
-    "BIN_COLUMNS", "MESSAGE_ENCODING", "META_KEYS", "OBS_KEYS", "SAMPLE_TOPIC", "SCENE_TOPIC", "SCHEMA_ENCODING",
+    "BIN_COLUMNS", "MESSAGE_ENCODING", "META_KEYS", "OBS_KEYS", "SAMPLE_TOPIC", "SCALARS_TOPIC", "SCENE_TOPIC", "SCHEMA_ENCODING",
     "SCHEMA_NAME", "VERSION", "CheckResult", "DataError", "FieldSpec", "SampleBatch", "SampleSchema", "SampleWriter",
     "check_file", "count_samples", "inspect", "inspect_file", "mcap_files", "read_dir", "read_samples", "sample_schema",
 ]

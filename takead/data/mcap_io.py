@@ -1,8 +1,10 @@
 """Samples in MCAP files: writing, reading, counting, checking/recovering and inspecting.
 
-One file holds a ``/takead/sample`` channel (one message per step, see :mod:`takead.data.schema`)
-and optionally a ``/takead/scene`` channel of Foxglove ``SceneUpdate`` JSON messages, so the
-same file opens in Foxglove. Chunks are zstd-compressed; :meth:`SampleWriter.flush` closes the
+One file holds a ``/takead/sample`` channel (one message per step, see :mod:`takead.data.schema`:
+the source of truth for training), a ``/takead/scalars`` channel of the same steps' plot-able
+scalars (JSON: policy vs expert controls, top-1 probabilities, speed, trigger) and optionally a
+``/takead/scene`` channel of Foxglove ``SceneUpdate`` messages (protobuf, foxglove-sdk's schema), so
+the same file opens, draws and plots in Foxglove. Chunks are zstd-compressed; :meth:`SampleWriter.flush` closes the
 chunk in progress and fsyncs, which bounds what a crash can lose to the steps since the flush.
 """
 
@@ -23,7 +25,7 @@ from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from takead.data.scene import SCENE_SCHEMA_NAME, scene_schema_bytes, scene_update
+from takead.data.scene import SCALARS_JSON_SCHEMA, SCALARS_SCHEMA_NAME, SCENE_SCHEMA, scene_update, step_scalars
 from takead.data.schema import (
     BIN_COLUMNS,
     MESSAGE_ENCODING,
@@ -37,6 +39,7 @@ from takead.io import atomic_path
 
 SAMPLE_TOPIC = "/takead/sample"
 SCENE_TOPIC = "/takead/scene"
+SCALARS_TOPIC = "/takead/scalars"
 PathLike = str | os.PathLike
 
 
@@ -45,16 +48,18 @@ def _hint(path: PathLike) -> str:
 
 
 class SampleWriter:
-    """Write samples (and optionally Foxglove scene updates) to one MCAP file.
+    """Write samples, their scalars and optionally Foxglove scene updates to one MCAP file.
 
     Writes to ``path`` directly (callers rename atomically themselves). Use as a context manager
     or call :meth:`close`; :meth:`flush` makes everything written so far durable.
     """
 
-    def __init__(self, path: PathLike, schema: SampleSchema, scene: bool = True, chunk_size: int = 1 << 20):
+    def __init__(self, path: PathLike, schema: SampleSchema, scene: bool = True, chunk_size: int = 1 << 20,
+                 scalars: bool = True):
         self.path = str(path)
         self.schema = schema
-        self.messages = 0
+        self.messages = 0  # on every channel
+        self.samples = 0
         self._file = open(self.path, "wb")
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library="takead")
@@ -62,11 +67,15 @@ class SampleWriter:
         self._sample_channel = self._writer.register_channel(
             SAMPLE_TOPIC, MESSAGE_ENCODING, sid, metadata={"schema_version": str(VERSION)}
         )
-        self._scene_channel: int | None = None
+        self._scene_channel = self._scalars_channel = None
         if scene:
-            scid = self._writer.register_schema(SCENE_SCHEMA_NAME, "jsonschema", scene_schema_bytes())
-            self._scene_channel = self._writer.register_channel(SCENE_TOPIC, "json", scid)
-        self._seq = {cid: 0 for cid in (self._sample_channel, self._scene_channel) if cid is not None}
+            scid = self._writer.register_schema(SCENE_SCHEMA.name, SCENE_SCHEMA.encoding, SCENE_SCHEMA.data)
+            self._scene_channel = self._writer.register_channel(SCENE_TOPIC, "protobuf", scid)
+        if scalars:
+            vid = self._writer.register_schema(SCALARS_SCHEMA_NAME, "jsonschema", json.dumps(SCALARS_JSON_SCHEMA).encode())
+            self._scalars_channel = self._writer.register_channel(SCALARS_TOPIC, "json", vid)
+        self._seq = {cid: 0 for cid in (self._sample_channel, self._scene_channel, self._scalars_channel)
+                     if cid is not None}
         self._vehicle_ids: set[str] = set()
         self._closed = False
 
@@ -87,17 +96,28 @@ class SampleWriter:
         scene_data = None
         if scene is not None and self._scene_channel is not None:
             update, self._vehicle_ids = scene_update(scene, log_time_ns, self._vehicle_ids)
-            scene_data = json.dumps(update, separators=(",", ":")).encode()
+            scene_data = update.encode()
         self._add(self._sample_channel, data, log_time_ns)
+        self.samples += 1
+        self._add_scalars(arrays, meta, log_time_ns)
         if scene_data is not None:
             self._add(self._scene_channel, scene_data, log_time_ns)
 
-    def write_encoded(self, data: bytes, log_time_ns: int) -> None:
-        """Append one sample already encoded by this schema (checked by decoding it first)."""
+    def _add_scalars(self, arrays: dict, meta: dict, log_time_ns: int) -> None:
+        if self._scalars_channel is not None:
+            self._add(self._scalars_channel, json.dumps(step_scalars(arrays, meta)).encode(), log_time_ns)
+
+    def write_encoded(self, data: bytes, log_time_ns: int, scene: bytes | None = None) -> None:
+        """Append one sample already encoded by this schema (checked by decoding it first), its
+        scalars, and ``scene`` (an encoded SceneUpdate) if the scene channel is on."""
         if self._closed:
             raise RuntimeError(f"{self.path}: SampleWriter is closed")
-        self.schema.decode(data)  # refuses a message of the wrong layout, naming the problem
+        arrays, meta = self.schema.decode(data)  # refuses a message of the wrong layout, naming the problem
         self._add(self._sample_channel, bytes(data), int(log_time_ns))
+        self.samples += 1
+        self._add_scalars(arrays, meta, int(log_time_ns))
+        if scene is not None and self._scene_channel is not None:
+            self._add(self._scene_channel, bytes(scene), int(log_time_ns))
 
     def flush(self) -> None:
         """Close the chunk in progress and fsync: what was written survives a crash from here on."""
@@ -423,6 +443,6 @@ def inspect(path: PathLike) -> dict:
 
 
 __all__ = [
-    "SAMPLE_TOPIC", "SCENE_TOPIC", "SampleWriter", "SampleBatch", "CheckResult",
+    "SAMPLE_TOPIC", "SCENE_TOPIC", "SCALARS_TOPIC", "SampleWriter", "SampleBatch", "CheckResult",
     "read_samples", "read_dir", "count_samples", "check_file", "inspect", "inspect_file", "mcap_files",
 ]

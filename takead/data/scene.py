@@ -1,116 +1,109 @@
-"""Foxglove ``foxglove.SceneUpdate`` messages (JSON encoding) for viewing episodes in Foxglove.
+"""What Foxglove draws and plots of a recording: ``foxglove.SceneUpdate`` messages (protobuf, built
+with foxglove-sdk's typed schemas) and a JSON channel of per-step scalars.
 
-Only what TakeAD draws is filled in: one cube entity per vehicle and one persistent ``lanes``
-entity of line strips; every other primitive list is present and empty, as the message layout
-requires.
+A scene holds one cube entity per vehicle, a persistent ``lanes`` entity of line strips (sent once
+per episode), optional paths (the policy's and the expert's plans, as line strips in the world frame)
+and optional text labels (the takeover state). Entities never expire on their own: vehicles that
+are gone are deleted by id.
 """
 
 from __future__ import annotations
 
-import json
 import math
-from collections.abc import Iterable, Sequence
-from typing import Any
+from collections.abc import Sequence
+
+import numpy as np
+from foxglove.messages import (
+    Color,
+    CubePrimitive,
+    LinePrimitive,
+    LinePrimitiveLineType,
+    Point3,
+    Pose,
+    Quaternion,
+    SceneEntity,
+    SceneEntityDeletion,
+    SceneEntityDeletionType,
+    SceneUpdate,
+    TextPrimitive,
+    Timestamp,
+    Vector3,
+)
 
 from takead.data.schema import DataError
 
-SCENE_SCHEMA_NAME = "foxglove.SceneUpdate"
-LINE_STRIP = 0
+SCENE_SCHEMA = SceneUpdate.get_schema()  # name foxglove.SceneUpdate, encoding protobuf, a FileDescriptorSet
 LANE_THICKNESS = 0.15
+PATH_THICKNESS = 0.3
 LANE_COLOR = (0.6, 0.6, 0.6, 1.0)
 VEHICLE_HEIGHT = 1.5
-_EMPTY = ("arrows", "spheres", "cylinders", "triangles", "texts", "models")
 
-
-def _obj(props: dict, required: Iterable[str] | None = None) -> dict:
-    return {"type": "object", "properties": props, "required": list(props if required is None else required)}
-
-
-_NUM = {"type": "number"}
-_UINT = {"type": "integer", "minimum": 0}
-_TIME = {"$ref": "#/$defs/Time"}
-_POSE = {"$ref": "#/$defs/Pose"}
-_COLOR = {"$ref": "#/$defs/Color"}
-_ANY_LIST = {"type": "array", "items": {"type": "object"}}
-
-SCENE_JSON_SCHEMA: dict = {
-    "$schema": "https://json-schema.org/draft/2020-12/schema",
-    "title": SCENE_SCHEMA_NAME,
-    "description": "An update to the entities displayed in a 3D scene (the fields TakeAD writes)",
-    "$defs": {
-        "Time": _obj({"sec": _UINT, "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}}),
-        "Vector3": _obj({"x": _NUM, "y": _NUM, "z": _NUM}),
-        "Quaternion": _obj({"x": _NUM, "y": _NUM, "z": _NUM, "w": _NUM}),
-        "Pose": _obj({"position": {"$ref": "#/$defs/Vector3"}, "orientation": {"$ref": "#/$defs/Quaternion"}}),
-        "Color": _obj({k: {"type": "number", "minimum": 0, "maximum": 1} for k in "rgba"}),
-        "CubePrimitive": _obj({"pose": _POSE, "size": {"$ref": "#/$defs/Vector3"}, "color": _COLOR}),
-        "LinePrimitive": _obj({
-            "type": {"type": "integer", "enum": [0, 1, 2], "description": "0 LINE_STRIP, 1 LINE_LOOP, 2 LINE_LIST"},
-            "pose": _POSE,
-            "thickness": _NUM,
-            "scale_invariant": {"type": "boolean"},
-            "points": {"type": "array", "items": {"$ref": "#/$defs/Vector3"}},
-            "color": _COLOR,
-            "colors": {"type": "array", "items": _COLOR},
-            "indices": {"type": "array", "items": _UINT},
-        }),
-        "KeyValuePair": _obj({"key": {"type": "string"}, "value": {"type": "string"}}),
-        "SceneEntityDeletion": _obj({
-            "timestamp": _TIME,
-            "type": {"type": "integer", "enum": [0, 1], "description": "0 MATCHING_ID, 1 ALL"},
-            "id": {"type": "string"},
-        }),
-        "SceneEntity": _obj({
-            "timestamp": _TIME,
-            "frame_id": {"type": "string"},
-            "id": {"type": "string"},
-            "lifetime": _TIME,
-            "frame_locked": {"type": "boolean"},
-            "metadata": {"type": "array", "items": {"$ref": "#/$defs/KeyValuePair"}},
-            "cubes": {"type": "array", "items": {"$ref": "#/$defs/CubePrimitive"}},
-            "lines": {"type": "array", "items": {"$ref": "#/$defs/LinePrimitive"}},
-            **{k: _ANY_LIST for k in _EMPTY},
-        }),
-    },
-    **_obj({
-        "deletions": {"type": "array", "items": {"$ref": "#/$defs/SceneEntityDeletion"}},
-        "entities": {"type": "array", "items": {"$ref": "#/$defs/SceneEntity"}},
-    }),
+# The per-step scalars channel: JSON, one flat object per sample, every field plot-able in Foxglove
+SCALARS_SCHEMA_NAME = "takead.StepScalars"
+SCALAR_FIELDS: dict[str, str] = {
+    "speed": "ego speed [m/s]",
+    "expert_throttle": "the expert's label", "expert_brake": "the expert's label", "expert_steer": "the expert's label",
+    "policy_throttle": "the policy's control (rollout samples)", "policy_brake": "the policy's control",
+    "policy_steer": "the policy's control",
+    "policy_top1_traj": "probability of the policy's most likely vocabulary entry",
+    "policy_top1_throttle": "top-1 probability of each control group", "policy_top1_brake": "",
+    "policy_top1_steer": "",
+    "takeover": "1 while the expert drives, else 0",
+}
+SCALARS_JSON_SCHEMA: dict = {
+    "type": "object",
+    "title": SCALARS_SCHEMA_NAME,
+    "properties": {**{k: {"type": "number", "description": d} for k, d in SCALAR_FIELDS.items()},
+                   **{k: {"type": "string"} for k in ("trigger", "kind", "driver", "scenario")}},
 }
 
 
-def _time(ns: int) -> dict:
-    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+def _time(ns: int) -> Timestamp:
+    return Timestamp(ns // 1_000_000_000, ns % 1_000_000_000)
 
 
-def _vec(x: float, y: float, z: float) -> dict:
-    return {"x": float(x), "y": float(y), "z": float(z)}
+def _vec(x: float, y: float, z: float = 0.0) -> Vector3:
+    return Vector3(x=float(x), y=float(y), z=float(z))
 
 
-def _color(rgba: Sequence[float], what: str) -> dict:
+def _color(rgba: Sequence[float], what: str) -> Color:
     if len(rgba) != 4 or not all(0.0 <= float(c) <= 1.0 for c in rgba):
         raise DataError(f"scene {what}: colour must be 4 numbers (r, g, b, a) in [0, 1], got {tuple(rgba)!r}")
-    return dict(zip("rgba", map(float, rgba)))
+    r, g, b, a = map(float, rgba)
+    return Color(r=r, g=g, b=b, a=a)
 
 
-def _entity(ns: int, frame: str, eid: str, **prims: list) -> dict:
-    out: dict[str, Any] = {
-        "timestamp": _time(ns), "frame_id": frame, "id": eid, "lifetime": {"sec": 0, "nsec": 0},
-        "frame_locked": False, "metadata": [], "arrows": [], "cubes": [], "spheres": [], "cylinders": [],
-        "lines": [], "triangles": [], "texts": [], "models": [],
-    }
-    out.update(prims)
-    return out
+UPRIGHT = Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
+IDENTITY = Pose(position=_vec(0, 0, 0), orientation=UPRIGHT)
 
 
-def scene_update(scene: dict, log_time_ns: int, previous_ids: set[str] = frozenset()) -> tuple[dict, set[str]]:
-    """A SceneUpdate dict for ``scene`` and the vehicle ids it holds.
+def _strip(points, thickness: float, color: Color) -> LinePrimitive:
+    return LinePrimitive(type=LinePrimitiveLineType.LineStrip, pose=IDENTITY, thickness=thickness,
+                         points=[Point3(x=float(px), y=float(py), z=0.0) for px, py in points], color=color)
+
+
+def to_world(points, x: float, y: float, heading: float) -> list[tuple[float, float]]:
+    """Ego-frame points (x forward, y to the right: highway-env's axes) in the world frame of an ego
+    at ``(x, y)`` heading ``heading``."""
+    c, s = math.cos(heading), math.sin(heading)
+    return [(x + px * c - py * s, y + px * s + py * c) for px, py in np.asarray(points, float)]
+
+
+def scene_update(scene: dict, log_time_ns: int, previous_ids: set[str] = frozenset(),
+                 clear: bool = False) -> tuple[SceneUpdate, set[str]]:
+    """A SceneUpdate for ``scene`` and the vehicle ids it holds.
 
     ``scene`` is ``{"vehicles": [(x, y, heading, length, width, rgba, id), ...], "lanes": [[(x, y), ...],
-    ...] or None, "frame": "world"}``. Entities never expire on their own (zero lifetime): vehicles in
-    ``previous_ids`` that are gone are deleted by id, and ``lanes`` (sent once per episode) stays.
+    ...] or None, "paths": [(id, [(x, y), ...], rgba), ...], "labels": [(id, text, x, y), ...],
+    "frame": "world"}`` (``paths`` and ``labels`` optional). Vehicles in ``previous_ids`` that are
+    gone are deleted by id; ``lanes`` stays. ``clear`` first deletes every entity shown (a new
+    episode or takeover segment starts).
     """
-    frame = str(scene.get("frame", "world"))
+    frame, ts = str(scene.get("frame", "world")), _time(log_time_ns)
+
+    def entity(eid: str, **prims) -> SceneEntity:
+        return SceneEntity(timestamp=ts, frame_id=frame, id=eid, **prims)
+
     entities, ids = [], set()
     for v in scene.get("vehicles") or ():
         if len(v) != 7:
@@ -118,26 +111,45 @@ def scene_update(scene: dict, log_time_ns: int, previous_ids: set[str] = frozens
         x, y, heading, length, width, rgba, vid = v
         vid = str(vid)
         ids.add(vid)
-        cube = {
-            "pose": {"position": _vec(x, y, VEHICLE_HEIGHT / 2),
-                     "orientation": {"x": 0.0, "y": 0.0, "z": math.sin(heading / 2), "w": math.cos(heading / 2)}},
-            "size": _vec(length, width, VEHICLE_HEIGHT),
-            "color": _color(rgba, f"vehicle {vid!r}"),
-        }
-        entities.append(_entity(log_time_ns, frame, vid, cubes=[cube]))
-    lanes = scene.get("lanes")
-    if lanes is not None:
-        identity = {"position": _vec(0, 0, 0), "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}
-        lines = [
-            {"type": LINE_STRIP, "pose": identity, "thickness": LANE_THICKNESS, "scale_invariant": False,
-             "points": [_vec(px, py, 0) for px, py in lane], "color": _color(LANE_COLOR, "lanes"),
-             "colors": [], "indices": []}
-            for lane in lanes
-        ]
-        entities.append(_entity(log_time_ns, frame, "lanes", lines=lines))
-    deletions = [{"timestamp": _time(log_time_ns), "type": 0, "id": i} for i in sorted(set(previous_ids) - ids)]
-    return {"deletions": deletions, "entities": entities}, ids
+        pose = Pose(position=_vec(x, y, VEHICLE_HEIGHT / 2),
+                    orientation=Quaternion(x=0.0, y=0.0, z=math.sin(heading / 2), w=math.cos(heading / 2)))
+        entities.append(entity(vid, cubes=[CubePrimitive(pose=pose, size=_vec(length, width, VEHICLE_HEIGHT),
+                                                         color=_color(rgba, f"vehicle {vid!r}"))]))
+    if scene.get("lanes") is not None:
+        color = _color(LANE_COLOR, "lanes")
+        entities.append(entity("lanes", lines=[_strip(lane, LANE_THICKNESS, color) for lane in scene["lanes"]]))
+    for pid, points, rgba in scene.get("paths") or ():
+        entities.append(entity(str(pid), lines=[_strip(points, PATH_THICKNESS, _color(rgba, f"path {pid!r}"))]))
+    for lid, text, x, y in scene.get("labels") or ():
+        label = TextPrimitive(pose=Pose(position=_vec(x, y, VEHICLE_HEIGHT + 1.0), orientation=UPRIGHT),
+                              billboard=True, font_size=14.0, scale_invariant=True,
+                              color=Color(r=1.0, g=1.0, b=1.0, a=1.0), text=str(text))
+        entities.append(entity(str(lid), texts=[label]))
+    deletions = [SceneEntityDeletion(timestamp=ts, type=SceneEntityDeletionType.All)] if clear else \
+        [SceneEntityDeletion(timestamp=ts, type=SceneEntityDeletionType.MatchingId, id=i)
+         for i in sorted(set(previous_ids) - ids)]
+    return SceneUpdate(deletions=deletions, entities=entities), ids
 
 
-def scene_schema_bytes() -> bytes:
-    return json.dumps(SCENE_JSON_SCHEMA, separators=(",", ":")).encode()
+def _top1(arrays: dict, key: str) -> float | None:
+    a = arrays.get(key)
+    return float(np.max(a)) if a is not None and np.size(a) else None
+
+
+def step_scalars(arrays: dict, meta: dict) -> dict:
+    """The plot-able scalars of one sample (:data:`SCALARS_JSON_SCHEMA`): what the expert labels and
+    the policy chose, its top-1 probabilities, the speed and who drives; fields a sample lacks are left out."""
+    out: dict = {}
+    ego = arrays.get("obs/ego")
+    if ego is not None:
+        out["speed"] = float(ego[0])
+    for who in ("expert", "policy"):
+        control = arrays.get(f"{who}/control")
+        if control is not None:
+            out.update({f"{who}_{k}": float(v) for k, v in zip(("throttle", "brake", "steer"), control)})
+    for k in ("traj", "throttle", "brake", "steer"):
+        if (p := _top1(arrays, f"policy/{k}_probs")) is not None:
+            out[f"policy_top1_{k}"] = p
+    out["takeover"] = 1.0 if meta.get("kind") == "takeover" else 0.0  # demos have no kind: the expert just drives
+    out.update({k: str(meta[k]) for k in ("trigger", "kind", "driver", "scenario") if k in meta})
+    return out
