@@ -171,6 +171,17 @@ class RolloutWorker:
         self.stats = RolloutStats(actor, policy_version=ckpt.version)
         self._km_done = 0.0
         self.episodes = [_Episode(next(self.routes), self) for _ in range(cfg.envs)]
+        self.live = None
+        if cfg.live_view and actor.endswith("-0"):  # the first actor's first env, live in Foxglove
+            from actors.live import LiveView
+
+            self.live = LiveView(cfg.live_view, cfg.live_view_host, name=f"takead {actor}")
+
+    def close(self) -> None:
+        """Stop the live view, if any (an actor's process ending stops it too)."""
+        if self.live is not None:
+            self.live.close()
+            self.live = None
 
     # -- weights ----------------------------------------------------------------------------------
     def set_weights(self, version: int, blob: bytes) -> int:
@@ -227,6 +238,10 @@ class RolloutWorker:
                 ep.recorder.track(env)
             st.policy_steps += 1
             action = mine.action
+        if self.live is not None and i == 0:
+            probs = {k: getattr(dist, f"{k}_probs")[i] for k in ("traj", "throttle", "brake", "steer")}
+            self.live.show(env, expert, mine, shadow.driver, trigger if shadow.driver == "expert" else "",
+                           ep.spec.scenario, ep.step == 0, probs)
         ep.obs, _, terminated, truncated, _ = env.step(action)
         st.env_steps += 1
         ep.step += 1

@@ -258,6 +258,11 @@ class RolloutConfig:
     scene: bool = True
     """Store a Foxglove scene with every rollout sample (vehicles, lanes, the expert's and the
     policy's plans, who drives and why): a takeover shard opens and plays in Foxglove."""
+    live_view: int = 0
+    """Port of a live Foxglove view (foxglove-sdk's WebSocket server) streaming the first actor's
+    first env as it drives, takeovers included; 0 = off."""
+    live_view_host: str = "127.0.0.1"
+    """Address the live view binds to: loopback unless you say otherwise (e.g. 0.0.0.0 on a cluster node)."""
 
     def __post_init__(self) -> None:
         n = type(self).__name__
@@ -267,6 +272,8 @@ class RolloutConfig:
         for k in ("envs", "chunk_steps", "max_inflight", "round_stride", "slots"):
             check_field(isinstance(getattr(self, k), int) and getattr(self, k) >= 1, n, k, getattr(self, k), "must be >= 1")
         check_field(isinstance(self.scene, bool), n, "scene", self.scene, "must be true or false")
+        check_field(isinstance(self.live_view, int) and 0 <= self.live_view < 65536, n, "live_view", self.live_view,
+                    "must be a port number (0 = off)")
         check_field(isinstance(self.scenarios, tuple) and all(isinstance(x, str) for x in self.scenarios), n, "scenarios",
                     self.scenarios, "must be a list of scenario type names")
         check_field(isinstance(self.seed_base, int) and 401_000 <= self.seed_base < 1_000_000, n, "seed_base",

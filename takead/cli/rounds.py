@@ -20,6 +20,7 @@ def cmd_run(args) -> int:
     out = args.resume or args.out
     if not out:
         raise UsageError("give --out RUN_DIR (a new run) or --resume RUN_DIR")
+    _live_view(args)
     request = RunRequest(out, args.preset, tuple(args.set), args.rounds, args.actors, args.demos, args.init)
     t0 = time.perf_counter()
     with Live(console=views.console(), refresh_per_second=2, transient=True) as live:
@@ -37,6 +38,15 @@ def cmd_run(args) -> int:
     return 0
 
 
+def _live_view(args) -> None:
+    """``--live-view PORT``: the ``rollout.live_view`` override (foxglove-sdk's server on loopback)."""
+    if args.live_view is not None:
+        if not 0 < args.live_view < 65536:
+            raise UsageError(f"--live-view must be a port number, got {args.live_view}")
+        args.set = [*args.set, f"rollout.live_view={args.live_view}"]
+        print(f"live view: open ws://127.0.0.1:{args.live_view} in Foxglove (the first actor's first env)")
+
+
 def cmd_collect(args) -> int:
     from learner.collect import collect
     from takead.policy.agent import policy_config
@@ -44,6 +54,7 @@ def cmd_collect(args) -> int:
     from takead.presets import load_preset
     from takead.runtime import init_ray
 
+    _live_view(args)
     preset = load_preset(args.preset, args.set)
     ckpt = load_checkpoint(args.policy)
     if args.samples < 1 or args.actors < 1:
@@ -125,6 +136,8 @@ def add_parsers(sub) -> None:
     r.add_argument("--init", help="start from this checkpoint instead of pre-training")
     add_preset_args(r)
     r.add_argument("--quiet", action="store_true", help="no live collection view")
+    r.add_argument("--live-view", type=int, metavar="PORT",
+                   help="stream the first actor's first env to Foxglove (ws://127.0.0.1:PORT) as it drives")
     r.set_defaults(fn=cmd_run)
 
     c = sub.add_parser("collect", help="one round of takeover collection with Ray rollout actors -> RUN_DIR/store")
@@ -139,6 +152,8 @@ def add_parsers(sub) -> None:
     add_preset_args(c)
     c.add_argument("--num-cpus", type=int, help="CPUs of the local Ray instance (default: --actors)")
     c.add_argument("--quiet", action="store_true", help="no live view")
+    c.add_argument("--live-view", type=int, metavar="PORT",
+                   help="stream the first actor's first env to Foxglove (ws://127.0.0.1:PORT) as it drives")
     c.set_defaults(fn=cmd_collect)
 
     s = sub.add_parser("status", help="figures of a running or finished collection")

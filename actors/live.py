@@ -1,0 +1,55 @@
+"""A live Foxglove view of one env as it drives: foxglove-sdk's WebSocket server (loopback unless
+configured otherwise) with the same ``/takead/scene`` and ``/takead/scalars`` channels a recording
+has. Open Foxglove → "Open connection" → ``ws://127.0.0.1:PORT`` and watch takeovers happen."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from actors.recording import EXPERT_PLAN_RGBA, POLICY_PLAN_RGBA, lanes_of, scene_of
+from takead.data.scene import SCALARS_JSON_SCHEMA, scene_update, step_scalars, to_world
+
+
+class LiveView:
+    """One server and its two channels; :meth:`show` logs a step (a no-op while nobody watches)."""
+
+    def __init__(self, port: int, host: str = "127.0.0.1", name: str = "takead"):
+        import foxglove
+        from foxglove.channels import SceneUpdateChannel
+
+        self.context = foxglove.Context()
+        self.server = foxglove.start_server(name=name, host=host, port=port, context=self.context)
+        self.scene = SceneUpdateChannel("/takead/scene", context=self.context)
+        self.scalars = foxglove.Channel("/takead/scalars", schema=SCALARS_JSON_SCHEMA, message_encoding="json",
+                                        context=self.context)
+        self.port = self.server.port
+        self._ids: set[str] = set()
+
+    def show(self, env, expert, policy, driver: str, trigger: str, scenario: str, new_episode: bool,
+             probs: dict[str, np.ndarray] | None = None) -> None:
+        """Log the current state of ``env``: vehicles, both plans, who drives and why (and the lanes
+        and a cleared view when ``new_episode``)."""
+        if not (self.scene.has_sinks() or self.scalars.has_sinks()):
+            return
+        now = time.time_ns()
+        scene = scene_of(env, with_lanes=False)
+        x, y, heading = scene["ego"]
+        paths = [("plan/expert", to_world(expert.plan, x, y, heading), EXPERT_PLAN_RGBA),
+                 ("plan/policy", to_world(policy.plan, x, y, heading), POLICY_PLAN_RGBA)]
+        label = f"{driver}{': ' + trigger if trigger else ''} ({scenario})"
+        full = {**scene, "lanes": lanes_of(env) if new_episode else None, "paths": paths,
+                "labels": [("state", label, x, y)]}
+        update, self._ids = scene_update(full, now, self._ids, clear=new_episode)
+        self.scene.log(update, log_time=now)
+        c, e = policy.control, expert.control
+        arrays = {"obs/ego": np.array([env.vehicle.speed]), "expert/control": np.array([e.throttle, e.brake, e.steer]),
+                  "policy/control": np.array([c.throttle, c.brake, c.steer]),
+                  **{f"policy/{k}_probs": v for k, v in (probs or {}).items()}}
+        meta = {"kind": "takeover" if driver == "expert" else "policy", "trigger": trigger, "driver": driver,
+                "scenario": scenario}
+        self.scalars.log(step_scalars(arrays, meta), log_time=now)
+
+    def close(self) -> None:
+        self.server.stop()
