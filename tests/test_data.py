@@ -504,3 +504,23 @@ def test_writer_misuse(tmp_path, schema):
             w3.write(a, {}, 0, scene={"vehicles": [(0, 0, 0, 5, 2, (255, 0, 0, 255), "ego")], "lanes": None})
     with pytest.raises(DataError, match="shape"):
         FieldSpec("x", "<f4", (-1,))
+
+
+def test_data_scene_adds_an_ego_frame_scene_to_a_recording_without_one(tmp_path, schema, capsys):
+    path = tmp_path / "d" / "noscene.mcap"
+    path.parent.mkdir()
+    samples, metas = write_file(path, schema, n=5, scene=False)
+    before = read_samples(path)
+    assert run_cli(["data", "scene", str(tmp_path / "d")]) == 0
+    assert "added 5 scenes (frame ego)" in capsys.readouterr().out
+    after = read_samples(path)
+    assert all(np.array_equal(after.arrays[k], before.arrays[k]) for k in before.arrays) and after.meta == before.meta
+    counts = {c["topic"]: c["messages"] for c in inspect(path)["files"][0]["channels"]}
+    assert counts == {SAMPLE_TOPIC: 5, SCALARS_TOPIC: 5, SCENE_TOPIC: 5}  # scalars kept, not doubled
+    schema_rec = next(r for r in StreamReader(str(path)).records if getattr(r, "name", None) == "foxglove.SceneUpdate")
+    scene = _proto_class(schema_rec).FromString(_records(path, SCENE_TOPIC)[0].data)
+    ids = {e.id for e in scene.entities}
+    assert {"ego", "lanes", "plan/expert"} <= ids and all(e.frame_id == "ego" for e in scene.entities)
+    assert run_cli(["data", "scene", str(path)]) == 0
+    assert "has a scene channel already" in capsys.readouterr().out
+    assert run_cli(["data", "scene", str(tmp_path / "missing")]) == 2

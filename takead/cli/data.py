@@ -1,4 +1,4 @@
-"""``takead data inspect|check``: look into and repair sample files."""
+"""``takead data inspect|check|scene``: look into, repair and add Foxglove scenes to sample files."""
 
 from __future__ import annotations
 
@@ -61,8 +61,29 @@ def cmd_check(args: argparse.Namespace) -> int:
     return 0 if all_ok else 1
 
 
+def cmd_scene(args: argparse.Namespace) -> int:
+    """Add scene (and scalars) channels to every recording under PATH that has none."""
+    from takead.data.mcap_io import add_scenes
+
+    if not Path(args.path).exists():
+        _error("scene", f"{args.path}: no such file or directory")
+        return 2
+    files = [f for f in mcap_files(args.path, recursive=True) if not f.name.endswith(".recovered.mcap")]
+    if not files:
+        _error("scene", f"{args.path}: no *.mcap files in it or below")
+        return 1
+    for f in files:
+        try:
+            n = add_scenes(f)
+        except DataError as exc:
+            _error("scene", str(exc))
+            return 1
+        print(f"{f}: {f'added {n} scenes (frame ego)' if n else 'has a scene channel already, left as it is'}")
+    return 0
+
+
 def add_parsers(subparsers) -> None:
-    """``data inspect PATH [--json]`` and ``data check PATH [--no-recover]``."""
+    """``data inspect PATH [--json]``, ``data check PATH [--no-recover]`` and ``data scene PATH``."""
     p = subparsers.add_parser("data", help="inspect and check/recover MCAP sample files")
     sub = p.add_subparsers(dest="data_command", title="subcommands", required=True)
     i = sub.add_parser("inspect", help="channels, schema, time range and per-field statistics")
@@ -73,4 +94,7 @@ def add_parsers(subparsers) -> None:
     c.add_argument("path", help="an .mcap file or a directory of them")
     c.add_argument("--no-recover", action="store_true", help="only report, write no recovered file")
     c.set_defaults(fn=cmd_check)
+    sc = sub.add_parser("scene", help="add Foxglove scene (and scalars) channels to recordings made without them")
+    sc.add_argument("path", help="an .mcap file or a directory of them (searched below too)")
+    sc.set_defaults(fn=cmd_scene)
     sub.metavar = "{" + ",".join(sub.choices) + "}"  # what a missing subcommand error names

@@ -387,6 +387,52 @@ def check_file(path: PathLike, recover: bool = True) -> CheckResult:
     return result
 
 
+def add_scenes(path: PathLike) -> int:
+    """Give a recording made without scenes (``--no-scene``, ``rollout.scene=false``, older files)
+    a ``/takead/scene`` channel drawn from each sample alone (frame ``ego``:
+    :func:`takead.data.scene.ego_frame_scene`) and a ``/takead/scalars`` channel if it lacks one.
+    Every existing message is kept; the file is replaced atomically. Returns the scenes added (0 if
+    the file already has a scene channel)."""
+    from takead.data.scene import ego_frame_scene
+
+    path = Path(path)
+    with open(path, "rb") as f:
+        opened = _Opened(path, f)
+        topics = {c.topic for c in opened.summary.channels.values()}
+        if SCENE_TOPIC in topics:
+            return 0
+        schemas, channels = dict(opened.summary.schemas), dict(opened.summary.channels)
+        messages = [m for _, m in opened.messages()]
+    with atomic_path(path) as tmp, open(tmp, "wb") as out:
+        w = Writer(out, compression=CompressionType.ZSTD)
+        w.start(profile="", library="takead data scene")
+        sid = {old: w.register_schema(s.name, s.encoding, s.data) for old, s in schemas.items()}
+        cid = {old: w.register_channel(c.topic, c.message_encoding, sid.get(c.schema_id, 0), dict(c.metadata))
+               for old, c in channels.items()}
+        scene_ch = w.register_channel(SCENE_TOPIC, "protobuf", w.register_schema(
+            SCENE_SCHEMA.name, SCENE_SCHEMA.encoding, SCENE_SCHEMA.data))
+        scalars_ch = None if SCALARS_TOPIC in topics else w.register_channel(SCALARS_TOPIC, "json", w.register_schema(
+            SCALARS_SCHEMA_NAME, "jsonschema", json.dumps(SCALARS_JSON_SCHEMA).encode()))
+        ids: set[str] = set()
+        added = 0
+        for m in messages:
+            w.add_message(cid[m.channel_id], log_time=m.log_time, data=m.data, publish_time=m.publish_time,
+                          sequence=m.sequence)
+            if m.channel_id != opened.channel.id:
+                continue
+            arrays, meta = opened.schema.decode(m.data)
+            update, ids = scene_update(ego_frame_scene(arrays), m.log_time, ids)
+            w.add_message(scene_ch, log_time=m.log_time, data=update.encode(), publish_time=m.log_time, sequence=added)
+            if scalars_ch is not None:
+                w.add_message(scalars_ch, log_time=m.log_time, data=json.dumps(step_scalars(arrays, meta)).encode(),
+                              publish_time=m.log_time, sequence=added)
+            added += 1
+        w.finish()
+        out.flush()
+        os.fsync(out.fileno())
+    return added
+
+
 # -------------------------------------------------------------------------- inspecting
 def _stats(batch: SampleBatch) -> dict[str, dict]:
     out = {}
@@ -444,5 +490,5 @@ def inspect(path: PathLike) -> dict:
 
 __all__ = [
     "SAMPLE_TOPIC", "SCENE_TOPIC", "SCALARS_TOPIC", "SampleWriter", "SampleBatch", "CheckResult",
-    "read_samples", "read_dir", "count_samples", "check_file", "inspect", "inspect_file", "mcap_files",
+    "read_samples", "read_dir", "count_samples", "check_file", "inspect", "inspect_file", "mcap_files", "add_scenes",
 ]

@@ -153,3 +153,23 @@ def step_scalars(arrays: dict, meta: dict) -> dict:
     out["takeover"] = 1.0 if meta.get("kind") == "takeover" else 0.0  # demos have no kind: the expert just drives
     out.update({k: str(meta[k]) for k in ("trigger", "kind", "driver", "scenario") if k in meta})
     return out
+
+
+EGO_FRAME_RGBA = {"ego": (0.2, 0.85, 0.3, 1.0), "agent": (0.35, 0.6, 0.95, 1.0), "emergency": (0.95, 0.2, 0.2, 1.0)}
+EGO_SIZE = (5.0, 2.0)  # highway-env's vehicle: length, width [m]
+
+
+def ego_frame_scene(arrays: dict) -> dict:
+    """A scene (frame ``ego``: x forward, y to the right) from one sample alone, for recordings made
+    without scenes: the ego box, the noise-free agents (``truth/agents``), the lanes the policy saw,
+    and the expert's and the policy's plans."""
+    vehicles = [(0.0, 0.0, 0.0, *EGO_SIZE, EGO_FRAME_RGBA["ego"], "ego")]
+    for k, (x, y, _, _, c, s, length, width, emergency, valid) in enumerate(np.asarray(arrays["truth/agents"], float)):
+        if valid > 0:
+            rgba = EGO_FRAME_RGBA["emergency" if emergency > 0 else "agent"]
+            vehicles.append((x, y, math.atan2(s, c), length, width, rgba, f"agent{k}"))
+    lanes = [[tuple(p) for p in lane] for lane, attrs in zip(arrays["obs/lanes"], arrays["obs/lane_attrs"]) if attrs[0] > 0]
+    paths = [("plan/expert", [tuple(p) for p in np.asarray(arrays["expert/plan"], float)], (0.1, 0.9, 0.3, 1.0))]
+    if "policy/plan" in arrays:
+        paths.append(("plan/policy", [tuple(p) for p in np.asarray(arrays["policy/plan"], float)], (0.95, 0.25, 0.2, 1.0)))
+    return {"vehicles": vehicles, "lanes": lanes, "paths": paths, "frame": "ego"}  # lanes: this step's, every step
