@@ -41,6 +41,7 @@ def test_scenario_filter(capsys):
     (["eval", "--env", "highway-v0", "--config", "{lanes: 3"], "--config is not valid JSON"),
     (["eval", "--env", "highway-v0", "--config", '{"lanes": 3}'], "highway-v0 has no key(s) ['lanes']"),
     (["eval", "--policy", "pilot"], "unknown policy 'pilot'"),
+    (["eval", "--live-view", "8765"], "--live-view shows the routes driven in this process: use it with --workers 1"),
     (["eval", "--policy", "/nonexistent/ckpt"], "--policy '/nonexistent/ckpt': not a checkpoint directory (no such directory)"),
     (["eval", "--policy", "results/checkpoints/il?temperature=abc", "--routes", "1"],
      "policy.temperature = 'abc': must be a number, got str"),

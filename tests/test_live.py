@@ -90,3 +90,32 @@ def test_only_the_first_actor_serves_and_a_bad_port_is_refused(tiny_ckpt):
     assert w.live is None
     with pytest.raises(InputError, match="live_view = 70000: must be a port number"):
         RolloutConfig(live_view=70000)
+
+
+def test_eval_streams_the_route_it_drives(capsys):
+    from takead.cli import main
+
+    port = _free_port()
+    seen, ready, stop = {}, threading.Event(), threading.Event()
+    result = {}
+
+    def evaluate():
+        result["code"] = main(["eval", "--policy", "idm", "--routes", "1", "--workers", "1", "--quiet",
+                               "--live-view", str(port)])
+
+    runner = threading.Thread(target=evaluate)
+    runner.start()
+    for _ in range(100):  # the server starts with the command
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=1).close()
+            break
+        except OSError:
+            runner.join(0.1)
+    client = threading.Thread(target=lambda: asyncio.run(_watch(f"ws://127.0.0.1:{port}", seen, ready, stop)))
+    client.start()
+    runner.join(300)
+    stop.set()
+    client.join(30)
+    printed = capsys.readouterr()
+    assert result["code"] == 0 and f"live view: open ws://127.0.0.1:{port}" in printed.out + printed.err
+    assert {"/takead/scene", "/takead/scalars"} <= set(seen["channels"]) and seen.get("frames", {}).get("/takead/scene")

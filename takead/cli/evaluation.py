@@ -48,6 +48,10 @@ def cmd_eval(args) -> int:
     specs = _specs(args)
     at_least_one("--workers", args.workers)
     console = views.console()
+    view = None
+    if args.live_view is not None:
+        policy, view = _live(policy, args)
+        console.print(f"live view: open ws://127.0.0.1:{view.port} in Foxglove")
     t0 = time.perf_counter()
     with views.count_progress("eval", args.policy, len(specs), args.quiet) as update:
         logs = evaluate(policy, specs, args.workers, pools(args.workers),
@@ -63,7 +67,23 @@ def cmd_eval(args) -> int:
     if args.json:  # deterministic: the same routes and seeds give the same file, whatever --workers
         write_json(args.json, out)
         console.print(f"wrote {args.json} ({wall:.0f} s with {args.workers} worker(s))")
+    if view is not None:
+        view.close()
     return 0
+
+
+def _live(policy, args):
+    """``--live-view PORT``: the policy wrapped to stream every step to Foxglove (this process only)."""
+    from actors.live import LivePolicy, LiveView
+    from takead.policy import PolicySpec
+
+    if args.workers != 1:
+        raise UsageError("--live-view shows the routes driven in this process: use it with --workers 1")
+    if not 0 < args.live_view < 65536:
+        raise UsageError(f"--live-view must be a port number, got {args.live_view}")
+    view = LiveView(args.live_view)
+    make = policy.make
+    return PolicySpec(policy.name, lambda: LivePolicy(make(), view, policy.name)), view
 
 
 def _eval_doc(path: str) -> dict:
@@ -182,6 +202,8 @@ def add_parsers(sub) -> None:
     e.add_argument("--scenario", help="only this scenario type")
     e.add_argument("--routes", type=int, help="the first N routes of the split, spread over scenario types")
     e.add_argument("--workers", type=int, default=2, help="parallel route workers (Ray actors; 1 = in process)")
+    e.add_argument("--live-view", type=int, metavar="PORT",
+                   help="stream every route to Foxglove (ws://127.0.0.1:PORT) as it is driven (with --workers 1)")
     e.add_argument("--json", help="write the report as JSON here")
     e.add_argument("--env", help="any highway-env id (zero-shot), instead of the suite")
     e.add_argument("--config", default="{}", help="JSON config for --env")
