@@ -111,11 +111,18 @@ def test_bad_actions_are_refused():
         env.step(np.array([np.nan, 0.0]))
 
 
-def test_a_fresh_interpreter_makes_a_scenario_env_by_its_module_qualified_id():
+def test_a_fresh_interpreter_makes_a_scenario_env_by_its_id():
     import subprocess
     import sys
 
-    code = ("import gymnasium as gym; env = gym.make('takead.scenarios:takead/merge-v0'); env.reset(seed=0); "
-            "print(type(env.unwrapped).__name__)")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
-    assert out.returncode == 0 and out.stdout.strip() == "ScenarioEnv", out.stderr[-2000:]
+    for code in ("import gymnasium as gym; env = gym.make('takead.scenarios:takead/merge-v0')",
+                 "import takead, gymnasium as gym; env = gym.make('takead/merge-v0')"):
+        code += "; env.reset(seed=0); print(type(env.unwrapped).__name__)"
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+        assert out.returncode == 0 and out.stdout.strip() == "ScenarioEnv", out.stderr[-2000:]
+
+
+def test_the_ids_registered_on_import_are_the_catalogs():
+    from takead.envs import SCENARIO_NAMES
+
+    assert SCENARIO_NAMES == tuple(SCENARIOS)

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import gymnasium as gym
 
+from takead.envs import env_id, register_envs
 from takead.errors import InputError
 from takead.scenarios.base import ScenarioEnv
 from takead.scenarios.catalog import SCENARIOS
@@ -56,10 +57,6 @@ class RouteSpec:
     @property
     def env_id(self) -> str:
         return env_id(self.scenario)
-
-
-def env_id(scenario: str) -> str:
-    return f"takead/{scenario}-v0"
 
 
 def check_scenario(name: str) -> ScenarioType:
@@ -103,10 +100,7 @@ def make_env(route_or_scenario, split: str = "train", render_mode: str | None = 
     return gym.make(env_id(name), config=config, render_mode=render_mode, disable_env_checker=True)
 
 
-for _name in SCENARIOS:
-    if env_id(_name) not in gym.registry:
-        gym.register(env_id(_name), entry_point="takead.scenarios.base:ScenarioEnv",
-                     kwargs={"config": {"scenario": _name}})
+register_envs()  # already done by ``import takead``; kept for a caller that imports this module alone
 
 __all__ = ["SCENARIOS", "RouteSpec", "ScenarioEnv", "TEST_SEED_BASE", "VAL_SEED_BASE", "VAL_SEED_END", "check_scenario",
            "env_id", "make_env", "split_of_seed", "split_routes"]
