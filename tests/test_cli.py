@@ -132,3 +132,10 @@ def test_the_per_type_table_names_why_a_route_without_an_infraction_failed():
     console.print(per_type_table(report))
     text = console.export_text()
     assert "collision_vehicle×1" in text and "off_road×1" in text
+
+
+def test_help_shows_each_options_default(capsys):
+    with pytest.raises(SystemExit):
+        main(["eval", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "(default: idm)" in text and "(default: 2)" in text and "(default: test)" in text

@@ -18,8 +18,28 @@ from takead.errors import InputError
 GROUPS = (evaluation, training, data, rounds, experiment, configs)
 
 
+class _Help(argparse.HelpFormatter):
+    """Each option's help ends with its default, where it has a meaningful one."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        d = action.default
+        if action.option_strings and "%(default)" not in text and d not in (None, False, [], argparse.SUPPRESS) \
+                and not isinstance(action, argparse._VersionAction):
+            text += " (default: %(default)s)"
+        return text
+
+
+class _Parser(argparse.ArgumentParser):
+    """Every parser and subparser of the command line, with :class:`_Help`."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", _Help)
+        super().__init__(*args, **kwargs)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="takead", description="TakeAD on highway-env: imitation pre-training, takeover "
+    p = _Parser(prog="takead", description="TakeAD on highway-env: imitation pre-training, takeover "
                                 "collection on Ray and preference post-optimisation, closed-loop evaluation")
     p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = p.add_subparsers(dest="command", required=True)

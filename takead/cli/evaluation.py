@@ -197,8 +197,8 @@ def cmd_ablate_policy(args) -> int:
 def add_parsers(sub) -> None:
     e = sub.add_parser("eval", help="closed-loop evaluation with Bench2Drive-style metrics")
     e.add_argument("--policy", default="idm", help="idm | constant | expert | expert-binned | a checkpoint directory "
-                   "(DIR or DIR?mode=trajectory&creeping=false)")
-    e.add_argument("--split", default="test", choices=["train", "val", "test"])
+                   "(DIR or DIR?mode=trajectory&creeping=false) | module.path:factory | an installed plugin's name")
+    e.add_argument("--split", default="test", choices=["train", "val", "test"], help="route split")
     e.add_argument("--scenario", help="only this scenario type")
     e.add_argument("--routes", type=int, help="the first N routes of the split, spread over scenario types")
     e.add_argument("--workers", type=int, default=2, help="parallel route workers (Ray actors; 1 = in process)")
@@ -222,7 +222,7 @@ def add_parsers(sub) -> None:
     t = sub.add_parser("triggers", help="what each takeover trigger catches: the policy keeps driving with the "
                        "expert in shadow; takeover starts per trigger by scenario type, lateral offset and outcome")
     t.add_argument("--policy", required=True, help="checkpoint directory")
-    t.add_argument("--split", default="val", choices=["train", "val", "test"])
+    t.add_argument("--split", default="val", choices=["train", "val", "test"], help="route split")
     t.add_argument("--scenario", help="only this scenario type")
     t.add_argument("--routes", type=int, help="the first N routes of the split, spread over scenario types")
     t.add_argument("--workers", type=int, default=2)
@@ -237,7 +237,7 @@ def add_parsers(sub) -> None:
     ab = sub.add_parser("ablate-policy", help="Table IV: trajectory only / control only / hybrid (Eq. 10) / "
                         "hybrid + creeping, then the control-layer options (ensemble arbitration, graded brake, v1 steer)")
     ab.add_argument("--policy", required=True, help="checkpoint directory")
-    ab.add_argument("--split", default="test", choices=["train", "val", "test"])
+    ab.add_argument("--split", default="test", choices=["train", "val", "test"], help="route split")
     ab.add_argument("--scenario", help="only this scenario type")
     ab.add_argument("--routes", type=int, help="the first N routes of the split")
     ab.add_argument("--workers", type=int, default=2)
@@ -248,7 +248,7 @@ def add_parsers(sub) -> None:
     r = sub.add_parser("render", help="write a short video (GIF) of one route")
     r.add_argument("--scenario", default="hard_brake")
     r.add_argument("--seed", type=int, default=1_000_000)
-    r.add_argument("--split", default="test", choices=["train", "val", "test"])
+    r.add_argument("--split", default="test", choices=["train", "val", "test"], help="route split")
     r.add_argument("--env", help="any highway-env id instead of a scenario")
     r.add_argument("--policy", default="idm")
     r.add_argument("--every", type=int, default=1, help="keep every k-th frame")
