@@ -117,3 +117,28 @@ def test_the_check_catches_an_upward_import_a_cycle_and_a_stray_ray_remote():
     assert "takead.evaluate (core) imports learner.roles (learner)" in found
     assert any(v.startswith("import cycle:") and "takead.metrics" in v for v in found)
     assert "actors.demo applies ray.remote (only learner.roles does)" in found
+
+
+def test_no_committed_file_carries_a_path_of_the_machine_it_was_made_on():
+    """Results, checkpoint metadata and docs name paths relative to the run or the repository;
+    the container image's own home (/home/ray/…) is the one absolute home a file may name."""
+    import re
+    import subprocess
+
+    root = Path(__file__).resolve().parents[1]
+    listed = subprocess.run(["git", "ls-files"], cwd=root, capture_output=True, text=True)
+    files = listed.stdout.split() if listed.returncode == 0 else [str(p.relative_to(root)) for p in root.rglob("*")
+                                                                  if p.is_file() and ".git" not in p.parts]
+    machine = re.compile(r"(?<![\w./-])/(?:work|root|Users|home/(?!ray/))[\w./-]*")  # docs may show /tmp/ examples
+    made = re.compile(r"(?<![\w./-])/(?:tmp|work|root|Users|home)/[\w./-]*")  # what a results or metadata file may not
+    found = []
+    for name in files:
+        path = root / name
+        if path.suffix in (".png", ".gif", ".safetensors", ".mcap") or not path.is_file():
+            continue
+        try:
+            text = path.read_text()
+        except UnicodeDecodeError:
+            continue
+        found += [f"{name}: {m.group(0)}" for m in (made if path.suffix == ".json" else machine).finditer(text)]
+    assert not found, found[:10]
