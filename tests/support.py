@@ -108,3 +108,21 @@ def wait_for_metrics(url: str, names: list[str], timeout: float = 60.0) -> dict[
         lines.append(f"  expected {n}; exported instead: {near or 'nothing like it'}")
     raise AssertionError(f"{len(missing)} of {len(names)} metric names are not exported by {url}:\n"
                          + "\n".join(lines))
+
+
+def scene_messages(path) -> list:
+    """Every ``/takead/scene`` message of an MCAP file, decoded as Foxglove does: with the protobuf
+    FileDescriptorSet the file itself carries for ``foxglove.SceneUpdate`` (read with the mcap reader)."""
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        schema = next(s for s in summary.schemas.values() if s.name == "foxglove.SceneUpdate")
+        assert schema.encoding == "protobuf"
+        pool = descriptor_pool.DescriptorPool()
+        for fd in descriptor_pb2.FileDescriptorSet.FromString(schema.data).file:
+            pool.Add(fd)
+        cls = message_factory.GetMessageClass(pool.FindMessageTypeByName("foxglove.SceneUpdate"))
+        return [cls.FromString(m.data) for _, _, m in reader.iter_messages(topics=["/takead/scene"])]

@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 import torch
-from support import local_metrics_url, wait_for_metrics
+from support import local_metrics_url, scene_messages, wait_for_metrics
 
 from actors.rollout import RolloutWorker, Segment, slot_routes, takeover_schema
 from actors.takeover import TakeoverMonitor, discard_reason
@@ -207,8 +207,6 @@ def test_store_acknowledged_segments_survive_a_crash(worker_segments, tmp_path):
 def test_a_takeover_shard_plays_in_foxglove(worker_segments, tmp_path):
     """Stored segments carry their scenes and scalars; the shard's log times put the segments one
     after another, each at the pace it was driven."""
-    from foxglove.messages import SceneUpdate
-    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
     from mcap.reader import make_reader
 
     _, segs, _, ck = worker_segments
@@ -217,10 +215,6 @@ def test_a_takeover_shard_plays_in_foxglove(worker_segments, tmp_path):
     for seg in kept:
         store.add(seg)
     store.close()
-    pool = descriptor_pool.DescriptorPool()
-    for f in descriptor_pb2.FileDescriptorSet.FromString(SceneUpdate.get_schema().data).file:
-        pool.Add(f)
-    scene_cls = message_factory.GetMessageClass(pool.FindMessageTypeByName("foxglove.SceneUpdate"))
     shard = next((tmp_path / "store").rglob("*.mcap"))
     with open(shard, "rb") as f:
         msgs = [(c.topic, m.log_time, m.data) for _, c, m in make_reader(f).iter_messages(log_time_order=False)]
@@ -231,7 +225,7 @@ def test_a_takeover_shard_plays_in_foxglove(worker_segments, tmp_path):
     assert times == sorted(times) and len(set(times)) == n
     first_gap = times[len(kept[0].samples)] - times[len(kept[0].samples) - 1]
     assert first_gap >= 1_000_000_000 and times[1] - times[0] == pytest.approx(0.2e9, rel=0.01)  # 5 Hz steps
-    first = scene_cls.FromString(by["/takead/scene"][0][1])
+    first = scene_messages(shard)[0]
     assert first.deletions[0].type == 1  # ALL: a segment starts on a clean view
     ids = {e.id for e in first.entities}
     assert {"lanes", "plan/expert", "plan/policy", "state"} <= ids and any(e.cubes for e in first.entities)

@@ -7,6 +7,7 @@ import numpy as np
 from actors.demo import INDEX, collect_demos, load_index
 from takead.cli import main
 from takead.data import read_dir, read_samples
+from support import scene_messages
 
 
 def test_demos_are_recorded_and_resume_without_duplicates(tmp_path):
@@ -27,6 +28,10 @@ def test_demos_are_recorded_and_resume_without_duplicates(tmp_path):
     assert np.isfinite(batch.arrays["expert/plan"]).all()
     assert batch.arrays["truth/future_valid"].any()
     assert {m["trigger"] for m in batch.meta} == {"demo"}
+    shard = tmp_path / kept[0].file
+    scenes = scene_messages(shard)  # a demo opens in Foxglove: one scene per sample, lanes in the first
+    assert len(scenes) == kept[0].samples and "lanes" in {e.id for e in scenes[0].entities}
+    assert all(e.frame_id == "world" and e.cubes for s in scenes for e in s.entities if e.id.startswith("v"))
 
 
 def test_a_shard_without_an_index_line_is_counted_not_redone(tmp_path):
