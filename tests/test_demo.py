@@ -3,11 +3,11 @@
 import json
 
 import numpy as np
+from support import scene_messages
 
 from actors.demo import INDEX, collect_demos, load_index
 from takead.cli import main
 from takead.data import read_dir, read_samples
-from support import scene_messages
 
 
 def test_demos_are_recorded_and_resume_without_duplicates(tmp_path):
