@@ -233,6 +233,12 @@ def test_a_takeover_shard_plays_in_foxglove(worker_segments, tmp_path):
     assert label.startswith("takeover: ") and kept[0].scenario in label
     scalars = json.loads(by["/takead/scalars"][0][1])
     assert scalars["takeover"] == 1.0 and {"policy_throttle", "expert_steer", "policy_top1_traj"} <= set(scalars)
+    # the scene channel alone draws the frame (vehicles, lanes, both plans, the label)
+    from takead.data.scene_frame import draw_frame, scene_state
+
+    shown, count = scene_state(shard, 3)
+    assert count == n and {"lanes", "plan/expert", "plan/policy", "state"} <= set(shown)
+    assert draw_frame(shard, tmp_path / "frame.png", 3) == len(shown) and (tmp_path / "frame.png").stat().st_size > 10_000
 
 
 def test_store_refuses_a_bad_segment_and_keeps_what_it_has(worker_segments, tmp_path):

@@ -521,6 +521,8 @@ def test_data_scene_adds_an_ego_frame_scene_to_a_recording_without_one(tmp_path,
     scene = _proto_class(schema_rec).FromString(_records(path, SCENE_TOPIC)[0].data)
     ids = {e.id for e in scene.entities}
     assert {"ego", "lanes", "plan/expert"} <= ids and all(e.frame_id == "ego" for e in scene.entities)
+    assert run_cli(["data", "frame", str(path), "--index", "2", "--out", str(tmp_path / "f.png")]) == 0
+    assert (tmp_path / "f.png").is_file() and "entities" in capsys.readouterr().out
     assert run_cli(["data", "scene", str(path)]) == 0
     assert "has a scene channel already" in capsys.readouterr().out
     assert run_cli(["data", "scene", str(tmp_path / "missing")]) == 2

@@ -82,6 +82,22 @@ def cmd_scene(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_frame(args: argparse.Namespace) -> int:
+    """Draw one frame of a recording's scene channel to a PNG."""
+    from takead.data.scene_frame import draw_frame
+
+    if not Path(args.path).is_file():
+        _error("frame", f"{args.path}: no such file")
+        return 2
+    try:
+        n = draw_frame(args.path, args.out, args.index)
+    except DataError as exc:
+        _error("frame", str(exc))
+        return 1
+    print(f"wrote {args.out} ({n} entities)")
+    return 0
+
+
 def add_parsers(subparsers) -> None:
     """``data inspect PATH [--json]``, ``data check PATH [--no-recover]`` and ``data scene PATH``."""
     p = subparsers.add_parser("data", help="inspect and check/recover MCAP sample files")
@@ -97,4 +113,9 @@ def add_parsers(subparsers) -> None:
     sc = sub.add_parser("scene", help="add Foxglove scene (and scalars) channels to recordings made without them")
     sc.add_argument("path", help="an .mcap file or a directory of them (searched below too)")
     sc.set_defaults(fn=cmd_scene)
+    fr = sub.add_parser("frame", help="draw one frame of a recording's scene channel (seen from above) to a PNG")
+    fr.add_argument("path", help="an .mcap file with a /takead/scene channel")
+    fr.add_argument("--index", type=int, default=-1, help="which scene message (negative: from the end)")
+    fr.add_argument("--out", default="frame.png", help="the PNG to write")
+    fr.set_defaults(fn=cmd_frame)
     sub.metavar = "{" + ",".join(sub.choices) + "}"  # what a missing subcommand error names
