@@ -272,7 +272,7 @@ class RoundLoop:
 
     def demos(self) -> None:
         actors = self.preset.run.actors
-        collect_demos(self.demo_dir, self.preset.demos.samples, actors, scene=False, pools=pools(actors),
+        collect_demos(self.demo_dir, self.preset.demos.samples, actors, scene=self.preset.demos.scene, pools=pools(actors),
                       expert=self.preset.expert, noise=self.preset.demos.noise)
 
     def pretrain(self) -> None:

@@ -561,9 +561,13 @@ class DemoConfig:
     samples: int = 20000
     """Stop once the demo directory holds this many samples."""
     noise: NoiseConfig = field(default_factory=NoiseConfig)
+    scene: bool = True
+    """Record a Foxglove scene with every demo sample (about 1.5× the file size), so the demos open
+    and play in Foxglove."""
 
     def __post_init__(self) -> None:
         check_field(isinstance(self.samples, int) and self.samples >= 1, "DemoConfig", "samples", self.samples, "must be >= 1")
+        check_field(isinstance(self.scene, bool), "DemoConfig", "scene", self.scene, "must be true or false")
 
 
 @dataclass(frozen=True)
