@@ -19,6 +19,7 @@ pip:
   - "gymnasium>=1.0,<1.5"
   - "numpy>=1.26"
   - "mcap>=1.2"
+  - "foxglove-sdk>=0.30"
   - "zstandard>=0.22"
   - "safetensors>=0.4"
   - "rich>=13"
