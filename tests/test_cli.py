@@ -131,7 +131,7 @@ def test_the_per_type_table_names_why_a_route_without_an_infraction_failed():
     console = Console(width=200, record=True)
     console.print(per_type_table(report))
     text = console.export_text()
-    assert "collision_vehicle×1" in text and "off_road×1" in text
+    assert "collision_vehicle×1" in text and "off_road×1" in text and "off-road %" in text and "1.2" in text  # 3.6 / 3
 
 
 def test_help_shows_each_options_default(capsys):

@@ -50,7 +50,7 @@ def per_type_table(report: dict) -> Table:
     for r in report["routes"]:
         rows[r["scenario"]].append(r)
     t = Table(title="per scenario type")
-    for col in ("scenario", "routes", "DS", "SR (%)", "RC", "infractions"):
+    for col in ("scenario", "routes", "DS", "SR (%)", "RC", "off-road %", "infractions"):
         t.add_column(col, justify="left" if col in ("scenario", "infractions") else "right")
     for name, rs in rows.items():
         kinds: dict[str, int] = defaultdict(int)
@@ -64,6 +64,7 @@ def per_type_table(report: dict) -> Table:
         t.add_row(name, str(len(rs)), f"{sum(r['score'] for r in rs) / len(rs):.1f}",
                   f"{100 * sum(r['success'] for r in rs) / len(rs):.0f}",
                   f"{sum(r['completion'] for r in rs) / len(rs):.1f}",
+                  f"{sum(r.get('off_road_pct', 0.0) for r in rs) / len(rs):.1f}",
                   ", ".join(f"{k}×{v}" for k, v in sorted(kinds.items())))
     return t
 
