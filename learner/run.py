@@ -363,6 +363,7 @@ def run(request: RunRequest, resume: bool = False, auto_resume: bool = False, lo
         if saved is not None:
             log(f"extending {out} from {saved['config']['run']['rounds']} to {preset.run.rounds} rounds")
             prog.done = [k for k in prog.done if k != "test"]  # the round to test is chosen again
+            prog.save()  # durable before any stage runs: a crash now must not keep the old choice
         write_json(out / RUNCFG, {"request": {k: v for k, v in asdict(request).items() if k != "out"},
                                   "config": asdict(preset)})
     cfg = preset.run
