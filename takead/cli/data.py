@@ -35,15 +35,23 @@ def cmd_inspect(args: argparse.Namespace) -> int:
     return 0
 
 
+def _recordings(cmd: str, path: str) -> list[Path] | int:
+    """The recordings in or below ``path`` (recovered copies left out), or the exit status of an error."""
+    if not Path(path).exists():
+        _error(cmd, f"{path}: no such file or directory")
+        return 2
+    files = [f for f in mcap_files(path, recursive=True) if not f.name.endswith(".recovered.mcap")]
+    if not files:
+        _error(cmd, f"{path}: no *.mcap files in it or below")
+        return 1
+    return files
+
+
 def cmd_check(args: argparse.Namespace) -> int:
     """One line per file: ok / recovered N of M messages into X / failed. 0 only if all are ok."""
-    if not Path(args.path).exists():
-        _error("check", f"{args.path}: no such file or directory")
-        return 2
-    files = [f for f in mcap_files(args.path, recursive=True) if not f.name.endswith(".recovered.mcap")]
-    if not files:
-        _error("check", f"{args.path}: no *.mcap files in it or below")
-        return 1
+    files = _recordings("check", args.path)
+    if isinstance(files, int):
+        return files
     all_ok = True
     for f in files:
         r = check_file(f, recover=not args.no_recover)
@@ -65,13 +73,9 @@ def cmd_scene(args: argparse.Namespace) -> int:
     """Add scene (and scalars) channels to every recording under PATH that has none."""
     from takead.data.mcap_io import add_scenes
 
-    if not Path(args.path).exists():
-        _error("scene", f"{args.path}: no such file or directory")
-        return 2
-    files = [f for f in mcap_files(args.path, recursive=True) if not f.name.endswith(".recovered.mcap")]
-    if not files:
-        _error("scene", f"{args.path}: no *.mcap files in it or below")
-        return 1
+    files = _recordings("scene", args.path)
+    if isinstance(files, int):
+        return files
     for f in files:
         try:
             n = add_scenes(f)

@@ -340,14 +340,19 @@ def _scan(path: PathLike) -> tuple[dict[int, Schema], dict[int, Channel], list[M
     return schemas, channels, messages, stop
 
 
+def _copy_layout(f, library: str, schemas: dict[int, Schema], channels: dict[int, Channel]) -> tuple[Writer, dict]:
+    """A started writer on ``f`` with the same schemas and channels; the old → new channel ids."""
+    w = Writer(f, compression=CompressionType.ZSTD)
+    w.start(profile="", library=library)
+    sid = {old: w.register_schema(s.name, s.encoding, s.data) for old, s in schemas.items()}
+    return w, {old: w.register_channel(c.topic, c.message_encoding, sid.get(c.schema_id, 0), dict(c.metadata))
+               for old, c in channels.items()}
+
+
 def _write_recovered(out: Path, schemas: dict[int, Schema], channels: dict[int, Channel], messages: list[Message]) -> None:
     """Write ``messages`` with the same schemas and channels to ``out`` (via a temporary file)."""
     with atomic_path(out) as tmp, open(tmp, "wb") as f:
-        w = Writer(f, compression=CompressionType.ZSTD)
-        w.start(profile="", library="takead recover")
-        sid = {old: w.register_schema(s.name, s.encoding, s.data) for old, s in schemas.items()}
-        cid = {old: w.register_channel(c.topic, c.message_encoding, sid.get(c.schema_id, 0), dict(c.metadata))
-               for old, c in channels.items()}
+        w, cid = _copy_layout(f, "takead recover", schemas, channels)
         for m in messages:
             w.add_message(cid[m.channel_id], log_time=m.log_time, data=m.data, publish_time=m.publish_time,
                           sequence=m.sequence)
@@ -404,11 +409,7 @@ def add_scenes(path: PathLike) -> int:
         schemas, channels = dict(opened.summary.schemas), dict(opened.summary.channels)
         messages = [m for _, m in opened.messages()]
     with atomic_path(path) as tmp, open(tmp, "wb") as out:
-        w = Writer(out, compression=CompressionType.ZSTD)
-        w.start(profile="", library="takead data scene")
-        sid = {old: w.register_schema(s.name, s.encoding, s.data) for old, s in schemas.items()}
-        cid = {old: w.register_channel(c.topic, c.message_encoding, sid.get(c.schema_id, 0), dict(c.metadata))
-               for old, c in channels.items()}
+        w, cid = _copy_layout(out, "takead data scene", schemas, channels)
         scene_ch = w.register_channel(SCENE_TOPIC, "protobuf", w.register_schema(
             SCENE_SCHEMA.name, SCENE_SCHEMA.encoding, SCENE_SCHEMA.data))
         scalars_ch = None if SCALARS_TOPIC in topics else w.register_channel(SCALARS_TOPIC, "json", w.register_schema(
