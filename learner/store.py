@@ -210,10 +210,11 @@ class ReplayStore:
         """Log times of a segment's samples in its shard: the segments one after another with a 1 s
         gap (never before the wall clock), each at its own pace (its steps' simulation times), so a
         shard plays back in Foxglove as a sequence of takeovers."""
-        start = max(time.time_ns(), self._next_ns)
-        out = [start + max(int(round((t - times[0]) * 1e9)), k) for k, t in enumerate(times)]
-        out = [max(t, out[k - 1] + 1) if k else t for k, t in enumerate(out)]  # strictly increasing
-        self._next_ns = out[-1] + 1_000_000_000
+        out, last = [], max(time.time_ns(), self._next_ns) - 1
+        for t in times:
+            last = max(last + 1, out[0] + int(round((t - times[0]) * 1e9)) if out else last + 1)  # strictly increasing
+            out.append(last)
+        self._next_ns = last + 1_000_000_000
         return out
 
     # -- the learner's side -------------------------------------------------------------------------
