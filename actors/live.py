@@ -8,8 +8,15 @@ import time
 
 import numpy as np
 
-from actors.recording import EXPERT_PLAN_RGBA, POLICY_PLAN_RGBA, lanes_of, scene_of
-from takead.data.scene import SCALARS_JSON_SCHEMA, scene_update, step_scalars, to_world
+from actors.recording import lanes_of, scene_of
+from takead.data.scene import (
+    EXPERT_PLAN_RGBA,
+    POLICY_PLAN_RGBA,
+    SCALARS_JSON_SCHEMA,
+    scene_update,
+    step_scalars,
+    to_world,
+)
 
 
 class LiveView:

@@ -13,14 +13,16 @@ from highway_env.vehicle.objects import Landmark
 from actors.expert import PLAN_DT, PLAN_POINTS, ExpertOutput
 from takead.config import ObservationConfig
 from takead.data import sample_schema
-from takead.data.scene import scene_update, to_world
+from takead.data.scene import (
+    EGO_RGBA,
+    EXPERT_PLAN_RGBA,
+    POLICY_PLAN_RGBA,
+    STATIC_RGBA,
+    VEHICLE_RGBA,
+    scene_update,
+    to_world,
+)
 from takead.perception import observation_space
-
-VEHICLE_RGBA = (0.35, 0.6, 0.95, 1.0)
-EGO_RGBA = (0.2, 0.85, 0.3, 1.0)
-STATIC_RGBA = (0.95, 0.8, 0.2, 1.0)
-EXPERT_PLAN_RGBA = (0.1, 0.9, 0.3, 1.0)
-POLICY_PLAN_RGBA = (0.95, 0.25, 0.2, 1.0)
 
 
 def demo_schema(cfg: ObservationConfig | None = None, policy_fields: dict | None = None):

@@ -36,6 +36,13 @@ SCENE_SCHEMA = SceneUpdate.get_schema()  # name foxglove.SceneUpdate, encoding p
 LANE_THICKNESS = 0.15
 PATH_THICKNESS = 0.3
 LANE_COLOR = (0.6, 0.6, 0.6, 1.0)
+# the palette of every scene the project draws
+EGO_RGBA = (0.2, 0.85, 0.3, 1.0)
+VEHICLE_RGBA = (0.35, 0.6, 0.95, 1.0)
+STATIC_RGBA = (0.95, 0.8, 0.2, 1.0)
+EMERGENCY_RGBA = (0.95, 0.2, 0.2, 1.0)
+EXPERT_PLAN_RGBA = (0.1, 0.9, 0.3, 1.0)
+POLICY_PLAN_RGBA = (0.95, 0.25, 0.2, 1.0)
 VEHICLE_HEIGHT = 1.5
 
 # The per-step scalars channel: JSON, one flat object per sample, every field plot-able in Foxglove
@@ -155,7 +162,6 @@ def step_scalars(arrays: dict, meta: dict) -> dict:
     return out
 
 
-EGO_FRAME_RGBA = {"ego": (0.2, 0.85, 0.3, 1.0), "agent": (0.35, 0.6, 0.95, 1.0), "emergency": (0.95, 0.2, 0.2, 1.0)}
 EGO_SIZE = (5.0, 2.0)  # highway-env's vehicle: length, width [m]
 
 
@@ -163,13 +169,13 @@ def ego_frame_scene(arrays: dict) -> dict:
     """A scene (frame ``ego``: x forward, y to the right) from one sample alone, for recordings made
     without scenes: the ego box, the noise-free agents (``truth/agents``), the lanes the policy saw,
     and the expert's and the policy's plans."""
-    vehicles = [(0.0, 0.0, 0.0, *EGO_SIZE, EGO_FRAME_RGBA["ego"], "ego")]
+    vehicles = [(0.0, 0.0, 0.0, *EGO_SIZE, EGO_RGBA, "ego")]
     for k, (x, y, _, _, c, s, length, width, emergency, valid) in enumerate(np.asarray(arrays["truth/agents"], float)):
         if valid > 0:
-            rgba = EGO_FRAME_RGBA["emergency" if emergency > 0 else "agent"]
+            rgba = EMERGENCY_RGBA if emergency > 0 else VEHICLE_RGBA
             vehicles.append((x, y, math.atan2(s, c), length, width, rgba, f"agent{k}"))
     lanes = [[tuple(p) for p in lane] for lane, attrs in zip(arrays["obs/lanes"], arrays["obs/lane_attrs"]) if attrs[0] > 0]
-    paths = [("plan/expert", [tuple(p) for p in np.asarray(arrays["expert/plan"], float)], (0.1, 0.9, 0.3, 1.0))]
+    paths = [("plan/expert", [tuple(p) for p in np.asarray(arrays["expert/plan"], float)], EXPERT_PLAN_RGBA)]
     if "policy/plan" in arrays:
-        paths.append(("plan/policy", [tuple(p) for p in np.asarray(arrays["policy/plan"], float)], (0.95, 0.25, 0.2, 1.0)))
+        paths.append(("plan/policy", [tuple(p) for p in np.asarray(arrays["policy/plan"], float)], POLICY_PLAN_RGBA))
     return {"vehicles": vehicles, "lanes": lanes, "paths": paths, "frame": "ego"}  # lanes: this step's, every step
