@@ -31,6 +31,7 @@ from actors.demo import collect_demos
 from actors.rollout import takeover_schema
 from learner.collect import CollectStatus, collect
 from learner.roles import pools, pretrain_remote, request_rollout_resources, start_control, start_learner, start_store
+from learner.tracking import RoundTracker, require_wandb
 from takead.errors import InputError
 from takead.evaluate import evaluate_to_file
 from takead.io import write_json
@@ -102,17 +103,26 @@ class Progress:
         log(f"[bold]{key}[/] done in {time.perf_counter() - t0:.0f} s")
 
 
+def stage_keys(rounds: int, pretrain: bool, test_chosen: bool) -> list[str]:
+    """A run's stages in the order :meth:`RoundLoop.run` runs them (the keys of ``progress.json``)."""
+    keys = (["demos", "pretrain"] if pretrain else []) + ["r0/eval"]
+    keys += [f"r{r}/{s}" for r in range(1, rounds + 1) for s in ("collect", "learn", "eval")]
+    return keys + (["test"] if test_chosen else [])
+
+
+def _tests_chosen(test_chosen: bool, eval_split: str) -> bool:
+    return test_chosen and eval_split != "test"
+
+
 def run_stages(out: Path) -> dict | None:
     """Where the run in ``out`` stands (``takead status``): its stages in order, those done, and the
     first one not done (running now, or next if the run stopped); None if ``out`` holds no run."""
     if not (out / RUNCFG).is_file():
         return None
     doc = json.loads((out / RUNCFG).read_text())
-    run_cfg, init = doc["config"]["run"], doc["request"].get("init")
-    stages = ([] if init else ["demos", "pretrain"]) + ["r0/eval"]
-    stages += [f"r{r}/{s}" for r in range(1, run_cfg["rounds"] + 1) for s in ("collect", "learn", "eval")]
-    if run_cfg.get("test_chosen") and run_cfg.get("eval_split") != "test":
-        stages.append("test")
+    run_cfg = doc["config"]["run"]
+    stages = stage_keys(run_cfg["rounds"], not doc["request"].get("init"),
+                        _tests_chosen(run_cfg.get("test_chosen", False), run_cfg.get("eval_split", "test")))
     done = json.loads((out / PROGRESS).read_text())["done"] if (out / PROGRESS).is_file() else []
     return {"stages": stages, "done": [s for s in stages if s in done],
             "current": next((s for s in stages if s not in done), None)}
@@ -144,25 +154,6 @@ def weak_types(eval_doc: dict, below: float) -> list[str]:
     for route in eval_doc["routes"]:
         scores.setdefault(route["scenario"], []).append(route["score"])
     return [t for t, v in scores.items() if sum(v) / len(v) < below]
-
-
-def write_round_scalars(logdir: Path, doc: dict) -> None:
-    """One round's closed-loop and collection figures as TensorBoard scalars (step = round), beside
-    the pre-training and learner losses: ``closed_loop/<split>/…`` (DS, SR, the Bench2Drive terms,
-    each ability) and ``collection/…`` (takeover samples, takeovers per km and per trigger, env steps/s)."""
-    from torch.utils.tensorboard import SummaryWriter
-
-    r, split = doc["round"], doc.get("split", "test")
-    scalars = {f"closed_loop/{split}/{k}": doc[k] for k in ("ds", "sr", "efficiency", "comfort", "rc", "is", "timeouts")}
-    scalars.update({f"closed_loop/{split}/ability/{a}": v for a, v in doc["abilities"].items() if v is not None})
-    for k, name in (("takeover_samples", "takeover_samples"), ("collection_takeovers_per_km", "takeovers_per_km"),
-                    ("collection_env_steps_per_s", "env_steps_per_s")):
-        if doc.get(k) is not None:
-            scalars[f"collection/{name}"] = doc[k]
-    scalars.update({f"collection/takeovers/{t}": n for t, n in doc.get("takeovers", {}).items()})
-    with SummaryWriter(str(logdir)) as w:
-        for tag, v in scalars.items():
-            w.add_scalar(tag, float(v), r)
 
 
 def write_summary(out: Path, rounds: list[dict]) -> None:
@@ -236,27 +227,34 @@ class RoundLoop:
         self.demo_dir = request.demos or str(self.out / "demos")
         self.first = Path(request.init) if request.init else round_dir(self.out, 0)
         self._store = self._control = None
+        self.tracker = RoundTracker(self.out, preset.run.wandb_project,
+                                    {**self.provenance, "config": json.loads(json.dumps(asdict(preset), default=str))})
 
     def run(self) -> list[dict]:
-        cfg, prog, log = self.preset.run, self.prog, self.log
-        if not self.init:
-            prog.stage("demos", self.demos, log)
-            prog.stage("pretrain", self.pretrain, log)
-        prog.stage("r0/eval", lambda: self.record(0, self.first, {}), log)
+        cfg = self.preset.run
         try:
-            for r in range(1, cfg.rounds + 1):
-                prog.stage(f"r{r}/collect", lambda: self.collect(r), log)
-                prog.stage(f"r{r}/learn", lambda: self.learn(r), log)
-                prog.stage(f"r{r}/eval", lambda: self.evaluate(r), log)
-            if cfg.test_chosen and cfg.eval_split != "test":
-                prog.stage("test", self.test_chosen, log)
+            for key in stage_keys(cfg.rounds, not self.init, _tests_chosen(cfg.test_chosen, cfg.eval_split)):
+                self.prog.stage(key, self.stage(key), self.log)
+        except BaseException:
+            self.tracker.close(exit_code=1)  # the W&B run shows as failed; a resume continues it
+            raise
         finally:
+            self.tracker.close()
             if self._store is not None:
                 request_rollout_resources(0, {})
                 ray.kill(self._control, no_restart=True)
                 ray.kill(self._store)
-        write_summary(self.out, prog.rounds)
-        return prog.rounds
+        write_summary(self.out, self.prog.rounds)
+        return self.prog.rounds
+
+    def stage(self, key: str) -> Callable[[], None]:
+        """The method that does stage ``key`` of :func:`stage_keys`."""
+        if "/" not in key:
+            return {"demos": self.demos, "pretrain": self.pretrain, "test": self.test_chosen}[key]
+        r, what = int(key.split("/")[0][1:]), key.split("/")[1]
+        if r == 0:
+            return lambda: self.record(0, self.first, {})
+        return lambda: {"collect": self.collect, "learn": self.learn, "eval": self.evaluate}[what](r)
 
     def services(self):
         """The replay store and the pool control, started by the first stage that needs them (a
@@ -283,7 +281,7 @@ class RoundLoop:
     def record(self, r: int, ckpt_dir: Path, extra: dict) -> None:
         doc = _evaluate(ckpt_dir, self.preset, r, extra, reuse=r == 0 and bool(self.init))
         self.prog.rounds = sorted([x for x in self.prog.rounds if x["round"] != r] + [doc], key=lambda x: x["round"])
-        write_round_scalars(self.out / "tensorboard" / "rounds", doc)
+        self.tracker.log(doc)
         self.log(f"round {r}: DS {doc['ds']:.2f}, SR {doc['sr']:.2f}")
 
     def rollout(self, r: int):
@@ -356,6 +354,7 @@ def run(request: RunRequest, resume: bool = False, auto_resume: bool = False, lo
     request, resume = _resolve(request, resume, auto_resume)
     out = Path(request.out)
     preset = request.config()
+    require_wandb(preset.run.wandb_project)
     out.mkdir(parents=True, exist_ok=True)
     prog = Progress(out, before_stage)
     saved = json.loads((out / RUNCFG).read_text()) if resume else None

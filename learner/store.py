@@ -191,14 +191,15 @@ class ReplayStore:
             if not seg.samples:
                 raise DataError(f"segment {seg.actor}/{seg.scenario}#{seg.seed}/{seg.index}: no samples")
             # validate all first: a bad segment leaves nothing behind
-            metas = [self.schema.decode(data)[1] for data in seg.samples]
+            decoded = [self.schema.decode(data) for data in seg.samples]
             scenes = getattr(seg, "scenes", None) or [None] * len(seg.samples)
             if len(scenes) != len(seg.samples):
                 raise DataError(f"segment {seg.actor}/{seg.scenario}#{seg.seed}/{seg.index}: {len(scenes)} scenes "
                                 f"for {len(seg.samples)} samples")
             w = self._open(seg.round)
-            for t, data, scene in zip(self._timeline([float(m.get("time", 0.0)) for m in metas]), seg.samples, scenes):
-                w.write_encoded(data, t, scene=scene)
+            times = self._timeline([float(meta.get("time", 0.0)) for _, meta in decoded])
+            for t, data, scene, dec in zip(times, seg.samples, scenes, decoded):
+                w.write_encoded(data, t, scene=scene, decoded=dec)
             w.flush()
             rec.shard = str(self._shard_path.relative_to(self.root))
         self._index(rec)

@@ -369,6 +369,10 @@ class RunConfig:
     collect_below: float = 0.0
     """Collect each round only on the scenario types whose DS in the previous round's evaluation is
     below this (the paper: 60); 0 = on every type."""
+    wandb_project: str = ""
+    """Also log every round's closed-loop and collection scalars (those of ``RUN/tensorboard/rounds``)
+    to this Weights & Biases project (needs ``pip install 'takead[wandb]'``; ``WANDB_MODE=offline``
+    records locally); empty = TensorBoard only."""
 
     def __post_init__(self) -> None:
         n = type(self).__name__
@@ -380,6 +384,7 @@ class RunConfig:
         check_field(isinstance(self.test_chosen, bool), n, "test_chosen", self.test_chosen, "must be true or false")
         check_field(isinstance(self.collect_below, (int, float)) and not isinstance(self.collect_below, bool)
                     and 0 <= self.collect_below <= 100, n, "collect_below", self.collect_below, "must be in [0, 100] (DS)")
+        check_field(isinstance(self.wandb_project, str), n, "wandb_project", self.wandb_project, "must be a string")
 
 
 MODES = ("hybrid", "trajectory", "control")

@@ -126,3 +126,25 @@ def scene_messages(path) -> list:
             pool.Add(fd)
         cls = message_factory.GetMessageClass(pool.FindMessageTypeByName("foxglove.SceneUpdate"))
         return [cls.FromString(m.data) for _, _, m in reader.iter_messages(topics=["/takead/scene"])]
+
+
+def wandb_offline_history(run_dir) -> dict[str, list[dict]]:
+    """Every history row W&B recorded offline under ``run_dir/wandb``, by run id, in the order
+    logged (read with W&B's own record reader)."""
+    import json
+    from pathlib import Path
+
+    from wandb.proto import wandb_internal_pb2
+    from wandb.sdk.internal import datastore
+
+    rows: dict[str, list[dict]] = {}
+    for path in sorted(Path(run_dir, "wandb").glob("offline-run-*/run-*.wandb")):
+        store = datastore.DataStore()
+        store.open_for_scan(str(path))
+        while (data := store.scan_data()) is not None:
+            rec = wandb_internal_pb2.Record()
+            rec.ParseFromString(data)
+            if rec.WhichOneof("record_type") == "history":
+                item = {i.key or "/".join(i.nested_key): json.loads(i.value_json) for i in rec.history.item}
+                rows.setdefault(path.stem.removeprefix("run-").removesuffix(".wandb"), []).append(item)
+    return rows

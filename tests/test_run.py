@@ -17,7 +17,9 @@ def _takead(*args, timeout=600):
 
 
 TARGET = 100  # takeover samples per round
-FAST = ("run.eval_routes=4", "run.eval_workers=1", "demos.samples=800", f"run.samples={TARGET}")  # smoke, smaller
+FAST = ("run.eval_routes=4", "run.eval_workers=1", "demos.samples=800", f"run.samples={TARGET}",  # smoke, smaller
+        "run.wandb_project=takead-test")  # W&B offline (WANDB_MODE below): it mirrors TensorBoard's round scalars
+WANDB_ENV = {"WANDB_MODE": "offline", "WANDB_SILENT": "true", "WANDB_ERROR_REPORTING": "false"}
 
 
 class Crash(Exception):
@@ -36,6 +38,8 @@ def crashed_twice_then_resumed(tmp_path_factory):
     from learner.run import RunRequest, run
 
     out = tmp_path_factory.mktemp("run") / "smoke"
+    saved_env = {k: os.environ.get(k) for k in WANDB_ENV}
+    os.environ.update(WANDB_ENV)  # the subprocess inherits it
 
     def die_mid_collection(status) -> None:
         if 0 < status.stored < status.target:
@@ -52,6 +56,8 @@ def crashed_twice_then_resumed(tmp_path_factory):
         run(RunRequest(str(out)), resume=True, log=lambda s: None, before_stage=die_before_r2_learn)
     after_second = {"progress": json.loads((out / "progress.json").read_text()), "index": _index(out)}
     finished = _takead("run", "--resume", str(out), "--quiet")
+    for k, v in saved_env.items():
+        os.environ.pop(k) if v is None else os.environ.__setitem__(k, v)
     return out, mid_collection, after_first, between_stages, after_second, finished
 
 
@@ -120,6 +126,34 @@ def test_every_round_is_in_tensorboard(crashed_twice_then_resumed):
     ds = {e.step: e.value for e in acc.Scalars("closed_loop/val/ds")}  # the resumed rounds are logged once more
     assert ds == pytest.approx({r["round"]: r["ds"] for r in summary})
     assert sorted({e.step for e in acc.Scalars("collection/takeover_samples")}) == [1, 2]
+
+
+def test_wandb_mirrors_the_round_scalars_into_one_run_across_resumes(crashed_twice_then_resumed):
+    from support import wandb_offline_history
+
+    from learner.tracking import round_scalars
+
+    out = crashed_twice_then_resumed[0]
+    history = wandb_offline_history(out)
+    run_id = json.loads((out / "wandb.json").read_text())["id"]
+    assert list(history) == [run_id]  # the crashed run and both resumes log into one W&B run
+    last = {row["round"]: row for row in history[run_id]}  # rounds re-logged after a resume: the last wins
+    summary = json.loads((out / "summary.json").read_text())
+    assert sorted(last) == [r["round"] for r in summary] == [0, 1, 2]
+    for r in summary:
+        expected = round_scalars(r)
+        assert {k: last[r["round"]][k] for k in expected} == pytest.approx(expected)
+    assert "collection/takeover_samples" in last[1] and "collection/takeover_samples" not in last[0]
+
+
+def test_wandb_project_without_wandb_is_refused_before_the_run(tmp_path, monkeypatch):
+    from learner.run import RunRequest, run
+    from takead.errors import InputError
+
+    monkeypatch.setitem(sys.modules, "wandb", None)  # `import wandb` raises ImportError
+    with pytest.raises(InputError, match=r"run.wandb_project='p' needs Weights & Biases: pip install 'takead\[wandb\]'"):
+        run(RunRequest(str(tmp_path / "r"), "smoke", ("run.wandb_project=p",)), log=lambda s: None)
+    assert not (tmp_path / "r").exists()  # refused before anything was written
 
 
 def test_actors_drive_the_broadcast_version(crashed_twice_then_resumed):

@@ -107,12 +107,14 @@ class SampleWriter:
         if self._scalars_channel is not None:
             self._add(self._scalars_channel, json.dumps(step_scalars(arrays, meta)).encode(), log_time_ns)
 
-    def write_encoded(self, data: bytes, log_time_ns: int, scene: bytes | None = None) -> None:
-        """Append one sample already encoded by this schema (checked by decoding it first), its
-        scalars, and ``scene`` (an encoded SceneUpdate) if the scene channel is on."""
+    def write_encoded(self, data: bytes, log_time_ns: int, scene: bytes | None = None,
+                      decoded: tuple[dict, dict] | None = None) -> None:
+        """Append one sample already encoded by this schema (checked by decoding it first, unless
+        the caller passes what this schema's ``decode(data)`` returned), its scalars, and ``scene``
+        (an encoded SceneUpdate) if the scene channel is on."""
         if self._closed:
             raise RuntimeError(f"{self.path}: SampleWriter is closed")
-        arrays, meta = self.schema.decode(data)  # refuses a message of the wrong layout, naming the problem
+        arrays, meta = decoded or self.schema.decode(data)  # refuses a message of the wrong layout, naming the problem
         self._add(self._sample_channel, bytes(data), int(log_time_ns))
         self.samples += 1
         self._add_scalars(arrays, meta, int(log_time_ns))
