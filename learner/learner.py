@@ -47,6 +47,22 @@ class Learner:
             torch.optim.AdamW(self.model.parameters(), lr=cfg.simpo_lr, weight_decay=cfg.weight_decay)
         self.rng = np.random.default_rng(cfg.seed)
         self.step = 0
+        self.start = {k: v.detach().clone() for k, v in self.model.state_dict().items()} if cfg.blend < 1 else None
+
+    def blend_with_start(self) -> dict:
+        """``learner.blend`` < 1: the weights become ``blend`` × trained + (1 − ``blend``) × the round's
+        start (floating-point tensors; the rest stay as trained). Returns the size of the step."""
+        if self.start is None:
+            return {}
+        a, moved, kept = self.cfg.blend, 0.0, 0.0
+        with torch.no_grad():
+            for k, v in self.model.state_dict().items():
+                if v.is_floating_point():
+                    step = v - self.start[k]
+                    moved += float(step.pow(2).sum())
+                    v.copy_(self.start[k] + a * step)
+                    kept += float((a * step).pow(2).sum())
+        return {"blend": a, "step_norm_trained": math.sqrt(moved), "step_norm_kept": math.sqrt(kept)}
 
     # -- one pass ------------------------------------------------------------------------------------
     def _lr(self, base: float, k: int, total: int) -> float:

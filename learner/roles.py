@@ -253,8 +253,11 @@ class LearnerActor:
             out["dagger"] = self.learner.dagger(dagger_data(dagger_sources, cfg), self._progress)
         if cfg.simpo and cfg.simpo_epochs and simpo_sources:
             out["simpo"] = self.learner.simpo(load_samples(*simpo_sources, with_versions=True), self._progress)
+        if cfg.blend < 1:
+            out["blend"] = self.learner.blend_with_start()
         for stage, m in out.items():
-            self.m_rate.set(m["samples_per_s"], {"stage": stage})
+            if "samples_per_s" in m:
+                self.m_rate.set(m["samples_per_s"], {"stage": stage})
         return out
 
     def checkpoint(self, directory: str, meta: dict) -> int:

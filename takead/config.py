@@ -316,6 +316,11 @@ class LearnerConfig:
     argmax counting 0 (the paper's mean); ``disagree``: averaged over the others only."""
     beta: float = 0.1
     gamma: float = 0.1
+    blend: float = 1.0
+    """Not in the paper (1 = the paper: the trained weights as they are): the round's checkpoint is
+    ``blend`` × the weights it trained to + (1 − ``blend``) × the weights the round started from
+    (weight-space averaging as in WiSE-FT, Wortsman et al. 2022; over rounds an exponential moving
+    average), which keeps what the round moved in common and damps the rest."""
     lr_schedule: str = "cosine"
     """Within each stage: ``cosine`` anneals from ``dagger_lr`` / ``simpo_lr`` to 0 (the paper's
     "initial learning rates", read as its pre-training's cosine annealing); ``constant`` keeps them."""
@@ -342,6 +347,8 @@ class LearnerConfig:
         for k in ("dagger_lr", "simpo_lr", "beta", "target_temperature", "takeover_weight", "pre_weight", "policy_weight"):
             v = getattr(self, k)
             check_field(isinstance(v, (int, float)) and math.isfinite(v) and v > 0, n, k, v, "must be > 0")
+        check_field(isinstance(self.blend, (int, float)) and not isinstance(self.blend, bool) and 0 < self.blend <= 1, n,
+                    "blend", self.blend, "must be in (0, 1]")
         for k in ("gamma", "weight_decay", "grad_clip", "balance"):
             v = getattr(self, k)
             check_field(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0, n, k, v, "must be >= 0")

@@ -186,3 +186,28 @@ def test_simpo_over_disagreeing_pairs_only_is_the_mean_of_the_nonzero_terms(tiny
     agree = md["steer/agree"]
     assert 0 < agree < 1  # some samples agree already: "all" dilutes the loss by them
     assert la.item() < ld.item()
+
+
+def test_blend_keeps_that_share_of_the_rounds_step(tiny_ckpt):
+    """``learner.blend=0.25``: the checkpoint is the start + a quarter of the step a plain round takes."""
+    ck = load_checkpoint(tiny_ckpt)
+    start = {k: v.clone() for k, v in ck.model.state_dict().items()}
+    data = _data(ck, 128)
+    runs = {}
+    for blend in (1.0, 0.25):
+        torch.manual_seed(0)
+        learner = Learner(load_checkpoint(tiny_ckpt), LearnerConfig(dagger_epochs=1, dagger_lr=1e-3, batch_size=32,
+                                                                    blend=blend, device="cpu"))
+        learner.dagger(data)
+        m = learner.blend_with_start()
+        runs[blend] = ({k: v.clone() for k, v in learner.model.state_dict().items()}, m)
+    full, part = runs[1.0][0], runs[0.25][0]
+    assert runs[1.0][1] == {}  # the paper's setting: nothing changed after training
+    assert any(not torch.equal(full[k], start[k]) for k in full)
+    for k, v in part.items():
+        if v.is_floating_point():
+            assert torch.allclose(v, start[k] + 0.25 * (full[k] - start[k]), atol=1e-6), k
+    m = runs[0.25][1]
+    assert m["blend"] == 0.25 and m["step_norm_kept"] == pytest.approx(0.25 * m["step_norm_trained"], rel=1e-4)
+    with pytest.raises(ConfigError, match=r"LearnerConfig\.blend.*must be in \(0, 1\]"):
+        LearnerConfig(blend=0.0)
