@@ -54,15 +54,14 @@ class Learner:
         start (floating-point tensors; the rest stay as trained). Returns the size of the step."""
         if self.start is None:
             return {}
-        a, moved, kept = self.cfg.blend, 0.0, 0.0
+        a, moved = self.cfg.blend, 0.0
         with torch.no_grad():
             for k, v in self.model.state_dict().items():
                 if v.is_floating_point():
                     step = v - self.start[k]
                     moved += float(step.pow(2).sum())
                     v.copy_(self.start[k] + a * step)
-                    kept += float((a * step).pow(2).sum())
-        return {"blend": a, "step_norm_trained": math.sqrt(moved), "step_norm_kept": math.sqrt(kept)}
+        return {"blend": a, "step_norm": math.sqrt(moved)}  # of the trained step; blend × it is kept
 
     # -- one pass ------------------------------------------------------------------------------------
     def _lr(self, base: float, k: int, total: int) -> float:

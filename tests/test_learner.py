@@ -208,6 +208,7 @@ def test_blend_keeps_that_share_of_the_rounds_step(tiny_ckpt):
         if v.is_floating_point():
             assert torch.allclose(v, start[k] + 0.25 * (full[k] - start[k]), atol=1e-6), k
     m = runs[0.25][1]
-    assert m["blend"] == 0.25 and m["step_norm_kept"] == pytest.approx(0.25 * m["step_norm_trained"], rel=1e-4)
+    step = sum(float((full[k] - start[k]).pow(2).sum()) for k in full if full[k].is_floating_point()) ** 0.5
+    assert m["blend"] == 0.25 and m["step_norm"] == pytest.approx(step, rel=1e-4) and step > 0
     with pytest.raises(ConfigError, match=r"LearnerConfig\.blend.*must be in \(0, 1\]"):
         LearnerConfig(blend=0.0)
