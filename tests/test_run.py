@@ -38,8 +38,6 @@ def crashed_twice_then_resumed(tmp_path_factory):
     from learner.run import RunRequest, run
 
     out = tmp_path_factory.mktemp("run") / "smoke"
-    saved_env = {k: os.environ.get(k) for k in WANDB_ENV}
-    os.environ.update(WANDB_ENV)  # the subprocess inherits it
 
     def die_mid_collection(status) -> None:
         if 0 < status.stored < status.target:
@@ -49,15 +47,16 @@ def crashed_twice_then_resumed(tmp_path_factory):
         if key == "r2/learn":
             raise Crash(f"injected failure in stage {key}")
 
-    with pytest.raises(Crash) as mid_collection:
-        run(RunRequest(str(out), "smoke", FAST), log=lambda s: None, on_status=die_mid_collection)
-    after_first = _index(out)
-    with pytest.raises(Crash) as between_stages:
-        run(RunRequest(str(out)), resume=True, log=lambda s: None, before_stage=die_before_r2_learn)
-    after_second = {"progress": json.loads((out / "progress.json").read_text()), "index": _index(out)}
-    finished = _takead("run", "--resume", str(out), "--quiet")
-    for k, v in saved_env.items():
-        os.environ.pop(k) if v is None else os.environ.__setitem__(k, v)
+    with pytest.MonkeyPatch.context() as mp:  # W&B offline, here and in the subprocess; restored whatever happens
+        for k, v in WANDB_ENV.items():
+            mp.setenv(k, v)
+        with pytest.raises(Crash) as mid_collection:
+            run(RunRequest(str(out), "smoke", FAST), log=lambda s: None, on_status=die_mid_collection)
+        after_first = _index(out)
+        with pytest.raises(Crash) as between_stages:
+            run(RunRequest(str(out)), resume=True, log=lambda s: None, before_stage=die_before_r2_learn)
+        after_second = {"progress": json.loads((out / "progress.json").read_text()), "index": _index(out)}
+        finished = _takead("run", "--resume", str(out), "--quiet")
     return out, mid_collection, after_first, between_stages, after_second, finished
 
 
