@@ -7,19 +7,23 @@ Sections (each also runs alone as ``python -m benchmarks.NAME``):
 
 * ``collect``   env steps/s: the bare simulator, our collection, RLlib's EnvRunners; 1 and 2 actors;
                 and where a collection step's time goes
+* ``inference`` the policy's forward pass: ONNX Runtime against eager PyTorch, batch 1 / 16 / 64
 * ``learner``   DAgger / SimPO samples/s against a bare PyTorch loop; weight broadcast to all actors
 * ``store``     replay store write / read MB/s against plain file I/O of the same bytes
 * ``evaluation`` test routes per minute, 1 and 2 workers
 * ``memory``    peak RSS of every process of a real 3-round run, per round
 
 ``--quick`` runs the same table with short budgets (under 5 minutes on 2 cores); the full run
-writes ``--out`` (default ``benchmarks/RESULTS.md``), a quick one only when ``--out`` is given.
+writes ``--out`` (default ``benchmarks/RESULTS.md``) and, beside it, its targets table as
+``targets.json`` (one record per target: name, goal, measured, met); a quick run writes only when
+``--out`` is given.
 RLlib's rows need the optional ``bench`` dependency group (``pip install -e '.[bench]'``).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import platform
 import shlex
@@ -29,11 +33,12 @@ from pathlib import Path
 
 from benchmarks.common import Section, table
 
-SECTIONS = ("collect", "learner", "store", "evaluation", "memory")
+SECTIONS = ("collect", "inference", "learner", "store", "evaluation", "memory")
 # per section: (full budget, quick budget) keyword arguments
 BUDGETS = {
     "collect": ({"steps": 1000, "repeats": 5, "envs": (1, 4, 16)},
                 {"steps": 150, "repeats": 3, "envs": (1, 16), "peer_envs": (16,)}),
+    "inference": ({"calls": 20, "repeats": 5}, {"calls": 8, "repeats": 3}),
     "learner": ({"samples": 4096, "repeats": 3, "actors": (2, 8)}, {"samples": 384, "repeats": 3, "actors": (2,)}),
     "store": ({"segments": 400, "repeats": 5}, {"segments": 100, "repeats": 3}),
     "evaluation": ({"routes": 14, "repeats": 3}, {"routes": 3, "repeats": 3}),
@@ -53,6 +58,8 @@ def run_section(name: str, policy: str, quick: bool) -> list[Section]:
         from benchmarks.learner import section
 
         return [section("default", **kw)]
+    elif name == "inference":
+        from benchmarks.inference import section
     elif name == "store":
         from benchmarks.store import section
     elif name == "evaluation":
@@ -116,7 +123,9 @@ def main(argv=None) -> int:
     out = args.out or (None if args.quick else str(ROOT / "benchmarks" / "RESULTS.md"))
     if out:
         Path(out).write_text(text)
-        print(f"written: {out}")
+        targets = Path(out).with_name("targets.json")
+        targets.write_text(json.dumps([t.record() for s in sections for t in s.targets], indent=1) + "\n")
+        print(f"written: {out}, {targets}")
     return 0
 
 

@@ -44,6 +44,10 @@ class Target:
     value: float
     met: bool
 
+    def record(self) -> dict:
+        """The target as ``benchmarks/targets.json`` keeps it."""
+        return {"name": self.what, "goal": self.goal, "measured": round(self.value, 4), "met": bool(self.met)}
+
     def row(self) -> list[str]:
         return [self.what, self.goal, f"{self.value:.2f}", "met" if self.met else "**missed**"]
 

@@ -396,6 +396,7 @@ class RunConfig:
 
 MODES = ("hybrid", "trajectory", "control")
 ENSEMBLES = ("mean", "prefer-trajectory", "prefer-control")
+BACKENDS = ("eager", "onnx")
 
 
 @dataclass(frozen=True)
@@ -522,10 +523,15 @@ class PolicyConfig:
     ``prefer-control`` — so the car never drives between two manoeuvres; they agree: Eq. (10)."""
     ensemble_apart: float = 0.2
     """Steer units (1 = 8 m/s² lateral) from which the branches disagree."""
+    backend: str = "eager"
+    """Inference engine for the branches: ``eager`` (PyTorch) or ``onnx`` (ONNX Runtime on the
+    CPU, the graph re-exported for every weight version; same choices, faster at small batches:
+    ``benchmarks/RESULTS.md``)."""
     follower: FollowerConfig = field(default_factory=FollowerConfig)
 
     def __post_init__(self) -> None:
         n = type(self).__name__
+        check_field(self.backend in BACKENDS, n, "backend", self.backend, f"must be one of {BACKENDS}")
         check_field(self.mode in MODES, n, "mode", self.mode, f"must be one of {MODES}")
         check_field(self.ensemble in ENSEMBLES, n, "ensemble", self.ensemble, f"must be one of {ENSEMBLES}")
         check_field(isinstance(self.ensemble_apart, (int, float)) and self.ensemble_apart > 0, n, "ensemble_apart",

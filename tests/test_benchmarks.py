@@ -134,3 +134,25 @@ def test_rllib_env_drives_a_rollout_slots_routes_with_a_flat_observation():
     assert obs.dtype == np.float32 and np.isfinite(obs).all() and isinstance(reward, float)
     env.reset()  # an episode later: the slot's next route
     assert env.route == next(want)
+
+
+def test_inference_section_compares_the_backends_on_the_same_observations(tiny_ckpt):
+    from benchmarks.inference import section
+
+    s = section(tiny_ckpt, calls=2, repeats=2, log=lambda m: None)
+    assert [r[0] for r in s.rows] == ["batch 1", "batch 16", "batch 64"]
+    for row in s.rows:
+        assert all(float(c.split()[0]) > 0 for c in row[1:])
+    assert "top-1 choices identical" in s.about
+    assert [t.what for t in s.targets] == ["compiled inference ÷ eager, batch 16"]
+
+
+def test_a_full_report_writes_its_targets_as_json(tiny_ckpt, tmp_path, monkeypatch):
+    import benchmarks.__main__ as suite
+
+    fake = Section("S", "about", ["a"], [["1"]], [Target("t ÷ u", "≥ 1.5", 1.234567, False)])
+    monkeypatch.setattr(suite, "run_section", lambda name, policy, quick: [fake])
+    assert suite.main(["--policy", tiny_ckpt, "--only", "store", "--out", str(tmp_path / "R.md")]) == 0
+    assert "| t ÷ u | ≥ 1.5 | 1.23 | **missed** |" in (tmp_path / "R.md").read_text()
+    assert json.loads((tmp_path / "targets.json").read_text()) == [
+        {"name": "t ÷ u", "goal": "≥ 1.5", "measured": 1.2346, "met": False}]

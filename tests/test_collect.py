@@ -164,6 +164,22 @@ def test_pre_trigger_and_policy_samples_carry_the_experts_label_at_the_policys_s
     assert stats.samples == sum(len(s.samples) for s in segs if s.kind == "takeover" and not s.discarded)
 
 
+def test_the_onnx_backend_collects_what_eager_collects(worker_segments):
+    """Same routes, same weights: the compiled branches drive to the same takeovers, step for step."""
+    _, eager_segs, eager_stats, ck = worker_segments
+    cfg = RolloutConfig(envs=2)
+    segs = []
+    w = RolloutWorker("a0", ck, PolicyConfig(backend="onnx"), TakeoverConfig(), cfg, 1, slot_routes(0, 1, cfg), segs.append)
+    stats = w.run(120)
+
+    def key(s):
+        return s.scenario, s.seed, s.trigger, s.kind, s.discarded, len(s.samples)
+
+    assert [key(s) for s in segs] == [key(s) for s in eager_segs]
+    for field in ("env_steps", "takeovers", "samples"):
+        assert getattr(stats, field) == getattr(eager_stats, field), field
+
+
 def test_rollout_worker_refuses_stale_weights(worker_segments):
     w, _, _, ck = worker_segments
     blob = weights_blob(ck.model)

@@ -80,6 +80,9 @@ class PolicyNet:
         self.version = ckpt.version
         self.gen = torch.Generator(device=self.device).manual_seed(seed) if cfg.temperature > 0 else None
         self._traj_pos: torch.Tensor | None = None  # the vocabulary's query part, per weight version
+        if cfg.backend == "onnx" and self.device.type != "cpu":
+            raise ConfigError(f"policy.backend='onnx' runs on the CPU only, not on {device!r} (use backend=eager)")
+        self._onnx = None  # the compiled branches, per weight version (backend=onnx)
 
     def load_state(self, version: int, state: dict[str, torch.Tensor]) -> None:
         """New weights (``version`` must not go back: stale weights are refused)."""
@@ -87,7 +90,7 @@ class PolicyNet:
             raise ValueError(f"stale weights: version {version} is older than the loaded version {self.version}")
         self.model.load_state_dict({**state, "vocab": self.model.vocab}, strict=True)
         self.version = version
-        self._traj_pos = None
+        self._traj_pos = self._onnx = None
 
     @torch.inference_mode()
     def __call__(self, observations: list[dict[str, np.ndarray]]) -> Distributions:
@@ -95,14 +98,22 @@ class PolicyNet:
             for k in OBS_KEYS:
                 if not np.isfinite(o[k]).all():
                     raise ValueError(f"observation {i}: field {k!r} has NaN/inf (refused)")
-        obs = {k: torch.as_tensor(np.stack([o[k] for o in observations]), dtype=torch.float32, device=self.device)
-               for k in OBS_KEYS}
-        if self._traj_pos is None:
-            self._traj_pos = self.model.traj_positions()
-        out = self.model(obs, heads=False, traj_pos=self._traj_pos)  # driving needs the branches only
         cfg = self.cfg
-        tlp = trajectory_log_probs(out.traj_logits)
-        clp = control_log_probs(out.ctrl_logits)
+        if cfg.backend == "onnx":
+            if self._onnx is None:
+                from takead.policy.compiled import onnx_branches
+
+                self._onnx = onnx_branches(self.model)
+            tlp, *clp = (torch.from_numpy(x) for x in self._onnx(
+                {k: np.stack([o[k] for o in observations]).astype(np.float32, copy=False) for k in OBS_KEYS}))
+        else:
+            obs = {k: torch.as_tensor(np.stack([o[k] for o in observations]), dtype=torch.float32, device=self.device)
+                   for k in OBS_KEYS}
+            if self._traj_pos is None:
+                self._traj_pos = self.model.traj_positions()
+            out = self.model(obs, heads=False, traj_pos=self._traj_pos)  # driving needs the branches only
+            tlp = trajectory_log_probs(out.traj_logits)
+            clp = control_log_probs(out.ctrl_logits)
         idx = _choose(tlp, cfg.temperature, cfg.top_k, self.gen)
         bins = torch.stack([_choose(lp, cfg.temperature, cfg.top_k, self.gen) for lp in clp], dim=-1)
         return Distributions(tlp.exp().cpu().numpy(), *(lp.exp().cpu().numpy() for lp in clp),
