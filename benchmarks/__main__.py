@@ -53,7 +53,8 @@ def run_section(name: str, policy: str, quick: bool) -> list[Section]:
     if name == "collect":
         from benchmarks.collect import breakdown, section
 
-        return [section(policy, **kw), breakdown(policy, 2 * kw["steps"], max(kw["envs"]), kw["repeats"])]
+        return [section(policy, **kw), *(breakdown(policy, 2 * kw["steps"], max(kw["envs"]), kw["repeats"], backend)
+                                         for backend in ("eager", "onnx"))]
     if name == "learner":
         from benchmarks.learner import section
 

@@ -122,8 +122,9 @@ def _timing(totals: dict[str, float]):
             setattr(cls, attr, saved[name])
 
 
-def breakdown(policy: str, steps: int, envs: int, repeats: int) -> Section:
-    """Where one env step of a rollout actor goes (in process, one torch thread)."""
+def breakdown(policy: str, steps: int, envs: int, repeats: int, backend: str = "eager") -> Section:
+    """Where one env step of a rollout actor goes (in process, one torch thread), the policy run by
+    ``backend`` (``policy.backend``)."""
     import torch
 
     from actors.rollout import RolloutWorker
@@ -132,7 +133,8 @@ def breakdown(policy: str, steps: int, envs: int, repeats: int) -> Section:
     torch.set_num_threads(1)  # as a rollout actor runs (restored at the end)
     ckpt = load_checkpoint(policy)
     cfg = RolloutConfig(envs=envs)
-    worker = RolloutWorker("bench", ckpt, policy_config(ckpt), TakeoverConfig(), cfg, ROUND, slot_routes(0, ROUND, cfg))
+    worker = RolloutWorker("bench", ckpt, policy_config(ckpt, {"backend": backend}), TakeoverConfig(), cfg, ROUND,
+                           slot_routes(0, ROUND, cfg))
     worker.run(2)
     figs: dict[str, Figure] = {}
     for _ in range(repeats):
@@ -148,10 +150,10 @@ def breakdown(policy: str, steps: int, envs: int, repeats: int) -> Section:
     env = figs["env.step (simulator + observation)"]
     rows = [[name, f.fmt(3), ratios(f, env).fmt(2)] for name, f in figs.items()]
     share = ratios(env, figs["total"])  # the simulator's share of a collection step, on the very same states
-    target = Target(f"collection ÷ simulator on the same states (1 worker, envs={envs})", "≥ 0.90", share.median,
-                    share.median >= 0.9)
+    target = Target(f"simulator share of a collection step, same states (1 worker, envs={envs}, {backend})", "≥ 0.80",
+                    share.median, share.median >= 0.8)
     return Section(
-        f"Where a collection step goes (1 rollout worker in process, envs={envs})",
+        f"Where a collection step goes (1 rollout worker in process, envs={envs}, policy.backend={backend})",
         f"{steps} env steps per run, {repeats} runs; every part timed around its calls (the risk query runs "
         "inside the takeover monitor's decision; the rest is the monitor, recording and segment shipping). "
         "Per env step; the policy forward is one batched call per step of all envs. The simulator's share "

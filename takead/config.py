@@ -506,6 +506,11 @@ class PolicyConfig:
     creep_after: float = 2.5
     creep_duration: float = 1.0
     creep_throttle: float = 0.7
+    creep_leader_resets: bool = True
+    """A leader seen while standing restarts the creeping count (the paper's rule). ``false``: only
+    moving restarts it, and creeping waits for a step with no leader — a parked or waiting car at
+    the edge of the leader corridor (its noisy position flickering in and out) then no longer
+    keeps the ego standing for ever."""
     temperature: float = 0.0
     """0 = top-1 (the default); > 0 samples from the distributions sharpened/flattened by it."""
     top_k: int = 0
@@ -537,6 +542,8 @@ class PolicyConfig:
         check_field(isinstance(self.ensemble_apart, (int, float)) and self.ensemble_apart > 0, n, "ensemble_apart",
                     self.ensemble_apart, "must be > 0")
         check_field(isinstance(self.creeping, bool), n, "creeping", self.creeping, "must be true or false")
+        check_field(isinstance(self.creep_leader_resets, bool), n, "creep_leader_resets", self.creep_leader_resets,
+                    "must be true or false")
         check_field(math.isfinite(self.temperature) and self.temperature >= 0, n, "temperature", self.temperature, "must be >= 0")
         check_field(isinstance(self.top_k, int) and self.top_k >= 0, n, "top_k", self.top_k, "must be an integer >= 0")
         for k in ("creep_after", "creep_duration", "leader_distance", "leader_half_width"):

@@ -102,13 +102,15 @@ def test_memory_sampler_puts_each_process_in_its_role_and_round(tmp_path, ray_lo
     assert all(v > 10 for v in sampler.peaks.values())  # MiB: real processes
 
 
-def test_step_breakdown_times_every_part_and_restores_them(tiny_ckpt):
+@pytest.mark.parametrize("backend", ["eager", "onnx"])
+def test_step_breakdown_times_every_part_and_restores_them(tiny_ckpt, backend):
     from benchmarks.collect import breakdown
     from takead.policy.agent import PolicyNet
     from takead.scenarios.base import ScenarioEnv
 
     step, call = ScenarioEnv.step, PolicyNet.__call__
-    s = breakdown(tiny_ckpt, steps=16, envs=2, repeats=2)
+    s = breakdown(tiny_ckpt, steps=16, envs=2, repeats=2, backend=backend)
+    assert f"policy.backend={backend}" in s.title and s.targets[0].what.endswith(f"{backend})")
     assert ScenarioEnv.step is step and PolicyNet.__call__ is call  # instrumentation removed
     by = {r[0]: r for r in s.rows}
     assert by["env.step (simulator + observation)"][2].startswith("1.00")

@@ -82,6 +82,23 @@ def test_creeping_fires_only_with_no_leader_after_2_5_s():
     assert all(c(idle, speed=3.0, leader_ahead=False) == idle for _ in range(30))  # moving: never
 
 
+def test_a_flickering_leader_restarts_the_creeping_count_only_under_the_papers_rule():
+    """A parked car at the corridor's edge, seen as a leader every 4th step: with the paper's rule the
+    ego never creeps; with ``leader_resets=False`` it creeps at the first leaderless step past 2.5 s."""
+    idle = Control(0.0, 1.0, 0.0)
+    leader = [i % 4 == 3 for i in range(40)]
+    paper = Creeper(dt=0.2)
+    assert all(paper(idle, 0.0, seen) == idle for seen in leader)
+    patient = Creeper(dt=0.2, leader_resets=False)
+    outs = [patient(idle, 0.0, seen) for seen in leader]
+    first = next(i for i, o in enumerate(outs) if o.throttle == 0.7)
+    assert first == 12 and not leader[first]  # 13 still steps, and no leader at that step
+    held = Creeper(dt=0.2, leader_resets=False)  # a leader in view the whole time: still never
+    assert all(held(idle, 0.0, True) == idle for _ in range(30))
+    moving = Creeper(dt=0.2, leader_resets=False)
+    assert all(moving(idle, 3.0, False) == idle for _ in range(30))
+
+
 def _arc(curvature: float, speed: float) -> np.ndarray:
     """A plan along a circle of this curvature at this speed (ego frame, x forward, y right)."""
     s = speed * 0.5 * np.arange(1, 7)

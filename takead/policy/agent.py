@@ -132,7 +132,8 @@ class Driver:
     def __init__(self, cfg: PolicyConfig, dt: float):
         self.cfg = cfg
         self.follower = TrajectoryFollower(PLAN_DT, cfg.follower)
-        self.creeper = Creeper(dt, cfg.creep_after, cfg.creep_duration, cfg.creep_throttle)
+        self.creeper = Creeper(dt, cfg.creep_after, cfg.creep_duration, cfg.creep_throttle,
+                               leader_resets=cfg.creep_leader_resets)
 
     def reset(self) -> None:
         self.follower.reset()

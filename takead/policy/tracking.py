@@ -101,13 +101,16 @@ def ensemble(ctrl: Control, traj: Control, rule: str = "mean", apart: float = 0.
 class Creeper:
     """Safety creeping: no leader and still for ``after`` s → throttle ``throttle`` for ``duration`` s.
 
+    ``leader_resets=False``: a leader seen while standing does not restart the count (only moving
+    does); creeping then starts at the first step past ``after`` with no leader in view.
+
     Counts whole policy steps of ``dt`` seconds (no floating-point drift)."""
 
     def __init__(self, dt: float, after: float = 2.5, duration: float = 1.0, throttle: float = 0.7,
-                 still_speed: float = 0.1):
+                 still_speed: float = 0.1, leader_resets: bool = True):
         self.after_steps = int(np.ceil(after / dt - 1e-9))
         self.creep_steps = max(1, int(round(duration / dt)))
-        self.throttle, self.still_speed = throttle, still_speed
+        self.throttle, self.still_speed, self.leader_resets = throttle, still_speed, leader_resets
         self.reset()
 
     def reset(self) -> None:
@@ -116,8 +119,9 @@ class Creeper:
 
     def __call__(self, control: Control, speed: float, leader_ahead: bool) -> Control:
         if self.left == 0:
-            self.still = self.still + 1 if (speed < self.still_speed and not leader_ahead) else 0
-            if self.still >= self.after_steps:  # still for ``after`` seconds (in whole steps)
+            counts = speed < self.still_speed and not (leader_ahead and self.leader_resets)
+            self.still = self.still + 1 if counts else 0
+            if self.still >= self.after_steps and not leader_ahead:  # still for ``after`` seconds (in whole steps)
                 self.still, self.left = 0, self.creep_steps
         if self.left > 0:
             self.left -= 1
