@@ -22,6 +22,8 @@ pip:
   - "foxglove-sdk>=0.30"
   - "zstandard>=0.22"
   - "safetensors>=0.4"
+  - "onnxruntime>=1.20"
+  - "onnx>=1.17"
   - "rich>=13"
   - "pyyaml>=6"
   - "imageio>=2.30"
