@@ -75,13 +75,13 @@ class PolicyNet:
     """Batched, stateless inference of a :class:`DrivingModel`."""
 
     def __init__(self, ckpt: Checkpoint, cfg: PolicyConfig, device: str = "cpu", seed: int = 0):
+        if cfg.backend == "onnx" and torch.device(device).type != "cpu":  # before moving any weights
+            raise ConfigError(f"policy.backend='onnx' runs on the CPU only, not on {device!r} (use backend=eager)")
         self.model = ckpt.model.to(device).eval()
         self.cfg, self.device = cfg, torch.device(device)
         self.version = ckpt.version
         self.gen = torch.Generator(device=self.device).manual_seed(seed) if cfg.temperature > 0 else None
         self._traj_pos: torch.Tensor | None = None  # the vocabulary's query part, per weight version
-        if cfg.backend == "onnx" and self.device.type != "cpu":
-            raise ConfigError(f"policy.backend='onnx' runs on the CPU only, not on {device!r} (use backend=eager)")
         self._onnx = None  # the compiled branches, per weight version (backend=onnx)
 
     def load_state(self, version: int, state: dict[str, torch.Tensor]) -> None:
