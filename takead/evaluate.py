@@ -1,8 +1,10 @@
 """Closed-loop evaluation: run a policy on routes and score them.
 
-``run_route`` is a plain function: one route, one process. ``evaluate`` runs many through a
-worker pool (:mod:`takead.workers`: this process, or Ray actors from ``learner.roles.pools``) and
-returns the same results in the same order either way: every route is seeded by its own spec.
+``run_route`` is a plain function: one route, one process. ``run_routes`` drives several side by
+side, one step of each at a time, so that a learned policy runs one batched forward pass per step
+for all of them. ``evaluate`` runs many through a worker pool (:mod:`takead.workers`: this process,
+or Ray actors from ``learner.roles.pools``) and returns the same results in the same order whatever
+the pool and the batch: every route is seeded by its own spec and shares no state with another.
 """
 
 from __future__ import annotations
@@ -114,103 +116,189 @@ def make_external_env(spec: ExternalSpec, perception: ObservationConfig, render_
 
 # -- one route ----------------------------------------------------------------------------------
 RECENT_STEPS = 10  # the window of decisions summarised at an infraction (2 s at 5 Hz)
+EVAL_BATCH = 8
+"""Routes one evaluation worker drives side by side with a learned policy (one batched forward
+per step); every route's log is the one it gets alone (``tests/test_evaluate.py``)."""
 
 
-def _run(env, policy: Policy, monitor: InfractionMonitor, obs, external: bool, on_step=None,
-         max_steps: int = 10_000) -> RouteLog:
-    """The closed loop. Scenario envs update their own monitor in ``step``; external ones don't."""
-    policy.reset(env, monitor.tracker)
-    explain = getattr(policy, "explain", None)  # a policy that says what its last step decided
-    log, seen, decision = monitor.log, 0, None
-    recent: deque[bool] = deque(maxlen=RECENT_STEPS)  # did the branches disagree, in the last steps
-    for _ in range(max_steps):
-        obs, _, terminated, truncated, _ = env.step(policy.act(env, obs))
-        decision = explain() if explain is not None else None
-        if external:
-            monitor.update()
-        if on_step is not None:
-            on_step(env)
+class _Loop:
+    """One route in flight: the closed loop, one policy step at a time, so that several routes can
+    step together. Scenario envs update their own monitor in ``step``; external ones don't."""
+
+    def __init__(self, env, policy: Policy, monitor: InfractionMonitor, obs, external: bool, on_step=None,
+                 max_steps: int = 10_000):
+        policy.reset(env, monitor.tracker)
+        self.env, self.policy, self.monitor, self.obs = env, policy, monitor, obs
+        self.external, self.on_step, self.max_steps = external, on_step, max_steps
+        self.explain = getattr(policy, "explain", None)  # a policy that says what its last step decided
+        self.log, self.seen, self.decision, self.steps = monitor.log, 0, None, 0
+        self.recent: deque[bool] = deque(maxlen=RECENT_STEPS)  # did the branches disagree, in the last steps
+        self.done = max_steps <= 0
+
+    def step(self, action: np.ndarray) -> bool:
+        """Apply the policy's action; True once the route is over (its log is then complete)."""
+        env, log = self.env, self.log
+        self.obs, _, terminated, truncated, _ = env.step(action)
+        self.steps += 1
+        decision = self.decision = self.explain() if self.explain is not None else None
+        if self.external:
+            self.monitor.update()
+        if self.on_step is not None:
+            self.on_step(env)
         if decision is not None:
-            recent.append(bool(decision.get("disagree")))
-            for inf in log.infractions[seen:]:
-                log.decisions.append({"at": inf.kind, "step": inf.step, **decision, "recent_disagree": sum(recent),
-                                      "recent_steps": len(recent)})
-        seen = len(log.infractions)
-        if monitor.done:
-            break
-        if terminated or truncated:  # an external env ended the episode on its own terms
+            self.recent.append(bool(decision.get("disagree")))
+            for inf in log.infractions[self.seen:]:
+                log.decisions.append({"at": inf.kind, "step": inf.step, **decision, "recent_disagree": sum(self.recent),
+                                      "recent_steps": len(self.recent)})
+        self.seen = len(log.infractions)
+        if self.monitor.done:
+            self.done = True
+        elif terminated or truncated:  # an external env ended the episode on its own terms
             crashed = env.vehicle.crashed
             log.ended = "collision" if crashed else "completed"
             if not crashed:
                 log.completion = 100.0
-            break
-    if decision is not None:
-        log.decisions.append({"at": f"end:{log.ended}", "step": max(len(log.ego_speed) - 1, 0), **decision,
-                              "recent_disagree": sum(recent), "recent_steps": len(recent)})
-    return log
+            self.done = True
+        elif self.steps >= self.max_steps:
+            self.done = True
+        if self.done:
+            if decision is not None:
+                log.decisions.append({"at": f"end:{log.ended}", "step": max(len(log.ego_speed) - 1, 0), **decision,
+                                      "recent_disagree": sum(self.recent), "recent_steps": len(self.recent)})
+            if self.external:
+                log.route_length = log.distance
+        return self.done
+
+
+def _start(policy: Policy, spec: RouteSpec | ExternalSpec, perception: ObservationConfig | None = None,
+           render: bool = False, frames: list | None = None) -> _Loop:
+    """Build and reset the route's env; the loop, ready for the policy's first step."""
+    perception = perception or getattr(policy, "observation", None) or ObservationConfig()
+    _restore_idm_constants()
+    render_mode = "rgb_array" if render else None
+    on_step = (lambda e: frames.append(e.render())) if frames is not None else None
+    if isinstance(spec, RouteSpec):
+        env = make_env(spec, render_mode=render_mode, perception=asdict(perception)).unwrapped
+        obs, _ = env.reset(seed=spec.seed)
+        if frames is not None:
+            frames.append(env.render())
+        return _Loop(env, policy, env.monitor, obs, external=False, on_step=on_step)
+    env = make_external_env(spec, perception, render_mode)
+    obs, _ = env.reset(seed=spec.seed)
+    log = RouteLog(scenario=spec.env_id, seed=spec.seed, split="zero-shot", abilities=(),
+                   route_length=0.0, commands=["LaneFollow"], dt=1.0 / env.config["policy_frequency"])
+    duration = float(env.config.get("duration", 40))
+    monitor = InfractionMonitor(env, log, None, duration)
+    if frames is not None:
+        frames.append(env.render())
+    return _Loop(env, policy, monitor, obs, external=True, on_step=on_step)
+
+
+def _error_log(spec: RouteSpec | ExternalSpec, exc: Exception) -> RouteLog:
+    """A route that fails to run counts 0, and says why (call inside the ``except``)."""
+    return RouteLog(scenario=spec.scenario, seed=spec.seed, split=getattr(spec, "split", "zero-shot"),
+                    abilities=check_scenario(spec.scenario).abilities if isinstance(spec, RouteSpec) else (),
+                    route_length=0.0, commands=[], dt=0.2, ended="error",
+                    error=f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=3)}")
 
 
 def run_route(policy: Policy, spec: RouteSpec | ExternalSpec, perception: ObservationConfig | None = None,
               render: bool = False, frames: list | None = None) -> RouteLog:
     """Drive one route closed-loop and return its log. Errors become an ``error`` log (score 0)."""
-    perception = perception or getattr(policy, "observation", None) or ObservationConfig()
-    _restore_idm_constants()
-    render_mode = "rgb_array" if render else None
-    on_step = (lambda e: frames.append(e.render())) if frames is not None else None
     try:
-        if isinstance(spec, RouteSpec):
-            env = make_env(spec, render_mode=render_mode, perception=asdict(perception)).unwrapped
-            obs, _ = env.reset(seed=spec.seed)
-            if frames is not None:
-                frames.append(env.render())
-            return _run(env, policy, env.monitor, obs, external=False, on_step=on_step)
-        env = make_external_env(spec, perception, render_mode)
-        obs, _ = env.reset(seed=spec.seed)
-        log = RouteLog(scenario=spec.env_id, seed=spec.seed, split="zero-shot", abilities=(),
-                       route_length=0.0, commands=["LaneFollow"], dt=1.0 / env.config["policy_frequency"])
-        duration = float(env.config.get("duration", 40))
-        monitor = InfractionMonitor(env, log, None, duration)
-        if frames is not None:
-            frames.append(env.render())
-        log = _run(env, policy, monitor, obs, external=True, on_step=on_step)
-        log.route_length = log.distance
-        return log
-    except Exception as exc:  # a route that fails to run counts 0, and says why
-        return RouteLog(scenario=spec.scenario, seed=spec.seed, split=getattr(spec, "split", "zero-shot"),
-                        abilities=check_scenario(spec.scenario).abilities if isinstance(spec, RouteSpec) else (),
-                        route_length=0.0, commands=[], dt=0.2, ended="error",
-                        error=f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=3)}")
+        loop = _start(policy, spec, perception, render, frames)
+        while not loop.done:
+            loop.step(policy.act(loop.env, loop.obs))
+        return loop.log
+    except Exception as exc:
+        return _error_log(spec, exc)
+
+
+def run_routes(policies: list[Policy], specs: list[RouteSpec], perception: ObservationConfig | None = None,
+               slots: int = EVAL_BATCH) -> list[RouteLog]:
+    """Drive the routes side by side, up to ``slots`` at once (the next starts as one ends), one
+    policy step of each at a time, and return their logs in order: each the one :func:`run_route`
+    gives it (routes share no state). ``policies[i]`` drives ``specs[i]``; policies with an
+    ``act_batch`` that share one network (:meth:`takead.policy.agent.LearnedPolicy.fork`) step all
+    routes in flight with one batched forward pass."""
+    if len(policies) != len(specs):
+        raise ValueError(f"run_routes: {len(policies)} policies for {len(specs)} routes")
+    logs: list[RouteLog | None] = [None] * len(specs)
+    waiting, loops = iter(range(len(specs))), {}
+    batched = getattr(type(policies[0]), "act_batch", None) if policies else None
+    while True:
+        while len(loops) < slots and (i := next(waiting, None)) is not None:
+            try:
+                loops[i] = _start(policies[i], specs[i], perception)
+            except Exception as exc:
+                logs[i] = _error_log(specs[i], exc)
+        if not loops:
+            return logs  # every route ended: failed to start, failed in a step, or done
+        actions = None
+        if batched is not None:
+            try:
+                actions = batched([loop.policy for loop in loops.values()], [loop.obs for loop in loops.values()])
+            except Exception:  # e.g. one route's NaN observation: step them one by one, so that it fails alone
+                actions = None
+        for k, (i, loop) in enumerate(list(loops.items())):
+            try:
+                loop.step(actions[k] if actions is not None else loop.policy.act(loop.env, loop.obs))
+            except Exception as exc:
+                logs[i], loop.done = _error_log(specs[i], exc), True
+            else:
+                if loop.done:
+                    logs[i] = loop.log
+            if loop.done:
+                del loops[i]
 
 
 # -- many routes --------------------------------------------------------------------------------
 class RouteWorker:
-    """Runs ``(index, route)`` items for one policy (built afresh for every route)."""
+    """Runs chunks of routes for one policy. An item is ``(batch, [(index, route), ...])``: a
+    learned policy drives the chunk's routes side by side, ``batch`` at a time (:func:`run_routes`),
+    any other policy (or ``batch`` 1) one route after the other (:func:`run_route`); every route
+    gets a fresh policy (a fork shares the network)."""
 
     def __init__(self, policy: PolicySpec, perception: ObservationConfig):
         self.policy, self.perception = policy, perception
 
-    def run(self, item: tuple[int, RouteSpec | ExternalSpec]) -> tuple[int, RouteLog]:
-        index, spec = item
-        return index, run_route(self.policy.make(), spec, self.perception)
+    def run(self, item: tuple[int, list[tuple[int, RouteSpec | ExternalSpec]]]) -> list[tuple[int, RouteLog]]:
+        batch, items = item
+        first = self.policy.make()
+        fork = getattr(first, "fork", None)
+        twins = [first, *(fork() for _ in items[1:])] if fork is not None and batch > 1 and len(items) > 1 else []
+        if twins and all(t is not None for t in twins) and all(isinstance(s, RouteSpec) for _, s in items):
+            logs = run_routes(twins, [s for _, s in items], self.perception, batch)
+        else:
+            logs = [run_route(first if k == 0 else self.policy.make(), s, self.perception) for k, (_, s) in enumerate(items)]
+        return [(i, log) for (i, _), log in zip(items, logs)]
 
 
 def evaluate(policy: PolicySpec, specs: list, workers: int = 1, pools: PoolFactory = local_pool,
              perception: ObservationConfig | None = None,
-             progress: Callable[[int, int, RouteLog], None] | None = None) -> list[RouteLog]:
-    """Run every spec on ``workers`` workers of ``pools``; results come back in the order of
-    ``specs`` whatever the pool."""
+             progress: Callable[[int, int, RouteLog], None] | None = None, batch: int = EVAL_BATCH) -> list[RouteLog]:
+    """Run every spec on ``workers`` workers of ``pools``, each driving ``batch`` routes side by
+    side with a learned policy (1: one after the other); results come back in the order of
+    ``specs`` whatever the pool and the batch."""
+    if not (isinstance(batch, int) and batch >= 1):
+        raise ValueError(f"evaluate: batch must be a whole number >= 1, got {batch!r}")
     probe = policy.make()  # fail fast on a policy that cannot be built, before any worker starts
     # what the policy was trained to see (a checkpoint's own observation), else today's default
     perception = perception or getattr(probe, "observation", None) or ObservationConfig()
     logs: dict[int, RouteLog] = {}
 
-    def done(result: tuple[int, RouteLog]) -> bool:
-        logs[result[0]] = result[1]
-        if progress:
-            progress(len(logs), len(specs), result[1])
+    def done(results: list[tuple[int, RouteLog]]) -> bool:
+        for index, log in results:
+            logs[index] = log
+            if progress:
+                progress(len(logs), len(specs), log)
         return True
 
-    run_all(pools(RouteWorker, [(policy, perception)] * workers), enumerate(specs), workers, done)
+    # items of ~half a worker's share (so that a worker done early takes more), at least one batch
+    size = 1 if batch == 1 else max(batch, -(-len(specs) // (2 * workers)))
+    items = list(enumerate(specs))
+    chunks = [(batch, items[k:k + size]) for k in range(0, len(items), size)]
+    run_all(pools(RouteWorker, [(policy, perception)] * workers), chunks, workers, done)
     return [logs[i] for i in range(len(specs))]
 
 

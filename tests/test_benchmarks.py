@@ -61,9 +61,11 @@ def test_learner_and_evaluation_sections(tiny_ckpt, ray_local):
     s = learner("smoke", samples=128, repeats=2, actors=(2,), log=lambda m: None)
     assert [r[0].split(" (")[0] for r in s.rows] == ["dagger", "simpo", "broadcast to 2 actors"]
     assert {t.what for t in s.targets} >= {"learner dagger ÷ bare PyTorch loop", "broadcast to 2 actors (s)"}
-    e = evaluation(tiny_ckpt, routes=2, repeats=2, log=lambda m: None)
-    assert [r[0] for r in e.rows] == ["1 worker", "2 workers"]
-    assert float(e.rows[0][1].split()[0]) > 0
+    e = evaluation(tiny_ckpt, routes=3, repeats=2, batch=2, log=lambda m: None)
+    assert [r[:2] for r in e.rows] == [["1 worker", "1"], ["1 worker", "2"], ["2 workers", "1"], ["2 workers", "2"]]
+    assert all(float(r[2].split()[0]) > 0 for r in e.rows)
+    assert [t.what for t in e.targets] == [
+        f"evaluation routes/min, batch 2 ÷ one route at a time ({w}), same report" for w in ("1 worker", "2 workers")]
 
 
 def test_collect_section_compares_like_with_like(tiny_ckpt, ray_local):

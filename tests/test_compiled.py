@@ -109,7 +109,8 @@ def test_evaluation_drives_the_same_routes_with_either_backend_and_exports_once(
     onnx = RouteWorker(policy_spec(IL + "?backend=onnx"), perception)
     compiled._SESSIONS.clear()
     for item in enumerate(specs):
-        a, b = eager.run(item)[1], onnx.run(item)[1]
+        (_, a), = eager.run((1, [item]))
+        (_, b), = onnx.run((1, [item]))
         assert (a.ended, a.infractions, len(a.ego_x)) == (b.ended, b.infractions, len(b.ego_x)), item
         np.testing.assert_allclose(a.ego_x, b.ego_x, atol=1e-6)
     assert len(compiled._SESSIONS) == 1

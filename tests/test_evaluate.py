@@ -71,3 +71,70 @@ def test_zero_shot_on_a_highway_env_env():
     assert log.ended in ("completed", "collision")
     assert log.completion > 0 and log.distance > 50
     assert RouteSpec("merge", 1_000_001, "test").env_id == "takead/merge-v0"
+
+
+IL = "results/checkpoints/il"
+
+
+def test_a_learned_policy_driving_routes_side_by_side_gives_each_the_log_it_gets_alone():
+    """Batched evaluation (one forward per step for every route in flight, the next route starting
+    as one ends) changes no route's result: the report is byte-identical to batch 1."""
+    specs = split_routes("val", n=5)
+    alone = report(IL, evaluate(policy_spec(IL), specs, batch=1))
+    together = report(IL, evaluate(policy_spec(IL), specs, batch=2))  # chunks of 3 and 2, 2 slots: a refill
+    assert json.dumps(together, sort_keys=True) == json.dumps(alone, sort_keys=True)
+    with pytest.raises(ValueError, match="batch must be a whole number >= 1, got 0"):
+        evaluate(policy_spec(IL), specs, batch=0)
+
+
+class _Shared:
+    """A policy whose twins share one "network" (:func:`run_routes` batches them); one twin's
+    observation turns bad after a few steps, as a NaN observation would."""
+
+    name = "shared"
+
+    def __init__(self, net=None, bad=False):
+        from takead.baselines import ConstantPolicy
+
+        self.inner, self.net, self.bad, self.steps = ConstantPolicy(), net if net is not None else [], bad, 0
+
+    def fork(self, bad=False):
+        return _Shared(self.net, bad)
+
+    def reset(self, env, tracker=None):
+        self.inner.reset(env, tracker)
+
+    def act(self, env, obs):
+        self.steps += 1
+        if self.bad and self.steps > 3:
+            raise ValueError("observation 0: field 'ego' has NaN/inf (refused)")
+        return self.inner.act(env, obs)
+
+    @staticmethod
+    def act_batch(policies, observations):
+        policies[0].net.append(len(policies))  # one call per step, for every route in flight
+        if any(p.bad and p.steps >= 3 for p in policies):
+            raise ValueError("a batch with a NaN observation")
+        return [p.act(p.env, o) for p, o in zip(policies, observations)]
+
+
+def test_routes_side_by_side_fail_alone_and_refill_their_slots(monkeypatch):
+    from takead.evaluate import _Loop, run_routes
+
+    init = _Loop.__init__
+
+    def remember_env(self, env, policy, *a, **k):  # the fake's act_batch needs its env
+        policy.env = env
+        init(self, env, policy, *a, **k)
+
+    monkeypatch.setattr(_Loop, "__init__", remember_env)
+    specs = split_routes("val", n=3)
+    first = _Shared()
+    policies = [first, first.fork(bad=True), first.fork()]
+    logs = run_routes(policies, specs, slots=2)
+    assert [log.ended for log in logs][1] == "error" and "NaN" in logs[1].error
+    alone = [run_route(make_policy("constant"), s) for s in specs]
+    for k in (0, 2):
+        assert route_record(logs[k]) == route_record(alone[k])
+    assert max(first.net) == 2 and first.net.count(2) >= 3  # two in flight; the third started when one ended
+    assert len(first.net) < sum(len(log.ego_x) for log in alone)  # batched: fewer calls than steps

@@ -47,6 +47,7 @@ def cmd_eval(args) -> int:
     policy = policy_spec(args.policy)
     specs = _specs(args)
     at_least_one("--workers", args.workers)
+    at_least_one("--batch", args.batch)
     console = views.console()
     view = None
     if args.live_view is not None:
@@ -54,7 +55,7 @@ def cmd_eval(args) -> int:
         console.print(f"live view: open ws://127.0.0.1:{view.port} in Foxglove")
     t0 = time.perf_counter()
     with views.count_progress("eval", args.policy, len(specs), args.quiet) as update:
-        logs = evaluate(policy, specs, args.workers, pools(args.workers),
+        logs = evaluate(policy, specs, args.workers, pools(args.workers), batch=args.batch,
                         progress=lambda i, n, log: update(i, f"{args.policy} {log.scenario}"))
     wall = time.perf_counter() - t0
     out = report(args.policy, logs, {"split": "zero-shot" if args.env else args.split})
@@ -202,6 +203,8 @@ def add_parsers(sub) -> None:
     e.add_argument("--scenario", help="only this scenario type")
     e.add_argument("--routes", type=int, help="the first N routes of the split, spread over scenario types")
     e.add_argument("--workers", type=int, default=2, help="parallel route workers (Ray actors; 1 = in process)")
+    e.add_argument("--batch", type=int, default=8, help="routes each worker drives side by side with a learned "
+                   "policy, one batched forward per step (1 = one after the other; the results are the same)")
     e.add_argument("--live-view", type=int, metavar="PORT",
                    help="stream every route to Foxglove (ws://127.0.0.1:PORT) as it is driven (with --workers 1)")
     e.add_argument("--json", help="write the report as JSON here")

@@ -10,6 +10,7 @@ both for one env, behind :class:`takead.policy.Policy`.
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import asdict, dataclass
 
@@ -191,11 +192,34 @@ class LearnedPolicy:
         self.driver = Driver(self.cfg, 1.0 / env.config["policy_frequency"])
 
     def act(self, env, obs) -> np.ndarray:
-        dist = self.net([obs])
-        self.last = self.driver.control(obs, dist)
+        return self.act_from(obs, self.net([obs]))
+
+    def act_from(self, obs, dist: Distributions, i: int = 0) -> np.ndarray:
+        """This env's action from row ``i`` of a (batched) forward pass of :attr:`net`."""
+        self.last = self.driver.control(obs, dist, i)
         return self.last.action
+
+    def fork(self) -> LearnedPolicy | None:
+        """Another policy for another env, sharing this one's network (one batched forward for
+        both: :meth:`act_batch`); None when sampling (each route then keeps its own generator)."""
+        if self.net.gen is not None:
+            return None
+        twin = copy.copy(self)  # shallow: the same network, its own driver
+        twin.driver = twin.last = None
+        return twin
+
+    @staticmethod
+    def act_batch(policies: list[LearnedPolicy], observations: list[dict[str, np.ndarray]]) -> list[np.ndarray]:
+        """One step of several envs whose policies share one network (:meth:`fork`): one batched
+        forward pass, then each env's own control."""
+        net = policies[0].net
+        if any(p.net is not net for p in policies):
+            raise ValueError("act_batch: the policies do not share one network (build them with LearnedPolicy.fork)")
+        dist = net(observations)
+        return [p.act_from(o, dist, i) for i, (p, o) in enumerate(zip(policies, observations))]
 
     def explain(self) -> dict | None:
         """The last step's decision: each branch's control, the executed one, the chosen plan's end."""
         return None if self.last is None else self.last.summary(self.cfg.ensemble_apart)
+
 
