@@ -4,9 +4,13 @@ Needs the optional ``bench`` dependency group (``pip install -e '.[bench]'``: ``
 Ray's version, which pins gymnasium 1.2.2). :func:`available` says whether it is installed; the
 suite (``python -m benchmarks``) then reports the RLlib rows as missing instead of failing.
 
-RLlib runs PPO's default torch module (an MLP policy and value net, sized so that its parameter
-count matches our policy's) on :class:`MixEnv`: a rollout actor's routes in the same order, the
-observation flattened (RLlib's default encoder needs a flat vector), the same continuous action.
+RLlib runs, on :class:`MixEnv` (a rollout actor's routes in the same order, the observation
+flattened as RLlib's connectors need, the same continuous action), one of two sampling modules:
+``mlp``, PPO's default torch module (an MLP policy and value net sized to our policy's parameter
+count: ~30× less compute per observation than ours), or ``ours``, :class:`benchmarks.rllib_module.DrivingRLModule`, our
+driving model itself (the checkpoint's weights, its inference path: branches without perception
+heads, the trajectory and control distributions and their top-1 choices) — the same compute per
+observation as our rollout actors, without their per-env control layer, shadow expert and recording.
 Each EnvRunner times its own ``sample()`` call, as our actors time their own ``run()``: Ray's call
 overhead is outside both figures.
 """
@@ -90,16 +94,24 @@ def _timed_sample(runner, steps: int) -> tuple[int, float]:
 
 
 class RLlibSampler:
-    """PPO's EnvRunnerGroup of ``runners`` remote EnvRunners (``envs`` envs each, ``cpus`` reserved each)."""
+    """PPO's EnvRunnerGroup of ``runners`` remote EnvRunners (``envs`` envs each, ``cpus`` reserved each),
+    sampling with ``module``: ``mlp`` (PPO's default, ``params`` parameters) or ``ours`` (our
+    driving model, the checkpoint ``policy``)."""
 
     def __init__(self, runners: int, params: int, perception: dict, slot: int = 0, cpus: float = 1.0,
-                 envs: int = 1):
+                 envs: int = 1, module: str = "mlp", policy: str | None = None):
         import torch
         from ray.rllib.algorithms.ppo import PPOConfig
         from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
+        from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
+        from benchmarks.rllib_module import DrivingRLModule
+
+        if module not in ("mlp", "ours") or (module == "ours" and not policy):
+            raise ValueError(f"RLlibSampler: module must be 'mlp' or 'ours' (with policy=CKPT_DIR), got {module!r}")
         probe = MixEnv({"slot": slot, "perception": perception})
         h = hidden_for(params, probe.observation_space.shape[0], probe.action_space.shape[0])
+        space = probe.env.observation_space
         probe.env.close()
         config = (PPOConfig()
                   .environment(MixEnv, env_config={"slot": slot, "perception": perception})
@@ -107,13 +119,17 @@ class RLlibSampler:
                   .env_runners(num_env_runners=runners, num_envs_per_env_runner=envs, num_cpus_per_env_runner=cpus,
                                rollout_fragment_length="auto")
                   .learners(num_learners=0)
-                  .rl_module(model_config=DefaultModelConfig(fcnet_hiddens=[h, h], vf_share_layers=False))
                   .debugging(log_level="ERROR"))
+        if module == "ours":
+            config = config.rl_module(rl_module_spec=RLModuleSpec(
+                module_class=DrivingRLModule, model_config={"policy": str(policy), "space": space}))
+        else:
+            config = config.rl_module(model_config=DefaultModelConfig(fcnet_hiddens=[h, h], vf_share_layers=False))
         self.algo = config.build_algo()
-        module = self.algo.get_module()
-        self.params = sum(p.numel() for p in module.parameters()) if isinstance(module, torch.nn.Module) else 0
-        self.hidden = h
-        self.runners = runners
+        m = self.algo.get_module()
+        self.params = sum(p.numel() for p in m.parameters()) if isinstance(m, torch.nn.Module) else 0
+        self.hidden = h if module == "mlp" else 0
+        self.runners, self.module = runners, module
 
     def rates(self, steps: int) -> list[float]:
         """Env steps/s of each EnvRunner, all sampling ``steps`` at once."""

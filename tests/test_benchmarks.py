@@ -77,8 +77,14 @@ def test_collect_section_compares_like_with_like(tiny_ckpt, ray_local):
         assert f"bare x{n} envs=1" in names and f"ours x{n} envs=1" in names
     by = {r[0]: r for r in s.rows}
     assert by["bare x1 envs=1"][2].startswith("1.00")  # bare ÷ bare
-    assert by["ours x2 envs=1"][4] != "—"  # scaling is given for 2 actors
+    assert by["ours x2 envs=1"][5] != "—"  # scaling is given for 2 actors
     assert any(t.what.startswith("2 actors ÷ 1 actor") for t in s.targets)
+    from benchmarks.rllib import available
+
+    if not available():  # the bench group: both peers, ours compared with each
+        assert {"rllib x1 envs=1", "rllib-ours x1 envs=1", "rllib-ours x2 envs=1"} <= set(names)
+        assert by["ours x1 envs=1"][3] != "—" and by["ours x1 envs=1"][4] != "—"
+        assert any(t.what == "collection (with expert) ÷ RLlib running our model, x2 envs=1" for t in s.targets)
 
 
 def test_memory_sampler_puts_each_process_in_its_role_and_round(tmp_path, ray_local):
@@ -160,3 +166,40 @@ def test_a_full_report_writes_its_targets_as_json(tiny_ckpt, tmp_path, monkeypat
     assert "| t ÷ u | ≥ 1.5 | 1.23 | **missed** |" in (tmp_path / "R.md").read_text()
     assert json.loads((tmp_path / "targets.json").read_text()) == [
         {"name": "t ÷ u", "goal": "≥ 1.5", "measured": 1.2346, "met": False}]
+
+
+def test_rllib_module_runs_our_model_on_the_flat_observation():
+    """The like-for-like peer's RLModule unflattens RLlib's vector back into our observation
+    (exactly gymnasium's ``unflatten``) and chooses what our policy's control branch chooses on it."""
+    import gymnasium as gym
+    import numpy as np
+    import torch
+
+    pytest.importorskip("ray.rllib")
+    from benchmarks.rllib import MixEnv
+    from benchmarks.rllib_module import DrivingRLModule
+    from takead.config import PolicyConfig
+    from takead.control import BRAKE_BINS, STEER_BINS, THROTTLE_BINS
+    from takead.policy.agent import PolicyNet
+    from takead.policy.checkpoint import load_checkpoint
+
+    il = "results/checkpoints/il"
+    ckpt = load_checkpoint(il)
+    env = MixEnv({"slot": 0, "perception": dict(vars(ckpt.observation))})
+    flat = [env.reset()[0]]
+    for k in range(11):
+        flat.append(env.step(np.array([0.5 if k < 6 else -1.0, 0.1], dtype=np.float32))[0])
+    raw = [gym.spaces.unflatten(env._space, f) for f in flat]
+    threads = torch.get_num_threads()
+    try:
+        module = DrivingRLModule(observation_space=env.observation_space, action_space=env.action_space,
+                                 model_config={"policy": il, "space": env._space})
+        mine = module.observation(torch.as_tensor(np.stack(flat)))
+        for key in raw[0]:
+            np.testing.assert_array_equal(mine[key].numpy(), np.stack([r[key] for r in raw]).astype(np.float32))
+        got = module._forward({"obs": torch.as_tensor(np.stack(flat))})["actions"].numpy()
+    finally:
+        torch.set_num_threads(threads)
+    bins = PolicyNet(ckpt, PolicyConfig())(raw).bins
+    want = np.stack([THROTTLE_BINS[bins[:, 0]] - BRAKE_BINS[bins[:, 1]], STEER_BINS[bins[:, 2]]], axis=-1)
+    np.testing.assert_allclose(got, want, atol=1e-6)
