@@ -35,6 +35,7 @@ def test_pretrain_writes_a_loadable_checkpoint_with_a_report(trained, capsys):
     assert all(np.isfinite(v) for v in val.values())
     assert ck.model.vocab.shape == (16, 6, 2) and ck.policy["mode"] == "hybrid"
     assert report["preset"] == "smoke" and report["overrides"] == TINY  # what it was trained with
+    assert report["data"] == "../demos"  # its demos, relative to the checkpoint: no absolute path of this machine
     assert list((trained / "ckpt" / "tensorboard").glob("events.out.tfevents.*"))
 
 

@@ -61,10 +61,11 @@ def cmd_pretrain(args) -> int:
                      noise=preset.demos.noise)
     t_demo = time.perf_counter() - t0
     tb = args.tensorboard or os.path.join(args.out, "tensorboard")
+    # the checkpoint names its demos relative to itself: no path of this machine in its metadata
     with views.pretrain_progress(args.quiet) as progress:
         report = pretrain_checkpoint(args.data, args.out, preset.model, preset.pretrain, asdict(preset.policy), tb,
                                      progress, log=console.print,
-                                     meta={"demo_seconds": round(t_demo, 1), "data": args.data,
+                                     meta={"demo_seconds": round(t_demo, 1), "data": os.path.relpath(args.data, args.out),
                                            "preset": args.preset, "overrides": list(args.set)})
     views.stdout().print(views.pretrain_table(report, STAGES))
     print(f"wrote {args.out} in {report['total_seconds']:.0f} s (demos {t_demo:.0f} s); TensorBoard logs in {tb}")
