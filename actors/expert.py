@@ -84,10 +84,25 @@ class Expert:
         self.stopped_lines: set = set()
         self.forecast: TrafficForecast | None = None
         self._forecast_key = None
+        self._step: dict = {}  # what this step computes more than once (paths, leaders); see _forecast
 
     # -- geometry ------------------------------------------------------------------------------
     def _path(self, lane_id: int):
-        """The lanes ahead: this leg's lane ``lane_id``, then the route's next legs."""
+        """The lanes ahead: this leg's lane ``lane_id``, then the route's next legs (once per step)."""
+        key = ("path", self.tracker.leg, lane_id)
+        if key not in self._step:
+            self._step[key] = self._lanes_ahead(lane_id)
+        return self._step[key]
+
+    def _once(self, fn, lanes, *args):
+        """``fn(lanes, *args)``, computed once per step for the same lanes (a list from ``_path``)."""
+        key = (fn.__name__, id(lanes), *args)
+        hit = self._step.get(key)
+        if hit is None or hit[0] is not lanes:
+            hit = self._step[key] = (lanes, fn(lanes, *args))
+        return hit[1]
+
+    def _lanes_ahead(self, lane_id: int):
         tr, net = self.tracker, self.env.road.network
         legs = tr.route.legs
         first = (*legs[tr.leg].edge, min(lane_id, tr.route.n_lanes(tr.leg) - 1))
@@ -110,11 +125,11 @@ class Expert:
 
     def _lookahead(self) -> float:
         """Pure-pursuit look-ahead [m]: short, so that curves are followed closely."""
-        return float(np.clip(0.5 * self.env.vehicle.speed, 5.0, 15.0))
+        return min(max(0.5 * self.env.vehicle.speed, 5.0), 15.0)
 
     def _blend(self) -> float:
         """Distance over which a lateral offset (a lane change) decays by e [m]: smooth."""
-        return float(np.clip(1.0 * self.env.vehicle.speed, 8.0, 30.0))
+        return min(max(1.0 * self.env.vehicle.speed, 8.0), 30.0)
 
     def _steer(self, lanes, r_target: float) -> float:
         """Pure pursuit of a point on the smooth path from our lateral offset to ``r_target``."""
@@ -131,7 +146,10 @@ class Expert:
 
     # -- decisions -----------------------------------------------------------------------------
     def _leader(self, lanes, r_target: float):
-        """Nearest object ahead whose box overlaps the ego's corridor along ``lanes``."""
+        """Nearest object ahead whose box overlaps the ego's corridor along ``lanes`` (once per step)."""
+        return self._once(self._find_leader, lanes, r_target)
+
+    def _find_leader(self, lanes, r_target: float):
         ego = self.env.vehicle
         s_ego, _ = lanes[0].local_coordinates(ego.position)
         best, best_d = None, np.inf
@@ -270,6 +288,10 @@ class Expert:
         return True
 
     def _speed_target(self, lanes) -> float:
+        """The target speed along ``lanes`` from their limits and curvature (once per step)."""
+        return self._once(self._limit_ahead, lanes)
+
+    def _limit_ahead(self, lanes) -> float:
         ego, cfg = self.env.vehicle, self.cfg
         s0, _ = lanes[0].local_coordinates(ego.position)
         target, ahead = np.inf, -s0
@@ -360,6 +382,7 @@ class Expert:
         if self.forecast is None or self._forecast_key != key:
             self.forecast = TrafficForecast.of(self.env, horizon=self.cfg.plan_horizon)
             self._forecast_key = key
+            self._step = {}
         return self.forecast
 
     # -- the step ------------------------------------------------------------------------------
@@ -387,7 +410,7 @@ class Expert:
         if why == "route-wait":
             options.append((min(0.0, idm(ego.speed, 0.8 * ego.speed, None, 0, cfg)), "merge-wait"))
         acceleration, reason = min(options, key=lambda x: x[0])
-        acceleration = float(np.clip(acceleration, -ACC_RANGE, cfg.a_max))
+        acceleration = float(min(max(acceleration, -ACC_RANGE), cfg.a_max))
         # safety: the plan against the forecast; brake harder, or give up the lane change
         times = fc.times
         pos, head = self._plan(lanes, offset, acceleration, times, v_target)
@@ -406,7 +429,7 @@ class Expert:
                 if not hit:
                     break
             acceleration, reason = a, "forecast"
-        angle = float(np.clip(self._steer(lanes, offset), -STEER_RANGE, STEER_RANGE))
+        angle = float(min(max(self._steer(lanes, offset), -STEER_RANGE), STEER_RANGE))
         control = from_physical(acceleration, angle, ego.speed)
         plan_times = np.arange(1, PLAN_POINTS + 1) * PLAN_DT
         plan_w, _ = self._plan(lanes, offset, acceleration, plan_times, v_target)

@@ -147,9 +147,11 @@ class TrafficForecast:
     def of(cls, env, horizon: float = 3.0, dt: float = 0.2, radius: float = 80.0) -> TrafficForecast:
         ego, road = env.vehicle, env.road
         times = np.arange(1, int(round(horizon / dt)) + 1) * dt
-        objects = [o for o in [*road.vehicles, *road.objects]
-                   if o is not ego and not isinstance(o, Landmark)
-                   and np.linalg.norm(o.position - ego.position) < radius + o.speed * horizon]
+        objects = [o for o in [*road.vehicles, *road.objects] if o is not ego and not isinstance(o, Landmark)]
+        if objects:  # one vectorised distance test instead of one norm per object
+            d = np.array([o.position for o in objects], dtype=float) - ego.position
+            reach = radius + np.array([o.speed for o in objects], dtype=float) * horizon
+            objects = [o for o, near in zip(objects, np.sqrt(np.einsum("ij,ij->i", d, d)) < reach) if near]
         n, t = len(objects), len(times)
         positions, headings = np.zeros((n, t, 2)), np.zeros((n, t))
         for i, o in enumerate(objects):

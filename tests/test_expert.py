@@ -143,3 +143,35 @@ def test_bins_are_the_papers_and_round_trip():
     assert a[0] == pytest.approx(1.0 / 5.0) and a[1] == pytest.approx(0.05 / (np.pi / 4))
     assert to_bins(Control(0.0, 1.0, 0.0))[1] == 1 and to_bins(from_physical(-4.5, 0, 10))[1] == 1
     assert to_bins(from_physical(-2.0, 0, 10))[1] == 0
+
+
+class UncachedExpert(Expert):
+    """The expert recomputing every path, leader and speed target at each query (no per-step cache)."""
+
+    def _path(self, lane_id):
+        return self._lanes_ahead(lane_id)
+
+    def _once(self, fn, lanes, *args):
+        return fn(lanes, *args)
+
+
+@pytest.mark.parametrize("name", ["obstacle_overtake", "roundabout"])
+def test_the_per_step_cache_changes_no_decision(name):
+    """What the expert computes once per step (paths, leaders, speed targets) gives the same actions,
+    bit for bit, as recomputing it at every query — on a route with a lane change and one with yielding."""
+    traces = []
+    for expert in (Expert(), UncachedExpert()):
+        env = make_env(name, "val").unwrapped
+        env.reset(seed=400_001)
+        expert.reset(env, env.tracker)
+        steps = []
+        for _ in range(150):
+            out = expert.act(env)
+            steps.append((*out.action, out.reason, expert.target_lane))
+            _, _, terminated, truncated, _ = env.step(out.action)
+            if terminated or truncated:
+                break
+        traces.append(steps)
+    assert traces[0] == traces[1] and len(traces[0]) > 50
+    lanes, reasons = {s[-1] for s in traces[0]}, {s[-2] for s in traces[0]}
+    assert len(lanes) > 1 or "give-way" in reasons  # the route exercised the lane choice or the yielding
