@@ -70,30 +70,40 @@ class Learner:
             return base
         return base * 0.5 * (1 + math.cos(math.pi * k / max(total, 1)))
 
-    def _orders(self, data: SampleTensors, epochs: int, share: float) -> list[np.ndarray]:
-        """Every batch's sample indices, epoch after epoch (:func:`mixed_batches` with a rollout share)."""
+    def _orders(self, data: SampleTensors, epochs: int, share: float, demo_share: float = 1.0) -> list[np.ndarray]:
+        """Every batch's sample indices, epoch after epoch (:func:`mixed_batches` with a rollout share);
+        each epoch over a fresh random ``demo_share`` of the demos (1 = all of them)."""
         bs = max(self.cfg.batch_size, 1)
         kinds = data.data.get("meta/kind")
-        if share > 0 and kinds is not None:
-            rollout = kinds != KINDS.index("demo")
-            demo_idx, roll_idx = np.flatnonzero(~rollout.numpy()), np.flatnonzero(rollout.numpy())
-            if len(demo_idx) and len(roll_idx):
-                return [b for _ in range(epochs) for b in mixed_batches(demo_idx, roll_idx, bs, share, self.rng)]
+        if kinds is None or (demo_share >= 1 and share <= 0):
+            out = []
+            for _ in range(epochs):
+                order = self.rng.permutation(len(data))
+                out += [order[i:i + bs] for i in range(0, len(order), bs)]
+            return out
+        rollout = (kinds != KINDS.index("demo")).numpy()
+        demo_idx, roll_idx = np.flatnonzero(~rollout), np.flatnonzero(rollout)
         out = []
         for _ in range(epochs):
-            order = self.rng.permutation(len(data))
-            out += [order[i:i + bs] for i in range(0, len(order), bs)]
+            demos = demo_idx
+            if demo_share < 1 and len(demo_idx):
+                demos = self.rng.permutation(demo_idx)[:max(1, int(round(demo_share * len(demo_idx))))]
+            if share > 0 and len(demos) and len(roll_idx):
+                out += mixed_batches(demos, roll_idx, bs, share, self.rng)
+            else:
+                order = self.rng.permutation(np.concatenate([demos, roll_idx]))
+                out += [order[i:i + bs] for i in range(0, len(order), bs)]
         return out
 
     def _epochs(self, data: SampleTensors, epochs: int, lr: float, loss_fn, tag: str, progress=None,
-                opt: torch.optim.Optimizer | None = None, share: float = 0.0) -> dict:
+                opt: torch.optim.Optimizer | None = None, share: float = 0.0, demo_share: float = 1.0) -> dict:
         opt = opt or self.opt
         self.model.train()
         sums: dict[str, float] = defaultdict(float)
         n, t0 = 0, time.perf_counter()
         versions = data.data.get("meta/policy_version")
         kinds = data.data.get("meta/kind")
-        batches = self._orders(data, epochs, share)
+        batches = self._orders(data, epochs, share, demo_share)
         total = len(batches)
         for k, idx in enumerate(batches):
             for g in opt.param_groups:
@@ -194,7 +204,7 @@ class Learner:
     def dagger(self, data: SampleTensors, progress=None) -> dict:
         """Imitation (KL) of the enabled branches on the aggregated data."""
         return self._epochs(data, self.cfg.dagger_epochs, self.cfg.dagger_lr, self.dagger_loss, "dagger", progress,
-                            share=self.cfg.takeover_share)
+                            share=self.cfg.takeover_share, demo_share=self.cfg.demo_share)
 
     def simpo(self, data: SampleTensors, progress=None) -> dict:
         """Preference optimisation of the enabled branches on the current round's takeovers, with

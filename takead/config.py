@@ -306,6 +306,10 @@ class LearnerConfig:
     takeover_share: float = 0.0
     """Share of every DAgger batch drawn from the rollout samples (takeover, pre, policy), the rest
     from the demos; an epoch is one pass over the demos. 0 = the paper: batches of the plain union."""
+    demo_share: float = 1.0
+    """Not in the paper (1 = the paper: every demo in every DAgger epoch): each DAgger epoch passes
+    over a fresh random subset of this share of the demos (the rollout samples all stay), so a
+    round's learning costs this share of the time."""
     simpo_epochs: int = 10
     simpo_lr: float = 1e-6
     simpo_optimizer: str = "shared"
@@ -342,6 +346,8 @@ class LearnerConfig:
         check_field(self.simpo_pairs in ("all", "disagree"), n, "simpo_pairs", self.simpo_pairs, "must be all or disagree")
         check_field(isinstance(self.takeover_share, (int, float)) and not isinstance(self.takeover_share, bool)
                     and 0 <= self.takeover_share < 1, n, "takeover_share", self.takeover_share, "must be in [0, 1)")
+        check_field(isinstance(self.demo_share, (int, float)) and not isinstance(self.demo_share, bool)
+                    and 0 < self.demo_share <= 1, n, "demo_share", self.demo_share, "must be in (0, 1]")
         for k in ("dagger_epochs", "simpo_epochs", "batch_size"):
             check_field(isinstance(getattr(self, k), int) and getattr(self, k) >= 0, n, k, getattr(self, k), "must be >= 0")
         for k in ("dagger_lr", "simpo_lr", "beta", "target_temperature", "takeover_weight", "pre_weight", "policy_weight"):

@@ -148,6 +148,23 @@ def test_dagger_batches_carry_the_configured_takeover_share(tiny_ckpt):
         LearnerConfig(takeover_share=1.0)
 
 
+def test_a_demo_share_passes_over_a_fresh_subset_of_the_demos_each_epoch(tiny_ckpt):
+    ck = load_checkpoint(tiny_ckpt)
+    learner = Learner(ck, LearnerConfig(batch_size=32, device="cpu"))
+    data = _with_kinds(_data(ck, 256), 16)  # 240 demos, 16 rollout samples
+    for share in (0.0, 0.25):  # the union's batches, and batches with a rollout share
+        epochs = [np.concatenate(learner._orders(data, 1, share, demo_share=0.25)) for _ in range(2)]
+        for seen in epochs:
+            demos = seen[seen < 240]
+            assert len(demos) == 60 and len(set(demos.tolist())) == 60  # a quarter of the demos, each once
+            assert set(range(240, 256)) <= set(seen.tolist())  # every rollout sample stays
+        assert set(epochs[0][epochs[0] < 240].tolist()) != set(epochs[1][epochs[1] < 240].tolist())  # a fresh subset
+    full = np.concatenate(learner._orders(data, 1, 0.25))
+    assert sorted(full[full < 240].tolist()) == list(range(240))  # the default: every demo
+    with pytest.raises(ConfigError, match="LearnerConfig.demo_share"):
+        LearnerConfig(demo_share=0.0)
+
+
 def test_simpo_with_its_own_optimiser_leaves_daggers_state_and_resumes(tiny_ckpt, tmp_path):
     from takead.policy.checkpoint import Checkpoint, save_checkpoint
 
