@@ -70,12 +70,15 @@ class Learner:
             return base
         return base * 0.5 * (1 + math.cos(math.pi * k / max(total, 1)))
 
-    def _orders(self, data: SampleTensors, epochs: int, share: float, demo_share: float = 1.0) -> list[np.ndarray]:
+    def _orders(self, data: SampleTensors, epochs: int, share: float, demo_share: float = 1.0,
+                rollout_cap: int = 0) -> list[np.ndarray]:
         """Every batch's sample indices, epoch after epoch (:func:`mixed_batches` with a rollout share);
-        each epoch over a fresh random ``demo_share`` of the demos (1 = all of them)."""
+        each epoch over a fresh random ``demo_share`` of the demos (1 = all of them) and a fresh random
+        ``rollout_cap`` of the rollout samples (0 = all of them)."""
         bs = max(self.cfg.batch_size, 1)
         kinds = data.data.get("meta/kind")
-        if kinds is None or (demo_share >= 1 and share <= 0):
+        capped = kinds is not None and 0 < rollout_cap < int((kinds != KINDS.index("demo")).sum())
+        if kinds is None or (demo_share >= 1 and share <= 0 and not capped):
             out = []
             for _ in range(epochs):
                 order = self.rng.permutation(len(data))
@@ -85,25 +88,28 @@ class Learner:
         demo_idx, roll_idx = np.flatnonzero(~rollout), np.flatnonzero(rollout)
         out = []
         for _ in range(epochs):
-            demos = demo_idx
+            demos, rolls = demo_idx, roll_idx
             if demo_share < 1 and len(demo_idx):
                 demos = self.rng.permutation(demo_idx)[:max(1, int(round(demo_share * len(demo_idx))))]
-            if share > 0 and len(demos) and len(roll_idx):
-                out += mixed_batches(demos, roll_idx, bs, share, self.rng)
+            if capped:
+                rolls = self.rng.permutation(roll_idx)[:rollout_cap]
+            if share > 0 and len(demos) and len(rolls):
+                out += mixed_batches(demos, rolls, bs, share, self.rng)
             else:
-                order = self.rng.permutation(np.concatenate([demos, roll_idx]))
+                order = self.rng.permutation(np.concatenate([demos, rolls]))
                 out += [order[i:i + bs] for i in range(0, len(order), bs)]
         return out
 
     def _epochs(self, data: SampleTensors, epochs: int, lr: float, loss_fn, tag: str, progress=None,
-                opt: torch.optim.Optimizer | None = None, share: float = 0.0, demo_share: float = 1.0) -> dict:
+                opt: torch.optim.Optimizer | None = None, share: float = 0.0, demo_share: float = 1.0,
+                rollout_cap: int = 0) -> dict:
         opt = opt or self.opt
         self.model.train()
         sums: dict[str, float] = defaultdict(float)
         n, t0 = 0, time.perf_counter()
         versions = data.data.get("meta/policy_version")
         kinds = data.data.get("meta/kind")
-        batches = self._orders(data, epochs, share, demo_share)
+        batches = self._orders(data, epochs, share, demo_share, rollout_cap)
         total = len(batches)
         for k, idx in enumerate(batches):
             for g in opt.param_groups:
@@ -204,7 +210,8 @@ class Learner:
     def dagger(self, data: SampleTensors, progress=None) -> dict:
         """Imitation (KL) of the enabled branches on the aggregated data."""
         return self._epochs(data, self.cfg.dagger_epochs, self.cfg.dagger_lr, self.dagger_loss, "dagger", progress,
-                            share=self.cfg.takeover_share, demo_share=self.cfg.demo_share)
+                            share=self.cfg.takeover_share, demo_share=self.cfg.demo_share,
+                            rollout_cap=self.cfg.rollout_cap)
 
     def simpo(self, data: SampleTensors, progress=None) -> dict:
         """Preference optimisation of the enabled branches on the current round's takeovers, with

@@ -32,6 +32,7 @@ from actors.rollout import takeover_schema
 from learner.collect import CollectStatus, collect
 from learner.roles import pools, pretrain_remote, request_rollout_resources, start_control, start_learner, start_store
 from learner.tracking import RoundTracker, require_wandb
+from takead.config import from_dict
 from takead.errors import InputError
 from takead.evaluate import evaluate_to_file
 from takead.io import write_json
@@ -181,9 +182,35 @@ def _same_path(a: str | None, b: str | None) -> bool:
     return (a is None) == (b is None) and (a is None or Path(a).resolve() == Path(b).resolve())
 
 
-def _resolve(request: RunRequest, resume: bool, auto_resume: bool) -> tuple[RunRequest, bool]:
-    """The request a run continues (``--resume``; ``--auto-resume`` when ``out`` holds the same run),
-    or ``request`` for a new run; refuses what would mix two runs."""
+def _as_json(preset: Preset) -> dict:
+    return json.loads(json.dumps(asdict(preset), default=str))
+
+
+def _started(doc: dict, out: Path) -> Preset:
+    """The config a run started with (its ``run.json``), as this code reads it: a field added since
+    takes its default, which by this project's rule keeps the behaviour from before the field."""
+    return from_dict(Preset, doc["config"], f"{out / RUNCFG} config")
+
+
+def _changed(a: dict, b: dict, prefix: str = "") -> list[str]:
+    """``section.field: a → b`` for every leaf where two configs (as JSON) differ."""
+    out = []
+    for k in sorted(set(a) | set(b)):
+        x, y = a.get(k), b.get(k)
+        if isinstance(x, dict) and isinstance(y, dict):
+            out += _changed(x, y, f"{prefix}{k}.")
+        elif x != y:
+            out.append(f"{prefix}{k}: {x!r} → {y!r}")
+    return out
+
+
+def _resolve(request: RunRequest, resume: bool, auto_resume: bool,
+             log: Callable[[str], None] = print) -> tuple[RunRequest, Preset, bool]:
+    """The request and config a run continues (``--resume``; ``--auto-resume`` when ``out`` holds the
+    same run), or ``request`` and its config for a new run; refuses what would mix two runs.
+
+    A continued run keeps the config it started with (``run.json``), whatever the preset files say
+    now, with only the rounds and actors as asked."""
     out = Path(request.out)
     saved_doc = json.loads((out / RUNCFG).read_text()) if (out / RUNCFG).is_file() else None
     saved = None
@@ -194,8 +221,8 @@ def _resolve(request: RunRequest, resume: bool, auto_resume: bool) -> tuple[RunR
         def key(cfg: dict) -> dict:  # the resolved config, whatever the pool size
             return {**cfg, "run": {k: v for k, v in cfg["run"].items() if k != "actors"}}
 
-        asked = json.loads(json.dumps(asdict(request.config()), default=str))
-        if key(asked) != key(saved_doc["config"]) or not _same_path(saved.demos, request.demos) \
+        asked = _as_json(request.config())
+        if key(asked) != key(_as_json(_started(saved_doc, out))) or not _same_path(saved.demos, request.demos) \
                 or not _same_path(saved.init, request.init):
             raise InputError(f"--auto-resume {out}: it holds another run (preset {saved.preset!r} with "
                              f"{list(saved.overrides)}, rounds {saved.rounds}, demos {saved.demos}, init {saved.init}); "
@@ -209,11 +236,18 @@ def _resolve(request: RunRequest, resume: bool, auto_resume: bool) -> tuple[RunR
         if request.rounds is not None and request.rounds < rounds:
             raise InputError(f"--resume {out} --rounds {request.rounds}: the run was asked for {rounds} rounds; "
                              "a resumed run can add rounds, not drop them")
-        return replace(saved, actors=request.actors if request.actors is not None else saved.actors,
-                       rounds=request.rounds if request.rounds is not None else saved.rounds), True
+        request = replace(saved, actors=request.actors if request.actors is not None else saved.actors,
+                          rounds=request.rounds if request.rounds is not None else saved.rounds)
+        now, started = request.config(), _started(saved_doc, out)
+        preset = replace(started, run=replace(started.run, rounds=now.run.rounds, actors=now.run.actors))
+        drift = _changed(_as_json(preset), _as_json(now))
+        if drift:
+            log(f"{out}: its preset resolves differently today ({'; '.join(drift)}); the run continues with "
+                f"the config it started with ({RUNCFG})")
+        return request, preset, True
     if (out / PROGRESS).exists():
         raise InputError(f"{out} already holds a run; continue it with --resume or choose another --out")
-    return request, False
+    return request, request.config(), False
 
 
 class RoundLoop:
@@ -351,9 +385,8 @@ def run(request: RunRequest, resume: bool = False, auto_resume: bool = False, lo
     ``on_status`` gets each collection's :class:`learner.collect.CollectStatus` as it changes;
     ``before_stage`` is called with each stage's key before it runs (a test seam: raising there
     is a crash at that stage)."""
-    request, resume = _resolve(request, resume, auto_resume)
+    request, preset, resume = _resolve(request, resume, auto_resume, log)
     out = Path(request.out)
-    preset = request.config()
     require_wandb(preset.run.wandb_project)
     out.mkdir(parents=True, exist_ok=True)
     prog = Progress(out, before_stage)

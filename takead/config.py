@@ -310,6 +310,11 @@ class LearnerConfig:
     """Not in the paper (1 = the paper: every demo in every DAgger epoch): each DAgger epoch passes
     over a fresh random subset of this share of the demos (the rollout samples all stay), so a
     round's learning costs this share of the time."""
+    rollout_cap: int = 0
+    """Not in the paper (0 = the paper: every rollout sample of every round in every DAgger epoch):
+    each DAgger epoch passes over at most this many rollout samples (takeover, pre, policy), a
+    fresh random subset of all rounds' each epoch, so a round's learning stops growing with the
+    rounds. A round with fewer keeps them all (the same batches as 0)."""
     simpo_epochs: int = 10
     simpo_lr: float = 1e-6
     simpo_optimizer: str = "shared"
@@ -348,7 +353,7 @@ class LearnerConfig:
                     and 0 <= self.takeover_share < 1, n, "takeover_share", self.takeover_share, "must be in [0, 1)")
         check_field(isinstance(self.demo_share, (int, float)) and not isinstance(self.demo_share, bool)
                     and 0 < self.demo_share <= 1, n, "demo_share", self.demo_share, "must be in (0, 1]")
-        for k in ("dagger_epochs", "simpo_epochs", "batch_size"):
+        for k in ("dagger_epochs", "simpo_epochs", "batch_size", "rollout_cap"):
             check_field(isinstance(getattr(self, k), int) and getattr(self, k) >= 0, n, k, getattr(self, k), "must be >= 0")
         for k in ("dagger_lr", "simpo_lr", "beta", "target_temperature", "takeover_weight", "pre_weight", "policy_weight"):
             v = getattr(self, k)

@@ -165,6 +165,25 @@ def test_a_demo_share_passes_over_a_fresh_subset_of_the_demos_each_epoch(tiny_ck
         LearnerConfig(demo_share=0.0)
 
 
+def test_a_rollout_cap_passes_over_a_fresh_subset_of_the_rollout_samples_each_epoch(tiny_ckpt):
+    ck = load_checkpoint(tiny_ckpt)
+    data = _with_kinds(_data(ck, 256), 64)  # 192 demos, 64 rollout samples
+    for demo_share in (1.0, 0.5):
+        learner = Learner(ck, LearnerConfig(batch_size=32, device="cpu"))
+        epochs = [np.concatenate(learner._orders(data, 1, 0.0, demo_share, rollout_cap=16)) for _ in range(2)]
+        for seen in epochs:
+            rolls = seen[seen >= 192]
+            assert len(rolls) == 16 and len(set(rolls.tolist())) == 16  # the cap, each once
+            assert (seen < 192).sum() == round(demo_share * 192)  # the demos as without a cap
+        assert set(epochs[0][epochs[0] >= 192].tolist()) != set(epochs[1][epochs[1] >= 192].tolist())
+    for cap in (64, 1000):  # at or above the rollout count: the same batches as no cap
+        a = Learner(ck, LearnerConfig(batch_size=32, device="cpu"))._orders(data, 2, 0.0, 0.5, rollout_cap=cap)
+        b = Learner(ck, LearnerConfig(batch_size=32, device="cpu"))._orders(data, 2, 0.0, 0.5)
+        assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+    with pytest.raises(ConfigError, match="LearnerConfig.rollout_cap"):
+        LearnerConfig(rollout_cap=-1)
+
+
 def test_simpo_with_its_own_optimiser_leaves_daggers_state_and_resumes(tiny_ckpt, tmp_path):
     from takead.policy.checkpoint import Checkpoint, save_checkpoint
 

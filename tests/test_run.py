@@ -188,3 +188,49 @@ def test_resume_adds_rounds_to_a_finished_run_and_refuses_to_drop_them(crashed_t
     assert any("extending" in line and "from 2 to 3 rounds" in line for line in logs)
     assert json.loads((out / "run.json").read_text())["config"]["run"]["rounds"] == 3
     assert "test" not in json.loads((out / "progress.json").read_text())["done"]  # chosen again after round 3
+
+
+def _started_run(out, preset, overrides=()):
+    """A run directory as `takead run` leaves it before its first stage: ``run.json`` only."""
+    from dataclasses import asdict
+
+    from learner.run import RunRequest
+    from takead.io import write_json
+
+    req = RunRequest(out=str(out), preset=str(preset), overrides=tuple(overrides))
+    out.mkdir(parents=True)
+    write_json(out / "run.json", {"request": {"preset": str(preset), "overrides": list(overrides), "rounds": None,
+                                              "actors": None, "demos": None, "init": None},
+                                  "config": asdict(req.config())})
+    return req
+
+
+def test_a_resumed_run_keeps_the_config_it_started_with_when_the_preset_changes(tmp_path):
+    from learner.run import RunRequest, _resolve
+    from takead.errors import InputError
+
+    preset = tmp_path / "mine.yaml"
+    preset.write_text("learner:\n  dagger_epochs: 3\n")
+    _started_run(tmp_path / "run", preset, ["learner.dagger_lr=1e-4"])
+    preset.write_text("learner:\n  dagger_epochs: 7\n")  # edited after the run started
+    said: list[str] = []
+    request, cfg, resume = _resolve(RunRequest(out=str(tmp_path / "run"), rounds=6), True, False, said.append)
+    assert resume and cfg.learner.dagger_epochs == 3 and cfg.learner.dagger_lr == 1e-4 and cfg.run.rounds == 6
+    assert len(said) == 1 and "learner.dagger_epochs: 3 → 7" in said[0] and "run.rounds" not in said[0]
+    with pytest.raises(InputError, match="it holds another run"):  # a retried job with today's preset is not this run
+        _resolve(RunRequest(out=str(tmp_path / "run"), preset=str(preset), overrides=("learner.dagger_lr=1e-4",)),
+                 False, True)
+
+
+def test_a_run_started_before_a_config_field_existed_auto_resumes_with_its_default(tmp_path):
+    from learner.run import _resolve
+
+    preset = tmp_path / "mine.yaml"
+    preset.write_text("learner:\n  dagger_epochs: 3\n")
+    req = _started_run(tmp_path / "run", preset)
+    doc = json.loads((tmp_path / "run" / "run.json").read_text())
+    del doc["config"]["learner"]["rollout_cap"]  # as written by a version without the field
+    (tmp_path / "run" / "run.json").write_text(json.dumps(doc))
+    said: list[str] = []
+    _, cfg, resume = _resolve(req, False, True, said.append)
+    assert resume and cfg.learner.rollout_cap == 0 and cfg.learner.dagger_epochs == 3 and not said
