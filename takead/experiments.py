@@ -31,12 +31,14 @@ from pathlib import Path
 from takead.errors import InputError
 from takead.io import atomic_path, write_json
 
-# Table V: post-optimisation strategies (learner switches); "both" is the TakeAD run itself
+# Table V: post-optimisation strategies, each stage switched explicitly (the preset's own may run
+# DAgger only); the branch rows keep the preset's stages on one branch
 STRATEGIES: dict[str, list[str]] = {
-    "dagger-only": ["learner.simpo=false"],
-    "simpo-only": ["learner.dagger=false"],
+    "dagger-only": ["learner.dagger=true", "learner.simpo=false"],
+    "simpo-only": ["learner.dagger=false", "learner.simpo=true"],
     "trajectory-only": ["learner.control=false"],
     "control-only": ["learner.trajectory=false"],
+    "both": ["learner.dagger=true", "learner.simpo=true"],
 }
 # Table III: highway-env environments outside the scenario suite (zero-shot)
 ZERO_SHOT = ("highway-fast-v0", "merge-v0", "roundabout-v0", "intersection-v0")
@@ -236,7 +238,6 @@ class Runner:
         for seed in self.cfg.seeds:
             for name, extra in STRATEGIES.items():
                 self.takead(seed, f"t5-{name}-s{seed}", extra, self.cfg.strategy_rounds)
-            self.takead(seed, f"t5-both-s{seed}", [], self.cfg.strategy_rounds)
 
     def ablation(self) -> None:
         from learner.roles import pools

@@ -53,6 +53,14 @@ def _strip(doc: dict) -> dict:
     return {k: v for k, v in doc.items() if k not in ("routes", "row", "seed")}
 
 
+def _stage_marks(run_json: Path) -> tuple[str, ...]:
+    """Table V's ✓/× for trajectory DAgger, trajectory SimPO, control DAgger, control SimPO, read
+    from the run's own config (what it ran, whatever the preset's defaults are today)."""
+    learner = json.loads(run_json.read_text())["config"]["learner"]
+    return tuple("✓" if learner[branch] and learner[stage] else "×"
+                 for branch in ("trajectory", "control") for stage in ("dagger", "simpo"))
+
+
 def _ms(values: list, digits: int = 2) -> str:
     """Mean ± std over seeds (one seed: the value); ``None`` (e.g. an ability with no route) skipped."""
     values = [v for v in values if v is not None]
@@ -229,23 +237,23 @@ class Report:
         """The paper's Table V layout: which stage runs on which branch, after ``strategy_rounds`` rounds,
         mean ± std over seeds and the paired difference to each seed's IL policy."""
         r = f"round-{self.cfg.strategy_rounds:02d}"
-        yes, no = "✓", "×"
-        rows = [("1", "IL (no post-optimisation)", (no, no, no, no), lambda s: self.work / f"il-s{s}"),
-                ("2", "dagger-only", (yes, no, yes, no), lambda s: self.work / f"t5-dagger-only-s{s}" / r),
-                ("3", "simpo-only", (no, yes, no, yes), lambda s: self.work / f"t5-simpo-only-s{s}" / r),
-                ("4", "trajectory-only", (yes, yes, no, no), lambda s: self.work / f"t5-trajectory-only-s{s}" / r),
-                ("5", "control-only", (no, no, yes, yes), lambda s: self.work / f"t5-control-only-s{s}" / r),
-                ("6", "both (TakeAD)", (yes, yes, yes, yes), lambda s: self.work / f"t5-both-s{s}" / r)]
+        rows = [("1", "IL (no post-optimisation)", lambda s: self.work / f"il-s{s}"),
+                ("2", "dagger-only", lambda s: self.work / f"t5-dagger-only-s{s}" / r),
+                ("3", "simpo-only", lambda s: self.work / f"t5-simpo-only-s{s}" / r),
+                ("4", "trajectory-only", lambda s: self.work / f"t5-trajectory-only-s{s}" / r),
+                ("5", "control-only", lambda s: self.work / f"t5-control-only-s{s}" / r),
+                ("6", "both (the paper's TakeAD)", lambda s: self.work / f"t5-both-s{s}" / r)]
         il = {s: _load(self.work / f"il-s{s}" / "eval.json") for s in self.cfg.seeds}
-        found = {k: {s: d for s in self.cfg.seeds if (d := _load(path(s) / "eval.json"))} for k, _, _, path in rows}
+        found = {k: {s: d for s in self.cfg.seeds if (d := _load(path(s) / "eval.json"))} for k, _, path in rows}
         if not any(found[k] for k in ("2", "3", "4", "5")):
             return "_Not run yet: `takead experiment strategies`._"
         lines = ["| ID | strategy | traj. DAgger | traj. SimPO | ctrl. DAgger | ctrl. SimPO | seeds | DS | SR (%) | "
                  "ΔDS vs IL | ΔSR vs IL | time-outs |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
-        for key, name, marks, _ in rows:
+        for key, name, path in rows:
             docs = found[key]
             if not docs:
                 continue
+            marks = _stage_marks(path(next(iter(docs))).parent / "run.json") if key != "1" else ("×",) * 4
             self.records += [{"table": "V", "row": name, "seed": s, **_strip(d)} for s, d in docs.items()]
             paired = [(d, il[s]) for s, d in docs.items() if il.get(s)]
             dds = _ms([d["ds"] - i["ds"] for d, i in paired]) if key != "1" else "—"

@@ -66,11 +66,14 @@ def test_report_fills_every_table_and_ships_checkpoints(experiment, tmp_path):
     assert "Not run yet" not in text and "TakeAD w.o. post (IL)" in text and "dagger-only" in text
     assert "TakeAD (paper's settings) − IL (paired by seed, n = 1)" in text and "of the IL-to-expert DS gap" in text
     assert "round chosen on val: seed 0 →" in text
+    assert re.search(r"\| 3 \| simpo-only \| × \| ✓ \| × \| ✓ \|", text)  # Table V's stages as each run ran them
+    assert re.search(r"\| 4 \| trajectory-only \| ✓ \| ✓ \| × \| × \|", text)
     records = json.loads((out / "results.json").read_text())
     tables = {(r["table"], r["row"]) for r in records}
     assert {("I/II", "idm"), ("I/II", "il"), ("I/II", "takead"), ("I/II", "expert"), ("IV", "il"),
             ("IV", "takead"), ("III", "il"), ("III", "takead"), ("fig4", "takead"), ("I/II", "takead-paper"),
-            ("fig4", "takead-paper"), ("headline", "takead"), ("headline", "takead-paper"), ("V", "both (TakeAD)")} <= tables
+            ("fig4", "takead-paper"), ("headline", "takead"), ("headline", "takead-paper"),
+            ("V", "both (the paper's TakeAD)")} <= tables
     assert all("ds" in r and "sr" in r for r in records if r["table"] not in ("headline", "wall-times", "lr-schedule"))
     # the run, and its test-split evaluation of the tables' round unless the run chose that round itself
     assert re.search(r"\| takead \| `takead experiment takead` \| [12] \|", text)
