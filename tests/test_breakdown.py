@@ -87,7 +87,8 @@ def test_trigger_rows_count_starts_by_type_offset_and_outcome():
 def test_takead_triggers_drives_the_policy_with_the_expert_in_shadow(tiny_ckpt, tmp_path, capsys):
     out = tmp_path / "shadowed.json"
     assert main(["triggers", "--policy", tiny_ckpt, "--routes", "2", "--workers", "1", "--json", str(out),
-                 "--set", "takeover.plan_trigger=true", "--md", str(tmp_path / "t.md")]) == 0
+                 "--set", "takeover.plan_trigger=true", "--set", "takeover.steer_trigger=true",  # whatever the preset's
+                 "--set", "takeover.stall_trigger=false", "--md", str(tmp_path / "t.md")]) == 0
     text = capsys.readouterr().out
     assert "triggers on: collision_risk, steer, plan" in text and "| steer |" in text
     doc = json.loads(out.read_text())
