@@ -77,14 +77,10 @@ class Learner:
         ``rollout_cap`` of the rollout samples (0 = all of them)."""
         bs = max(self.cfg.batch_size, 1)
         kinds = data.data.get("meta/kind")
-        capped = kinds is not None and 0 < rollout_cap < int((kinds != KINDS.index("demo")).sum())
-        if kinds is None or (demo_share >= 1 and share <= 0 and not capped):
-            out = []
-            for _ in range(epochs):
-                order = self.rng.permutation(len(data))
-                out += [order[i:i + bs] for i in range(0, len(order), bs)]
-            return out
-        rollout = (kinds != KINDS.index("demo")).numpy()
+        rollout = None if kinds is None else (kinds != KINDS.index("demo")).numpy()
+        capped = rollout is not None and 0 < rollout_cap < int(rollout.sum())
+        if rollout is None or (demo_share >= 1 and share <= 0 and not capped):
+            return [b for _ in range(epochs) for b in _chunks(self.rng.permutation(len(data)), bs)]
         demo_idx, roll_idx = np.flatnonzero(~rollout), np.flatnonzero(rollout)
         out = []
         for _ in range(epochs):
@@ -96,8 +92,7 @@ class Learner:
             if share > 0 and len(demos) and len(rolls):
                 out += mixed_batches(demos, rolls, bs, share, self.rng)
             else:
-                order = self.rng.permutation(np.concatenate([demos, rolls]))
-                out += [order[i:i + bs] for i in range(0, len(order), bs)]
+                out += _chunks(self.rng.permutation(np.concatenate([demos, rolls])), bs)
         return out
 
     def _epochs(self, data: SampleTensors, epochs: int, lr: float, loss_fn, tag: str, progress=None,
@@ -269,6 +264,10 @@ class Learner:
                 torch.set_rng_state(tensors["torch_rng"])
         self.rng.bit_generator.state = doc["numpy_rng"]
         self.step, self.version = doc["step"], doc["version"]
+
+
+def _chunks(order: np.ndarray, batch_size: int) -> list[np.ndarray]:
+    return [order[i:i + batch_size] for i in range(0, len(order), batch_size)]
 
 
 def mixed_batches(demo_idx: np.ndarray, rollout_idx: np.ndarray, batch_size: int, share: float,

@@ -20,6 +20,7 @@ to test is then chosen again over all of them).
 from __future__ import annotations
 
 import json
+import os
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
@@ -44,6 +45,8 @@ from takead.runtime import init_ray
 from takead.scenarios import split_routes
 
 PROGRESS, SUMMARY, RUNCFG, CHOSEN = "progress.json", "summary.json", "run.json", "chosen.json"
+# config entries a collection does not depend on (``RunRequest.collected`` may differ in them)
+COLLECTION_FREE = ("learner.", "run.rounds:", "run.test_chosen:")
 
 
 def eval_name(split: str) -> str:
@@ -69,6 +72,10 @@ class RunRequest:
     """A demonstration directory to use (recorded there if short; None: ``OUT/demos``)."""
     init: str | None = None
     """Start from this checkpoint instead of pre-training."""
+    collected: str | None = None
+    """Take round 1's collection from this run instead of collecting it: a run from the same
+    ``init`` whose config differs only in the learner's section (and ``run.rounds``,
+    ``run.test_chosen``). Table V's variants learn from their seed's one set of takeovers."""
 
     def config(self) -> Preset:
         extra = [f"run.{k}={v}" for k, v in (("rounds", self.rounds), ("actors", self.actors)) if v is not None]
@@ -223,9 +230,10 @@ def _resolve(request: RunRequest, resume: bool, auto_resume: bool,
 
         asked = _as_json(request.config())
         if key(asked) != key(_as_json(_started(saved_doc, out))) or not _same_path(saved.demos, request.demos) \
-                or not _same_path(saved.init, request.init):
+                or not _same_path(saved.init, request.init) or not _same_path(saved.collected, request.collected):
             raise InputError(f"--auto-resume {out}: it holds another run (preset {saved.preset!r} with "
-                             f"{list(saved.overrides)}, rounds {saved.rounds}, demos {saved.demos}, init {saved.init}); "
+                             f"{list(saved.overrides)}, rounds {saved.rounds}, demos {saved.demos}, init {saved.init}, "
+                             f"collected {saved.collected}); "
                              f"asked for {request.preset!r} with {list(request.overrides)}, rounds {request.rounds}, "
                              f"demos {request.demos}, init {request.init}: use another --out")
         resume = True
@@ -256,7 +264,7 @@ class RoundLoop:
     def __init__(self, request: RunRequest, preset: Preset, prog: Progress, log: Callable[[str], None],
                  on_status: Callable[[CollectStatus], None] | None):
         self.out, self.preset, self.prog, self.log, self.on_status = Path(request.out), preset, prog, log, on_status
-        self.init = request.init
+        self.init, self.collected = request.init, request.collected
         self.provenance = {"preset": request.preset, "overrides": list(request.overrides)}  # in every checkpoint
         self.demo_dir = request.demos or str(self.out / "demos")
         self.first = Path(request.init) if request.init else round_dir(self.out, 0)
@@ -330,6 +338,8 @@ class RoundLoop:
         return replace(rollout, scenarios=tuple(weak))
 
     def collect(self, r: int) -> None:
+        if r == 1 and self.collected:
+            return self.adopt(Path(self.collected))
         cfg, ckpt = self.preset.run, load_checkpoint(self.previous(r))
         store, control = self.services()
         rollout = self.rollout(r)
@@ -338,6 +348,27 @@ class RoundLoop:
                          on_update=self.on_status, expert=self.preset.expert)
         round_dir(self.out, r).mkdir(parents=True, exist_ok=True)
         write_json(round_dir(self.out, r) / "collect.json", {**status.to_json(), "scenarios": list(rollout.scenarios)})
+
+    def adopt(self, source: Path) -> None:
+        """Round 1's collection is ``source``'s (``RunRequest.collected``): its takeovers copied into
+        this run's store and its ``collect.json`` kept, once it is checked to be what this run would
+        have collected."""
+        doc = json.loads((source / RUNCFG).read_text()) if (source / RUNCFG).is_file() else None
+        done = json.loads((source / PROGRESS).read_text())["done"] if (source / PROGRESS).is_file() else []
+        if self.init is None or doc is None or "r1/collect" not in done:
+            raise InputError(f"collected {source}: no finished round-1 collection there from an --init checkpoint")
+        theirs, ours = _as_json(_started(doc, source)), _as_json(self.preset)
+        drift = [d for d in _changed(theirs, ours) if not d.startswith(COLLECTION_FREE)]
+        if drift or not _same_path(doc["request"].get("init"), self.init) or \
+                not _same_path(doc["request"].get("demos") or str(source / "demos"), self.demo_dir):
+            raise InputError(f"collected {source}: collected with another config or policy "
+                             f"({'; '.join(drift) or 'init or demos differ'}); it cannot stand for this run's")
+        store, _ = self.services()
+        samples = ray.get(store.adopt.remote(str(source / "store"), 1))
+        status = json.loads((round_dir(source, 1) / "collect.json").read_text())
+        round_dir(self.out, 1).mkdir(parents=True, exist_ok=True)
+        write_json(round_dir(self.out, 1) / "collect.json", {**status, "collected_by": os.path.relpath(source, self.out)})
+        self.log(f"round 1: {samples} takeover samples from {source}")
 
     def learn(self, r: int) -> None:
         prev = self.previous(r)
@@ -386,6 +417,9 @@ def run(request: RunRequest, resume: bool = False, auto_resume: bool = False, lo
     ``before_stage`` is called with each stage's key before it runs (a test seam: raising there
     is a crash at that stage)."""
     request, preset, resume = _resolve(request, resume, auto_resume, log)
+    if request.collected and not request.init:
+        raise InputError(f"{request.out}: a run takes round 1's takeovers from another (collected "
+                         f"{request.collected}) only from the same --init checkpoint; give --init")
     out = Path(request.out)
     require_wandb(preset.run.wandb_project)
     out.mkdir(parents=True, exist_ok=True)

@@ -29,6 +29,7 @@ from pathlib import Path
 
 from takead.data import DataError, SampleSchema, SampleWriter, check_file, count_samples
 from takead.data.mcap_io import mcap_files
+from takead.io import atomic_path
 
 
 @dataclass(frozen=True)
@@ -217,6 +218,33 @@ class ReplayStore:
             out.append(last)
         self._next_ns = last + 1_000_000_000
         return out
+
+    def adopt(self, source: str | os.PathLike, round_: int) -> int:
+        """Take round ``round_`` of another (local) store as this one's: its shards copied, then its
+        index lines appended (the acknowledgement, as in :meth:`add`). Idempotent: a resumed copy
+        skips what is already here. Returns the samples the round holds here."""
+        if self.uri or "://" in str(source):
+            raise DataError(f"adopt {source}: only between local stores")
+        src = Path(source)
+        if not (src / "index.jsonl").is_file():
+            raise DataError(f"{src}: not a replay store (no index.jsonl)")
+        import shutil
+
+        self.close()
+        records = [SegmentRecord(**json.loads(line)) for line in (src / "index.jsonl").read_text().splitlines()
+                   if line.strip() and json.loads(line)["round"] == round_]
+        for shard in sorted({r.shard for r in records if r.shard}):
+            target = self.root / shard
+            if not target.is_file() or target.stat().st_size != (src / shard).stat().st_size:
+                target.parent.mkdir(parents=True, exist_ok=True)
+                with atomic_path(target) as tmp:
+                    shutil.copyfile(src / shard, tmp)
+                    with open(tmp, "rb+") as f:
+                        os.fsync(f.fileno())
+        for rec in records:
+            if self._key(rec) not in self.keys:
+                self._index(rec)
+        return self.samples_on_disk(round_)
 
     # -- the learner's side -------------------------------------------------------------------------
     def shards(self, rounds: list[int] | None = None) -> list[str]:

@@ -119,6 +119,12 @@ def chosen_checkpoint(run_dir: Path) -> Path:
     return ckpt if ckpt.is_absolute() else run_dir / ckpt
 
 
+def _collected(run_dir: Path) -> bool:
+    """Whether the run in ``run_dir`` has finished its round-1 collection."""
+    path = run_dir / "progress.json"
+    return path.is_file() and "r1/collect" in json.loads(path.read_text())["done"]
+
+
 class Runner:
     def __init__(self, cfg: ExperimentConfig):
         from takead.presets import load_preset
@@ -189,7 +195,7 @@ class Runner:
         return doc
 
     def takead(self, seed: int, name: str | None = None, extra: list[str] | None = None,
-               rounds: int | None = None) -> Path:
+               rounds: int | None = None, collected: Path | None = None) -> Path:
         """``takead run`` from il-s{seed}; returns the run directory. A headline run (``rounds``
         None) evaluates every round on val and the round chosen there once on test (the tables read
         that); a Table V run (``rounds`` given) tests its last round, fixed in advance."""
@@ -204,7 +210,8 @@ class Runner:
             overrides.append(f"run.eval_routes={self.cfg.eval_routes}")
         self.cfg.log(f"post-optimising {out.name} from {init.name}")
         run(RunRequest(str(out), self.cfg.preset, tuple(overrides), rounds or self.cfg.rounds, self.cfg.actors,
-                       str(self.demos()), str(init)), auto_resume=True, log=self.cfg.log)
+                       str(self.demos()), str(init), str(collected) if collected else None), auto_resume=True,
+            log=self.cfg.log)
         final = out / f"round-{rounds:02d}" if rounds is not None else chosen_checkpoint(out)
         _eval(str(final), final / "eval.json", self.cfg, {"row": out.name.rsplit("-s", 1)[0], "seed": seed})
         self.l2(final, seed)
@@ -235,9 +242,23 @@ class Runner:
             self.takead(s, f"{PAPER_ROW}-s{s}", paper_post_overrides(self.preset))
 
     def strategies(self) -> None:
+        """Every variant of a seed learns from one round-1 collection (:meth:`_strategy_source`)."""
         for seed in self.cfg.seeds:
+            src = self._strategy_source(seed)
             for name, extra in STRATEGIES.items():
-                self.takead(seed, f"t5-{name}-s{seed}", extra, self.cfg.strategy_rounds)
+                out = self.takead(seed, f"t5-{name}-s{seed}", extra, self.cfg.strategy_rounds, collected=src)
+                src = src or out
+
+    def _strategy_source(self, seed: int) -> Path | None:
+        """Where seed's Table V variants take their round-1 takeovers from: the headline run if it had
+        collected them when the first variant started (``all`` runs ``takead`` first); None: the
+        first variant collects them for the others."""
+        first = self.work / f"t5-{next(iter(STRATEGIES))}-s{seed}" / "run.json"
+        if first.is_file():  # decided when the first variant started: keep it
+            src = json.loads(first.read_text())["request"].get("collected")
+            return Path(src) if src else None
+        headline = self.work / f"takead-s{seed}"
+        return headline if _collected(headline) else None
 
     def ablation(self) -> None:
         from learner.roles import pools

@@ -403,3 +403,24 @@ def test_dagger_data_is_demos_and_every_round_with_takeover_weights(worker_segme
     balanced = dagger_data(store.dagger_sources(2), LearnerConfig(takeover_weight=3.0, balance=0.5)).data
     base = balance_weights(balanced["expert/bins"], 0.5)
     assert torch.allclose(balanced["weight"], base * torch.tensor([1.0] * n_demo + [3.0] * n_takeover))
+
+
+def test_a_store_adopts_another_stores_round_once(worker_segments, tmp_path):
+    """Table V's variants share their seed's round-1 takeovers: the shards copied, the index lines
+    appended, and a repeated adoption (a resumed run) adds nothing."""
+    _, segs, _, ck = worker_segments
+    kept = [s for s in segs if not s.discarded]
+    schema = takeover_schema(ck)
+    source = ReplayStore(tmp_path / "a", schema)
+    source.add(Segment(**{**kept[0].__dict__, "round": 1}))
+    source.add(Segment(**{**kept[1].__dict__, "round": 2}))  # another round: not taken
+    source.close()
+    store = ReplayStore(tmp_path / "b", schema)
+    n = len(kept[0].samples)
+    assert store.adopt(tmp_path / "a", 1) == n and store.adopt(tmp_path / "a", 1) == n
+    assert store.stats() == {1: source.stats()[1]}
+    assert len(load_samples(*store.dagger_sources(2).takeovers)) == n
+    again = ReplayStore(tmp_path / "b", schema)  # what a restarted store reloads
+    assert len(again.records) == 1 and again.samples_on_disk(1) == n
+    with pytest.raises(DataError, match="not a replay store"):
+        store.adopt(tmp_path / "nothing", 1)

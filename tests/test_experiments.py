@@ -24,6 +24,10 @@ ARGS = ["--preset", "smoke", "--seeds", "0", "--rounds", "1", "--strategy-rounds
 pytestmark = pytest.mark.timeout(2400)  # the module's fixture runs every experiment once
 
 
+def _index(run_dir: Path) -> list[dict]:
+    return [json.loads(x) for x in (run_dir / "store" / "index.jsonl").read_text().splitlines()]
+
+
 @pytest.fixture(scope="module")
 def experiment(tmp_path_factory):
     work = tmp_path_factory.mktemp("exp") / "work"
@@ -49,6 +53,12 @@ def test_every_experiment_leaves_its_products(experiment):
     routes = {g.rsplit("-", 1)[0] for g in gifs}
     assert 3 <= len(routes) <= 5 and gifs == sorted(f"{r}-{k}.gif" for r in routes for k in ("il", "takead"))
     assert len(json.loads((w / "eval-idm.json").read_text())["routes"]) == 1
+    headline = sorted((x for x in _index(w / "takead-s0") if x["round"] == 1), key=json.dumps)
+    for name in ("dagger-only", "simpo-only", "trajectory-only", "control-only", "both"):  # one set of takeovers
+        t5 = w / f"t5-{name}-s0"
+        assert json.loads((t5 / "round-01" / "collect.json").read_text())["collected_by"] == "../takead-s0"
+        assert sorted(_index(t5), key=json.dumps) == headline and "r1/collect" in json.loads(
+            (t5 / "progress.json").read_text())["done"]
     t5 = json.loads((w / "t5-simpo-only-s0" / "run.json").read_text())
     assert "learner.dagger=false" in t5["request"]["overrides"] and "learner.seed=0" in t5["request"]["overrides"]
     paper = json.loads((w / "takead-paper-s0" / "run.json").read_text())["config"]

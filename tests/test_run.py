@@ -234,3 +234,34 @@ def test_a_run_started_before_a_config_field_existed_auto_resumes_with_its_defau
     said: list[str] = []
     _, cfg, resume = _resolve(req, False, True, said.append)
     assert resume and cfg.learner.rollout_cap == 0 and cfg.learner.dagger_epochs == 3 and not said
+
+
+def test_a_run_takes_round_1_only_from_a_run_that_collected_what_it_would(tmp_path, tiny_ckpt):
+    """``collected``: refused without --init, from a run that has not collected, and from one whose
+    config differs outside the learner's section (its takeovers would not be this run's)."""
+    from learner.run import Progress, RoundLoop, RunRequest, run
+    from takead.errors import InputError
+    from takead.io import write_json
+
+    with pytest.raises(InputError, match="give --init"):
+        run(RunRequest(str(tmp_path / "x"), "smoke", collected=str(tmp_path / "src")), log=lambda s: None)
+    src = tmp_path / "src"
+    _started_run(src, "smoke", ["takeover.pre_window=1.5", "learner.dagger_epochs=4"])
+    doc = json.loads((src / "run.json").read_text())
+    doc["request"]["init"] = str(tiny_ckpt)
+    write_json(src / "run.json", doc)
+
+    def loop(*overrides):
+        req = RunRequest(str(tmp_path / "run"), "smoke", overrides, init=str(tiny_ckpt), demos=str(src / "demos"),
+                         collected=str(src))
+        return RoundLoop(req, req.config(), Progress(tmp_path), lambda s: None, None)
+
+    with pytest.raises(InputError, match="no finished round-1 collection"):
+        loop("takeover.pre_window=1.5").adopt(src)
+    write_json(src / "progress.json", {"done": ["r0/eval", "r1/collect"], "rounds": []})
+    with pytest.raises(InputError, match=r"takeover.pre_window: 1.5 → 2.0"):
+        loop("takeover.pre_window=2.0").adopt(src)
+    with pytest.raises(InputError, match="init or demos differ"):
+        RoundLoop(RunRequest(str(tmp_path / "run"), "smoke", ("takeover.pre_window=1.5",), init=str(tmp_path),
+                             demos=str(src / "demos")), loop("takeover.pre_window=1.5").preset, Progress(tmp_path), print,
+                  None).adopt(src)

@@ -21,7 +21,8 @@ def cmd_run(args) -> int:
     if not out:
         raise UsageError("give --out RUN_DIR (a new run) or --resume RUN_DIR")
     _live_view(args)
-    request = RunRequest(out, args.preset, tuple(args.set), args.rounds, args.actors, args.demos, args.init)
+    request = RunRequest(out, args.preset, tuple(args.set), args.rounds, args.actors, args.demos, args.init,
+                         args.collected)
     t0 = time.perf_counter()
     with Live(console=views.console(), refresh_per_second=2, transient=True) as live:
         rounds = run(request, resume=bool(args.resume), auto_resume=args.auto_resume, log=live.console.print,
@@ -134,6 +135,8 @@ def add_parsers(sub) -> None:
                    help="with --out: continue the run there if it holds one with the same settings (job retries)")
     r.add_argument("--demos", help="use this demonstration directory (recorded there if short)")
     r.add_argument("--init", help="start from this checkpoint instead of pre-training")
+    r.add_argument("--collected", metavar="RUN_DIR", help="take round 1's takeovers from this run (same --init, "
+                   "config differing only in learner.*) instead of collecting them")
     add_preset_args(r)
     r.add_argument("--quiet", action="store_true", help="no live collection view")
     r.add_argument("--live-view", type=int, metavar="PORT",
