@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import time
 from collections import defaultdict
 from dataclasses import asdict, dataclass
@@ -228,8 +229,6 @@ class ReplayStore:
         src = Path(source)
         if not (src / "index.jsonl").is_file():
             raise DataError(f"{src}: not a replay store (no index.jsonl)")
-        import shutil
-
         self.close()
         records = [SegmentRecord(**json.loads(line)) for line in (src / "index.jsonl").read_text().splitlines()
                    if line.strip() and json.loads(line)["round"] == round_]
