@@ -37,11 +37,11 @@ SECTIONS = ("collect", "inference", "learner", "store", "evaluation", "memory")
 # per section: (full budget, quick budget) keyword arguments
 BUDGETS = {
     "collect": ({"steps": 1000, "repeats": 5, "envs": (1, 4, 16)},
-                {"steps": 150, "repeats": 3, "envs": (1, 16), "peer_envs": (16,)}),
+                {"steps": 150, "repeats": 2, "envs": (16,), "peer_envs": (16,)}),  # the targets' envs only
     "inference": ({"calls": 20, "repeats": 5}, {"calls": 8, "repeats": 3}),
     "learner": ({"samples": 4096, "repeats": 3, "actors": (2, 8)}, {"samples": 384, "repeats": 3, "actors": (2,)}),
     "store": ({"segments": 400, "repeats": 5}, {"segments": 100, "repeats": 3}),
-    "evaluation": ({"routes": 14, "repeats": 3}, {"routes": 3, "repeats": 3}),
+    "evaluation": ({"routes": 14, "repeats": 3}, {"routes": 3, "repeats": 2}),
     "memory": ({"rounds": 3, "samples": 300, "eval_routes": 7, "demos": 600},
                {"rounds": 3, "samples": 40, "eval_routes": 1, "demos": 200}),
 }
