@@ -211,6 +211,24 @@ def _changed(a: dict, b: dict, prefix: str = "") -> list[str]:
     return out
 
 
+def same_rounds(request: RunRequest, other: Path, rounds: int) -> bool:
+    """Whether ``request``'s first ``rounds`` rounds are those the run in ``other`` has finished:
+    the same config (but for ``run.rounds`` / ``run.test_chosen``), init and demos, and round 1's
+    takeovers taken from ``other`` (``RunRequest.collected``). Then the rounds need not be learned
+    again: a Table V variant that is the headline run's own first round reads that round."""
+    if not (other / RUNCFG).is_file() or not (other / PROGRESS).is_file() or request.init is None:
+        return False
+    doc = json.loads((other / RUNCFG).read_text())
+    done = json.loads((other / PROGRESS).read_text())["done"]
+    free = ("run.rounds:", "run.test_chosen:")
+    drift = [d for d in _changed(_as_json(_started(doc, other)), _as_json(request.config())) if not d.startswith(free)]
+    theirs = doc["request"]
+    return (not drift and all(f"r{r}/eval" in done for r in range(1, rounds + 1))
+            and _same_path(theirs.get("init"), request.init)
+            and _same_path(theirs.get("demos") or str(other / "demos"), request.demos or str(Path(request.out) / "demos"))
+            and _same_path(request.collected, theirs.get("collected") or str(other)))
+
+
 def _resolve(request: RunRequest, resume: bool, auto_resume: bool,
              log: Callable[[str], None] = print) -> tuple[RunRequest, Preset, bool]:
     """The request and config a run continues (``--resume``; ``--auto-resume`` when ``out`` holds the

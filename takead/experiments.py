@@ -12,7 +12,8 @@ experiment continues where it stopped and a finished one is skipped:
                       evaluated once on test (chosen.json, and that round's eval.json)
     takead-paper-s{S}/  the same with the paper's post-optimisation (``presets.PAPER_POST``)
     t5-{variant}-s{S}/  Table V: post-optimisation variants from il-s{S} (``strategy_rounds`` rounds,
-                      the last one tested)
+                      the last one tested), learning from takead-s{S}'s round-1 takeovers
+    t5-same-as.json   the variants that are takead-s{S}'s own first rounds (its config): read there
     ablation-{il,takead}.json, zeroshot.json, videos/
 
 ``takead report`` turns the work directory into ``results/README.md``'s tables, ``results.json``,
@@ -47,6 +48,7 @@ ZERO_SHOT = ("highway-fast-v0", "merge-v0", "roundabout-v0", "intersection-v0")
 VIDEO_ROUTES = (("obstacle_overtake", 1_000_002), ("two_way_overtake", 1_000_001), ("hard_brake", 1_000_000))
 TIMES = "times.json"
 CHOSEN = "chosen.json"  # learner.run.CHOSEN: which round a run chose on val
+SAME_AS = "t5-same-as.json"  # Table V variants that are another run's first round(s): {t5-NAME-sS: that run}
 # Table I/II's reference rows: the rule-based baseline, the privileged expert, and the expert through
 # the policy's control bins (what the bins can drive)
 BASELINES = ("idm", "expert", "expert-binned")
@@ -108,6 +110,17 @@ def _eval(policy: str, out: Path, cfg: ExperimentConfig, extra: dict | None = No
     with timed(work, str(out.relative_to(work)) if out.is_relative_to(work) else out.name):
         return evaluate_to_file(policy_spec(policy), split_routes("test", None, cfg.eval_routes), out, cfg.workers,
                                 pools(cfg.workers), {"split": "test", **(extra or {})})
+
+
+def _json(path: Path):
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def strategy_run(work: Path, name: str, seed: int) -> Path:
+    """The run behind Table V's variant ``name`` of ``seed``: ``t5-NAME-sS``, or the run it is the
+    first rounds of (``SAME_AS``)."""
+    key = f"t5-{name}-s{seed}"
+    return work / ((_json(work / SAME_AS) or {}).get(key) or key)
 
 
 def chosen_checkpoint(run_dir: Path) -> Path:
@@ -199,21 +212,30 @@ class Runner:
         """``takead run`` from il-s{seed}; returns the run directory. A headline run (``rounds``
         None) evaluates every round on val and the round chosen there once on test (the tables read
         that); a Table V run (``rounds`` given) tests its last round, fixed in advance."""
-        from learner.run import RunRequest, run
+        from learner.run import run
 
-        init = self.il(seed)
-        out = self.work / (name or f"takead-s{seed}")
+        request = self._request(seed, name, extra, rounds, collected)
+        self.cfg.log(f"post-optimising {Path(request.out).name} from {Path(request.init).name}")
+        run(request, auto_resume=True, log=self.cfg.log)
+        out = Path(request.out)
+        return self._tested(out, out / f"round-{rounds:02d}" if rounds is not None else chosen_checkpoint(out), seed)
+
+    def _request(self, seed: int, name: str | None, extra: list[str] | None, rounds: int | None,
+                 collected: Path | None):
+        from learner.run import RunRequest
+
         overrides = [*self.cfg.overrides, f"learner.seed={seed}", *(extra or [])]
         if rounds is not None:
             overrides.append("run.test_chosen=false")
         if self.cfg.eval_routes:
             overrides.append(f"run.eval_routes={self.cfg.eval_routes}")
-        self.cfg.log(f"post-optimising {out.name} from {init.name}")
-        run(RunRequest(str(out), self.cfg.preset, tuple(overrides), rounds or self.cfg.rounds, self.cfg.actors,
-                       str(self.demos()), str(init), str(collected) if collected else None), auto_resume=True,
-            log=self.cfg.log)
-        final = out / f"round-{rounds:02d}" if rounds is not None else chosen_checkpoint(out)
-        _eval(str(final), final / "eval.json", self.cfg, {"row": out.name.rsplit("-s", 1)[0], "seed": seed})
+        return RunRequest(str(self.work / (name or f"takead-s{seed}")), self.cfg.preset, tuple(overrides),
+                          rounds or self.cfg.rounds, self.cfg.actors, str(self.demos()), str(self.il(seed)),
+                          str(collected) if collected else None)
+
+    def _tested(self, out: Path, final: Path, seed: int, row: str | None = None) -> Path:
+        """``final`` (a checkpoint of the run in ``out``) evaluated on test, with its open-loop L2."""
+        _eval(str(final), final / "eval.json", self.cfg, {"row": row or out.name.rsplit("-s", 1)[0], "seed": seed})
         self.l2(final, seed)
         return out
 
@@ -242,11 +264,24 @@ class Runner:
             self.takead(s, f"{PAPER_ROW}-s{s}", paper_post_overrides(self.preset))
 
     def strategies(self) -> None:
-        """Every variant of a seed learns from one round-1 collection (:meth:`_strategy_source`)."""
+        """Every variant of a seed learns from one round-1 collection (:meth:`_strategy_source`); a
+        variant that is that run's own first round(s) (``learner.run.same_rounds``: the headline's
+        config is one of the variants) reads them instead of learning them again (``SAME_AS``)."""
+        from learner.run import same_rounds
+
+        k = self.cfg.strategy_rounds
         for seed in self.cfg.seeds:
             src = self._strategy_source(seed)
             for name, extra in STRATEGIES.items():
-                out = self.takead(seed, f"t5-{name}-s{seed}", extra, self.cfg.strategy_rounds, collected=src)
+                key, same = f"t5-{name}-s{seed}", _json(self.work / SAME_AS) or {}
+                if key not in same and src is not None and not (self.work / key).exists() and \
+                        same_rounds(self._request(seed, key, extra, k, src), src, k):
+                    self.cfg.log(f"{key}: the same run as {src.name}'s first {k} round(s); reading those")
+                    write_json(self.work / SAME_AS, same := {**same, key: src.name})
+                if key in same:
+                    self._tested(self.work / same[key], self.work / same[key] / f"round-{k:02d}", seed, f"t5-{name}")
+                    continue
+                out = self.takead(seed, key, extra, k, collected=src)
                 src = src or out
 
     def _strategy_source(self, seed: int) -> Path | None:

@@ -23,7 +23,7 @@ from pathlib import Path
 from actors.takeover import TRIGGERS
 from takead.breakdown import pooled_interval
 from takead.errors import InputError
-from takead.experiments import CHOSEN, PAPER_ROW, TIMES, ZERO_SHOT, ExperimentConfig, chosen_checkpoint
+from takead.experiments import CHOSEN, PAPER_ROW, TIMES, ZERO_SHOT, ExperimentConfig, chosen_checkpoint, strategy_run
 from takead.metrics import ABILITIES
 
 COLS = [("DS", "ds"), ("SR (%)", "sr"), ("Efficiency", "efficiency"), ("Comfort", "comfort")]
@@ -238,11 +238,11 @@ class Report:
         mean ± std over seeds and the paired difference to each seed's IL policy."""
         r = f"round-{self.cfg.strategy_rounds:02d}"
         rows = [("1", "IL (no post-optimisation)", lambda s: self.work / f"il-s{s}"),
-                ("2", "dagger-only", lambda s: self.work / f"t5-dagger-only-s{s}" / r),
-                ("3", "simpo-only", lambda s: self.work / f"t5-simpo-only-s{s}" / r),
-                ("4", "trajectory-only", lambda s: self.work / f"t5-trajectory-only-s{s}" / r),
-                ("5", "control-only", lambda s: self.work / f"t5-control-only-s{s}" / r),
-                ("6", "both (the paper's TakeAD)", lambda s: self.work / f"t5-both-s{s}" / r)]
+                ("2", "dagger-only", lambda s: strategy_run(self.work, "dagger-only", s) / r),
+                ("3", "simpo-only", lambda s: strategy_run(self.work, "simpo-only", s) / r),
+                ("4", "trajectory-only", lambda s: strategy_run(self.work, "trajectory-only", s) / r),
+                ("5", "control-only", lambda s: strategy_run(self.work, "control-only", s) / r),
+                ("6", "both (the paper's TakeAD)", lambda s: strategy_run(self.work, "both", s) / r)]
         il = {s: _load(self.work / f"il-s{s}" / "eval.json") for s in self.cfg.seeds}
         found = {k: {s: d for s in self.cfg.seeds if (d := _load(path(s) / "eval.json"))} for k, _, path in rows}
         if not any(found[k] for k in ("2", "3", "4", "5")):
@@ -254,11 +254,14 @@ class Report:
             if not docs:
                 continue
             marks = _stage_marks(path(next(iter(docs))).parent / "run.json") if key != "1" else ("×",) * 4
+            runs = {path(s).parent.name.rsplit("-s", 1)[0] for s in docs} if key != "1" else set()
+            shown = name + "".join(f" (= `{n}`'s round {self.cfg.strategy_rounds})" for n in sorted(runs)
+                                   if not n.startswith("t5-"))
             self.records += [{"table": "V", "row": name, "seed": s, **_strip(d)} for s, d in docs.items()]
             paired = [(d, il[s]) for s, d in docs.items() if il.get(s)]
             dds = _ms([d["ds"] - i["ds"] for d, i in paired]) if key != "1" else "—"
             dsr = _ms([d["sr"] - i["sr"] for d, i in paired]) if key != "1" else "—"
-            lines.append(f"| {key} | {name} | {' | '.join(marks)} | {len(docs)} | {_ms([d['ds'] for d in docs.values()])} | "
+            lines.append(f"| {key} | {shown} | {' | '.join(marks)} | {len(docs)} | {_ms([d['ds'] for d in docs.values()])} | "
                          f"{_ms([d['sr'] for d in docs.values()])} | {dds} | {dsr} | "
                          f"{_ms([d['timeouts'] for d in docs.values()], 1)} |")
         return "\n".join(lines)

@@ -41,9 +41,8 @@ def test_every_experiment_leaves_its_products(experiment):
     for p in ("eval-idm.json", "eval-expert.json", "eval-expert-binned.json",
               "il-s0/eval.json", "il-s0/l2.json", "takead-s0/summary.json", "takead-s0/chosen.json",
               "takead-s0/round-01/eval-val.json", "takead-paper-s0/chosen.json", "ablation-il.json",
-              "ablation-takead.json", "zeroshot.json", *[f"t5-{n}-s0/round-01/eval.json" for n in
-                                                         ("dagger-only", "simpo-only", "trajectory-only", "control-only",
-                                                          "both")]):
+              "ablation-takead.json", "zeroshot.json", "takead-s0/round-01/eval.json",
+              *[f"t5-{n}-s0/round-01/eval.json" for n in ("dagger-only", "simpo-only", "trajectory-only", "control-only")]):
         assert (w / p).is_file(), p
     for row in ("takead", "takead-paper"):  # the round chosen on val is tested (round 0: the IL itself)
         chosen = chosen_checkpoint(w / f"{row}-s0")
@@ -54,7 +53,12 @@ def test_every_experiment_leaves_its_products(experiment):
     assert 3 <= len(routes) <= 5 and gifs == sorted(f"{r}-{k}.gif" for r in routes for k in ("il", "takead"))
     assert len(json.loads((w / "eval-idm.json").read_text())["routes"]) == 1
     headline = sorted((x for x in _index(w / "takead-s0") if x["round"] == 1), key=json.dumps)
-    for name in ("dagger-only", "simpo-only", "trajectory-only", "control-only", "both"):  # one set of takeovers
+    # the smoke preset's learner is the paper's (both stages, both branches): Table V's "both" is the
+    # headline run's round 1 itself, read there (tested once on test), not learned again
+    assert json.loads((w / "t5-same-as.json").read_text()) == {"t5-both-s0": "takead-s0"}
+    assert not (w / "t5-both-s0").exists()
+    assert json.loads((w / "takead-s0/round-01/eval.json").read_text())["split"] == "test"
+    for name in ("dagger-only", "simpo-only", "trajectory-only", "control-only"):  # one set of takeovers
         t5 = w / f"t5-{name}-s0"
         assert json.loads((t5 / "round-01" / "collect.json").read_text())["collected_by"] == "../takead-s0"
         assert sorted(_index(t5), key=json.dumps) == headline and "r1/collect" in json.loads(
@@ -78,6 +82,7 @@ def test_report_fills_every_table_and_ships_checkpoints(experiment, tmp_path):
     assert "round chosen on val: seed 0 →" in text
     assert re.search(r"\| 3 \| simpo-only \| × \| ✓ \| × \| ✓ \|", text)  # Table V's stages as each run ran them
     assert re.search(r"\| 4 \| trajectory-only \| ✓ \| ✓ \| × \| × \|", text)
+    assert re.search(r"\| 6 \| both \(the paper's TakeAD\) \(= `takead`'s round 1\) \| ✓ \| ✓ \| ✓ \| ✓ \|", text)
     records = json.loads((out / "results.json").read_text())
     tables = {(r["table"], r["row"]) for r in records}
     assert {("I/II", "idm"), ("I/II", "il"), ("I/II", "takead"), ("I/II", "expert"), ("IV", "il"),

@@ -265,3 +265,29 @@ def test_a_run_takes_round_1_only_from_a_run_that_collected_what_it_would(tmp_pa
         RoundLoop(RunRequest(str(tmp_path / "run"), "smoke", ("takeover.pre_window=1.5",), init=str(tmp_path),
                              demos=str(src / "demos")), loop("takeover.pre_window=1.5").preset, Progress(tmp_path), print,
                   None).adopt(src)
+
+
+def test_a_run_is_another_runs_first_rounds_only_with_the_same_config_init_demos_and_takeovers(tmp_path, tiny_ckpt):
+    """``same_rounds``: Table V's variant with the headline's own config reads its rounds instead of
+    learning them again; any other config, init, demos, data source, or an unfinished round is not."""
+    from learner.run import RunRequest, same_rounds
+    from takead.io import write_json
+
+    src = tmp_path / "src"
+    _started_run(src, "smoke", ["learner.seed=3"])
+    doc = json.loads((src / "run.json").read_text())
+    doc["request"].update(init=str(tiny_ckpt), demos=str(tmp_path / "demos"))
+    write_json(src / "run.json", doc)
+    write_json(src / "progress.json", {"done": ["r0/eval", "r1/collect", "r1/learn", "r1/eval", "r2/collect"], "rounds": []})
+
+    def req(*overrides, init=str(tiny_ckpt), demos=str(tmp_path / "demos"), collected=str(src)):
+        return RunRequest(str(tmp_path / "t5"), "smoke", ("learner.seed=3", *overrides), 1, None, demos, init, collected)
+
+    assert same_rounds(req("run.test_chosen=false", "learner.dagger=true"), src, 1)  # no-op overrides
+    assert not same_rounds(req("learner.simpo=false"), src, 1)
+    assert not same_rounds(req("takeover.pre_window=1.5"), src, 1)
+    assert not same_rounds(req(), src, 2)  # round 2 not finished there
+    assert not same_rounds(req(init=str(tmp_path)), src, 1)
+    assert not same_rounds(req(demos=str(src / "demos")), src, 1)
+    assert not same_rounds(req(collected=None), src, 1)  # it would collect its own takeovers
+    assert not same_rounds(req(), tmp_path / "missing", 1)
