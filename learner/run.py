@@ -211,6 +211,17 @@ def _changed(a: dict, b: dict, prefix: str = "") -> list[str]:
     return out
 
 
+def _differs(doc: dict, other: Path, preset: Preset, init: str | None, demos: str, free: tuple[str, ...]) -> list[str]:
+    """How the run in ``other`` (its ``run.json``, ``doc``) differs from a run of ``preset`` from
+    ``init`` on ``demos``: its config's drift outside the ``free`` prefixes, and whether init or demos
+    differ; empty if they do not."""
+    drift = [d for d in _changed(_as_json(_started(doc, other)), _as_json(preset)) if not d.startswith(free)]
+    theirs = doc["request"]
+    if not _same_path(theirs.get("init"), init) or not _same_path(theirs.get("demos") or str(other / "demos"), demos):
+        drift.append("init or demos differ")
+    return drift
+
+
 def same_rounds(request: RunRequest, other: Path, rounds: int) -> bool:
     """Whether ``request``'s first ``rounds`` rounds are those the run in ``other`` has finished:
     the same config (but for ``run.rounds`` / ``run.test_chosen``), init and demos, and round 1's
@@ -220,13 +231,10 @@ def same_rounds(request: RunRequest, other: Path, rounds: int) -> bool:
         return False
     doc = json.loads((other / RUNCFG).read_text())
     done = json.loads((other / PROGRESS).read_text())["done"]
-    free = ("run.rounds:", "run.test_chosen:")
-    drift = [d for d in _changed(_as_json(_started(doc, other)), _as_json(request.config())) if not d.startswith(free)]
-    theirs = doc["request"]
-    return (not drift and all(f"r{r}/eval" in done for r in range(1, rounds + 1))
-            and _same_path(theirs.get("init"), request.init)
-            and _same_path(theirs.get("demos") or str(other / "demos"), request.demos or str(Path(request.out) / "demos"))
-            and _same_path(request.collected, theirs.get("collected") or str(other)))
+    demos = request.demos or str(Path(request.out) / "demos")
+    return (all(f"r{r}/eval" in done for r in range(1, rounds + 1))
+            and not _differs(doc, other, request.config(), request.init, demos, ("run.rounds:", "run.test_chosen:"))
+            and _same_path(request.collected, doc["request"].get("collected") or str(other)))
 
 
 def _resolve(request: RunRequest, resume: bool, auto_resume: bool,
@@ -375,12 +383,10 @@ class RoundLoop:
         done = json.loads((source / PROGRESS).read_text())["done"] if (source / PROGRESS).is_file() else []
         if self.init is None or doc is None or "r1/collect" not in done:
             raise InputError(f"collected {source}: no finished round-1 collection there from an --init checkpoint")
-        theirs, ours = _as_json(_started(doc, source)), _as_json(self.preset)
-        drift = [d for d in _changed(theirs, ours) if not d.startswith(COLLECTION_FREE)]
-        if drift or not _same_path(doc["request"].get("init"), self.init) or \
-                not _same_path(doc["request"].get("demos") or str(source / "demos"), self.demo_dir):
+        drift = _differs(doc, source, self.preset, self.init, self.demo_dir, COLLECTION_FREE)
+        if drift:
             raise InputError(f"collected {source}: collected with another config or policy "
-                             f"({'; '.join(drift) or 'init or demos differ'}); it cannot stand for this run's")
+                             f"({'; '.join(drift)}); it cannot stand for this run's")
         store, _ = self.services()
         samples = ray.get(store.adopt.remote(str(source / "store"), 1))
         status = json.loads((round_dir(source, 1) / "collect.json").read_text())

@@ -112,7 +112,8 @@ def _eval(policy: str, out: Path, cfg: ExperimentConfig, extra: dict | None = No
                                 pools(cfg.workers), {"split": "test", **(extra or {})})
 
 
-def _json(path: Path):
+def read_json(path: Path):
+    """``path``'s JSON, or None if there is no such file."""
     return json.loads(path.read_text()) if path.is_file() else None
 
 
@@ -120,7 +121,7 @@ def strategy_run(work: Path, name: str, seed: int) -> Path:
     """The run behind Table V's variant ``name`` of ``seed``: ``t5-NAME-sS``, or the run it is the
     first rounds of (``SAME_AS``)."""
     key = f"t5-{name}-s{seed}"
-    return work / ((_json(work / SAME_AS) or {}).get(key) or key)
+    return work / ((read_json(work / SAME_AS) or {}).get(key) or key)
 
 
 def chosen_checkpoint(run_dir: Path) -> Path:
@@ -273,7 +274,7 @@ class Runner:
         for seed in self.cfg.seeds:
             src = self._strategy_source(seed)
             for name, extra in STRATEGIES.items():
-                key, same = f"t5-{name}-s{seed}", _json(self.work / SAME_AS) or {}
+                key, same = f"t5-{name}-s{seed}", read_json(self.work / SAME_AS) or {}
                 if key not in same and src is not None and not (self.work / key).exists() and \
                         same_rounds(self._request(seed, key, extra, k, src), src, k):
                     self.cfg.log(f"{key}: the same run as {src.name}'s first {k} round(s); reading those")

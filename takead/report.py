@@ -23,7 +23,7 @@ from pathlib import Path
 from actors.takeover import TRIGGERS
 from takead.breakdown import pooled_interval
 from takead.errors import InputError
-from takead.experiments import CHOSEN, PAPER_ROW, TIMES, ZERO_SHOT, ExperimentConfig, chosen_checkpoint, strategy_run
+from takead.experiments import CHOSEN, PAPER_ROW, TIMES, ZERO_SHOT, ExperimentConfig, chosen_checkpoint, read_json, strategy_run
 from takead.metrics import ABILITIES
 
 COLS = [("DS", "ds"), ("SR (%)", "sr"), ("Efficiency", "efficiency"), ("Comfort", "comfort")]
@@ -41,10 +41,6 @@ BLOCK_TABLES = {"table-1": ("I/II", "headline"), "rounds": ("fig4",), "table-3":
 # blocks of an earlier generation that no experiment makes any more: kept verbatim, with their records
 FROZEN = {"lr-schedule": ("lr-schedule",)}
 NOT_RUN = "_Not run yet"
-
-
-def _load(path: Path):
-    return json.loads(path.read_text()) if path.is_file() else None
 
 
 def _strip(doc: dict) -> dict:
@@ -77,7 +73,7 @@ class Report:
         self.records: list[dict] = []
         self.kept: list[str] = []  # blocks left as they were (no products in the work directory)
         path = Path(before) if before else self.out / BEFORE
-        self.before: list[dict] = _load(path) or []
+        self.before: list[dict] = read_json(path) or []
         if not isinstance(self.before, list) or not all(isinstance(r, dict) and "table" in r for r in self.before):
             raise InputError(f"{path}: not a list of result records (each with a 'table')")
 
@@ -88,21 +84,21 @@ class Report:
     def rows_table1(self) -> dict[str, list[dict]]:
         rows: dict[str, list[dict]] = {}
         for name in ("idm", "expert", "expert-binned"):
-            doc = _load(self.work / f"eval-{name}.json")
+            doc = read_json(self.work / f"eval-{name}.json")
             if doc:
                 rows[name] = [{**_strip(doc), "l2": None if name == "idm" else 0.0}]
         for s in self.cfg.seeds:
-            il = _load(self.work / f"il-s{s}" / "eval.json")
+            il = read_json(self.work / f"il-s{s}" / "eval.json")
             if il:
-                l2 = _load(self.work / f"il-s{s}" / "l2.json") or {}
+                l2 = read_json(self.work / f"il-s{s}" / "l2.json") or {}
                 rows.setdefault("il", []).append({**_strip(il), "seed": s, "l2": l2.get("l2/mean")})
             for row in VARIANTS:
                 final = self.final(row, s)
-                td = _load(final / "eval.json") if final else None
+                td = read_json(final / "eval.json") if final else None
                 if td:
-                    l2 = _load(final / "l2.json") or {}
+                    l2 = read_json(final / "l2.json") or {}
                     rows.setdefault(row, []).append({**_strip(td), "seed": s, "l2": l2.get("l2/mean"),
-                                                     "round": _load(self.work / f"{row}-s{s}" / CHOSEN)["round"]})
+                                                     "round": read_json(self.work / f"{row}-s{s}" / CHOSEN)["round"]})
         for row, docs in rows.items():
             self.records += [{"table": "I/II", "row": row, **d} for d in docs]
         return rows
@@ -125,7 +121,7 @@ class Report:
     def run_rounds(self, name: str) -> list[dict] | None:
         """The round records of the run ``name`` (its summary.json, or progress.json while running)."""
         run = self.work / name
-        return _load(run / "summary.json") or (_load(run / "progress.json") or {}).get("rounds")
+        return read_json(run / "summary.json") or (read_json(run / "progress.json") or {}).get("rounds")
 
     def rounds(self, row: str = "takead") -> dict[int, list[dict]]:
         """Per seed: the round records of ``{row}-s{seed}``."""
@@ -167,8 +163,8 @@ class Report:
                 continue
             dds = [t["ds"] - i["ds"] for i, t in pairs]
             dsr = [t["sr"] - i["sr"] for i, t in pairs]
-            evals = [(_load(self.work / f"il-s{t['seed']}" / "eval.json"), _load(self.final(row, t["seed"]) / "eval.json"))
-                     for _, t in pairs]
+            evals = [(read_json(self.work / f"il-s{t['seed']}" / "eval.json"),
+                      read_json(self.final(row, t["seed"]) / "eval.json")) for _, t in pairs]
             mean, lo, hi = pooled_interval(evals)
             line = (f"- {ROW_NAMES[row]} − IL (paired by seed, n = {len(pairs)}): DS {_ms(dds)}, SR {_ms(dsr)} points; "
                     f"by route ({sum(len(a['routes']) for a, _ in evals)} pairs) DS {mean:+.2f} [95 % {lo:+.2f}, {hi:+.2f}]")
@@ -243,8 +239,8 @@ class Report:
                 ("4", "trajectory-only", lambda s: strategy_run(self.work, "trajectory-only", s) / r),
                 ("5", "control-only", lambda s: strategy_run(self.work, "control-only", s) / r),
                 ("6", "both (the paper's TakeAD)", lambda s: strategy_run(self.work, "both", s) / r)]
-        il = {s: _load(self.work / f"il-s{s}" / "eval.json") for s in self.cfg.seeds}
-        found = {k: {s: d for s in self.cfg.seeds if (d := _load(path(s) / "eval.json"))} for k, _, path in rows}
+        il = {s: read_json(self.work / f"il-s{s}" / "eval.json") for s in self.cfg.seeds}
+        found = {k: {s: d for s in self.cfg.seeds if (d := read_json(path(s) / "eval.json"))} for k, _, path in rows}
         if not any(found[k] for k in ("2", "3", "4", "5")):
             return "_Not run yet: `takead experiment strategies`._"
         lines = ["| ID | strategy | traj. DAgger | traj. SimPO | ctrl. DAgger | ctrl. SimPO | seeds | DS | SR (%) | "
@@ -270,7 +266,7 @@ class Report:
         lines = ["| policy | variant | DS | SR (%) | RC | IS | time-outs | blocked | vehicle collisions |",
                  "|---|---|---|---|---|---|---|---|---|"]
         found = False
-        current = [(row, d) for row in ("il", "takead") for d in _load(self.work / f"ablation-{row}.json") or []]
+        current = [(row, d) for row in ("il", "takead") for d in read_json(self.work / f"ablation-{row}.json") or []]
         before = [(r["row"], r) for r in self.before_rows("IV") if r["row"].endswith("-v1")]
         for row, d in current + (before if current else []):
             found = True
@@ -281,7 +277,7 @@ class Report:
         return "\n".join(lines) if found else "_Not run yet: `takead experiment ablation`._"
 
     def table3(self) -> str:
-        doc = _load(self.work / "zeroshot.json")
+        doc = read_json(self.work / "zeroshot.json")
         if not doc:
             return "_Not run yet: `takead experiment zeroshot`._"
         lines = ["| environment | IL DS | IL SR (%) | TakeAD DS | TakeAD SR (%) |", "|---|---|---|---|---|"]
@@ -306,7 +302,7 @@ class Report:
         for row, path in (("il", self.work / f"il-s{s0}"), ("takead", self.final("takead", s0))):
             if path is None:
                 continue
-            for r in (_load(path / "eval.json") or {}).get("routes", []):
+            for r in (read_json(path / "eval.json") or {}).get("routes", []):
                 scores[(f"{r['scenario']}-{r['seed']}", row)] = f"{r['score']:.1f} ({r['ended']})"
         lines = ["| route | score IL → TakeAD | IL | TakeAD |", "|---|---|---|---|"]
         for route in sorted({g.name.rsplit("-", 1)[0] for g in gifs}):
@@ -326,9 +322,9 @@ class Report:
         runner) and each ``takead run``'s per-stage seconds (its progress.json); a group with no
         product in this work directory keeps its ``previous`` record (the last report's)."""
         kept = {r["row"]: r["seconds"] for r in previous or [] if r.get("table") == "wall-times"}
-        times = dict(_load(self.work / TIMES) or {})
+        times = dict(read_json(self.work / TIMES) or {})
         for run in sorted(self.work.glob("*-s[0-9]*")) + sorted(self.work.glob("t5-*")):
-            stages = (_load(run / "progress.json") or {}).get("seconds")
+            stages = (read_json(run / "progress.json") or {}).get("seconds")
             if stages and (run / "summary.json").is_file():  # finished runs only
                 times[run.name] = sum(stages.values())
         groups = [("demos", "`takead experiment il` (first step)", lambda k: k == "demos"),
@@ -378,7 +374,7 @@ class Report:
     def write(self) -> dict[str, str]:
         """Fill every block of ``README.md`` and write ``results.json``; returns each block's body
         (a kept block's is the text it kept)."""
-        previous = _load(self.out / "results.json") or []
+        previous = read_json(self.out / "results.json") or []
         blocks = {"table-1": self.table1(), "rounds": self.table_rounds(), "table-3": self.table3(),
                   "table-4": self.table4(), "table-5": self.table5(), "videos": self.videos(),
                   "wall-times": self.wall_times(previous)}
