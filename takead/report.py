@@ -57,6 +57,18 @@ def _stage_marks(run_json: Path) -> tuple[str, ...]:
                  for branch in ("trajectory", "control") for stage in ("dagger", "simpo"))
 
 
+def _same_as_note(runs: dict[int, str], rounds: int) -> str:
+    """`` (= `takead`'s round 1)`` for a Table V row whose seeds read another run's rounds (``runs``:
+    each seed's run directory name), naming the seeds when only some of them do."""
+    other: dict[str, list[int]] = {}
+    for seed, run in sorted(runs.items()):
+        if not run.startswith("t5-"):
+            other.setdefault(run.rsplit("-s", 1)[0], []).append(seed)
+    return "".join(f" (= `{n}`'s round {rounds}" + ("" if len(seeds) == len(runs) else
+                   f" in seed{'s' if len(seeds) > 1 else ''} {', '.join(map(str, seeds))}") + ")"
+                   for n, seeds in other.items())
+
+
 def _ms(values: list, digits: int = 2) -> str:
     """Mean ± std over seeds (one seed: the value); ``None`` (e.g. an ability with no route) skipped."""
     values = [v for v in values if v is not None]
@@ -250,9 +262,8 @@ class Report:
             if not docs:
                 continue
             marks = _stage_marks(path(next(iter(docs))).parent / "run.json") if key != "1" else ("×",) * 4
-            runs = {path(s).parent.name.rsplit("-s", 1)[0] for s in docs} if key != "1" else set()
-            shown = name + "".join(f" (= `{n}`'s round {self.cfg.strategy_rounds})" for n in sorted(runs)
-                                   if not n.startswith("t5-"))
+            shown = name + (_same_as_note({s: path(s).parent.name for s in docs}, self.cfg.strategy_rounds)
+                            if key != "1" else "")
             self.records += [{"table": "V", "row": name, "seed": s, **_strip(d)} for s, d in docs.items()]
             paired = [(d, il[s]) for s, d in docs.items() if il.get(s)]
             dds = _ms([d["ds"] - i["ds"] for d, i in paired]) if key != "1" else "—"

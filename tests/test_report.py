@@ -128,3 +128,13 @@ def test_pooled_interval_pools_the_routes_of_every_pair():
     mean, lo, hi = pooled_interval([(il, new), (il, doc(0, routes=routes([50.0, 70.0])))])
     assert mean == 3.75 and 0.0 <= lo <= mean <= hi <= 10.0
     assert pooled_interval([(il, new)])[1:] == paired_interval(il, new)
+
+
+def test_a_table5_row_names_the_seeds_that_read_another_runs_round():
+    from takead.report import _same_as_note
+
+    assert _same_as_note({0: "t5-both-s0", 1: "t5-both-s1"}, 1) == ""
+    assert _same_as_note({0: "takead-s0", 1: "takead-s1"}, 1) == " (= `takead`'s round 1)"
+    assert _same_as_note({0: "takead-s0", 1: "takead-s1", 2: "t5-dagger-only-s2"}, 1) == \
+        " (= `takead`'s round 1 in seeds 0, 1)"
+    assert _same_as_note({0: "t5-x-s0", 2: "takead-s2"}, 2) == " (= `takead`'s round 2 in seed 2)"
