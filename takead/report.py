@@ -84,6 +84,7 @@ class Report:
         self.cfg, self.work, self.out = cfg, Path(cfg.work), Path(out)
         self.records: list[dict] = []
         self.kept: list[str] = []  # blocks left as they were (no products in the work directory)
+        self.same_checkpoint: dict[str, str] = {}  # checkpoints/NAME not copied: it is checkpoints/OTHER's
         path = Path(before) if before else self.out / BEFORE
         self.before: list[dict] = read_json(path) or []
         if not isinstance(self.before, list) or not all(isinstance(r, dict) and "table" in r for r in self.before):
@@ -358,16 +359,27 @@ class Report:
 
     # -- output ---------------------------------------------------------------------------------------
     def checkpoints(self) -> list[str]:
+        """Copy the first seed's IL and each TakeAD row's chosen checkpoint to ``checkpoints/NAME``;
+        returns the names copied. A row whose run chose round 0 (the IL itself) gets no second copy
+        of the IL's weights (and loses a stale one): ``self.same_checkpoint`` says which it is."""
         s0 = self.cfg.seeds[0]
-        copied = []
+        copied: list[str] = []
+        sources: dict[Path, str] = {}
+        self.same_checkpoint = {}
         for name, src in (("il", self.work / f"il-s{s0}"), ("takead", self.final("takead", s0)),
                           (PAPER_ROW, self.final(PAPER_ROW, s0))):
-            if src is not None and (src / "config.json").is_file():
-                dest = self.out / "checkpoints" / name
-                dest.mkdir(parents=True, exist_ok=True)
-                for f in ("model.safetensors", "vocab.safetensors", "config.json"):
-                    shutil.copy2(src / f, dest / f)
-                copied.append(name)
+            if src is None or not (src / "config.json").is_file():
+                continue
+            dest = self.out / "checkpoints" / name
+            if src.resolve() in sources:
+                self.same_checkpoint[name] = sources[src.resolve()]
+                shutil.rmtree(dest, ignore_errors=True)
+                continue
+            sources[src.resolve()] = name
+            dest.mkdir(parents=True, exist_ok=True)
+            for f in ("model.safetensors", "vocab.safetensors", "config.json"):
+                shutil.copy2(src / f, dest / f)
+            copied.append(name)
         return copied
 
     def _portable(self, record: dict) -> dict:

@@ -95,7 +95,11 @@ def test_report_fills_every_table_and_ships_checkpoints(experiment, tmp_path):
     assert "| il | `takead experiment il` | 2 |" in text
     assert (out / "fig4_rounds.png").is_file()
     assert sorted(g.name for g in (out / "videos").glob("*.gif")) == sorted(g.name for g in (experiment / "videos").glob("*.gif"))
-    for name in ("il", "takead", "takead-paper"):
+    # a row whose run chose round 0 is the IL itself: checkpoints/il, not a second copy
+    shipped = ["il", *(row for row in ("takead", "takead-paper")
+                       if json.loads((experiment / f"{row}-s0" / "chosen.json").read_text())["round"] > 0)]
+    assert sorted(p.name for p in (out / "checkpoints").iterdir()) == sorted(shipped)
+    for name in shipped:
         ck = out / "checkpoints" / name
         assert sorted(p.name for p in ck.iterdir()) == ["config.json", "model.safetensors", "vocab.safetensors"]
         assert main(["eval", "--policy", str(ck), "--routes", "2", "--workers", "1", "--quiet"]) == 0

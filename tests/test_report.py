@@ -138,3 +138,23 @@ def test_a_table5_row_names_the_seeds_that_read_another_runs_round():
     assert _same_as_note({0: "takead-s0", 1: "takead-s1", 2: "t5-dagger-only-s2"}, 1) == \
         " (= `takead`'s round 1 in seeds 0, 1)"
     assert _same_as_note({0: "t5-x-s0", 2: "takead-s2"}, 2) == " (= `takead`'s round 2 in seed 2)"
+
+
+def test_a_row_that_chose_round_0_ships_no_second_copy_of_the_il(work, tmp_path):
+    for f in ("config.json", "model.safetensors", "vocab.safetensors"):
+        (work / "il-s0" / f).write_text(f)
+    (work / "il-s0" / "eval.json").write_text(json.dumps(doc(66.0, routes=routes([60.0, 70.0, 68.0]))))
+    run = work / "takead-paper-s0"  # chose round 0: its chosen checkpoint is the IL's directory
+    run.mkdir()
+    (run / "chosen.json").write_text(json.dumps({"round": 0, "checkpoint": "../il-s0", "chosen_by": "best DS on val"}))
+    out = tmp_path / "results"
+    (out / "checkpoints" / "takead-paper").mkdir(parents=True)  # a stale copy from an earlier report
+    (out / "checkpoints" / "takead-paper" / "model.safetensors").write_text("old")
+    shutil.copy(ROOT / "results" / "README.md", out / "README.md")
+    report = Report(ExperimentConfig(str(work), seeds=(0,)), str(out))
+    report.write()
+    assert sorted(p.name for p in (out / "checkpoints").iterdir()) == ["il"]
+    assert (out / "checkpoints" / "il" / "model.safetensors").read_text() == "model.safetensors"
+    assert report.same_checkpoint == {"takead-paper": "il"}
+    t1 = block((out / "README.md").read_text(), "table-1")
+    assert "| TakeAD (paper's settings) | 1 | 66.00 |" in t1 and "seed 0 → 0" in t1
