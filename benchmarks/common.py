@@ -5,6 +5,16 @@ from __future__ import annotations
 
 import statistics
 from dataclasses import dataclass, field
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def shown(path: str | Path) -> str:
+    """A path as a report prints it: relative to the repository if inside it (a committed report
+    names no machine's directories), else its last two parts."""
+    p = Path(path).resolve()
+    return str(p.relative_to(ROOT)) if p.is_relative_to(ROOT) else str(Path(*p.parts[-2:]))
 
 
 @dataclass

@@ -16,7 +16,7 @@ import time
 import numpy as np
 import torch
 
-from benchmarks.common import Figure, Section, Target, ratios
+from benchmarks.common import Figure, Section, Target, ratios, shown
 from takead.config import PolicyConfig
 from takead.policy.agent import PolicyNet
 from takead.policy.checkpoint import load_checkpoint
@@ -63,7 +63,7 @@ def section(policy: str, calls: int = 20, repeats: int = 5, threads: int = 1, lo
             targets.append(Target("compiled inference ÷ eager, batch 16", "≥ 1.5", speedup.median, speedup.median >= 1.5))
     return Section(
         "Policy inference: ONNX Runtime vs eager PyTorch",
-        f"`PolicyNet` on `{policy}`, {threads} thread(s), ms per call (median, min–max of {repeats} paired repeats). "
+        f"`PolicyNet` on `{shown(policy)}`, {threads} thread(s), ms per call (median, min–max of {repeats} paired repeats). "
         f"First call of the ONNX backend (export + session) took {export_s:.1f} s; on the {max(BATCHES)} observations "
         f"used, max |Δ log-prob| = {dlog:.1e}, top-1 choices {'identical' if same else '**differ**'}.",
         ["batch", "eager (ms/call)", "onnx (ms/call)", "eager ÷ onnx"], rows, targets)

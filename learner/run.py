@@ -185,6 +185,31 @@ def write_summary(out: Path, rounds: list[dict]) -> None:
     plt.close(fig)
 
 
+PATHS = ("demos", "init", "collected")  # RunRequest's paths, saved in run.json relative to the run directory
+
+
+def _request_json(request: RunRequest) -> dict:
+    """``request`` as ``run.json`` keeps it: without ``out``, and its paths relative to the run
+    directory, so that a work directory moved or copied whole (another machine, ``results/runs/``
+    beside its IL and demos) still resumes."""
+    out = Path(request.out).resolve()
+    doc = {k: v for k, v in asdict(request).items() if k != "out"}
+    return {**doc, **{k: os.path.relpath(Path(doc[k]).resolve(), out) for k in PATHS if doc[k] is not None}}
+
+
+def save_run_json(request: RunRequest, preset: Preset) -> None:
+    """The run's ``run.json``: what it was asked for and the config it runs with."""
+    write_json(Path(request.out) / RUNCFG, {"request": _request_json(request), "paths": "run", "config": asdict(preset)})
+
+
+def saved_request(doc: dict, out: Path) -> dict:
+    """The request a ``run.json`` (``doc``) in ``out`` was started with, its paths absolute: relative
+    ones are the run directory's (``"paths": "run"``) or, in a run.json from before that, the cwd's."""
+    base = Path(out) if doc.get("paths") == "run" else Path.cwd()
+    req = dict(doc["request"])
+    return {**req, **{k: str((base / req[k]).resolve()) for k in PATHS if req.get(k) is not None}}
+
+
 def _same_path(a: str | None, b: str | None) -> bool:
     return (a is None) == (b is None) and (a is None or Path(a).resolve() == Path(b).resolve())
 
@@ -216,7 +241,7 @@ def _differs(doc: dict, other: Path, preset: Preset, init: str | None, demos: st
     ``init`` on ``demos``: its config's drift outside the ``free`` prefixes, and whether init or demos
     differ; empty if they do not."""
     drift = [d for d in _changed(_as_json(_started(doc, other)), _as_json(preset)) if not d.startswith(free)]
-    theirs = doc["request"]
+    theirs = saved_request(doc, other)
     if not _same_path(theirs.get("init"), init) or not _same_path(theirs.get("demos") or str(other / "demos"), demos):
         drift.append("init or demos differ")
     return drift
@@ -234,7 +259,7 @@ def same_rounds(request: RunRequest, other: Path, rounds: int) -> bool:
     demos = request.demos or str(Path(request.out) / "demos")
     return (all(f"r{r}/eval" in done for r in range(1, rounds + 1))
             and not _differs(doc, other, request.config(), request.init, demos, ("run.rounds:", "run.test_chosen:"))
-            and _same_path(request.collected, doc["request"].get("collected") or str(other)))
+            and _same_path(request.collected, saved_request(doc, other).get("collected") or str(other)))
 
 
 def _resolve(request: RunRequest, resume: bool, auto_resume: bool,
@@ -248,7 +273,7 @@ def _resolve(request: RunRequest, resume: bool, auto_resume: bool,
     saved_doc = json.loads((out / RUNCFG).read_text()) if (out / RUNCFG).is_file() else None
     saved = None
     if saved_doc is not None:
-        fields = {**saved_doc["request"], "out": request.out}
+        fields = {**saved_request(saved_doc, out), "out": request.out}
         saved = RunRequest(**{**fields, "overrides": tuple(fields["overrides"])})
     if auto_resume and saved is not None:  # a retried job: continue the run it started, if it is this one
         def key(cfg: dict) -> dict:  # the resolved config, whatever the pool size
@@ -454,8 +479,7 @@ def run(request: RunRequest, resume: bool = False, auto_resume: bool = False, lo
             log(f"extending {out} from {saved['config']['run']['rounds']} to {preset.run.rounds} rounds")
             prog.done = [k for k in prog.done if k != "test"]  # the round to test is chosen again
             prog.save()  # durable before any stage runs: a crash now must not keep the old choice
-        write_json(out / RUNCFG, {"request": {k: v for k, v in asdict(request).items() if k != "out"},
-                                  "config": asdict(preset)})
+        save_run_json(request, preset)
     cfg = preset.run
     init_ray(num_cpus=max(cfg.actors, cfg.eval_workers))
     return RoundLoop(request, preset, prog, log, on_status).run()

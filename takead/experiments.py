@@ -289,9 +289,11 @@ class Runner:
         """Where seed's Table V variants take their round-1 takeovers from: the headline run if it had
         collected them when the first variant started (``all`` runs ``takead`` first); None: the
         first variant collects them for the others."""
+        from learner.run import saved_request
+
         first = self.work / f"t5-{next(iter(STRATEGIES))}-s{seed}" / "run.json"
         if first.is_file():  # decided when the first variant started: keep it
-            src = json.loads(first.read_text())["request"].get("collected")
+            src = saved_request(json.loads(first.read_text()), first.parent).get("collected")
             return Path(src) if src else None
         headline = self.work / f"takead-s{seed}"
         return headline if _collected(headline) else None

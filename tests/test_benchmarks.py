@@ -3,6 +3,7 @@ asserted: only that every figure is measured, paired and put in its table)."""
 
 import json
 import math
+from pathlib import Path
 
 import pytest
 
@@ -21,6 +22,13 @@ def test_figures_are_medians_with_ranges_and_ratios_are_paired_per_run():
     md = s.markdown()
     assert md.startswith("## T") and "| x | 1 |" in md
     assert Target("t", "≥ 1", 0.5, False).row()[-1] == "**missed**"
+
+
+def test_a_report_shows_paths_relative_to_the_repository():
+    from benchmarks.common import ROOT, shown
+
+    assert shown(ROOT / "results" / "checkpoints" / "il") == "results/checkpoints/il"
+    assert shown("/elsewhere/runs/ckpt") == "runs/ckpt"
 
 
 def test_rllib_peer_is_sized_like_our_policy():
@@ -154,6 +162,7 @@ def test_inference_section_compares_the_backends_on_the_same_observations(tiny_c
     for row in s.rows:
         assert all(float(c.split()[0]) > 0 for c in row[1:])
     assert "top-1 choices identical" in s.about
+    assert str(Path(tiny_ckpt).parent) not in s.about  # a committed report names no machine's directories
     assert [t.what for t in s.targets] == ["compiled inference ÷ eager, batch 16"]
 
 

@@ -236,6 +236,41 @@ def test_a_run_started_before_a_config_field_existed_auto_resumes_with_its_defau
     assert resume and cfg.learner.rollout_cap == 0 and cfg.learner.dagger_epochs == 3 and not said
 
 
+def test_a_work_directory_moved_whole_still_auto_resumes(tmp_path, monkeypatch):
+    """run.json keeps the demos / init / collected paths relative to the run directory: a work
+    directory copied elsewhere (another machine, a committed ``results/runs/`` copy put back beside
+    its IL and demos) resumes there, from any cwd; a run.json from before that reads them as the
+    cwd's, as it was written."""
+    import shutil
+
+    from learner.run import RunRequest, _resolve, save_run_json
+    from takead.errors import InputError
+
+    old, new = tmp_path / "old" / "work", tmp_path / "new" / "work"
+    for d in ("demos", "il-s0", "takead-s0"):
+        (old / d).mkdir(parents=True)
+
+    def request(work, **kw):
+        return RunRequest(str(work / "takead-s0"), "smoke", ("learner.seed=0",), demos=str(work / "demos"),
+                          init=str(work / "il-s0"), **kw)
+
+    save_run_json(request(old), request(old).config())
+    doc = json.loads((old / "takead-s0" / "run.json").read_text())
+    assert doc["paths"] == "run" and doc["request"]["demos"] == "../demos" and doc["request"]["init"] == "../il-s0"
+    shutil.move(old, new)
+    monkeypatch.chdir(tmp_path)
+    resumed, _, resume = _resolve(request(new), False, True)
+    assert resume and resumed.demos == str((new / "demos").resolve()) and resumed.init == str((new / "il-s0").resolve())
+    with pytest.raises(InputError, match="it holds another run"):  # another IL is still another run
+        _resolve(RunRequest(str(new / "takead-s0"), "smoke", ("learner.seed=0",), demos=str(new / "demos"),
+                            init=str(new / "demos")), False, True)
+    del doc["paths"]  # written before the paths were the run directory's: relative to the cwd it ran in
+    doc["request"].update(demos="work/demos", init="work/il-s0")
+    (new / "takead-s0" / "run.json").write_text(json.dumps(doc))
+    monkeypatch.chdir(new.parent)
+    assert _resolve(request(new), False, True)[2]
+
+
 def test_a_run_takes_round_1_only_from_a_run_that_collected_what_it_would(tmp_path, tiny_ckpt):
     """``collected``: refused without --init, from a run that has not collected, and from one whose
     config differs outside the learner's section (its takeovers would not be this run's)."""
