@@ -33,7 +33,7 @@ from takead.config import ExpertConfig, PolicyConfig, RolloutConfig, TakeoverCon
 from takead.data import SampleSchema
 from takead.errors import InputError
 from takead.policy.checkpoint import unpack_checkpoint
-from takead.runtime import init_ray
+from takead.runtime import init_ray, local_instance
 from takead.telemetry import metric
 from takead.workers import PoolFactory, local_pool
 
@@ -342,11 +342,19 @@ def live_figures() -> dict:
 
 # -- worker pools (evaluation routes, demonstrations) ----------------------------------------------
 class RayPool:
-    """A :class:`takead.workers.WorkerPool` of Ray actors, one CPU each (Ray's ``ActorPool``)."""
+    """A :class:`takead.workers.WorkerPool` of Ray actors, one CPU each (Ray's ``ActorPool``).
+
+    On a local instance that an earlier stage started with fewer CPUs than the pool has workers
+    (``init_ray`` keeps the first size), the workers share its CPUs: a worker that could never be
+    placed would leave the pool waiting on it for ever. A joined cluster may grow, so there each
+    worker asks for a whole CPU."""
 
     def __init__(self, worker_class: type, worker_args: Sequence[tuple]):
         init_ray(num_cpus=len(worker_args))
-        remote = ray.remote(num_cpus=1)(worker_class)
+        cpus = 1.0
+        if local_instance():
+            cpus = min(1.0, ray.cluster_resources().get("CPU", 0.0) / len(worker_args))
+        remote = ray.remote(num_cpus=cpus)(worker_class)
         self.actors = [remote.remote(*args) for args in worker_args]
         self.pool = ActorPool(self.actors)
 

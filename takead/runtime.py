@@ -10,8 +10,21 @@ from __future__ import annotations
 
 import os
 
+_started_here = False  # whether this process started the Ray instance it is connected to
+
+
+def local_instance() -> bool:
+    """Whether the connected Ray instance is one :func:`init_ray` started in this process (a fixed
+    set of CPUs no autoscaler adds to), not a cluster it joined."""
+    import ray
+
+    return _started_here and ray.is_initialized()
+
 
 def init_ray(address: str | None = None, num_cpus: int | None = None, dashboard: bool = False) -> None:
+    """Start a local Ray instance on loopback with ``num_cpus`` logical CPUs, or join ``address`` /
+    ``RAY_ADDRESS``; nothing if Ray is already initialised (the first call's size stays)."""
+    global _started_here
     import ray
 
     if ray.is_initialized():
@@ -23,6 +36,7 @@ def init_ray(address: str | None = None, num_cpus: int | None = None, dashboard:
         ray.init(address=address, log_to_driver=True, **({"_node_ip_address": ip} if ip else {}))
         return
     port = os.environ.get("TAKEAD_METRICS_PORT")  # Prometheus endpoint of this node's Ray metrics
+    _started_here = True
     ray.init(
         num_cpus=num_cpus,
         _metrics_export_port=int(port) if port else None,

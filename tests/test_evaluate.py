@@ -28,6 +28,23 @@ def test_one_or_two_ray_workers_give_the_same_json(ray_local):
 
 
 @pytest.mark.ray
+@pytest.mark.timeout(120)
+def test_a_pool_larger_than_the_local_instance_shares_its_cpus_instead_of_waiting_for_ever(ray_local):
+    """The session's instance has 2 CPUs (an earlier stage's size stays): a pool of 3 workers still
+    runs all three (before: the third was never placed and the pool waited on it for ever)."""
+    from takead.workers import run_all
+
+    class Square:  # defined here: Ray ships it by value (the tests are no package a worker imports)
+        def run(self, x):
+            return x * x
+
+    assert ray_local.cluster_resources()["CPU"] == 2
+    pool, got = RayPool(Square, [()] * 3), []
+    run_all(pool, range(9), 3, lambda r: got.append(r) or True)
+    assert sorted(got) == [x * x for x in range(9)]
+
+
+@pytest.mark.ray
 def test_a_policy_named_by_module_and_factory_runs_on_ray_workers(ray_local):
     specs = split_routes("test", n=2)
     assert _doc(evaluate(policy_spec("takead.baselines:IDMPolicy"), specs, 2, RayPool)) == \
