@@ -31,12 +31,12 @@ def init_ray(address: str | None = None, num_cpus: int | None = None, dashboard:
         return
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     address = address or os.environ.get("RAY_ADDRESS")
+    _started_here = not address
     if address:  # join a cluster; TAKEAD_NODE_IP names this machine's node when it has several addresses
         ip = os.environ.get("TAKEAD_NODE_IP")
         ray.init(address=address, log_to_driver=True, **({"_node_ip_address": ip} if ip else {}))
         return
     port = os.environ.get("TAKEAD_METRICS_PORT")  # Prometheus endpoint of this node's Ray metrics
-    _started_here = True
     ray.init(
         num_cpus=num_cpus,
         _metrics_export_port=int(port) if port else None,

@@ -250,9 +250,9 @@ def test_a_work_directory_moved_whole_still_auto_resumes(tmp_path, monkeypatch):
     for d in ("demos", "il-s0", "takead-s0"):
         (old / d).mkdir(parents=True)
 
-    def request(work, **kw):
+    def request(work):
         return RunRequest(str(work / "takead-s0"), "smoke", ("learner.seed=0",), demos=str(work / "demos"),
-                          init=str(work / "il-s0"), **kw)
+                          init=str(work / "il-s0"))
 
     save_run_json(request(old), request(old).config())
     doc = json.loads((old / "takead-s0" / "run.json").read_text())
