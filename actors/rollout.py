@@ -17,7 +17,7 @@ from __future__ import annotations
 import time
 from collections import deque
 from collections.abc import Callable, Iterator
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 from safetensors.torch import load as load_safetensors
@@ -69,6 +69,8 @@ class Segment:
     discarded: str = ""  # why the segment was dropped (its samples are then not sent)
     kind: str = "takeover"  # or "policy": a batch of the policy's own steps (takeover.record_policy)
     scenes: list[bytes] = field(default_factory=list)  # one encoded Foxglove SceneUpdate per sample (rollout.scene)
+    pre: int = 0
+    """Of ``samples``, the policy's own steps before the trigger (kind ``pre``: labelled in hindsight)."""
 
 
 @dataclass
@@ -164,7 +166,7 @@ class RolloutWorker:
             import torch
 
             torch.set_num_threads(policy_cfg.threads)
-        self.net = PolicyNet(ckpt, policy_cfg)
+        self.net = PolicyNet(ckpt, replace(policy_cfg, block=0))  # no padding: a collection is not replayed
         self.schema = takeover_schema(ckpt)
         self.routes = routes
         self.sink = sink or (lambda seg: None)
@@ -281,7 +283,8 @@ class RolloutWorker:
             st.segments += 1
             st.samples += len(encoded)
             self.sink(Segment(self.actor, self.round, meta["policy_version"], meta["trigger"], ep.spec.scenario,
-                              ep.spec.seed, seg, encoded, scenes=ep.scenes(items)))
+                              ep.spec.seed, seg, encoded, scenes=ep.scenes(items),
+                              pre=sum(m["kind"] == "pre" for _, m, _ in items)))
         if ep.policy_ready and (episode_over or len(ep.policy_ready) >= POLICY_SEGMENT):
             items, ep.policy_ready = ep.policy_ready, []
             st.policy_samples += len(items)

@@ -38,7 +38,7 @@ def section(policy: str, calls: int = 20, repeats: int = 5, threads: int = 1, lo
     data = synthetic_samples(max(BATCHES), ckpt.model.cfg)
     b = data.batch(np.arange(max(BATCHES)))
     obs = [{k: v[i].numpy() for k, v in b.obs.items()} for i in range(max(BATCHES))]
-    nets = {name: PolicyNet(load_checkpoint(policy), PolicyConfig(backend=name)) for name in ("eager", "onnx")}
+    nets = {name: PolicyNet(load_checkpoint(policy), PolicyConfig(backend=name, block=0)) for name in ("eager", "onnx")}
     t0 = time.perf_counter()
     first = {name: net(obs) for name, net in nets.items()}  # the onnx one exports here
     export_s = time.perf_counter() - t0

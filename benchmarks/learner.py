@@ -39,7 +39,7 @@ class WeightsActor:
         from takead.policy.agent import PolicyNet
 
         torch.set_num_threads(1)
-        self.net = PolicyNet(unpack_checkpoint(packed), PolicyConfig())
+        self.net = PolicyNet(unpack_checkpoint(packed), PolicyConfig(block=0))
 
     def load(self, version: int, blob: bytes) -> int:
         from safetensors.torch import load

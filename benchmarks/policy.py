@@ -45,7 +45,7 @@ def timed(fn, repeats: int) -> list[float]:
 
 
 def bench_inference(model: DrivingModel, data: SampleTensors, batch: int, calls: int, repeats: int) -> dict:
-    net = PolicyNet(Checkpoint(model, ObservationConfig()), PolicyConfig(threads=0))
+    net = PolicyNet(Checkpoint(model, ObservationConfig()), PolicyConfig(threads=0, block=0))
     b = data.batch(np.arange(batch))
     obs_np = [{k: v[i].numpy() for k, v in b.obs.items()} for i in range(batch)]
     ours = timed(lambda: [net(obs_np) for _ in range(calls)], repeats)

@@ -64,10 +64,12 @@ class CollectStatus:
         elapsed = max((self.updated or time.time()) - self.started, 1e-9)
         rate = self.new / elapsed
         km = sum(x["km"] for x in a)
+        labels = self.store.get("round", {}).get("expert_labels", 0)  # the round's, wherever they sit
         return {"env_steps": steps, "env_steps_per_s": sum(x["steps_per_s"] for x in self.running()),
                 "mean_env_steps_per_s": steps / elapsed, "actors_running": len(self.running()), "takeovers": takeovers,
                 "discarded": discarded, "samples_per_s": rate, "km": km,
                 "takeovers_per_km": sum(takeovers.values()) / km if km else 0.0,
+                "expert_labels": labels, "expert_labels_per_km": labels / km if km else 0.0,
                 "eta_s": max(self.target - self.stored, 0) / rate if rate > 0 else None}
 
     def to_json(self) -> dict:

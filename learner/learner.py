@@ -154,52 +154,59 @@ class Learner:
 
     def simpo_loss(self, batch) -> tuple[torch.Tensor, dict]:
         """The preference loss of the enabled branches, for one batch: y_w = the expert's choice
-        (the entry nearest its plan; its bins), y_l = the current argmax."""
+        (the entry nearest its plan; its bins), y_l = the current argmax or, with
+        ``simpo_rejected=recorded``, the policy's choice when the sample was collected."""
         cfg = self.cfg
         out = self.model(batch.obs, heads=False)  # the perception heads take no part in post-optimisation
         total, m = out.traj_logits.sum() * 0.0, {}
-        if cfg.trajectory:
-            _, nearest = vocab_targets(batch.plan, self.model.vocab, 1.0)
-            lp = trajectory_log_probs(out.traj_logits)
-            loss, mt = simpo_loss(lp, nearest, cfg.beta, cfg.gamma, self._pairs(lp, nearest))
+        for name, lp, y, rejected in self._heads(out, batch):
+            loss, mh = simpo_loss(lp, y, cfg.beta, cfg.gamma, self._pairs(lp, y, rejected), rejected, cfg.simpo_anchor)
             total = total + loss
-            m.update({f"traj/{k}": v for k, v in mt.items()})
-        if cfg.control:
-            for name, lp, y in zip(("throttle", "brake", "steer"), control_log_probs(out.ctrl_logits),
-                                   batch.bins.unbind(-1)):
-                loss, mc = simpo_loss(lp, y, cfg.beta, cfg.gamma, self._pairs(lp, y))
-                total = total + loss
-                m.update({f"{name}/{k}": v for k, v in mc.items()})
+            m.update({f"{name}/{k}": v for k, v in mh.items()})
         m["loss"] = float(total.item())
         return total, m
 
-    def _pairs(self, log_probs: torch.Tensor, preferred: torch.Tensor) -> torch.Tensor | None:
-        """SimPO's per-sample weights: ``disagree`` keeps only the samples whose expert choice is
-        not already the argmax (a batch of agreeing samples then weighs 0 overall: no step)."""
+    def _heads(self, out, batch) -> list[tuple[str, torch.Tensor, torch.Tensor, torch.Tensor | None]]:
+        """Per enabled head: its name, log-probabilities, the expert's choice y_w, and the recorded
+        y_l (None: the current argmax)."""
+        recorded = batch.policy_choice if self.cfg.simpo_rejected == "recorded" else None
+        if self.cfg.simpo_rejected == "recorded" and recorded is None:
+            raise ValueError("learner.simpo_rejected=recorded needs the policy's recorded choices (policy/choice)")
+        heads = []
+        if self.cfg.trajectory:
+            heads.append(("traj", trajectory_log_probs(out.traj_logits), vocab_targets(batch.plan, self.model.vocab, 1.0)[1],
+                          None if recorded is None else recorded[:, 0]))
+        if self.cfg.control:
+            for k, (name, lp, y) in enumerate(zip(("throttle", "brake", "steer"), control_log_probs(out.ctrl_logits),
+                                                  batch.bins.unbind(-1))):
+                heads.append((name, lp, y, None if recorded is None else recorded[:, 1 + k]))
+        return heads
+
+    def _pairs(self, log_probs: torch.Tensor, preferred: torch.Tensor, rejected: torch.Tensor | None = None
+               ) -> torch.Tensor | None:
+        """SimPO's per-sample weights: ``disagree`` keeps only the samples whose y_l is not y_w (a
+        batch of agreeing samples then weighs 0 overall: no step)."""
         if self.cfg.simpo_pairs == "all":
             return None
-        w = (log_probs.detach().argmax(-1) != preferred).float()
+        y_l = log_probs.detach().argmax(-1) if rejected is None else rejected
+        w = (y_l != preferred).float()
         return w if w.sum() > 0 else w + 1e-12  # all agree: the loss is 0 anyway; avoid 0/0
 
     @torch.no_grad()
     def preference_metrics(self, data: SampleTensors) -> dict:
         """On ``data``, per enabled head: how often the policy's argmax is the expert's choice
-        (``agree``) and the mean SimPO margin β·(log π(y_w) − log π(y_l)) (``margin``, ≤ 0)."""
+        (``agree``), the mean SimPO margin β·(log π(y_w) − log π(y_l)) against the SimPO stage's y_l
+        (``margin``, the argmax's ≤ 0), and the mean log-probability of y_w (``logp_w``)."""
         self.model.eval()
         sums: dict[str, float] = defaultdict(float)
         for i in range(0, len(data), 256):
             batch = data.batch(np.arange(i, min(i + 256, len(data))), self.device)
             out = self.model(batch.obs, heads=False)
-            heads = []
-            if self.cfg.trajectory:
-                heads.append(("traj", trajectory_log_probs(out.traj_logits),
-                              vocab_targets(batch.plan, self.model.vocab, 1.0)[1]))
-            if self.cfg.control:
-                heads += list(zip(("throttle", "brake", "steer"), control_log_probs(out.ctrl_logits), batch.bins.unbind(-1)))
-            for name, lp, y in heads:
-                _, m = simpo_loss(lp, y, self.cfg.beta, self.cfg.gamma)
-                sums[f"{name}/agree"] += m["agree"] * len(y)
+            for name, lp, y, rejected in self._heads(out, batch):
+                _, m = simpo_loss(lp, y, self.cfg.beta, self.cfg.gamma, rejected=rejected)
+                sums[f"{name}/agree"] += m["argmax_agree"] * len(y)
                 sums[f"{name}/margin"] += m["margin"] * len(y)
+                sums[f"{name}/logp_w"] += float(lp.gather(-1, y[:, None]).sum())
         return {k: v / max(len(data), 1) for k, v in sums.items()}
 
     def dagger(self, data: SampleTensors, progress=None) -> dict:
@@ -209,8 +216,13 @@ class Learner:
                             rollout_cap=self.cfg.rollout_cap)
 
     def simpo(self, data: SampleTensors, progress=None) -> dict:
-        """Preference optimisation of the enabled branches on the current round's takeovers, with
-        the agreement and margin on them before and after (``before/…``, ``after/…``)."""
+        """Preference optimisation of the enabled branches on the current round's samples (only the
+        takeover segments' with ``simpo_data=takeover``), with the agreement and margin on them
+        before and after (``before/…``, ``after/…``)."""
+        if self.cfg.simpo_data == "takeover":
+            data = data.subset(np.flatnonzero((data.data["meta/kind"] == KINDS.index("takeover")).numpy()))
+        if not len(data):
+            return {"samples": 0}
         before = self.preference_metrics(data)
         out = self._epochs(data, self.cfg.simpo_epochs, self.cfg.simpo_lr, self.simpo_loss, "simpo", progress,
                            opt=self.simpo_opt)
@@ -295,8 +307,8 @@ def dagger_data(sources: DaggerSources, cfg: LearnerConfig) -> SampleTensors:
         demos = load_samples(*sources.demos, with_versions=True)
         demos.data["meta/kind"].zero_()  # a demonstration directory holds demos, whatever its samples' meta say
         parts.append(demos)
-    if sources.takeovers:
-        parts.append(load_samples(*sources.takeovers, with_versions=True))
+    if sources.takeovers:  # in a fixed order, whatever order the actors' segments reached the store in
+        parts.append(load_samples(*sources.takeovers, with_versions=True, canonical=True))
     data = SampleTensors.concat(parts)
     per_kind = torch.tensor([1.0, cfg.takeover_weight, cfg.pre_weight, cfg.policy_weight])
     w = per_kind[data.data["meta/kind"]]

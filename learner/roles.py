@@ -224,6 +224,8 @@ class LearnerActor:
         from takead.config import LearnerConfig, from_dict
 
         torch.set_num_threads(threads)
+        torch.use_deterministic_algorithms(True)  # with the fixed sample order and threads: bit-reproducible
+        self.threads = threads
         writer = None
         if tensorboard:
             from torch.utils.tensorboard import SummaryWriter
@@ -252,12 +254,14 @@ class LearnerActor:
         if cfg.dagger and cfg.dagger_epochs:
             out["dagger"] = self.learner.dagger(dagger_data(dagger_sources, cfg), self._progress)
         if cfg.simpo and cfg.simpo_epochs and simpo_sources:
-            out["simpo"] = self.learner.simpo(load_samples(*simpo_sources, with_versions=True), self._progress)
+            out["simpo"] = self.learner.simpo(load_samples(*simpo_sources, with_versions=True, policy_choice=True,
+                                                           canonical=True), self._progress)
         if cfg.blend < 1:
             out["blend"] = self.learner.blend_with_start()
         for stage, m in out.items():
             if "samples_per_s" in m:
                 self.m_rate.set(m["samples_per_s"], {"stage": stage})
+                m["threads"] = self.threads
         return out
 
     def checkpoint(self, directory: str, meta: dict) -> int:
@@ -276,7 +280,8 @@ class LearnerActor:
 def start_learner(packed_ref, cfg, tensorboard: str | None = None, state_dir: str | None = None):
     """The learner actor, placed by :func:`learner_options` (the store's node; its GPU if any)."""
     opts, threads = learner_options(cfg.device)
-    return ray.remote(LearnerActor).options(**opts).remote(packed_ref, asdict(cfg), tensorboard, state_dir, threads)
+    return ray.remote(LearnerActor).options(**opts).remote(packed_ref, asdict(cfg), tensorboard, state_dir,
+                                                           cfg.threads or threads)
 
 
 def _pretrain(demo_dir: str, ckpt_dir: str, tensorboard: str, model_cfg, pretrain_cfg, policy: dict,

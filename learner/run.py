@@ -439,9 +439,14 @@ class RoundLoop:
 
     def evaluate(self, r: int) -> None:
         c = json.loads((round_dir(self.out, r) / "collect.json").read_text())
+        stored = c.get("store", {}).get("round", {})
         extra = {"takeover_samples": c["stored"], "takeovers": c["totals"]["takeovers"],
                  "collection_takeovers_per_km": c["totals"]["takeovers_per_km"], "discarded": c["totals"]["discarded"],
-                 "collection_env_steps_per_s": c["totals"].get("mean_env_steps_per_s")}
+                 "collection_env_steps_per_s": c["totals"].get("mean_env_steps_per_s"),
+                 "collection_km": c["totals"].get("km"),
+                 # what the round's learning used of the expert: every label, and by where it sits
+                 "expert_labels": stored.get("expert_labels", c["stored"] + stored.get("policy_samples", 0)),
+                 "labels": stored.get("labels")}
         self.record(r, round_dir(self.out, r), extra)
 
     def test_chosen(self) -> None:

@@ -57,6 +57,15 @@ class SegmentRecord:
     discarded: str = ""  # the reason, when discarded
     time: float = 0.0
     kind: str = "takeover"  # or "policy": the policy's own steps (takeover.record_policy)
+    pre: int | None = None
+    """Of ``samples``, the policy's steps before the trigger (kind ``pre``); None in an index line
+    written before the store counted them."""
+
+
+LABEL_KINDS = ("takeover", "pre", "policy")
+"""Where a round's expert labels sit (``ReplayStore.stats``'s ``labels``): at the states of the
+segments the expert drove (from the trigger on: the disengagement log), at the policy's states
+before a trigger (a hindsight relabel), at any other state the policy drove (full DAgger)."""
 
 
 class ReplayStore:
@@ -185,7 +194,7 @@ class ReplayStore:
         t0 = time.perf_counter()
         rec = SegmentRecord(seg.round, seg.actor, seg.trigger, seg.scenario, seg.seed, seg.index,
                             seg.policy_version, len(seg.samples), discarded=getattr(seg, "discarded", ""),
-                            time=time.time(), kind=getattr(seg, "kind", "takeover"))
+                            time=time.time(), kind=getattr(seg, "kind", "takeover"), pre=getattr(seg, "pre", 0))
         if self._key(rec) in self.keys:  # resent after a store restart: already durable
             return {"round": rec.round, "shard": "", "samples": 0, "discarded": rec.discarded, "duplicate": True,
                     "seconds": time.perf_counter() - t0}
@@ -266,10 +275,12 @@ class ReplayStore:
 
     def stats(self) -> dict:
         """Per round: stored takeover segments and samples (their ``pre`` samples included), by
-        trigger, discards by reason, the policy's own samples (``policy_samples``); shards on disk."""
+        trigger, discards by reason, the policy's own samples (``policy_samples``), and the round's
+        expert labels by where they sit (``labels``, :data:`LABEL_KINDS`; ``takeover`` and ``pre`` None
+        where an old index did not count them) and in all (``expert_labels``)."""
         rounds: dict[int, dict] = defaultdict(lambda: {"segments": 0, "samples": 0, "by_trigger": defaultdict(int),
                                                        "discarded": defaultdict(int), "policy_versions": set(),
-                                                       "policy_samples": 0})
+                                                       "policy_samples": 0, "pre": 0})
         for r in self.records:
             s = rounds[r.round]
             if r.discarded:
@@ -282,12 +293,17 @@ class ReplayStore:
                 s["samples"] += r.samples
                 s["by_trigger"][r.trigger] += r.samples
                 s["policy_versions"].add(r.policy_version)
+                s["pre"] = None if s["pre"] is None or r.pre is None else s["pre"] + r.pre
         out = {}
         for k in sorted(rounds):
             s = rounds[k]
+            pre = s["pre"]
             out[k] = {"segments": s["segments"], "samples": s["samples"], "by_trigger": dict(s["by_trigger"]),
                       "discarded": dict(s["discarded"]), "policy_versions": sorted(s["policy_versions"]),
-                      "policy_samples": s["policy_samples"]}
+                      "policy_samples": s["policy_samples"],
+                      "labels": {"takeover": None if pre is None else s["samples"] - pre, "pre": pre,
+                                 "policy": s["policy_samples"]},
+                      "expert_labels": s["samples"] + s["policy_samples"]}
         return out
 
     def samples_on_disk(self, round_: int) -> int:

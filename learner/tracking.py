@@ -26,10 +26,13 @@ def round_scalars(doc: dict) -> dict[str, float]:
     out = {f"closed_loop/{split}/{k}": doc[k] for k in ("ds", "sr", "efficiency", "comfort", "rc", "is", "timeouts")}
     out.update({f"closed_loop/{split}/ability/{a}": v for a, v in doc["abilities"].items() if v is not None})
     for k, name in (("takeover_samples", "takeover_samples"), ("collection_takeovers_per_km", "takeovers_per_km"),
-                    ("collection_env_steps_per_s", "env_steps_per_s")):
+                    ("collection_env_steps_per_s", "env_steps_per_s"), ("expert_labels", "expert_labels")):
         if doc.get(k) is not None:
             out[f"collection/{name}"] = doc[k]
+    if doc.get("expert_labels") is not None and doc.get("collection_km"):
+        out["collection/expert_labels_per_km"] = doc["expert_labels"] / doc["collection_km"]
     out.update({f"collection/takeovers/{t}": n for t, n in doc.get("takeovers", {}).items()})
+    out.update({f"collection/labels/{k}": n for k, n in (doc.get("labels") or {}).items() if n is not None})
     return {tag: float(v) for tag, v in out.items()}
 
 

@@ -86,8 +86,13 @@ def breakdown(doc: dict) -> list[TypeBreakdown]:
 
 def _paired(base: dict, new: dict) -> list[tuple[str, float, float]]:
     """(type, Δscore, Δsuccess) for every route (scenario, seed) both evaluations ran."""
+    return [(scenario, ds, sr) for scenario, _, ds, sr in _paired_routes(base, new)]
+
+
+def _paired_routes(base: dict, new: dict) -> list[tuple[str, int, float, float]]:
+    """(type, route seed, Δscore, Δsuccess) for every route both evaluations ran."""
     before = {(r["scenario"], r["seed"]): r for r in base["routes"]}
-    out = [(r["scenario"], r["score"] - before[k]["score"], float(r["success"]) - float(before[k]["success"]))
+    out = [(r["scenario"], r["seed"], r["score"] - before[k]["score"], float(r["success"]) - float(before[k]["success"]))
            for r in new["routes"] if (k := (r["scenario"], r["seed"])) in before]
     if not out:
         raise ValueError("the two evaluations share no route (scenario, seed)")
@@ -111,13 +116,21 @@ def paired_interval(base: dict, new: dict, resamples: int = 2000, seed: int = 0)
 
 def pooled_interval(pairs: list[tuple[dict, dict]], resamples: int = 2000, seed: int = 0) -> tuple[float, float, float]:
     """Mean ΔDS and its 95 % bootstrap interval over the shared routes of every ``(base, new)`` pair of
-    evaluations, pooled (e.g. one pair per seed)."""
+    evaluations (e.g. one pair per seed), the routes resampled as clusters: a route drawn brings the
+    Δ of every pair that ran it (its three seeds together), since the seeds' Δ on one route are not
+    independent samples of the benchmark."""
     import numpy as np
 
-    d = np.array([ds for base, new in pairs for _, ds, _ in _paired(base, new)])
-    means = d[np.random.default_rng(seed).integers(0, len(d), (resamples, len(d)))].mean(axis=1)
+    clusters: dict[tuple, list[float]] = {}
+    for base, new in pairs:
+        for scenario, route, ds, _ in _paired_routes(base, new):
+            clusters.setdefault((scenario, route), []).append(ds)
+    sums = np.array([sum(v) for v in clusters.values()])
+    sizes = np.array([len(v) for v in clusters.values()])
+    draw = np.random.default_rng(seed).integers(0, len(sums), (resamples, len(sums)))
+    means = sums[draw].sum(axis=1) / sizes[draw].sum(axis=1)
     lo, hi = np.percentile(means, [2.5, 97.5])
-    return float(d.mean()), float(lo), float(hi)  # scores 0–100
+    return float(sums.sum() / sizes.sum()), float(lo), float(hi)  # scores 0–100
 
 
 def markdown(rows: list[TypeBreakdown], delta: dict | None = None, top: int = 3,

@@ -323,6 +323,17 @@ class LearnerConfig:
     simpo_pairs: str = "all"
     """``all``: the loss is averaged over every sample, those whose expert choice already is the
     argmax counting 0 (the paper's mean); ``disagree``: averaged over the others only."""
+    simpo_data: str = "round"
+    """Which of the current round's samples SimPO learns from: ``round`` — every sample the round
+    stored (its takeover segments, and ``pre`` / ``policy`` samples where the tier records them);
+    ``takeover`` — only the states of the segments the expert drove (the paper's D_takeover)."""
+    simpo_rejected: str = "argmax"
+    """SimPO's dispreferred action y_l: ``argmax`` — the current policy's top-1, recomputed at every
+    step (the paper); ``recorded`` — what the policy chose at that state when it was collected
+    (stored with every rollout sample)."""
+    simpo_anchor: float = 0.0
+    """Not in the paper (0 = the paper): weight of an NLL term on y_w added to SimPO's loss, against
+    lowering the loss by flattening the whole distribution (as CPO / SimPO+SFT do)."""
     beta: float = 0.1
     gamma: float = 0.1
     blend: float = 1.0
@@ -339,6 +350,9 @@ class LearnerConfig:
     grad_clip: float = 1.0
     device: str = "auto"
     seed: int = 0
+    threads: int = 0
+    """Torch threads of the learner on the CPU (0 = one per CPU of its node). Learning is
+    bit-reproducible for the same stored samples, config, seed and thread count."""
 
     def __post_init__(self) -> None:
         n = type(self).__name__
@@ -349,18 +363,21 @@ class LearnerConfig:
         check_field(self.simpo_optimizer in ("shared", "own"), n, "simpo_optimizer", self.simpo_optimizer,
                     "must be shared or own")
         check_field(self.simpo_pairs in ("all", "disagree"), n, "simpo_pairs", self.simpo_pairs, "must be all or disagree")
+        check_field(self.simpo_data in ("round", "takeover"), n, "simpo_data", self.simpo_data, "must be round or takeover")
+        check_field(self.simpo_rejected in ("argmax", "recorded"), n, "simpo_rejected", self.simpo_rejected,
+                    "must be argmax or recorded")
         check_field(isinstance(self.takeover_share, (int, float)) and not isinstance(self.takeover_share, bool)
                     and 0 <= self.takeover_share < 1, n, "takeover_share", self.takeover_share, "must be in [0, 1)")
         check_field(isinstance(self.demo_share, (int, float)) and not isinstance(self.demo_share, bool)
                     and 0 < self.demo_share <= 1, n, "demo_share", self.demo_share, "must be in (0, 1]")
-        for k in ("dagger_epochs", "simpo_epochs", "batch_size", "rollout_cap"):
+        for k in ("dagger_epochs", "simpo_epochs", "batch_size", "rollout_cap", "threads"):
             check_field(isinstance(getattr(self, k), int) and getattr(self, k) >= 0, n, k, getattr(self, k), "must be >= 0")
         for k in ("dagger_lr", "simpo_lr", "beta", "target_temperature", "takeover_weight", "pre_weight", "policy_weight"):
             v = getattr(self, k)
             check_field(isinstance(v, (int, float)) and math.isfinite(v) and v > 0, n, k, v, "must be > 0")
         check_field(isinstance(self.blend, (int, float)) and not isinstance(self.blend, bool) and 0 < self.blend <= 1, n,
                     "blend", self.blend, "must be in (0, 1]")
-        for k in ("gamma", "weight_decay", "grad_clip", "balance"):
+        for k in ("gamma", "weight_decay", "grad_clip", "balance", "simpo_anchor"):
             v = getattr(self, k)
             check_field(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0, n, k, v, "must be >= 0")
 
@@ -543,11 +560,19 @@ class PolicyConfig:
     """Inference engine for the branches: ``eager`` (PyTorch) or ``onnx`` (ONNX Runtime on the
     CPU, the graph re-exported for every weight version; same choices, faster at small batches:
     ``benchmarks/RESULTS.md``)."""
+    block: int = 8
+    """Every forward pass runs in blocks of exactly this many observations (the last one padded):
+    a matrix kernel's rounding depends on how many rows it gets, so only then does a route's result
+    not depend on how many routes share the pass (evaluation is identical for any ``--batch`` and
+    ``--workers``). 0 = the rows as they come (rollout actors: faster for one env, and a collection
+    is not reproducible anyway)."""
     follower: FollowerConfig = field(default_factory=FollowerConfig)
 
     def __post_init__(self) -> None:
         n = type(self).__name__
         check_field(self.backend in BACKENDS, n, "backend", self.backend, f"must be one of {BACKENDS}")
+        check_field(isinstance(self.block, int) and not isinstance(self.block, bool) and self.block >= 0, n, "block",
+                    self.block, "must be a whole number >= 0")
         check_field(self.mode in MODES, n, "mode", self.mode, f"must be one of {MODES}")
         check_field(self.ensemble in ENSEMBLES, n, "ensemble", self.ensemble, f"must be one of {ENSEMBLES}")
         check_field(isinstance(self.ensemble_apart, (int, float)) and self.ensemble_apart > 0, n, "ensemble_apart",

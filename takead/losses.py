@@ -99,20 +99,27 @@ def control_kl(ctrl_logits: tuple[Tensor, Tensor, Tensor], bins: Tensor, weight:
 
 
 def simpo_loss(log_probs: Tensor, preferred: Tensor, beta: float, gamma: float,
-               weight: Tensor | None = None) -> tuple[Tensor, Metrics]:
+               weight: Tensor | None = None, rejected: Tensor | None = None,
+               anchor: float = 0.0) -> tuple[Tensor, Metrics]:
     """The paper's preference loss ``L_PO = L_SimPO + log σ(−γ)`` with |y| = 1, where
     ``L_SimPO = −log σ(β·log π(y_w|x) − β·log π(y_l|x) − γ)``.
 
     ``log_probs`` (B, K) is the current policy's distribution, ``preferred`` (B,) the expert's
-    choice y_w; y_l is the current argmax, recomputed on every call, so a sample whose expert
-    choice already is the argmax contributes exactly 0 (and no gradient)."""
-    rejected = log_probs.detach().argmax(-1)
+    choice y_w; y_l is ``rejected`` (B,) when given (e.g. the action the policy took at that state
+    when it was collected), else the current argmax, recomputed on every call (the paper). A sample
+    whose y_l is y_w contributes exactly 0 (and no gradient). ``anchor`` > 0 adds ``anchor`` × the
+    NLL of y_w (as CPO / SimPO+SFT do): without it the loss can fall by flattening the whole
+    distribution rather than raising y_w."""
+    rejected = log_probs.detach().argmax(-1) if rejected is None else rejected
     lp_w = log_probs.gather(-1, preferred[:, None]).squeeze(-1)
     lp_l = log_probs.gather(-1, rejected[:, None]).squeeze(-1)
     margin = beta * (lp_w - lp_l)
     same = preferred == rejected
     per = torch.where(same, torch.zeros_like(margin), -F.logsigmoid(margin - gamma) + F.logsigmoid(margin.new_tensor(-gamma)))
     loss = _mean(per, weight)
+    if anchor:
+        loss = loss + anchor * _mean(-lp_w, weight)
     with torch.no_grad():
-        m = {"loss": loss.item(), "margin": margin.mean().item(), "agree": same.float().mean().item()}
+        m = {"loss": loss.item(), "margin": margin.mean().item(), "agree": same.float().mean().item(),
+             "argmax_agree": (log_probs.argmax(-1) == preferred).float().mean().item()}
     return loss, m

@@ -69,6 +69,11 @@ def _same_as_note(runs: dict[int, str], rounds: int) -> str:
                    for n, seeds in other.items())
 
 
+def _routes(evals: list[tuple[dict, dict]]) -> int:
+    """The distinct routes (scenario, seed) of a row's evaluations, over its seeds."""
+    return len({(r["scenario"], r["seed"]) for _, new in evals for r in new["routes"]})
+
+
 def _ms(values: list, digits: int = 2) -> str:
     """Mean ± std over seeds (one seed: the value); ``None`` (e.g. an ability with no route) skipped."""
     values = [v for v in values if v is not None]
@@ -180,7 +185,8 @@ class Report:
                       read_json(self.final(row, t["seed"]) / "eval.json")) for _, t in pairs]
             mean, lo, hi = pooled_interval(evals)
             line = (f"- {ROW_NAMES[row]} − IL (paired by seed, n = {len(pairs)}): DS {_ms(dds)}, SR {_ms(dsr)} points; "
-                    f"by route ({sum(len(a['routes']) for a, _ in evals)} pairs) DS {mean:+.2f} [95 % {lo:+.2f}, {hi:+.2f}]")
+                    f"by route ({_routes(evals)} routes × {len(evals)} seed(s), each route resampled with all its "
+                    f"seeds) DS {mean:+.2f} [95 % {lo:+.2f}, {hi:+.2f}]")
             if expert:
                 gap = [(t["ds"] - i["ds"]) / (expert["ds"] - i["ds"]) * 100 for i, t in pairs]
                 line += f"; closes {_ms(gap, 1)} % of the IL-to-expert DS gap"

@@ -424,3 +424,90 @@ def test_a_store_adopts_another_stores_round_once(worker_segments, tmp_path):
     assert len(again.records) == 1 and again.samples_on_disk(1) == n
     with pytest.raises(DataError, match="not a replay store"):
         store.adopt(tmp_path / "nothing", 1)
+
+
+def test_a_takeover_round_stores_expert_labels_only_in_the_segments_the_expert_drove(worker_segments, tmp_path):
+    """The ``takeover`` tier (the paper's: no pre-trigger window, no policy steps): every stored sample
+    is a step the expert drove, and the store counts them as such."""
+    w, segs, _, ck = worker_segments
+    assert w.takeover_cfg.pre_window == 0 and not w.takeover_cfg.record_policy
+    store = ReplayStore(tmp_path / "store", takeover_schema(ck))
+    for seg in segs:
+        store.add(seg)
+    data = load_samples(*store.shards([1]), with_versions=True)
+    assert set(data.data["meta/kind"].tolist()) == {1}  # KINDS: takeover only
+    stats = store.stats()[1]
+    assert stats["labels"] == {"takeover": len(data), "pre": 0, "policy": 0} and stats["expert_labels"] == len(data)
+
+
+def test_the_recorded_choice_is_what_the_policy_chose_at_that_state(tiny_ckpt, monkeypatch, tmp_path):
+    """SimPO's ``simpo_rejected=recorded``: a sample's ``policy/choice`` is the policy's top-1
+    trajectory and control bins at that step of collection (at the policy's own steps, what it drove
+    with); the store counts each kind of label."""
+    chosen: dict[tuple, tuple] = {}  # (scenario, seed, step) -> the driver's choice there
+    step = RolloutWorker._step
+
+    def logged(self, ep, dist, i):
+        key, real = (ep.spec.scenario, ep.spec.seed, ep.step), ep.driver.control
+
+        def spy(obs, d, j):
+            out = real(obs, d, j)
+            chosen[key] = (out.traj_index, *out.bins)
+            return out
+
+        ep.driver.control = spy
+        try:
+            return step(self, ep, dist, i)
+        finally:
+            del ep.driver.control
+
+    monkeypatch.setattr(RolloutWorker, "_step", logged)
+    ck = load_checkpoint(tiny_ckpt)
+    cfg = RolloutConfig(envs=2)
+    take = TakeoverConfig(pre_window=1.0, record_policy=True, steer_trigger=False, speed_trigger=True, speed_threshold=10.0)
+    segs = []
+    RolloutWorker("a0", ck, PolicyConfig(), take, cfg, 1, slot_routes(0, 1, cfg), segs.append).run(80)
+    store = ReplayStore(tmp_path / "store", takeover_schema(ck))
+    for seg in segs:
+        store.add(seg)
+    data = load_samples(*store.shards([1]), with_versions=True, policy_choice=True, canonical=True)
+    schema = takeover_schema(ck)
+    keys = sorted((m["scenario"], m["seed"], m["step"]) for seg in segs for _, m in map(schema.decode, seg.samples))
+    assert len(keys) == len(data) > 0
+    for key, row in zip(keys, data.data["policy/choice"].tolist(), strict=True):
+        assert tuple(row) == tuple(int(x) for x in chosen[key]), key
+    kinds = data.data["meta/kind"].tolist()
+    stats = store.stats()[1]
+    assert stats["labels"] == {"takeover": kinds.count(1), "pre": kinds.count(2), "policy": kinds.count(3)}
+    assert kinds.count(2) > 0 and kinds.count(3) > 0 and stats["expert_labels"] == len(kinds)
+
+
+def test_two_learners_on_the_same_segments_stored_in_any_order_learn_identical_weights(worker_segments, tmp_path):
+    """Rollout samples load in a canonical order (route, step), so learning does not depend on the
+    order the actors' segments reached the store in; the rest is deterministic for a seed."""
+    from learner.learner import Learner, dagger_data
+
+    _, segs, _, ck = worker_segments
+    kept = [s for s in segs if not s.discarded]
+    assert len(kept) >= 3
+    roots = []
+    for name, order in (("a", kept), ("b", kept[::-1])):
+        store = ReplayStore(tmp_path / name, takeover_schema(ck))
+        for seg in order:
+            store.add(seg)
+        roots.append(store)
+    cfg = LearnerConfig(dagger_epochs=2, dagger_lr=1e-3, batch_size=8, balance=0.5, device="cpu")
+    weights = []
+    for store in (roots[0], roots[1], roots[0]):
+        learner = Learner(_fresh(ck), cfg)
+        learner.dagger(dagger_data(store.dagger_sources(1), cfg))
+        weights.append({k: v.clone() for k, v in learner.model.state_dict().items()})
+    for other in weights[1:]:
+        assert all(torch.equal(weights[0][k], other[k]) for k in weights[0])
+
+
+def _fresh(ck):
+    """A copy of ``ck`` with its own model (a learner trains its checkpoint's model in place)."""
+    import copy
+
+    return copy.deepcopy(ck)

@@ -95,11 +95,12 @@ IL = "results/checkpoints/il"
 
 def test_a_learned_policy_driving_routes_side_by_side_gives_each_the_log_it_gets_alone():
     """Batched evaluation (one forward per step for every route in flight, the next route starting
-    as one ends) changes no route's result: the report is byte-identical to batch 1."""
-    specs = split_routes("val", n=5)
-    alone = report(IL, evaluate(policy_spec(IL), specs, batch=1))
-    together = report(IL, evaluate(policy_spec(IL), specs, batch=2))  # chunks of 3 and 2, 2 slots: a refill
-    assert json.dumps(together, sort_keys=True) == json.dumps(alone, sort_keys=True)
+    as one ends) changes no route's result: the report is byte-identical to batch 1 — to the last bit,
+    because every forward pass runs in blocks of ``policy.block`` rows whatever the routes in flight."""
+    specs = split_routes("val", n=10)
+    alone = json.dumps(report(IL, evaluate(policy_spec(IL), specs, batch=1)), sort_keys=True)
+    for batch in (3, 8):  # refills as routes end: passes of 1 to 8 rows
+        assert json.dumps(report(IL, evaluate(policy_spec(IL), specs, batch=batch)), sort_keys=True) == alone, batch
     with pytest.raises(ValueError, match="batch must be a whole number >= 1, got 0"):
         evaluate(policy_spec(IL), specs, batch=0)
 

@@ -248,3 +248,51 @@ def test_blend_keeps_that_share_of_the_rounds_step(tiny_ckpt):
     assert m["blend"] == 0.25 and m["step_norm"] == pytest.approx(step, rel=1e-4) and step > 0
     with pytest.raises(ConfigError, match=r"LearnerConfig\.blend.*must be in \(0, 1\]"):
         LearnerConfig(blend=0.0)
+
+
+def test_simpo_against_a_recorded_rejection_and_with_an_anchor():
+    logits = torch.tensor([[2.0, 0.0, -1.0], [0.0, 1.0, 0.5]], requires_grad=True)
+    lp = torch.log_softmax(logits, -1)
+    preferred, recorded = torch.tensor([1, 1]), torch.tensor([2, 1])  # the second: the policy took y_w itself
+    loss, m = simpo_loss(lp, preferred, beta=0.1, gamma=0.1, rejected=recorded)
+    margin = 0.1 * (lp[0, 1] - lp[0, 2])  # y_l is what it took (2), not its argmax (0)
+    want = (-torch.nn.functional.logsigmoid(margin - 0.1) + torch.nn.functional.logsigmoid(torch.tensor(-0.1))) / 2
+    assert loss.item() == pytest.approx(want.item()) and m["agree"] == 0.5 and m["argmax_agree"] == 0.5
+    anchored, _ = simpo_loss(lp, preferred, beta=0.1, gamma=0.1, rejected=recorded, anchor=0.5)
+    assert anchored.item() == pytest.approx(loss.item() + 0.5 * float(-lp[[0, 1], [1, 1]].mean()))
+
+
+def _rollout(data, kinds: list[int], choice: torch.Tensor | None = None):
+    data.data["meta/kind"] = torch.tensor(kinds, dtype=torch.long)
+    if choice is not None:
+        data.data["policy/choice"] = choice
+    return data
+
+
+def test_simpo_learns_only_from_takeover_samples_when_asked(tiny_ckpt):
+    ck = load_checkpoint(tiny_ckpt)
+    n = 96
+    data = _rollout(_data(ck, n), [1] * 32 + [2] * 32 + [3] * 32)  # takeover, pre, policy
+    seen: list[int] = []
+    progress = lambda tag, k, total, m: seen.append(k)  # noqa: E731
+    out = Learner(ck, LearnerConfig(simpo_epochs=1, simpo_lr=1e-4, batch_size=16, device="cpu",
+                                    simpo_data="takeover")).simpo(data, progress)
+    assert out["samples"] == 32 and len(seen) == 2  # the 32 takeover samples only: 2 batches of 16
+    every = Learner(load_checkpoint(tiny_ckpt), LearnerConfig(simpo_epochs=1, simpo_lr=1e-4, batch_size=16,
+                                                              device="cpu")).simpo(data)
+    assert every["samples"] == n
+    with pytest.raises(ConfigError, match="LearnerConfig.simpo_data"):
+        LearnerConfig(simpo_data="policy")
+
+
+def test_simpo_with_recorded_rejections_uses_the_stored_choice(tiny_ckpt):
+    ck = load_checkpoint(tiny_ckpt)
+    data = _data(ck, 64)
+    batch = data.batch(np.arange(64))
+    learner = Learner(ck, LearnerConfig(device="cpu", simpo_rejected="recorded", trajectory=False))
+    with pytest.raises(ValueError, match="recorded choices"):
+        learner.simpo_loss(batch)  # a sample set without the policy's choices
+    batch.policy_choice = torch.cat([torch.zeros(64, 1, dtype=torch.long), batch.bins], 1)  # it took the expert's bins
+    loss, m = learner.simpo_loss(batch)
+    assert loss.item() == 0.0 and m["steer/agree"] == 1.0  # every pair a tie: nothing to prefer
+

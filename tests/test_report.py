@@ -110,7 +110,8 @@ def test_the_tables_read_the_round_each_run_chose_on_val_paired_by_route(work, t
     t1 = block((out / "README.md").read_text(), "table-1")
     assert "| TakeAD (this project) | 1 | 75.00 |" in t1
     assert "TakeAD (this project) − IL (paired by seed, n = 1): DS 9.00" in t1
-    assert "by route (3 pairs) DS +9.00 [95 % +5.00, +12.00]" in t1 and "seed 0 → 2" in t1
+    assert "by route (3 routes × 1 seed(s), each route resampled with all its seeds) DS +9.00 " \
+           "[95 % +5.00, +12.00]" in t1 and "seed 0 → 2" in t1
     records = json.loads((out / "results.json").read_text())
     assert {(r["row"], r["ds"]) for r in records if r["table"] == "I/II" and r.get("seed") == 0} == {("il", 66.0),
                                                                                                  ("takead", 75.0)}
@@ -158,3 +159,18 @@ def test_a_row_that_chose_round_0_ships_no_second_copy_of_the_il(work, tmp_path)
     assert report.same_checkpoint == {"takead-paper": "il"}
     t1 = block((out / "README.md").read_text(), "table-1")
     assert "| TakeAD (paper's settings) | 1 | 66.00 |" in t1 and "seed 0 → 0" in t1
+
+
+def test_the_interval_over_seeds_resamples_routes_with_all_their_seeds():
+    """Three seeds' Δ on one route move together: the cluster bootstrap resamples 2 routes (each with
+    its 3 pairs), so its interval is wider than that of 6 independent pairs would be."""
+    from takead.breakdown import pooled_interval
+
+    def ev(scores):
+        return {"routes": [{"scenario": "merge", "seed": i, "score": x, "success": False} for i, x in enumerate(scores)]}
+
+    base = ev([50.0, 50.0])
+    pairs = [(base, ev([60.0, 40.0]))] * 3  # route 0: +10 in every seed, route 1: −10 in every seed
+    mean, lo, hi = pooled_interval(pairs, resamples=4000)
+    assert mean == 0.0 and lo == pytest.approx(-10.0) and hi == pytest.approx(10.0)  # all of one route, or all of the other
+    assert pooled_interval(pairs[:1], resamples=4000) == (mean, lo, hi)  # one seed: the plain paired bootstrap

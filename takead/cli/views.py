@@ -196,22 +196,36 @@ def status_view(doc: dict) -> Group:
     lines = (f"pool: {pool.get('running', 0)} running, {pool.get('pending', 0)} starting, target "
              f"{pool.get('target', '—')}; total {tot['env_steps_per_s']:.1f} env steps/s (round mean "
              f"{tot.get('mean_env_steps_per_s', 0):.1f}), {tot['samples_per_s']:.1f} stored samples/s, "
-             f"{tot['takeovers_per_km']:.2f} takeovers/km, ETA {eta}; stored by trigger {by_trigger}; "
+             f"{tot['takeovers_per_km']:.2f} takeovers/km, {tot.get('expert_labels', 0)} expert labels "
+             f"({labels_text(store.get('round', {}).get('labels'))}; {tot.get('expert_labels_per_km', 0):.1f}/km), "
+             f"ETA {eta}; stored by trigger {by_trigger}; "
              f"discarded {tot['discarded']}; store write p50 {store.get('write_p50_ms', 0):.1f} ms")
     return Group(t, lines)
+
+
+def labels_text(labels: dict | None) -> str:
+    """A round's expert labels by where they sit: ``takeover / pre / policy`` (``?`` where not counted)."""
+    if not labels:
+        return "—"
+    return " / ".join("?" if labels.get(k) is None else str(labels[k]) for k in ("takeover", "pre", "policy"))
 
 
 def rounds_table(rounds: list[dict], title: str) -> Table:
     t = Table(title=title)
     for col in ("round", "DS", "SR (%)", "Efficiency", "Comfort", *_ability_columns(), "Mean", "takeover samples",
-                "takeovers/km (collection)"):
+                "takeovers/km (collection)", "expert labels (takeover / pre / policy)", "labels/km", "labels so far"):
         t.add_column(col, justify="right")
+    total = 0
     for r in rounds:
         ab = r["abilities"]
+        total += r.get("expert_labels") or 0
+        km = r.get("collection_km")
         t.add_row(str(r["round"]), *_cells([r["ds"], r["sr"], r["efficiency"], r["comfort"], *[ab[a] for a in ABILITIES],
                                             ab["mean"]]),
                   str(r.get("takeover_samples", "—")),
-                  f"{r['collection_takeovers_per_km']:.2f}" if "collection_takeovers_per_km" in r else "—")
+                  f"{r['collection_takeovers_per_km']:.2f}" if "collection_takeovers_per_km" in r else "—",
+                  f"{r['expert_labels']} ({labels_text(r.get('labels'))})" if "expert_labels" in r else "—",
+                  f"{r['expert_labels'] / km:.1f}" if "expert_labels" in r and km else "—", str(total))
     return t
 
 

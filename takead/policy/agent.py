@@ -100,6 +100,18 @@ class PolicyNet:
                 if not np.isfinite(o[k]).all():
                     raise ValueError(f"observation {i}: field {k!r} has NaN/inf (refused)")
         cfg = self.cfg
+        n, step = len(observations), cfg.block or len(observations)
+        rows = [*observations, *[observations[-1]] * (-n % step)]  # whole blocks; the padding's outputs are dropped
+        parts = [self._forward(rows[i:i + step]) for i in range(0, len(rows), step)]
+        tlp, *clp = (torch.cat(heads)[:n] for heads in zip(*parts))
+        idx = _choose(tlp, cfg.temperature, cfg.top_k, self.gen)
+        bins = torch.stack([_choose(lp, cfg.temperature, cfg.top_k, self.gen) for lp in clp], dim=-1)
+        return Distributions(tlp.exp().cpu().numpy(), *(lp.exp().cpu().numpy() for lp in clp),
+                             idx.cpu().numpy(), bins.cpu().numpy(), self.model.vocab[idx].cpu().numpy())
+
+    def _forward(self, observations: list[dict[str, np.ndarray]]) -> tuple[torch.Tensor, ...]:
+        """The branches' log-probabilities for one pass: trajectory (B, K), then the control groups."""
+        cfg = self.cfg
         if cfg.backend == "onnx":
             if self._onnx is None:
                 from takead.policy.compiled import onnx_branches
@@ -115,10 +127,7 @@ class PolicyNet:
             out = self.model(obs, heads=False, traj_pos=self._traj_pos)  # driving needs the branches only
             tlp = trajectory_log_probs(out.traj_logits)
             clp = control_log_probs(out.ctrl_logits)
-        idx = _choose(tlp, cfg.temperature, cfg.top_k, self.gen)
-        bins = torch.stack([_choose(lp, cfg.temperature, cfg.top_k, self.gen) for lp in clp], dim=-1)
-        return Distributions(tlp.exp().cpu().numpy(), *(lp.exp().cpu().numpy() for lp in clp),
-                             idx.cpu().numpy(), bins.cpu().numpy(), self.model.vocab[idx].cpu().numpy())
+        return tlp, *clp
 
 
 def has_leader(agents: np.ndarray, distance: float, half_width: float) -> bool:

@@ -37,6 +37,11 @@ def sample_kind(meta: dict) -> int:
     return KINDS.index(kind)
 
 
+POLICY_CHOICE = ("policy/traj_index", "policy/bins")
+"""What the policy chose at a rollout sample's state when it was collected (its top-1 vocabulary
+entry, its control bins): a possible dispreferred action y_l, never an expert label."""
+
+
 @dataclass
 class Batch:
     obs: dict[str, Tensor]
@@ -46,6 +51,7 @@ class Batch:
     future: Tensor  # (B, N, P, 2)
     future_valid: Tensor  # (B, N, P)
     weight: Tensor | None = None  # (B,) per-sample loss weight
+    policy_choice: Tensor | None = None  # (B, 4) the policy's recorded choice: trajectory index, 3 bins
 
 
 @dataclass
@@ -88,7 +94,7 @@ class SampleTensors:
         idx = torch.as_tensor(index, dtype=torch.long)
         g = {k: v[idx].to(device, non_blocking=True) for k, v in self.data.items()}
         return Batch({k: g[f"obs/{k}"] for k in OBS_KEYS}, g["expert/plan"], g["expert/bins"], g["truth/agents"],
-                     g["truth/future"], g["truth/future_valid"], g.get("weight"))
+                     g["truth/future"], g["truth/future_valid"], g.get("weight"), g.get("policy/choice"))
 
     def batches(self, batch_size: int, device: torch.device | str = "cpu", shuffle: bool = True,
                 rng: np.random.Generator | None = None) -> Iterator[Batch]:
@@ -106,32 +112,48 @@ def _check_finite(arrays: dict[str, np.ndarray], meta: list[dict], where: str) -
                             f"(scenario {m.get('scenario')}, seed {m.get('seed')}, step {m.get('step')})")
 
 
-def load_samples(*sources: str | Path, max_samples: int = 0, with_versions: bool = False) -> SampleTensors:
+def load_samples(*sources: str | Path, max_samples: int = 0, with_versions: bool = False,
+                 policy_choice: bool = False, canonical: bool = False) -> SampleTensors:
     """Samples of MCAP files and/or directories of shards (NaN/inf refused, by file and sample);
     ``with_versions`` keeps each sample's policy version (``meta/policy_version``, demos 0) and its
-    kind (``meta/kind``, a :data:`KINDS` index)."""
-    data: dict[str, list[np.ndarray]] = {k: [] for k in FIELDS}
+    kind (``meta/kind``, a :data:`KINDS` index); ``policy_choice`` keeps what the policy chose at
+    each rollout sample's state (:data:`POLICY_CHOICE` as ``policy/choice``, (N, 4)).
+
+    ``canonical`` orders the samples by route and step (scenario, seed, step, kind) instead of as
+    stored: rollout segments reach the store in whatever order the actors finish them, and learning
+    from the same samples must not depend on it."""
+    fields = FIELDS + list(POLICY_CHOICE) if policy_choice else FIELDS
+    data: dict[str, list[np.ndarray]] = {k: [] for k in fields}
     routes: list[tuple[str, int]] = []
     versions: list[int] = []
     kinds: list[int] = []
+    keys: list[tuple] = []
     for src in sources:
-        batch = read_dir(src, FIELDS) if Path(src).is_dir() else read_samples(src, FIELDS)
+        batch = read_dir(src, fields) if Path(src).is_dir() else read_samples(src, fields)
         _check_finite(batch.arrays, batch.meta, str(src))
-        for k in FIELDS:
+        for k in fields:
             data[k].append(batch.arrays[k])
         routes += [(m.get("scenario", "?"), int(m.get("seed", -1))) for m in batch.meta]
         versions += [int(m.get("policy_version", 0)) for m in batch.meta]
         if with_versions:
             kinds += [sample_kind(m) for m in batch.meta]
+        if canonical:
+            keys += [(m.get("scenario", "?"), int(m.get("seed", -1)), int(m.get("step", -1)), str(m.get("kind", "")))
+                     for m in batch.meta]
     if not routes:
         raise DataError(f"no samples in {[str(s) for s in sources]}")
-    out = {k: torch.from_numpy(np.concatenate(v)) for k, v in data.items()}
+    out = {k: torch.from_numpy(np.concatenate(v)) for k, v in data.items() if k not in POLICY_CHOICE}
     out["expert/bins"] = out["expert/bins"].long()
     out["truth/future_valid"] = out["truth/future_valid"].float()
+    if policy_choice:
+        out["policy/choice"] = torch.from_numpy(np.concatenate(
+            [np.concatenate(data["policy/traj_index"]), np.concatenate(data["policy/bins"])], axis=1)).long()
     if with_versions:
         out["meta/policy_version"] = torch.tensor(versions, dtype=torch.long)
         out["meta/kind"] = torch.tensor(kinds, dtype=torch.long)
     tensors = SampleTensors(out, routes)
+    if canonical:
+        tensors = tensors.subset(np.array(sorted(range(len(keys)), key=keys.__getitem__), dtype=np.int64))
     if max_samples and len(tensors) > max_samples:
         tensors = tensors.subset(np.arange(max_samples))
     return tensors
