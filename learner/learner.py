@@ -31,7 +31,7 @@ from takead.config import LearnerConfig
 from takead.io import atomic_path, write_json
 from takead.losses import control_kl, simpo_loss, trajectory_kl
 from takead.policy.checkpoint import Checkpoint, weights_blob
-from takead.policy.dataset import KINDS, SampleTensors, balance_weights, vocab_targets
+from takead.policy.dataset import KINDS, SampleTensors, balance_weights, load_samples, vocab_targets
 from takead.policy.model import control_log_probs, trajectory_log_probs
 from takead.policy.train import resolve_device
 
@@ -231,10 +231,35 @@ class Learner:
         out.update({f"after/{k}": v for k, v in after.items()})
         return out
 
+    def train_round(self, dagger_sources: DaggerSources, simpo_sources: list[str], progress=None) -> dict:
+        """One round of learning: DAgger on ``dagger_sources``, then SimPO on ``simpo_sources`` (the
+        round's shards), then the blend, each as the config switches them; their metrics by stage."""
+        cfg, out = self.cfg, {}
+        if cfg.dagger and cfg.dagger_epochs:
+            out["dagger"] = self.dagger(dagger_data(dagger_sources, cfg), progress)
+        if cfg.simpo and cfg.simpo_epochs and simpo_sources:
+            out["simpo"] = self.simpo(load_samples(*simpo_sources, with_versions=True, policy_choice=True, canonical=True),
+                                      progress)
+        if cfg.blend < 1:
+            out["blend"] = self.blend_with_start()
+        return out
+
     def publish(self) -> tuple[int, bytes]:
         """The next version's weights, ``(version, safetensors bytes)``, for one ``ray.put``."""
         self.version += 1
         return self.version, weights_blob(self.model)  # tensors copied to the CPU, the model stays put
+
+    def checkpoint(self, directory: str | Path, observation, policy: dict, meta: dict) -> int:
+        """Publish the next version and save it to ``directory``: the checkpoint (weights, the
+        observation and driving config it runs with, ``meta``) and the learner's state beside it."""
+        from takead.policy.checkpoint import Checkpoint, save_checkpoint
+
+        version, _ = self.publish()
+        save_checkpoint(directory, Checkpoint(self.model, observation, policy, version, meta))
+        self.save_state(directory)
+        if self.writer is not None:
+            self.writer.flush()
+        return version
 
     # -- durable state (optimizer, RNG, step): safetensors + JSON, nothing pickled -------------------
     def save_state(self, directory: str | Path) -> None:
@@ -300,8 +325,6 @@ def dagger_data(sources: DaggerSources, cfg: LearnerConfig) -> SampleTensors:
     """Demos ∪ takeover shards as one training set, each sample weighted by its kind
     (``takeover_weight``, ``pre_weight``, ``policy_weight``; demos 1) times its bin-balance weight
     (``balance``, as pre-training's)."""
-    from takead.policy.dataset import load_samples
-
     parts = []
     if sources.demos:
         demos = load_samples(*sources.demos, with_versions=True)

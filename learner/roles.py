@@ -246,18 +246,7 @@ class LearnerActor:
                 self.m_lag.set(m["version_lag"], {"stage": stage})
 
     def train_round(self, dagger_sources: DaggerSources, simpo_sources: list[str]) -> dict:
-        from learner.learner import dagger_data
-        from takead.policy.dataset import load_samples
-
-        out = {}
-        cfg = self.learner.cfg
-        if cfg.dagger and cfg.dagger_epochs:
-            out["dagger"] = self.learner.dagger(dagger_data(dagger_sources, cfg), self._progress)
-        if cfg.simpo and cfg.simpo_epochs and simpo_sources:
-            out["simpo"] = self.learner.simpo(load_samples(*simpo_sources, with_versions=True, policy_choice=True,
-                                                           canonical=True), self._progress)
-        if cfg.blend < 1:
-            out["blend"] = self.learner.blend_with_start()
+        out = self.learner.train_round(dagger_sources, simpo_sources, self._progress)
         for stage, m in out.items():
             if "samples_per_s" in m:
                 self.m_rate.set(m["samples_per_s"], {"stage": stage})
@@ -266,14 +255,8 @@ class LearnerActor:
 
     def checkpoint(self, directory: str, meta: dict) -> int:
         """Publish the next version and save it (weights + optimizer/RNG state) to ``directory``."""
-        from takead.policy.checkpoint import Checkpoint, save_checkpoint
-
-        version, _ = self.learner.publish()
+        version = self.learner.checkpoint(directory, self.ckpt.observation, self.ckpt.policy, meta)
         self.m_version.set(version)
-        save_checkpoint(directory, Checkpoint(self.learner.model, self.ckpt.observation, self.ckpt.policy, version, meta))
-        self.learner.save_state(directory)
-        if self.learner.writer is not None:
-            self.learner.writer.flush()
         return version
 
 

@@ -511,3 +511,29 @@ def _fresh(ck):
     import copy
 
     return copy.deepcopy(ck)
+
+
+def test_takead_learn_learns_one_stored_round_into_a_checkpoint(worker_segments, tiny_ckpt, tmp_path, capsys):
+    """``takead learn``: a finished collection's store + a start checkpoint -> the learner's round
+    (here SimPO on the takeover samples only, y_l the recorded choices), in this process; the same
+    command twice gives the same weights."""
+    from takead.cli import main
+
+    _, segs, _, ck = worker_segments
+    store = ReplayStore(tmp_path / "store", takeover_schema(ck))
+    for seg in segs:
+        store.add(seg)
+    store.close()
+    args = ["learn", "--init", tiny_ckpt, "--store", str(tmp_path / "store"), "--preset", "smoke",
+            "--set", "learner.dagger=false", "--set", "learner.simpo_data=takeover",
+            "--set", "learner.simpo_rejected=recorded", "--set", "learner.simpo_lr=1e-3"]
+    for out in ("a", "b"):
+        assert main([*args, "--out", str(tmp_path / out)]) == 0
+    printed = capsys.readouterr().out
+    assert "simpo: " in printed and "before/steer/agree" in printed
+    a, b = load_checkpoint(tmp_path / "a"), load_checkpoint(tmp_path / "b")
+    assert a.version == ck.version + 1 and a.meta["losses"]["simpo"]["samples"] > 0
+    sa, sb, s0 = a.model.state_dict(), b.model.state_dict(), load_checkpoint(tiny_ckpt).model.state_dict()
+    assert all(torch.equal(sa[k], sb[k]) for k in sa) and any(not torch.equal(sa[k], s0[k]) for k in sa)
+    assert main([*args, "--out", str(tmp_path / "a")]) == 2  # a non-empty --out is refused
+    assert "exists and is not empty" in capsys.readouterr().err

@@ -1,5 +1,5 @@
-"""``takead run | collect | status | scale``: the round loop, one collection round, and the
-running collection's figures and pool size."""
+"""``takead run | collect | learn | status | scale``: the round loop, one collection round, one
+learning round from a stored collection, and the running collection's figures and pool size."""
 
 from __future__ import annotations
 
@@ -113,6 +113,21 @@ def cmd_status(args) -> int:
     return 0
 
 
+def cmd_learn(args) -> int:
+    from learner.offline import learn_offline
+    from takead.presets import load_preset
+
+    preset = load_preset(args.preset, args.set)
+    if args.round < 1:
+        raise UsageError(f"--round must be >= 1, got {args.round}")
+    losses = learn_offline(args.init, args.store, args.round, preset.learner, args.out, args.demos)
+    for stage, m in losses.items():
+        shown = {k: round(v, 4) for k, v in m.items() if isinstance(v, float) and ("/" in k or k in ("loss", "samples_per_s"))}
+        print(f"{stage}: {json.dumps(shown)}")
+    print(f"wrote {args.out} (evaluate it: takead eval --policy {args.out} --split val)")
+    return 0
+
+
 def cmd_scale(args) -> int:
     from learner.roles import scale
     from takead.runtime import init_ray
@@ -158,6 +173,16 @@ def add_parsers(sub) -> None:
     c.add_argument("--live-view", type=int, metavar="PORT",
                    help="stream the first actor's first env to Foxglove (ws://127.0.0.1:PORT) as it drives")
     c.set_defaults(fn=cmd_collect)
+
+    lr = sub.add_parser("learn", help="one round of learning from a stored collection (DAgger, then SimPO, as the "
+                        "preset's learner section says), in this process -> a checkpoint")
+    lr.add_argument("--init", required=True, help="checkpoint to start from (its learner state too, if it has one)")
+    lr.add_argument("--store", required=True, help="a replay store (a run's store/ directory)")
+    lr.add_argument("--round", type=int, default=1, help="the store's round to learn (DAgger: every round up to it)")
+    lr.add_argument("--demos", help="demonstration directory for DAgger (none: the store's rounds only)")
+    lr.add_argument("--out", required=True, help="new checkpoint directory")
+    add_preset_args(lr)
+    lr.set_defaults(fn=cmd_learn)
 
     s = sub.add_parser("status", help="figures of a running or finished collection")
     s.add_argument("run_dir", nargs="?", help="run directory")
