@@ -7,14 +7,14 @@ experiment continues where it stopped and a finished one is skipped:
     demos/            expert demonstrations (shared by every seed)
     eval-{idm,expert,expert-binned}.json          baselines on the test split
     il-s{S}/          imitation checkpoint of seed S (+ eval.json, l2.json)
-    takead-s{S}/      ``takead run`` from il-s{S} with the preset's post-optimisation (this project's):
-                      every round evaluated on val (round-RR/eval-val.json), the round chosen there
-                      evaluated once on test (chosen.json, and that round's eval.json)
-    takead-paper-s{S}/  the same with the paper's post-optimisation (``presets.PAPER_POST``)
+    {row}-s{S}/       ``takead run`` from il-s{S} for each row of ``ROWS``, named by the data its expert
+                      labels came from (``TIERS``; DESIGN.md §8): every round evaluated on val
+                      (round-RR/eval-val.json), the round chosen there evaluated once on test
+                      (chosen.json, and that round's eval.json)
     t5-{variant}-s{S}/  Table V: post-optimisation variants from il-s{S} (``strategy_rounds`` rounds,
-                      the last one tested), learning from takead-s{S}'s round-1 takeovers
-    t5-same-as.json   the variants that are takead-s{S}'s own first rounds (its config): read there
-    ablation-{il,takead}.json, zeroshot.json, videos/
+                      the last one tested), learning from {REFERENCE_ROW}-s{S}'s round-1 takeovers
+    t5-same-as.json   the variants that are {REFERENCE_ROW}-s{S}'s own first rounds (its config): read there
+    ablation-{il,REFERENCE_ROW}.json, zeroshot.json, videos/   (IL seed 0 against REFERENCE_ROW's seed 0)
 
 ``takead report`` turns the work directory into ``results/README.md``'s tables, ``results.json``,
 the figures and ``results/checkpoints/``.
@@ -27,6 +27,7 @@ import time
 from collections.abc import Callable
 from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 from takead.errors import InputError
@@ -52,8 +53,26 @@ SAME_AS = "t5-same-as.json"  # Table V variants that are another run's first rou
 # Table I/II's reference rows: the rule-based baseline, the privileged expert, and the expert through
 # the policy's control bins (what the bins can drive)
 BASELINES = ("idm", "expert", "expert-binned")
-EXPERIMENTS = ("baselines", "il", "takead", "takead-paper", "strategies", "ablation", "zeroshot", "videos", "all")
+TIERS = {  # DESIGN.md §8: what a row's expert labels are
+    "takeover": ("takeover.pre_window=0", "takeover.record_policy=false"),        # the segments the expert drove
+    "takeover+pre": ("takeover.pre_window=2.0", "takeover.record_policy=false"),  # + hindsight relabels before each trigger
+    "every-state": ("takeover.pre_window=2.0", "takeover.record_policy=true"),    # + every policy state: an oracle
+}
+TAKEAD_RECIPE: tuple[str, ...] = ()  # the takeover-only learner recipe chosen on val (filled in by issue 37's screening)
 PAPER_ROW = "takead-paper"
+ORACLE_ROW = "dagger-all"
+# Table I/II's post-optimised rows, each run as {row}-s{S} from il-s{S}: its ``--set`` overrides on
+# the preset (the paper's row: ``presets.paper_post_overrides``, whatever the preset's defaults are)
+ROWS: dict[str, tuple[str, ...]] = {
+    "takead": (*TIERS["takeover"], *TAKEAD_RECIPE),
+    "takead+pre": (*TIERS["takeover+pre"], *TAKEAD_RECIPE),
+    ORACLE_ROW: TIERS["every-state"],
+    PAPER_ROW: (),
+}
+# the row behind Tables III and IV, Fig. 5 (against IL seed 0) and Table V's round-1 takeovers: they
+# were computed from the oracle run; switching them to `takead` is this one line
+REFERENCE_ROW = ORACLE_ROW
+EXPERIMENTS = ("baselines", "il", *ROWS, "strategies", "ablation", "zeroshot", "videos", "all")
 
 
 @dataclass(frozen=True)
@@ -63,9 +82,9 @@ class ExperimentConfig:
     work: str = "results/work"
     preset: str = "default"
     seeds: tuple[int, ...] = (0, 1, 2)
-    """Seeds of the headline rows (IL and TakeAD): pre-training seed (and validation split), learner seed."""
+    """Seeds of Table I/II's rows (IL and each of ``ROWS``): pre-training seed (and validation split), learner seed."""
     rounds: int | None = None
-    """Post-optimisation rounds of the TakeAD runs (None: the preset's ``run.rounds``); the tables
+    """Post-optimisation rounds of the rows' runs (None: the preset's ``run.rounds``); the tables
     report the round each run chose on val."""
     strategy_rounds: int = 1
     """Rounds of each Table V variant (the paper's Table V is one round: its both-stages row, 65.85, is Fig. 4's round 1)."""
@@ -208,11 +227,11 @@ class Runner:
         write_json(out, doc)
         return doc
 
-    def takead(self, seed: int, name: str | None = None, extra: list[str] | None = None,
-               rounds: int | None = None, collected: Path | None = None) -> Path:
-        """``takead run`` from il-s{seed}; returns the run directory. A headline run (``rounds``
-        None) evaluates every round on val and the round chosen there once on test (the tables read
-        that); a Table V run (``rounds`` given) tests its last round, fixed in advance."""
+    def post(self, seed: int, name: str, extra: list[str], rounds: int | None = None,
+             collected: Path | None = None) -> Path:
+        """``takead run`` from il-s{seed} into ``name``; returns the run directory. A row's run
+        (``rounds`` None) evaluates every round on val and the round chosen there once on test (the
+        tables read that); a Table V run (``rounds`` given) tests its last round, fixed in advance."""
         from learner.run import run
 
         request = self._request(seed, name, extra, rounds, collected)
@@ -221,16 +240,15 @@ class Runner:
         out = Path(request.out)
         return self._tested(out, out / f"round-{rounds:02d}" if rounds is not None else chosen_checkpoint(out), seed)
 
-    def _request(self, seed: int, name: str | None, extra: list[str] | None, rounds: int | None,
-                 collected: Path | None):
+    def _request(self, seed: int, name: str, extra: list[str], rounds: int | None, collected: Path | None):
         from learner.run import RunRequest
 
-        overrides = [*self.cfg.overrides, f"learner.seed={seed}", *(extra or [])]
+        overrides = [*self.cfg.overrides, f"learner.seed={seed}", *extra]
         if rounds is not None:
             overrides.append("run.test_chosen=false")
         if self.cfg.eval_routes:
             overrides.append(f"run.eval_routes={self.cfg.eval_routes}")
-        return RunRequest(str(self.work / (name or f"takead-s{seed}")), self.cfg.preset, tuple(overrides),
+        return RunRequest(str(self.work / name), self.cfg.preset, tuple(overrides),
                           rounds or self.cfg.rounds, self.cfg.actors, str(self.demos()), str(self.il(seed)),
                           str(collected) if collected else None)
 
@@ -240,10 +258,20 @@ class Runner:
         self.l2(final, seed)
         return out
 
+    def row_overrides(self, row: str) -> list[str]:
+        """The ``--set`` overrides of row ``row``'s runs (``ROWS``)."""
+        from takead.presets import paper_post_overrides
+
+        return paper_post_overrides(self.preset) if row == PAPER_ROW else list(ROWS[row])
+
+    def row_run(self, row: str, seed: int) -> Path:
+        """Row ``row``'s run of ``seed`` (``{row}-s{seed}``), its round chosen on val tested."""
+        return self.post(seed, f"{row}-s{seed}", self.row_overrides(row))
+
     def final_pair(self) -> dict[str, Path]:
-        """The first seed's IL checkpoint and its TakeAD checkpoint of the round chosen on val."""
+        """The first seed's IL checkpoint and ``REFERENCE_ROW``'s checkpoint of the round chosen on val."""
         seed = self.cfg.seeds[0]
-        return {"il": self.il(seed), "takead": chosen_checkpoint(self.takead(seed))}
+        return {"il": self.il(seed), REFERENCE_ROW: chosen_checkpoint(self.row_run(REFERENCE_ROW, seed))}
 
     # -- experiments ----------------------------------------------------------------------------
     def baselines(self) -> None:
@@ -254,26 +282,22 @@ class Runner:
         for s in self.cfg.seeds:
             self.il(s)
 
-    def all_takead(self) -> None:
+    def all_seeds(self, row: str) -> None:
         for s in self.cfg.seeds:
-            self.takead(s)
-
-    def all_paper(self) -> None:
-        from takead.presets import paper_post_overrides
-
-        for s in self.cfg.seeds:
-            self.takead(s, f"{PAPER_ROW}-s{s}", paper_post_overrides(self.preset))
+            self.row_run(row, s)
 
     def strategies(self) -> None:
-        """Every variant of a seed learns from one round-1 collection (:meth:`_strategy_source`); a
-        variant that is that run's own first round(s) (``learner.run.same_rounds``: the headline's
-        config is one of the variants) reads them instead of learning them again (``SAME_AS``)."""
+        """Every variant of a seed learns from one round-1 collection (:meth:`_strategy_source`),
+        with ``REFERENCE_ROW``'s settings and its own stages; a variant that is that run's own first
+        round(s) (``learner.run.same_rounds``: the row's config is one of the variants) reads them
+        instead of learning them again (``SAME_AS``)."""
         from learner.run import same_rounds
 
         k = self.cfg.strategy_rounds
         for seed in self.cfg.seeds:
             src = self._strategy_source(seed)
-            for name, extra in STRATEGIES.items():
+            for name, stages in STRATEGIES.items():
+                extra = [*self.row_overrides(REFERENCE_ROW), *stages]
                 key, same = f"t5-{name}-s{seed}", read_json(self.work / SAME_AS) or {}
                 if key not in same and src is not None and not (self.work / key).exists() and \
                         same_rounds(self._request(seed, key, extra, k, src), src, k):
@@ -282,12 +306,12 @@ class Runner:
                 if key in same:
                     self._tested(self.work / same[key], self.work / same[key] / f"round-{k:02d}", seed, f"t5-{name}")
                     continue
-                out = self.takead(seed, key, extra, k, collected=src)
+                out = self.post(seed, key, extra, k, collected=src)
                 src = src or out
 
     def _strategy_source(self, seed: int) -> Path | None:
-        """Where seed's Table V variants take their round-1 takeovers from: the headline run if it had
-        collected them when the first variant started (``all`` runs ``takead`` first); None: the
+        """Where seed's Table V variants take their round-1 takeovers from: ``REFERENCE_ROW``'s run if
+        it had collected them when the first variant started (``all`` runs the rows first); None: the
         first variant collects them for the others."""
         from learner.run import saved_request
 
@@ -295,19 +319,19 @@ class Runner:
         if first.is_file():  # decided when the first variant started: keep it
             src = saved_request(json.loads(first.read_text()), first.parent).get("collected")
             return Path(src) if src else None
-        headline = self.work / f"takead-s{seed}"
-        return headline if _collected(headline) else None
+        reference = self.work / f"{REFERENCE_ROW}-s{seed}"
+        return reference if _collected(reference) else None
 
     def ablation(self) -> None:
         from learner.roles import pools
         from takead.evaluate import ablate
         from takead.scenarios import split_routes
 
-        # the IL checkpoint always; the TakeAD one once its run has finished (``all`` runs it first)
+        # the IL checkpoint always; REFERENCE_ROW's once its run has finished (``all`` runs it first)
         seed = self.cfg.seeds[0]
         ckpts = {"il": self.il(seed)}
-        if (self.work / f"takead-s{seed}" / CHOSEN).is_file():
-            ckpts["takead"] = chosen_checkpoint(self.work / f"takead-s{seed}")
+        if (self.work / f"{REFERENCE_ROW}-s{seed}" / CHOSEN).is_file():
+            ckpts[REFERENCE_ROW] = chosen_checkpoint(self.work / f"{REFERENCE_ROW}-s{seed}")
         for row, ckpt in ckpts.items():
             out = self.work / f"ablation-{row}.json"
             if not out.is_file():
@@ -352,7 +376,7 @@ class Runner:
 
     def changed_routes(self, ckpts: dict[str, Path]) -> list[tuple[str, int]]:
         """The test routes whose score post-optimisation raised most and lowered most (one each)."""
-        il, td = (json.loads((ckpts[k] / "eval.json").read_text())["routes"] for k in ("il", "takead"))
+        il, td = (json.loads((ckpts[k] / "eval.json").read_text())["routes"] for k in ("il", REFERENCE_ROW))
         before = {(r["scenario"], r["seed"]): r["score"] for r in il}
         delta = sorted((r["score"] - before[(r["scenario"], r["seed"])], r["scenario"], r["seed"]) for r in td
                        if (r["scenario"], r["seed"]) in before)
@@ -362,7 +386,8 @@ class Runner:
     def run(self, name: str) -> None:
         if name not in EXPERIMENTS:
             raise InputError(f"unknown experiment {name!r}; one of {', '.join(EXPERIMENTS)}")
-        steps = {"baselines": [self.baselines], "il": [self.all_il], "takead": [self.all_takead], PAPER_ROW: [self.all_paper],
+        steps = {"baselines": [self.baselines], "il": [self.all_il],
+                 **{row: [partial(self.all_seeds, row)] for row in ROWS},
                  "strategies": [self.strategies], "ablation": [self.ablation], "zeroshot": [self.zeroshot],
                  "videos": [self.videos]}
         steps["all"] = [f for k in EXPERIMENTS[:-1] for f in steps[k]]

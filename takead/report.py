@@ -1,8 +1,9 @@
 """``takead report``: the work directory of ``takead experiment`` → ``results/``.
 
-Writes ``results/results.json`` (one record per row and seed, with ``takead eval``'s fields),
-``results/fig4_rounds.png``, copies the final IL and TakeAD checkpoints to
-``results/checkpoints/{il,takead}`` and fills the generated blocks of ``results/README.md``
+Writes ``results/results.json`` (one record per row and seed, with ``takead eval``'s fields and,
+for a post-optimised row, the expert labels it learned from), ``results/fig4_rounds.png`` and
+``results/fig_labels.png``, copies seed 0's IL and each row's chosen checkpoint to
+``results/checkpoints/{il,ROW}`` and fills the generated blocks of ``results/README.md``
 (between ``<!-- BEGIN name -->`` and ``<!-- END name -->``; the prose around them is hand-written).
 
 A block whose products are not in the work directory keeps what it showed (and its records in
@@ -21,14 +22,28 @@ import statistics
 from pathlib import Path
 
 from actors.takeover import TRIGGERS
+from learner.store import LABEL_KINDS
 from takead.breakdown import pooled_interval
 from takead.errors import InputError
-from takead.experiments import CHOSEN, PAPER_ROW, TIMES, ZERO_SHOT, ExperimentConfig, chosen_checkpoint, read_json, strategy_run
+from takead.experiments import (
+    CHOSEN,
+    ORACLE_ROW,
+    PAPER_ROW,
+    REFERENCE_ROW,
+    ROWS,
+    TIMES,
+    ZERO_SHOT,
+    ExperimentConfig,
+    chosen_checkpoint,
+    read_json,
+    strategy_run,
+)
 from takead.metrics import ABILITIES
 
 COLS = [("DS", "ds"), ("SR (%)", "sr"), ("Efficiency", "efficiency"), ("Comfort", "comfort")]
-VARIANTS = ("takead", PAPER_ROW)  # run directories {row}-s{seed}: this project's post-optimisation, the paper's
-ROW_NAMES = {"idm": "IDM (rule-based baseline)", "il": "TakeAD w.o. post (IL)", "takead": "TakeAD (this project)",
+VARIANTS = tuple(ROWS)  # run directories {row}-s{seed}: the post-optimised rows, named by their data
+ROW_NAMES = {"idm": "IDM (rule-based baseline)", "il": "TakeAD w.o. post (IL)", "takead": "TakeAD (takeover data only)",
+             "takead+pre": "TakeAD + pre-trigger relabels", ORACLE_ROW: "DAgger, every state labelled (oracle reference)",
              PAPER_ROW: "TakeAD (paper's settings)", "expert-binned": "Expert through the policy's control bins",
              "expert": "Expert (privileged, the PDM-Lite row)",
              "il-v1": "before: IL v1", "takead-v1": "before: TakeAD v1 (paper's triggers, from IL v1)",
@@ -36,8 +51,8 @@ ROW_NAMES = {"idm": "IDM (rule-based baseline)", "il": "TakeAD w.o. post (IL)", 
 SHORT = {"collision_risk": "risk"}
 BEFORE = "before.json"
 # the results.json tables behind each README block (what a kept block carries over)
-BLOCK_TABLES = {"table-1": ("I/II", "headline"), "rounds": ("fig4",), "table-3": ("III",), "table-4": ("IV",),
-                "table-5": ("V",), "videos": (), "wall-times": ("wall-times",)}
+BLOCK_TABLES = {"table-1": ("I/II", "headline"), "rounds": ("fig4",), "labels": ("labels",), "table-3": ("III",),
+                "table-4": ("IV",), "table-5": ("V",), "videos": (), "wall-times": ("wall-times",)}
 # blocks of an earlier generation that no experiment makes any more: kept verbatim, with their records
 FROZEN = {"lr-schedule": ("lr-schedule",)}
 NOT_RUN = "_Not run yet"
@@ -84,6 +99,74 @@ def _ms(values: list, digits: int = 2) -> str:
     return f"{statistics.mean(values):.{digits}f} ± {statistics.stdev(values):.{digits}f}"
 
 
+def round_labels(run: Path, r: int) -> dict | None:
+    """Round ``r``'s expert labels as the replay store counted them when the round's checkpoint was
+    written (``round-RR/config.json``: ``meta.store[RR]``): every one (``expert_labels``) and by where
+    they sit (``labels``; ``takeover`` and ``pre`` None where that store did not tell them apart);
+    None if the round has no checkpoint."""
+    stats = ((read_json(run / f"round-{r:02d}" / "config.json") or {}).get("meta", {}).get("store") or {}).get(str(r))
+    if stats is None:
+        return None
+    return {"expert_labels": stats["samples"] + stats["policy_samples"],
+            "labels": stats.get("labels") or {"takeover": None, "pre": None, "policy": stats["policy_samples"]}}
+
+
+def cumulative_labels(run: Path, upto: int) -> dict | None:
+    """The expert labels of the run's rounds 1 to ``upto`` summed (round 0, the IL: none), by kind
+    where every round counted it, else ``takeover+pre`` together; None if a round's are not known."""
+    rounds = [round_labels(run, r) for r in range(1, upto + 1)]
+    if None in rounds:
+        return None
+    by_kind = {k: sum(x["labels"][k] for x in rounds) for k in LABEL_KINDS
+               if all(x["labels"][k] is not None for x in rounds)}
+    if len(by_kind) < len(LABEL_KINDS):
+        by_kind = {"takeover+pre": sum(x["expert_labels"] - x["labels"]["policy"] for x in rounds),
+                   "policy": by_kind["policy"]}
+    return {"expert_labels": sum(x["expert_labels"] for x in rounds), "labels": by_kind}
+
+
+def _with_labels(run: Path, record: dict) -> dict:
+    """A round record of ``run`` with the expert labels of its rounds so far (``cumulative_*``) and
+    its own labels per km of its collection (``collection_km``, or its collect.json's)."""
+    r = record["round"]
+    total, own = cumulative_labels(run, r), round_labels(run, r) if r else None
+    km = record.get("collection_km") or \
+        ((read_json(run / f"round-{r:02d}" / "collect.json") or {}).get("totals") or {}).get("km")
+    return {**record, "cumulative_expert_labels": total and total["expert_labels"],
+            "cumulative_labels": total and total["labels"],
+            "expert_labels_per_km": own["expert_labels"] / km if own and km else None}
+
+
+def _furthest(per_seed: dict[int, list[dict]]) -> list[list[dict]]:
+    """The round records of the runs that got furthest (the others are still running)."""
+    n = max(len(v) for v in per_seed.values())
+    return [v for v in per_seed.values() if len(v) == n]
+
+
+def _split(per_row: dict[str, dict[int, list[dict]]]) -> tuple[str, str]:
+    """The split the round records were evaluated on, and that with its routes: ``val``, ``val split (112 routes)``."""
+    first = next(iter(next(iter(per_row.values())).values()))[0]
+    return first.get("split", "test"), f"{first.get('split', 'test')} split ({first.get('n_routes', '?')} routes)"
+
+
+def _band(ax, x, vals, label: str) -> None:
+    """The mean over seeds (rows of ``vals``) against ``x``, with a ± std band."""
+    import numpy as np
+
+    m, sd = vals.mean(0), vals.std(0, ddof=1) if len(vals) > 1 else np.zeros(vals.shape[1])
+    ax.plot(x, m, "o-", label=f"{label} ({len(vals)} seed{'s' if len(vals) > 1 else ''})")
+    ax.fill_between(x, m - sd, m + sd, alpha=0.2)
+
+
+def _figure():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
 class Report:
     def __init__(self, cfg: ExperimentConfig, out: str = "results", before: str | None = None):
         self.cfg, self.work, self.out = cfg, Path(cfg.work), Path(out)
@@ -115,8 +198,11 @@ class Report:
                 td = read_json(final / "eval.json") if final else None
                 if td:
                     l2 = read_json(final / "l2.json") or {}
-                    rows.setdefault(row, []).append({**_strip(td), "seed": s, "l2": l2.get("l2/mean"),
-                                                     "round": read_json(self.work / f"{row}-s{s}" / CHOSEN)["round"]})
+                    run = self.work / f"{row}-s{s}"
+                    chosen = read_json(run / CHOSEN)["round"]
+                    labels = cumulative_labels(run, chosen) or {"expert_labels": None, "labels": None}
+                    rows.setdefault(row, []).append({**_strip(td), "seed": s, "l2": l2.get("l2/mean"), "round": chosen,
+                                                     **labels})
         for row, docs in rows.items():
             self.records += [{"table": "I/II", "row": row, **d} for d in docs]
         return rows
@@ -141,15 +227,16 @@ class Report:
         run = self.work / name
         return read_json(run / "summary.json") or (read_json(run / "progress.json") or {}).get("rounds")
 
-    def rounds(self, row: str = "takead") -> dict[int, list[dict]]:
-        """Per seed: the round records of ``{row}-s{seed}``."""
-        return {s: doc for s in self.cfg.seeds if (doc := self.run_rounds(f"{row}-s{s}"))}
+    def rounds(self, row: str) -> dict[int, list[dict]]:
+        """Per seed: the round records of ``{row}-s{seed}``, with their expert labels (:func:`_with_labels`)."""
+        return {s: [_with_labels(self.work / f"{row}-s{s}", d) for d in doc] for s in self.cfg.seeds
+                if (doc := self.run_rounds(f"{row}-s{s}"))}
 
     # -- tables ---------------------------------------------------------------------------------------
     def table1(self) -> str:
         rows = self.rows_table1()
         if "il" not in rows:
-            return "_Not run yet: `takead experiment il` (and `baselines`, `takead`)._"
+            return f"_Not run yet: `takead experiment il` (and `baselines`, {', '.join(f'`{r}`' for r in VARIANTS)})._"
         head = ["method", "seeds", *[c for c, _ in COLS], "time-outs", "blocked", "L2 (m, open loop)",
                 *[a.replace("_", " ").title() for a in ABILITIES], "Mean"]
         lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -171,9 +258,11 @@ class Report:
 
     def headline(self, rows: dict[str, list[dict]]) -> list[str]:
         """Each variant against IL, paired by seed (mean ± std) and by route (a bootstrap interval over
-        the routes of every seed), the share of the IL-to-expert DS gap it closes, the rounds chosen."""
+        the routes of every seed), the share of the IL-to-expert DS gap it closes, the rounds chosen,
+        and the expert labels it learned from (also as a share of the oracle row's)."""
         il = {d["seed"]: d for d in rows.get("il", [])}
         expert = rows.get("expert", [None])[0]
+        oracle = [d["expert_labels"] for d in rows.get(ORACLE_ROW, [])]
         out = []
         for row in VARIANTS:
             pairs = [(il[d["seed"]], d) for d in rows.get(row, []) if d["seed"] in il]
@@ -191,10 +280,17 @@ class Report:
                 gap = [(t["ds"] - i["ds"]) / (expert["ds"] - i["ds"]) * 100 for i, t in pairs]
                 line += f"; closes {_ms(gap, 1)} % of the IL-to-expert DS gap"
             line += "; round chosen on val: " + ", ".join(f"seed {t['seed']} → {t['round']}" for _, t in pairs)
+            labels, share = [t["expert_labels"] for _, t in pairs], None
+            if None not in labels:
+                line += f"; expert labels to the chosen round {_ms(labels, 0)}"
+                if row != ORACLE_ROW and oracle and None not in oracle and statistics.mean(oracle):
+                    share = statistics.mean(labels) / statistics.mean(oracle) * 100
+                    line += f" ({share:.1f} % of `{ORACLE_ROW}`'s)"
             out.append(line + ".")
             self.records.append({"table": "headline", "row": row, "seeds": [i["seed"] for i, _ in pairs],
                                  "rounds": [t["round"] for _, t in pairs], "delta_ds": dds, "delta_sr": dsr,
-                                 "delta_ds_by_route": {"mean": mean, "ci95": [lo, hi]}})
+                                 "delta_ds_by_route": {"mean": mean, "ci95": [lo, hi]}, "expert_labels": labels,
+                                 "expert_labels_pct_of_oracle": share})
         return out
 
     def table_rounds(self) -> str:
@@ -202,8 +298,9 @@ class Report:
         if not per_row:
             return "_Not run yet: `takead experiment takead`._"
         lines = ["| run | round | seeds | DS | SR (%) | time-outs | takeover samples | takeovers / km (collection) | "
-                 f"by trigger ({' / '.join(SHORT.get(t, t) for t in TRIGGERS)}) | discarded |",
-                 "|---|---|---|---|---|---|---|---|---|---|"]
+                 f"by trigger ({' / '.join(SHORT.get(t, t) for t in TRIGGERS)}) | discarded | "
+                 "expert labels (cumulative) | expert labels / km (collection) |",
+                 "|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for row, per_seed in per_row.items():
             for r in range(max(len(v) for v in per_seed.values())):
                 docs = [v[r] for v in per_seed.values() if len(v) > r]
@@ -216,37 +313,84 @@ class Report:
                     _ms([d["takeover_samples"] for d in docs if "takeover_samples" in d], 0),
                     _ms([d["collection_takeovers_per_km"] for d in docs if "collection_takeovers_per_km" in d]),
                     " / ".join(_ms([t.get(k, 0) for t in trig], 0) for k in TRIGGERS) if r else "—",
-                    _ms(disc, 1) if disc else "—"]) + " |")
+                    _ms(disc, 1) if disc else "—", _ms([d["cumulative_expert_labels"] for d in docs], 0),
+                    _ms([d["expert_labels_per_km"] for d in docs], 1)]) + " |")
         self._plot_rounds(per_row)
         return "\n".join(lines) + "\n\n![DS and SR over rounds](fig4_rounds.png)"
 
     def _plot_rounds(self, per_row: dict[str, dict[int, list[dict]]]) -> None:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
         import numpy as np
 
+        plt = _figure()
         fig, axes = plt.subplots(1, 2, figsize=(9, 3.4), sharex=True)
         for ax, (key, label) in zip(axes, (("ds", "DS"), ("sr", "SR (%)"))):
             for row, per_seed in per_row.items():
-                n = max(len(v) for v in per_seed.values())  # the runs that got furthest (others still running)
-                vals = np.array([[v[r][key] for r in range(n)] for v in per_seed.values() if len(v) == n])
-                m, sd = vals.mean(0), vals.std(0, ddof=1) if len(vals) > 1 else np.zeros(n)
-                ax.plot(range(n), m, "o-", label=f"{ROW_NAMES[row]} ({len(vals)} seed{'s' if len(vals) > 1 else ''})")
-                ax.fill_between(range(n), m - sd, m + sd, alpha=0.2)
+                runs = _furthest(per_seed)
+                n = len(runs[0])
+                _band(ax, range(n), np.array([[v[r][key] for r in range(n)] for v in runs]), ROW_NAMES[row])
             ax.set_xlabel("round (0 = imitation only)")
             ax.set_ylabel(label)
             ax.set_xticks(range(n))
             ax.grid(alpha=0.3)
         axes[0].legend(fontsize=8)
-        first = next(iter(next(iter(per_row.values())).values()))[0]
-        fig.suptitle(f"closed loop, {first.get('split', 'test')} split ({first.get('n_routes', '?')} routes), "
-                     "mean ± std over seeds", fontsize=10)
+        fig.suptitle(f"closed loop, {_split(per_row)[1]}, mean ± std over seeds", fontsize=10)
+        self._save(fig, "fig4_rounds.png")
+
+    def _save(self, fig, name: str) -> None:
         fig.tight_layout()
         self.out.mkdir(parents=True, exist_ok=True)
-        fig.savefig(self.out / "fig4_rounds.png", dpi=120)
-        plt.close(fig)
+        fig.savefig(self.out / name, dpi=120)
+        _figure().close(fig)
+
+    def table_labels(self) -> str:
+        """Label efficiency: each row's DS per round against the expert labels it had learned from by
+        then, and its takeovers per km; the data of ``fig_labels.png``."""
+        per_row = {row: r for row in VARIANTS if (r := self.rounds(row))}
+        if not per_row:
+            return "_Not run yet: `takead experiment takead` (and the other rows of Table I/II)._"
+        lines = [f"| run | round | seeds | DS ({_split(per_row)[0]}) | expert labels (cumulative) | "
+                 "takeovers / km (collection) |", "|---|---|---|---|---|---|"]
+        for row, per_seed in per_row.items():
+            for r in range(max(len(v) for v in per_seed.values())):
+                docs = {s: v[r] for s, v in per_seed.items() if len(v) > r}
+                self.records += [{"table": "labels", "row": row, "seed": s, "round": r, "split": d.get("split"),
+                                  "ds": d["ds"], "expert_labels": d["cumulative_expert_labels"],
+                                  "labels": d["cumulative_labels"],
+                                  "takeovers_per_km": d.get("collection_takeovers_per_km")} for s, d in docs.items()]
+                lines.append(f"| {ROW_NAMES[row]} | {r} | {len(docs)} | {_ms([d['ds'] for d in docs.values()])} | "
+                             f"{_ms([d['cumulative_expert_labels'] for d in docs.values()], 0)} | "
+                             f"{_ms([d.get('collection_takeovers_per_km') for d in docs.values()]) if r else '—'} |")
+        self._plot_labels(per_row)
+        return "\n".join(lines) + "\n\n![DS against the expert labels learned from; takeovers per km](fig_labels.png)"
+
+    def _plot_labels(self, per_row: dict[str, dict[int, list[dict]]]) -> None:
+        import numpy as np
+
+        plt = _figure()
+        fig, (ax, bx) = plt.subplots(1, 2, figsize=(10, 3.6))
+        positive = []  # the scale is linear below the first round's labels, logarithmic above
+        for row, per_seed in per_row.items():
+            runs = [v for v in _furthest(per_seed) if all(d["cumulative_expert_labels"] is not None for d in v)]
+            if not runs:
+                continue
+            n = len(runs[0])
+            labels = np.array([[d["cumulative_expert_labels"] for d in v] for v in runs], dtype=float).mean(0)
+            positive += [x for x in labels if x > 0]
+            _band(ax, labels, np.array([[d["ds"] for d in v] for v in runs]), ROW_NAMES[row])
+            if n > 1:
+                bx.set_xticks(range(1, n))
+                _band(bx, range(1, n), np.array([[d.get("collection_takeovers_per_km", np.nan) for d in v[1:]] for v in runs]),
+                      ROW_NAMES[row])
+        ax.set_xscale("symlog", linthresh=min(positive, default=1.0))
+        ax.set_xlabel("expert labels learned from (cumulative; 0 = the IL)")
+        ax.set_ylabel("DS")
+        bx.set_xlabel("round")
+        bx.set_ylabel("takeovers / km (collection)")
+        for a in (ax, bx):
+            a.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+        fig.suptitle(f"label efficiency: closed loop on the {_split(per_row)[1]}, mean ± std over seeds", fontsize=10)
+        self._save(fig, "fig_labels.png")
 
     def table5(self) -> str:
         """The paper's Table V layout: which stage runs on which branch, after ``strategy_rounds`` rounds,
@@ -284,7 +428,7 @@ class Report:
         lines = ["| policy | variant | DS | SR (%) | RC | IS | time-outs | blocked | vehicle collisions |",
                  "|---|---|---|---|---|---|---|---|---|"]
         found = False
-        current = [(row, d) for row in ("il", "takead") for d in read_json(self.work / f"ablation-{row}.json") or []]
+        current = [(row, d) for row in ("il", REFERENCE_ROW) for d in read_json(self.work / f"ablation-{row}.json") or []]
         before = [(r["row"], r) for r in self.before_rows("IV") if r["row"].endswith("-v1")]
         for row, d in current + (before if current else []):
             found = True
@@ -298,10 +442,11 @@ class Report:
         doc = read_json(self.work / "zeroshot.json")
         if not doc:
             return "_Not run yet: `takead experiment zeroshot`._"
-        lines = ["| environment | IL DS | IL SR (%) | TakeAD DS | TakeAD SR (%) |", "|---|---|---|---|---|"]
+        lines = [f"| environment | IL DS | IL SR (%) | `{REFERENCE_ROW}` DS | `{REFERENCE_ROW}` SR (%) |",
+                 "|---|---|---|---|---|"]
         for env in ZERO_SHOT:
-            il, td = doc.get(f"{env}/il"), doc.get(f"{env}/takead")
-            for row, d in (("il", il), ("takead", td)):
+            il, td = doc.get(f"{env}/il"), doc.get(f"{env}/{REFERENCE_ROW}")
+            for row, d in (("il", il), (REFERENCE_ROW, td)):
                 if d:
                     self.records.append({"table": "III", "row": row, "env": env, **d})
             fmt = lambda d, k: f"{d[k]:.2f}" if d else "—"  # noqa: E731
@@ -316,16 +461,18 @@ class Report:
         dest = self.out / "videos"
         dest.mkdir(parents=True, exist_ok=True)
         s0 = self.cfg.seeds[0]
+        pair = ("il", REFERENCE_ROW)
         scores = {}
-        for row, path in (("il", self.work / f"il-s{s0}"), ("takead", self.final("takead", s0))):
+        for row, path in zip(pair, (self.work / f"il-s{s0}", self.final(REFERENCE_ROW, s0))):
             if path is None:
                 continue
             for r in (read_json(path / "eval.json") or {}).get("routes", []):
                 scores[(f"{r['scenario']}-{r['seed']}", row)] = f"{r['score']:.1f} ({r['ended']})"
-        lines = ["| route | score IL → TakeAD | IL | TakeAD |", "|---|---|---|---|"]
-        for route in sorted({g.name.rsplit("-", 1)[0] for g in gifs}):
-            cells = [f"{scores.get((route, 'il'), '—')} → {scores.get((route, 'takead'), '—')}"]
-            for row in ("il", "takead"):
+        lines = [f"| route | score IL → `{REFERENCE_ROW}` | IL | `{REFERENCE_ROW}` |", "|---|---|---|---|"]
+        routes = {g.name.removesuffix(f"-{row}.gif") for g in gifs for row in pair if g.name.endswith(f"-{row}.gif")}
+        for route in sorted(routes):
+            cells = [f"{scores.get((route, 'il'), '—')} → {scores.get((route, REFERENCE_ROW), '—')}"]
+            for row in pair:
                 src = d / f"{route}-{row}.gif"
                 if src.is_file():
                     shutil.copy2(src, dest / src.name)
@@ -348,8 +495,8 @@ class Report:
         groups = [("demos", "`takead experiment il` (first step)", lambda k: k == "demos"),
                   ("baselines", "`takead experiment baselines`", lambda k: k.startswith("eval-")),
                   ("il", "`takead experiment il`", lambda k: k.startswith("il-s")),
-                  ("takead", "`takead experiment takead`", lambda k: k.startswith("takead-s")),
-                  (PAPER_ROW, f"`takead experiment {PAPER_ROW}`", lambda k: k.startswith(f"{PAPER_ROW}-s")),
+                  *[(row, f"`takead experiment {row}`", lambda k, row=row: k.split("/")[0].rsplit("-s", 1)[0] == row)
+                    for row in VARIANTS],
                   ("strategies", "`takead experiment strategies`", lambda k: k.startswith("t5-")),
                   ("ablation", "`takead experiment ablation`", lambda k: k.startswith("ablation-")),
                   ("zeroshot", "`takead experiment zeroshot`", lambda k: k.startswith("zeroshot/")),
@@ -365,15 +512,14 @@ class Report:
 
     # -- output ---------------------------------------------------------------------------------------
     def checkpoints(self) -> list[str]:
-        """Copy the first seed's IL and each TakeAD row's chosen checkpoint to ``checkpoints/NAME``;
+        """Copy the first seed's IL and each post-optimised row's chosen checkpoint to ``checkpoints/NAME``;
         returns the names copied. A row whose run chose round 0 (the IL itself) gets no second copy
         of the IL's weights (and loses a stale one): ``self.same_checkpoint`` says which it is."""
         s0 = self.cfg.seeds[0]
         copied: list[str] = []
         sources: dict[Path, str] = {}
         self.same_checkpoint = {}
-        for name, src in (("il", self.work / f"il-s{s0}"), ("takead", self.final("takead", s0)),
-                          (PAPER_ROW, self.final(PAPER_ROW, s0))):
+        for name, src in (("il", self.work / f"il-s{s0}"), *((row, self.final(row, s0)) for row in VARIANTS)):
             if src is None or not (src / "config.json").is_file():
                 continue
             dest = self.out / "checkpoints" / name
@@ -390,7 +536,7 @@ class Report:
 
     def _portable(self, record: dict) -> dict:
         """``record`` with a ``policy`` checkpoint path inside the work directory made relative to it
-        (``takead-s0/round-02``): committed results carry no path of the machine they were made on."""
+        (``dagger-all-s0/round-02``): committed results carry no path of the machine they were made on."""
         policy = record.get("policy")
         if isinstance(policy, str) and Path(policy.partition("?")[0]).is_absolute():
             path, sep, query = policy.partition("?")
@@ -404,7 +550,8 @@ class Report:
         """Fill every block of ``README.md`` and write ``results.json``; returns each block's body
         (a kept block's is the text it kept)."""
         previous = read_json(self.out / "results.json") or []
-        blocks = {"table-1": self.table1(), "rounds": self.table_rounds(), "table-3": self.table3(),
+        blocks = {"table-1": self.table1(), "rounds": self.table_rounds(), "labels": self.table_labels(),
+                  "table-3": self.table3(),
                   "table-4": self.table4(), "table-5": self.table5(), "videos": self.videos(),
                   "wall-times": self.wall_times(previous)}
         self.out.mkdir(parents=True, exist_ok=True)

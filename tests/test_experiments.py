@@ -14,7 +14,8 @@ import pytest
 
 from takead.cli import main
 from takead.config import LearnerConfig, TakeoverConfig
-from takead.experiments import chosen_checkpoint
+from takead.experiments import ROWS, TIERS, chosen_checkpoint
+from takead.presets import load_preset
 
 ROOT = Path(__file__).resolve().parents[1]
 ARGS = ["--preset", "smoke", "--seeds", "0", "--rounds", "1", "--strategy-rounds", "1",
@@ -39,29 +40,38 @@ def experiment(tmp_path_factory):
 def test_every_experiment_leaves_its_products(experiment):
     w = experiment
     for p in ("eval-idm.json", "eval-expert.json", "eval-expert-binned.json",
-              "il-s0/eval.json", "il-s0/l2.json", "takead-s0/summary.json", "takead-s0/chosen.json",
-              "takead-s0/round-01/eval-val.json", "takead-paper-s0/chosen.json", "ablation-il.json",
-              "ablation-takead.json", "zeroshot.json", "takead-s0/round-01/eval.json",
+              "il-s0/eval.json", "il-s0/l2.json", *[f"{row}-s0/summary.json" for row in ROWS],
+              *[f"{row}-s0/round-01/eval-val.json" for row in ROWS], "ablation-il.json",
+              "ablation-dagger-all.json", "zeroshot.json", "dagger-all-s0/round-01/eval.json",
               *[f"t5-{n}-s0/round-01/eval.json" for n in ("dagger-only", "simpo-only", "trajectory-only", "control-only")]):
         assert (w / p).is_file(), p
-    for row in ("takead", "takead-paper"):  # the round chosen on val is tested (round 0: the IL itself)
+    for row in ROWS:  # the round chosen on val is tested (round 0: the IL itself)
         chosen = chosen_checkpoint(w / f"{row}-s0")
         assert (chosen / "eval.json").is_file() and (chosen / "l2.json").is_file()
         assert json.loads((chosen / "eval.json").read_text())["split"] == "test"
+    # each row learns from the data its name says (the paper's row: the paper's triggers, no relabels);
+    # a smoke round ends before the oracle's first batch of policy steps leaves an actor, so only the
+    # takeover rows' absence of them is checked
+    for row, tier in (("takead", "takeover"), ("takead+pre", "takeover+pre"), ("dagger-all", "every-state")):
+        ran = json.loads((w / f"{row}-s0" / "run.json").read_text())["config"]["takeover"]
+        assert ran == asdict(load_preset("smoke", list(TIERS[tier])).takeover), row
+    for row in ("takead", "takead+pre", "takead-paper"):
+        assert all(x["kind"] == "takeover" for x in _index(w / f"{row}-s0")), row
+    assert all(x["pre"] == 0 for x in _index(w / "takead-s0"))
     gifs = sorted(g.name for g in (w / "videos").glob("*.gif"))
-    routes = {g.rsplit("-", 1)[0] for g in gifs}
-    assert 3 <= len(routes) <= 5 and gifs == sorted(f"{r}-{k}.gif" for r in routes for k in ("il", "takead"))
+    routes = {g.removesuffix(f"-{k}.gif") for g in gifs for k in ("il", "dagger-all") if g.endswith(f"-{k}.gif")}
+    assert 3 <= len(routes) <= 5 and gifs == sorted(f"{r}-{k}.gif" for r in routes for k in ("il", "dagger-all"))
     assert len(json.loads((w / "eval-idm.json").read_text())["routes"]) == 1
-    headline = sorted((x for x in _index(w / "takead-s0") if x["round"] == 1), key=json.dumps)
+    reference = sorted((x for x in _index(w / "dagger-all-s0") if x["round"] == 1), key=json.dumps)
     # the smoke preset's learner is the paper's (both stages, both branches): Table V's "both" is the
-    # headline run's round 1 itself, read there (tested once on test), not learned again
-    assert json.loads((w / "t5-same-as.json").read_text()) == {"t5-both-s0": "takead-s0"}
+    # reference run's round 1 itself, read there (tested once on test), not learned again
+    assert json.loads((w / "t5-same-as.json").read_text()) == {"t5-both-s0": "dagger-all-s0"}
     assert not (w / "t5-both-s0").exists()
-    assert json.loads((w / "takead-s0/round-01/eval.json").read_text())["split"] == "test"
+    assert json.loads((w / "dagger-all-s0/round-01/eval.json").read_text())["split"] == "test"
     for name in ("dagger-only", "simpo-only", "trajectory-only", "control-only"):  # one set of takeovers
         t5 = w / f"t5-{name}-s0"
-        assert json.loads((t5 / "round-01" / "collect.json").read_text())["collected_by"] == "../takead-s0"
-        assert sorted(_index(t5), key=json.dumps) == headline and "r1/collect" in json.loads(
+        assert json.loads((t5 / "round-01" / "collect.json").read_text())["collected_by"] == "../dagger-all-s0"
+        assert sorted(_index(t5), key=json.dumps) == reference and "r1/collect" in json.loads(
             (t5 / "progress.json").read_text())["done"]
     t5 = json.loads((w / "t5-simpo-only-s0" / "run.json").read_text())
     assert "learner.dagger=false" in t5["request"]["overrides"] and "learner.seed=0" in t5["request"]["overrides"]
@@ -82,21 +92,31 @@ def test_report_fills_every_table_and_ships_checkpoints(experiment, tmp_path):
     assert "round chosen on val: seed 0 →" in text
     assert re.search(r"\| 3 \| simpo-only \| × \| ✓ \| × \| ✓ \|", text)  # Table V's stages as each run ran them
     assert re.search(r"\| 4 \| trajectory-only \| ✓ \| ✓ \| × \| × \|", text)
-    assert re.search(r"\| 6 \| both \(the paper's TakeAD\) \(= `takead`'s round 1\) \| ✓ \| ✓ \| ✓ \| ✓ \|", text)
+    assert re.search(r"\| 6 \| both \(the paper's TakeAD\) \(= `dagger-all`'s round 1\) \| ✓ \| ✓ \| ✓ \| ✓ \|", text)
     records = json.loads((out / "results.json").read_text())
     tables = {(r["table"], r["row"]) for r in records}
-    assert {("I/II", "idm"), ("I/II", "il"), ("I/II", "takead"), ("I/II", "expert"), ("IV", "il"),
-            ("IV", "takead"), ("III", "il"), ("III", "takead"), ("fig4", "takead"), ("I/II", "takead-paper"),
-            ("fig4", "takead-paper"), ("headline", "takead"), ("headline", "takead-paper"),
-            ("V", "both (the paper's TakeAD)")} <= tables
-    assert all("ds" in r and "sr" in r for r in records if r["table"] not in ("headline", "wall-times", "lr-schedule"))
+    assert {("I/II", "idm"), ("I/II", "il"), ("I/II", "expert"), ("IV", "il"), ("IV", "dagger-all"), ("III", "il"),
+            ("III", "dagger-all"), ("V", "both (the paper's TakeAD)"),
+            *[(t, row) for row in ROWS for t in ("I/II", "fig4", "headline", "labels")]} <= tables
+    assert all("ds" in r and "sr" in r for r in records if r["table"] not in ("headline", "wall-times", "lr-schedule",
+                                                                              "labels"))
+    # every post-optimised row says how many expert labels it learned from; only the oracle labels policy states
+    for r in records:
+        if r["table"] == "I/II" and r["row"] in ROWS:
+            assert r["expert_labels"] == sum(r["labels"].values()), r
+            assert r["labels"]["policy"] == 0 or r["row"] == "dagger-all", r
+    head = {r["row"]: r for r in records if r["table"] == "headline"}
+    oracle = head["dagger-all"]["expert_labels"]  # a smoke run may choose round 0 (none) in every row
+    assert all(len(h["expert_labels"]) == 1 for h in head.values()) and ("% of `dagger-all`'s" in text) == (oracle != [0])
+    assert "expert labels to the chosen round" in text and (out / "fig_labels.png").is_file()
     # the run, and its test-split evaluation of the tables' round unless the run chose that round itself
-    assert re.search(r"\| takead \| `takead experiment takead` \| [12] \|", text)
+    for row in ROWS:
+        assert re.search(rf"\| {re.escape(row)} \| `takead experiment {re.escape(row)}` \| [12] \|", text), row
     assert "| il | `takead experiment il` | 2 |" in text
     assert (out / "fig4_rounds.png").is_file()
     assert sorted(g.name for g in (out / "videos").glob("*.gif")) == sorted(g.name for g in (experiment / "videos").glob("*.gif"))
     # a row whose run chose round 0 is the IL itself: checkpoints/il, not a second copy
-    shipped = ["il", *(row for row in ("takead", "takead-paper")
+    shipped = ["il", *(row for row in ROWS
                        if json.loads((experiment / f"{row}-s0" / "chosen.json").read_text())["round"] > 0)]
     assert sorted(p.name for p in (out / "checkpoints").iterdir()) == sorted(shipped)
     for name in shipped:

@@ -63,7 +63,7 @@ def test_a_partial_work_directory_regenerates_its_tables_and_keeps_the_others(wo
     t4 = block(text, "table-4")
     assert "| il | hybrid | 60.00 |" in t4 and "| il-v1 | hybrid | 52.00 |" in t4
     # no products for these: kept word for word, with their records
-    for name in ("rounds", "table-3", "table-5", "videos"):
+    for name in ("rounds", "labels", "table-3", "table-5", "videos"):
         assert block(text, name) == block(before_text, name), name
         assert name in report.kept
     assert block(text, "lr-schedule") == block(before_text, "lr-schedule")  # v1's: no experiment makes it any more
@@ -78,11 +78,12 @@ def test_a_partial_work_directory_regenerates_its_tables_and_keeps_the_others(wo
 def test_an_empty_page_says_what_to_run_and_a_bad_before_file_is_named(work, tmp_path):
     out = tmp_path / "results"
     out.mkdir()
-    names = ("table-1", "rounds", "table-3", "table-4", "table-5", "lr-schedule", "videos", "wall-times")
+    names = ("table-1", "rounds", "labels", "table-3", "table-4", "table-5", "lr-schedule", "videos", "wall-times")
     (out / "README.md").write_text("".join(f"<!-- BEGIN {n} -->\n<!-- END {n} -->\n" for n in names))
     Report(ExperimentConfig(str(work), seeds=(0,)), str(out)).write()
     text = (out / "README.md").read_text()
     assert "_Not run yet: `takead experiment takead`._" in block(text, "rounds")
+    assert "_Not run yet: `takead experiment takead`" in block(text, "labels")
     assert "TakeAD w.o. post (IL)" in block(text, "table-1")
     bad = tmp_path / "before.json"
     bad.write_text(json.dumps({"il": 1}))
@@ -108,8 +109,8 @@ def test_the_tables_read_the_round_each_run_chose_on_val_paired_by_route(work, t
     shutil.copy(ROOT / "results" / "README.md", out / "README.md")
     Report(ExperimentConfig(str(work), seeds=(0,)), str(out)).write()
     t1 = block((out / "README.md").read_text(), "table-1")
-    assert "| TakeAD (this project) | 1 | 75.00 |" in t1
-    assert "TakeAD (this project) − IL (paired by seed, n = 1): DS 9.00" in t1
+    assert "| TakeAD (takeover data only) | 1 | 75.00 |" in t1
+    assert "TakeAD (takeover data only) − IL (paired by seed, n = 1): DS 9.00" in t1
     assert "by route (3 routes × 1 seed(s), each route resampled with all its seeds) DS +9.00 " \
            "[95 % +5.00, +12.00]" in t1 and "seed 0 → 2" in t1
     records = json.loads((out / "results.json").read_text())
@@ -120,6 +121,60 @@ def test_the_tables_read_the_round_each_run_chose_on_val_paired_by_route(work, t
     head = [r for r in records if r["table"] == "headline"]
     assert head[0]["rounds"] == [2] and head[0]["delta_ds_by_route"]["mean"] == pytest.approx(9.0)
 
+
+
+def fake_run(run: Path, stats: dict[int, dict], chosen: int, new_records: bool) -> None:
+    """A finished run's products as the report reads them: each round's checkpoint config with the
+    store's figures of every round so far (``meta.store``), the round records, the chosen round."""
+    records = [{"round": 0, **doc(66.0, split="val", n_routes=3)}]
+    for r in stats:
+        (run / f"round-{r:02d}").mkdir(parents=True)
+        store = {str(k): stats[k] for k in stats if k <= r}
+        (run / f"round-{r:02d}" / "config.json").write_text(json.dumps({"meta": {"round": r, "store": store}}))
+        (run / f"round-{r:02d}" / "collect.json").write_text(json.dumps({"totals": {"km": 2.0}}))
+        extra = {"collection_km": 4.0, "expert_labels": stats[r]["expert_labels"]} if new_records else {}
+        records.append({"round": r, **doc(70.0 + r, split="val", n_routes=3), "collection_takeovers_per_km": 3.0 / r,
+                        "takeover_samples": stats[r]["samples"], **extra})
+    (run / "summary.json").write_text(json.dumps(records))
+    (run / f"round-{chosen:02d}" / "eval.json").write_text(json.dumps(doc(80.0, routes=routes([70.0, 80.0, 90.0]))))
+    for f in ("model.safetensors", "vocab.safetensors"):  # the rest of the chosen checkpoint
+        (run / f"round-{chosen:02d}" / f).write_text(f)
+    (run / "chosen.json").write_text(json.dumps({"round": chosen, "checkpoint": f"round-{chosen:02d}"}))
+
+
+def test_a_rows_expert_labels_are_its_rounds_store_counts_up_to_the_chosen_round(work, tmp_path):
+    (work / "il-s0" / "eval.json").write_text(json.dumps(doc(66.0, routes=routes([60.0, 70.0, 68.0]))))
+    # an oracle run of before issue 37 (its store did not count the pre-trigger labels apart) ...
+    old = {r: {"samples": 1000 * r, "policy_samples": 5000 * r, "segments": 9, "by_trigger": {}} for r in (1, 2, 3)}
+    fake_run(work / "dagger-all-s0", old, chosen=2, new_records=False)
+    # ... and a takeover-only run that counts every label by where it sits
+    new = {r: {"samples": 800, "policy_samples": 0, "labels": {"takeover": 700, "pre": 100, "policy": 0},
+               "expert_labels": 800} for r in (1, 2)}
+    fake_run(work / "takead-s0", new, chosen=1, new_records=True)
+    out = tmp_path / "results"
+    out.mkdir()
+    shutil.copy(ROOT / "results" / "README.md", out / "README.md")
+    Report(ExperimentConfig(str(work), seeds=(0,)), str(out)).write()
+    records = json.loads((out / "results.json").read_text())
+    t1 = {r["row"]: r for r in records if r["table"] == "I/II" and r["row"] in ("takead", "dagger-all")}
+    store = json.loads((work / "dagger-all-s0" / "round-02" / "config.json").read_text())["meta"]["store"]
+    assert t1["dagger-all"]["expert_labels"] == sum(s["samples"] + s["policy_samples"] for s in store.values()) == 18000
+    assert t1["dagger-all"]["round"] == 2 and t1["dagger-all"]["labels"] == {"takeover+pre": 3000, "policy": 15000}
+    assert t1["takead"]["expert_labels"] == 800 and t1["takead"]["labels"] == {"takeover": 700, "pre": 100, "policy": 0}
+    text = (out / "README.md").read_text()
+    assert "TakeAD (takeover data only) − IL" in block(text, "table-1")
+    assert "expert labels to the chosen round 800 (4.4 % of `dagger-all`'s)" in block(text, "table-1")
+    # the rounds table: labels so far, and a round's own per km of its collection (collection_km, else collect.json's)
+    rounds = block(text, "rounds")
+    assert "| DAgger, every state labelled (oracle reference) | 2 | 1 | 72.00 |" in rounds
+    assert "| 18000 | 6000.0 |" in rounds and "| 1600 | 200.0 |" in rounds
+    labels = block(text, "labels")
+    assert "| DAgger, every state labelled (oracle reference) | 3 | 1 | 73.00 | 36000 | 1.00 |" in labels
+    assert "| TakeAD (takeover data only) | 0 | 1 | 66.00 | 0 | — |" in labels and "fig_labels.png" in labels
+    assert (out / "fig_labels.png").is_file()
+    got = [(r["row"], r["round"], r["expert_labels"]) for r in records if r["table"] == "labels"]
+    assert got == [("takead", 0, 0), ("takead", 1, 800), ("takead", 2, 1600),
+                   ("dagger-all", 0, 0), ("dagger-all", 1, 6000), ("dagger-all", 2, 18000), ("dagger-all", 3, 36000)]
 
 
 def test_pooled_interval_pools_the_routes_of_every_pair():
@@ -135,10 +190,10 @@ def test_a_table5_row_names_the_seeds_that_read_another_runs_round():
     from takead.report import _same_as_note
 
     assert _same_as_note({0: "t5-both-s0", 1: "t5-both-s1"}, 1) == ""
-    assert _same_as_note({0: "takead-s0", 1: "takead-s1"}, 1) == " (= `takead`'s round 1)"
-    assert _same_as_note({0: "takead-s0", 1: "takead-s1", 2: "t5-dagger-only-s2"}, 1) == \
-        " (= `takead`'s round 1 in seeds 0, 1)"
-    assert _same_as_note({0: "t5-x-s0", 2: "takead-s2"}, 2) == " (= `takead`'s round 2 in seed 2)"
+    assert _same_as_note({0: "dagger-all-s0", 1: "dagger-all-s1"}, 1) == " (= `dagger-all`'s round 1)"
+    assert _same_as_note({0: "dagger-all-s0", 1: "dagger-all-s1", 2: "t5-dagger-only-s2"}, 1) == \
+        " (= `dagger-all`'s round 1 in seeds 0, 1)"
+    assert _same_as_note({0: "t5-x-s0", 2: "dagger-all-s2"}, 2) == " (= `dagger-all`'s round 2 in seed 2)"
 
 
 def test_a_row_that_chose_round_0_ships_no_second_copy_of_the_il(work, tmp_path):
