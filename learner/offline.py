@@ -32,7 +32,7 @@ def learn_offline(init: str, store: str, round_: int, cfg: LearnerConfig, out: s
     if not (Path(store) / "index.jsonl").is_file():
         raise InputError(f"{store}: not a replay store (no index.jsonl)")
     ckpt = load_checkpoint(init)
-    replay = ReplayStore(store, takeover_schema(ckpt), demos)
+    replay = ReplayStore(store, takeover_schema(ckpt), demos, readonly=True)  # a collection may be writing there
     if not replay.shards([round_]):
         raise InputError(f"{store}: no shards of round {round_} (rounds there: {sorted(replay.stats())})")
     torch.set_num_threads(cfg.threads or os.cpu_count() or 1)

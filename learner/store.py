@@ -70,7 +70,7 @@ before a trigger (a hindsight relabel), at any other state the policy drove (ful
 
 class ReplayStore:
     def __init__(self, root: str | os.PathLike, schema: SampleSchema, demos: str | None = None,
-                 shard_samples: int = 5000, staging: str | os.PathLike | None = None):
+                 shard_samples: int = 5000, staging: str | os.PathLike | None = None, readonly: bool = False):
         self.uri = str(root) if "://" in str(root) else None
         if self.uri:
             import hashlib
@@ -91,6 +91,9 @@ class ReplayStore:
         self._writer_round = -1
         self._shard_path: Path | None = None
         self.write_seconds: list[float] = []
+        self.readonly = readonly
+        """A reader beside the store (``takead learn``): it changes no file, so a shard still being
+        written by a running collection is left alone (a writer's store would recover it in place)."""
         self._reload()
 
     # -- durability -------------------------------------------------------------------------------
@@ -111,7 +114,7 @@ class ReplayStore:
                     if n == len(self.index_path.read_text().splitlines()):  # a torn last line: the crash
                         break
                     raise DataError(f"{self.index_path}: line {n} is not a segment record ({exc})") from None
-        for path in sorted(self.root.glob("round-*/*.mcap")):
+        for path in [] if self.readonly else sorted(self.root.glob("round-*/*.mcap")):
             if path.name.endswith(".recovered.mcap"):
                 continue
             result = check_file(path, recover=True)
@@ -124,6 +127,8 @@ class ReplayStore:
             self.recovered.append(str(path))
 
     def _open(self, round_: int) -> SampleWriter:
+        if self.readonly:
+            raise DataError(f"{self.root}: opened read-only (a reader beside the collection); nothing is written")
         if self._writer is not None and (self._writer_round != round_ or self._writer.samples >= self.shard_samples):
             self.close()
         if self._writer is None:

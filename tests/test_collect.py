@@ -537,3 +537,21 @@ def test_takead_learn_learns_one_stored_round_into_a_checkpoint(worker_segments,
     assert all(torch.equal(sa[k], sb[k]) for k in sa) and any(not torch.equal(sa[k], s0[k]) for k in sa)
     assert main([*args, "--out", str(tmp_path / "a")]) == 2  # a non-empty --out is refused
     assert "exists and is not empty" in capsys.readouterr().err
+
+
+def test_a_read_only_store_leaves_a_shard_being_written_alone(worker_segments, tmp_path):
+    """``takead learn`` beside a running collection: opening the store to read must not "recover" the
+    shard the collection is still writing (a writer's store would replace it in place)."""
+    _, segs, _, ck = worker_segments
+    kept = [s for s in segs if not s.discarded]
+    live = ReplayStore(tmp_path / "store", takeover_schema(ck))
+    live.add(kept[0])  # flushed, not finished: the shard has no summary yet
+    before = {p.name: p.stat().st_size for p in (tmp_path / "store" / "round-001").iterdir()}
+    reader = ReplayStore(tmp_path / "store", takeover_schema(ck), readonly=True)
+    assert {p.name: p.stat().st_size for p in (tmp_path / "store" / "round-001").iterdir()} == before
+    assert reader.stats() == live.stats() and not reader.recovered
+    with pytest.raises(DataError, match="read-only"):
+        reader.add(kept[1])
+    live.add(kept[1])  # the collection goes on writing to the same file
+    live.close()
+    assert ReplayStore(tmp_path / "store", takeover_schema(ck)).samples_on_disk(1) == len(kept[0].samples) + len(kept[1].samples)
