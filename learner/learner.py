@@ -227,6 +227,7 @@ class Learner:
         out = self._epochs(data, self.cfg.simpo_epochs, self.cfg.simpo_lr, self.simpo_loss, "simpo", progress,
                            opt=self.simpo_opt)
         after = self.preference_metrics(data)
+        out["pairs"] = len(data)  # (``samples``: every one each epoch saw)
         out.update({f"before/{k}": v for k, v in before.items()})
         out.update({f"after/{k}": v for k, v in after.items()})
         return out

@@ -14,6 +14,9 @@ experiment continues where it stopped and a finished one is skipped:
     t5-{variant}-s{S}/  Table V: post-optimisation variants from il-s{S} (``strategy_rounds`` rounds,
                       the last one tested), learning from {REFERENCE_ROW}-s{S}'s round-1 takeovers
     t5-same-as.json   the variants that are {REFERENCE_ROW}-s{S}'s own first rounds (its config): read there
+    simpo-{y_l}-s{S}/ SimPO on takeover data: SimPO (``SIMPO_SETTING``, y_l = ``argmax`` or ``recorded``) on
+                      top of ``takead``-s{S}'s round chosen on val, from that round's takeover samples
+                      only (``takead learn``), tested once on test against that round's own test
     ablation-{il,REFERENCE_ROW}.json, zeroshot.json, videos/   (IL seed 0 against REFERENCE_ROW's seed 0)
 
 ``takead report`` turns the work directory into ``results/README.md``'s tables, ``results.json``,
@@ -72,7 +75,17 @@ ROWS: dict[str, tuple[str, ...]] = {
 # the row behind Tables III and IV, Fig. 5 (against IL seed 0) and Table V's round-1 takeovers: they
 # were computed from the oracle run; switching them to `takead` is this one line
 REFERENCE_ROW = ORACLE_ROW
-EXPERIMENTS = ("baselines", "il", *ROWS, "strategies", "ablation", "zeroshot", "videos", "all")
+# SimPO on takeover data (issue 37): on top of SIMPO_ROW's round chosen on val, SimPO alone (no more
+# DAgger) on that round's takeover samples, both definitions of the dispreferred action y_l; the rest of
+# the setting was chosen on val (results/README.md, "Table V on takeover data"; results/val/takeover/
+# simpo-screen-s0.json): its own AdamW at 1e-5 with an NLL anchor on y_w, the best val DS averaged
+# over both y_l (80.19, tied with the paper's 1e-6 on DAgger's AdamW at 80.17; every setting was
+# below the DAgger round's own 83.62)
+SIMPO_ROW = "takead"
+SIMPO_SETTING: tuple[str, ...] = ("learner.dagger=false", "learner.simpo=true", "learner.simpo_data=takeover",
+                                  "learner.simpo_optimizer=own", "learner.simpo_lr=1e-5", "learner.simpo_anchor=1.0")
+SIMPO_REJECTED = ("argmax", "recorded")
+EXPERIMENTS = ("baselines", "il", *ROWS, "strategies", "simpo", "ablation", "zeroshot", "videos", "all")
 
 
 @dataclass(frozen=True)
@@ -322,6 +335,39 @@ class Runner:
         reference = self.work / f"{REFERENCE_ROW}-s{seed}"
         return reference if _collected(reference) else None
 
+    def simpo(self) -> None:
+        """Per seed and y_l: SimPO from ``SIMPO_ROW``'s chosen checkpoint on that round's takeover
+        samples (``simpo-{y_l}-s{S}``), tested; the pair to read is it against that checkpoint's test."""
+        import os
+        import shutil
+
+        from learner.offline import learn_offline
+        from takead.presets import load_preset
+
+        for seed in self.cfg.seeds:
+            run_dir = self.work / f"{SIMPO_ROW}-s{seed}"
+            if not (run_dir / CHOSEN).is_file():  # not finished: run it (a finished one is only read)
+                run_dir = self.row_run(SIMPO_ROW, seed)
+            start, rnd = chosen_checkpoint(run_dir), json.loads((run_dir / CHOSEN).read_text())["round"]
+            self._tested(run_dir, start, seed)  # the DAgger round's own test (the pair's base), if not yet
+            if rnd < 1:  # no DAgger round to add SimPO to
+                self.cfg.log(f"{run_dir.name} chose round 0 (the IL) on val: no SimPO pair for seed {seed}")
+                continue
+            for rejected in SIMPO_REJECTED:
+                out = self.work / f"simpo-{rejected}-s{seed}"
+                if not (out / "config.json").is_file():
+                    overrides = [*self.cfg.overrides, f"learner.seed={seed}", *self.row_overrides(SIMPO_ROW),
+                                 *SIMPO_SETTING, f"learner.simpo_rejected={rejected}"]
+                    cfg = load_preset(self.cfg.preset, overrides).learner
+                    self.cfg.log(f"SimPO (y_l = {rejected}) on {run_dir.name}'s round {rnd} -> {out.name}")
+                    tmp = out.with_name(out.name + ".tmp")
+                    shutil.rmtree(tmp, ignore_errors=True)
+                    with timed(self.work, f"{out.name}/learn"):
+                        learn_offline(str(start), str(run_dir / "store"), rnd, cfg, str(tmp))
+                    os.replace(tmp, out)
+                _eval(str(out), out / "eval.json", self.cfg, {"row": f"simpo-{rejected}", "seed": seed,
+                                                              "start": str(start.relative_to(self.work))})
+
     def ablation(self) -> None:
         from learner.roles import pools
         from takead.evaluate import ablate
@@ -388,7 +434,7 @@ class Runner:
             raise InputError(f"unknown experiment {name!r}; one of {', '.join(EXPERIMENTS)}")
         steps = {"baselines": [self.baselines], "il": [self.all_il],
                  **{row: [partial(self.all_seeds, row)] for row in ROWS},
-                 "strategies": [self.strategies], "ablation": [self.ablation], "zeroshot": [self.zeroshot],
+                 "strategies": [self.strategies], "simpo": [self.simpo], "ablation": [self.ablation], "zeroshot": [self.zeroshot],
                  "videos": [self.videos]}
         steps["all"] = [f for k in EXPERIMENTS[:-1] for f in steps[k]]
         for step in steps[name]:

@@ -31,6 +31,8 @@ from takead.experiments import (
     PAPER_ROW,
     REFERENCE_ROW,
     ROWS,
+    SIMPO_REJECTED,
+    SIMPO_ROW,
     TIMES,
     ZERO_SHOT,
     ExperimentConfig,
@@ -52,7 +54,7 @@ SHORT = {"collision_risk": "risk"}
 BEFORE = "before.json"
 # the results.json tables behind each README block (what a kept block carries over)
 BLOCK_TABLES = {"table-1": ("I/II", "headline"), "rounds": ("fig4",), "labels": ("labels",), "table-3": ("III",),
-                "table-4": ("IV",), "table-5": ("V",), "videos": (), "wall-times": ("wall-times",)}
+                "table-4": ("IV",), "table-5": ("V",), "simpo": ("V-takeover",), "videos": (), "wall-times": ("wall-times",)}
 # blocks of an earlier generation that no experiment makes any more: kept verbatim, with their records
 FROZEN = {"lr-schedule": ("lr-schedule",)}
 NOT_RUN = "_Not run yet"
@@ -401,7 +403,7 @@ class Report:
                 ("3", "simpo-only", lambda s: strategy_run(self.work, "simpo-only", s) / r),
                 ("4", "trajectory-only", lambda s: strategy_run(self.work, "trajectory-only", s) / r),
                 ("5", "control-only", lambda s: strategy_run(self.work, "control-only", s) / r),
-                ("6", "both (the paper's TakeAD)", lambda s: strategy_run(self.work, "both", s) / r)]
+                ("6", "both: this project's DAgger + the paper's SimPO", lambda s: strategy_run(self.work, "both", s) / r)]
         il = {s: read_json(self.work / f"il-s{s}" / "eval.json") for s in self.cfg.seeds}
         found = {k: {s: d for s in self.cfg.seeds if (d := read_json(path(s) / "eval.json"))} for k, _, path in rows}
         if not any(found[k] for k in ("2", "3", "4", "5")):
@@ -413,6 +415,8 @@ class Report:
             if not docs:
                 continue
             marks = _stage_marks(path(next(iter(docs))).parent / "run.json") if key != "1" else ("×",) * 4
+            if key in ("4", "5") and "✓" not in (marks[1], marks[3]):
+                name += " — DAgger alone, no preference stage"  # the preset's SimPO is off: say so in the row
             shown = name + (_same_as_note({s: path(s).parent.name for s in docs}, self.cfg.strategy_rounds)
                             if key != "1" else "")
             self.records += [{"table": "V", "row": name, "seed": s, **_strip(d)} for s, d in docs.items()]
@@ -423,6 +427,41 @@ class Report:
                          f"{_ms([d['sr'] for d in docs.values()])} | {dds} | {dsr} | "
                          f"{_ms([d['timeouts'] for d in docs.values()], 1)} |")
         return "\n".join(lines)
+
+    def table_simpo(self) -> str:
+        """SimPO on takeover data: per y_l definition, SimPO on top of ``SIMPO_ROW``'s round chosen on val
+        against that round itself (test, paired by seed and by route), and per head the agreement of
+        the argmax with the expert and the mean log π(y_w) on the round's takeover samples before → after."""
+        lines = ["| y_l | seeds | DS: DAgger round → + SimPO | SR (%) | ΔDS (paired by seed) | ΔDS by route [95 %] | "
+                 "pairs | agreement traj / throttle / brake / steer, before → after | log π(y_w) traj / steer, before → after |",
+                 "|---|---|---|---|---|---|---|---|---|"]
+        found = False
+        for rejected in SIMPO_REJECTED:
+            pairs, metrics = [], []
+            for s in self.cfg.seeds:
+                d = self.work / f"simpo-{rejected}-s{s}"
+                new, start = read_json(d / "eval.json"), self.work / f"{SIMPO_ROW}-s{s}"
+                if not new or not (start / "chosen.json").is_file():
+                    continue
+                pairs.append((s, read_json(chosen_checkpoint(start) / "eval.json"), new))
+                metrics.append(json.loads((d / "config.json").read_text())["meta"]["losses"]["simpo"])
+            if not pairs or any(base is None for _, base, _ in pairs):
+                continue
+            found = True
+            mean, lo, hi = pooled_interval([(b, n) for _, b, n in pairs])
+            avg = lambda key: statistics.mean(m[key] for m in metrics)  # noqa: E731
+            agree = " / ".join(f"{avg(f'before/{h}/agree'):.2f} → {avg(f'after/{h}/agree'):.2f}"
+                               for h in ("traj", "throttle", "brake", "steer"))
+            logp = " / ".join(f"{avg(f'before/{h}/logp_w'):.2f} → {avg(f'after/{h}/logp_w'):.2f}" for h in ("traj", "steer"))
+            lines.append(f"| {rejected} | {len(pairs)} | {_ms([b['ds'] for _, b, _ in pairs])} → "
+                         f"{_ms([n['ds'] for _, _, n in pairs])} | {_ms([b['sr'] for _, b, _ in pairs])} → "
+                         f"{_ms([n['sr'] for _, _, n in pairs])} | {_ms([n['ds'] - b['ds'] for _, b, n in pairs])} | "
+                         f"{mean:+.2f} [{lo:+.2f}, {hi:+.2f}] | {_ms([m['pairs'] for m in metrics], 0)} | {agree} | {logp} |")
+            self.records += [{"table": "V-takeover", "row": f"simpo-{rejected}", "seed": s, "start_ds": b["ds"],
+                              "start_sr": b["sr"], **_strip(n), "simpo": m} for (s, b, n), m in zip(pairs, metrics)]
+            self.records.append({"table": "V-takeover", "row": f"simpo-{rejected}", "seeds": [s for s, _, _ in pairs],
+                                 "delta_ds_by_route": {"mean": mean, "ci95": [lo, hi]}})
+        return "\n".join(lines) if found else "_Not run yet: `takead experiment simpo`._"
 
     def table4(self) -> str:
         lines = ["| policy | variant | DS | SR (%) | RC | IS | time-outs | blocked | vehicle collisions |",
@@ -552,7 +591,8 @@ class Report:
         previous = read_json(self.out / "results.json") or []
         blocks = {"table-1": self.table1(), "rounds": self.table_rounds(), "labels": self.table_labels(),
                   "table-3": self.table3(),
-                  "table-4": self.table4(), "table-5": self.table5(), "videos": self.videos(),
+                  "table-4": self.table4(), "table-5": self.table5(), "simpo": self.table_simpo(),
+                  "videos": self.videos(),
                   "wall-times": self.wall_times(previous)}
         self.out.mkdir(parents=True, exist_ok=True)
         readme = self.out / "README.md"

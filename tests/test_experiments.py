@@ -87,16 +87,20 @@ def test_report_fills_every_table_and_ships_checkpoints(experiment, tmp_path):
     shutil.copy(ROOT / "results" / "README.md", out / "README.md")
     assert main(["report", "--work", str(experiment), "--out", str(out), "--seeds", "0", "--strategy-rounds", "1"]) == 0
     text = (out / "README.md").read_text()
-    assert "Not run yet" not in text and "TakeAD w.o. post (IL)" in text and "dagger-only" in text
+    simpo = re.search(r"<!-- BEGIN simpo -->\n(.*?)<!-- END simpo -->", text, re.S).group(1)
+    takead_round = json.loads((experiment / "takead-s0" / "chosen.json").read_text())["round"]
+    assert simpo.startswith("_Not run yet") == (takead_round == 0)  # SimPO sits on the DAgger round chosen
+    assert "Not run yet" not in text.replace(simpo, "") and "TakeAD w.o. post (IL)" in text and "dagger-only" in text
     assert "TakeAD (paper's settings) − IL (paired by seed, n = 1)" in text and "of the IL-to-expert DS gap" in text
     assert "round chosen on val: seed 0 →" in text
     assert re.search(r"\| 3 \| simpo-only \| × \| ✓ \| × \| ✓ \|", text)  # Table V's stages as each run ran them
     assert re.search(r"\| 4 \| trajectory-only \| ✓ \| ✓ \| × \| × \|", text)
-    assert re.search(r"\| 6 \| both \(the paper's TakeAD\) \(= `dagger-all`'s round 1\) \| ✓ \| ✓ \| ✓ \| ✓ \|", text)
+    both = r"\| 6 \| both: this project's DAgger \+ the paper's SimPO \(= `dagger-all`'s round 1\)"
+    assert re.search(both + r" \| ✓ \| ✓ \| ✓ \| ✓ \|", text)
     records = json.loads((out / "results.json").read_text())
     tables = {(r["table"], r["row"]) for r in records}
     assert {("I/II", "idm"), ("I/II", "il"), ("I/II", "expert"), ("IV", "il"), ("IV", "dagger-all"), ("III", "il"),
-            ("III", "dagger-all"), ("V", "both (the paper's TakeAD)"),
+            ("III", "dagger-all"), ("V", "both: this project's DAgger + the paper's SimPO"),
             *[(t, row) for row in ROWS for t in ("I/II", "fig4", "headline", "labels")]} <= tables
     assert all("ds" in r and "sr" in r for r in records if r["table"] not in ("headline", "wall-times", "lr-schedule",
                                                                               "labels"))
@@ -106,8 +110,9 @@ def test_report_fills_every_table_and_ships_checkpoints(experiment, tmp_path):
             assert r["expert_labels"] == sum(r["labels"].values()), r
             assert r["labels"]["policy"] == 0 or r["row"] == "dagger-all", r
     head = {r["row"]: r for r in records if r["table"] == "headline"}
+    table1 = re.search(r"<!-- BEGIN table-1 -->\n(.*?)<!-- END table-1 -->", text, re.S).group(1)
     oracle = head["dagger-all"]["expert_labels"]  # a smoke run may choose round 0 (none) in every row
-    assert all(len(h["expert_labels"]) == 1 for h in head.values()) and ("% of `dagger-all`'s" in text) == (oracle != [0])
+    assert all(len(h["expert_labels"]) == 1 for h in head.values()) and ("% of `dagger-all`'s" in table1) == (oracle != [0])
     assert "expert labels to the chosen round" in text and (out / "fig_labels.png").is_file()
     # the run, and its test-split evaluation of the tables' round unless the run chose that round itself
     for row in ROWS:
@@ -123,6 +128,36 @@ def test_report_fills_every_table_and_ships_checkpoints(experiment, tmp_path):
         ck = out / "checkpoints" / name
         assert sorted(p.name for p in ck.iterdir()) == ["config.json", "model.safetensors", "vocab.safetensors"]
         assert main(["eval", "--policy", str(ck), "--routes", "2", "--workers", "1", "--quiet"]) == 0
+
+
+@pytest.mark.ray
+def test_simpo_on_takeover_data_sits_on_the_chosen_round(experiment, tmp_path):
+    # a smoke run may choose round 0 on its one val route; say it chose round 1, as a real run does
+    work = tmp_path / "work"
+    shutil.copytree(experiment, work, ignore=shutil.ignore_patterns("videos", "t5-*", "simpo-*"))
+    (work / "takead-s0" / "chosen.json").write_text(json.dumps({"round": 1, "chosen_by": "test", "checkpoint": "round-01"}))
+    assert main(["experiment", "simpo", "--work", str(work), *ARGS]) == 0
+    takeover = sum(x["samples"] - (x["pre"] or 0) for x in _index(work / "takead-s0")
+                   if x["round"] == 1 and x["kind"] == "takeover" and not x["discarded"])
+    start = json.loads((work / "takead-s0" / "round-01" / "eval.json").read_text())
+    for rejected in ("argmax", "recorded"):
+        d = work / f"simpo-{rejected}-s0"
+        meta = json.loads((d / "config.json").read_text())["meta"]
+        assert meta["round"] == 1 and meta["offline"]["init"].endswith("takead-s0/round-01")
+        assert meta["learner"]["simpo_rejected"] == rejected and meta["learner"]["simpo_data"] == "takeover"
+        assert not meta["learner"]["dagger"] and "dagger" not in meta["losses"]
+        assert meta["losses"]["simpo"]["pairs"] == takeover > 0  # SimPO saw the round's takeover samples only
+        ev = json.loads((d / "eval.json").read_text())
+        assert ev["split"] == "test" and [r["seed"] for r in ev["routes"]] == [r["seed"] for r in start["routes"]]
+    out = tmp_path / "results"
+    out.mkdir()
+    shutil.copy(ROOT / "results" / "README.md", out / "README.md")
+    assert main(["report", "--work", str(work), "--out", str(out), "--seeds", "0"]) == 0
+    body = re.search(r"<!-- BEGIN simpo -->\n(.*?)<!-- END simpo -->", (out / "README.md").read_text(), re.S).group(1)
+    assert [line.split(" | ")[0] for line in body.splitlines()[2:]] == ["| argmax", "| recorded"]
+    records = [r for r in json.loads((out / "results.json").read_text()) if r["table"] == "V-takeover"]
+    rows = {(f"simpo-{y}", per_seed) for y in ("argmax", "recorded") for per_seed in (True, False)}
+    assert {(r["row"], "seed" in r) for r in records} == rows
 
 
 @pytest.mark.ray

@@ -68,7 +68,9 @@ def test_inference_without_heads_and_with_cached_queries_is_bit_identical():
     from takead.policy.checkpoint import Checkpoint
 
     model = _model(0)
-    net = PolicyNet(Checkpoint(model, ObservationConfig()), PolicyConfig())
+    # unpadded (block=0), as the reference runs: padding a batch to blocks of 8 changes the matmul
+    # shapes and so the last bit (evaluation pads to be batch-invariant: test_evaluate)
+    net = PolicyNet(Checkpoint(model, ObservationConfig()), PolicyConfig(block=0))
     for batch in (1, 4, 16):
         obs = _observations(batch, seed=batch)
         d = net(obs)

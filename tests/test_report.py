@@ -78,13 +78,14 @@ def test_a_partial_work_directory_regenerates_its_tables_and_keeps_the_others(wo
 def test_an_empty_page_says_what_to_run_and_a_bad_before_file_is_named(work, tmp_path):
     out = tmp_path / "results"
     out.mkdir()
-    names = ("table-1", "rounds", "labels", "table-3", "table-4", "table-5", "lr-schedule", "videos", "wall-times")
+    names = ("table-1", "rounds", "labels", "table-3", "table-4", "table-5", "simpo", "lr-schedule", "videos", "wall-times")
     (out / "README.md").write_text("".join(f"<!-- BEGIN {n} -->\n<!-- END {n} -->\n" for n in names))
     Report(ExperimentConfig(str(work), seeds=(0,)), str(out)).write()
     text = (out / "README.md").read_text()
     assert "_Not run yet: `takead experiment takead`._" in block(text, "rounds")
     assert "_Not run yet: `takead experiment takead`" in block(text, "labels")
     assert "TakeAD w.o. post (IL)" in block(text, "table-1")
+    assert "_Not run yet: `takead experiment simpo`._" in block(text, "simpo")
     bad = tmp_path / "before.json"
     bad.write_text(json.dumps({"il": 1}))
     with pytest.raises(InputError, match="before.json: not a list of result records"):

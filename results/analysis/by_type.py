@@ -42,7 +42,7 @@ def by_type(runs: Path, rows: list[str], seeds: list[int]) -> dict:
                 "sr": 100.0 * sum(r["success"] for r in rs) / len(rs),
                 "routes": len(rs),
                 "off_road": sum(r["ended"] == "completed" and r["off_road_pct"] > 0 for r in rs),
-                "emergency_blocked": sum("emergency_blocked" in r["infractions"] for r in rs)}
+                "emergency_blocked": sum(any(i["kind"] == "emergency_blocked" for i in r["infractions"]) for r in rs)}
     return dict(out)
 
 

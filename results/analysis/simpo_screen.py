@@ -31,7 +31,8 @@ def rows(screen: Path) -> list[dict]:
         mean, lo, hi = pooled_interval([(base, ev)])
         out.append({"setting": d.name, "simpo_lr": learner["simpo_lr"], "optimizer": learner["simpo_optimizer"],
                     "rejected": learner["simpo_rejected"], "anchor": learner["simpo_anchor"], "beta": learner["beta"],
-                    "pairs": m.get("pairs", m["samples"] // learner["simpo_epochs"]), "ds": ev["ds"], "sr": ev["sr"], "timeouts": ev["timeouts"],
+                    "pairs": m.get("pairs", m["samples"] // learner["simpo_epochs"]),
+                    "ds": ev["ds"], "sr": ev["sr"], "timeouts": ev["timeouts"],
                     "delta_ds": mean, "ci95": [lo, hi],
                     "agree": {h: [m[f"before/{h}/agree"], m[f"after/{h}/agree"]] for h in HEADS},
                     "logp_w": {h: [m[f"before/{h}/logp_w"], m[f"after/{h}/logp_w"]] for h in HEADS}})

@@ -1,0 +1,110 @@
+"""The numbers results/README.md's prose states outside the blocks `takead report` writes, against the
+JSON they come from (results.json, the SimPO screen's JSON, the committed runs' configs): a number
+edited by hand, or a result regenerated without its sentence, fails here."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import re
+import statistics
+from pathlib import Path
+
+from takead.report import _ms
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "results"
+
+
+def _prose() -> str:
+    """The README without its generated blocks, one line (prose wraps anywhere), ASCII minus signs."""
+    text = (RESULTS / "README.md").read_text()
+    text = re.sub(r"<!-- BEGIN (\S+) -->.*?<!-- END \1 -->", "", text, flags=re.S)
+    return " ".join(text.replace("−", "-").split())
+
+
+def _records(table: str, row: str) -> list[dict]:
+    return [r for r in json.loads((RESULTS / "results.json").read_text()) if r["table"] == table and r["row"] == row]
+
+
+def _interval(record: dict) -> str:
+    lo, hi = record["ci95"]
+    return f"{record['mean']:+.2f} [95 % {lo:+.2f}, {hi:+.2f}]"
+
+
+def _analysis(name: str):
+    spec = importlib.util.spec_from_file_location(name, RESULTS / "analysis" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_each_post_optimised_row_is_quoted_as_results_json_has_it():
+    text = _prose()
+    il = {r["seed"]: r for r in _records("I/II", "il")}
+    for row in ("dagger-all", "takead"):
+        rows, (head,) = _records("I/II", row), _records("headline", row)
+        quoted = (f"{_ms([il[r['seed']]['ds'] for r in rows])} → {_ms([r['ds'] for r in rows])} DS, "
+                  f"{_interval(head['delta_ds_by_route'])}")
+        assert quoted in text, (row, quoted)
+    (paper,) = _records("headline", "takead-paper")
+    assert f"{_interval(paper['delta_ds_by_route'])} DS on test" in text
+    (idm,) = _records("I/II", "idm")
+    assert f"`idm` ({idm['ds']:.2f})" in text
+
+
+def test_takeads_label_share_is_the_headlines():
+    (head,) = _records("headline", "takead")
+    (oracle,) = _records("headline", "dagger-all")
+    share = statistics.mean(head["expert_labels"]) / statistics.mean(oracle["expert_labels"]) * 100
+    assert abs(share - head["expert_labels_pct_of_oracle"]) < 1e-9
+    assert f"{share:.1f} % of `dagger-all`'s expert labels" in _prose()
+
+
+def test_the_simpo_screen_table_is_its_json_and_the_choice_its_best_mean():
+    screen = _analysis("simpo_screen")
+    rows = json.loads((RESULTS / "val" / "takeover" / "simpo-screen-s0.json").read_text())
+    assert screen.markdown(rows) in (RESULTS / "README.md").read_text()
+    ds = {r["setting"]: r["ds"] for r in rows}
+    settings = {"paper": ("paper-argmax", "paper-recorded"), "own1e-5": ("own1e-5-argmax", "own1e-5-recorded"),
+                "own1e-5-anchor1": ("own1e-5-argmax-anchor1", "own1e-5-recorded-anchor1")}
+    both = {name: (ds[a] + ds[r]) / 2 for name, (a, r) in settings.items()}  # every setting run with both y_l
+    best = max(both, key=both.get)
+    assert best.endswith("anchor1")  # what takead.experiments.SIMPO_SETTING runs
+    text = _prose()
+    assert f"({both['own1e-5-anchor1']:.2f}), tied with the paper's 1e-6 on DAgger's AdamW ({both['paper']:.2f})" in text
+    deltas = [r["delta_ds"] for r in rows if "delta_ds" in r]
+    assert max(deltas) < 0 and f"**Every setting lowers val DS** ({max(deltas):.1f} to {min(deltas):.1f})" in text
+
+
+def test_simpos_marginal_effect_on_test_is_results_jsons():
+    text = _prose()
+    for rejected in ("argmax", "recorded"):
+        (pooled,) = [r for r in _records("V-takeover", f"simpo-{rejected}") if "seed" not in r]
+        assert f"y_l = {rejected}: {_interval(pooled['delta_ds_by_route'])}" in text, rejected
+
+
+def test_the_discussions_agreement_after_dagger_is_table_vs_runs():
+    """Table V's `both` runs: the argmax agreement on the round's samples when SimPO starts (after DAgger)."""
+    runs = sorted((RESULTS / "runs").glob("t5-both-s*/round-01/config.json"))
+    assert len(runs) == 3
+    m = [json.loads(p.read_text())["meta"]["losses"]["simpo"] for p in runs]
+    steer = statistics.mean(x["before/steer/agree"] for x in m) * 100
+    brake = statistics.mean(x["before/brake/agree"] for x in m) * 100
+    assert f"{steer:.0f} % of its steer labels and {brake:.0f} % of its brake labels" in _prose()
+
+
+def test_where_takeover_data_falls_short_is_by_type_json():
+    doc = json.loads((RESULTS / "analysis" / "by_type.json").read_text())
+    t = doc["by_type"]
+    assert doc["rows"] == ["takead", "dagger-all"]
+    rows = ("il", "takead", "dagger-all")
+    text = _prose()
+    off = lambda sc: " / ".join(str(t[sc][r]["off_road"]) for r in rows)  # noqa: E731
+    n = t["exit"]["il"]["routes"]
+    assert f"exit {off('exit')} of {n} (IL / `takead` / `dagger-all`), roundabout {off('roundabout')}" in text
+    blocked = " / ".join(str(t["emergency_vehicle"][r]["emergency_blocked"]) for r in rows)
+    assert f"routes with an `emergency_blocked` infraction {blocked}" in text
+    stop = " / ".join(f"{t['stop_sign'][r]['ds']:.1f}" for r in rows)
+    assert f"stop_sign DS {stop}" in text
+    assert f"--seeds {','.join(map(str, doc['seeds']))}`" in text
