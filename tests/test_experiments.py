@@ -89,7 +89,11 @@ def test_report_fills_every_table_and_ships_checkpoints(experiment, tmp_path):
     text = (out / "README.md").read_text()
     simpo = re.search(r"<!-- BEGIN simpo -->\n(.*?)<!-- END simpo -->", text, re.S).group(1)
     takead_round = json.loads((experiment / "takead-s0" / "chosen.json").read_text())["round"]
-    assert simpo.startswith("_Not run yet") == (takead_round == 0)  # SimPO sits on the DAgger round chosen
+    if takead_round == 0:  # SimPO sits on the DAgger round chosen: none here, so the block keeps what it showed
+        shown = (ROOT / "results" / "README.md").read_text()
+        assert simpo.strip() == re.search(r"<!-- BEGIN simpo -->\n(.*?)<!-- END simpo -->", shown, re.S).group(1).strip()
+    else:
+        assert "| argmax |" in simpo and "| recorded |" in simpo
     assert "Not run yet" not in text.replace(simpo, "") and "TakeAD w.o. post (IL)" in text and "dagger-only" in text
     assert "TakeAD (paper's settings) − IL (paired by seed, n = 1)" in text and "of the IL-to-expert DS gap" in text
     assert "round chosen on val: seed 0 →" in text
