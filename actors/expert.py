@@ -47,6 +47,7 @@ from takead.control import (
     to_bins,
 )
 from takead.errors import InputError
+from takead.frame import to_ego
 from takead.road.route import LANE_FOLLOW, RouteTracker
 from takead.road.traffic import RED, STOP, YELLOW
 
@@ -433,9 +434,7 @@ class Expert:
         control = from_physical(acceleration, angle, ego.speed)
         plan_times = np.arange(1, PLAN_POINTS + 1) * PLAN_DT
         plan_w, _ = self._plan(lanes, offset, acceleration, plan_times, v_target)
-        c, s = np.cos(ego.heading), np.sin(ego.heading)
-        d = plan_w - ego.position
-        plan = np.stack([d[:, 0] * c + d[:, 1] * s, -d[:, 0] * s + d[:, 1] * c], -1).astype(np.float32)
+        plan = to_ego(plan_w, ego.position, ego.heading).astype(np.float32)
         action = normalised_action(acceleration, angle)
         return ExpertOutput(action, acceleration, angle, control, to_bins(control), plan, reason)
 

@@ -17,6 +17,8 @@ from highway_env.road.lane import StraightLane
 from highway_env.vehicle.controller import ControlledVehicle
 from highway_env.vehicle.objects import Landmark, Obstacle
 
+from takead.frame import to_world
+
 LATERAL_TAU = 1.0  # [s] lateral offset of a predicted vehicle decays with this time constant
 EGO_MARGIN_LENGTH = 1.0  # [m] the ego's box is inflated by this (front + back) ...
 EGO_MARGIN_WIDTH = 0.4  # [m] ... and this (left + right)
@@ -226,6 +228,4 @@ def trajectory_in_world(ego, points: np.ndarray, point_dt: float, times: np.ndar
     dx = np.interp(times + 0.05, tk, pts[:, 0]) - np.interp(times - 0.05, tk, pts[:, 0])  # direction of travel
     dy = np.interp(times + 0.05, tk, pts[:, 1]) - np.interp(times - 0.05, tk, pts[:, 1])
     rel_h = np.where(np.hypot(dx, dy) > 1e-6, np.arctan2(dy, dx), 0.0)
-    c, s = np.cos(ego.heading), np.sin(ego.heading)
-    world = np.stack([ego.position[0] + x * c - y * s, ego.position[1] + x * s + y * c], -1)
-    return world, ego.heading + rel_h
+    return to_world(np.stack([x, y], -1), ego.position, ego.heading), ego.heading + rel_h

@@ -15,8 +15,8 @@ from takead.data.scene import (
     SCALARS_JSON_SCHEMA,
     scene_update,
     step_scalars,
-    to_world,
 )
+from takead.frame import to_world
 
 
 class LiveView:
@@ -63,7 +63,7 @@ class LiveView:
         scene = scene_of(env, with_lanes=False)
         x, y, heading = scene["ego"]
         full = {**scene, "lanes": lanes_of(env) if new_episode else None, "labels": [("state", label, x, y)],
-                "paths": [(pid, to_world(plan, x, y, heading), rgba) for pid, plan, rgba in plans]}
+                "paths": [(pid, to_world(plan, (x, y), heading), rgba) for pid, plan, rgba in plans]}
         update, self._ids = scene_update(full, now, self._ids, clear=new_episode)
         self.scene.log(update, log_time=now)
         self.scalars.log(step_scalars(arrays, meta), log_time=now)

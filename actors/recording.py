@@ -20,8 +20,8 @@ from takead.data.scene import (
     STATIC_RGBA,
     VEHICLE_RGBA,
     scene_update,
-    to_world,
 )
+from takead.frame import to_ego, to_world
 from takead.perception import observation_space
 
 
@@ -63,9 +63,9 @@ def segment_scenes(items: list[tuple[dict, dict, dict]], lanes: list) -> list[by
     out, ids = [], set()
     for k, (arrays, meta, scene) in enumerate(items):
         x, y, heading = scene["ego"]
-        paths = [("plan/expert", to_world(arrays["expert/plan"], x, y, heading), EXPERT_PLAN_RGBA)]
+        paths = [("plan/expert", to_world(arrays["expert/plan"], (x, y), heading), EXPERT_PLAN_RGBA)]
         if "policy/plan" in arrays:
-            paths.append(("plan/policy", to_world(arrays["policy/plan"], x, y, heading), POLICY_PLAN_RGBA))
+            paths.append(("plan/policy", to_world(arrays["policy/plan"], (x, y), heading), POLICY_PLAN_RGBA))
         label = f"{meta.get('kind', 'demo')}: {meta.get('trigger', '')} ({meta.get('scenario', '')} #{meta.get('seed', '')})"
         full = {**scene, "lanes": lanes if k == 0 else None, "paths": paths, "labels": [("state", label, x, y)]}
         update, ids = scene_update(full, int(round(float(meta.get("time", 0.0)) * 1e9)), ids, clear=k == 0)
@@ -136,7 +136,6 @@ class EpisodeRecorder:
             future = np.zeros((len(ids), PLAN_POINTS, 2), np.float32)
             valid = np.zeros((len(ids), PLAN_POINTS), np.uint8)
             origin, heading = self.poses[k]
-            c, s = np.cos(heading), np.sin(heading)
             for i, uid in enumerate(ids):
                 if uid < 0:
                     continue
@@ -145,8 +144,7 @@ class EpisodeRecorder:
                     if hi >= len(tracks) or uid not in tracks[lo] or uid not in tracks[hi]:
                         break
                     w = (k + h) - lo
-                    p = tracks[lo][uid] * (1 - w) + tracks[hi][uid] * w - origin
-                    future[i, j] = (p[0] * c + p[1] * s, -p[0] * s + p[1] * c)
+                    future[i, j] = to_ego(tracks[lo][uid] * (1 - w) + tracks[hi][uid] * w, origin, heading)
                     valid[i, j] = 1
             arrays["truth/future"], arrays["truth/future_valid"] = future, valid
         return done

@@ -50,6 +50,17 @@ def _policy_fields(dist: Distributions, i: int, mine: PolicyOutput) -> dict[str,
             "control": np.array([c.throttle, c.brake, c.steer])}
 
 
+@dataclass(frozen=True)
+class RolloutSpec:
+    """Everything a rollout worker drives with beside its checkpoint, passed whole along the
+    rollout path (loop → collection → actor → worker)."""
+
+    rollout: RolloutConfig = field(default_factory=RolloutConfig)
+    takeover: TakeoverConfig = field(default_factory=TakeoverConfig)
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    expert: ExpertConfig = field(default_factory=ExpertConfig)
+
+
 def takeover_schema(ckpt: Checkpoint) -> SampleSchema:
     return demo_schema(ckpt.observation, policy_fields(ckpt.model.cfg.vocab_size, ckpt.model.cfg.plan_points))
 
@@ -156,11 +167,11 @@ class _Episode:
 class RolloutWorker:
     """Drives ``cfg.envs`` envs with the policy, the expert in shadow, and emits takeover segments."""
 
-    def __init__(self, actor: str, ckpt: Checkpoint, policy_cfg: PolicyConfig, takeover_cfg: TakeoverConfig,
-                 cfg: RolloutConfig, round_: int, routes: Iterator[RouteSpec],
-                 sink: Callable[[Segment], None] | None = None, expert: ExpertConfig | None = None):
-        self.actor, self.round, self.cfg, self.expert_cfg = actor, round_, cfg, expert
-        self.policy_cfg, self.takeover_cfg = policy_cfg, takeover_cfg
+    def __init__(self, actor: str, ckpt: Checkpoint, spec: RolloutSpec, round_: int, routes: Iterator[RouteSpec],
+                 sink: Callable[[Segment], None] | None = None):
+        self.actor, self.round, self.cfg, self.expert_cfg = actor, round_, spec.rollout, spec.expert
+        self.policy_cfg, self.takeover_cfg = spec.policy, spec.takeover
+        policy_cfg, cfg = spec.policy, spec.rollout
         self.observation = ckpt.observation
         if policy_cfg.threads:  # actors run side by side: one torch thread each by default
             import torch

@@ -31,11 +31,11 @@ from dataclasses import asdict
 import numpy as np
 import ray
 
-from actors.rollout import slot_routes, takeover_schema
+from actors.rollout import RolloutSpec, slot_routes, takeover_schema
 from benchmarks import rllib
 from benchmarks.common import Figure, Section, Target, ratios
 from learner.roles import start_rollout_actor, start_store
-from takead.config import RolloutConfig, TakeoverConfig
+from takead.config import RolloutConfig
 from takead.policy.agent import policy_config
 from takead.policy.checkpoint import load_checkpoint, pack_checkpoint
 from takead.runtime import init_ray
@@ -134,7 +134,7 @@ def breakdown(policy: str, steps: int, envs: int, repeats: int, backend: str = "
     torch.set_num_threads(1)  # as a rollout actor runs (restored at the end)
     ckpt = load_checkpoint(policy)
     cfg = RolloutConfig(envs=envs)
-    worker = RolloutWorker("bench", ckpt, policy_config(ckpt, {"backend": backend}), TakeoverConfig(), cfg, ROUND,
+    worker = RolloutWorker("bench", ckpt, RolloutSpec(cfg, policy=policy_config(ckpt, {"backend": backend})), ROUND,
                            slot_routes(0, ROUND, cfg))
     worker.run(2)
     figs: dict[str, Figure] = {}
@@ -181,8 +181,8 @@ def section(policy: str, steps: int, repeats: int, envs: tuple[int, ...] = (1, 4
                                                    for _ in range(n)])
             cfg = RolloutConfig(envs=e, num_cpus=cpus)
             groups[f"ours x{n} envs={e}"] = _Ours([
-                start_rollout_actor(store, packed, f"bench-x{n}-e{e}-{i}", 0, ROUND, policy_config(ckpt),
-                                    TakeoverConfig(), cfg) for i in range(n)], e)
+                start_rollout_actor(store, packed, f"bench-x{n}-e{e}-{i}", 0, ROUND,
+                                    RolloutSpec(cfg, policy=policy_config(ckpt))) for i in range(n)], e)
     missing = rllib.available()
     rl_params = 0
     if not missing:

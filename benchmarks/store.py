@@ -21,10 +21,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from actors.rollout import RolloutWorker, Segment, slot_routes
+from actors.rollout import RolloutSpec, RolloutWorker, Segment, slot_routes
 from benchmarks.common import Figure, Section, ratios
 from learner.store import ReplayStore
-from takead.config import RolloutConfig, TakeoverConfig
+from takead.config import RolloutConfig
 from takead.policy.agent import policy_config
 from takead.policy.checkpoint import load_checkpoint
 from takead.policy.dataset import load_samples
@@ -34,7 +34,7 @@ def real_segments(policy: str, want: int, max_steps: int = 3000) -> tuple[list[S
     ckpt = load_checkpoint(policy)
     got: list[Segment] = []
     cfg = RolloutConfig(envs=4)
-    w = RolloutWorker("bench", ckpt, policy_config(ckpt), TakeoverConfig(), cfg, 1, slot_routes(0, 1, cfg),
+    w = RolloutWorker("bench", ckpt, RolloutSpec(cfg, policy=policy_config(ckpt)), 1, slot_routes(0, 1, cfg),
                       sink=lambda s: got.append(s) if s.samples else None)
     steps = 0
     while len(got) < 8 and steps < max_steps:

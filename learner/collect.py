@@ -1,30 +1,24 @@
-"""One round of takeover collection: rollout actors drive until the store holds N samples.
+"""One round of collection: rollout workers drive until the store holds N samples of the round.
 
-The driver submits one ``run`` chunk per actor at a time (a few hundred env steps, never a Ray
-call per step), refreshes the live figures after every chunk, and writes them to
-``RUN_DIR/collect-status.json`` (what ``takead status RUN_DIR`` prints) and to the pool's control
-actor (what ``takead status --address auto`` prints and Prometheus scrapes). The pool follows the
-control's target (``takead scale --actors N``): missing actors are started, surplus ones retire
-after their chunk; a failed actor is replaced.
+Its live figures are a :class:`CollectStatus`, refreshed after every chunk (a few hundred env
+steps) and written to ``RUN_DIR/collect-status.json`` (what ``takead status RUN_DIR`` prints).
+:class:`LocalCollection` drives the workers in turn in this process;
+:class:`learner.roles.Collection` drives Ray actors side by side, following the pool's control
+(``takead scale``).
 """
 
 from __future__ import annotations
 
-import itertools
 import json
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-import ray
-
-from actors.rollout import takeover_schema
-from learner.roles import request_rollout_resources, rollout_resources, start_control, start_rollout_actor, start_store
-from takead.config import ExpertConfig, PolicyConfig, RolloutConfig, TakeoverConfig
+from actors.rollout import RolloutSpec, RolloutStats, RolloutWorker, slot_routes
 from takead.errors import InputError
 from takead.io import write_json
-from takead.policy.checkpoint import Checkpoint, pack_checkpoint
+from takead.policy.checkpoint import Checkpoint
 
 STATUS = "collect-status.json"
 
@@ -90,143 +84,58 @@ def read_status(run_dir: str | Path) -> dict:
     return json.loads(path.read_text())
 
 
-def _refresh(status: CollectStatus, store, round_: int) -> None:
-    figures = ray.get(store.figures.remote())
+def refresh(status: CollectStatus, figures: dict) -> None:
+    """Take the store's ``figures`` (:meth:`learner.store.ReplayStore.figures`) into ``status``."""
     status.store = {k: v for k, v in figures.items() if k != "stats"}
-    status.store["round"] = figures["stats"].get(round_, {})
+    status.store["round"] = figures["stats"].get(status.round, {})
     status.stored = status.store["round"].get("samples", 0)
     status.updated = time.time()
 
 
-class Collection:
-    """One round's pool of rollout actors: it follows the control's target, keeps one chunk in
-    flight per actor, and publishes the status after every chunk, until the store holds
-    ``samples`` takeover samples of the round."""
+def actor_figures(stats: RolloutStats, index: int, inflight: int = 0, sink_waits: int = 0) -> dict:
+    """One actor's line of :attr:`CollectStatus.actors` after a chunk."""
+    return {**asdict(stats), "steps_per_s": stats.steps_per_s, "inflight": inflight, "sink_waits": sink_waits,
+            "state": "running", "index": index}
 
-    def __init__(self, ckpt: Checkpoint, round_: int, samples: int, run_dir: Path, rollout: RolloutConfig,
-                 takeover: TakeoverConfig, policy: PolicyConfig, store, control,
-                 on_update: Callable[[CollectStatus], None] | None, expert: ExpertConfig | None = None):
-        self.round, self.samples, self.run_dir, self.expert = round_, samples, run_dir, expert
-        self.rollout, self.takeover, self.policy = rollout, takeover, policy
-        self.store, self.control, self.on_update = store, control, on_update
-        ray.get(store.set_latest_version.remote(ckpt.version))
-        before = ray.get(store.figures.remote())["stats"].get(round_, {}).get("samples", 0)
-        self.status = CollectStatus(round_, samples, before, stored=before)
-        self.packed = ray.put(pack_checkpoint(ckpt)) if before < samples else None
-        self.bundle = rollout_resources(rollout)
-        self.slots = itertools.count()  # every actor started gets a fresh slot (its own routes)
-        self.generation: dict[int, int] = {}  # pool index -> actors started for it
-        self.pool: dict = {}  # actor handle -> (index, name)
-        self.reported: set = set()  # actors that returned a chunk
-        self.pending: dict = {}  # chunk ref -> actor handle
-        self.requested: int | None = None  # rollout bundles asked of the autoscaler
 
-    def launch(self, i: int) -> None:
-        g = self.generation[i] = self.generation.get(i, -1) + 1
-        name = f"actor-{i}" + (f".{g}" if g else "")
-        a = start_rollout_actor(self.store, self.packed, name, next(self.slots), self.round, self.policy, self.takeover,
-                                self.rollout, self.expert)
-        self.pool[a] = (i, name)
-        self.pending[a.run.remote()] = a
+class LocalCollection:
+    """One round's collection in this process: ``actors`` workers (slots 0..actors-1, the routes
+    Ray's first actors would drive) each drive one chunk in turn, their segments written straight
+    to ``store``, until it holds ``samples`` samples of the round."""
 
-    def remove(self, actor, state: str) -> None:
-        _, name = self.pool.pop(actor)
-        self.reported.discard(actor)
-        if name in self.status.actors:
-            self.status.actors[name]["state"] = state
-        ray.kill(actor, no_restart=True)
-
-    def resize(self) -> int:
-        """Meet the control's target (returned): start missing indices; drop surplus actors that never reported."""
-        status = self.status
-        target = status.pool_target = ray.get(self.control.target_actors.remote())
-        if target != self.requested:
-            request_rollout_resources(target, self.bundle)
-            self.requested = target
-        live = {i for i, _ in self.pool.values()}
-        for i in range(target):
-            if i not in live and status.stored < self.samples:
-                self.launch(i)
-        for a, (i, _) in list(self.pool.items()):
-            if a not in self.reported and (i >= target or status.stored >= self.samples):
-                for ref in [r for r, x in self.pending.items() if x is a]:
-                    del self.pending[ref]
-                self.remove(a, "retired")
-        status.pending = sum(a not in self.reported for a in self.pool)
-        return target
+    def __init__(self, ckpt: Checkpoint, round_: int, samples: int, run_dir: Path, spec: RolloutSpec, store,
+                 actors: int, on_update: Callable[[CollectStatus], None] | None = None):
+        if store is None:
+            raise InputError("a collection needs the run's replay store open (Services.open_store)")
+        self.ckpt, self.spec, self.store, self.actors = ckpt, spec, store, actors
+        self.samples, self.run_dir, self.on_update = samples, run_dir, on_update
+        before = store.figures()["stats"].get(round_, {}).get("samples", 0)
+        self.status = CollectStatus(round_, samples, before, stored=before, pool_target=actors)
 
     def publish(self) -> None:
         write_status(self.run_dir, self.status)
-        self.control.report.remote(self.status.to_json())
         if self.on_update:
             self.on_update(self.status)
 
     def run(self) -> CollectStatus:
-        status = self.status
+        status, r = self.status, self.status.round
         if status.stored < self.samples:
+            workers = [RolloutWorker(f"actor-{i}", self.ckpt, self.spec, r, slot_routes(i, r, self.spec.rollout),
+                                     self.store.add) for i in range(self.actors)]
             try:
-                self.resize()
-                while self.pending:
-                    self.step()
-                _refresh(status, self.store, self.round)
-                ray.get(self.store.close.remote())
+                while status.stored < self.samples:
+                    for i, w in enumerate(workers):
+                        status.actors[w.actor] = actor_figures(w.run(), i)
+                        refresh(status, self.store.figures())
+                        self.publish()
+                        if status.stored >= self.samples:
+                            break
             finally:
-                for a in list(self.pool):
-                    ray.kill(a, no_restart=True)
-        status.done, status.updated, status.pending = True, time.time(), 0
+                for w in workers:
+                    w.close()
+            for a in status.actors.values():
+                a["state"] = "retired"
+            self.store.close()
+        status.done, status.updated = True, time.time()
         self.publish()
         return status
-
-    def step(self) -> None:
-        """Wait (at most a second) for one chunk; refresh the figures and give the actor its next one."""
-        status = self.status
-        ready, _ = ray.wait(list(self.pending), num_returns=1, timeout=1.0)
-        if not ready:  # nobody finished a chunk this second: follow the target anyway
-            self.resize()
-            return
-        actor = self.pending.pop(ready[0])
-        i, name = self.pool[actor]
-        try:
-            stats = ray.get(ready[0])
-        except ray.exceptions.RayActorError:  # died (killed, OOM, node lost): replaced by resize()
-            status.failures += 1
-            self.remove(actor, "failed")
-            self.resize()
-            return
-        self.reported.add(actor)
-        status.actors[name] = {**stats, "state": "running", "index": i}
-        _refresh(status, self.store, self.round)
-        if status.stored < self.samples and i < self.resize():
-            self.pending[actor.run.remote()] = actor
-        else:  # surplus after a scale-down, or the round is complete: everything sent is acknowledged
-            ray.get(actor.retire.remote())
-            self.remove(actor, "retired")
-        self.publish()
-
-
-def collect(ckpt: Checkpoint, round_: int, samples: int, actors: int, run_dir: str, rollout: RolloutConfig,
-            takeover: TakeoverConfig, policy: PolicyConfig, demos: str | None = None,
-            on_update: Callable[[CollectStatus], None] | None = None, store=None, control=None,
-            expert: ExpertConfig | None = None) -> CollectStatus:
-    """Collect until the store holds ``samples`` takeover samples of ``round_`` (what an interrupted
-    collection of the round already stored counts: a resumed round is not collected twice).
-
-    ``actors`` is the pool's initial size; with ``control`` (a :class:`learner.pool.PoolControl`
-    actor that outlives the round, as in ``takead run``) the size it holds wins. A store or control
-    not given is started for this round and stopped after it."""
-    if samples < 1 or actors < 1:
-        raise InputError(f"samples and actors must be >= 1, got {samples}, {actors}")
-    run = Path(run_dir)
-    run.mkdir(parents=True, exist_ok=True)
-    own_store, own_control = store is None, control is None
-    store = store or start_store(str(run / "store"), takeover_schema(ckpt), demos)
-    control = control or start_control(actors, rollout.slots)
-    try:
-        return Collection(ckpt, round_, samples, run, rollout, takeover, policy, store, control, on_update,
-                          expert).run()
-    finally:
-        if own_store:  # a store of its own lives for this collection only (``takead run`` keeps one)
-            ray.kill(store, no_restart=True)
-        if own_control:
-            request_rollout_resources(0, rollout_resources(rollout))
-            ray.kill(control, no_restart=True)

@@ -10,14 +10,11 @@ start checkpoint's directory when it holds one, as a run's next round would.
 
 from __future__ import annotations
 
-import os
 from dataclasses import asdict
 from pathlib import Path
 
-import torch
-
 from actors.rollout import takeover_schema
-from learner.learner import Learner
+from learner.services import RoundLearner, learner_threads
 from learner.store import ReplayStore
 from takead.config import LearnerConfig
 from takead.errors import InputError
@@ -35,13 +32,10 @@ def learn_offline(init: str, store: str, round_: int, cfg: LearnerConfig, out: s
     replay = ReplayStore(store, takeover_schema(ckpt), demos, readonly=True)  # a collection may be writing there
     if not replay.shards([round_]):
         raise InputError(f"{store}: no shards of round {round_} (rounds there: {sorted(replay.stats())})")
-    torch.set_num_threads(cfg.threads or os.cpu_count() or 1)
-    torch.use_deterministic_algorithms(True)
-    learner = Learner(ckpt, cfg)
-    if (Path(init) / "learner.json").is_file():
-        learner.load_state(init)
-    losses = learner.train_round(replay.dagger_sources(round_), replay.simpo_sources(round_), progress)
+    learner = RoundLearner(ckpt, cfg, learner_threads(cfg), state_dir=init if (Path(init) / "learner.json").is_file()
+                           else None, progress=progress)
+    losses = learner.train_round(replay.dagger_sources(round_), replay.simpo_sources(round_))
     meta = {"round": round_, "offline": {"init": str(init), "store": str(store), "demos": demos},
             "learner": asdict(cfg), "losses": losses, "store": replay.stats()}
-    learner.checkpoint(out, ckpt.observation, ckpt.policy, meta)
+    learner.checkpoint(out, meta)
     return losses

@@ -41,6 +41,7 @@ class PoolControl:
         """The driver's latest collection status (collect-status JSON)."""
         self.status = doc
         tot = doc["totals"]
+        self.m_target.set(self.target)  # re-set with the others: Ray drops a gauge series not set for a while
         self.m_actors.set(doc["pool"]["running"] if not doc.get("done") else 0)
         self.m_rate.set(tot["env_steps_per_s"] if not doc.get("done") else 0.0)
         self.m_samples.set(tot["samples_per_s"])

@@ -18,21 +18,28 @@ node's metrics agent).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import itertools
+import time
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import asdict
+from pathlib import Path
 
 import ray
+import torch
 from ray.autoscaler.sdk import request_resources
 from ray.util import ActorPool
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
-from actors.rollout import RolloutWorker, Segment, slot_routes
+from actors.rollout import RolloutSpec, RolloutWorker, Segment, slot_routes, takeover_schema
+from learner.collect import CollectStatus, refresh, write_status
 from learner.pool import CONTROL_NAME, PoolControl
+from learner.services import RoundLearner, pretrain
 from learner.store import DaggerSources, ReplayStore
-from takead.config import ExpertConfig, PolicyConfig, RolloutConfig, TakeoverConfig
+from takead.config import LearnerConfig, RolloutConfig
 from takead.data import SampleSchema
 from takead.errors import InputError
-from takead.policy.checkpoint import unpack_checkpoint
+from takead.policy.checkpoint import Checkpoint, pack_checkpoint, unpack_checkpoint
 from takead.runtime import init_ray, local_instance
 from takead.telemetry import metric
 from takead.workers import PoolFactory, local_pool
@@ -93,11 +100,6 @@ class StoreActor(ReplayStore):
         self.m_lag.set(self.latest_version - seg.policy_version, {"actor": seg.actor})
         return ack
 
-    def figures(self) -> dict:
-        lat = sorted(self.write_seconds)
-        return {"stats": self.stats(), "write_p50_ms": 1000 * lat[len(lat) // 2] if lat else 0.0,
-                "write_max_ms": 1000 * lat[-1] if lat else 0.0, "recovered": self.recovered}
-
 
 class BoundedSink:
     """Send segments to the store with at most ``max_inflight`` awaiting acknowledgement."""
@@ -125,20 +127,11 @@ class BoundedSink:
 class RolloutActor:
     """A :class:`RolloutWorker` with its sink and metrics (a Ray actor)."""
 
-    def __init__(self, store, packed: dict, actor: str, slot: int, round_: int, policy: dict, takeover: dict,
-                 rollout: dict, expert: dict | None = None, threads: int = 1):
-        import torch
-
-        torch.set_num_threads(threads)
-        from takead.config import from_dict
-
-        ckpt = unpack_checkpoint(packed)
-        self.cfg = from_dict(RolloutConfig, rollout, "rollout")
-        self.sink = BoundedSink(store, self.cfg.max_inflight)
-        self.worker = RolloutWorker(actor, ckpt, from_dict(PolicyConfig, policy, "policy"),
-                                    from_dict(TakeoverConfig, takeover, "takeover"), self.cfg, round_,
-                                    slot_routes(slot, round_, self.cfg), self.sink,
-                                    from_dict(ExpertConfig, expert, "expert"))
+    def __init__(self, store, packed: dict, actor: str, slot: int, round_: int, spec: RolloutSpec):
+        torch.set_num_threads(1)  # actors run side by side (``policy.threads`` may say otherwise)
+        self.sink = BoundedSink(store, spec.rollout.max_inflight)
+        self.worker = RolloutWorker(actor, unpack_checkpoint(packed), spec, round_,
+                                    slot_routes(slot, round_, spec.rollout), self.sink)
         self.m_steps = metric("takead_env_steps")
         self.m_episodes = metric("takead_episodes")
         self.m_takeovers = metric("takead_takeovers")
@@ -175,11 +168,6 @@ class RolloutActor:
         self.m_rate.set(0.0, {"actor": self.worker.stats.actor})
         self.m_inflight.set(0.0, {"actor": self.worker.stats.actor})
 
-    def pid(self) -> int:
-        import os
-
-        return os.getpid()
-
 
 def start_store(root: str, schema: SampleSchema, demos: str | None = None, shard_samples: int = 5000):
     """The named store actor on the driver's node; reused if it already runs."""
@@ -201,40 +189,22 @@ def rollout_resources(rollout: RolloutConfig) -> dict:
     return bundle
 
 
-def start_rollout_actor(store, packed_ref, name: str, slot: int, round_: int, policy: PolicyConfig,
-                        takeover: TakeoverConfig, rollout: RolloutConfig, expert: ExpertConfig | None = None):
+def start_rollout_actor(store, packed_ref, name: str, slot: int, round_: int, spec: RolloutSpec):
     """One rollout actor. ``packed_ref`` is one object-store reference shared by all actors (never
     a copy per actor). A failed actor is replaced by the driver (a new slot)."""
-    custom = rollout_resources(rollout)
+    custom = rollout_resources(spec.rollout)
     cpus = custom.pop("CPU")
     return ray.remote(RolloutActor).options(name=f"takead-rollout-r{round_}-{name}", namespace=NAMESPACE,
                                             num_cpus=cpus, resources=custom, max_restarts=0).remote(
-        store, packed_ref, name, slot, round_, asdict(policy), asdict(takeover), asdict(rollout),
-        asdict(expert or ExpertConfig()))
+        store, packed_ref, name, slot, round_, spec)
 
 
-class LearnerActor:
-    """The learner as one Ray process: reads the store's shards (same node), trains, checkpoints."""
+class LearnerActor(RoundLearner):
+    """The round's learner as one Ray process, with its metrics: reads the store's shards (same
+    node), trains, checkpoints."""
 
-    def __init__(self, packed: dict, cfg: dict, tensorboard: str | None = None, state_dir: str | None = None,
-                 threads: int = 1):
-        import torch
-
-        from learner.learner import Learner
-        from takead.config import LearnerConfig, from_dict
-
-        torch.set_num_threads(threads)
-        torch.use_deterministic_algorithms(True)  # with the fixed sample order and threads: bit-reproducible
-        self.threads = threads
-        writer = None
-        if tensorboard:
-            from torch.utils.tensorboard import SummaryWriter
-
-            writer = SummaryWriter(tensorboard)
-        self.ckpt = unpack_checkpoint(packed)
-        self.learner = Learner(self.ckpt, from_dict(LearnerConfig, cfg, "learner"), writer)
-        if state_dir:
-            self.learner.load_state(state_dir)
+    def __init__(self, packed: dict, cfg: LearnerConfig, tensorboard: str | None, state_dir: str | None, threads: int):
+        super().__init__(unpack_checkpoint(packed), cfg, threads, tensorboard, state_dir, self._progress)
         self.m_loss, self.m_rate = metric("takead_learner_loss"), metric("takead_learner_samples_per_s")
         self.m_lag, self.m_version = metric("takead_learner_version_lag"), metric("takead_learner_version")
         self.m_version.set(self.learner.version)
@@ -246,35 +216,22 @@ class LearnerActor:
                 self.m_lag.set(m["version_lag"], {"stage": stage})
 
     def train_round(self, dagger_sources: DaggerSources, simpo_sources: list[str]) -> dict:
-        out = self.learner.train_round(dagger_sources, simpo_sources, self._progress)
+        out = super().train_round(dagger_sources, simpo_sources)
         for stage, m in out.items():
             if "samples_per_s" in m:
                 self.m_rate.set(m["samples_per_s"], {"stage": stage})
-                m["threads"] = self.threads
         return out
 
     def checkpoint(self, directory: str, meta: dict) -> int:
-        """Publish the next version and save it (weights + optimizer/RNG state) to ``directory``."""
-        version = self.learner.checkpoint(directory, self.ckpt.observation, self.ckpt.policy, meta)
+        version = super().checkpoint(directory, meta)
         self.m_version.set(version)
         return version
 
 
-def start_learner(packed_ref, cfg, tensorboard: str | None = None, state_dir: str | None = None):
+def start_learner(packed_ref, cfg: LearnerConfig, tensorboard: str | None = None, state_dir: str | None = None):
     """The learner actor, placed by :func:`learner_options` (the store's node; its GPU if any)."""
     opts, threads = learner_options(cfg.device)
-    return ray.remote(LearnerActor).options(**opts).remote(packed_ref, asdict(cfg), tensorboard, state_dir,
-                                                           cfg.threads or threads)
-
-
-def _pretrain(demo_dir: str, ckpt_dir: str, tensorboard: str, model_cfg, pretrain_cfg, policy: dict,
-              threads: int, meta: dict | None) -> dict:
-    import torch
-
-    from takead.policy.train import pretrain_checkpoint
-
-    torch.set_num_threads(threads)
-    return pretrain_checkpoint(demo_dir, ckpt_dir, model_cfg, pretrain_cfg, policy, tensorboard, log=print, meta=meta)
+    return ray.remote(LearnerActor).options(**opts).remote(packed_ref, cfg, tensorboard, state_dir, cfg.threads or threads)
 
 
 def pretrain_remote(demo_dir: str, ckpt_dir: str, tensorboard: str, model_cfg, pretrain_cfg, policy: dict,
@@ -282,7 +239,7 @@ def pretrain_remote(demo_dir: str, ckpt_dir: str, tensorboard: str, model_cfg, p
     """Imitation pre-training as a Ray task placed like the learner (driver's node, its GPU if any);
     the checkpoint (with ``meta`` in its config) is written to ``ckpt_dir`` on that node."""
     opts, threads = learner_options(pretrain_cfg.device)
-    task = ray.remote(_pretrain).options(max_retries=0, **opts)
+    task = ray.remote(pretrain).options(max_retries=0, **opts)
     return ray.get(task.remote(demo_dir, ckpt_dir, tensorboard, model_cfg, pretrain_cfg, policy, threads, meta))
 
 
@@ -299,8 +256,6 @@ def start_control(actors: int, slots: int):
 
 def get_control():
     """The running collection's control actor (``ValueError`` naming the problem if none runs)."""
-    from learner.roles import NAMESPACE
-
     try:
         return ray.get_actor(CONTROL_NAME, namespace=NAMESPACE)
     except ValueError:
@@ -327,6 +282,110 @@ def live_figures() -> dict:
     except ValueError:
         doc["store"] = None
     return doc
+
+# -- one round's collection on Ray ------------------------------------------------------------------
+class Collection:
+    """One round's pool of rollout actors: it follows the control's target, keeps one chunk in
+    flight per actor, and publishes the status after every chunk, until the store holds
+    ``samples`` takeover samples of the round."""
+
+    def __init__(self, ckpt: Checkpoint, round_: int, samples: int, run_dir: Path, spec: RolloutSpec, store, control,
+                 on_update: Callable[[CollectStatus], None] | None):
+        self.round, self.samples, self.run_dir, self.spec = round_, samples, run_dir, spec
+        self.store, self.control, self.on_update = store, control, on_update
+        ray.get(store.set_latest_version.remote(ckpt.version))
+        before = ray.get(store.figures.remote())["stats"].get(round_, {}).get("samples", 0)
+        self.status = CollectStatus(round_, samples, before, stored=before)
+        self.packed = ray.put(pack_checkpoint(ckpt)) if before < samples else None
+        self.bundle = rollout_resources(spec.rollout)
+        self.slots = itertools.count()  # every actor started gets a fresh slot (its own routes)
+        self.generation: dict[int, int] = {}  # pool index -> actors started for it
+        self.pool: dict = {}  # actor handle -> (index, name)
+        self.reported: set = set()  # actors that returned a chunk
+        self.pending: dict = {}  # chunk ref -> actor handle
+        self.requested: int | None = None  # rollout bundles asked of the autoscaler
+
+    def launch(self, i: int) -> None:
+        g = self.generation[i] = self.generation.get(i, -1) + 1
+        name = f"actor-{i}" + (f".{g}" if g else "")
+        a = start_rollout_actor(self.store, self.packed, name, next(self.slots), self.round, self.spec)
+        self.pool[a] = (i, name)
+        self.pending[a.run.remote()] = a
+
+    def remove(self, actor, state: str) -> None:
+        _, name = self.pool.pop(actor)
+        self.reported.discard(actor)
+        if name in self.status.actors:
+            self.status.actors[name]["state"] = state
+        ray.kill(actor, no_restart=True)
+
+    def resize(self) -> int:
+        """Meet the control's target (returned): start missing indices; drop surplus actors that never reported."""
+        status = self.status
+        target = status.pool_target = ray.get(self.control.target_actors.remote())
+        if target != self.requested:
+            request_rollout_resources(target, self.bundle)
+            self.requested = target
+        live = {i for i, _ in self.pool.values()}
+        for i in range(target):
+            if i not in live and status.stored < self.samples:
+                self.launch(i)
+        for a, (i, _) in list(self.pool.items()):
+            if a not in self.reported and (i >= target or status.stored >= self.samples):
+                for ref in [r for r, x in self.pending.items() if x is a]:
+                    del self.pending[ref]
+                self.remove(a, "retired")
+        status.pending = sum(a not in self.reported for a in self.pool)
+        return target
+
+    def publish(self) -> None:
+        write_status(self.run_dir, self.status)
+        self.control.report.remote(self.status.to_json())
+        if self.on_update:
+            self.on_update(self.status)
+
+    def run(self) -> CollectStatus:
+        status = self.status
+        if status.stored < self.samples:
+            try:
+                self.resize()
+                while self.pending:
+                    self.step()
+                refresh(status, ray.get(self.store.figures.remote()))
+                ray.get(self.store.close.remote())
+            finally:
+                for a in list(self.pool):
+                    ray.kill(a, no_restart=True)
+        status.done, status.updated, status.pending = True, time.time(), 0
+        self.publish()
+        return status
+
+    def step(self) -> None:
+        """Wait (at most a second) for one chunk; refresh the figures and give the actor its next one."""
+        status = self.status
+        ready, _ = ray.wait(list(self.pending), num_returns=1, timeout=1.0)
+        if not ready:  # nobody finished a chunk this second: follow the target anyway
+            self.resize()
+            return
+        actor = self.pending.pop(ready[0])
+        i, name = self.pool[actor]
+        try:
+            stats = ray.get(ready[0])
+        except ray.exceptions.RayActorError:  # died (killed, OOM, node lost): replaced by resize()
+            status.failures += 1
+            self.remove(actor, "failed")
+            self.resize()
+            return
+        self.reported.add(actor)
+        status.actors[name] = {**stats, "state": "running", "index": i}
+        refresh(status, ray.get(self.store.figures.remote()))
+        if status.stored < self.samples and i < self.resize():
+            self.pending[actor.run.remote()] = actor
+        else:  # surplus after a scale-down, or the round is complete: everything sent is acknowledged
+            ray.get(actor.retire.remote())
+            self.remove(actor, "retired")
+        self.publish()
+
 
 # -- worker pools (evaluation routes, demonstrations) ----------------------------------------------
 class RayPool:
@@ -363,3 +422,78 @@ class RayPool:
 def pools(workers: int) -> PoolFactory:
     """Ray actors for ``workers`` > 1, this process otherwise (what every ``--workers`` means)."""
     return RayPool if workers > 1 else local_pool
+
+
+# -- the round loop's services on Ray --------------------------------------------------------------
+class Remote:
+    """A Ray actor handle whose methods answer synchronously (what the services' protocols say)."""
+
+    def __init__(self, handle):
+        self.handle = handle
+
+    def __getattr__(self, name: str):
+        method = getattr(self.handle, name)
+        return lambda *args: ray.get(method.remote(*args))
+
+
+class RayServices:
+    """The round loop's services (:class:`learner.services.Services`) as Ray actors and tasks on a
+    local instance of ``cpus`` CPUs or the cluster ``RAY_ADDRESS`` names: the named store and pool
+    control on the driver's node, ``actors`` rollout actors (the control's target, ``takead
+    scale``), the learner and pre-training beside the store, worker pools of Ray actors."""
+
+    def __init__(self, cpus: int, actors: int, slots: int):
+        init_ray(num_cpus=cpus)
+        self.actors, self.slots = actors, slots
+        self.store = self.control = None
+        self.bundle: dict = {}
+
+    def pools(self, workers: int) -> PoolFactory:
+        return pools(workers)
+
+    def pretrain(self, demo_dir, ckpt_dir, tensorboard, model, cfg, policy, meta) -> dict:
+        return pretrain_remote(demo_dir, ckpt_dir, tensorboard, model, cfg, policy, meta)
+
+    def open_store(self, root: str, schema: SampleSchema, demos: str | None) -> Remote:
+        if self.store is None:
+            self.store = start_store(root, schema, demos)
+        return Remote(self.store)
+
+    def collect(self, ckpt, round_, samples, run_dir, spec, on_update) -> CollectStatus:
+        if self.control is None:
+            self.control = start_control(self.actors, self.slots)  # `takead scale` resizes the pool
+        self.bundle = rollout_resources(spec.rollout)
+        return Collection(ckpt, round_, samples, Path(run_dir), spec, self.store, self.control, on_update).run()
+
+    @contextmanager
+    def learner(self, ckpt, cfg, tensorboard, state_dir) -> Iterator[Remote]:
+        handle = start_learner(ray.put(pack_checkpoint(ckpt)), cfg, tensorboard, state_dir)
+        try:
+            yield Remote(handle)
+        finally:
+            ray.kill(handle)
+
+    def close(self) -> None:
+        if self.control is not None:
+            request_rollout_resources(0, self.bundle)
+            ray.kill(self.control, no_restart=True)
+            self.control = None
+        if self.store is not None:
+            ray.kill(self.store)
+            self.store = None
+
+
+def collect(ckpt: Checkpoint, round_: int, samples: int, actors: int, run_dir: str, spec: RolloutSpec,
+            demos: str | None = None, on_update: Callable[[CollectStatus], None] | None = None) -> CollectStatus:
+    """One collection round on Ray with a store and pool control of its own (``takead collect``):
+    until ``run_dir/store`` holds ``samples`` samples of ``round_`` (what an interrupted collection
+    there already stored counts)."""
+    if samples < 1 or actors < 1:
+        raise InputError(f"samples and actors must be >= 1, got {samples}, {actors}")
+    Path(run_dir).mkdir(parents=True, exist_ok=True)
+    services = RayServices(actors, actors, spec.rollout.slots)
+    try:
+        services.open_store(str(Path(run_dir) / "store"), takeover_schema(ckpt), demos)
+        return services.collect(ckpt, round_, samples, run_dir, spec, on_update)
+    finally:
+        services.close()

@@ -3,7 +3,9 @@ the learner samples (a plain class; :mod:`learner.roles` makes it one Ray actor)
 
 Layout under ``root``::
 
-    round-000/shard-0000.mcap ...   takeover samples of round 0 (a new shard every ``shard_samples``)
+    round-01/shard-0000.mcap ...    samples of round 1 (a new shard every ``shard_samples``; the run's round
+                                    name, :func:`learner.rundir.round_name`; a store from before reads its
+                                    round-001 alike)
     index.jsonl                     one line per segment: stored (shard, samples) or discarded (reason)
 
 :meth:`add` checks every sample against the schema, appends it, flushes the chunk and fsyncs the
@@ -28,6 +30,7 @@ from collections import defaultdict
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from learner.rundir import round_name
 from takead.data import DataError, SampleSchema, SampleWriter, check_file, count_samples
 from takead.data.mcap_io import mcap_files
 from takead.io import atomic_path
@@ -132,7 +135,7 @@ class ReplayStore:
         if self._writer is not None and (self._writer_round != round_ or self._writer.samples >= self.shard_samples):
             self.close()
         if self._writer is None:
-            d = self.root / f"round-{round_:03d}"
+            d = self.root / round_name(round_)
             d.mkdir(exist_ok=True)
             n = len(list(d.glob("shard-*.mcap")))
             while (d / f"shard-{n:04d}.mcap").exists():
@@ -310,6 +313,12 @@ class ReplayStore:
                                  "policy": s["policy_samples"]},
                       "expert_labels": s["samples"] + s["policy_samples"]}
         return out
+
+    def figures(self) -> dict:
+        """What a collection shows of the store: :meth:`stats`, write latency, recovered shards."""
+        lat = sorted(self.write_seconds)
+        return {"stats": self.stats(), "write_p50_ms": 1000 * lat[len(lat) // 2] if lat else 0.0,
+                "write_max_ms": 1000 * lat[-1] if lat else 0.0, "recovered": self.recovered}
 
     def samples_on_disk(self, round_: int) -> int:
         self.close()

@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
 
+from learner.rundir import RunDir
 from takead.errors import InputError
 from takead.io import atomic_path, write_json
 
@@ -51,7 +52,6 @@ ZERO_SHOT = ("highway-fast-v0", "merge-v0", "roundabout-v0", "intersection-v0")
 # adds the route post-optimisation improved most and the one it worsened most)
 VIDEO_ROUTES = (("obstacle_overtake", 1_000_002), ("two_way_overtake", 1_000_001), ("hard_brake", 1_000_000))
 TIMES = "times.json"
-CHOSEN = "chosen.json"  # learner.run.CHOSEN: which round a run chose on val
 SAME_AS = "t5-same-as.json"  # Table V variants that are another run's first round(s): {t5-NAME-sS: that run}
 # Table I/II's reference rows: the rule-based baseline, the privileged expert, and the expert through
 # the policy's control bins (what the bins can drive)
@@ -108,6 +108,9 @@ class ExperimentConfig:
     """Extra ``section.field=value`` for every run (e.g. a smaller budget)."""
     eval_routes: int | None = None
     """Evaluate on the first N test routes only (None: the whole test split)."""
+    local: bool = False
+    """Every run's services in this process (``takead run --local``); demos and evaluation on
+    ``workers`` Ray workers still, as ``--workers`` says."""
     log: Callable[[str], None] = field(default=print, compare=False)
 
     def __post_init__(self) -> None:
@@ -158,17 +161,7 @@ def strategy_run(work: Path, name: str, seed: int) -> Path:
 
 def chosen_checkpoint(run_dir: Path) -> Path:
     """The checkpoint of the round a finished ``takead run`` chose on val (its ``chosen.json``)."""
-    path = run_dir / CHOSEN
-    if not path.is_file():
-        raise InputError(f"{path}: missing (the run has not finished, or ran with run.test_chosen=false)")
-    ckpt = Path(json.loads(path.read_text())["checkpoint"])
-    return ckpt if ckpt.is_absolute() else run_dir / ckpt
-
-
-def _collected(run_dir: Path) -> bool:
-    """Whether the run in ``run_dir`` has finished its round-1 collection."""
-    path = run_dir / "progress.json"
-    return path.is_file() and "r1/collect" in json.loads(path.read_text())["done"]
+    return RunDir(run_dir).chosen_checkpoint()
 
 
 class Runner:
@@ -249,9 +242,9 @@ class Runner:
 
         request = self._request(seed, name, extra, rounds, collected)
         self.cfg.log(f"post-optimising {Path(request.out).name} from {Path(request.init).name}")
-        run(request, auto_resume=True, log=self.cfg.log)
+        run(request, auto_resume=True, log=self.cfg.log, local=self.cfg.local)
         out = Path(request.out)
-        return self._tested(out, out / f"round-{rounds:02d}" if rounds is not None else chosen_checkpoint(out), seed)
+        return self._tested(out, RunDir(out).round(rounds) if rounds is not None else chosen_checkpoint(out), seed)
 
     def _request(self, seed: int, name: str, extra: list[str], rounds: int | None, collected: Path | None):
         from learner.run import RunRequest
@@ -317,7 +310,7 @@ class Runner:
                     self.cfg.log(f"{key}: the same run as {src.name}'s first {k} round(s); reading those")
                     write_json(self.work / SAME_AS, same := {**same, key: src.name})
                 if key in same:
-                    self._tested(self.work / same[key], self.work / same[key] / f"round-{k:02d}", seed, f"t5-{name}")
+                    self._tested(self.work / same[key], RunDir(self.work / same[key]).round(k), seed, f"t5-{name}")
                     continue
                 out = self.post(seed, key, extra, k, collected=src)
                 src = src or out
@@ -326,14 +319,12 @@ class Runner:
         """Where seed's Table V variants take their round-1 takeovers from: ``REFERENCE_ROW``'s run if
         it had collected them when the first variant started (``all`` runs the rows first); None: the
         first variant collects them for the others."""
-        from learner.run import saved_request
-
-        first = self.work / f"t5-{next(iter(STRATEGIES))}-s{seed}" / "run.json"
-        if first.is_file():  # decided when the first variant started: keep it
-            src = saved_request(json.loads(first.read_text()), first.parent).get("collected")
+        first = RunDir(self.work / f"t5-{next(iter(STRATEGIES))}-s{seed}")
+        if first.exists():  # decided when the first variant started: keep it
+            src = first.request().get("collected")
             return Path(src) if src else None
         reference = self.work / f"{REFERENCE_ROW}-s{seed}"
-        return reference if _collected(reference) else None
+        return reference if "r1/collect" in RunDir(reference).done() else None
 
     def simpo(self) -> None:
         """Per seed and y_l: SimPO from ``SIMPO_ROW``'s chosen checkpoint on that round's takeover
@@ -346,9 +337,9 @@ class Runner:
 
         for seed in self.cfg.seeds:
             run_dir = self.work / f"{SIMPO_ROW}-s{seed}"
-            if not (run_dir / CHOSEN).is_file():  # not finished: run it (a finished one is only read)
+            if RunDir(run_dir).chosen() is None:  # not finished: run it (a finished one is only read)
                 run_dir = self.row_run(SIMPO_ROW, seed)
-            start, rnd = chosen_checkpoint(run_dir), json.loads((run_dir / CHOSEN).read_text())["round"]
+            start, rnd = chosen_checkpoint(run_dir), RunDir(run_dir).chosen()["round"]
             self._tested(run_dir, start, seed)  # the DAgger round's own test (the pair's base), if not yet
             if rnd < 1:  # no DAgger round to add SimPO to
                 self.cfg.log(f"{run_dir.name} chose round 0 (the IL) on val: no SimPO pair for seed {seed}")
@@ -376,7 +367,7 @@ class Runner:
         # the IL checkpoint always; REFERENCE_ROW's once its run has finished (``all`` runs it first)
         seed = self.cfg.seeds[0]
         ckpts = {"il": self.il(seed)}
-        if (self.work / f"{REFERENCE_ROW}-s{seed}" / CHOSEN).is_file():
+        if RunDir(self.work / f"{REFERENCE_ROW}-s{seed}").chosen() is not None:
             ckpts[REFERENCE_ROW] = chosen_checkpoint(self.work / f"{REFERENCE_ROW}-s{seed}")
         for row, ckpt in ckpts.items():
             out = self.work / f"ablation-{row}.json"

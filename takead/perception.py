@@ -24,6 +24,7 @@ from highway_env.envs.common.observation import ObservationType
 from highway_env.vehicle.objects import Landmark
 
 from takead.config import ObservationConfig
+from takead.frame import to_ego
 from takead.road.route import COMMANDS, LANE_FOLLOW, RouteTracker
 from takead.road.traffic import REGULATION_STATES
 
@@ -74,12 +75,6 @@ def observation_space(cfg: ObservationConfig) -> spaces.Dict:
     })
 
 
-def _to_ego(points: np.ndarray, origin: np.ndarray, heading: float) -> np.ndarray:
-    c, s = np.cos(heading), np.sin(heading)
-    d = points - origin
-    return np.stack([d[..., 0] * c + d[..., 1] * s, -d[..., 0] * s + d[..., 1] * c], axis=-1)
-
-
 class SceneObserver:
     """Builds observations (and the matching noise-free truth) for one episode."""
 
@@ -123,7 +118,7 @@ class SceneObserver:
         sirens = [v.position for v in road.vehicles if v is not ego and getattr(v, "is_emergency", False)]
         if not sirens:
             return 0.0
-        xy = _to_ego(np.asarray(sirens, dtype=np.float64), origin, heading)
+        xy = to_ego(np.asarray(sirens, dtype=np.float64), origin, heading)
         return float(np.any((xy[:, 0] < 0) & (np.hypot(xy[:, 0], xy[:, 1]) <= self.cfg.siren_range)))
 
     # -- agents -------------------------------------------------------------------------------
@@ -137,7 +132,7 @@ class SceneObserver:
         if not others:
             return out, truth, ids
         pos = np.array([o.position for o in others], dtype=np.float64)
-        xy = _to_ego(pos, origin, heading)
+        xy = to_ego(pos, origin, heading)
         inside = np.flatnonzero(self._in_box(xy))
         if inside.size == 0:
             return out, truth, ids
@@ -187,7 +182,7 @@ class SceneObserver:
         lanes = np.zeros((cfg.max_lanes, cfg.lane_points, 2), dtype=np.float32)
         attrs = np.zeros((cfg.max_lanes, len(LANE_FEATURES)), dtype=np.float32)
         cache = self.lane_cache(road.network)
-        xy = _to_ego(cache.points, origin, heading)
+        xy = to_ego(cache.points, origin, heading)
         idx = np.flatnonzero(self._in_box(xy))
         if idx.size == 0:
             return lanes, attrs
@@ -221,7 +216,7 @@ class SceneObserver:
                         attrs[row, 3:3 + len(REGULATION_STATES)] = 0.0
                         attrs[row, 3 + state] = 1.0
                         p = road.network.get_lane(index).position(line.s, 0.0)
-                        attrs[row, -2:] = _to_ego(np.asarray(p), origin, heading)
+                        attrs[row, -2:] = to_ego(np.asarray(p), origin, heading)
                         break
         return lanes, attrs
 

@@ -22,11 +22,11 @@ import statistics
 from pathlib import Path
 
 from actors.takeover import TRIGGERS
+from learner.rundir import RunDir, round_name
 from learner.store import LABEL_KINDS
 from takead.breakdown import pooled_interval
 from takead.errors import InputError
 from takead.experiments import (
-    CHOSEN,
     ORACLE_ROW,
     PAPER_ROW,
     REFERENCE_ROW,
@@ -66,10 +66,10 @@ def _strip(doc: dict) -> dict:
     return {k: v for k, v in doc.items() if k not in ("routes", "row", "seed")}
 
 
-def _stage_marks(run_json: Path) -> tuple[str, ...]:
+def _stage_marks(run: RunDir) -> tuple[str, ...]:
     """Table V's ✓/× for trajectory DAgger, trajectory SimPO, control DAgger, control SimPO, read
     from the run's own config (what it ran, whatever the preset's defaults are today)."""
-    learner = json.loads(run_json.read_text())["config"]["learner"]
+    learner = run.doc()["config"]["learner"]
     return tuple("✓" if learner[branch] and learner[stage] else "×"
                  for branch in ("trajectory", "control") for stage in ("dagger", "simpo"))
 
@@ -106,7 +106,7 @@ def round_labels(run: Path, r: int) -> dict | None:
     written (``round-RR/config.json``: ``meta.store[RR]``): every one (``expert_labels``) and by where
     they sit (``labels``; ``takeover`` and ``pre`` None where that store did not tell them apart);
     None if the round has no checkpoint."""
-    stats = ((read_json(run / f"round-{r:02d}" / "config.json") or {}).get("meta", {}).get("store") or {}).get(str(r))
+    stats = ((read_json(RunDir(run).round(r) / "config.json") or {}).get("meta", {}).get("store") or {}).get(str(r))
     if stats is None:
         return None
     return {"expert_labels": stats["samples"] + stats["policy_samples"],
@@ -133,7 +133,7 @@ def _with_labels(run: Path, record: dict) -> dict:
     r = record["round"]
     total, own = cumulative_labels(run, r), round_labels(run, r) if r else None
     km = record.get("collection_km") or \
-        ((read_json(run / f"round-{r:02d}" / "collect.json") or {}).get("totals") or {}).get("km")
+        ((read_json(RunDir(run).round(r) / "collect.json") or {}).get("totals") or {}).get("km")
     return {**record, "cumulative_expert_labels": total and total["expert_labels"],
             "cumulative_labels": total and total["labels"],
             "expert_labels_per_km": own["expert_labels"] / km if own and km else None}
@@ -201,7 +201,7 @@ class Report:
                 if td:
                     l2 = read_json(final / "l2.json") or {}
                     run = self.work / f"{row}-s{s}"
-                    chosen = read_json(run / CHOSEN)["round"]
+                    chosen = RunDir(run).chosen()["round"]
                     labels = cumulative_labels(run, chosen) or {"expert_labels": None, "labels": None}
                     rows.setdefault(row, []).append({**_strip(td), "seed": s, "l2": l2.get("l2/mean"), "round": chosen,
                                                      **labels})
@@ -212,7 +212,7 @@ class Report:
     def final(self, row: str, seed: int) -> Path | None:
         """The checkpoint the tables report for ``{row}-s{seed}``: the round its run chose on val."""
         run = self.work / f"{row}-s{seed}"
-        return chosen_checkpoint(run) if (run / CHOSEN).is_file() else None
+        return chosen_checkpoint(run) if RunDir(run).chosen() is not None else None
 
     def before_table1(self) -> dict[str, list[dict]]:
         """Table I/II rows of the earlier generation (``before.json``), by row."""
@@ -226,8 +226,7 @@ class Report:
 
     def run_rounds(self, name: str) -> list[dict] | None:
         """The round records of the run ``name`` (its summary.json, or progress.json while running)."""
-        run = self.work / name
-        return read_json(run / "summary.json") or (read_json(run / "progress.json") or {}).get("rounds")
+        return RunDir(self.work / name).rounds()
 
     def rounds(self, row: str) -> dict[int, list[dict]]:
         """Per seed: the round records of ``{row}-s{seed}``, with their expert labels (:func:`_with_labels`)."""
@@ -397,7 +396,7 @@ class Report:
     def table5(self) -> str:
         """The paper's Table V layout: which stage runs on which branch, after ``strategy_rounds`` rounds,
         mean ± std over seeds and the paired difference to each seed's IL policy."""
-        r = f"round-{self.cfg.strategy_rounds:02d}"
+        r = round_name(self.cfg.strategy_rounds)
         rows = [("1", "IL (no post-optimisation)", lambda s: self.work / f"il-s{s}"),
                 ("2", "dagger-only", lambda s: strategy_run(self.work, "dagger-only", s) / r),
                 ("3", "simpo-only", lambda s: strategy_run(self.work, "simpo-only", s) / r),
@@ -414,7 +413,7 @@ class Report:
             docs = found[key]
             if not docs:
                 continue
-            marks = _stage_marks(path(next(iter(docs))).parent / "run.json") if key != "1" else ("×",) * 4
+            marks = _stage_marks(RunDir(path(next(iter(docs))).parent)) if key != "1" else ("×",) * 4
             if key in ("4", "5") and "✓" not in (marks[1], marks[3]):
                 name += " — DAgger alone, no preference stage"  # the preset's SimPO is off: say so in the row
             shown = name + (_same_as_note({s: path(s).parent.name for s in docs}, self.cfg.strategy_rounds)
@@ -441,7 +440,7 @@ class Report:
             for s in self.cfg.seeds:
                 d = self.work / f"simpo-{rejected}-s{s}"
                 new, start = read_json(d / "eval.json"), self.work / f"{SIMPO_ROW}-s{s}"
-                if not new or not (start / "chosen.json").is_file():
+                if not new or RunDir(start).chosen() is None:
                     continue
                 pairs.append((s, read_json(chosen_checkpoint(start) / "eval.json"), new))
                 metrics.append(json.loads((d / "config.json").read_text())["meta"]["losses"]["simpo"])
@@ -528,8 +527,8 @@ class Report:
         kept = {r["row"]: r["seconds"] for r in previous or [] if r.get("table") == "wall-times"}
         times = dict(read_json(self.work / TIMES) or {})
         for run in sorted(self.work.glob("*-s[0-9]*")) + sorted(self.work.glob("t5-*")):
-            stages = (read_json(run / "progress.json") or {}).get("seconds")
-            if stages and (run / "summary.json").is_file():  # finished runs only
+            stages = (read_json(run / RunDir.PROGRESS) or {}).get("seconds")
+            if stages and (run / RunDir.SUMMARY).is_file():  # finished runs only
                 times[run.name] = sum(stages.values())
         groups = [("demos", "`takead experiment il` (first step)", lambda k: k == "demos"),
                   ("baselines", "`takead experiment baselines`", lambda k: k.startswith("eval-")),

@@ -24,7 +24,7 @@ from support import RUN_MARK, processes_with, stray_processes
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
-pytestmark = [pytest.mark.ray, pytest.mark.timeout(1500)]
+pytestmark = [pytest.mark.ray, pytest.mark.e2e, pytest.mark.timeout(1500)]
 
 
 def _free_port(host: str) -> int:
@@ -280,7 +280,7 @@ def test_ray_job_submit_runs_takead_run_smoke(cluster, tmp_path):
     assert placed["LearnerActor"] == placed["StoreActor"] == {"127.0.0.2"}, placed  # with the driver
     tasks = json.loads(cluster.ray("list", "tasks", "--address", cluster.dashboard, "--detail", "--format", "json",
                                    "--limit", "10000").stdout)
-    assert {nodes[t["node_id"]] for t in tasks if t["name"] == "_pretrain"} == {"127.0.0.2"}  # pre-training too
+    assert {nodes[t["node_id"]] for t in tasks if t["name"] == "pretrain"} == {"127.0.0.2"}  # pre-training too
     # a retried job with the same command continues the finished run instead of starting over
     again = _submit(cluster, "takead-smoke-retry", *args)
     assert "done before, skipped" in again.stdout + again.stderr

@@ -9,7 +9,7 @@ import pytest
 import torch
 from support import local_metrics_url, scene_messages, wait_for_metrics
 
-from actors.rollout import RolloutWorker, Segment, slot_routes, takeover_schema
+from actors.rollout import RolloutSpec, RolloutWorker, Segment, slot_routes, takeover_schema
 from actors.takeover import TakeoverMonitor, discard_reason
 from learner.store import ReplayStore
 from takead.config import ConfigError, LearnerConfig, PolicyConfig, RolloutConfig, TakeoverConfig
@@ -103,7 +103,7 @@ def worker_segments(tiny_ckpt):
     ck = load_checkpoint(tiny_ckpt)
     cfg = RolloutConfig(envs=2)
     segs = []
-    w = RolloutWorker("a0", ck, PolicyConfig(), TakeoverConfig(), cfg, 1, slot_routes(0, 1, cfg), segs.append)
+    w = RolloutWorker("a0", ck, RolloutSpec(cfg), 1, slot_routes(0, 1, cfg), segs.append)
     stats = w.run(120)
     return w, segs, stats, ck
 
@@ -142,7 +142,7 @@ def test_pre_trigger_and_policy_samples_carry_the_experts_label_at_the_policys_s
     # the speed trigger, not the steer one: a random policy then drives often enough to have steps of its own
     take = TakeoverConfig(pre_window=1.0, record_policy=True, steer_trigger=False, speed_trigger=True, speed_threshold=10.0)
     segs = []
-    w = RolloutWorker("a0", ck, PolicyConfig(), take, cfg, 1, slot_routes(0, 1, cfg), segs.append)
+    w = RolloutWorker("a0", ck, RolloutSpec(cfg, take), 1, slot_routes(0, 1, cfg), segs.append)
     stats = w.run(120)
     schema = takeover_schema(ck)
     decoded = [(seg, [schema.decode(b) for b in seg.samples]) for seg in segs if not seg.discarded]
@@ -169,7 +169,7 @@ def test_the_onnx_backend_collects_what_eager_collects(worker_segments):
     _, eager_segs, eager_stats, ck = worker_segments
     cfg = RolloutConfig(envs=2)
     segs = []
-    w = RolloutWorker("a0", ck, PolicyConfig(backend="onnx"), TakeoverConfig(), cfg, 1, slot_routes(0, 1, cfg), segs.append)
+    w = RolloutWorker("a0", ck, RolloutSpec(cfg, policy=PolicyConfig(backend="onnx")), 1, slot_routes(0, 1, cfg), segs.append)
     stats = w.run(120)
 
     def key(s):
@@ -272,22 +272,21 @@ def test_store_refuses_a_bad_segment_and_keeps_what_it_has(worker_segments, tmp_
     assert store.dagger_sources(1).demos == ["demos/"] and store.samples_on_disk(1) == len(good.samples)
     store.add(Segment(**{**good.__dict__, "round": 2}))
     store.add(Segment(**{**good.__dict__, "round": 3}))
-    rounds_of = lambda files: sorted({int(f.split("round-")[1][:3]) for f in files if "round-" in f})  # noqa: E731
+    rounds_of = lambda files: sorted({int(f.split("round-")[1].split("/")[0]) for f in files if "round-" in f})  # noqa: E731
     assert rounds_of(store.dagger_sources(2).takeovers) == [1, 2]  # DAgger: all so far
     assert rounds_of(store.simpo_sources(2)) == [2] and rounds_of(store.dagger_sources(3).takeovers) == [1, 2, 3]  # SimPO
 
 
 @pytest.mark.ray
 def test_collect_round_on_ray_with_two_actors(ray_local, tiny_ckpt, tmp_path, capsys):
-    from learner.collect import collect, read_status
-    from learner.roles import start_control, start_store
+    from learner.collect import read_status
+    from learner.roles import RayServices
     from takead.cli import main
 
     ck = load_checkpoint(tiny_ckpt)
-    store = start_store(str(tmp_path / "store"), takeover_schema(ck))
-    control = start_control(2, 256)
-    status = collect(ck, 1, 40, 2, str(tmp_path), RolloutConfig(chunk_steps=40), TakeoverConfig(), PolicyConfig(),
-                     store=store, control=control)
+    services = RayServices(2, 2, 256)
+    services.open_store(str(tmp_path / "store"), takeover_schema(ck), None)
+    status = services.collect(ck, 1, 40, str(tmp_path), RolloutSpec(RolloutConfig(chunk_steps=40)), None)
     # both started; one that had not reported when the target was met is stopped, not waited for
     assert status.done and status.new >= 40 and set(status.actors) <= {"actor-0", "actor-1"} and status.actors
     doc = read_status(tmp_path)
@@ -305,9 +304,8 @@ def test_collect_round_on_ray_with_two_actors(ray_local, tiny_ckpt, tmp_path, ca
     wait_for_metrics(local_metrics_url(), ["ray_takead_env_steps_total", "ray_takead_takeovers_total",
                                            "ray_takead_segments_stored_total", "ray_takead_store_write_seconds_bucket",
                                            "ray_takead_collect_samples_per_s", "ray_takead_rollout_target"])
-    ray_local.kill(store)
-    ray_local.kill(control)
-    assert len(load_samples(*sorted(str(p) for p in (tmp_path / "store" / "round-001").glob("*.mcap")))) == doc["stored"]
+    services.close()
+    assert len(load_samples(*sorted(str(p) for p in (tmp_path / "store" / "round-01").glob("*.mcap")))) == doc["stored"]
 
 
 def _drive_with_monitor(scenario, seed, policy_steer, steps=400):
@@ -466,7 +464,7 @@ def test_the_recorded_choice_is_what_the_policy_chose_at_that_state(tiny_ckpt, m
     cfg = RolloutConfig(envs=2)
     take = TakeoverConfig(pre_window=1.0, record_policy=True, steer_trigger=False, speed_trigger=True, speed_threshold=10.0)
     segs = []
-    RolloutWorker("a0", ck, PolicyConfig(), take, cfg, 1, slot_routes(0, 1, cfg), segs.append).run(80)
+    RolloutWorker("a0", ck, RolloutSpec(cfg, take), 1, slot_routes(0, 1, cfg), segs.append).run(80)
     store = ReplayStore(tmp_path / "store", takeover_schema(ck))
     for seg in segs:
         store.add(seg)
@@ -546,12 +544,39 @@ def test_a_read_only_store_leaves_a_shard_being_written_alone(worker_segments, t
     kept = [s for s in segs if not s.discarded]
     live = ReplayStore(tmp_path / "store", takeover_schema(ck))
     live.add(kept[0])  # flushed, not finished: the shard has no summary yet
-    before = {p.name: p.stat().st_size for p in (tmp_path / "store" / "round-001").iterdir()}
+    before = {p.name: p.stat().st_size for p in (tmp_path / "store" / "round-01").iterdir()}
     reader = ReplayStore(tmp_path / "store", takeover_schema(ck), readonly=True)
-    assert {p.name: p.stat().st_size for p in (tmp_path / "store" / "round-001").iterdir()} == before
+    assert {p.name: p.stat().st_size for p in (tmp_path / "store" / "round-01").iterdir()} == before
     assert reader.stats() == live.stats() and not reader.recovered
     with pytest.raises(DataError, match="read-only"):
         reader.add(kept[1])
     live.add(kept[1])  # the collection goes on writing to the same file
     live.close()
     assert ReplayStore(tmp_path / "store", takeover_schema(ck)).samples_on_disk(1) == len(kept[0].samples) + len(kept[1].samples)
+
+
+@pytest.mark.ray
+def test_the_learner_in_this_process_and_on_ray_give_identical_weights(ray_local, worker_segments, tmp_path):
+    """``LocalServices`` and ``RayServices`` learn the same round from the same store into
+    bit-identical checkpoints (the learner is deterministic; where it runs does not matter)."""
+    from learner.roles import RayServices
+    from learner.services import LocalServices
+    from takead.config import LearnerConfig
+
+    _, segs, _, ck = worker_segments
+    store = ReplayStore(tmp_path / "store", takeover_schema(ck))
+    for seg in segs:
+        store.add(seg)
+    store.close()
+    cfg = LearnerConfig(dagger_epochs=1, simpo_epochs=1, batch_size=32, threads=2)
+    for name, services in (("local", LocalServices()), ("ray", RayServices(2, 1, 4))):
+        opened = services.open_store(str(tmp_path / "store"), takeover_schema(ck), None)
+        try:
+            with services.learner(_fresh(ck), cfg, None, None) as learner:
+                losses = learner.train_round(opened.dagger_sources(1), opened.simpo_sources(1))
+                assert set(losses) == {"dagger", "simpo"} and losses["dagger"]["threads"] == 2
+                assert learner.checkpoint(str(tmp_path / name), {"losses": losses}) == ck.version + 1
+        finally:
+            services.close()
+    a, b = load_checkpoint(tmp_path / "local").model.state_dict(), load_checkpoint(tmp_path / "ray").model.state_dict()
+    assert all(torch.equal(a[k], b[k]) for k in a)

@@ -18,11 +18,12 @@ from takead.experiments import ROWS, TIERS, chosen_checkpoint
 from takead.presets import load_preset
 
 ROOT = Path(__file__).resolve().parents[1]
-ARGS = ["--preset", "smoke", "--seeds", "0", "--rounds", "1", "--strategy-rounds", "1",
+ARGS = ["--preset", "smoke", "--seeds", "0", "--rounds", "1", "--strategy-rounds", "1", "--local",
         "--eval-routes", "1", "--episodes", "1", "--workers", "1", "--actors", "1", "--set", "run.samples=30",
         "--set", "run.eval_workers=1",
         "--set", "demos.samples=600"]
-pytestmark = pytest.mark.timeout(2400)  # the module's fixture runs every experiment once
+pytestmark = [pytest.mark.e2e, pytest.mark.timeout(2400)]  # the module's fixture runs every experiment once
+# (in this process: `--local` runs, one evaluation / demo worker; Ray is covered where it is the subject)
 
 
 def _index(run_dir: Path) -> list[dict]:
@@ -36,7 +37,6 @@ def experiment(tmp_path_factory):
     return work
 
 
-@pytest.mark.ray
 def test_every_experiment_leaves_its_products(experiment):
     w = experiment
     for p in ("eval-idm.json", "eval-expert.json", "eval-expert-binned.json",
@@ -80,7 +80,6 @@ def test_every_experiment_leaves_its_products(experiment):
     assert paper["learner"] == asdict(LearnerConfig(seed=0))
 
 
-@pytest.mark.ray
 def test_report_fills_every_table_and_ships_checkpoints(experiment, tmp_path):
     out = tmp_path / "results"
     out.mkdir()
@@ -134,7 +133,6 @@ def test_report_fills_every_table_and_ships_checkpoints(experiment, tmp_path):
         assert main(["eval", "--policy", str(ck), "--routes", "2", "--workers", "1", "--quiet"]) == 0
 
 
-@pytest.mark.ray
 def test_simpo_on_takeover_data_sits_on_the_chosen_round(experiment, tmp_path):
     # a smoke run may choose round 0 on its one val route; say it chose round 1, as a real run does
     work = tmp_path / "work"
@@ -164,7 +162,6 @@ def test_simpo_on_takeover_data_sits_on_the_chosen_round(experiment, tmp_path):
     assert {(r["row"], "seed" in r) for r in records} == rows
 
 
-@pytest.mark.ray
 def test_a_rerun_redoes_nothing(experiment, capsys):
     stamp = {p: p.stat().st_mtime_ns for p in experiment.rglob("*") if p.suffix in (".safetensors", ".json", ".gif")}
     assert main(["experiment", "all", "--work", str(experiment), *ARGS]) == 0
@@ -186,7 +183,6 @@ def test_render_takeovers_needs_a_checkpoint_on_a_route(capsys, tmp_path):
     assert "--takeovers needs a checkpoint" in capsys.readouterr().err
 
 
-@pytest.mark.ray
 def test_videos_mark_the_steps_where_the_expert_would_take_over(experiment):
     import imageio.v2 as imageio
     import numpy as np

@@ -1,5 +1,6 @@
 """The layering of ARCHITECTURE.md stays true: imports go only downward, there is no import cycle,
-and ``ray.remote`` is applied in ``learner/roles.py`` only.
+Ray is called (``ray.remote/get/put/wait/kill``) in ``learner/roles.py`` only, and the round loop
+runs without Ray.
 
 Every ``import`` of every module counts, also those inside functions (a lazy import is still a
 dependency), and importing ``a.b.c`` depends on the package ``a.b`` too (Python runs its
@@ -15,6 +16,7 @@ ROOT = Path(__file__).resolve().parents[1]
 LAYERS = ("core", "actors", "learner", "app")  # bottom to top
 APP = ("takead.cli", "takead.experiments", "takead.report", "takead.__main__")
 RAY_ROLES = "learner.roles"
+RAY_CALLS = ("remote", "get", "put", "wait", "kill")
 
 
 def layer(module: str) -> str:
@@ -95,10 +97,10 @@ def violations(srcs: dict[str, str]) -> list[str]:
            if LAYERS.index(layer(d)) > LAYERS.index(layer(m))]
     bad += [f"import cycle: {' -> '.join(c)}" for c in cycles(deps)]
     for m, text in sorted(srcs.items()):
-        remote = [n for n in ast.walk(ast.parse(text)) if isinstance(n, ast.Attribute) and n.attr == "remote"
-                  and isinstance(n.value, ast.Name) and n.value.id == "ray"]
-        if remote and m != RAY_ROLES:
-            bad.append(f"{m} applies ray.remote (only {RAY_ROLES} does)")
+        calls = sorted({n.attr for n in ast.walk(ast.parse(text)) if isinstance(n, ast.Attribute)
+                        and n.attr in RAY_CALLS and isinstance(n.value, ast.Name) and n.value.id == "ray"})
+        if calls and m != RAY_ROLES:
+            bad.append(f"{m} calls ray.{'/'.join(calls)} (only {RAY_ROLES} does)")
     return bad
 
 
@@ -116,7 +118,18 @@ def test_the_check_catches_an_upward_import_a_cycle_and_a_stray_ray_remote():
     found = violations(srcs)
     assert "takead.evaluate (core) imports learner.roles (learner)" in found
     assert any(v.startswith("import cycle:") and "takead.metrics" in v for v in found)
-    assert "actors.demo applies ray.remote (only learner.roles does)" in found
+    assert "actors.demo calls ray.remote (only learner.roles does)" in found
+    srcs["learner.loop"] += "\nimport ray\nray.get(None)\n"
+    assert "learner.loop calls ray.get (only learner.roles does)" in violations(srcs)
+
+
+def test_the_round_loop_and_its_local_services_import_no_ray():
+    import subprocess
+    import sys
+
+    code = "import sys, learner.loop, learner.services, learner.rundir; print('ray' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
 
 
 def test_no_committed_file_carries_a_path_of_the_machine_it_was_made_on():

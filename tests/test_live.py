@@ -11,8 +11,8 @@ import threading
 import aiohttp
 import pytest
 
-from actors.rollout import RolloutWorker, slot_routes
-from takead.config import PolicyConfig, RolloutConfig, TakeoverConfig
+from actors.rollout import RolloutSpec, RolloutWorker, slot_routes
+from takead.config import RolloutConfig
 from takead.errors import InputError
 from takead.policy.checkpoint import load_checkpoint
 
@@ -51,7 +51,7 @@ async def _watch(url: str, seen: dict, ready: threading.Event, stop: threading.E
 def test_a_live_view_streams_the_first_env_to_a_foxglove_client(tiny_ckpt):
     port = _free_port()
     cfg = RolloutConfig(envs=1, live_view=port)
-    w = RolloutWorker("actor-0", load_checkpoint(tiny_ckpt), PolicyConfig(), TakeoverConfig(), cfg, 1,
+    w = RolloutWorker("actor-0", load_checkpoint(tiny_ckpt), RolloutSpec(cfg), 1,
                       slot_routes(0, 1, cfg))
     try:
         with socket.create_connection(("127.0.0.1", port), timeout=5):
@@ -85,7 +85,7 @@ def test_a_live_view_streams_the_first_env_to_a_foxglove_client(tiny_ckpt):
 
 def test_only_the_first_actor_serves_and_a_bad_port_is_refused(tiny_ckpt):
     cfg = RolloutConfig(envs=1, live_view=_free_port())
-    w = RolloutWorker("actor-1", load_checkpoint(tiny_ckpt), PolicyConfig(), TakeoverConfig(), cfg, 1,
+    w = RolloutWorker("actor-1", load_checkpoint(tiny_ckpt), RolloutSpec(cfg), 1,
                       slot_routes(1, 2, cfg))
     assert w.live is None
     with pytest.raises(InputError, match="live_view = 70000: must be a port number"):

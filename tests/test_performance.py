@@ -115,14 +115,14 @@ def test_learner_losses_without_the_heads_are_bit_identical(stage, monkeypatch):
 def test_a_rollout_is_bit_identical_with_every_fast_path_off(tiny_ckpt, monkeypatch):
     """Same routes, same policy: the encoded takeover segments and the statistics are identical
     whether the rollout uses the fast paths or the plain ones."""
-    from actors.rollout import RolloutWorker, slot_routes
-    from takead.config import PolicyConfig, RolloutConfig, TakeoverConfig
+    from actors.rollout import RolloutSpec, RolloutWorker, slot_routes
+    from takead.config import RolloutConfig
     from takead.policy.checkpoint import load_checkpoint
 
     def rollout():
         cfg = RolloutConfig(envs=2)
         segs = []
-        w = RolloutWorker("a0", load_checkpoint(tiny_ckpt), PolicyConfig(), TakeoverConfig(), cfg, 1,
+        w = RolloutWorker("a0", load_checkpoint(tiny_ckpt), RolloutSpec(cfg), 1,
                           slot_routes(0, 1, cfg), segs.append)
         st = w.run(60)
         return [(s.trigger, s.scenario, s.seed, s.index, s.discarded, s.samples) for s in segs], \

@@ -1,6 +1,7 @@
-"""`takead run` end to end on the smoke preset: a failure mid-collection and one between stages
-(through the round loop's callbacks, in this process), then `takead run --resume` (the command, in
-its own process)."""
+"""`takead run` end to end on the smoke preset, every service in one process (``--local``; Ray's
+side is covered where Ray is the subject: tests/test_collect.py, test_cluster.py): a failure
+mid-collection and one between stages (through the round loop's callbacks), then `takead run
+--resume` (the command, in its own process)."""
 
 import json
 import os
@@ -51,15 +52,16 @@ def crashed_twice_then_resumed(tmp_path_factory):
         for k, v in WANDB_ENV.items():
             mp.setenv(k, v)
         with pytest.raises(Crash) as mid_collection:
-            run(RunRequest(str(out), "smoke", FAST), log=lambda s: None, on_status=die_mid_collection)
+            run(RunRequest(str(out), "smoke", FAST), log=lambda s: None, on_status=die_mid_collection, local=True)
         after_first = _index(out)
         with pytest.raises(Crash) as between_stages:
-            run(RunRequest(str(out)), resume=True, log=lambda s: None, before_stage=die_before_r2_learn)
+            run(RunRequest(str(out)), resume=True, log=lambda s: None, before_stage=die_before_r2_learn, local=True)
         after_second = {"progress": json.loads((out / "progress.json").read_text()), "index": _index(out)}
-        finished = _takead("run", "--resume", str(out), "--quiet")
+        finished = _takead("run", "--resume", str(out), "--quiet", "--local")
     return out, mid_collection, after_first, between_stages, after_second, finished
 
 
+@pytest.mark.e2e
 def test_a_failure_mid_collection_keeps_what_was_stored(crashed_twice_then_resumed):
     out, crash, before, _, second, _ = crashed_twice_then_resumed
     assert "injected failure in stage r1/collect" in str(crash.value)
@@ -73,6 +75,7 @@ def test_a_failure_mid_collection_keeps_what_was_stored(crashed_twice_then_resum
     assert collect["stored"] < TARGET + 2 * 50 + 40  # overshoot: at most the actors' last chunks (2 × 50 steps) + in flight
 
 
+@pytest.mark.e2e
 def test_a_failure_between_stages_stops_with_a_clear_error(crashed_twice_then_resumed):
     _, _, _, crash, second, _ = crashed_twice_then_resumed
     assert "injected failure in stage r2/learn" in str(crash.value)
@@ -80,6 +83,7 @@ def test_a_failure_between_stages_stops_with_a_clear_error(crashed_twice_then_re
                                           "r2/collect"]
 
 
+@pytest.mark.e2e
 def test_resume_finishes_without_recollecting(crashed_twice_then_resumed):
     out, _, _, _, second, finished = crashed_twice_then_resumed
     assert finished.returncode == 0, finished.stderr[-2000:]
@@ -112,6 +116,7 @@ def test_resume_finishes_without_recollecting(crashed_twice_then_resumed):
     assert progress["seconds"]["r2/collect"] > 0  # kept from before the crash
 
 
+@pytest.mark.e2e
 def test_every_round_is_in_tensorboard(crashed_twice_then_resumed):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
@@ -127,6 +132,7 @@ def test_every_round_is_in_tensorboard(crashed_twice_then_resumed):
     assert sorted({e.step for e in acc.Scalars("collection/takeover_samples")}) == [1, 2]
 
 
+@pytest.mark.e2e
 def test_wandb_mirrors_the_round_scalars_into_one_run_across_resumes(crashed_twice_then_resumed):
     from support import wandb_offline_history
 
@@ -155,18 +161,21 @@ def test_wandb_project_without_wandb_is_refused_before_the_run(tmp_path, monkeyp
     assert not (tmp_path / "r").exists()  # refused before anything was written
 
 
+@pytest.mark.e2e
 def test_actors_drive_the_broadcast_version(crashed_twice_then_resumed):
     index = _index(crashed_twice_then_resumed[0])
     assert {r["policy_version"] for r in index if r["round"] == 1} == {0}  # the IL policy
     assert {r["policy_version"] for r in index if r["round"] == 2} == {1}  # round 1's weights
 
 
+@pytest.mark.e2e
 def test_run_refuses_to_overwrite_a_run(crashed_twice_then_resumed):
     out = crashed_twice_then_resumed[0]
     again = _takead("run", "--preset", "smoke", "--out", str(out), "--quiet")
     assert again.returncode == 2 and "--resume" in again.stderr
 
 
+@pytest.mark.e2e
 def test_resume_adds_rounds_to_a_finished_run_and_refuses_to_drop_them(crashed_twice_then_resumed):
     from learner.run import RunRequest, run
     from takead.errors import InputError
@@ -206,7 +215,7 @@ def _started_run(out, preset, overrides=()):
 
 
 def test_a_resumed_run_keeps_the_config_it_started_with_when_the_preset_changes(tmp_path):
-    from learner.run import RunRequest, _resolve
+    from learner.run import RunRequest, resolve
     from takead.errors import InputError
 
     preset = tmp_path / "mine.yaml"
@@ -214,16 +223,16 @@ def test_a_resumed_run_keeps_the_config_it_started_with_when_the_preset_changes(
     _started_run(tmp_path / "run", preset, ["learner.dagger_lr=1e-4"])
     preset.write_text("learner:\n  dagger_epochs: 7\n")  # edited after the run started
     said: list[str] = []
-    request, cfg, resume = _resolve(RunRequest(out=str(tmp_path / "run"), rounds=6), True, False, said.append)
+    request, cfg, resume = resolve(RunRequest(out=str(tmp_path / "run"), rounds=6), True, False, said.append)
     assert resume and cfg.learner.dagger_epochs == 3 and cfg.learner.dagger_lr == 1e-4 and cfg.run.rounds == 6
     assert len(said) == 1 and "learner.dagger_epochs: 3 → 7" in said[0] and "run.rounds" not in said[0]
     with pytest.raises(InputError, match="it holds another run"):  # a retried job with today's preset is not this run
-        _resolve(RunRequest(out=str(tmp_path / "run"), preset=str(preset), overrides=("learner.dagger_lr=1e-4",)),
+        resolve(RunRequest(out=str(tmp_path / "run"), preset=str(preset), overrides=("learner.dagger_lr=1e-4",)),
                  False, True)
 
 
 def test_a_run_started_before_a_config_field_existed_auto_resumes_with_its_default(tmp_path):
-    from learner.run import _resolve
+    from learner.run import resolve
 
     preset = tmp_path / "mine.yaml"
     preset.write_text("learner:\n  dagger_epochs: 3\n")
@@ -232,7 +241,7 @@ def test_a_run_started_before_a_config_field_existed_auto_resumes_with_its_defau
     del doc["config"]["learner"]["rollout_cap"]  # as written by a version without the field
     (tmp_path / "run" / "run.json").write_text(json.dumps(doc))
     said: list[str] = []
-    _, cfg, resume = _resolve(req, False, True, said.append)
+    _, cfg, resume = resolve(req, False, True, said.append)
     assert resume and cfg.learner.rollout_cap == 0 and cfg.learner.dagger_epochs == 3 and not said
 
 
@@ -243,7 +252,7 @@ def test_a_work_directory_moved_whole_still_auto_resumes(tmp_path, monkeypatch):
     cwd's, as it was written."""
     import shutil
 
-    from learner.run import RunRequest, _resolve, save_run_json
+    from learner.run import RunRequest, resolve, save_run_json
     from takead.errors import InputError
 
     old, new = tmp_path / "old" / "work", tmp_path / "new" / "work"
@@ -259,22 +268,25 @@ def test_a_work_directory_moved_whole_still_auto_resumes(tmp_path, monkeypatch):
     assert doc["paths"] == "run" and doc["request"]["demos"] == "../demos" and doc["request"]["init"] == "../il-s0"
     shutil.move(old, new)
     monkeypatch.chdir(tmp_path)
-    resumed, _, resume = _resolve(request(new), False, True)
+    resumed, _, resume = resolve(request(new), False, True)
     assert resume and resumed.demos == str((new / "demos").resolve()) and resumed.init == str((new / "il-s0").resolve())
     with pytest.raises(InputError, match="it holds another run"):  # another IL is still another run
-        _resolve(RunRequest(str(new / "takead-s0"), "smoke", ("learner.seed=0",), demos=str(new / "demos"),
+        resolve(RunRequest(str(new / "takead-s0"), "smoke", ("learner.seed=0",), demos=str(new / "demos"),
                             init=str(new / "demos")), False, True)
-    del doc["paths"]  # written before the paths were the run directory's: relative to the cwd it ran in
+    del doc["paths"], doc["format_version"]  # format 0: the paths relative to the cwd it ran in
     doc["request"].update(demos="work/demos", init="work/il-s0")
     (new / "takead-s0" / "run.json").write_text(json.dumps(doc))
     monkeypatch.chdir(new.parent)
-    assert _resolve(request(new), False, True)[2]
+    assert resolve(request(new), False, True)[2]
 
 
 def test_a_run_takes_round_1_only_from_a_run_that_collected_what_it_would(tmp_path, tiny_ckpt):
     """``collected``: refused without --init, from a run that has not collected, and from one whose
     config differs outside the learner's section (its takeovers would not be this run's)."""
-    from learner.run import Progress, RoundLoop, RunRequest, run
+    from learner.loop import RoundLoop
+    from learner.run import RunRequest, run
+    from learner.rundir import RunDir
+    from learner.services import LocalServices
     from takead.errors import InputError
     from takead.io import write_json
 
@@ -286,20 +298,18 @@ def test_a_run_takes_round_1_only_from_a_run_that_collected_what_it_would(tmp_pa
     doc["request"]["init"] = str(tiny_ckpt)
     write_json(src / "run.json", doc)
 
-    def loop(*overrides):
-        req = RunRequest(str(tmp_path / "run"), "smoke", overrides, init=str(tiny_ckpt), demos=str(src / "demos"),
-                         collected=str(src))
-        return RoundLoop(req, req.config(), Progress(tmp_path), lambda s: None, None)
+    def loop(*overrides, init=str(tiny_ckpt)):
+        rundir = RunDir(tmp_path / "run")
+        return RoundLoop(LocalServices(), rundir, RunRequest(str(rundir.path), "smoke", overrides).config(),
+                         rundir.progress(), lambda s: None, init=init, demos=str(src / "demos"), collected=str(src))
 
     with pytest.raises(InputError, match="no finished round-1 collection"):
-        loop("takeover.pre_window=1.5").adopt(src)
+        loop("takeover.pre_window=1.5").adopt(RunDir(src))
     write_json(src / "progress.json", {"done": ["r0/eval", "r1/collect"], "rounds": []})
     with pytest.raises(InputError, match=r"takeover.pre_window: 1.5 → 2.0"):
-        loop("takeover.pre_window=2.0").adopt(src)
+        loop("takeover.pre_window=2.0").adopt(RunDir(src))
     with pytest.raises(InputError, match="init or demos differ"):
-        RoundLoop(RunRequest(str(tmp_path / "run"), "smoke", ("takeover.pre_window=1.5",), init=str(tmp_path),
-                             demos=str(src / "demos")), loop("takeover.pre_window=1.5").preset, Progress(tmp_path), print,
-                  None).adopt(src)
+        loop("takeover.pre_window=1.5", init=str(tmp_path)).adopt(RunDir(src))
 
 
 def test_a_run_is_another_runs_first_rounds_only_with_the_same_config_init_demos_and_takeovers(tmp_path, tiny_ckpt):

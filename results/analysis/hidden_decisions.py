@@ -22,6 +22,7 @@ import numpy as np
 
 from actors.expert import Expert
 from takead.config import ObservationConfig
+from takead.frame import to_ego
 from takead.scenarios import make_env, split_routes
 
 BOX = ObservationConfig()
@@ -37,9 +38,7 @@ class RecordingExpert(Expert):
 
     def _in_box(self, o) -> bool:
         ego = self.env.vehicle
-        c, s = np.cos(ego.heading), np.sin(ego.heading)
-        dx, dy = o.position - ego.position
-        x, y = dx * c + dy * s, -dx * s + dy * c
+        x, y = to_ego(o.position, ego.position, ego.heading)
         return -BOX.back <= x <= BOX.front and abs(y) <= BOX.side
 
     def _can_pass(self, leader, dist: float, offset: float) -> bool:

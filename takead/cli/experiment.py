@@ -21,7 +21,7 @@ def cmd_experiment(args) -> int:
     cfg = ExperimentConfig(work=args.work, preset=args.preset, seeds=_seeds(args.seeds), rounds=args.rounds,
                            strategy_rounds=args.strategy_rounds, actors=args.actors,
                            workers=args.workers, zero_shot_episodes=args.episodes, overrides=tuple(args.set),
-                           eval_routes=args.eval_routes, log=views.console().print)
+                           eval_routes=args.eval_routes, local=args.local, log=views.console().print)
     t0 = time.perf_counter()
     Runner(cfg).run(args.name)
     print(f"experiment {args.name} done in {time.perf_counter() - t0:.0f} s; products in {args.work}")
@@ -59,6 +59,7 @@ def add_parsers(sub) -> None:
     x.add_argument("--eval-routes", type=int, help="evaluate on the first N test routes only")
     x.add_argument("--episodes", type=int, default=20, help="episodes per zero-shot environment")
     x.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE", help="override for every run")
+    x.add_argument("--local", action="store_true", help="every run's services in this process (takead run --local)")
     x.set_defaults(fn=cmd_experiment)
 
     rp = sub.add_parser("report", help="results/README.md tables, results.json, figures, checkpoints from the work directory")

@@ -16,6 +16,7 @@ from takead.cli.common import UsageError, add_preset_args
 
 def cmd_run(args) -> int:
     from learner.run import RunRequest, run
+    from learner.rundir import RunDir
 
     out = args.resume or args.out
     if not out:
@@ -26,14 +27,14 @@ def cmd_run(args) -> int:
     t0 = time.perf_counter()
     with Live(console=views.console(), refresh_per_second=2, transient=True) as live:
         rounds = run(request, resume=bool(args.resume), auto_resume=args.auto_resume, log=live.console.print,
-                     on_status=None if args.quiet else lambda s: live.update(views.status_view(s.to_json())))
+                     on_status=None if args.quiet else lambda s: live.update(views.status_view(s.to_json())),
+                     local=args.local)
     split = rounds[0].get("split", "test") if rounds else "test"
     views.stdout().print(views.rounds_table(rounds, f"TakeAD rounds in {out}, {split} split "
                                                     f"({time.perf_counter() - t0:.0f} s)"))
-    print(f"wrote {out}/summary.json and {out}/rounds.png")
-    chosen = Path(out) / "chosen.json"
-    if chosen.is_file():
-        c = json.loads(chosen.read_text())
+    print(f"wrote {out}/{RunDir.SUMMARY} and {out}/{RunDir.PLOT}")
+    c = RunDir(out).chosen()
+    if c is not None:
         print(f"chosen: round {c['round']} ({c['chosen_by']}); on the test split DS {c['test']['ds']:.2f}, "
               f"SR {c['test']['sr']:.2f} ({c['checkpoint']}/eval.json)")
     return 0
@@ -49,7 +50,8 @@ def _live_view(args) -> None:
 
 
 def cmd_collect(args) -> int:
-    from learner.collect import collect
+    from actors.rollout import RolloutSpec
+    from learner.roles import collect
     from takead.policy.agent import policy_config
     from takead.policy.checkpoint import load_checkpoint
     from takead.presets import load_preset
@@ -62,10 +64,10 @@ def cmd_collect(args) -> int:
         raise UsageError(f"--samples and --actors must be >= 1, got {args.samples}, {args.actors}")
     rollout = preset.rollout if args.envs is None else dataclasses.replace(preset.rollout, envs=args.envs)
     init_ray(num_cpus=args.actors if args.num_cpus is None else args.num_cpus)
+    spec = RolloutSpec(rollout, preset.takeover, policy_config(ckpt), preset.expert)
     t0 = time.perf_counter()
     with Live(console=views.console(), refresh_per_second=2, transient=False) as live:
-        status = collect(ckpt, args.round, args.samples, args.actors, args.out, rollout, preset.takeover,
-                         policy_config(ckpt), demos=args.demos, expert=preset.expert,
+        status = collect(ckpt, args.round, args.samples, args.actors, args.out, spec, demos=args.demos,
                          on_update=None if args.quiet else lambda s: live.update(views.status_view(s.to_json())))
     doc = status.to_json()
     print(json.dumps({"round": doc["round"], "stored": doc["stored"], "new": doc["new"],
@@ -78,6 +80,7 @@ def cmd_status(args) -> int:
     from rich.console import Console
 
     from learner.collect import read_status
+    from learner.rundir import RunDir
 
     if args.address:
         from learner.roles import live_figures
@@ -94,10 +97,8 @@ def cmd_status(args) -> int:
         return 0
     if not args.run_dir:
         raise UsageError("give a RUN_DIR, or --address auto for the collection running in this Ray cluster")
-    from learner.run import run_stages
-
-    stage = run_stages(Path(args.run_dir))
-    doc = read_status(args.run_dir) if stage is None or (Path(args.run_dir) / "collect-status.json").is_file() else None
+    stage = RunDir(args.run_dir).standing()
+    doc = read_status(args.run_dir) if stage is None or (Path(args.run_dir) / RunDir.STATUS).is_file() else None
     if args.json:
         print(json.dumps({**(doc or {}), **({"run_stage": stage} if stage else {})}, indent=1))
         return 0
@@ -153,6 +154,8 @@ def add_parsers(sub) -> None:
     r.add_argument("--collected", metavar="RUN_DIR", help="take round 1's takeovers from this run (same --init, "
                    "config differing only in learner.*) instead of collecting them")
     add_preset_args(r)
+    r.add_argument("--local", action="store_true", help="every service in this process, no Ray (the rollout "
+                   "workers drive in turn)")
     r.add_argument("--quiet", action="store_true", help="no live collection view")
     r.add_argument("--live-view", type=int, metavar="PORT",
                    help="stream the first actor's first env to Foxglove (ws://127.0.0.1:PORT) as it drives")
@@ -160,7 +163,7 @@ def add_parsers(sub) -> None:
 
     c = sub.add_parser("collect", help="one round of takeover collection with Ray rollout actors -> RUN_DIR/store")
     c.add_argument("--policy", required=True, help="checkpoint directory driving the rollouts")
-    c.add_argument("--round", type=int, default=1, help="round number (shards go to store/round-RRR)")
+    c.add_argument("--round", type=int, default=1, help="round number (shards go to store/round-RR)")
     c.add_argument("--samples", type=int, default=2000,
                    help="stop once the round holds this many takeover samples (resumes a partial round)")
     c.add_argument("--actors", type=int, default=2, help="rollout actors (one CPU each)")

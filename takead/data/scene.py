@@ -89,13 +89,6 @@ def _strip(points, thickness: float, color: Color) -> LinePrimitive:
                          points=[Point3(x=float(px), y=float(py), z=0.0) for px, py in points], color=color)
 
 
-def to_world(points, x: float, y: float, heading: float) -> list[tuple[float, float]]:
-    """Ego-frame points (x forward, y to the right: highway-env's axes) in the world frame of an ego
-    at ``(x, y)`` heading ``heading``."""
-    c, s = math.cos(heading), math.sin(heading)
-    return [(x + px * c - py * s, y + px * s + py * c) for px, py in np.asarray(points, float)]
-
-
 def scene_update(scene: dict, log_time_ns: int, previous_ids: set[str] = frozenset(),
                  clear: bool = False) -> tuple[SceneUpdate, set[str]]:
     """A SceneUpdate for ``scene`` and the vehicle ids it holds.

@@ -1,0 +1,246 @@
+"""The round loop: the paper's Algorithm 1, one stage at a time, on whatever services it is given.
+
+    demos → pre-training (round 0) → evaluate → for each round r:
+        collect (the previous round's policy drives, the shadow expert takes over) → learn
+        (DAgger + SimPO) → checkpoint (round r) → evaluate
+    → the round with the best DS on ``run.eval_split`` (val) → evaluated once on the test split
+
+Every round is evaluated on the validation split (``eval-val.json`` in its directory), the run's
+round is chosen there (``chosen.json``), and only that round is evaluated on the test split
+(``eval.json``): no choice sees the test split. With ``run.collect_below`` a round collects only
+on the scenario types the previous round scored below it on (the paper's DS < 60).
+
+The loop does bookkeeping only: it names stages, reads and writes the run directory
+(:class:`learner.rundir.RunDir`), and asks its :class:`learner.services.Services` for the work —
+in this process (:class:`~learner.services.LocalServices`) or on Ray
+(:class:`learner.roles.RayServices`). It imports no Ray.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Callable
+from dataclasses import asdict, replace
+from pathlib import Path
+
+from actors.demo import collect_demos
+from actors.rollout import RolloutSpec, takeover_schema
+from learner.collect import CollectStatus
+from learner.rundir import Progress, RunDir, eval_name, stage_keys
+from learner.services import Services
+from learner.tracking import RoundTracker
+from takead.errors import InputError
+from takead.evaluate import evaluate_to_file
+from takead.io import write_json
+from takead.policy import checkpoint_policy
+from takead.policy.agent import policy_config
+from takead.policy.checkpoint import load_checkpoint
+from takead.presets import Preset
+from takead.scenarios import split_routes
+
+COLLECTION_FREE = ("learner.", "run.rounds:", "run.test_chosen:")
+"""Config entries a collection does not depend on (a run's ``collected`` source may differ in them)."""
+
+
+def weak_types(eval_doc: dict, below: float) -> list[str]:
+    """The scenario types whose mean route score in ``eval_doc`` is below ``below`` (DS)."""
+    scores: dict[str, list[float]] = {}
+    for route in eval_doc["routes"]:
+        scores.setdefault(route["scenario"], []).append(route["score"])
+    return [t for t, v in scores.items() if sum(v) / len(v) < below]
+
+
+def same_path(a: str | None, b: str | None) -> bool:
+    return (a is None) == (b is None) and (a is None or Path(a).resolve() == Path(b).resolve())
+
+
+def as_json(preset: Preset) -> dict:
+    return json.loads(json.dumps(asdict(preset), default=str))
+
+
+def changed(a: dict, b: dict, prefix: str = "") -> list[str]:
+    """``section.field: a → b`` for every leaf where two configs (as JSON) differ."""
+    out = []
+    for k in sorted(set(a) | set(b)):
+        x, y = a.get(k), b.get(k)
+        if isinstance(x, dict) and isinstance(y, dict):
+            out += changed(x, y, f"{prefix}{k}.")
+        elif x != y:
+            out.append(f"{prefix}{k}: {x!r} → {y!r}")
+    return out
+
+
+def differs(other: RunDir, preset: Preset, init: str | None, demos: str, free: tuple[str, ...]) -> list[str]:
+    """How the run in ``other`` differs from a run of ``preset`` from ``init`` on ``demos``: its
+    config's drift outside the ``free`` prefixes, and whether init or demos differ; empty if not."""
+    drift = [d for d in changed(as_json(other.config()), as_json(preset)) if not d.startswith(free)]
+    theirs = other.request()
+    if not same_path(theirs.get("init"), init) or not same_path(theirs.get("demos") or str(other.demos), demos):
+        drift.append("init or demos differ")
+    return drift
+
+
+class RoundLoop:
+    """The stages of one run, each a method; :meth:`run` calls them through the run's
+    :class:`~learner.rundir.Progress`.
+
+    ``init``: start from this checkpoint instead of pre-training; ``demos``: the demonstration
+    directory (default ``RUN_DIR/demos``); ``collected``: take round 1's collection from this run;
+    ``provenance``: what goes into every checkpoint's meta (preset and overrides)."""
+
+    def __init__(self, services: Services, rundir: RunDir, preset: Preset, progress: Progress,
+                 log: Callable[[str], None] = print, on_status: Callable[[CollectStatus], None] | None = None,
+                 init: str | None = None, demos: str | None = None, collected: str | None = None,
+                 provenance: dict | None = None):
+        self.services, self.dir, self.preset, self.prog = services, rundir, preset, progress
+        self.log, self.on_status = log, on_status
+        self.init, self.collected = init, collected
+        self.provenance = provenance or {}
+        self.demo_dir = demos or str(rundir.demos)
+        self.first = Path(init) if init else rundir.round(0)
+        self._store = None
+        self.tracker = RoundTracker(rundir.path, preset.run.wandb_project,
+                                    {**self.provenance, "config": as_json(preset)})
+
+    def run(self) -> list[dict]:
+        cfg = self.preset.run
+        try:
+            for key in stage_keys(cfg.rounds, not self.init, cfg.test_chosen and cfg.eval_split != "test"):
+                self.prog.stage(key, self.stage(key), self.log)
+        except BaseException:
+            self.tracker.close(exit_code=1)  # the W&B run shows as failed; a resume continues it
+            raise
+        finally:
+            self.tracker.close()
+            self.services.close()
+        self.dir.write_summary(self.prog.rounds)
+        return self.prog.rounds
+
+    def stage(self, key: str) -> Callable[[], None]:
+        """The method that does stage ``key`` of :func:`~learner.rundir.stage_keys`."""
+        if "/" not in key:
+            return {"demos": self.demos, "pretrain": self.pretrain, "test": self.test_chosen}[key]
+        r, what = int(key.split("/")[0][1:]), key.split("/")[1]
+        if r == 0:
+            return lambda: self.record(0, self.first, {})
+        return lambda: {"collect": self.collect, "learn": self.learn, "eval": self.evaluate}[what](r)
+
+    def store(self):
+        """The run's replay store, opened by the first stage that needs it (a resumed run whose
+        rounds are all done opens none)."""
+        if self._store is None:
+            self._store = self.services.open_store(str(self.dir.store), takeover_schema(load_checkpoint(self.first)),
+                                                   self.demo_dir)
+        return self._store
+
+    def previous(self, r: int) -> Path:
+        return self.first if r == 1 else self.dir.round(r - 1)
+
+    def demos(self) -> None:
+        p = self.preset
+        collect_demos(self.demo_dir, p.demos.samples, p.run.actors, scene=p.demos.scene,
+                      pools=self.services.pools(p.run.actors), expert=p.expert, noise=p.demos.noise)
+
+    def pretrain(self) -> None:
+        p = self.preset
+        self.services.pretrain(self.demo_dir, str(self.dir.round(0)), str(self.dir.tensorboard("pretrain")), p.model,
+                               p.pretrain, asdict(p.policy), {**self.provenance, "data": self.demo_dir})
+
+    def evaluation(self, ckpt_dir: Path, r: int, extra: dict, reuse: bool = False, split: str | None = None) -> dict:
+        """Evaluate a round's checkpoint on ``split`` (default ``run.eval_split``; ``reuse``: keep an
+        evaluation the checkpoint already has for exactly these routes, e.g. an ``--init``
+        checkpoint evaluated before)."""
+        run = self.preset.run
+        split = split or run.eval_split
+        specs = split_routes(split, None, run.eval_routes or None)
+        old = ckpt_dir / eval_name(split)
+        doc = json.loads(old.read_text()) if reuse and old.is_file() else None
+        same = doc is not None and doc.get("split") == split and \
+            [(x["scenario"], x["seed"]) for x in doc.get("routes", [])] == [(s.scenario, s.seed) for s in specs]
+        if not same:
+            doc = evaluate_to_file(checkpoint_policy(str(ckpt_dir)), specs, old, run.eval_workers,
+                                   self.services.pools(run.eval_workers), {"split": split})
+        return {"round": r, **{k: v for k, v in doc.items() if k != "routes"}, **extra}
+
+    def record(self, r: int, ckpt_dir: Path, extra: dict) -> None:
+        doc = self.evaluation(ckpt_dir, r, extra, reuse=r == 0 and bool(self.init))
+        self.prog.record(doc)
+        self.tracker.log(doc)
+        self.log(f"round {r}: DS {doc['ds']:.2f}, SR {doc['sr']:.2f}")
+
+    def rollout(self, r: int, ckpt) -> RolloutSpec:
+        """Round ``r``'s rollout spec (``ckpt`` drives): with ``run.collect_below``, only the types
+        the previous round's evaluation scored below it on (every type if none)."""
+        p = self.preset
+        below, rollout = p.run.collect_below, p.rollout
+        if below:
+            doc = json.loads((self.previous(r) / eval_name(p.run.eval_split)).read_text())
+            weak = weak_types(doc, below)
+            self.log(f"round {r}: collecting on {', '.join(weak) or 'every type (none below ' + str(below) + ')'}")
+            rollout = replace(rollout, scenarios=tuple(weak))
+        return RolloutSpec(rollout, p.takeover, policy_config(ckpt), p.expert)
+
+    def collect(self, r: int) -> None:
+        if r == 1 and self.collected:
+            return self.adopt(RunDir(self.collected))
+        self.store()
+        ckpt = load_checkpoint(self.previous(r))
+        spec = self.rollout(r, ckpt)
+        status = self.services.collect(ckpt, r, self.preset.run.samples, str(self.dir.path), spec, self.on_status)
+        self.dir.round(r).mkdir(parents=True, exist_ok=True)
+        write_json(self.dir.round(r) / "collect.json", {**status.to_json(), "scenarios": list(spec.rollout.scenarios)})
+
+    def adopt(self, source: RunDir) -> None:
+        """Round 1's collection is ``source``'s: its takeovers copied into this run's store and its
+        ``collect.json`` kept, once it is checked to be what this run would have collected."""
+        if self.init is None or not source.exists() or "r1/collect" not in source.done():
+            raise InputError(f"collected {source.path}: no finished round-1 collection there from an --init checkpoint")
+        drift = differs(source, self.preset, self.init, self.demo_dir, COLLECTION_FREE)
+        if drift:
+            raise InputError(f"collected {source.path}: collected with another config or policy "
+                             f"({'; '.join(drift)}); it cannot stand for this run's")
+        samples = self.store().adopt(str(source.store), 1)
+        status = json.loads((source.round(1) / "collect.json").read_text())
+        self.dir.round(1).mkdir(parents=True, exist_ok=True)
+        write_json(self.dir.round(1) / "collect.json",
+                   {**status, "collected_by": os.path.relpath(source.path, self.dir.path)})
+        self.log(f"round 1: {samples} takeover samples from {source.path}")
+
+    def learn(self, r: int) -> None:
+        prev = self.previous(r)
+        state = str(prev) if (prev / "learner.json").exists() else None
+        store = self.store()
+        with self.services.learner(load_checkpoint(prev), self.preset.learner,
+                                   str(self.dir.tensorboard("learner")), state) as learner:
+            losses = learner.train_round(store.dagger_sources(r), store.simpo_sources(r))
+            meta = {"round": r, **self.provenance, "losses": losses, "store": store.figures()["stats"]}
+            learner.checkpoint(str(self.dir.round(r)), json.loads(json.dumps(meta, default=str)))
+        for stage, m in losses.items():
+            self.log(f"  {stage}: " + ", ".join(f"{k} {v:.4g}" for k, v in m.items() if isinstance(v, float)))
+
+    def evaluate(self, r: int) -> None:
+        c = json.loads((self.dir.round(r) / "collect.json").read_text())
+        stored = c.get("store", {}).get("round", {})
+        extra = {"takeover_samples": c["stored"], "takeovers": c["totals"]["takeovers"],
+                 "collection_takeovers_per_km": c["totals"]["takeovers_per_km"], "discarded": c["totals"]["discarded"],
+                 "collection_env_steps_per_s": c["totals"].get("mean_env_steps_per_s"),
+                 "collection_km": c["totals"].get("km"),
+                 # what the round's learning used of the expert: every label, and by where it sits
+                 "expert_labels": stored.get("expert_labels", c["stored"] + stored.get("policy_samples", 0)),
+                 "labels": stored.get("labels")}
+        self.record(r, self.dir.round(r), extra)
+
+    def test_chosen(self) -> None:
+        """The round with the best DS on ``eval_split`` (the earliest of equals), evaluated once on
+        the test split; ``chosen.json`` records both."""
+        split = self.preset.run.eval_split
+        best = max(self.prog.rounds, key=lambda x: (x["ds"], -x["round"]))
+        ckpt = self.first if best["round"] == 0 else self.dir.round(best["round"])
+        test = self.evaluation(ckpt, best["round"], {}, reuse=True, split="test")
+        out = self.dir.path
+        self.dir.write_chosen({"round": best["round"], "chosen_by": f"best DS on {split}",
+                               "checkpoint": str(ckpt.relative_to(out)) if ckpt.is_relative_to(out)
+                               else str(ckpt.resolve()), split: best, "test": test})
+        self.log(f"chosen round {best['round']} (DS {best['ds']:.2f} on {split}): "
+                 f"test DS {test['ds']:.2f}, SR {test['sr']:.2f}")

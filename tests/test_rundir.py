@@ -1,0 +1,86 @@
+"""The run directory: one owner of a run's files, ``run.json`` read as the newest format whatever
+format wrote it, so ``takead status`` and ``takead run --resume`` read an old run alike."""
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from learner.rundir import FORMAT_VERSION, RunDir, migrate, round_name, stage_keys
+
+ROOT = Path(__file__).resolve().parents[1]
+OLD_RUN = ROOT / "results" / "runs" / "default-run"  # committed before run.json had a format_version
+
+
+def _stages_resume_runs(out: Path) -> list[str]:
+    """The stages ``takead run --resume out`` would run, from the config it resolves."""
+    from learner.run import RunRequest, resolve
+
+    request, preset, resumed = resolve(RunRequest(str(out)), True, False, log=lambda s: None)
+    assert resumed
+    cfg = preset.run
+    return stage_keys(cfg.rounds, not request.init, cfg.test_chosen and cfg.eval_split != "test")
+
+
+def test_status_and_resume_agree_on_an_old_committed_run(tmp_path):
+    doc = json.loads((OLD_RUN / "run.json").read_text())
+    assert "format_version" not in doc  # the committed file is format 1, as it was written
+    out = tmp_path / "default-run"
+    shutil.copytree(OLD_RUN, out, ignore=shutil.ignore_patterns("round-*", "tensorboard"))
+    standing = RunDir(out).standing()
+    assert standing["stages"] == _stages_resume_runs(out)
+    assert standing["stages"][-1] == "test" and standing["current"] is None  # finished: chosen round tested
+
+
+def test_a_run_from_before_the_eval_split_reads_as_it_ran_in_status_and_resume(tmp_path):
+    """Format 1 without ``run.eval_split`` / ``run.test_chosen``: every round was evaluated on test
+    and no round was chosen — not today's defaults (val, true) — in both readers."""
+    out = tmp_path / "run"
+    shutil.copytree(OLD_RUN, out, ignore=shutil.ignore_patterns("round-*", "tensorboard"))
+    doc = json.loads((out / "run.json").read_text())
+    del doc["config"]["run"]["eval_split"], doc["config"]["run"]["test_chosen"]
+    (out / "run.json").write_text(json.dumps(doc))
+    cfg = RunDir(out).config().run
+    assert (cfg.eval_split, cfg.test_chosen) == ("test", False)
+    assert RunDir(out).stages() == _stages_resume_runs(out) == stage_keys(cfg.rounds, True, False)
+
+
+def test_each_format_migrates_to_the_newest(tmp_path, monkeypatch):
+    out = tmp_path / "work" / "run"
+    out.mkdir(parents=True)
+    v0 = {"request": {"preset": "smoke", "overrides": [], "demos": "work/demos", "init": None},
+          "config": {"run": {"rounds": 2}}}
+    monkeypatch.chdir(tmp_path)  # format 0 wrote its paths relative to the cwd it ran in
+    new = migrate(v0, out)
+    assert new["format_version"] == FORMAT_VERSION and new["paths"] == "run"
+    assert new["request"]["demos"] == "../demos"  # now relative to the run directory
+    assert new["config"]["run"] == {"eval_split": "test", "test_chosen": False, "rounds": 2}
+    assert migrate(new, out) == new  # the newest format is read as it is
+    with pytest.raises(Exception, match="format_version 99 is newer"):
+        migrate({**new, "format_version": 99}, out)
+
+
+def test_a_written_run_json_has_the_format_and_paths_relative_to_the_run(tmp_path):
+    from dataclasses import asdict
+
+    from learner.run import RunRequest
+
+    req = RunRequest(str(tmp_path / "run"), "smoke", demos=str(tmp_path / "demos"))
+    (tmp_path / "run").mkdir()
+    RunDir(req.out).write_run(req.json(), asdict(req.config()))
+    doc = json.loads((tmp_path / "run" / "run.json").read_text())
+    assert doc["format_version"] == FORMAT_VERSION and doc["request"]["demos"] == "../demos"
+    assert RunDir(req.out).request()["demos"] == str((tmp_path / "demos").resolve())
+    assert RunDir(req.out).standing() == {"stages": stage_keys(2, True, True), "done": [], "current": "demos"}
+
+
+def test_no_run_is_no_standing_and_a_clear_error(tmp_path):
+    from takead.errors import InputError
+
+    assert RunDir(tmp_path).standing() is None and RunDir(tmp_path).rounds() is None
+    assert RunDir(tmp_path).round(3).name == round_name(3) == "round-03"  # the store's too (test_collect)
+    with pytest.raises(InputError, match="no run.json"):
+        RunDir(tmp_path).config()
+    with pytest.raises(InputError, match="chosen.json: missing"):
+        RunDir(tmp_path).chosen_checkpoint()
