@@ -82,6 +82,27 @@ def test_simpos_marginal_effect_on_test_is_results_jsons():
     for rejected in ("argmax", "recorded"):
         (pooled,) = [r for r in _records("V-takeover", f"simpo-{rejected}") if "seed" not in r]
         assert f"y_l = {rejected}: {_interval(pooled['delta_ds_by_route'])}" in text, rejected
+        per_seed = [r for r in _records("V-takeover", f"simpo-{rejected}") if "seed" in r]
+        signs = " / ".join(f"{r['ds'] - r['start_ds']:+.2f}" for r in sorted(per_seed, key=lambda r: r["seed"]))
+        assert f"{rejected} {signs}" in text, (rejected, signs)
+        assert f"± {statistics.stdev(r['ds'] - r['start_ds'] for r in per_seed):.1f}" in text
+
+
+def test_the_seed_simpo_helps_is_its_runs():
+    """The Discussion's seed-2 SimPO gain (y_l = argmax) and the type it sits on, from the committed runs."""
+    from takead.breakdown import pooled_interval
+
+    runs = RESULTS / "runs"
+    chosen = json.loads((runs / "takead-s2" / "chosen.json").read_text())
+    base = json.loads((runs / "takead-s2" / chosen["checkpoint"] / "eval.json").read_text())
+    new = json.loads((runs / "simpo-argmax-s2" / "eval.json").read_text())
+    m, lo, hi = pooled_interval([(base, new)])
+    text = _prose()
+    assert f"Seed 2's gain ({m:+.2f} [{lo:+.2f}, {hi:+.2f}] alone)" in text
+    appear = [b["score"] - a["score"] for a, b in zip(base["routes"], new["routes"]) if a["scenario"] == "obstacle_appear"]
+    assert f"obstacle_appear, {statistics.mean(appear):+.0f} DS per route" in text
+    tested = [json.loads((runs / f"takead-s{s}" / "chosen.json").read_text())["test"]["ds"] for s in (0, 1, 2)]
+    assert min(tested) == tested[2] and f"({tested[2]:.2f}, against {tested[0]:.2f} and {tested[1]:.2f})" in text
 
 
 def test_the_discussions_agreement_after_dagger_is_table_vs_runs():
