@@ -20,6 +20,7 @@ trajectory in the ego frame (``PLAN_POINTS`` waypoints every ``PLAN_DT`` seconds
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,7 +34,7 @@ from actors.forecast import (
     rollout_held_control,
     trajectory_in_world,
 )
-from takead.config import ExpertConfig
+from takead.config import ExpertConfig, ObservationConfig
 from takead.control import (
     ACC_RANGE,
     PLAN_DT,
@@ -71,11 +72,34 @@ def idm(v: float, v0: float, gap: float | None, v_lead: float, cfg: ExpertConfig
     return cfg.a_max * (free - (s_star / max(gap, 0.1)) ** 2)
 
 
-class Expert:
-    """Drives one route from the true state. ``reset`` at the start of every route."""
+@dataclass(frozen=True)
+class Decision:
+    """One of the expert's decisions to wait or go on traffic, as its ``trace`` hook reports it.
 
-    def __init__(self, cfg: ExpertConfig | None = None):
+    ``kind``: ``pass`` (through the oncoming lane, past an obstacle; reported within 30 m of it) or
+    ``give-way`` (at a junction entry); ``go``: it passes / the crossing is clear; ``in_view``:
+    the same decision follows from the vehicles inside the policy's view box alone (``view``:
+    an :class:`~takead.config.ObservationConfig`'s front/back/side) — False where the expert waits
+    on traffic the policy cannot see; ``nearest``: for ``pass``, the nearest oncoming vehicle
+    ahead in metres (inf: none)."""
+
+    kind: str
+    go: bool
+    in_view: bool
+    time: float
+    nearest: float = float("nan")
+
+
+class Expert:
+    """Drives one route from the true state. ``reset`` at the start of every route.
+
+    ``trace``, if given, is called with a :class:`Decision` at every pass / give-way decision (it
+    changes nothing the expert does); ``view`` is the box those decisions are checked against."""
+
+    def __init__(self, cfg: ExpertConfig | None = None, trace: Callable[[Decision], None] | None = None,
+                 view: ObservationConfig | None = None):
         self.cfg = cfg or ExpertConfig()
+        self.trace, self.view = trace, view or ObservationConfig()
 
     def reset(self, env, tracker: RouteTracker | None) -> None:
         self.env, self.tracker = env, tracker
@@ -256,6 +280,19 @@ class Expert:
 
     def _can_pass(self, leader, dist: float, offset: float) -> bool:
         """Is the oncoming lane free long enough to pass ``leader`` and get back?"""
+        ok = self._pass_clear(leader, dist, offset)
+        if self.trace is not None and dist <= 30:  # beyond it the expert never passes: not a decision
+            ego = self.env.vehicle
+            lane = self._path(self.tracker.lane_id)[0]
+            s_ego = lane.local_coordinates(ego.position)[0]
+            ahead = [s - s_ego for s, r in (lane.local_coordinates(o.position) for o in self.env.road.vehicles
+                                            if o is not ego and o is not leader)
+                     if abs(r - offset) < 2.5 and s > s_ego - 5]
+            nearest = min(ahead, default=np.inf)
+            self.trace(Decision("pass", ok, ok or nearest <= self.view.front, float(self.env.time), nearest))
+        return ok
+
+    def _pass_clear(self, leader, dist: float, offset: float) -> bool:
         ego = self.env.vehicle
         lane = self._path(self.tracker.lane_id)[0]
         s_ego, _ = lane.local_coordinates(ego.position)
@@ -359,12 +396,25 @@ class Expert:
 
     def _crossing_busy(self, lanes) -> bool:
         """Would a vehicle be where the ego will be (within ± yield_window s) if it went now?"""
+        busy = self._busy_with(lanes, self.forecast.objects)
+        if self.trace is not None:
+            seen = self._busy_with(lanes, [o for o in self.forecast.objects if self._in_view(o)])
+            self.trace(Decision("give-way", not busy, seen == busy, float(self.env.time)))
+        return busy
+
+    def _in_view(self, o) -> bool:
+        """Whether ``o`` is inside the policy's view box (before dropout and occlusion)."""
+        ego, box = self.env.vehicle, self.view
+        x, y = to_ego(o.position, ego.position, ego.heading)
+        return -box.back <= x <= box.front and abs(y) <= box.side
+
+    def _busy_with(self, lanes, objects) -> bool:
         cfg, ego = self.cfg, self.env.vehicle
         times = np.arange(1, 31) * 0.2  # 6 s
         v_junction = min(self._speed_target(lanes), 8.0)
         pos, _ = self._plan(lanes, 0.0, 1.5, times, max(v_junction, 4.0))
         dt = np.abs(times[:, None] - times[None, :])
-        for o in self.forecast.objects:
+        for o in objects:
             if o.speed < 0.5 or np.linalg.norm(o.position - ego.position) > 70:
                 continue
             d_now = o.position - ego.position

@@ -3,9 +3,8 @@
 ``--policy`` takes a name of :data:`POLICIES`, a checkpoint directory (``DIR`` or
 ``DIR?mode=trajectory&creeping=false``), ``module.path:factory`` (any importable class or function
 returning a :class:`takead.policy.Policy`), or the name of an installed package's policy (entry-point
-group :data:`ENTRY_POINTS`). :func:`register_policy` adds a policy in process; every factory is
-pickled by reference, so it must be importable by name (a class or module-level function) for Ray
-workers to build it too.
+group :data:`ENTRY_POINTS`). Every factory is pickled by reference, so it must be importable by
+name (a class or module-level function) for Ray workers to build it too.
 """
 
 from __future__ import annotations
@@ -20,10 +19,6 @@ from takead.policy import Policy, PolicySpec, checkpoint_policy, is_checkpoint
 
 POLICIES: dict[str, Callable[[], Policy]] = {
     "idm": IDMPolicy, "constant": ConstantPolicy, "expert": ExpertPolicy, "expert-binned": BinnedExpertPolicy}
-
-
-def register_policy(name: str, factory: Callable[[], Policy]) -> None:
-    POLICIES[name] = factory
 
 
 ENTRY_POINTS = "takead.policies"

@@ -61,7 +61,9 @@ class RolloutSpec:
     expert: ExpertConfig = field(default_factory=ExpertConfig)
 
 
-def takeover_schema(ckpt: Checkpoint) -> SampleSchema:
+def rollout_schema(ckpt: Checkpoint) -> SampleSchema:
+    """The schema of every sample a rollout records (its takeover segments, pre-trigger states and
+    policy samples alike): the demonstrations' fields and the policy's (:func:`policy_fields`)."""
     return demo_schema(ckpt.observation, policy_fields(ckpt.model.cfg.vocab_size, ckpt.model.cfg.plan_points))
 
 
@@ -178,7 +180,7 @@ class RolloutWorker:
 
             torch.set_num_threads(policy_cfg.threads)
         self.net = PolicyNet(ckpt, replace(policy_cfg, block=0))  # no padding: a collection is not replayed
-        self.schema = takeover_schema(ckpt)
+        self.schema = rollout_schema(ckpt)
         self.routes = routes
         self.sink = sink or (lambda seg: None)
         self.stats = RolloutStats(actor, policy_version=ckpt.version)

@@ -31,7 +31,7 @@ from dataclasses import asdict
 import numpy as np
 import ray
 
-from actors.rollout import RolloutSpec, slot_routes, takeover_schema
+from actors.rollout import RolloutSpec, rollout_schema, slot_routes
 from benchmarks import rllib
 from benchmarks.common import Figure, Section, Target, ratios
 from learner.roles import start_rollout_actor, start_store
@@ -173,7 +173,7 @@ def section(policy: str, steps: int, repeats: int, envs: tuple[int, ...] = (1, 4
     perception = asdict(ckpt.observation)
     params = sum(p.numel() for p in ckpt.model.parameters())
     packed = ray.put(pack_checkpoint(ckpt))
-    store = start_store(tempfile.mkdtemp(prefix="takead-bench-store-"), takeover_schema(ckpt))
+    store = start_store(tempfile.mkdtemp(prefix="takead-bench-store-"), rollout_schema(ckpt))
     groups: dict[str, object] = {}
     for n in (1, 2):
         for e in envs:

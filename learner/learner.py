@@ -331,8 +331,8 @@ def dagger_data(sources: DaggerSources, cfg: LearnerConfig) -> SampleTensors:
         demos = load_samples(*sources.demos, with_versions=True)
         demos.data["meta/kind"].zero_()  # a demonstration directory holds demos, whatever its samples' meta say
         parts.append(demos)
-    if sources.takeovers:  # in a fixed order, whatever order the actors' segments reached the store in
-        parts.append(load_samples(*sources.takeovers, with_versions=True, canonical=True))
+    if sources.rollouts:  # in a fixed order, whatever order the actors' segments reached the store in
+        parts.append(load_samples(*sources.rollouts, with_versions=True, canonical=True))
     data = SampleTensors.concat(parts)
     per_kind = torch.tensor([1.0, cfg.takeover_weight, cfg.pre_weight, cfg.policy_weight])
     w = per_kind[data.data["meta/kind"]]

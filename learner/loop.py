@@ -25,9 +25,9 @@ from dataclasses import asdict, replace
 from pathlib import Path
 
 from actors.demo import collect_demos
-from actors.rollout import RolloutSpec, takeover_schema
+from actors.rollout import RolloutSpec, rollout_schema
 from learner.collect import CollectStatus
-from learner.rundir import Progress, RunDir, eval_name, stage_keys
+from learner.rundir import Progress, RunDir, as_json, differs, eval_name, stage_keys
 from learner.services import Services
 from learner.tracking import RoundTracker
 from takead.errors import InputError
@@ -49,36 +49,6 @@ def weak_types(eval_doc: dict, below: float) -> list[str]:
     for route in eval_doc["routes"]:
         scores.setdefault(route["scenario"], []).append(route["score"])
     return [t for t, v in scores.items() if sum(v) / len(v) < below]
-
-
-def same_path(a: str | None, b: str | None) -> bool:
-    return (a is None) == (b is None) and (a is None or Path(a).resolve() == Path(b).resolve())
-
-
-def as_json(preset: Preset) -> dict:
-    return json.loads(json.dumps(asdict(preset), default=str))
-
-
-def changed(a: dict, b: dict, prefix: str = "") -> list[str]:
-    """``section.field: a → b`` for every leaf where two configs (as JSON) differ."""
-    out = []
-    for k in sorted(set(a) | set(b)):
-        x, y = a.get(k), b.get(k)
-        if isinstance(x, dict) and isinstance(y, dict):
-            out += changed(x, y, f"{prefix}{k}.")
-        elif x != y:
-            out.append(f"{prefix}{k}: {x!r} → {y!r}")
-    return out
-
-
-def differs(other: RunDir, preset: Preset, init: str | None, demos: str, free: tuple[str, ...]) -> list[str]:
-    """How the run in ``other`` differs from a run of ``preset`` from ``init`` on ``demos``: its
-    config's drift outside the ``free`` prefixes, and whether init or demos differ; empty if not."""
-    drift = [d for d in changed(as_json(other.config()), as_json(preset)) if not d.startswith(free)]
-    theirs = other.request()
-    if not same_path(theirs.get("init"), init) or not same_path(theirs.get("demos") or str(other.demos), demos):
-        drift.append("init or demos differ")
-    return drift
 
 
 class RoundLoop:
@@ -130,7 +100,7 @@ class RoundLoop:
         """The run's replay store, opened by the first stage that needs it (a resumed run whose
         rounds are all done opens none)."""
         if self._store is None:
-            self._store = self.services.open_store(str(self.dir.store), takeover_schema(load_checkpoint(self.first)),
+            self._store = self.services.open_store(str(self.dir.store), rollout_schema(load_checkpoint(self.first)),
                                                    self.demo_dir)
         return self._store
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 from dataclasses import asdict
 from pathlib import Path
 
-from actors.rollout import takeover_schema
+from actors.rollout import rollout_schema
 from learner.services import RoundLearner, learner_threads
 from learner.store import ReplayStore
 from takead.config import LearnerConfig
@@ -29,7 +29,7 @@ def learn_offline(init: str, store: str, round_: int, cfg: LearnerConfig, out: s
     if not (Path(store) / "index.jsonl").is_file():
         raise InputError(f"{store}: not a replay store (no index.jsonl)")
     ckpt = load_checkpoint(init)
-    replay = ReplayStore(store, takeover_schema(ckpt), demos, readonly=True)  # a collection may be writing there
+    replay = ReplayStore(store, rollout_schema(ckpt), demos, readonly=True)  # a collection may be writing there
     if not replay.shards([round_]):
         raise InputError(f"{store}: no shards of round {round_} (rounds there: {sorted(replay.stats())})")
     learner = RoundLearner(ckpt, cfg, learner_threads(cfg), state_dir=init if (Path(init) / "learner.json").is_file()

@@ -31,7 +31,7 @@ from ray.autoscaler.sdk import request_resources
 from ray.util import ActorPool
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
-from actors.rollout import RolloutSpec, RolloutWorker, Segment, slot_routes, takeover_schema
+from actors.rollout import RolloutSpec, RolloutWorker, Segment, rollout_schema, slot_routes
 from learner.collect import CollectStatus, refresh, write_status
 from learner.pool import CONTROL_NAME, PoolControl
 from learner.services import RoundLearner, pretrain
@@ -493,7 +493,7 @@ def collect(ckpt: Checkpoint, round_: int, samples: int, actors: int, run_dir: s
     Path(run_dir).mkdir(parents=True, exist_ok=True)
     services = RayServices(actors, actors, spec.rollout.slots)
     try:
-        services.open_store(str(Path(run_dir) / "store"), takeover_schema(ckpt), demos)
+        services.open_store(str(Path(run_dir) / "store"), rollout_schema(ckpt), demos)
         return services.collect(ckpt, round_, samples, run_dir, spec, on_update)
     finally:
         services.close()

@@ -14,12 +14,11 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
-from pathlib import Path
 
 from learner.collect import CollectStatus
-from learner.loop import RoundLoop, as_json, changed, differs, same_path
+from learner.loop import RoundLoop
 from learner.roles import RayServices
-from learner.rundir import RunDir
+from learner.rundir import RunDir, as_json, changed, same_path
 from learner.services import LocalServices, Services
 from learner.tracking import require_wandb
 from takead.errors import InputError
@@ -145,18 +144,3 @@ def run(request: RunRequest, resume: bool = False, auto_resume: bool = False, lo
     loop = RoundLoop(services_for(preset, local), rundir, preset, prog, log, on_status, request.init, request.demos,
                      request.collected, {"preset": request.preset, "overrides": list(request.overrides)})
     return loop.run()
-
-
-def same_rounds(request: RunRequest, other: Path, rounds: int) -> bool:
-    """Whether ``request``'s first ``rounds`` rounds are those the run in ``other`` has finished:
-    the same config (but for ``run.rounds`` / ``run.test_chosen``), init and demos, and round 1's
-    takeovers taken from ``other`` (``RunRequest.collected``). Then the rounds need not be learned
-    again: a Table V variant that is the headline run's own first round reads that round."""
-    theirs = RunDir(other)
-    if not theirs.exists() or not (theirs.path / RunDir.PROGRESS).is_file() or request.init is None:
-        return False
-    done = theirs.done()
-    demos = request.demos or str(Path(request.out) / "demos")
-    return (all(f"r{r}/eval" in done for r in range(1, rounds + 1))
-            and not differs(theirs, request.config(), request.init, demos, ("run.rounds:", "run.test_chosen:"))
-            and same_path(request.collected, theirs.request().get("collected") or str(other)))

@@ -14,7 +14,8 @@
 Everything that reads a run (the loop and its resume, ``takead status``, ``takead experiment``,
 ``takead report``) goes through :class:`RunDir`. A ``run.json`` is read as the newest format:
 each older ``format_version`` has one migration (:data:`MIGRATIONS`), so a status and a resume read
-an old run alike.
+an old run alike. :func:`differs` says how a run's config, init and demos differ from a request's
+(what ``--auto-resume``, ``--collected`` and Table V's shared rounds check).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import json
 import os
 import time
 from collections.abc import Callable
+from dataclasses import asdict
 from pathlib import Path
 
 from takead.config import from_dict
@@ -236,6 +238,37 @@ class RunDir:
                              "run.test_chosen=false)")
         ckpt = Path(doc["checkpoint"])
         return ckpt if ckpt.is_absolute() else self.path / ckpt
+
+
+# -- comparing runs ---------------------------------------------------------------------------------
+def same_path(a: str | None, b: str | None) -> bool:
+    return (a is None) == (b is None) and (a is None or Path(a).resolve() == Path(b).resolve())
+
+
+def as_json(preset: Preset) -> dict:
+    return json.loads(json.dumps(asdict(preset), default=str))
+
+
+def changed(a: dict, b: dict, prefix: str = "") -> list[str]:
+    """``section.field: a → b`` for every leaf where two configs (as JSON) differ."""
+    out = []
+    for k in sorted(set(a) | set(b)):
+        x, y = a.get(k), b.get(k)
+        if isinstance(x, dict) and isinstance(y, dict):
+            out += changed(x, y, f"{prefix}{k}.")
+        elif x != y:
+            out.append(f"{prefix}{k}: {x!r} → {y!r}")
+    return out
+
+
+def differs(other: RunDir, preset: Preset, init: str | None, demos: str, free: tuple[str, ...]) -> list[str]:
+    """How the run in ``other`` differs from a run of ``preset`` from ``init`` on ``demos``: its
+    config's drift outside the ``free`` prefixes, and whether init or demos differ; empty if not."""
+    drift = [d for d in changed(as_json(other.config()), as_json(preset)) if not d.startswith(free)]
+    theirs = other.request()
+    if not same_path(theirs.get("init"), init) or not same_path(theirs.get("demos") or str(other.demos), demos):
+        drift.append("init or demos differ")
+    return drift
 
 
 def rounds_plot(rounds: list[dict], path: Path) -> None:

@@ -38,10 +38,12 @@ from takead.io import atomic_path
 
 @dataclass(frozen=True)
 class DaggerSources:
-    """DAgger's data, by kind: demonstration directories and takeover shards (MCAP paths)."""
+    """DAgger's data, by kind: demonstration directories and the store's shards of every round so far
+    (MCAP paths; their samples are takeover segments, pre-trigger states and policy samples, by
+    ``meta.kind``)."""
 
     demos: list[str]
-    takeovers: list[str]
+    rollouts: list[str]
 
 
 @dataclass

@@ -2,6 +2,6 @@
 
 import sys
 
-from takead.cli import main
+from takead.app.cli import main
 
 sys.exit(main())

@@ -25,7 +25,7 @@ from takead.errors import InputError
 from takead.io import write_json
 from takead.metrics import RouteLog, route_record, summarize
 from takead.perception import SceneObservation, SceneObserver
-from takead.policy import Policy, PolicySpec, checkpoint_policy, is_checkpoint
+from takead.policy import Policy, PolicySpec
 from takead.scenarios import RouteSpec, check_scenario, make_env
 from takead.scenarios.base import ACTION_CONFIG
 from takead.scenarios.monitor import InfractionMonitor
@@ -316,35 +316,3 @@ def evaluate_to_file(policy: PolicySpec, specs: list, path, workers: int = 1, po
     doc = report(policy.name, evaluate(policy, specs, workers, pools), extra)
     write_json(path, doc)
     return doc
-
-
-ABLATIONS = (  # Table IV: (label, policy config overrides of a checkpoint)
-    # the paper's four rows; "hybrid" is its Eq. (10): mean throttle, mean steer, max brake
-    ("trajectory only", "mode=trajectory&creeping=false"),
-    ("control only", "mode=control&creeping=false"),
-    ("hybrid", "mode=hybrid&ensemble=mean&creeping=false"),
-    ("hybrid + creeping", "mode=hybrid&ensemble=mean&creeping=true"),
-    # the control-layer options measured on val (results/README.md, "Strong imitation"); the
-    # defaults keep none of them but the bicycle steer
-    ("hybrid + creeping, prefer-trajectory on disagreement", "mode=hybrid&ensemble=prefer-trajectory&creeping=true"),
-    ("hybrid + creeping, prefer-control on disagreement", "mode=hybrid&ensemble=prefer-control&creeping=true"),
-    ("hybrid + creeping, graded brake", "mode=hybrid&ensemble=mean&creeping=true&follower.brake_model=graded"),
-    ("hybrid + creeping, v1 follower steer (lateral)",
-     "mode=hybrid&ensemble=mean&creeping=true&follower.steer_model=lateral"),
-)
-PAPER_ABLATIONS = 4  # the first rows of ABLATIONS are the paper's Table IV
-
-
-def ablate(checkpoint: str, specs: list, workers: int = 1, pools: PoolFactory = local_pool, split: str = "test",
-           log: Callable[[str], None] = lambda s: None, paper_only: bool = False) -> list[dict]:
-    """Table IV: the checkpoint with each :data:`ABLATIONS` variant of its driving config (only the
-    paper's rows with ``paper_only``); one report per variant (without the per-route records)."""
-    if not is_checkpoint(checkpoint):
-        raise InputError(f"--policy {checkpoint!r} is not a checkpoint directory")
-    rows = []
-    for label, query in ABLATIONS[:PAPER_ABLATIONS] if paper_only else ABLATIONS:
-        spec = checkpoint_policy(f"{checkpoint}?{query}")
-        out = report(spec.name, evaluate(spec, specs, workers, pools), {"variant": label, "split": split})
-        log(f"{label}: DS {out['ds']:.2f}, SR {out['sr']:.2f}")
-        rows.append({k: v for k, v in out.items() if k != "routes"})
-    return rows

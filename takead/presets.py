@@ -7,7 +7,7 @@ frozen dataclasses; unknown sections, keys and bad values are refused by name.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import yaml
@@ -69,33 +69,6 @@ def load_preset(name: str = "default", overrides: list[str] | None = None) -> Pr
         raise ConfigError(f"{path}: must be a mapping of sections, got {type(data).__name__}")
     data = _merge(data, parse_overrides(overrides or []))
     return from_dict(Preset, data, f"preset {path.stem}")
-
-
-# The paper's post-optimisation (Algorithm 1, Sec. III-C) where a preset may deviate from it: the
-# takeover triggers and what a round records (``takeover``), the learner (``learner``, its dataclass
-# defaults are the paper's values), and collection only on the scenario types the previous round
-# scored below 60 DS. Budgets (rounds, samples per round, actors, model size) stay the preset's.
-PAPER_POST: dict[str, object] = {"takeover": TakeoverConfig(), "learner": LearnerConfig(),
-                                 "run.collect_below": 60.0}
-NOT_PAPER = ("seed", "device")  # per run, not settings of the method
-
-
-def paper_post_overrides(preset: Preset) -> list[str]:
-    """``--set`` overrides turning ``preset``'s post-optimisation into the paper's (``PAPER_POST``):
-    one per field that differs, so ``takead-paper`` stays the paper's row whatever the project's
-    defaults become, and its ``run.json`` lists exactly what was changed back."""
-    out = []
-    for key, paper in PAPER_POST.items():
-        if isinstance(paper, (TakeoverConfig, LearnerConfig)):
-            mine = getattr(preset, key)
-            for f in fields(paper):
-                if f.name not in NOT_PAPER and getattr(mine, f.name) != getattr(paper, f.name):
-                    out.append(f"{key}.{f.name}={_yaml_value(getattr(paper, f.name))}")
-        else:
-            section, name = key.split(".")
-            if getattr(getattr(preset, section), name) != paper:
-                out.append(f"{key}={_yaml_value(paper)}")
-    return out
 
 
 def _yaml_value(v) -> str:

@@ -3,8 +3,8 @@ infraction and at the end; ``takead breakdown`` tabulates them per scenario type
 
 import json
 
+from takead.app.cli import main
 from takead.breakdown import breakdown, disagree, markdown, paired_delta, paired_interval
-from takead.cli import main
 
 
 def _route(scenario, seed, score, success, ended, kinds=(), decision=None):

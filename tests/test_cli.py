@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from takead.cli import main
+from takead.app.cli import main
 
 
 def run(args, capsys):
@@ -76,7 +76,7 @@ def test_render_writes_a_gif(tmp_path, capsys):
 
 
 def test_console_script_exit_code():
-    proc = subprocess.run([sys.executable, "-m", "takead.cli", "eval", "--routes", "0"], capture_output=True, text=True)
+    proc = subprocess.run([sys.executable, "-m", "takead.app.cli", "eval", "--routes", "0"], capture_output=True, text=True)
     assert proc.returncode == 2 and "--routes must be >= 1" in proc.stderr
 
 
@@ -121,7 +121,7 @@ def test_status_of_a_run_names_its_stage_before_any_collection(capsys, tmp_path)
 def test_the_per_type_table_names_why_a_route_without_an_infraction_failed():
     from rich.console import Console
 
-    from takead.cli.views import per_type_table
+    from takead.app.cli.views import per_type_table
 
     def route(success, infractions=(), off_road=0.0, ended="completed"):
         return {"scenario": "sudden_cut_in", "score": 96.4, "success": success, "completion": 100.0, "ended": ended,

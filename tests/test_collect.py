@@ -9,7 +9,7 @@ import pytest
 import torch
 from support import local_metrics_url, scene_messages, wait_for_metrics
 
-from actors.rollout import RolloutSpec, RolloutWorker, Segment, slot_routes, takeover_schema
+from actors.rollout import RolloutSpec, RolloutWorker, Segment, rollout_schema, slot_routes
 from actors.takeover import TakeoverMonitor, discard_reason
 from learner.store import ReplayStore
 from takead.config import ConfigError, LearnerConfig, PolicyConfig, RolloutConfig, TakeoverConfig
@@ -113,7 +113,7 @@ def test_rollout_worker_emits_stamped_segments(worker_segments):
     assert stats.env_steps == 240 and sum(stats.takeovers.values()) >= 1
     kept = [s for s in segs if not s.discarded]
     assert kept and stats.samples == sum(len(s.samples) for s in kept) and stats.segments == len(kept)
-    schema = takeover_schema(ck)
+    schema = rollout_schema(ck)
     for seg in kept:
         assert 1 <= len(seg.samples) <= 10 and seg.round == 1 and seg.trigger in ("steer", "collision_risk")
         arrays, meta = schema.decode(seg.samples[0])
@@ -144,7 +144,7 @@ def test_pre_trigger_and_policy_samples_carry_the_experts_label_at_the_policys_s
     segs = []
     w = RolloutWorker("a0", ck, RolloutSpec(cfg, take), 1, slot_routes(0, 1, cfg), segs.append)
     stats = w.run(120)
-    schema = takeover_schema(ck)
+    schema = rollout_schema(ck)
     decoded = [(seg, [schema.decode(b) for b in seg.samples]) for seg in segs if not seg.discarded]
     kinds = {m["kind"] for _, items in decoded for _, m in items}
     assert kinds == {"takeover", "pre", "policy"}
@@ -191,7 +191,7 @@ def test_rollout_worker_refuses_stale_weights(worker_segments):
 def test_store_acknowledged_segments_survive_a_crash(worker_segments, tmp_path):
     _, segs, _, ck = worker_segments
     kept = [s for s in segs if not s.discarded][:3]
-    schema_json = takeover_schema(ck).to_json()
+    schema_json = rollout_schema(ck).to_json()
     root = tmp_path / "store"
     # a child process stores three segments and dies without closing anything
     code = (
@@ -213,7 +213,7 @@ def test_store_acknowledged_segments_survive_a_crash(worker_segments, tmp_path):
                "segs": [{**asdict(s), "samples": [base64.b64encode(x).decode() for x in s.samples],
                          "scenes": [base64.b64encode(x).decode() for x in s.scenes]} for s in kept]}
     subprocess.run([sys.executable, "-c", code], input=json.dumps(payload), text=True, check=True)
-    store = ReplayStore(root, takeover_schema(ck))
+    store = ReplayStore(root, rollout_schema(ck))
     assert store.recovered  # the unfinished shard was recovered from its complete chunks
     n = sum(len(s.samples) for s in kept)
     assert store.stats()[1]["samples"] == n and store.samples_on_disk(1) == n
@@ -227,7 +227,7 @@ def test_a_takeover_shard_plays_in_foxglove(worker_segments, tmp_path):
 
     _, segs, _, ck = worker_segments
     kept = [s for s in segs if not s.discarded][:2]
-    store = ReplayStore(tmp_path / "store", takeover_schema(ck))
+    store = ReplayStore(tmp_path / "store", rollout_schema(ck))
     for seg in kept:
         store.add(seg)
     store.close()
@@ -260,7 +260,7 @@ def test_a_takeover_shard_plays_in_foxglove(worker_segments, tmp_path):
 def test_store_refuses_a_bad_segment_and_keeps_what_it_has(worker_segments, tmp_path):
     _, segs, _, ck = worker_segments
     good = next(s for s in segs if not s.discarded)
-    store = ReplayStore(tmp_path / "store", takeover_schema(ck), demos="demos/")
+    store = ReplayStore(tmp_path / "store", rollout_schema(ck), demos="demos/")
     store.add(good)
     bad = Segment(**{**good.__dict__, "index": 90, "samples": [good.samples[0], good.samples[0][:-8]]})
     with pytest.raises(DataError):
@@ -273,19 +273,19 @@ def test_store_refuses_a_bad_segment_and_keeps_what_it_has(worker_segments, tmp_
     store.add(Segment(**{**good.__dict__, "round": 2}))
     store.add(Segment(**{**good.__dict__, "round": 3}))
     rounds_of = lambda files: sorted({int(f.split("round-")[1].split("/")[0]) for f in files if "round-" in f})  # noqa: E731
-    assert rounds_of(store.dagger_sources(2).takeovers) == [1, 2]  # DAgger: all so far
-    assert rounds_of(store.simpo_sources(2)) == [2] and rounds_of(store.dagger_sources(3).takeovers) == [1, 2, 3]  # SimPO
+    assert rounds_of(store.dagger_sources(2).rollouts) == [1, 2]  # DAgger: all so far
+    assert rounds_of(store.simpo_sources(2)) == [2] and rounds_of(store.dagger_sources(3).rollouts) == [1, 2, 3]  # SimPO
 
 
 @pytest.mark.ray
 def test_collect_round_on_ray_with_two_actors(ray_local, tiny_ckpt, tmp_path, capsys):
     from learner.collect import read_status
     from learner.roles import RayServices
-    from takead.cli import main
+    from takead.app.cli import main
 
     ck = load_checkpoint(tiny_ckpt)
     services = RayServices(2, 2, 256)
-    services.open_store(str(tmp_path / "store"), takeover_schema(ck), None)
+    services.open_store(str(tmp_path / "store"), rollout_schema(ck), None)
     status = services.collect(ck, 1, 40, str(tmp_path), RolloutSpec(RolloutConfig(chunk_steps=40)), None)
     # both started; one that had not reported when the target was met is stopped, not waited for
     assert status.done and status.new >= 40 and set(status.actors) <= {"actor-0", "actor-1"} and status.actors
@@ -378,7 +378,7 @@ def test_dagger_data_is_demos_and_every_round_with_takeover_weights(worker_segme
     _, segs, _, ck = worker_segments
     kept = [s for s in segs if not s.discarded]
     assert len(kept) >= 3
-    schema = takeover_schema(ck)
+    schema = rollout_schema(ck)
     demos = tmp_path / "demos"
     demos.mkdir()
     with SampleWriter(demos / "demo-x.mcap", demo_schema(ck.observation), scene=False) as w:
@@ -408,7 +408,7 @@ def test_a_store_adopts_another_stores_round_once(worker_segments, tmp_path):
     appended, and a repeated adoption (a resumed run) adds nothing."""
     _, segs, _, ck = worker_segments
     kept = [s for s in segs if not s.discarded]
-    schema = takeover_schema(ck)
+    schema = rollout_schema(ck)
     source = ReplayStore(tmp_path / "a", schema)
     source.add(Segment(**{**kept[0].__dict__, "round": 1}))
     source.add(Segment(**{**kept[1].__dict__, "round": 2}))  # another round: not taken
@@ -417,7 +417,7 @@ def test_a_store_adopts_another_stores_round_once(worker_segments, tmp_path):
     n = len(kept[0].samples)
     assert store.adopt(tmp_path / "a", 1) == n and store.adopt(tmp_path / "a", 1) == n
     assert store.stats() == {1: source.stats()[1]}
-    assert len(load_samples(*store.dagger_sources(2).takeovers)) == n
+    assert len(load_samples(*store.dagger_sources(2).rollouts)) == n
     again = ReplayStore(tmp_path / "b", schema)  # what a restarted store reloads
     assert len(again.records) == 1 and again.samples_on_disk(1) == n
     with pytest.raises(DataError, match="not a replay store"):
@@ -429,7 +429,7 @@ def test_a_takeover_round_stores_expert_labels_only_in_the_segments_the_expert_d
     is a step the expert drove, and the store counts them as such."""
     w, segs, _, ck = worker_segments
     assert w.takeover_cfg.pre_window == 0 and not w.takeover_cfg.record_policy
-    store = ReplayStore(tmp_path / "store", takeover_schema(ck))
+    store = ReplayStore(tmp_path / "store", rollout_schema(ck))
     for seg in segs:
         store.add(seg)
     data = load_samples(*store.shards([1]), with_versions=True)
@@ -465,11 +465,11 @@ def test_the_recorded_choice_is_what_the_policy_chose_at_that_state(tiny_ckpt, m
     take = TakeoverConfig(pre_window=1.0, record_policy=True, steer_trigger=False, speed_trigger=True, speed_threshold=10.0)
     segs = []
     RolloutWorker("a0", ck, RolloutSpec(cfg, take), 1, slot_routes(0, 1, cfg), segs.append).run(80)
-    store = ReplayStore(tmp_path / "store", takeover_schema(ck))
+    store = ReplayStore(tmp_path / "store", rollout_schema(ck))
     for seg in segs:
         store.add(seg)
     data = load_samples(*store.shards([1]), with_versions=True, policy_choice=True, canonical=True)
-    schema = takeover_schema(ck)
+    schema = rollout_schema(ck)
     keys = sorted((m["scenario"], m["seed"], m["step"]) for seg in segs for _, m in map(schema.decode, seg.samples))
     assert len(keys) == len(data) > 0
     for key, row in zip(keys, data.data["policy/choice"].tolist(), strict=True):
@@ -490,7 +490,7 @@ def test_two_learners_on_the_same_segments_stored_in_any_order_learn_identical_w
     assert len(kept) >= 3
     roots = []
     for name, order in (("a", kept), ("b", kept[::-1])):
-        store = ReplayStore(tmp_path / name, takeover_schema(ck))
+        store = ReplayStore(tmp_path / name, rollout_schema(ck))
         for seg in order:
             store.add(seg)
         roots.append(store)
@@ -515,10 +515,10 @@ def test_takead_learn_learns_one_stored_round_into_a_checkpoint(worker_segments,
     """``takead learn``: a finished collection's store + a start checkpoint -> the learner's round
     (here SimPO on the takeover samples only, y_l the recorded choices), in this process; the same
     command twice gives the same weights."""
-    from takead.cli import main
+    from takead.app.cli import main
 
     _, segs, _, ck = worker_segments
-    store = ReplayStore(tmp_path / "store", takeover_schema(ck))
+    store = ReplayStore(tmp_path / "store", rollout_schema(ck))
     for seg in segs:
         store.add(seg)
     store.close()
@@ -542,17 +542,17 @@ def test_a_read_only_store_leaves_a_shard_being_written_alone(worker_segments, t
     shard the collection is still writing (a writer's store would replace it in place)."""
     _, segs, _, ck = worker_segments
     kept = [s for s in segs if not s.discarded]
-    live = ReplayStore(tmp_path / "store", takeover_schema(ck))
+    live = ReplayStore(tmp_path / "store", rollout_schema(ck))
     live.add(kept[0])  # flushed, not finished: the shard has no summary yet
     before = {p.name: p.stat().st_size for p in (tmp_path / "store" / "round-01").iterdir()}
-    reader = ReplayStore(tmp_path / "store", takeover_schema(ck), readonly=True)
+    reader = ReplayStore(tmp_path / "store", rollout_schema(ck), readonly=True)
     assert {p.name: p.stat().st_size for p in (tmp_path / "store" / "round-01").iterdir()} == before
     assert reader.stats() == live.stats() and not reader.recovered
     with pytest.raises(DataError, match="read-only"):
         reader.add(kept[1])
     live.add(kept[1])  # the collection goes on writing to the same file
     live.close()
-    assert ReplayStore(tmp_path / "store", takeover_schema(ck)).samples_on_disk(1) == len(kept[0].samples) + len(kept[1].samples)
+    assert ReplayStore(tmp_path / "store", rollout_schema(ck)).samples_on_disk(1) == len(kept[0].samples) + len(kept[1].samples)
 
 
 @pytest.mark.ray
@@ -564,13 +564,13 @@ def test_the_learner_in_this_process_and_on_ray_give_identical_weights(ray_local
     from takead.config import LearnerConfig
 
     _, segs, _, ck = worker_segments
-    store = ReplayStore(tmp_path / "store", takeover_schema(ck))
+    store = ReplayStore(tmp_path / "store", rollout_schema(ck))
     for seg in segs:
         store.add(seg)
     store.close()
     cfg = LearnerConfig(dagger_epochs=1, simpo_epochs=1, batch_size=32, threads=2)
     for name, services in (("local", LocalServices()), ("ray", RayServices(2, 1, 4))):
-        opened = services.open_store(str(tmp_path / "store"), takeover_schema(ck), None)
+        opened = services.open_store(str(tmp_path / "store"), rollout_schema(ck), None)
         try:
             with services.learner(_fresh(ck), cfg, None, None) as learner:
                 losses = learner.train_round(opened.dagger_sources(1), opened.simpo_sources(1))

@@ -442,7 +442,7 @@ def test_inspect(written, schema):
 
 
 def run_cli(argv: list[str]) -> int:
-    from takead.cli import main
+    from takead.app.cli import main
 
     return main(argv)
 

@@ -6,7 +6,7 @@ import numpy as np
 from support import scene_messages
 
 from actors.demo import INDEX, collect_demos, load_index
-from takead.cli import main
+from takead.app.cli import main
 from takead.data import read_dir, read_samples
 
 

@@ -156,7 +156,7 @@ def test_kuberay_rayjob_matches_the_crd_and_runs_takead_on_the_learner_node():
     assert spec["clusterSelector"]["ray.io/cluster"] == cluster["metadata"]["name"]
     assert json.loads(spec["entrypointResources"]) == {"learner": 1}
     argv = spec["entrypoint"].split()
-    from takead.cli import build_parser
+    from takead.app.cli import build_parser
 
     args = build_parser().parse_args(argv[1:])  # the entrypoint is a valid takead command line
     assert argv[0] == "takead" and args.command == "run" and args.auto_resume and args.out.startswith("/data/")

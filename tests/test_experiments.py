@@ -12,9 +12,9 @@ from pathlib import Path
 
 import pytest
 
-from takead.cli import main
+from takead.app.cli import main
+from takead.app.experiments import ROWS, TIERS, chosen_checkpoint
 from takead.config import LearnerConfig, TakeoverConfig
-from takead.experiments import ROWS, TIERS, chosen_checkpoint
 from takead.presets import load_preset
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -175,3 +175,40 @@ def test_the_per_step_cache_changes_no_decision(name):
     assert traces[0] == traces[1] and len(traces[0]) > 50
     lanes, reasons = {s[-1] for s in traces[0]}, {s[-2] for s in traces[0]}
     assert len(lanes) > 1 or "give-way" in reasons  # the route exercised the lane choice or the yielding
+
+
+def test_the_decision_trace_reports_passing_and_giving_way_and_changes_nothing():
+    """``Expert(trace=…)``: every pass / give-way decision with whether the policy's view alone
+    leads to it; the expert drives exactly as without the hook (one route of each kind)."""
+    import numpy as np
+
+    from actors.decisions import summary, trace_routes
+    from actors.expert import Expert
+    from takead.config import ObservationConfig
+    from takead.scenarios import make_env, split_routes
+
+    def actions(spec, trace=None):
+        env = make_env(spec, perception={}).unwrapped
+        env.reset(seed=spec.seed)
+        expert = Expert(trace=trace)
+        expert.reset(env, env.tracker)
+        out, done = [], False
+        while not done:
+            a = expert.act(env).action
+            out.append(np.asarray(a).tolist())
+            _, _, terminated, truncated, _ = env.step(a)
+            done = terminated or truncated
+        return out
+
+    passing, junction = split_routes("val", "two_way_overtake")[0], split_routes("val", "intersection")[0]
+    seen = []
+    assert actions(passing, seen.append) == actions(passing)
+    assert {d.kind for d in seen} == {"pass"} and any(d.go for d in seen)
+    box = ObservationConfig()
+    for d in seen:  # a wait is in view exactly when an oncoming vehicle is inside the box's front
+        assert d.in_view == (d.go or d.nearest <= box.front) and d.nearest > -5  # from 5 m behind on
+    narrow = trace_routes([junction], view=ObservationConfig(front=5.0, back=5.0, side=2.0))
+    wide = trace_routes([junction])
+    assert [d.go for d in narrow] == [d.go for d in wide] and {d.kind for d in wide} == {"give-way"}
+    assert summary(narrow)["give-way"]["waits_not_in_view"] >= summary(wide)["give-way"]["waits_not_in_view"]
+    assert summary(wide)["give-way"]["waits"] > 0  # the route has a busy crossing to wait at

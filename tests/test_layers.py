@@ -14,15 +14,18 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 LAYERS = ("core", "actors", "learner", "app")  # bottom to top
-APP = ("takead.cli", "takead.experiments", "takead.report", "takead.__main__")
+DIRECTORIES = {"takead/app": "app", "takead": "core", "actors": "actors", "learner": "learner"}  # the layer is the directory
 RAY_ROLES = "learner.roles"
 RAY_CALLS = ("remote", "get", "put", "wait", "kill")
 
 
 def layer(module: str) -> str:
-    if module.startswith(APP):
+    """The layer of ``module``: the first of :data:`DIRECTORIES` its file lies in (``python -m
+    takead``'s ``takead/__main__.py`` is the command too)."""
+    if module == "takead.__main__":
         return "app"
-    return {"takead": "core", "actors": "actors", "learner": "learner"}[module.split(".")[0]]
+    path = module.replace(".", "/")
+    return next(layer for d, layer in DIRECTORIES.items() if path == d or path.startswith(d + "/"))
 
 
 def sources() -> dict[str, str]:

@@ -93,7 +93,7 @@ def test_only_the_first_actor_serves_and_a_bad_port_is_refused(tiny_ckpt):
 
 
 def test_eval_streams_the_route_it_drives(capsys):
-    from takead.cli import main
+    from takead.app.cli import main
 
     port = _free_port()
     seen, ready, stop = {}, threading.Event(), threading.Event()

@@ -271,8 +271,8 @@ def test_presets_load_and_refuse_unknown_keys():
 def test_paper_post_overrides_turn_any_preset_back_into_the_papers_post_optimisation():
     from dataclasses import asdict
 
+    from takead.app.paper import paper_post_overrides
     from takead.config import LearnerConfig, TakeoverConfig
-    from takead.presets import paper_post_overrides
 
     mine = ["takeover.plan_trigger=true", "takeover.pre_window=2", "learner.simpo_pairs=disagree",
             "learner.simpo_lr=1e-5", "learner.seed=3", "run.samples=99"]

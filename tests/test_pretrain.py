@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from takead.cli import main
+from takead.app.cli import main
 from takead.config import PretrainConfig
 from takead.policy.checkpoint import load_checkpoint
 from takead.policy.dataset import load_samples
@@ -64,7 +64,7 @@ def test_eval_and_ablation_run_a_checkpoint(trained, tmp_path, capsys):
     assert [r["variant"] for r in rows] == ["trajectory only", "control only", "hybrid", "hybrid + creeping"]
     assert "hybrid + creeping" in capsys.readouterr().out
     # the full table adds the control-layer options, each one a distinct policy config
-    from takead.evaluate import ABLATIONS, PAPER_ABLATIONS
+    from takead.app.paper import ABLATIONS, PAPER_ABLATIONS
 
     assert [label for label, _ in ABLATIONS[:PAPER_ABLATIONS]] == [r["variant"] for r in rows]
     assert len({q for _, q in ABLATIONS}) == len(ABLATIONS) and any("ensemble=mean" in q for _, q in ABLATIONS)

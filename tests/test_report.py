@@ -11,10 +11,10 @@ from pathlib import Path
 
 import pytest
 
+from takead.app.experiments import ExperimentConfig
+from takead.app.report import Report
 from takead.errors import InputError
-from takead.experiments import ExperimentConfig
 from takead.metrics import ABILITIES
-from takead.report import Report
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -188,7 +188,7 @@ def test_pooled_interval_pools_the_routes_of_every_pair():
 
 
 def test_a_table5_row_names_the_seeds_that_read_another_runs_round():
-    from takead.report import _same_as_note
+    from takead.app.report import _same_as_note
 
     assert _same_as_note({0: "t5-both-s0", 1: "t5-both-s1"}, 1) == ""
     assert _same_as_note({0: "dagger-all-s0", 1: "dagger-all-s1"}, 1) == " (= `dagger-all`'s round 1)"

@@ -13,7 +13,7 @@ import pytest
 
 def _takead(*args, timeout=600):
     env = {k: v for k, v in os.environ.items() if k != "TAKEAD_METRICS_PORT"}  # its own Ray instance
-    return subprocess.run([sys.executable, "-m", "takead.cli", *args], env=env, capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "takead.app.cli", *args], env=env, capture_output=True, text=True,
                           timeout=timeout)
 
 
@@ -315,7 +315,8 @@ def test_a_run_takes_round_1_only_from_a_run_that_collected_what_it_would(tmp_pa
 def test_a_run_is_another_runs_first_rounds_only_with_the_same_config_init_demos_and_takeovers(tmp_path, tiny_ckpt):
     """``same_rounds``: Table V's variant with the headline's own config reads its rounds instead of
     learning them again; any other config, init, demos, data source, or an unfinished round is not."""
-    from learner.run import RunRequest, same_rounds
+    from learner.run import RunRequest
+    from takead.app.experiments import same_rounds
     from takead.io import write_json
 
     src = tmp_path / "src"

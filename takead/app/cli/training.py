@@ -6,8 +6,8 @@ import os
 import time
 from dataclasses import asdict
 
-from takead.cli import views
-from takead.cli.common import add_preset_args
+from takead.app.cli import views
+from takead.app.cli.common import add_preset_args
 
 
 def record_demos(out: str, samples: int, workers: int, quiet: bool, split: str = "train", scene: bool = False,

@@ -10,8 +10,8 @@ from pathlib import Path
 
 from rich.live import Live
 
-from takead.cli import views
-from takead.cli.common import UsageError, add_preset_args
+from takead.app.cli import views
+from takead.app.cli.common import UsageError, add_preset_args
 
 
 def cmd_run(args) -> int:

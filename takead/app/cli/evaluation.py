@@ -6,8 +6,8 @@ import json
 import time
 from functools import partial
 
-from takead.cli import views
-from takead.cli.common import UsageError, add_preset_args, at_least_one
+from takead.app.cli import views
+from takead.app.cli.common import UsageError, add_preset_args, at_least_one
 
 
 def _emit(text: str, md: str | None) -> None:
@@ -182,7 +182,7 @@ def cmd_render(args) -> int:
 
 def cmd_ablate_policy(args) -> int:
     from learner.roles import pools
-    from takead.evaluate import ablate
+    from takead.app.paper import ablate
     from takead.io import write_json
 
     specs = _specs(args)

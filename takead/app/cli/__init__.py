@@ -1,5 +1,5 @@
 """The ``takead`` command line: one module per command group, the rich views in
-:mod:`takead.cli.views`. The top layer (ARCHITECTURE.md): it imports everything, nothing imports it.
+:mod:`takead.app.cli.views`. The top layer (ARCHITECTURE.md): it imports everything, nothing imports it.
 
 Bad input raises :class:`takead.errors.InputError`, printed here as one line with exit status 2;
 any other exception keeps its traceback.
@@ -12,7 +12,7 @@ import sys
 import warnings
 
 from takead import __version__
-from takead.cli import configs, data, evaluation, experiment, rounds, training
+from takead.app.cli import configs, data, evaluation, experiment, rounds, training
 from takead.errors import InputError
 
 GROUPS = (evaluation, training, data, rounds, experiment, configs)

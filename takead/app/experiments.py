@@ -32,10 +32,14 @@ from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from learner.rundir import RunDir
+from learner.rundir import RunDir, differs, same_path
 from takead.errors import InputError
 from takead.io import atomic_path, write_json
+
+if TYPE_CHECKING:  # learner.run starts Ray's import: the CLI imports this module for its --help
+    from learner.run import RunRequest
 
 # Table V: post-optimisation strategies, each stage switched explicitly (the preset's own may run
 # DAgger only); the branch rows keep the preset's stages on one branch
@@ -65,7 +69,7 @@ TAKEAD_RECIPE: tuple[str, ...] = ()  # the takeover-only learner recipe chosen o
 PAPER_ROW = "takead-paper"
 ORACLE_ROW = "dagger-all"
 # Table I/II's post-optimised rows, each run as {row}-s{S} from il-s{S}: its ``--set`` overrides on
-# the preset (the paper's row: ``presets.paper_post_overrides``, whatever the preset's defaults are)
+# the preset (the paper's row: ``takead.app.paper.paper_post_overrides``, whatever the preset's defaults are)
 ROWS: dict[str, tuple[str, ...]] = {
     "takead": (*TIERS["takeover"], *TAKEAD_RECIPE),
     "takead+pre": (*TIERS["takeover+pre"], *TAKEAD_RECIPE),
@@ -162,6 +166,21 @@ def strategy_run(work: Path, name: str, seed: int) -> Path:
 def chosen_checkpoint(run_dir: Path) -> Path:
     """The checkpoint of the round a finished ``takead run`` chose on val (its ``chosen.json``)."""
     return RunDir(run_dir).chosen_checkpoint()
+
+
+def same_rounds(request: RunRequest, other: Path, rounds: int) -> bool:
+    """Whether ``request``'s first ``rounds`` rounds are those the run in ``other`` has finished:
+    the same config (but for ``run.rounds`` / ``run.test_chosen``), init and demos, and round 1's
+    takeovers taken from ``other`` (``learner.run.RunRequest.collected``). Then the rounds need not be learned
+    again: a Table V variant that is the headline run's own first round reads that round."""
+    theirs = RunDir(other)
+    if not theirs.exists() or not (theirs.path / RunDir.PROGRESS).is_file() or request.init is None:
+        return False
+    done = theirs.done()
+    demos = request.demos or str(Path(request.out) / "demos")
+    return (all(f"r{r}/eval" in done for r in range(1, rounds + 1))
+            and not differs(theirs, request.config(), request.init, demos, ("run.rounds:", "run.test_chosen:"))
+            and same_path(request.collected, theirs.request().get("collected") or str(other)))
 
 
 class Runner:
@@ -266,7 +285,7 @@ class Runner:
 
     def row_overrides(self, row: str) -> list[str]:
         """The ``--set`` overrides of row ``row``'s runs (``ROWS``)."""
-        from takead.presets import paper_post_overrides
+        from takead.app.paper import paper_post_overrides
 
         return paper_post_overrides(self.preset) if row == PAPER_ROW else list(ROWS[row])
 
@@ -295,10 +314,8 @@ class Runner:
     def strategies(self) -> None:
         """Every variant of a seed learns from one round-1 collection (:meth:`_strategy_source`),
         with ``REFERENCE_ROW``'s settings and its own stages; a variant that is that run's own first
-        round(s) (``learner.run.same_rounds``: the row's config is one of the variants) reads them
+        round(s) (:func:`same_rounds`: the row's config is one of the variants) reads them
         instead of learning them again (``SAME_AS``)."""
-        from learner.run import same_rounds
-
         k = self.cfg.strategy_rounds
         for seed in self.cfg.seeds:
             src = self._strategy_source(seed)
@@ -361,7 +378,7 @@ class Runner:
 
     def ablation(self) -> None:
         from learner.roles import pools
-        from takead.evaluate import ablate
+        from takead.app.paper import ablate
         from takead.scenarios import split_routes
 
         # the IL checkpoint always; REFERENCE_ROW's once its run has finished (``all`` runs it first)

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import time
 
-from takead.cli import views
-from takead.cli.common import UsageError
+from takead.app.cli import views
+from takead.app.cli.common import UsageError
 
 
 def _seeds(text: str) -> tuple[int, ...]:
@@ -16,7 +16,7 @@ def _seeds(text: str) -> tuple[int, ...]:
 
 
 def cmd_experiment(args) -> int:
-    from takead.experiments import ExperimentConfig, Runner
+    from takead.app.experiments import ExperimentConfig, Runner
 
     cfg = ExperimentConfig(work=args.work, preset=args.preset, seeds=_seeds(args.seeds), rounds=args.rounds,
                            strategy_rounds=args.strategy_rounds, actors=args.actors,
@@ -29,8 +29,8 @@ def cmd_experiment(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from takead.experiments import ExperimentConfig
-    from takead.report import Report
+    from takead.app.experiments import ExperimentConfig
+    from takead.app.report import Report
 
     cfg = ExperimentConfig(args.work, seeds=_seeds(args.seeds), strategy_rounds=args.strategy_rounds)
     report = Report(cfg, args.out, args.before)
@@ -44,7 +44,7 @@ def cmd_report(args) -> int:
 
 
 def add_parsers(sub) -> None:
-    from takead.experiments import EXPERIMENTS
+    from takead.app.experiments import EXPERIMENTS
 
     x = sub.add_parser("experiment", help="reproduce a table or figure of the paper (resumable; see results/README.md)")
     x.add_argument("name", metavar="NAME", help=" | ".join(EXPERIMENTS))

@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from takead.cli import views
+from takead.app.cli import views
 from takead.data.mcap_io import check_file, inspect, mcap_files
 from takead.data.schema import DataError
 

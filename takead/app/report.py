@@ -24,9 +24,7 @@ from pathlib import Path
 from actors.takeover import TRIGGERS
 from learner.rundir import RunDir, round_name
 from learner.store import LABEL_KINDS
-from takead.breakdown import pooled_interval
-from takead.errors import InputError
-from takead.experiments import (
+from takead.app.experiments import (
     ORACLE_ROW,
     PAPER_ROW,
     REFERENCE_ROW,
@@ -40,6 +38,8 @@ from takead.experiments import (
     read_json,
     strategy_run,
 )
+from takead.breakdown import pooled_interval
+from takead.errors import InputError
 from takead.metrics import ABILITIES
 
 COLS = [("DS", "ds"), ("SR (%)", "sr"), ("Efficiency", "efficiency"), ("Comfort", "comfort")]

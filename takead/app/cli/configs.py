@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from takead.cli.common import add_preset_args
+from takead.app.cli.common import add_preset_args
 
 
 def cmd_config_show(args) -> int:

@@ -1,0 +1,5 @@
+import sys
+
+from takead.app.cli import main
+
+sys.exit(main())

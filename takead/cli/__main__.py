@@ -1,5 +1,0 @@
-import sys
-
-from takead.cli import main
-
-sys.exit(main())
