@@ -230,3 +230,19 @@ def test_the_interval_over_seeds_resamples_routes_with_all_their_seeds():
     mean, lo, hi = pooled_interval(pairs, resamples=4000)
     assert mean == 0.0 and lo == pytest.approx(-10.0) and hi == pytest.approx(10.0)  # all of one route, or all of the other
     assert pooled_interval(pairs[:1], resamples=4000) == (mean, lo, hi)  # one seed: the plain paired bootstrap
+
+
+def test_the_report_gathers_the_same_blocks_in_any_order(tmp_path):
+    """Blocks are pure: each gathers its body and records from the work directory (here the committed
+    runs), so asking for them in another order gives the same page and the same results.json."""
+    cfg = ExperimentConfig(str(ROOT / "results" / "runs"), seeds=(0, 1, 2))
+    previous = json.loads((ROOT / "results" / "results.json").read_text())
+    report = Report(cfg, str(tmp_path / "a"))
+    forward = report.blocks(previous)
+    methods = {"table-1": report.table1, "rounds": report.table_rounds, "labels": report.table_labels,
+               "table-3": report.table3, "table-4": report.table4, "table-5": report.table5,
+               "simpo": report.table_simpo, "videos": report.videos, "wall-times": lambda: report.wall_times(previous)}
+    assert list(methods) == list(forward)
+    backward = {name: methods[name]() for name in reversed(list(methods))}
+    assert {k: backward[k] for k in forward} == forward
+    assert forward["table-1"].records and forward["simpo"].records  # something was gathered

@@ -19,6 +19,7 @@ import json
 import re
 import shutil
 import statistics
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from actors.takeover import TRIGGERS
@@ -169,6 +170,14 @@ def _figure():
     return plt
 
 
+@dataclass(frozen=True)
+class Block:
+    """One README block as a report renders it: its Markdown body and its results.json records."""
+
+    body: str
+    records: list[dict] = field(default_factory=list)
+
+
 class Report:
     def __init__(self, cfg: ExperimentConfig, out: str = "results", before: str | None = None):
         self.cfg, self.work, self.out = cfg, Path(cfg.work), Path(out)
@@ -205,8 +214,6 @@ class Report:
                     labels = cumulative_labels(run, chosen) or {"expert_labels": None, "labels": None}
                     rows.setdefault(row, []).append({**_strip(td), "seed": s, "l2": l2.get("l2/mean"), "round": chosen,
                                                      **labels})
-        for row, docs in rows.items():
-            self.records += [{"table": "I/II", "row": row, **d} for d in docs]
         return rows
 
     def final(self, row: str, seed: int) -> Path | None:
@@ -220,8 +227,6 @@ class Report:
         for r in self.before_rows("I/II"):
             if r["row"] in ROW_NAMES and r["row"].endswith("-v1"):
                 rows.setdefault(r["row"], []).append({k: v for k, v in r.items() if k not in ("table", "row")})
-        for row, docs in rows.items():
-            self.records += [{"table": "I/II", "row": row, **d} for d in docs]
         return rows
 
     def run_rounds(self, name: str) -> list[dict] | None:
@@ -234,10 +239,10 @@ class Report:
                 if (doc := self.run_rounds(f"{row}-s{s}"))}
 
     # -- tables ---------------------------------------------------------------------------------------
-    def table1(self) -> str:
+    def table1(self) -> Block:
         rows = self.rows_table1()
         if "il" not in rows:
-            return f"_Not run yet: `takead experiment il` (and `baselines`, {', '.join(f'`{r}`' for r in VARIANTS)})._"
+            return Block(f"_Not run yet: `takead experiment il` (and `baselines`, {', '.join(f'`{r}`' for r in VARIANTS)})._")
         head = ["method", "seeds", *[c for c, _ in COLS], "time-outs", "blocked", "L2 (m, open loop)",
                 *[a.replace("_", " ").title() for a in ABILITIES], "Mean"]
         lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -254,17 +259,19 @@ class Report:
             cells.append(_ms(l2, 3) if l2 else "—")
             cells += [_ms([d["abilities"][a] for d in docs]) for a in (*ABILITIES, "mean")]
             lines.append("| " + " | ".join(cells) + " |")
-        lines += ["", *self.headline(rows)]
-        return "\n".join(lines)
+        head_lines, head_records = self.headline(rows)
+        lines += ["", *head_lines]
+        records = [{"table": "I/II", "row": row, **d} for part in (rows, before) for row, docs in part.items() for d in docs]
+        return Block("\n".join(lines), records + head_records)
 
-    def headline(self, rows: dict[str, list[dict]]) -> list[str]:
+    def headline(self, rows: dict[str, list[dict]]) -> tuple[list[str], list[dict]]:
         """Each variant against IL, paired by seed (mean ± std) and by route (a bootstrap interval over
         the routes of every seed), the share of the IL-to-expert DS gap it closes, the rounds chosen,
         and the expert labels it learned from (also as a share of the oracle row's)."""
         il = {d["seed"]: d for d in rows.get("il", [])}
         expert = rows.get("expert", [None])[0]
         oracle = [d["expert_labels"] for d in rows.get(ORACLE_ROW, [])]
-        out = []
+        out, records = [], []
         for row in VARIANTS:
             pairs = [(il[d["seed"]], d) for d in rows.get(row, []) if d["seed"] in il]
             if not pairs:
@@ -288,16 +295,17 @@ class Report:
                     share = statistics.mean(labels) / statistics.mean(oracle) * 100
                     line += f" ({share:.1f} % of `{ORACLE_ROW}`'s)"
             out.append(line + ".")
-            self.records.append({"table": "headline", "row": row, "seeds": [i["seed"] for i, _ in pairs],
+            records.append({"table": "headline", "row": row, "seeds": [i["seed"] for i, _ in pairs],
                                  "rounds": [t["round"] for _, t in pairs], "delta_ds": dds, "delta_sr": dsr,
                                  "delta_ds_by_route": {"mean": mean, "ci95": [lo, hi]}, "expert_labels": labels,
                                  "expert_labels_pct_of_oracle": share})
-        return out
+        return out, records
 
-    def table_rounds(self) -> str:
+    def table_rounds(self) -> Block:
         per_row = {row: r for row in VARIANTS if (r := self.rounds(row))}
         if not per_row:
-            return "_Not run yet: `takead experiment takead`._"
+            return Block("_Not run yet: `takead experiment takead`._")
+        records = []
         lines = ["| run | round | seeds | DS | SR (%) | time-outs | takeover samples | takeovers / km (collection) | "
                  f"by trigger ({' / '.join(SHORT.get(t, t) for t in TRIGGERS)}) | discarded | "
                  "expert labels (cumulative) | expert labels / km (collection) |",
@@ -305,7 +313,7 @@ class Report:
         for row, per_seed in per_row.items():
             for r in range(max(len(v) for v in per_seed.values())):
                 docs = [v[r] for v in per_seed.values() if len(v) > r]
-                self.records += [{"table": "fig4", "row": row, "seed": s, **v[r]} for s, v in per_seed.items() if len(v) > r]
+                records += [{"table": "fig4", "row": row, "seed": s, **v[r]} for s, v in per_seed.items() if len(v) > r]
                 trig = [d.get("takeovers", {}) for d in docs]
                 disc = [sum(d.get("discarded", {}).values()) for d in docs if "discarded" in d]
                 lines.append("| " + " | ".join([
@@ -317,7 +325,7 @@ class Report:
                     _ms(disc, 1) if disc else "—", _ms([d["cumulative_expert_labels"] for d in docs], 0),
                     _ms([d["expert_labels_per_km"] for d in docs], 1)]) + " |")
         self._plot_rounds(per_row)
-        return "\n".join(lines) + "\n\n![DS and SR over rounds](fig4_rounds.png)"
+        return Block("\n".join(lines) + "\n\n![DS and SR over rounds](fig4_rounds.png)", records)
 
     def _plot_rounds(self, per_row: dict[str, dict[int, list[dict]]]) -> None:
         import numpy as np
@@ -343,18 +351,19 @@ class Report:
         fig.savefig(self.out / name, dpi=120)
         _figure().close(fig)
 
-    def table_labels(self) -> str:
+    def table_labels(self) -> Block:
         """Label efficiency: each row's DS per round against the expert labels it had learned from by
         then, and its takeovers per km; the data of ``fig_labels.png``."""
         per_row = {row: r for row in VARIANTS if (r := self.rounds(row))}
         if not per_row:
-            return "_Not run yet: `takead experiment takead` (and the other rows of Table I/II)._"
+            return Block("_Not run yet: `takead experiment takead` (and the other rows of Table I/II)._")
+        records = []
         lines = [f"| run | round | seeds | DS ({_split(per_row)[0]}) | expert labels (cumulative) | "
                  "takeovers / km (collection) |", "|---|---|---|---|---|---|"]
         for row, per_seed in per_row.items():
             for r in range(max(len(v) for v in per_seed.values())):
                 docs = {s: v[r] for s, v in per_seed.items() if len(v) > r}
-                self.records += [{"table": "labels", "row": row, "seed": s, "round": r, "split": d.get("split"),
+                records += [{"table": "labels", "row": row, "seed": s, "round": r, "split": d.get("split"),
                                   "ds": d["ds"], "expert_labels": d["cumulative_expert_labels"],
                                   "labels": d["cumulative_labels"],
                                   "takeovers_per_km": d.get("collection_takeovers_per_km")} for s, d in docs.items()]
@@ -362,7 +371,8 @@ class Report:
                              f"{_ms([d['cumulative_expert_labels'] for d in docs.values()], 0)} | "
                              f"{_ms([d.get('collection_takeovers_per_km') for d in docs.values()]) if r else '—'} |")
         self._plot_labels(per_row)
-        return "\n".join(lines) + "\n\n![DS against the expert labels learned from; takeovers per km](fig_labels.png)"
+        return Block("\n".join(lines) + "\n\n![DS against the expert labels learned from; takeovers per km](fig_labels.png)",
+                     records)
 
     def _plot_labels(self, per_row: dict[str, dict[int, list[dict]]]) -> None:
         import numpy as np
@@ -393,7 +403,7 @@ class Report:
         fig.suptitle(f"label efficiency: closed loop on the {_split(per_row)[1]}, mean ± std over seeds", fontsize=10)
         self._save(fig, "fig_labels.png")
 
-    def table5(self) -> str:
+    def table5(self) -> Block:
         """The paper's Table V layout: which stage runs on which branch, after ``strategy_rounds`` rounds,
         mean ± std over seeds and the paired difference to each seed's IL policy."""
         r = round_name(self.cfg.strategy_rounds)
@@ -406,7 +416,8 @@ class Report:
         il = {s: read_json(self.work / f"il-s{s}" / "eval.json") for s in self.cfg.seeds}
         found = {k: {s: d for s in self.cfg.seeds if (d := read_json(path(s) / "eval.json"))} for k, _, path in rows}
         if not any(found[k] for k in ("2", "3", "4", "5")):
-            return "_Not run yet: `takead experiment strategies`._"
+            return Block("_Not run yet: `takead experiment strategies`._")
+        records = []
         lines = ["| ID | strategy | traj. DAgger | traj. SimPO | ctrl. DAgger | ctrl. SimPO | seeds | DS | SR (%) | "
                  "ΔDS vs IL | ΔSR vs IL | time-outs |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for key, name, path in rows:
@@ -418,23 +429,23 @@ class Report:
                 name += " — DAgger alone, no preference stage"  # the preset's SimPO is off: say so in the row
             shown = name + (_same_as_note({s: path(s).parent.name for s in docs}, self.cfg.strategy_rounds)
                             if key != "1" else "")
-            self.records += [{"table": "V", "row": name, "seed": s, **_strip(d)} for s, d in docs.items()]
+            records += [{"table": "V", "row": name, "seed": s, **_strip(d)} for s, d in docs.items()]
             paired = [(d, il[s]) for s, d in docs.items() if il.get(s)]
             dds = _ms([d["ds"] - i["ds"] for d, i in paired]) if key != "1" else "—"
             dsr = _ms([d["sr"] - i["sr"] for d, i in paired]) if key != "1" else "—"
             lines.append(f"| {key} | {shown} | {' | '.join(marks)} | {len(docs)} | {_ms([d['ds'] for d in docs.values()])} | "
                          f"{_ms([d['sr'] for d in docs.values()])} | {dds} | {dsr} | "
                          f"{_ms([d['timeouts'] for d in docs.values()], 1)} |")
-        return "\n".join(lines)
+        return Block("\n".join(lines), records)
 
-    def table_simpo(self) -> str:
+    def table_simpo(self) -> Block:
         """SimPO on takeover data: per y_l definition, SimPO on top of ``SIMPO_ROW``'s round chosen on val
         against that round itself (test, paired by seed and by route), and per head the agreement of
         the argmax with the expert and the mean log π(y_w) on the round's takeover samples before → after."""
         lines = ["| y_l | seeds | DS: DAgger round → + SimPO | SR (%) | ΔDS (paired by seed) | ΔDS by route [95 %] | "
                  "pairs | agreement traj / throttle / brake / steer, before → after | log π(y_w) traj / steer, before → after |",
                  "|---|---|---|---|---|---|---|---|---|"]
-        found = False
+        found, records = False, []
         for rejected in SIMPO_REJECTED:
             pairs, metrics = [], []
             for s in self.cfg.seeds:
@@ -456,46 +467,47 @@ class Report:
                          f"{_ms([n['ds'] for _, _, n in pairs])} | {_ms([b['sr'] for _, b, _ in pairs])} → "
                          f"{_ms([n['sr'] for _, _, n in pairs])} | {_ms([n['ds'] - b['ds'] for _, b, n in pairs])} | "
                          f"{mean:+.2f} [{lo:+.2f}, {hi:+.2f}] | {_ms([m['pairs'] for m in metrics], 0)} | {agree} | {logp} |")
-            self.records += [{"table": "V-takeover", "row": f"simpo-{rejected}", "seed": s, "start_ds": b["ds"],
+            records += [{"table": "V-takeover", "row": f"simpo-{rejected}", "seed": s, "start_ds": b["ds"],
                               "start_sr": b["sr"], **_strip(n), "simpo": m} for (s, b, n), m in zip(pairs, metrics)]
-            self.records.append({"table": "V-takeover", "row": f"simpo-{rejected}", "seeds": [s for s, _, _ in pairs],
+            records.append({"table": "V-takeover", "row": f"simpo-{rejected}", "seeds": [s for s, _, _ in pairs],
                                  "delta_ds_by_route": {"mean": mean, "ci95": [lo, hi]}})
-        return "\n".join(lines) if found else "_Not run yet: `takead experiment simpo`._"
+        return Block("\n".join(lines), records) if found else Block("_Not run yet: `takead experiment simpo`._")
 
-    def table4(self) -> str:
+    def table4(self) -> Block:
         lines = ["| policy | variant | DS | SR (%) | RC | IS | time-outs | blocked | vehicle collisions |",
                  "|---|---|---|---|---|---|---|---|---|"]
-        found = False
+        found, records = False, []
         current = [(row, d) for row in ("il", REFERENCE_ROW) for d in read_json(self.work / f"ablation-{row}.json") or []]
         before = [(r["row"], r) for r in self.before_rows("IV") if r["row"].endswith("-v1")]
         for row, d in current + (before if current else []):
             found = True
-            self.records.append({**d, "table": "IV", "row": row})
+            records.append({**d, "table": "IV", "row": row})
             inf = d.get("infractions", {})
             lines.append(f"| {row} | {d['variant']} | {d['ds']:.2f} | {d['sr']:.2f} | {d['rc']:.2f} | "
                          f"{d['is']:.3f} | {d['timeouts']} | {inf.get('blocked', 0)} | {inf.get('collision_vehicle', 0)} |")
-        return "\n".join(lines) if found else "_Not run yet: `takead experiment ablation`._"
+        return Block("\n".join(lines), records) if found else Block("_Not run yet: `takead experiment ablation`._")
 
-    def table3(self) -> str:
+    def table3(self) -> Block:
         doc = read_json(self.work / "zeroshot.json")
         if not doc:
-            return "_Not run yet: `takead experiment zeroshot`._"
+            return Block("_Not run yet: `takead experiment zeroshot`._")
+        records = []
         lines = [f"| environment | IL DS | IL SR (%) | `{REFERENCE_ROW}` DS | `{REFERENCE_ROW}` SR (%) |",
                  "|---|---|---|---|---|"]
         for env in ZERO_SHOT:
             il, td = doc.get(f"{env}/il"), doc.get(f"{env}/{REFERENCE_ROW}")
             for row, d in (("il", il), (REFERENCE_ROW, td)):
                 if d:
-                    self.records.append({"table": "III", "row": row, "env": env, **d})
+                    records.append({"table": "III", "row": row, "env": env, **d})
             fmt = lambda d, k: f"{d[k]:.2f}" if d else "—"  # noqa: E731
             lines.append(f"| {env} | {fmt(il, 'ds')} | {fmt(il, 'sr')} | {fmt(td, 'ds')} | {fmt(td, 'sr')} |")
-        return "\n".join(lines)
+        return Block("\n".join(lines), records)
 
-    def videos(self) -> str:
+    def videos(self) -> Block:
         d = self.work / "videos"
         gifs = sorted(d.glob("*.gif")) if d.is_dir() else []
         if not gifs:
-            return "_Not run yet: `takead experiment videos`._"
+            return Block("_Not run yet: `takead experiment videos`._")
         dest = self.out / "videos"
         dest.mkdir(parents=True, exist_ok=True)
         s0 = self.cfg.seeds[0]
@@ -518,9 +530,9 @@ class Report:
                 else:
                     cells.append("—")
             lines.append(f"| {route} | " + " | ".join(cells) + " |")
-        return "\n".join(lines)
+        return Block("\n".join(lines))
 
-    def wall_times(self, previous: list[dict] | None = None) -> str:
+    def wall_times(self, previous: list[dict] | None = None) -> Block:
         """Wall time of each experiment's products on this machine: ``times.json`` (written by the
         runner) and each ``takead run``'s per-stage seconds (its progress.json); a group with no
         product in this work directory keeps its ``previous`` record (the last report's)."""
@@ -540,13 +552,14 @@ class Report:
                   ("zeroshot", "`takead experiment zeroshot`", lambda k: k.startswith("zeroshot/")),
                   ("videos", "`takead experiment videos`", lambda k: k.startswith("videos/"))]
         lines = ["| products | command | timed products | wall time (min) | per product (min) |", "|---|---|---|---|---|"]
+        records = []
         for name, cmd, match in groups:
             got = {k: v for k, v in times.items() if match(k)} or kept.get(name)
             if got:
                 tot = sum(got.values())
-                self.records.append({"table": "wall-times", "row": name, "seconds": got})
+                records.append({"table": "wall-times", "row": name, "seconds": got})
                 lines.append(f"| {name} | {cmd} | {len(got)} | {tot / 60:.1f} | {tot / 60 / len(got):.1f} |")
-        return "\n".join(lines) if len(lines) > 2 else f"{NOT_RUN}: no timed products._"
+        return Block("\n".join(lines), records) if len(lines) > 2 else Block(f"{NOT_RUN}: no timed products._")
 
     # -- output ---------------------------------------------------------------------------------------
     def checkpoints(self) -> list[str]:
@@ -584,35 +597,64 @@ class Report:
                 return record
         return record
 
+    def blocks(self, previous: list[dict]) -> dict[str, Block]:
+        """Every block of ``README.md``, gathered from the work directory (each block's figures
+        rendered beside it); independent of the order they are asked for in."""
+        return {"table-1": self.table1(), "rounds": self.table_rounds(), "labels": self.table_labels(),
+                "table-3": self.table3(), "table-4": self.table4(), "table-5": self.table5(),
+                "simpo": self.table_simpo(), "videos": self.videos(), "wall-times": self.wall_times(previous)}
+
     def write(self) -> dict[str, str]:
         """Fill every block of ``README.md`` and write ``results.json``; returns each block's body
         (a kept block's is the text it kept)."""
         previous = read_json(self.out / "results.json") or []
-        blocks = {"table-1": self.table1(), "rounds": self.table_rounds(), "labels": self.table_labels(),
-                  "table-3": self.table3(),
-                  "table-4": self.table4(), "table-5": self.table5(), "simpo": self.table_simpo(),
-                  "videos": self.videos(),
-                  "wall-times": self.wall_times(previous)}
+        blocks = self.blocks(previous)
+        records = merge_records(blocks, previous, self.kept_blocks(blocks))
         self.out.mkdir(parents=True, exist_ok=True)
         readme = self.out / "README.md"
-        text = readme.read_text() if readme.is_file() else ""
-        for name, body in blocks.items():
-            pat = re.compile(rf"(<!-- BEGIN {name} -->\n)(.*?)(<!-- END {name} -->)", re.S)
-            m = pat.search(text)
-            if not m:
-                raise InputError(f"{readme}: no <!-- BEGIN {name} --> … <!-- END {name} --> block to fill")
-            shown = m.group(2).strip()
-            if body.startswith(NOT_RUN) and shown and not shown.startswith(NOT_RUN):  # keep what it showed
-                blocks[name] = shown
-                self.kept.append(name)
-                tables = BLOCK_TABLES[name]
-                self.records = [r for r in self.records if r.get("table") not in tables]
-                self.records += [r for r in previous if r.get("table") in tables]
-                continue
-            text = text[:m.start()] + m.group(1) + body + "\n" + m.group(3) + text[m.end():]
-        readme.write_text(text)
-        self.records += [r for r in previous if any(r.get("table") in t for t in FROZEN.values())]
-        self.records = [self._portable(r) for r in self.records]
+        readme.write_text(fill_readme(readme.read_text() if readme.is_file() else "", blocks, readme))
+        self.records = [self._portable(r) for r in records]
         (self.out / "results.json").write_text(json.dumps(self.records, indent=1, default=str) + "\n")
         self.checkpoints()
-        return blocks
+        return {name: b.body for name, b in blocks.items()}
+
+    def kept_blocks(self, blocks: dict[str, Block]) -> list[str]:
+        """The blocks with no products in the work directory whose README block shows an earlier
+        report's rows: they keep them (``self.kept``), and their records are the previous ones."""
+        readme = self.out / "README.md"
+        text = readme.read_text() if readme.is_file() else ""
+        self.kept = [name for name, b in blocks.items() if b.body.startswith(NOT_RUN)
+                     and (shown := _shown(text, name)) and not shown.startswith(NOT_RUN)]
+        for name in self.kept:
+            blocks[name] = Block(_shown(text, name), [])
+        return self.kept
+
+
+def _block_pattern(name: str) -> re.Pattern:
+    return re.compile(rf"(<!-- BEGIN {name} -->\n)(.*?)(<!-- END {name} -->)", re.S)
+
+
+def _shown(text: str, name: str) -> str | None:
+    """What README's block ``name`` shows now (None: no such block)."""
+    m = _block_pattern(name).search(text)
+    return m.group(2).strip() if m else None
+
+
+def fill_readme(text: str, blocks: dict[str, Block], path: Path) -> str:
+    """``text`` with each block's body between its BEGIN/END markers."""
+    for name, block in blocks.items():
+        m = _block_pattern(name).search(text)
+        if not m:
+            raise InputError(f"{path}: no <!-- BEGIN {name} --> … <!-- END {name} --> block to fill")
+        text = text[:m.start()] + m.group(1) + block.body + "\n" + m.group(3) + text[m.end():]
+    return text
+
+
+def merge_records(blocks: dict[str, Block], previous: list[dict], kept: list[str]) -> list[dict]:
+    """results.json's records: every block's, in block order; a kept block's tables and the frozen
+    tables taken from the previous results.json."""
+    records = [r for b in blocks.values() for r in b.records]
+    for name in kept:
+        tables = BLOCK_TABLES[name]
+        records = [r for r in records if r.get("table") not in tables] + [r for r in previous if r.get("table") in tables]
+    return records + [r for r in previous if any(r.get("table") in t for t in FROZEN.values())]
