@@ -12,8 +12,9 @@ from pathlib import Path
 
 import pytest
 
+from takead.app.catalog import ROWS, TIERS
 from takead.app.cli import main
-from takead.app.experiments import ROWS, TIERS, chosen_checkpoint
+from takead.app.experiments import chosen_checkpoint
 from takead.config import LearnerConfig, TakeoverConfig
 from takead.presets import load_preset
 

@@ -25,71 +25,51 @@ the figures and ``results/checkpoints/``.
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import os
+import shutil
 import time
 from collections.abc import Callable
 from contextlib import contextmanager, nullcontext
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from functools import partial
 from pathlib import Path
-from typing import TYPE_CHECKING
 
+import torch
+
+from actors.demo import collect_demos, load_index
+from actors.policies import policy_spec
+from actors.render import render_gif
+from learner.offline import learn_offline
+from learner.roles import pools
+from learner.run import RunRequest, run
 from learner.rundir import RunDir, differs, same_path
+from takead.app.catalog import (
+    BASELINES,
+    EXPERIMENTS,
+    PAPER_ROW,
+    REFERENCE_ROW,
+    ROWS,
+    SAME_AS,
+    SIMPO_REJECTED,
+    SIMPO_ROW,
+    SIMPO_SETTING,
+    STRATEGIES,
+    TIMES,
+    VIDEO_ROUTES,
+    ZERO_SHOT,
+)
+from takead.app.paper import ablate, paper_post_overrides
 from takead.errors import InputError
+from takead.evaluate import ExternalSpec, evaluate, evaluate_to_file, report
 from takead.io import atomic_path, write_json
-
-if TYPE_CHECKING:  # learner.run starts Ray's import: the CLI imports this module for its --help
-    from learner.run import RunRequest
-
-# Table V: post-optimisation strategies, each stage switched explicitly (the preset's own may run
-# DAgger only); the branch rows keep the preset's stages on one branch
-STRATEGIES: dict[str, list[str]] = {
-    "dagger-only": ["learner.dagger=true", "learner.simpo=false"],
-    "simpo-only": ["learner.dagger=false", "learner.simpo=true"],
-    "trajectory-only": ["learner.control=false"],
-    "control-only": ["learner.trajectory=false"],
-    "both": ["learner.dagger=true", "learner.simpo=true"],
-}
-# Table III: highway-env environments outside the scenario suite (zero-shot)
-ZERO_SHOT = ("highway-fast-v0", "merge-v0", "roundabout-v0", "intersection-v0")
-# Fig. 5: hard test routes shown before/after post-optimisation (fixed in advance; the videos step
-# adds the route post-optimisation improved most and the one it worsened most)
-VIDEO_ROUTES = (("obstacle_overtake", 1_000_002), ("two_way_overtake", 1_000_001), ("hard_brake", 1_000_000))
-TIMES = "times.json"
-SAME_AS = "t5-same-as.json"  # Table V variants that are another run's first round(s): {t5-NAME-sS: that run}
-# Table I/II's reference rows: the rule-based baseline, the privileged expert, and the expert through
-# the policy's control bins (what the bins can drive)
-BASELINES = ("idm", "expert", "expert-binned")
-TIERS = {  # DESIGN.md §8: what a row's expert labels are
-    "takeover": ("takeover.pre_window=0", "takeover.record_policy=false"),        # the segments the expert drove
-    "takeover+pre": ("takeover.pre_window=2.0", "takeover.record_policy=false"),  # + hindsight relabels before each trigger
-    "every-state": ("takeover.pre_window=2.0", "takeover.record_policy=true"),    # + every policy state: an oracle
-}
-TAKEAD_RECIPE: tuple[str, ...] = ()  # the takeover-only learner recipe chosen on val (filled in by issue 37's screening)
-PAPER_ROW = "takead-paper"
-ORACLE_ROW = "dagger-all"
-# Table I/II's post-optimised rows, each run as {row}-s{S} from il-s{S}: its ``--set`` overrides on
-# the preset (the paper's row: ``takead.app.paper.paper_post_overrides``, whatever the preset's defaults are)
-ROWS: dict[str, tuple[str, ...]] = {
-    "takead": (*TIERS["takeover"], *TAKEAD_RECIPE),
-    "takead+pre": (*TIERS["takeover+pre"], *TAKEAD_RECIPE),
-    ORACLE_ROW: TIERS["every-state"],
-    PAPER_ROW: (),
-}
-# the row behind Tables III and IV, Fig. 5 (against IL seed 0) and Table V's round-1 takeovers: they
-# were computed from the oracle run; switching them to `takead` is this one line
-REFERENCE_ROW = ORACLE_ROW
-# SimPO on takeover data (issue 37): on top of SIMPO_ROW's round chosen on val, SimPO alone (no more
-# DAgger) on that round's takeover samples, both definitions of the dispreferred action y_l; the rest of
-# the setting was chosen on val (results/README.md, "Table V on takeover data"; results/val/takeover/
-# simpo-screen-s0.json): its own AdamW at 1e-5 with an NLL anchor on y_w, the best val DS averaged
-# over both y_l (80.19, tied with the paper's 1e-6 on DAgger's AdamW at 80.17; every setting was
-# below the DAgger round's own 83.62)
-SIMPO_ROW = "takead"
-SIMPO_SETTING: tuple[str, ...] = ("learner.dagger=false", "learner.simpo=true", "learner.simpo_data=takeover",
-                                  "learner.simpo_optimizer=own", "learner.simpo_lr=1e-5", "learner.simpo_anchor=1.0")
-SIMPO_REJECTED = ("argmax", "recorded")
-EXPERIMENTS = ("baselines", "il", *ROWS, "strategies", "simpo", "ablation", "zeroshot", "videos", "all")
+from takead.policy import checkpoint_policy
+from takead.policy.checkpoint import load_checkpoint
+from takead.policy.dataset import load_samples
+from takead.policy.train import pretrain_checkpoint, validate
+from takead.presets import load_preset
+from takead.scenarios import RouteSpec, split_routes
 
 
 @dataclass(frozen=True)
@@ -137,10 +117,6 @@ def timed(work: Path, key: str):
 
 
 def _eval(policy: str, out: Path, cfg: ExperimentConfig, extra: dict | None = None) -> dict:
-    from actors.policies import policy_spec
-    from learner.roles import pools
-    from takead.evaluate import evaluate_to_file
-    from takead.scenarios import split_routes
 
     if out.is_file():
         return json.loads(out.read_text())
@@ -185,8 +161,6 @@ def same_rounds(request: RunRequest, other: Path, rounds: int) -> bool:
 
 class Runner:
     def __init__(self, cfg: ExperimentConfig):
-        from takead.presets import load_preset
-
         self.cfg = cfg
         self.work = Path(cfg.work)
         self.work.mkdir(parents=True, exist_ok=True)
@@ -196,12 +170,8 @@ class Runner:
 
     # -- products -------------------------------------------------------------------------------
     def demos(self) -> Path:
-        from actors.demo import collect_demos
-        from learner.roles import pools
-
         d = self.work / "demos"
         if not self._demos_ready:
-            from actors.demo import load_index
 
             have = sum(r.samples for r in load_index(d).values() if r.status == "kept") if d.is_dir() else 0
             with timed(self.work, "demos") if have < self.preset.demos.samples else nullcontext():
@@ -211,11 +181,6 @@ class Runner:
         return d
 
     def il(self, seed: int) -> Path:
-        from dataclasses import asdict
-
-        from takead.policy.train import pretrain_checkpoint
-        from takead.presets import load_preset
-
         out = self.work / f"il-s{seed}"
         if not (out / "config.json").is_file():
             self.cfg.log(f"pre-training il-s{seed}")
@@ -235,13 +200,8 @@ class Runner:
         out = ckpt_dir / "l2.json"
         if out.is_file():
             return json.loads(out.read_text())
-        import dataclasses
 
-        import torch
 
-        from takead.policy.checkpoint import load_checkpoint
-        from takead.policy.dataset import load_samples
-        from takead.policy.train import validate
 
         pre = dataclasses.replace(self.preset.pretrain, seed=seed)
         if self._demo_samples is None:
@@ -257,8 +217,6 @@ class Runner:
         """``takead run`` from il-s{seed} into ``name``; returns the run directory. A row's run
         (``rounds`` None) evaluates every round on val and the round chosen there once on test (the
         tables read that); a Table V run (``rounds`` given) tests its last round, fixed in advance."""
-        from learner.run import run
-
         request = self._request(seed, name, extra, rounds, collected)
         self.cfg.log(f"post-optimising {Path(request.out).name} from {Path(request.init).name}")
         run(request, auto_resume=True, log=self.cfg.log, local=self.cfg.local)
@@ -266,8 +224,6 @@ class Runner:
         return self._tested(out, RunDir(out).round(rounds) if rounds is not None else chosen_checkpoint(out), seed)
 
     def _request(self, seed: int, name: str, extra: list[str], rounds: int | None, collected: Path | None):
-        from learner.run import RunRequest
-
         overrides = [*self.cfg.overrides, f"learner.seed={seed}", *extra]
         if rounds is not None:
             overrides.append("run.test_chosen=false")
@@ -285,8 +241,6 @@ class Runner:
 
     def row_overrides(self, row: str) -> list[str]:
         """The ``--set`` overrides of row ``row``'s runs (``ROWS``)."""
-        from takead.app.paper import paper_post_overrides
-
         return paper_post_overrides(self.preset) if row == PAPER_ROW else list(ROWS[row])
 
     def row_run(self, row: str, seed: int) -> Path:
@@ -346,12 +300,6 @@ class Runner:
     def simpo(self) -> None:
         """Per seed and y_l: SimPO from ``SIMPO_ROW``'s chosen checkpoint on that round's takeover
         samples (``simpo-{y_l}-s{S}``), tested; the pair to read is it against that checkpoint's test."""
-        import os
-        import shutil
-
-        from learner.offline import learn_offline
-        from takead.presets import load_preset
-
         for seed in self.cfg.seeds:
             run_dir = self.work / f"{SIMPO_ROW}-s{seed}"
             if RunDir(run_dir).chosen() is None:  # not finished: run it (a finished one is only read)
@@ -377,10 +325,6 @@ class Runner:
                                                               "start": str(start.relative_to(self.work))})
 
     def ablation(self) -> None:
-        from learner.roles import pools
-        from takead.app.paper import ablate
-        from takead.scenarios import split_routes
-
         # the IL checkpoint always; REFERENCE_ROW's once its run has finished (``all`` runs it first)
         seed = self.cfg.seeds[0]
         ckpts = {"il": self.il(seed)}
@@ -394,10 +338,6 @@ class Runner:
                                            self.cfg.workers, pools(self.cfg.workers), log=self.cfg.log))
 
     def zeroshot(self) -> None:
-        from learner.roles import pools
-        from takead.evaluate import ExternalSpec, evaluate, report
-        from takead.policy import checkpoint_policy
-
         ckpts = self.final_pair()
         out = self.work / "zeroshot.json"
         doc = json.loads(out.read_text()) if out.is_file() else {}
@@ -414,9 +354,6 @@ class Runner:
                     write_json(out, doc)
 
     def videos(self) -> None:
-        from actors.render import render_gif
-        from takead.scenarios import RouteSpec
-
         ckpts = self.final_pair()
         d = self.work / "videos"
         d.mkdir(exist_ok=True)

@@ -25,20 +25,8 @@ from pathlib import Path
 from actors.takeover import TRIGGERS
 from learner.rundir import RunDir, round_name
 from learner.store import LABEL_KINDS
-from takead.app.experiments import (
-    ORACLE_ROW,
-    PAPER_ROW,
-    REFERENCE_ROW,
-    ROWS,
-    SIMPO_REJECTED,
-    SIMPO_ROW,
-    TIMES,
-    ZERO_SHOT,
-    ExperimentConfig,
-    chosen_checkpoint,
-    read_json,
-    strategy_run,
-)
+from takead.app.catalog import ORACLE_ROW, PAPER_ROW, REFERENCE_ROW, ROWS, SIMPO_REJECTED, SIMPO_ROW, TIMES, ZERO_SHOT
+from takead.app.experiments import ExperimentConfig, chosen_checkpoint, read_json, strategy_run
 from takead.breakdown import pooled_interval
 from takead.errors import InputError
 from takead.metrics import ABILITIES

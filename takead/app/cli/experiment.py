@@ -44,7 +44,7 @@ def cmd_report(args) -> int:
 
 
 def add_parsers(sub) -> None:
-    from takead.app.experiments import EXPERIMENTS
+    from takead.app.catalog import EXPERIMENTS
 
     x = sub.add_parser("experiment", help="reproduce a table or figure of the paper (resumable; see results/README.md)")
     x.add_argument("name", metavar="NAME", help=" | ".join(EXPERIMENTS))
