@@ -80,8 +80,8 @@ class Decision:
     ``give-way`` (at a junction entry); ``go``: it passes / the crossing is clear; ``in_view``:
     the same decision follows from the vehicles inside the policy's view box alone (``view``:
     an :class:`~takead.config.ObservationConfig`'s front/back/side) — False where the expert waits
-    on traffic the policy cannot see; ``nearest``: for ``pass``, the nearest oncoming vehicle
-    ahead in metres (inf: none)."""
+    on traffic the policy cannot see; ``time``: the simulation time [s]; ``nearest``: for ``pass``,
+    the nearest oncoming vehicle ahead in metres, from 5 m behind the ego (inf: none)."""
 
     kind: str
     go: bool

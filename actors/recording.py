@@ -133,7 +133,7 @@ class EpisodeRecorder:
         done_tracks, self.sample_track = self.sample_track[:count], self.sample_track[count:]
         for (arrays, _, _), k in zip(done, done_tracks):
             ids = arrays["truth/agent_ids"]
-            future = np.zeros((len(ids), PLAN_POINTS, 2), np.float32)
+            world = np.zeros((len(ids), PLAN_POINTS, 2))
             valid = np.zeros((len(ids), PLAN_POINTS), np.uint8)
             origin, heading = self.poses[k]
             for i, uid in enumerate(ids):
@@ -144,7 +144,8 @@ class EpisodeRecorder:
                     if hi >= len(tracks) or uid not in tracks[lo] or uid not in tracks[hi]:
                         break
                     w = (k + h) - lo
-                    future[i, j] = to_ego(tracks[lo][uid] * (1 - w) + tracks[hi][uid] * w, origin, heading)
+                    world[i, j] = tracks[lo][uid] * (1 - w) + tracks[hi][uid] * w
                     valid[i, j] = 1
+            future = np.where(valid[..., None] == 1, to_ego(world, origin, heading), 0.0).astype(np.float32)
             arrays["truth/future"], arrays["truth/future_valid"] = future, valid
         return done

@@ -11,7 +11,8 @@ collection and one round's learner. Two compositions implement it:
   calls ``ray.get/put/remote/kill``).
 
 Both give the same files: a round's checkpoint depends on the stored data, the config and the seed,
-not on where the learner ran (the learner is deterministic, ``tests/test_learner_determinism.py``).
+not on where the learner ran (the learner is deterministic:
+``tests/test_collect.py::test_the_learner_in_this_process_and_on_ray_give_identical_weights``).
 """
 
 from __future__ import annotations

@@ -47,6 +47,8 @@ def test_a_run_from_before_the_eval_split_reads_as_it_ran_in_status_and_resume(t
 
 
 def test_each_format_migrates_to_the_newest(tmp_path, monkeypatch):
+    from takead.errors import InputError
+
     out = tmp_path / "work" / "run"
     out.mkdir(parents=True)
     v0 = {"request": {"preset": "smoke", "overrides": [], "demos": "work/demos", "init": None},
@@ -57,7 +59,7 @@ def test_each_format_migrates_to_the_newest(tmp_path, monkeypatch):
     assert new["request"]["demos"] == "../demos"  # now relative to the run directory
     assert new["config"]["run"] == {"eval_split": "test", "test_chosen": False, "rounds": 2}
     assert migrate(new, out) == new  # the newest format is read as it is
-    with pytest.raises(Exception, match="format_version 99 is newer"):
+    with pytest.raises(InputError, match="format_version 99 is newer"):
         migrate({**new, "format_version": 99}, out)
 
 
