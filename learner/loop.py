@@ -27,7 +27,7 @@ from pathlib import Path
 from actors.demo import collect_demos
 from actors.rollout import RolloutSpec, rollout_schema
 from learner.collect import CollectStatus
-from learner.rundir import Progress, RunDir, as_json, differs, eval_name, stage_keys
+from learner.rundir import Progress, RunDir, as_json, differs, eval_name, preset_stages
 from learner.services import Services
 from learner.tracking import RoundTracker
 from takead.errors import InputError
@@ -74,9 +74,8 @@ class RoundLoop:
                                     {**self.provenance, "config": as_json(preset)})
 
     def run(self) -> list[dict]:
-        cfg = self.preset.run
         try:
-            for key in stage_keys(cfg.rounds, not self.init, cfg.test_chosen and cfg.eval_split != "test"):
+            for key in preset_stages(self.preset, not self.init):
                 self.prog.stage(key, self.stage(key), self.log)
         except BaseException:
             self.tracker.close(exit_code=1)  # the W&B run shows as failed; a resume continues it

@@ -54,6 +54,13 @@ def stage_keys(rounds: int, pretrain: bool, test_chosen: bool) -> list[str]:
     return keys + (["test"] if test_chosen else [])
 
 
+def preset_stages(preset: Preset, pretrain: bool) -> list[str]:
+    """The stages a run of ``preset`` runs (it tests the chosen round only when it chose on a split
+    other than test)."""
+    run = preset.run
+    return stage_keys(run.rounds, pretrain, run.test_chosen and run.eval_split != "test")
+
+
 def _v0_to_v1(doc: dict, out: Path) -> dict:
     """Format 0 kept the request's paths relative to the cwd it ran in (read as today's cwd, as
     it always was); format 1 keeps them relative to the run directory."""
@@ -194,9 +201,7 @@ class RunDir:
 
     def stages(self) -> list[str]:
         """The run's stages in order, from its config (what a resume would run)."""
-        run = self.config().run
-        return stage_keys(run.rounds, not self._doc()["request"].get("init"),
-                          run.test_chosen and run.eval_split != "test")
+        return preset_stages(self.config(), not self._doc()["request"].get("init"))
 
     def standing(self) -> dict | None:
         """Where the run stands (``takead status``): its stages, those done, and the first one not

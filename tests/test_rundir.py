@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from learner.rundir import FORMAT_VERSION, RunDir, migrate, round_name, stage_keys
+from learner.rundir import FORMAT_VERSION, RunDir, migrate, preset_stages, round_name, stage_keys
 
 ROOT = Path(__file__).resolve().parents[1]
 OLD_RUN = ROOT / "results" / "runs" / "default-run"  # committed before run.json had a format_version
@@ -19,8 +19,7 @@ def _stages_resume_runs(out: Path) -> list[str]:
 
     request, preset, resumed = resolve(RunRequest(str(out)), True, False, log=lambda s: None)
     assert resumed
-    cfg = preset.run
-    return stage_keys(cfg.rounds, not request.init, cfg.test_chosen and cfg.eval_split != "test")
+    return preset_stages(preset, not request.init)
 
 
 def test_status_and_resume_agree_on_an_old_committed_run(tmp_path):
