@@ -7,72 +7,53 @@ and out-of-range values raise :class:`ConfigError` naming the field.
 from __future__ import annotations
 
 import dataclasses
-import math
-from dataclasses import dataclass, field, fields
-from typing import Any, TypeVar
+import typing
+from dataclasses import dataclass, field
+from typing import Annotated, Any, TypeVar
 
 from takead.control import COAST, THROTTLE_ACC
-from takead.errors import InputError
+from takead.validation import Check, ConfigError, OneOf, Range, field_specs, type_error, validate
 
-
-class ConfigError(InputError):
-    """A configuration value is missing, unknown or out of range."""
-
+__all__ = ["ConfigError", "from_dict", "parse_overrides"]  # and the config classes below
 
 T = TypeVar("T")
 
+DEVICE = Check(lambda d: d == "auto" or d.startswith(("cpu", "cuda", "mps")), "must be auto, cpu, cuda[:i] or mps")
+"""Where torch runs: ``auto`` (a GPU when present, else the CPU), ``cpu``, ``cuda``, ``cuda:1``, ``mps``."""
+SEED_BASE = Range(ge=401_000, lt=1_000_000, why="must be a rollout training seed (401,000 <= seed < 1,000,000: below "
+                  "are the demonstrations' seeds and the validation split's, takead.scenarios.VAL_SEED_END)")
+
 
 def from_dict(cls: type[T], data: dict[str, Any] | None, where: str = "") -> T:
-    """Build the frozen dataclass ``cls`` from ``data``, refusing unknown keys by name."""
+    """Build the frozen dataclass ``cls`` from ``data``, refusing unknown keys and wrong types by the
+    path the user typed (``pretrain.batch_size = 64.5: must be an integer, got float``); the ranges
+    are checked by the class itself."""
     data = dict(data or {})
-    known = {f.name: f for f in fields(cls)}
-    unknown = sorted(set(data) - set(known))
+    where = where or cls.__name__
+    specs = field_specs(cls)
+    unknown = sorted(set(data) - set(specs))
     if unknown:
-        raise ConfigError(
-            f"{where or cls.__name__}: unknown key(s) {unknown}; known keys: {sorted(known)}"
-        )
+        raise ConfigError(f"{where}: unknown key(s) {unknown}; known keys: {sorted(specs)}")
     kwargs = {}
     for name, value in data.items():
-        f = known[name]
-        default = f.default
-        if default is dataclasses.MISSING:
-            default = f.default_factory() if f.default_factory is not dataclasses.MISSING else None
-        if dataclasses.is_dataclass(default) and isinstance(value, dict):
-            value = from_dict(type(default), value, f"{where or cls.__name__}.{name}")
-        elif isinstance(default, tuple) and isinstance(value, list):
+        kind = specs[name][0]
+        if dataclasses.is_dataclass(kind) and isinstance(value, dict):
+            value = from_dict(kind, value, f"{where}.{name}")
+        elif typing.get_origin(kind) is tuple and isinstance(value, list):
             value = tuple(value)
-        else:
-            value = _typed(value, default, f"{where or cls.__name__}.{name}")
+        elif kind is float and isinstance(value, str):  # YAML 1.1 reads 1e-5 as a string
+            try:
+                value = float(value)
+            except ValueError:
+                pass
+        why = type_error(value, kind)
+        if why:
+            raise ConfigError(f"{where}.{name} = {value!r}: {why}")
         kwargs[name] = value
     try:
         return cls(**kwargs)
     except TypeError as exc:
-        raise ConfigError(f"{where or cls.__name__}: {exc}") from None
-
-
-def _typed(value: Any, default: Any, where: str) -> Any:
-    """``value`` for a field whose default is ``default``, refused by name if it has the wrong type
-    (before any range check: ``batch_size=64.5`` is not an integer, ``lr=fast`` not a number)."""
-    def wrong(kind: str) -> ConfigError:
-        return ConfigError(f"{where} = {value!r}: must be {kind}, got {type(value).__name__}")
-
-    if isinstance(default, bool):
-        if not isinstance(value, bool):
-            raise wrong("true or false")
-    elif isinstance(default, int):
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise wrong("an integer")
-    elif isinstance(default, float):
-        if isinstance(value, str):  # YAML 1.1 reads 1e-5 as a string
-            try:
-                return float(value)
-            except ValueError:
-                raise wrong("a number") from None
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise wrong("a number")
-    elif isinstance(default, str) and not isinstance(value, str):
-        raise wrong("a string")
-    return value
+        raise ConfigError(f"{where}: {exc}") from None
 
 
 def parse_overrides(items: list[str], what: str = "--set") -> dict:
@@ -101,6 +82,7 @@ def parse_overrides(items: list[str], what: str = "--set") -> dict:
 
 
 def check_field(cond: bool, cls: str, name: str, value: Any, why: str) -> None:
+    """A rule between fields (one field's rules are in its annotation)."""
     if not cond:
         raise ConfigError(f"{cls}.{name} = {value!r}: {why}")
 
@@ -117,68 +99,55 @@ class ObservationConfig:
     defaults below.
     """
 
-    max_agents: int = 16
+    max_agents: Annotated[int, Range(ge=1)] = 16
     """N_a: agent slots, nearest first."""
-    max_lanes: int = 12
+    max_lanes: Annotated[int, Range(ge=1)] = 12
     """N_m: lane centreline polylines, nearest first."""
-    lane_points: int = 10
+    lane_points: Annotated[int, Range(ge=2)] = 10
     """P: points per polyline, resampled uniformly over the part inside the box."""
-    front: float = 80.0
+    front: Annotated[float, Range(gt=0)] = 80.0
     """Box extent ahead of the ego [m] (120 m × 30 m box: 80 ahead, 40 behind, 15 each side; v1:
     40 and 20, shorter than what the expert reacts to, so its passing decisions were unlearnable)."""
-    back: float = 40.0
+    back: Annotated[float, Range(gt=0)] = 40.0
     """Box extent behind the ego [m]."""
-    siren_range: float = 120.0
+    siren_range: Annotated[float, Range(ge=0, why="must be >= 0 (0 = off)")] = 120.0
     """An ego feature ``siren``: 1 while an emergency vehicle is behind the ego within this range
     [m] — what a driver hears, and how far back the expert makes way for one. 0 = no such
     feature (v1 observations: ``ego`` has 3 values)."""
-    side: float = 15.0
+    side: Annotated[float, Range(gt=0)] = 15.0
     """Box half-width [m]."""
-    pos_noise: float = 0.2
+    pos_noise: Annotated[float, Range(ge=0)] = 0.2
     """Std of agent position noise [m] at the ego, growing by ``pos_noise_per_m`` per metre."""
-    pos_noise_per_m: float = 0.01
+    pos_noise_per_m: Annotated[float, Range(ge=0)] = 0.01
     """Extra position noise std per metre of distance."""
-    vel_noise: float = 0.3
+    vel_noise: Annotated[float, Range(ge=0)] = 0.3
     """Std of agent velocity noise [m/s]."""
-    heading_noise: float = 0.03
+    heading_noise: Annotated[float, Range(ge=0)] = 0.03
     """Std of agent heading noise [rad]."""
-    dropout: float = 0.05
+    dropout: Annotated[float, Range(ge=0, lt=1)] = 0.05
     """Probability that a visible agent is missed in a step."""
     occlusion: bool = True
     """Drop agents hidden behind a nearer agent (angular shadow)."""
-    lane_spacing: float = 2.0
+    lane_spacing: Annotated[float, Range(gt=0)] = 2.0
     """Spacing of the cached lane samples [m]."""
 
     def __post_init__(self) -> None:
-        n = type(self).__name__
-        for name in ("max_agents", "max_lanes", "lane_points"):
-            v = getattr(self, name)
-            check_field(isinstance(v, int) and v >= 1, n, name, v, "must be an integer >= 1")
-        check_field(self.lane_points >= 2, n, "lane_points", self.lane_points, "must be >= 2")
-        check_field(isinstance(self.siren_range, (int, float)) and math.isfinite(self.siren_range)
-                    and self.siren_range >= 0, n, "siren_range", self.siren_range, "must be >= 0 (0 = off)")
-        for name in ("front", "back", "side", "lane_spacing"):
-            v = getattr(self, name)
-            check_field(isinstance(v, (int, float)) and math.isfinite(v) and v > 0, n, name, v, "must be > 0")
-        for name in ("pos_noise", "pos_noise_per_m", "vel_noise", "heading_noise"):
-            v = getattr(self, name)
-            check_field(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0, n, name, v, "must be >= 0")
-        check_field(0 <= self.dropout < 1, n, "dropout", self.dropout, "must be in [0, 1)")
+        validate(self)
 
 
 @dataclass(frozen=True)
 class TakeoverConfig:
     """When the expert takes over and for how long."""
 
-    duration: float = 2.0
+    duration: Annotated[float, Range(gt=0)] = 2.0
     """Takeover length [s], fixed."""
-    steer_threshold: float = 0.2
+    steer_threshold: Annotated[float, Range(ge=0)] = 0.2
     """Trigger when ``abs(steer_policy − steer_expert)`` exceeds this (normalised steer)."""
     risk_trigger: bool = True
     """Trigger when the expert forecasts that the policy's plan collides."""
     steer_trigger: bool = True
     """Trigger on the steering difference."""
-    stuck_speed: float = 0.1
+    stuck_speed: Annotated[float, Range(ge=0)] = 0.1
     """A segment where the ego stays below this speed [m/s] throughout ..."""
     stuck_allowed: bool = True
     """... is kept when the expert meant to stand (a red light, a queue); False discards it."""
@@ -186,25 +155,27 @@ class TakeoverConfig:
     """Not one of the paper's triggers (off by default): trigger when the ego has stood still (below
     ``stall_speed``) for ``stall_after`` seconds while the expert would drive off (throttle, no brake) —
     the imitation policy's inertia, which neither the collision nor the steering trigger sees."""
-    stall_speed: float = 0.5
+    stall_speed: Annotated[float, Range(ge=0)] = 0.5
     """Speed [m/s] below which the ego counts as standing still, for the stall trigger."""
-    stall_after: float = 1.0
+    stall_after: Annotated[float, Range(ge=0)] = 1.0
     """Seconds standing still before the stall trigger may fire."""
     plan_trigger: bool = False
     """Not one of the paper's triggers (off by default): trigger when the policy's chosen plan leaves
     the expert's plan sideways by more than ``plan_threshold`` metres within ``plan_horizon`` seconds —
     a missed lane change or overtake, a turn cut or run wide, a drift off the lane centre."""
-    plan_threshold: float = 1.0
+    plan_threshold: Annotated[float, Range(ge=0)] = 1.0
     """Lateral distance [m] between the two plans' waypoints (same time) that fires the plan trigger."""
-    plan_horizon: float = 2.0
+    plan_horizon: Annotated[float, Range(ge=0.5, le=3, why="must be in [0.5, 3] s (the plans' waypoints are 0.5 s "
+                                                           "apart, 3 s long)")] = 2.0
     """The plan trigger compares the waypoints up to this time [s] (at most the plans' 3 s)."""
     speed_trigger: bool = False
     """Not one of the paper's triggers (off by default): trigger when the speed the policy's plan asks
     for over its first second differs from the expert's plan's by more than ``speed_threshold`` —
     going where the expert stops or brakes hard, standing or crawling where it drives on."""
-    speed_threshold: float = 3.0
+    speed_threshold: Annotated[float, Range(ge=0)] = 3.0
     """Speed difference [m/s] between the two plans (over their first second) that fires the speed trigger."""
-    pre_window: float = 0.0
+    pre_window: Annotated[float, Range(ge=0, le=3, why="must be in [0, 3] s (a sample leaves the actor once its 3 s "
+                                                       "future is known)")] = 0.0
     """Seconds of the policy's own driving just before each trigger to record too, each step labelled
     by the shadow expert at the policy's state (kind ``pre``: HG-DAgger with context; at most 3 s).
     0 = the paper: only the steps the expert drives (kind ``takeover``)."""
@@ -213,44 +184,30 @@ class TakeoverConfig:
     ``policy``; no extra simulation). They do not count towards a round's takeover samples."""
 
     def __post_init__(self) -> None:
-        n = type(self).__name__
-        check_field(math.isfinite(self.duration) and self.duration > 0, n, "duration", self.duration, "must be > 0")
-        check_field(math.isfinite(self.steer_threshold) and self.steer_threshold >= 0, n, "steer_threshold",
-               self.steer_threshold, "must be >= 0")
-        for k in ("stall_speed", "stall_after", "plan_threshold", "speed_threshold"):
-            v = getattr(self, k)
-            check_field(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= 0, n, k, v,
-                        "must be a number >= 0")
-        check_field(isinstance(self.plan_horizon, (int, float)) and 0.5 <= self.plan_horizon <= 3.0, n, "plan_horizon",
-                    self.plan_horizon, "must be in [0.5, 3] s (the plans' waypoints are 0.5 s apart, 3 s long)")
-        check_field(isinstance(self.pre_window, (int, float)) and not isinstance(self.pre_window, bool)
-                    and 0 <= self.pre_window <= 3.0, n, "pre_window", self.pre_window,
-                    "must be in [0, 3] s (a sample leaves the actor once its 3 s future is known)")
-        for k in ("risk_trigger", "steer_trigger", "stuck_allowed", "stall_trigger", "plan_trigger", "speed_trigger",
-                  "record_policy"):
-            check_field(isinstance(getattr(self, k), bool), n, k, getattr(self, k), "must be true or false")
+        validate(self)
 
 
 @dataclass(frozen=True)
 class RolloutConfig:
     """What each rollout actor runs."""
 
-    envs: int = 1
+    envs: Annotated[int, Range(ge=1)] = 1
     """Envs per actor (one batched policy forward per step across them)."""
-    seed_base: int = 500_000
+    seed_base: Annotated[int, SEED_BASE] = 500_000
     """Takeover routes are training seeds from here (demos use seeds from 0, the val split 400,000–400,999),
     ``round_stride`` apart per round."""
-    round_stride: int = 50_000
-    chunk_steps: int = 100
+    round_stride: Annotated[int, Range(ge=1)] = 50_000
+    chunk_steps: Annotated[int, Range(ge=1)] = 100
     """Env steps per ``run`` call: one Ray call per chunk, never per step."""
-    max_inflight: int = 4
+    max_inflight: Annotated[int, Range(ge=1)] = 4
     """Segments sent to the store and not yet acknowledged before the actor waits (back-pressure)."""
-    slots: int = 256
+    slots: Annotated[int, Range(ge=1)] = 256
     """The most rollout actors one round may start (scale-ups and replacements included); routes are
     disjoint between slots."""
-    num_cpus: float = 1.0
+    num_cpus: Annotated[float, Range(gt=0)] = 1.0
     """CPUs each rollout actor reserves."""
-    resource: str = ""
+    resource: Annotated[str, Check(lambda r: r not in ("CPU", "GPU", "memory"),
+                                         "must be a custom resource name (CPUs are num_cpus)")] = ""
     """A custom resource each actor also asks one unit of (e.g. ``rollout``, declared by the cluster's
     rollout node type), so that rollout actors land on rollout nodes only; empty: CPUs only."""
     scenarios: tuple[str, ...] = ()
@@ -258,27 +215,14 @@ class RolloutConfig:
     scene: bool = True
     """Store a Foxglove scene with every rollout sample (vehicles, lanes, the expert's and the
     policy's plans, who drives and why): a takeover shard opens and plays in Foxglove."""
-    live_view: int = 0
+    live_view: Annotated[int, Range(ge=0, lt=65536, why="must be a port number (0 = off)")] = 0
     """Port of a live Foxglove view (foxglove-sdk's WebSocket server) streaming the first actor's
     first env as it drives, takeovers included; 0 = off."""
     live_view_host: str = "127.0.0.1"
     """Address the live view binds to: loopback unless you say otherwise (e.g. 0.0.0.0 on a cluster node)."""
 
     def __post_init__(self) -> None:
-        n = type(self).__name__
-        check_field(isinstance(self.num_cpus, (int, float)) and self.num_cpus > 0, n, "num_cpus", self.num_cpus, "must be > 0")
-        check_field(isinstance(self.resource, str) and self.resource not in ("CPU", "GPU", "memory"), n, "resource",
-               self.resource, "must be a custom resource name (CPUs are num_cpus)")
-        for k in ("envs", "chunk_steps", "max_inflight", "round_stride", "slots"):
-            check_field(isinstance(getattr(self, k), int) and getattr(self, k) >= 1, n, k, getattr(self, k), "must be >= 1")
-        check_field(isinstance(self.scene, bool), n, "scene", self.scene, "must be true or false")
-        check_field(isinstance(self.live_view, int) and 0 <= self.live_view < 65536, n, "live_view", self.live_view,
-                    "must be a port number (0 = off)")
-        check_field(isinstance(self.scenarios, tuple) and all(isinstance(x, str) for x in self.scenarios), n, "scenarios",
-                    self.scenarios, "must be a list of scenario type names")
-        check_field(isinstance(self.seed_base, int) and 401_000 <= self.seed_base < 1_000_000, n, "seed_base",
-                    self.seed_base, "must be a rollout training seed (401,000 <= seed < 1,000,000: below are the "
-                    "demonstrations' seeds and the validation split's, takead.scenarios.VAL_SEED_END)")
+        validate(self)
 
 
 @dataclass(frozen=True)
@@ -291,117 +235,95 @@ class LearnerConfig:
     """Post-optimise the trajectory branch."""
     control: bool = True
     """Post-optimise the control branch."""
-    dagger_epochs: int = 1
-    dagger_lr: float = 5e-5
-    takeover_weight: float = 1.0
+    dagger_epochs: Annotated[int, Range(ge=0)] = 1
+    dagger_lr: Annotated[float, Range(gt=0)] = 5e-5
+    takeover_weight: Annotated[float, Range(gt=0)] = 1.0
     """DAgger loss weight of a takeover sample relative to a demo sample (1 = the paper's plain
     union of the data)."""
-    pre_weight: float = 1.0
+    pre_weight: Annotated[float, Range(gt=0)] = 1.0
     """DAgger loss weight of a ``pre`` sample (the policy's own step before a trigger, ``takeover.pre_window``)."""
-    policy_weight: float = 1.0
+    policy_weight: Annotated[float, Range(gt=0)] = 1.0
     """DAgger loss weight of a ``policy`` sample (any policy step, ``takeover.record_policy``)."""
-    balance: float = 0.0
+    balance: Annotated[float, Range(ge=0)] = 0.0
     """DAgger weights each sample by the frequency of its expert bins to the power −balance, as
     pre-training does (``pretrain.balance``); 0 = the paper's plain KL."""
-    takeover_share: float = 0.0
+    takeover_share: Annotated[float, Range(ge=0, lt=1)] = 0.0
     """Share of every DAgger batch drawn from the rollout samples (takeover, pre, policy), the rest
     from the demos; an epoch is one pass over the demos. 0 = the paper: batches of the plain union."""
-    demo_share: float = 1.0
+    demo_share: Annotated[float, Range(gt=0, le=1)] = 1.0
     """Not in the paper (1 = the paper: every demo in every DAgger epoch): each DAgger epoch passes
     over a fresh random subset of this share of the demos (the rollout samples all stay), so a
     round's learning costs this share of the time."""
-    rollout_cap: int = 0
+    rollout_cap: Annotated[int, Range(ge=0)] = 0
     """Not in the paper (0 = the paper: every rollout sample of every round in every DAgger epoch):
     each DAgger epoch passes over at most this many rollout samples (takeover, pre, policy), a
     fresh random subset of all rounds' each epoch, so a round's learning stops growing with the
     rounds. A round with fewer keeps them all (the same batches as 0)."""
-    simpo_epochs: int = 10
-    simpo_lr: float = 1e-6
-    simpo_optimizer: str = "shared"
+    simpo_epochs: Annotated[int, Range(ge=0)] = 10
+    simpo_lr: Annotated[float, Range(gt=0)] = 1e-6
+    simpo_optimizer: Annotated[str, OneOf("shared", "own")] = "shared"
     """``shared``: SimPO steps DAgger's AdamW (its moments carry over; the paper is silent);
     ``own``: SimPO has its own AdamW state, saved and resumed with the learner's."""
-    simpo_pairs: str = "all"
+    simpo_pairs: Annotated[str, OneOf("all", "disagree")] = "all"
     """``all``: the loss is averaged over every sample, those whose expert choice already is the
     argmax counting 0 (the paper's mean); ``disagree``: averaged over the others only."""
-    simpo_data: str = "round"
+    simpo_data: Annotated[str, OneOf("round", "takeover")] = "round"
     """Which of the current round's samples SimPO learns from: ``round`` — every sample the round
     stored (its takeover segments, and ``pre`` / ``policy`` samples where the tier records them);
     ``takeover`` — only the states of the segments the expert drove (the paper's D_takeover)."""
-    simpo_rejected: str = "argmax"
+    simpo_rejected: Annotated[str, OneOf("argmax", "recorded")] = "argmax"
     """SimPO's dispreferred action y_l: ``argmax`` — the current policy's top-1, recomputed at every
     step (the paper); ``recorded`` — what the policy chose at that state when it was collected
     (stored with every rollout sample)."""
-    simpo_anchor: float = 0.0
+    simpo_anchor: Annotated[float, Range(ge=0)] = 0.0
     """Not in the paper (0 = the paper): weight of an NLL term on y_w added to SimPO's loss, against
     lowering the loss by flattening the whole distribution (as CPO / SimPO+SFT do)."""
-    beta: float = 0.1
-    gamma: float = 0.1
-    blend: float = 1.0
+    beta: Annotated[float, Range(gt=0)] = 0.1
+    gamma: Annotated[float, Range(ge=0)] = 0.1
+    blend: Annotated[float, Range(gt=0, le=1)] = 1.0
     """Not in the paper (1 = the paper: the trained weights as they are): the round's checkpoint is
     ``blend`` × the weights it trained to + (1 − ``blend``) × the weights the round started from
     (weight-space averaging as in WiSE-FT, Wortsman et al. 2022; over rounds an exponential moving
     average), which keeps what the round moved in common and damps the rest."""
-    lr_schedule: str = "cosine"
+    lr_schedule: Annotated[str, OneOf("cosine", "constant")] = "cosine"
     """Within each stage: ``cosine`` anneals from ``dagger_lr`` / ``simpo_lr`` to 0 (the paper's
     "initial learning rates", read as its pre-training's cosine annealing); ``constant`` keeps them."""
-    batch_size: int = 64
-    target_temperature: float = 1.0
-    weight_decay: float = 0.0
-    grad_clip: float = 1.0
-    device: str = "auto"
-    seed: int = 0
-    threads: int = 0
+    batch_size: Annotated[int, Range(ge=1)] = 64
+    target_temperature: Annotated[float, Range(gt=0)] = 1.0
+    weight_decay: Annotated[float, Range(ge=0)] = 0.0
+    grad_clip: Annotated[float, Range(ge=0)] = 1.0
+    device: Annotated[str, DEVICE] = "auto"
+    seed: Annotated[int, Range(ge=0)] = 0
+    threads: Annotated[int, Range(ge=0)] = 0
     """Torch threads of the learner on the CPU (0 = one per CPU of its node). Learning is
     bit-reproducible for the same stored samples, config, seed and thread count."""
 
     def __post_init__(self) -> None:
-        n = type(self).__name__
-        for k in ("dagger", "simpo", "trajectory", "control"):
-            check_field(isinstance(getattr(self, k), bool), n, k, getattr(self, k), "must be true or false")
-        check_field(self.trajectory or self.control, n, "control", self.control, "at least one branch must be trained")
-        check_field(self.lr_schedule in ("cosine", "constant"), n, "lr_schedule", self.lr_schedule, "must be cosine or constant")
-        check_field(self.simpo_optimizer in ("shared", "own"), n, "simpo_optimizer", self.simpo_optimizer,
-                    "must be shared or own")
-        check_field(self.simpo_pairs in ("all", "disagree"), n, "simpo_pairs", self.simpo_pairs, "must be all or disagree")
-        check_field(self.simpo_data in ("round", "takeover"), n, "simpo_data", self.simpo_data, "must be round or takeover")
-        check_field(self.simpo_rejected in ("argmax", "recorded"), n, "simpo_rejected", self.simpo_rejected,
-                    "must be argmax or recorded")
-        check_field(isinstance(self.takeover_share, (int, float)) and not isinstance(self.takeover_share, bool)
-                    and 0 <= self.takeover_share < 1, n, "takeover_share", self.takeover_share, "must be in [0, 1)")
-        check_field(isinstance(self.demo_share, (int, float)) and not isinstance(self.demo_share, bool)
-                    and 0 < self.demo_share <= 1, n, "demo_share", self.demo_share, "must be in (0, 1]")
-        for k in ("dagger_epochs", "simpo_epochs", "batch_size", "rollout_cap", "threads"):
-            check_field(isinstance(getattr(self, k), int) and getattr(self, k) >= 0, n, k, getattr(self, k), "must be >= 0")
-        for k in ("dagger_lr", "simpo_lr", "beta", "target_temperature", "takeover_weight", "pre_weight", "policy_weight"):
-            v = getattr(self, k)
-            check_field(isinstance(v, (int, float)) and math.isfinite(v) and v > 0, n, k, v, "must be > 0")
-        check_field(isinstance(self.blend, (int, float)) and not isinstance(self.blend, bool) and 0 < self.blend <= 1, n,
-                    "blend", self.blend, "must be in (0, 1]")
-        for k in ("gamma", "weight_decay", "grad_clip", "balance", "simpo_anchor"):
-            v = getattr(self, k)
-            check_field(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0, n, k, v, "must be >= 0")
+        validate(self)
+        check_field(self.trajectory or self.control, "LearnerConfig", "control", self.control,
+                    "at least one branch must be trained")
 
 
 @dataclass(frozen=True)
 class RunConfig:
     """The round loop of ``takead run``."""
 
-    rounds: int = 4
+    rounds: Annotated[int, Range(ge=1)] = 4
     """Post-optimisation rounds (the paper's gains saturate after 4)."""
-    samples: int = 2000
+    samples: Annotated[int, Range(ge=1)] = 2000
     """Takeover samples to store per round."""
-    actors: int = 2
+    actors: Annotated[int, Range(ge=1)] = 2
     """Rollout actors."""
-    eval_routes: int = 0
+    eval_routes: Annotated[int, Range(ge=0)] = 0
     """Routes of ``eval_split`` evaluated after every round (0 = the whole split)."""
-    eval_workers: int = 2
-    eval_split: str = "val"
+    eval_workers: Annotated[int, Range(ge=1)] = 2
+    eval_split: Annotated[str, OneOf("val", "test")] = "val"
     """The split every round is evaluated on, and the run's round chosen by (best DS): ``val``; ``test``
     evaluates every round on the test split (how the v1 results were made; no choice then)."""
     test_chosen: bool = True
     """After the last round, evaluate the round chosen on ``eval_split`` once on the test split
     (its ``eval.json``; ``chosen.json`` says which round and why)."""
-    collect_below: float = 0.0
+    collect_below: Annotated[float, Range(ge=0, le=100, why="must be in [0, 100] (DS)")] = 0.0
     """Collect each round only on the scenario types whose DS in the previous round's evaluation is
     below this (the paper: 60); 0 = on every type."""
     wandb_project: str = ""
@@ -410,16 +332,7 @@ class RunConfig:
     records locally); empty = TensorBoard only."""
 
     def __post_init__(self) -> None:
-        n = type(self).__name__
-        for k in ("rounds", "samples", "actors", "eval_workers"):
-            check_field(isinstance(getattr(self, k), int) and getattr(self, k) >= 1, n, k, getattr(self, k), "must be >= 1")
-        check_field(isinstance(self.eval_routes, int) and self.eval_routes >= 0, n, "eval_routes", self.eval_routes,
-                    "must be >= 0")
-        check_field(self.eval_split in ("val", "test"), n, "eval_split", self.eval_split, "must be val or test")
-        check_field(isinstance(self.test_chosen, bool), n, "test_chosen", self.test_chosen, "must be true or false")
-        check_field(isinstance(self.collect_below, (int, float)) and not isinstance(self.collect_below, bool)
-                    and 0 <= self.collect_below <= 100, n, "collect_below", self.collect_below, "must be in [0, 100] (DS)")
-        check_field(isinstance(self.wandb_project, str), n, "wandb_project", self.wandb_project, "must be a string")
+        validate(self)
 
 
 MODES = ("hybrid", "trajectory", "control")
@@ -431,42 +344,37 @@ BACKENDS = ("eager", "onnx")
 class ModelConfig:
     """Sizes of the model. Observation sizes must match the :class:`ObservationConfig` used."""
 
-    d_model: int = 64
+    d_model: Annotated[int, Range(ge=1)] = 64
     """Token width C."""
-    heads: int = 4
+    heads: Annotated[int, Range(ge=1)] = 4
     """Attention heads (must divide ``d_model``)."""
-    encoder_layers: int = 2
+    encoder_layers: Annotated[int, Range(ge=1)] = 2
     """Self-attention layers of the scene encoder."""
-    ffn: int = 128
+    ffn: Annotated[int, Range(ge=1)] = 128
     """Hidden width of the feed-forward blocks."""
-    modes: int = 6
+    modes: Annotated[int, Range(ge=1)] = 6
     """N_mod: future modes per agent of the prediction head."""
-    vocab_size: int = 256
+    vocab_size: Annotated[int, Range(ge=1)] = 256
     """k: entries of the trajectory vocabulary."""
-    plan_points: int = 6
+    plan_points: Annotated[int, Range(ge=1)] = 6
     """Waypoints per trajectory (0.5 s apart)."""
-    n_agents: int = 16
-    agent_features: int = 10
-    n_lanes: int = 12
-    lane_points: int = 10
-    lane_features: int = 10
-    ego_features: int = 4
+    n_agents: Annotated[int, Range(ge=1)] = 16
+    agent_features: Annotated[int, Range(ge=1)] = 10
+    n_lanes: Annotated[int, Range(ge=1)] = 12
+    lane_points: Annotated[int, Range(ge=1)] = 10
+    lane_features: Annotated[int, Range(ge=1)] = 10
+    ego_features: Annotated[int, Range(ge=1)] = 4
     """speed, acceleration, steer (+ siren, with ``observation.siren_range`` > 0)."""
-    commands: int = 7
+    commands: Annotated[int, Range(ge=1)] = 7
     ego_action_inputs: bool = False
     """Feed the ego's last acceleration and steer (observation ``ego[1:]``) to the model. Off by
     default: the previous action predicts the next one so well that imitation learns to copy it
     and never starts or stops on its own (the copycat problem, Wen et al. 2020); speed stays."""
 
     def __post_init__(self) -> None:
-        n = type(self).__name__
-        for name in ("d_model", "heads", "encoder_layers", "ffn", "modes", "vocab_size", "plan_points", "n_agents",
-                     "agent_features", "n_lanes", "lane_points", "lane_features", "ego_features", "commands"):
-            v = getattr(self, name)
-            check_field(isinstance(v, int) and not isinstance(v, bool) and v >= 1, n, name, v, "must be an integer >= 1")
-        check_field(isinstance(self.ego_action_inputs, bool), n, "ego_action_inputs", self.ego_action_inputs,
-                    "must be true or false")
-        check_field(self.d_model % self.heads == 0, n, "heads", self.heads, f"must divide d_model = {self.d_model}")
+        validate(self)
+        check_field(self.d_model % self.heads == 0, "ModelConfig", "heads", self.heads,
+                    f"must divide d_model = {self.d_model}")
 
     def check_observation(self, shapes: dict[str, tuple]) -> None:
         """Refuse observation shapes that this model was not built for, naming the field."""
@@ -483,84 +391,78 @@ class ModelConfig:
 class FollowerConfig:
     """Gains of the trajectory follower (TCP/Transfuser-style, tuned on highway-env)."""
 
-    speed_kp: float = 0.25
-    speed_ki: float = 0.05
-    speed_kd: float = 0.1
-    angle_kp: float = 1.0
-    angle_ki: float = 0.0
-    angle_kd: float = 0.2
-    lookahead: float = 1.0
+    speed_kp: Annotated[float, Range(ge=0)] = 0.25
+    speed_ki: Annotated[float, Range(ge=0)] = 0.05
+    speed_kd: Annotated[float, Range(ge=0)] = 0.1
+    angle_kp: Annotated[float, Range(ge=0)] = 1.0
+    angle_ki: Annotated[float, Range(ge=0)] = 0.0
+    angle_kd: Annotated[float, Range(ge=0)] = 0.2
+    lookahead: Annotated[float, Range(gt=0)] = 1.0
     """Look-ahead time for the aim point [s] (at least ``min_lookahead`` metres)."""
-    min_lookahead: float = 5.0
-    brake_speed: float = 0.4
+    min_lookahead: Annotated[float, Range(ge=0)] = 5.0
+    brake_speed: Annotated[float, Range(ge=0)] = 0.4
     """Brake when the trajectory asks for less than this speed [m/s] ..."""
-    brake_ratio: float = 1.15
+    brake_ratio: Annotated[float, Range(ge=1)] = 1.15
     """... or when we are this much faster than it asks for."""
-    max_throttle: float = 1.0
-    steer_model: str = "bicycle"
+    max_throttle: Annotated[float, Range(gt=0, le=1)] = 1.0
+    steer_model: Annotated[str, OneOf("bicycle", "lateral")] = "bicycle"
     """How a curvature becomes steer: ``bicycle`` (the wheel angle the env's bicycle model needs,
     through the same angle gain as the bins) or ``lateral`` (v1: ``v²·κ / 8 m/s²``, which
     under-steers below ~6 m/s where the angle gain is capped)."""
-    hold_throttle: float = COAST / THROTTLE_ACC
+    hold_throttle: Annotated[float, Range(ge=0, le=1)] = COAST / THROTTLE_ACC
     """Feed-forward throttle that holds the speed (cancels the coasting deceleration), so the PID
     needs no steady-state error to cruise."""
 
-    brake_model: str = "binary"
+    brake_model: Annotated[str, OneOf("graded", "binary")] = "binary"
     """``binary`` (v1: brake 1 whenever it brakes) or ``graded``: the brake that reaches the plan's
     speed in ``brake_time`` (coasting first), and for a standing plan the one that stops within
     the plan's distance; full brake only to hold a standstill."""
-    brake_time: float = 1.0
+    brake_time: Annotated[float, Range(gt=0)] = 1.0
     """[s] over which a ``graded`` brake closes the gap to the plan's speed."""
 
     def __post_init__(self) -> None:
-        n = type(self).__name__
-        check_field(self.steer_model in ("bicycle", "lateral"), n, "steer_model", self.steer_model,
-                    "must be bicycle or lateral")
-        check_field(self.brake_model in ("graded", "binary"), n, "brake_model", self.brake_model,
-                    "must be graded or binary")
-        check_field(isinstance(self.brake_time, (int, float)) and self.brake_time > 0, n, "brake_time", self.brake_time,
-                    "must be > 0")
+        validate(self)
 
 
 @dataclass(frozen=True)
 class PolicyConfig:
     """How the model's outputs become a control (every piece switchable, paper Table IV)."""
 
-    mode: str = "hybrid"
+    mode: Annotated[str, OneOf(*MODES)] = "hybrid"
     """``hybrid`` (ensemble of both branches), ``trajectory`` (PID on the trajectory only) or
     ``control`` (control branch only)."""
     creeping: bool = True
     """Safety creeping: no leader and still for ``creep_after`` s → throttle 0.7 for 1 s."""
-    creep_after: float = 2.5
-    creep_duration: float = 1.0
-    creep_throttle: float = 0.7
+    creep_after: Annotated[float, Range(gt=0)] = 2.5
+    creep_duration: Annotated[float, Range(gt=0)] = 1.0
+    creep_throttle: Annotated[float, Range(ge=0, le=1)] = 0.7
     creep_leader_resets: bool = True
     """A leader seen while standing restarts the creeping count (the paper's rule). ``false``: only
     moving restarts it, and creeping waits for a step with no leader — a parked or waiting car at
     the edge of the leader corridor (its noisy position flickering in and out) then no longer
     keeps the ego standing for ever."""
-    temperature: float = 0.0
+    temperature: Annotated[float, Range(ge=0)] = 0.0
     """0 = top-1 (the default); > 0 samples from the distributions sharpened/flattened by it."""
-    top_k: int = 0
+    top_k: Annotated[int, Range(ge=0)] = 0
     """With ``temperature > 0``: sample among the ``top_k`` most likely only (0 = all)."""
-    leader_distance: float = 30.0
+    leader_distance: Annotated[float, Range(gt=0)] = 30.0
     """A valid observed agent within this distance ahead [m] ..."""
-    leader_half_width: float = 2.0
+    leader_half_width: Annotated[float, Range(gt=0)] = 2.0
     """... and this lateral offset [m] is a leader (creeping stays off)."""
-    threads: int = 1
+    threads: Annotated[int, Range(ge=0, why="must be >= 0 (0 = torch default)")] = 1
     """torch threads for inference (1 per actor: actors run side by side)."""
-    ensemble: str = "mean"
+    ensemble: Annotated[str, OneOf(*ENSEMBLES)] = "mean"
     """How ``hybrid`` joins the branches: ``mean`` (paper Eq. (10): mean throttle and steer, max
     brake), or, when the branches disagree (steer ``ensemble_apart`` or more apart, or one
     braking and the other not), the whole control of one branch — ``prefer-trajectory`` /
     ``prefer-control`` — so the car never drives between two manoeuvres; they agree: Eq. (10)."""
-    ensemble_apart: float = 0.2
+    ensemble_apart: Annotated[float, Range(gt=0)] = 0.2
     """Steer units (1 = 8 m/s² lateral) from which the branches disagree."""
-    backend: str = "eager"
+    backend: Annotated[str, OneOf(*BACKENDS)] = "eager"
     """Inference engine for the branches: ``eager`` (PyTorch) or ``onnx`` (ONNX Runtime on the
     CPU, the graph re-exported for every weight version; same choices, faster at small batches:
     ``benchmarks/RESULTS.md``)."""
-    block: int = 8
+    block: Annotated[int, Range(ge=0)] = 8
     """Every forward pass runs in blocks of exactly this many observations (the last one padded):
     a matrix kernel's rounding depends on how many rows it gets, so only then does a route's result
     not depend on how many routes share the pass (evaluation is identical for any ``--batch`` and
@@ -569,24 +471,7 @@ class PolicyConfig:
     follower: FollowerConfig = field(default_factory=FollowerConfig)
 
     def __post_init__(self) -> None:
-        n = type(self).__name__
-        check_field(self.backend in BACKENDS, n, "backend", self.backend, f"must be one of {BACKENDS}")
-        check_field(isinstance(self.block, int) and not isinstance(self.block, bool) and self.block >= 0, n, "block",
-                    self.block, "must be a whole number >= 0")
-        check_field(self.mode in MODES, n, "mode", self.mode, f"must be one of {MODES}")
-        check_field(self.ensemble in ENSEMBLES, n, "ensemble", self.ensemble, f"must be one of {ENSEMBLES}")
-        check_field(isinstance(self.ensemble_apart, (int, float)) and self.ensemble_apart > 0, n, "ensemble_apart",
-                    self.ensemble_apart, "must be > 0")
-        check_field(isinstance(self.creeping, bool), n, "creeping", self.creeping, "must be true or false")
-        check_field(isinstance(self.creep_leader_resets, bool), n, "creep_leader_resets", self.creep_leader_resets,
-                    "must be true or false")
-        check_field(math.isfinite(self.temperature) and self.temperature >= 0, n, "temperature", self.temperature, "must be >= 0")
-        check_field(isinstance(self.top_k, int) and self.top_k >= 0, n, "top_k", self.top_k, "must be an integer >= 0")
-        for k in ("creep_after", "creep_duration", "leader_distance", "leader_half_width"):
-            check_field(getattr(self, k) > 0, n, k, getattr(self, k), "must be > 0")
-        check_field(0 <= self.creep_throttle <= 1, n, "creep_throttle", self.creep_throttle, "must be in [0, 1]")
-        check_field(isinstance(self.threads, int) and self.threads >= 0, n, "threads", self.threads,
-               "must be >= 0 (0 = torch default)")
+        validate(self)
 
 
 @dataclass(frozen=True)
@@ -595,31 +480,26 @@ class NoiseConfig:
     perturbed in bursts, while every sample keeps the expert's label at the state it reached — so
     the demos show how to come back from off-centre, too-fast and too-slow states."""
 
-    share: float = 0.0
+    share: Annotated[float, Range(ge=0, le=1)] = 0.0
     """Share of demo routes driven with perturbations (chosen per route, from its seed; 0 = none)."""
-    rate: float = 0.25
+    rate: Annotated[float, Range(ge=0)] = 0.25
     """Bursts per second of driving (a burst starts with probability ``rate·dt`` per step)."""
-    duration: float = 1.0
+    duration: Annotated[float, Range(ge=0)] = 1.0
     """Length of a burst [s]."""
-    steer: float = 0.15
+    steer: Annotated[float, Range(ge=0)] = 0.15
     """Largest steer offset of a burst (steer units, 1 = 8 m/s² lateral), drawn uniformly ±."""
-    accel: float = 1.5
+    accel: Annotated[float, Range(ge=0)] = 1.5
     """Largest acceleration offset of a burst [m/s²], drawn uniformly ±."""
 
     def __post_init__(self) -> None:
-        n = type(self).__name__
-        check_field(isinstance(self.share, (int, float)) and 0 <= self.share <= 1, n, "share", self.share,
-                    "must be in [0, 1]")
-        for k in ("rate", "duration", "steer", "accel"):
-            v = getattr(self, k)
-            check_field(isinstance(v, (int, float)) and not isinstance(v, bool) and v >= 0, n, k, v, "must be >= 0")
+        validate(self)
 
 
 @dataclass(frozen=True)
 class DemoConfig:
     """Expert demonstrations recorded before pre-training."""
 
-    samples: int = 20000
+    samples: Annotated[int, Range(ge=1)] = 20000
     """Stop once the demo directory holds this many samples."""
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     scene: bool = True
@@ -627,56 +507,42 @@ class DemoConfig:
     and play in Foxglove."""
 
     def __post_init__(self) -> None:
-        check_field(isinstance(self.samples, int) and self.samples >= 1, "DemoConfig", "samples", self.samples, "must be >= 1")
-        check_field(isinstance(self.scene, bool), "DemoConfig", "scene", self.scene, "must be true or false")
+        validate(self)
 
 
 @dataclass(frozen=True)
 class PretrainConfig:
     """Three-stage imitation pre-training."""
 
-    perception_epochs: int = 8
+    perception_epochs: Annotated[int, Range(ge=0)] = 8
     """Stage 1: detection denoising + multi-modal prediction."""
-    trajectory_epochs: int = 3
+    trajectory_epochs: Annotated[int, Range(ge=0)] = 3
     """Stage 2: + trajectory branch (KL to the vocabulary targets)."""
-    control_epochs: int = 3
+    control_epochs: Annotated[int, Range(ge=0)] = 3
     """Stage 3: + control branch (KL to the expert's bins)."""
-    batch_size: int = 128
-    lr: float = 2e-4
+    batch_size: Annotated[int, Range(ge=1)] = 128
+    lr: Annotated[float, Range(gt=0)] = 2e-4
     """Initial learning rate of every stage's cosine schedule."""
-    weight_decay: float = 0.01
-    grad_clip: float = 1.0
+    weight_decay: Annotated[float, Range(ge=0)] = 0.01
+    grad_clip: Annotated[float, Range(ge=0)] = 1.0
     """Max global gradient norm (0 = off)."""
-    aux_weight: float = 1.0
+    aux_weight: Annotated[float, Range(ge=0)] = 1.0
     """Weight of the earlier stages' losses in the later stages."""
-    target_temperature: float = 1.0
+    target_temperature: Annotated[float, Range(gt=0)] = 1.0
     """τ of the trajectory target softmax(−d²/τ) [m²]."""
-    balance: float = 0.5
+    balance: Annotated[float, Range(ge=0)] = 0.5
     """Weight each sample by the frequency of its expert bins to the power −balance in the branch
     losses (0 = off): braking is 3 % of the demos, steering 16 %."""
-    val_fraction: float = 0.1
+    val_fraction: Annotated[float, Range(ge=0, lt=1)] = 0.1
     """Share of demo routes held out for validation."""
-    seed: int = 0
-    device: str = "auto"
+    seed: Annotated[int, Range(ge=0)] = 0
+    device: Annotated[str, DEVICE] = "auto"
     """``auto`` (a GPU when present, else CPU), ``cpu``, ``cuda``, ``cuda:1`` ..."""
-    threads: int = 0
+    threads: Annotated[int, Range(ge=0)] = 0
     """torch CPU threads (0 = torch's default)."""
 
     def __post_init__(self) -> None:
-        n = type(self).__name__
-        for k in ("perception_epochs", "trajectory_epochs", "control_epochs"):
-            v = getattr(self, k)
-            check_field(isinstance(v, int) and v >= 0, n, k, v, "must be an integer >= 0")
-        check_field(isinstance(self.batch_size, int) and self.batch_size >= 1, n, "batch_size", self.batch_size, "must be >= 1")
-        for k in ("lr", "target_temperature"):
-            v = getattr(self, k)
-            check_field(isinstance(v, (int, float)) and math.isfinite(v) and v > 0, n, k, v, "must be > 0")
-        for k in ("weight_decay", "grad_clip", "aux_weight", "balance"):
-            v = getattr(self, k)
-            check_field(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0, n, k, v, "must be >= 0")
-        check_field(0 <= self.val_fraction < 1, n, "val_fraction", self.val_fraction, "must be in [0, 1)")
-        check_field(self.device == "auto" or self.device.startswith(("cpu", "cuda", "mps")), n, "device", self.device,
-               "must be auto, cpu, cuda[:i] or mps")
+        validate(self)
 
     def epochs(self, stage: str) -> int:
         return getattr(self, f"{stage}_epochs")
@@ -686,29 +552,26 @@ class PretrainConfig:
 class ExpertConfig:
     """Tuning of the expert."""
 
-    risk_horizon: float = 2.0
+    risk_horizon: Annotated[float, Range(gt=0)] = 2.0
     """Horizon of ``collision_risk`` (the takeover trigger) [s]."""
-    plan_horizon: float = 3.0
+    plan_horizon: Annotated[float, Range(gt=0)] = 3.0
     """Horizon of the expert's own forecast check [s]."""
-    a_max: float = 2.0
+    a_max: Annotated[float, Range(gt=0)] = 2.0
     """IDM maximum acceleration [m/s²]."""
-    b_comfort: float = 3.0
+    b_comfort: Annotated[float, Range(gt=0)] = 3.0
     """IDM comfortable deceleration [m/s²]."""
-    time_gap: float = 1.3
+    time_gap: Annotated[float, Range(gt=0)] = 1.3
     """IDM time headway [s]."""
-    min_gap: float = 3.0
+    min_gap: Annotated[float, Range(gt=0)] = 3.0
     """IDM jam distance, bumper to bumper [m]."""
-    turn_lat_acc: float = 2.5
+    turn_lat_acc: Annotated[float, Range(gt=0)] = 2.5
     """Lateral acceleration allowed in junction curves [m/s²]."""
-    zone_decel: float = 1.5
+    zone_decel: Annotated[float, Range(gt=0)] = 1.5
     """Deceleration used to reach a lower speed limit at its start [m/s²]."""
-    yield_window: float = 1.5
+    yield_window: Annotated[float, Range(gt=0)] = 1.5
     """Give way when another vehicle would be where the ego will be within ± this [s]."""
-    yield_distance: float = 45.0
+    yield_distance: Annotated[float, Range(gt=0)] = 45.0
     """Start checking a junction's conflicts this far before its entry [m]."""
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            v = getattr(self, f.name)
-            check_field(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0,
-                        "ExpertConfig", f.name, v, "must be a number > 0")
+        validate(self)

@@ -11,6 +11,8 @@ from functools import cache
 
 import yaml
 
+from takead.validation import describe
+
 
 @cache
 def field_docs(cls: type) -> dict[str, str]:
@@ -39,6 +41,8 @@ def to_yaml(cfg, indent: int = 0) -> str:
     for f in fields(cfg):
         value = getattr(cfg, f.name)
         doc = docs.get(f.name) or (inspect.getdoc(type(value)) if is_dataclass(value) else None)
+        rule = "" if is_dataclass(value) else describe(type(cfg), f.name)
+        doc = " ".join(x for x in (doc, f"({rule})" if rule else "") if x)
         if doc:
             lines += [f"{pad}# {line}" for line in textwrap.wrap(" ".join(doc.split()), 100 - len(pad))]
         if is_dataclass(value):
