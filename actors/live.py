@@ -6,7 +6,9 @@ from __future__ import annotations
 
 import time
 
+import foxglove
 import numpy as np
+from foxglove.channels import SceneUpdateChannel
 
 from actors.recording import lanes_of, scene_of
 from takead.data.scene import (
@@ -23,9 +25,6 @@ class LiveView:
     """One server and its two channels; :meth:`show` logs a step (a no-op while nobody watches)."""
 
     def __init__(self, port: int, host: str = "127.0.0.1", name: str = "takead"):
-        import foxglove
-        from foxglove.channels import SceneUpdateChannel
-
         self.context = foxglove.Context()
         self.server = foxglove.start_server(name=name, host=host, port=port, context=self.context)
         self.scene = SceneUpdateChannel("/takead/scene", context=self.context)

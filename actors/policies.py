@@ -9,7 +9,9 @@ name (a class or module-level function) for Ray workers to build it too.
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable
+from importlib.metadata import entry_points
 from pathlib import Path
 
 from actors.expert import BinnedExpertPolicy, ExpertPolicy
@@ -27,14 +29,11 @@ mypolicy = "mypkg.policies:MyPolicy"`` makes ``--policy mypolicy`` work everywhe
 
 
 def _entry_points() -> dict:
-    from importlib.metadata import entry_points
-
     return {ep.name: ep for ep in entry_points(group=ENTRY_POINTS)}
 
 
 def _import_factory(spec: str) -> Callable[[], Policy]:
     """``module.path:factory`` (gymnasium's ``module:id`` form): the factory, imported here."""
-    import importlib
 
     module, _, attr = spec.partition(":")
     try:

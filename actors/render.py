@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 
+import imageio.v2 as imageio
 import numpy as np
 
 from actors.policies import make_policy
@@ -40,7 +41,6 @@ def _mark(frame, trigger: str | None):
 def render_gif(policy: str, spec: RouteSpec | ExternalSpec, out: str, every: int = 1, takeovers: bool = False
                ) -> Rendered:
     """Drive ``spec`` with ``policy`` and write the frames (every ``every``-th) to the GIF ``out``."""
-    import imageio.v2 as imageio
 
     os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")  # "dummy" renders black frames
     if takeovers and (isinstance(spec, ExternalSpec) or not is_checkpoint(policy.partition("?")[0])):

@@ -20,8 +20,10 @@ from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
+import torch
 from safetensors.torch import load as load_safetensors
 
+from actors.live import LiveView
 from actors.recording import EpisodeRecorder, demo_schema, lanes_of, segment_scenes
 from actors.shadow import ShadowExpert
 from actors.takeover import discard_reason
@@ -176,7 +178,6 @@ class RolloutWorker:
         policy_cfg, cfg = spec.policy, spec.rollout
         self.observation = ckpt.observation
         if policy_cfg.threads:  # actors run side by side: one torch thread each by default
-            import torch
 
             torch.set_num_threads(policy_cfg.threads)
         self.net = PolicyNet(ckpt, replace(policy_cfg, block=0))  # no padding: a collection is not replayed
@@ -188,7 +189,6 @@ class RolloutWorker:
         self.episodes = [_Episode(next(self.routes), self) for _ in range(cfg.envs)]
         self.live = None
         if cfg.live_view and actor.endswith("-0"):  # the first actor's first env, live in Foxglove
-            from actors.live import LiveView
 
             self.live = LiveView(cfg.live_view, cfg.live_view_host, name=f"takead {actor}")
 

@@ -30,7 +30,7 @@ from learner.store import DaggerSources
 from takead.config import LearnerConfig
 from takead.io import atomic_path, write_json
 from takead.losses import control_kl, simpo_loss, trajectory_kl
-from takead.policy.checkpoint import Checkpoint, weights_blob
+from takead.policy.checkpoint import Checkpoint, save_checkpoint, weights_blob
 from takead.policy.dataset import KINDS, SampleTensors, balance_weights, load_samples, vocab_targets
 from takead.policy.model import control_log_probs, trajectory_log_probs
 from takead.policy.train import resolve_device
@@ -253,7 +253,6 @@ class Learner:
     def checkpoint(self, directory: str | Path, observation, policy: dict, meta: dict) -> int:
         """Publish the next version and save it to ``directory``: the checkpoint (weights, the
         observation and driving config it runs with, ``meta``) and the learner's state beside it."""
-        from takead.policy.checkpoint import Checkpoint, save_checkpoint
 
         version, _ = self.publish()
         save_checkpoint(directory, Checkpoint(self.model, observation, policy, version, meta))

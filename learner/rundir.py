@@ -278,7 +278,7 @@ def differs(other: RunDir, preset: Preset, init: str | None, demos: str, free: t
 
 def rounds_plot(rounds: list[dict], path: Path) -> None:
     """DS and SR per round, one small figure."""
-    import matplotlib
+    import matplotlib  # lazy: pyplot only where a figure is drawn, on the Agg backend
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Protocol
 
 import torch
+from torch.utils.tensorboard import SummaryWriter
 
 from actors.rollout import RolloutSpec
 from learner.collect import CollectStatus, LocalCollection
@@ -32,6 +33,7 @@ from learner.store import DaggerSources, ReplayStore
 from takead.config import LearnerConfig, ModelConfig, PretrainConfig
 from takead.data import SampleSchema
 from takead.policy.checkpoint import Checkpoint
+from takead.policy.train import pretrain_checkpoint
 from takead.workers import PoolFactory, local_pool
 
 
@@ -93,8 +95,6 @@ class RoundLearner:
         self.ckpt, self.threads, self.progress = ckpt, threads, progress
         self.writer = None
         if tensorboard:
-            from torch.utils.tensorboard import SummaryWriter
-
             self.writer = SummaryWriter(tensorboard)
         self.learner = Learner(ckpt, cfg, self.writer)
         if state_dir:
@@ -119,7 +119,6 @@ class RoundLearner:
 def pretrain(demo_dir: str, ckpt_dir: str, tensorboard: str, model: ModelConfig, cfg: PretrainConfig, policy: dict,
              threads: int, meta: dict | None) -> dict:
     """Imitation pre-training with ``threads`` torch threads (the round-0 checkpoint ``ckpt_dir``)."""
-    from takead.policy.train import pretrain_checkpoint
 
     torch.set_num_threads(threads)
     return pretrain_checkpoint(demo_dir, ckpt_dir, model, cfg, policy, tensorboard, log=print, meta=meta)

@@ -22,13 +22,17 @@ URI holds before it starts.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
+import tempfile
 import time
 from collections import defaultdict
 from dataclasses import asdict, dataclass
 from pathlib import Path
+
+import fsspec
 
 from learner.rundir import round_name
 from takead.data import DataError, SampleSchema, SampleWriter, check_file, count_samples
@@ -78,9 +82,6 @@ class ReplayStore:
                  shard_samples: int = 5000, staging: str | os.PathLike | None = None, readonly: bool = False):
         self.uri = str(root) if "://" in str(root) else None
         if self.uri:
-            import hashlib
-            import tempfile
-
             key = hashlib.sha256(self.uri.encode()).hexdigest()[:16]
             self.root = Path(staging or Path(tempfile.gettempdir()) / "takead-store" / key)
             self._download()
@@ -157,8 +158,6 @@ class ReplayStore:
 
     # -- remote storage (fsspec) --------------------------------------------------------------------
     def _fs(self):
-        import fsspec
-
         fs, path = fsspec.core.url_to_fs(self.uri)
         return fs, path.rstrip("/")
 

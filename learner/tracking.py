@@ -13,6 +13,8 @@ import json
 import uuid
 from pathlib import Path
 
+from torch.utils.tensorboard import SummaryWriter
+
 from takead.errors import InputError
 
 WANDB_ID = "wandb.json"
@@ -41,7 +43,7 @@ def require_wandb(project: str) -> None:
     if not project:
         return
     try:
-        import wandb  # noqa: F401
+        import wandb  # noqa: F401  (lazy: an optional extra, takead[wandb])
     except ImportError:
         raise InputError(f"run.wandb_project={project!r} needs Weights & Biases: pip install 'takead[wandb]'") from None
 
@@ -54,8 +56,6 @@ class RoundTracker:
         self._wandb = None
 
     def log(self, doc: dict) -> dict[str, float]:
-        from torch.utils.tensorboard import SummaryWriter
-
         r, scalars = doc["round"], round_scalars(doc)
         with SummaryWriter(str(self.out / "tensorboard" / "rounds")) as w:
             for tag, v in scalars.items():
@@ -66,7 +66,7 @@ class RoundTracker:
 
     def _wandb_run(self):
         if self._wandb is None:
-            import wandb
+            import wandb  # lazy: an optional extra
 
             path = self.out / WANDB_ID
             saved = json.loads(path.read_text()) if path.is_file() else {}
@@ -80,7 +80,7 @@ class RoundTracker:
 
     def close(self, exit_code: int = 0) -> None:
         if self._wandb is not None:
-            import wandb
+            import wandb  # lazy: an optional extra
 
             self._wandb.finish(exit_code=exit_code)
             self._wandb = None

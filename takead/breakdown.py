@@ -14,6 +14,8 @@ from __future__ import annotations
 from collections import Counter
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from takead.control import Control
 from takead.policy.tracking import branches_disagree
 
@@ -119,7 +121,6 @@ def pooled_interval(pairs: list[tuple[dict, dict]], resamples: int = 2000, seed:
     evaluations (e.g. one pair per seed), the routes resampled as clusters: a route drawn brings the
     Δ of every pair that ran it (its three seeds together), since the seeds' Δ on one route are not
     independent samples of the benchmark."""
-    import numpy as np
 
     clusters: dict[tuple, list[float]] = {}
     for base, new in pairs:

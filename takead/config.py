@@ -11,6 +11,8 @@ import typing
 from dataclasses import dataclass, field
 from typing import Annotated, Any, TypeVar
 
+import yaml
+
 from takead.control import COAST, THROTTLE_ACC
 from takead.validation import Check, ConfigError, OneOf, Range, field_specs, type_error, validate
 
@@ -58,7 +60,6 @@ def from_dict(cls: type[T], data: dict[str, Any] | None, where: str = "") -> T:
 
 def parse_overrides(items: list[str], what: str = "--set") -> dict:
     """``["a.b=1", "c=x"]`` → ``{"a": {"b": 1}, "c": "x"}``; values parsed as YAML (``1e-5`` a number)."""
-    import yaml
 
     out: dict = {}
     for item in items:

@@ -4,6 +4,8 @@ names live here (importing the catalog would pull in highway-env); the env is im
 
 from __future__ import annotations
 
+import gymnasium as gym
+
 SCENARIO_NAMES = ("merge", "exit", "cut_in", "obstacle_overtake", "two_way_overtake", "hard_brake", "sudden_cut_in",
                   "obstacle_appear", "intersection", "roundabout", "emergency_vehicle", "traffic_light", "stop_sign",
                   "speed_limit")
@@ -15,8 +17,6 @@ def env_id(scenario: str) -> str:
 
 
 def register_envs() -> None:
-    import gymnasium as gym
-
     for name in SCENARIO_NAMES:
         if env_id(name) not in gym.registry:
             gym.register(env_id(name), entry_point="takead.scenarios.base:ScenarioEnv",

@@ -18,6 +18,7 @@ from dataclasses import asdict, dataclass
 import gymnasium as gym
 import numpy as np
 from gymnasium.envs.registration import load_env_creator
+from highway_env.envs.common.action import action_factory
 from highway_env.vehicle.behavior import IDMVehicle
 
 from takead.config import ConfigError, ObservationConfig
@@ -97,8 +98,6 @@ def make_external_env(spec: ExternalSpec, perception: ObservationConfig, render_
     observer = SceneObserver(perception, np.random.default_rng(spec.seed))
 
     def define_spaces(self):
-        from highway_env.envs.common.action import action_factory
-
         self.action_type = action_factory(self, self.config["action"])
         self.action_space = self.action_type.space()
         self.observation_type = SceneObservation(self, observer)

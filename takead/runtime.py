@@ -16,7 +16,7 @@ _started_here = False  # whether this process started the Ray instance it is con
 def local_instance() -> bool:
     """Whether the connected Ray instance is one :func:`init_ray` started in this process (a fixed
     set of CPUs no autoscaler adds to), not a cluster it joined."""
-    import ray
+    import ray  # lazy: as in init_ray
 
     return _started_here and ray.is_initialized()
 
@@ -25,7 +25,7 @@ def init_ray(address: str | None = None, num_cpus: int | None = None, dashboard:
     """Start a local Ray instance on loopback with ``num_cpus`` logical CPUs, or join ``address`` /
     ``RAY_ADDRESS``; nothing if Ray is already initialised (the first call's size stays)."""
     global _started_here
-    import ray
+    import ray  # lazy: the in-process path (RoundLoop on LocalServices) never loads Ray
 
     if ray.is_initialized():
         return

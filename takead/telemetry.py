@@ -56,7 +56,7 @@ METRICS: dict[str, MetricSpec] = {m.name: m for m in (
 
 def metric(name: str):
     """The ``ray.util.metrics`` object for ``name`` (which must be in :data:`METRICS`)."""
-    from ray.util import metrics
+    from ray.util import metrics  # lazy: the metric names are read without Ray
 
     spec = METRICS[name]
     if spec.kind == "counter":

@@ -22,6 +22,8 @@ import statistics
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from actors.takeover import TRIGGERS
 from learner.rundir import RunDir, round_name
 from learner.store import LABEL_KINDS
@@ -142,7 +144,6 @@ def _split(per_row: dict[str, dict[int, list[dict]]]) -> tuple[str, str]:
 
 def _band(ax, x, vals, label: str) -> None:
     """The mean over seeds (rows of ``vals``) against ``x``, with a ± std band."""
-    import numpy as np
 
     m, sd = vals.mean(0), vals.std(0, ddof=1) if len(vals) > 1 else np.zeros(vals.shape[1])
     ax.plot(x, m, "o-", label=f"{label} ({len(vals)} seed{'s' if len(vals) > 1 else ''})")
@@ -150,7 +151,7 @@ def _band(ax, x, vals, label: str) -> None:
 
 
 def _figure():
-    import matplotlib
+    import matplotlib  # lazy: pyplot only where a figure is drawn, on the Agg backend
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -316,8 +317,6 @@ class Report:
         return Block("\n".join(lines) + "\n\n![DS and SR over rounds](fig4_rounds.png)", records)
 
     def _plot_rounds(self, per_row: dict[str, dict[int, list[dict]]]) -> None:
-        import numpy as np
-
         plt = _figure()
         fig, axes = plt.subplots(1, 2, figsize=(9, 3.4), sharex=True)
         for ax, (key, label) in zip(axes, (("ds", "DS"), ("sr", "SR (%)"))):
@@ -363,8 +362,6 @@ class Report:
                      records)
 
     def _plot_labels(self, per_row: dict[str, dict[int, list[dict]]]) -> None:
-        import numpy as np
-
         plt = _figure()
         fig, (ax, bx) = plt.subplots(1, 2, figsize=(10, 3.6))
         positive = []  # the scale is linear below the first round's labels, logarithmic above

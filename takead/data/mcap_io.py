@@ -25,7 +25,7 @@ from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from takead.data.scene import SCALARS_JSON_SCHEMA, SCALARS_SCHEMA_NAME, SCENE_SCHEMA, scene_update, step_scalars
+from takead.data.scene import SCALARS_JSON_SCHEMA, SCALARS_SCHEMA_NAME, SCENE_SCHEMA, ego_frame_scene, scene_update, step_scalars
 from takead.data.schema import (
     BIN_COLUMNS,
     MESSAGE_ENCODING,
@@ -400,7 +400,6 @@ def add_scenes(path: PathLike) -> int:
     :func:`takead.data.scene.ego_frame_scene`) and a ``/takead/scalars`` channel if it lacks one.
     Every existing message is kept; the file is replaced atomically. Returns the scenes added (0 if
     the file already has a scene channel)."""
-    from takead.data.scene import ego_frame_scene
 
     path = Path(path)
     with open(path, "rb") as f:

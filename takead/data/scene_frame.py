@@ -7,12 +7,13 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+from mcap.reader import make_reader
+
 from takead.data.schema import DataError
 
 
 def _decoder(schema):
-    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
-
     pool = descriptor_pool.DescriptorPool()
     for fd in descriptor_pb2.FileDescriptorSet.FromString(schema.data).file:
         pool.Add(fd)
@@ -22,7 +23,6 @@ def _decoder(schema):
 def scene_state(path: str | Path, index: int) -> tuple[dict, int]:
     """The entities shown after the scene message ``index`` (negative: from the end) and the number
     of scene messages: every update applied in order (deletions first, then entities by id)."""
-    from mcap.reader import make_reader
 
     with open(path, "rb") as f:
         reader = make_reader(f)
@@ -48,7 +48,7 @@ def scene_state(path: str | Path, index: int) -> tuple[dict, int]:
 def draw_frame(path: str | Path, out: str | Path, index: int = -1, span: float = 60.0) -> int:
     """Render the frame after scene message ``index`` around the ego to ``out`` (PNG); returns the
     number of entities drawn."""
-    import matplotlib
+    import matplotlib  # lazy: pyplot only where a figure is drawn, on the Agg backend
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

@@ -42,7 +42,7 @@ def is_checkpoint(spec: str) -> bool:
 def load_learned(spec: str) -> Policy:
     """The learned policy of a checkpoint (``DIR?mode=trajectory&creeping=false``: driving config
     overrides); torch is imported only here."""
-    from takead.policy.agent import LearnedPolicy
+    from takead.policy.agent import LearnedPolicy  # lazy: agent imports this package (and torch)
 
     return LearnedPolicy.load(spec)
 

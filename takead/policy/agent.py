@@ -21,6 +21,7 @@ from takead.config import ConfigError, PolicyConfig, from_dict, parse_overrides
 from takead.control import BRAKE_BINS, PLAN_DT, STEER_BINS, THROTTLE_BINS, Control, to_action
 from takead.data.schema import OBS_KEYS
 from takead.policy.checkpoint import Checkpoint, load_checkpoint
+from takead.policy.compiled import onnx_branches
 from takead.policy.model import control_log_probs, trajectory_log_probs
 from takead.policy.tracking import Creeper, TrajectoryFollower, branches_disagree, ensemble
 
@@ -114,8 +115,6 @@ class PolicyNet:
         cfg = self.cfg
         if cfg.backend == "onnx":
             if self._onnx is None:
-                from takead.policy.compiled import onnx_branches
-
                 self._onnx = onnx_branches(self.model)
             tlp, *clp = (torch.from_numpy(x) for x in self._onnx(
                 {k: np.stack([o[k] for o in observations]).astype(np.float32, copy=False) for k in OBS_KEYS}))

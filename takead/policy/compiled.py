@@ -102,7 +102,7 @@ class OnnxBranches:
     """An ONNX Runtime session running :class:`Branches` for one weight version."""
 
     def __init__(self, model: DrivingModel, threads: int | None = None):
-        import onnxruntime as ort
+        import onnxruntime as ort  # lazy: loaded only with policy.backend=onnx
 
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = threads or torch.get_num_threads()

@@ -15,10 +15,12 @@ from collections.abc import Callable
 
 import numpy as np
 import torch
+from torch.utils.tensorboard import SummaryWriter
 
-from takead.config import ModelConfig, PretrainConfig
+from takead.config import ModelConfig, ObservationConfig, PretrainConfig
 from takead.losses import control_kl, detection_loss, prediction_loss, trajectory_kl
-from takead.policy.dataset import Batch, SampleTensors, balance_weights, vocab_targets
+from takead.policy.checkpoint import Checkpoint, save_checkpoint
+from takead.policy.dataset import Batch, SampleTensors, balance_weights, load_samples, vocab_targets
 from takead.policy.model import DrivingModel, ModelOutput, trajectory_log_probs
 from takead.policy.vocab import Vocabulary
 
@@ -164,11 +166,7 @@ def pretrain_checkpoint(demo_dir: str, out: str, model_cfg: ModelConfig, cfg: Pr
     """Pre-train on the demonstrations in ``demo_dir`` and write the round-0 checkpoint ``out``
     (``policy``: its driving config). The report, with ``meta`` and ``total_seconds`` (``meta``'s
     ``demo_seconds`` plus this call) added, is stored in the checkpoint and returned."""
-    from torch.utils.tensorboard import SummaryWriter
 
-    from takead.config import ObservationConfig
-    from takead.policy.checkpoint import Checkpoint, save_checkpoint
-    from takead.policy.dataset import load_samples
 
     t0 = time.perf_counter()
     data = load_samples(demo_dir)
