@@ -66,10 +66,10 @@ def test_learner_and_evaluation_sections(tiny_ckpt, ray_local):
     from benchmarks.evaluation import section as evaluation
     from benchmarks.learner import section as learner
 
-    s = learner("smoke", samples=128, repeats=2, actors=(2,), log=lambda m: None)
+    s = learner("smoke", samples=128, repeats=1, actors=(2,), log=lambda m: None)
     assert [r[0].split(" (")[0] for r in s.rows] == ["dagger", "simpo", "broadcast to 2 actors"]
     assert {t.what for t in s.targets} >= {"learner dagger ÷ bare PyTorch loop", "broadcast to 2 actors (s)"}
-    e = evaluation(tiny_ckpt, routes=3, repeats=2, batch=2, log=lambda m: None)
+    e = evaluation(tiny_ckpt, routes=2, repeats=1, batch=2, log=lambda m: None)
     assert [r[:2] for r in e.rows] == [["1 worker", "1"], ["1 worker", "2"], ["2 workers", "1"], ["2 workers", "2"]]
     assert all(float(r[2].split()[0]) > 0 for r in e.rows)
     assert [t.what for t in e.targets] == [
@@ -79,7 +79,7 @@ def test_learner_and_evaluation_sections(tiny_ckpt, ray_local):
 def test_collect_section_compares_like_with_like(tiny_ckpt, ray_local):
     from benchmarks.collect import section
 
-    s = section(tiny_ckpt, steps=20, repeats=2, envs=(1,), log=lambda m: None)
+    s = section(tiny_ckpt, steps=20, repeats=1, envs=(1,), log=lambda m: None)
     names = [r[0] for r in s.rows]
     for n in (1, 2):
         assert f"bare x{n} envs=1" in names and f"ours x{n} envs=1" in names

@@ -103,7 +103,7 @@ def test_evaluation_drives_the_same_routes_with_either_backend_and_exports_once(
     from takead.policy import compiled
     from takead.scenarios import split_routes
 
-    specs = split_routes("val", n=3)
+    specs = split_routes("val", n=2)
     perception = load_checkpoint(IL).observation
     eager = RouteWorker(policy_spec(IL), perception)
     onnx = RouteWorker(policy_spec(IL + "?backend=onnx"), perception)

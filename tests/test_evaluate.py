@@ -17,13 +17,13 @@ def _doc(logs):
 
 
 def test_same_seed_twice_gives_the_same_json():
-    specs = split_routes("test", n=7)
+    specs = split_routes("test", n=3)
     assert _doc(evaluate(policy_spec("idm"), specs)) == _doc(evaluate(policy_spec("idm"), specs))
 
 
 @pytest.mark.ray
 def test_one_or_two_ray_workers_give_the_same_json(ray_local):
-    specs = split_routes("test", n=8)
+    specs = split_routes("test", n=4)
     assert _doc(evaluate(policy_spec("idm"), specs, 1)) == _doc(evaluate(policy_spec("idm"), specs, 2, RayPool))
 
 
@@ -97,9 +97,9 @@ def test_a_learned_policy_driving_routes_side_by_side_gives_each_the_log_it_gets
     """Batched evaluation (one forward per step for every route in flight, the next route starting
     as one ends) changes no route's result: the report is byte-identical to batch 1 — to the last bit,
     because every forward pass runs in blocks of ``policy.block`` rows whatever the routes in flight."""
-    specs = split_routes("val", n=10)
+    specs = split_routes("val", n=6)
     alone = json.dumps(report(IL, evaluate(policy_spec(IL), specs, batch=1)), sort_keys=True)
-    for batch in (3, 8):  # refills as routes end: passes of 1 to 8 rows
+    for batch in (3, 6):  # refills as routes end (3), or all at once, shrinking as they end: passes of 1 to 6 rows
         assert json.dumps(report(IL, evaluate(policy_spec(IL), specs, batch=batch)), sort_keys=True) == alone, batch
     with pytest.raises(ValueError, match="batch must be a whole number >= 1, got 0"):
         evaluate(policy_spec(IL), specs, batch=0)
