@@ -21,7 +21,7 @@ from takead.presets import load_preset
 ROOT = Path(__file__).resolve().parents[1]
 ARGS = ["--preset", "smoke", "--seeds", "0", "--rounds", "1", "--strategy-rounds", "1", "--local",
         "--eval-routes", "1", "--episodes", "1", "--workers", "1", "--actors", "1", "--set", "run.samples=30",
-        "--set", "run.eval_workers=1",
+        "--set", "run.eval_workers=1", "--videos", "1", "--zero-shot-envs", "highway-fast-v0",
         "--set", "demos.samples=600"]
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(2400)]  # the module's fixture runs every experiment once
 # (in this process: `--local` runs, one evaluation / demo worker; Ray is covered where it is the subject)
@@ -61,7 +61,8 @@ def test_every_experiment_leaves_its_products(experiment):
     assert all(x["pre"] == 0 for x in _index(w / "takead-s0"))
     gifs = sorted(g.name for g in (w / "videos").glob("*.gif"))
     routes = {g.removesuffix(f"-{k}.gif") for g in gifs for k in ("il", "dagger-all") if g.endswith(f"-{k}.gif")}
-    assert 3 <= len(routes) <= 5 and gifs == sorted(f"{r}-{k}.gif" for r in routes for k in ("il", "dagger-all"))
+    assert len(routes) == 1 and gifs == sorted(f"{r}-{k}.gif" for r in routes for k in ("il", "dagger-all"))
+    assert sorted(json.loads((w / "zeroshot.json").read_text())) == ["highway-fast-v0/dagger-all", "highway-fast-v0/il"]
     assert len(json.loads((w / "eval-idm.json").read_text())["routes"]) == 1
     reference = sorted((x for x in _index(w / "dagger-all-s0") if x["round"] == 1), key=json.dumps)
     # the smoke preset's learner is the paper's (both stages, both branches): Table V's "both" is the

@@ -88,6 +88,11 @@ class ExperimentConfig:
     actors: int = 2
     workers: int = 2
     zero_shot_episodes: int = 20
+    zero_shot_envs: tuple[str, ...] = ZERO_SHOT
+    """Table III's highway-env environments (default: all four)."""
+    videos: int | None = None
+    """Render the first N of Fig. 5's routes only (None: the three fixed ones and the two whose
+    score post-optimisation changed most)."""
     overrides: tuple[str, ...] = ()
     """Extra ``section.field=value`` for every run (e.g. a smaller budget)."""
     eval_routes: int | None = None
@@ -102,6 +107,11 @@ class ExperimentConfig:
             raise InputError(f"seeds must be distinct and non-empty, got {self.seeds}")
         if self.rounds is not None and self.rounds < 1:
             raise InputError(f"rounds must be >= 1, got {self.rounds}")
+        if self.videos is not None and self.videos < 1:
+            raise InputError(f"videos must be >= 1, got {self.videos}")
+        unknown = [e for e in self.zero_shot_envs if e not in ZERO_SHOT]
+        if unknown or not self.zero_shot_envs:
+            raise InputError(f"zero-shot environments {list(self.zero_shot_envs)}: must be some of {', '.join(ZERO_SHOT)}")
 
 
 @contextmanager
@@ -341,7 +351,7 @@ class Runner:
         ckpts = self.final_pair()
         out = self.work / "zeroshot.json"
         doc = json.loads(out.read_text()) if out.is_file() else {}
-        for env in ZERO_SHOT:
+        for env in self.cfg.zero_shot_envs:
             for row, ckpt in ckpts.items():
                 key = f"{env}/{row}"
                 if key not in doc:
@@ -357,7 +367,7 @@ class Runner:
         ckpts = self.final_pair()
         d = self.work / "videos"
         d.mkdir(exist_ok=True)
-        for scenario, route_seed in [*VIDEO_ROUTES, *self.changed_routes(ckpts)]:
+        for scenario, route_seed in [*VIDEO_ROUTES, *self.changed_routes(ckpts)][:self.cfg.videos]:
             for row, ckpt in ckpts.items():
                 out = d / f"{scenario}-{route_seed}-{row}.gif"
                 if not out.is_file():

@@ -20,7 +20,8 @@ def cmd_experiment(args) -> int:
 
     cfg = ExperimentConfig(work=args.work, preset=args.preset, seeds=_seeds(args.seeds), rounds=args.rounds,
                            strategy_rounds=args.strategy_rounds, actors=args.actors,
-                           workers=args.workers, zero_shot_episodes=args.episodes, overrides=tuple(args.set),
+                           workers=args.workers, zero_shot_episodes=args.episodes, zero_shot_envs=args.zero_shot_envs,
+                           videos=args.videos, overrides=tuple(args.set),
                            eval_routes=args.eval_routes, local=args.local, log=views.console().print)
     t0 = time.perf_counter()
     Runner(cfg).run(args.name)
@@ -43,8 +44,13 @@ def cmd_report(args) -> int:
     return 0
 
 
+def _envs(text: str) -> tuple[str, ...]:
+    """``a,b`` → ``("a", "b")`` (argparse applies it to a string default too)."""
+    return tuple(x.strip() for x in text.split(",") if x.strip())
+
+
 def add_parsers(sub) -> None:
-    from takead.app.catalog import EXPERIMENTS
+    from takead.app.catalog import EXPERIMENTS, ZERO_SHOT
 
     x = sub.add_parser("experiment", help="reproduce a table or figure of the paper (resumable; see results/README.md)")
     x.add_argument("name", metavar="NAME", help=" | ".join(EXPERIMENTS))
@@ -58,6 +64,9 @@ def add_parsers(sub) -> None:
     x.add_argument("--workers", type=int, default=2, help="evaluation / demo workers")
     x.add_argument("--eval-routes", type=int, help="evaluate on the first N test routes only")
     x.add_argument("--episodes", type=int, default=20, help="episodes per zero-shot environment")
+    x.add_argument("--zero-shot-envs", type=_envs, default=",".join(ZERO_SHOT), metavar="ENV,...",
+                   help="Table III's highway-env environments, comma-separated")
+    x.add_argument("--videos", type=int, help="render the first N of Fig. 5's routes only (default: all)")
     x.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE", help="override for every run")
     x.add_argument("--local", action="store_true", help="every run's services in this process (takead run --local)")
     x.set_defaults(fn=cmd_experiment)
