@@ -182,7 +182,6 @@ class Runner:
     def demos(self) -> Path:
         d = self.work / "demos"
         if not self._demos_ready:
-
             have = sum(r.samples for r in load_index(d).values() if r.status == "kept") if d.is_dir() else 0
             with timed(self.work, "demos") if have < self.preset.demos.samples else nullcontext():
                 collect_demos(str(d), self.preset.demos.samples, self.cfg.workers, scene=self.preset.demos.scene,
@@ -210,8 +209,6 @@ class Runner:
         out = ckpt_dir / "l2.json"
         if out.is_file():
             return json.loads(out.read_text())
-
-
 
         pre = dataclasses.replace(self.preset.pretrain, seed=seed)
         if self._demo_samples is None:
