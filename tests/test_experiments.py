@@ -22,7 +22,8 @@ ROOT = Path(__file__).resolve().parents[1]
 ARGS = ["--preset", "smoke", "--seeds", "0", "--rounds", "1", "--strategy-rounds", "1", "--local",
         "--eval-routes", "1", "--episodes", "1", "--workers", "1", "--actors", "1", "--set", "run.samples=30",
         "--set", "run.eval_workers=1", "--videos", "1", "--zero-shot-envs", "highway-fast-v0",
-        "--set", "demos.samples=600"]
+        "--set", "demos.samples=600", "--set", "demos.scene=false", "--set", "rollout.scene=false"]
+# (Foxglove scenes are test_demo's and test_collect's subject, not this one's)
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(2400)]  # the module's fixture runs every experiment once
 # (in this process: `--local` runs, one evaluation / demo worker; Ray is covered where it is the subject)
 

@@ -19,7 +19,8 @@ def _takead(*args, timeout=600):
 
 TARGET = 100  # takeover samples per round
 FAST = ("run.eval_routes=2", "run.eval_workers=1", "demos.samples=500", f"run.samples={TARGET}",  # smoke, smaller
-        "run.wandb_project=takead-test")  # W&B offline (WANDB_MODE below): it mirrors TensorBoard's round scalars
+        "run.wandb_project=takead-test",  # W&B offline (WANDB_MODE below): it mirrors TensorBoard's round scalars
+        "demos.scene=false", "rollout.scene=false")  # Foxglove scenes: test_demo's and test_collect's subject
 WANDB_ENV = {"WANDB_MODE": "offline", "WANDB_SILENT": "true", "WANDB_ERROR_REPORTING": "false"}
 
 
