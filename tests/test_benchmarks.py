@@ -212,3 +212,20 @@ def test_rllib_module_runs_our_model_on_the_flat_observation():
     bins = PolicyNet(ckpt, PolicyConfig())(raw).bins
     want = np.stack([THROTTLE_BINS[bins[:, 0]] - BRAKE_BINS[bins[:, 1]], STEER_BINS[bins[:, 2]]], axis=-1)
     np.testing.assert_allclose(got, want, atol=1e-6)
+
+
+def test_the_profile_cuts_a_dagger_step_into_its_parts_and_counts_its_flops(tiny_ckpt, tmp_path):
+    from benchmarks.profile import PARTS, main, profile_dagger
+
+    r = profile_dagger("smoke", steps=2, threads=1, samples=256)
+    steps = ("batch assembly", "forward", "losses", "backward", "gradient clipping", "optimizer")
+    assert set(steps) <= set(r["times"]) and all(r["times"][k] > 0 for k in steps)
+    assert {f"fwd/{p}" for p in PARTS} <= set(r["times"])  # each part of the model inside the forward
+    assert sum(r["times"][f"fwd/{p}"] for p in PARTS) <= r["times"]["forward"] * 1.01
+    assert r["gflop_per_step"] > 0 and 0 < r["gflops"] and r["peak_gflops"] > 0
+    out = tmp_path / "PROFILE.md"
+    assert main(["--preset", "smoke", "--steps", "2", "--threads", "1", "--policy", tiny_ckpt,
+                 "--rollout-steps", "20", "--out", str(out)]) == 0
+    text = out.read_text()
+    assert "python -m benchmarks.profile --preset smoke" in text and "trajectory: fuse" in text
+    assert "Where a collection step goes" in text
