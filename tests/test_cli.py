@@ -4,6 +4,7 @@ import json
 import re
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -139,3 +140,52 @@ def test_help_shows_each_options_default(capsys):
         main(["eval", "--help"])
     text = " ".join(capsys.readouterr().out.split())
     assert "(default: idm)" in text and "(default: 2)" in text and "(default: test)" in text
+
+
+def test_every_option_of_every_command_has_help():
+    import argparse
+
+    from takead.app.cli import build_parser
+
+    def walk(parser, path):
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for name, sub in action.choices.items():
+                    yield from walk(sub, f"{path} {name}")
+            elif not isinstance(action, (argparse._HelpAction, argparse._VersionAction)) and not action.help:
+                yield f"{path} {'/'.join(action.option_strings) or action.dest}"
+
+    assert not list(walk(build_parser(), "takead")), "options without help"
+
+
+def test_every_command_answers_help(capsys):
+    import argparse
+
+    from takead.app.cli import build_parser
+
+    def commands(parser, path):
+        yield path
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for name, sub in action.choices.items():
+                    yield from commands(sub, [*path, name])
+
+    paths = list(commands(build_parser(), []))
+    assert len(paths) > 20
+    for path in paths:
+        with pytest.raises(SystemExit) as done:
+            main([*path, "--help"])
+        assert done.value.code == 0, path
+        assert "usage: takead" in capsys.readouterr().out
+
+
+def test_a_closed_pipe_ends_quietly_and_redirected_output_has_no_colour_codes():
+    cli = f"{sys.executable} -m takead.app.cli"
+    head = subprocess.run(["bash", "-c", f"set -o pipefail; {cli} scenarios | head -1"], capture_output=True, text=True)
+    assert head.returncode == 0 and "Traceback" not in head.stderr and head.stdout.strip(), head.stderr
+    for args in (["scenarios"], ["config", "show", "--preset", "smoke"], ["status", str(Path(__file__).resolve().parents[1] / "results/runs/takead-s0")]):
+        proc = subprocess.run([sys.executable, "-m", "takead.app.cli", *args], capture_output=True, text=True)
+        assert proc.returncode == 0, (args, proc.stderr[-500:])
+        assert "\x1b[" not in proc.stdout + proc.stderr, args
+    full = subprocess.run([sys.executable, "-m", "takead.app.cli", "scenarios"], capture_output=True, text=True).stdout
+    assert "takead/obstacle_overtake-v0" in full and "takead/emergency_vehicle-v0" in full  # ids users copy, whole

@@ -8,6 +8,7 @@ any other exception keeps its traceback.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import warnings
 
@@ -57,3 +58,6 @@ def main(argv: list[str] | None = None) -> int:
     except InputError as exc:
         print(f"takead {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # the reader stopped reading (`takead scenarios | head -1`): not an error
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # so the exit's flush cannot fail again
+        return 0

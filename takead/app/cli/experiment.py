@@ -55,12 +55,12 @@ def add_parsers(sub) -> None:
     x = sub.add_parser("experiment", help="reproduce a table or figure of the paper (resumable; see results/README.md)")
     x.add_argument("name", metavar="NAME", help=" | ".join(EXPERIMENTS))
     x.add_argument("--work", default="results/work", help="work directory (every product; rerun to resume)")
-    x.add_argument("--preset", default="default")
+    x.add_argument("--preset", default="default", help="preset of every run (a name or a YAML path)")
     x.add_argument("--seeds", default="0,1,2", help="comma-separated seeds of the headline rows")
     x.add_argument("--rounds", type=int, help="post-optimisation rounds of the TakeAD runs (default: the preset's "
                    "run.rounds); the tables report the round each run chose on val")
     x.add_argument("--strategy-rounds", type=int, default=1, help="rounds of each Table V variant (the paper: 1)")
-    x.add_argument("--actors", type=int, default=2)
+    x.add_argument("--actors", type=int, default=2, help="rollout actors of every run")
     x.add_argument("--workers", type=int, default=2, help="evaluation / demo workers")
     x.add_argument("--eval-routes", type=int, help="evaluate on the first N test routes only")
     x.add_argument("--episodes", type=int, default=20, help="episodes per zero-shot environment")
@@ -72,9 +72,9 @@ def add_parsers(sub) -> None:
     x.set_defaults(fn=cmd_experiment)
 
     rp = sub.add_parser("report", help="results/README.md tables, results.json, figures, checkpoints from the work directory")
-    rp.add_argument("--work", default="results/work")
-    rp.add_argument("--out", default="results")
-    rp.add_argument("--seeds", default="0,1,2")
+    rp.add_argument("--work", default="results/work", help="work directory of takead experiment (read only)")
+    rp.add_argument("--out", default="results", help="directory of README.md, results.json, figures and checkpoints")
+    rp.add_argument("--seeds", default="0,1,2", help="comma-separated seeds of the headline rows")
     rp.add_argument("--strategy-rounds", type=int, default=1, help="the round Table V reads (its runs' last)")
     rp.add_argument("--before", help="rows of an earlier generation shown below Tables I/II and IV "
                     "(default OUT/before.json, if present)")

@@ -190,7 +190,7 @@ def add_parsers(sub) -> None:
     s = sub.add_parser("status", help="figures of a running or finished collection")
     s.add_argument("run_dir", nargs="?", help="run directory")
     s.add_argument("--address", help="ask the collection running in a Ray cluster instead (e.g. auto)")
-    s.add_argument("--json", action="store_true")
+    s.add_argument("--json", action="store_true", help="print the status as JSON (for scripts)")
     s.set_defaults(fn=cmd_status)
 
     k = sub.add_parser("scale", help="resize the rollout pool of the collection running in a Ray cluster")

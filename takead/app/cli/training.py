@@ -82,7 +82,7 @@ def add_parsers(sub) -> None:
     d.add_argument("--no-scene", action="store_true", help="do not write the Foxglove scene channel")
     d.add_argument("--noise-share", type=float, default=0.0,
                    help="DART recovery data: share of routes driven with perturbed actions (labels stay the expert's)")
-    d.add_argument("--quiet", action="store_true")
+    d.add_argument("--quiet", action="store_true", help="no progress bar")
     d.set_defaults(fn=cmd_demo)
 
     pt = sub.add_parser("pretrain", help="3-stage imitation pre-training on demonstrations -> checkpoint directory")
@@ -93,5 +93,5 @@ def add_parsers(sub) -> None:
                     help="first record expert demos into --data until it holds the preset's demos.samples (resumable)")
     pt.add_argument("--workers", type=int, default=2, help="demo workers for --collect")
     pt.add_argument("--tensorboard", help="TensorBoard log directory (default OUT/tensorboard)")
-    pt.add_argument("--quiet", action="store_true")
+    pt.add_argument("--quiet", action="store_true", help="no progress bars")
     pt.set_defaults(fn=cmd_pretrain)

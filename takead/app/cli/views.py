@@ -82,8 +82,11 @@ def ablation_table(rows: list[dict], title: str) -> Table:
 
 def scenarios_table(scenarios: dict, env_id: Callable[[str], str]) -> Table:
     t = Table(title="TakeAD scenario suite")
+    ids = [env_id(name) for name in scenarios]
     for col in ("type", "gymnasium id", "abilities", "test routes", "val routes", "train routes", "description"):
-        t.add_column(col)
+        # the names users copy are never cut or wrapped; the description takes what a narrow terminal lacks
+        t.add_column(col, no_wrap=col in ("type", "gymnasium id"),
+                     min_width=max(map(len, ids)) if col == "gymnasium id" else None)
     for s in scenarios.values():
         t.add_row(s.name, env_id(s.name), ", ".join(s.abilities), str(s.test_routes), str(s.val_routes),
                   "unbounded (seeds < 1e6)", s.description)
