@@ -183,7 +183,8 @@ def test_a_closed_pipe_ends_quietly_and_redirected_output_has_no_colour_codes():
     cli = f"{sys.executable} -m takead.app.cli"
     head = subprocess.run(["bash", "-c", f"set -o pipefail; {cli} scenarios | head -1"], capture_output=True, text=True)
     assert head.returncode == 0 and "Traceback" not in head.stderr and head.stdout.strip(), head.stderr
-    for args in (["scenarios"], ["config", "show", "--preset", "smoke"], ["status", str(Path(__file__).resolve().parents[1] / "results/runs/takead-s0")]):
+    run = Path(__file__).resolve().parents[1] / "results" / "runs" / "takead-s0"
+    for args in (["scenarios"], ["config", "show", "--preset", "smoke"], ["status", str(run)]):
         proc = subprocess.run([sys.executable, "-m", "takead.app.cli", *args], capture_output=True, text=True)
         assert proc.returncode == 0, (args, proc.stderr[-500:])
         assert "\x1b[" not in proc.stdout + proc.stderr, args
