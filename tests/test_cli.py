@@ -72,8 +72,10 @@ def test_scenarios_lists_every_type(capsys):
 def test_render_writes_a_gif(tmp_path, capsys):
     path = tmp_path / "clip.gif"
     code, out, _ = run(["render", "--scenario", "stop_sign", "--policy", "idm", "--every", "3", "--out", str(path)], capsys)
-    assert code == 0 and path.stat().st_size > 1000
+    assert code == 0 and path.stat().st_size > 1000 and out.startswith(f"wrote {path}")
     assert path.read_bytes()[:3] == b"GIF"
+    code, out, _ = run(["render", "--scenario", "stop_sign", "--policy", "idm", "--every", "3", "--out", str(path)], capsys)
+    assert code == 0 and out.startswith(f"replaced {path}")  # an existing file is replaced, and says so
 
 
 def test_console_script_exit_code():

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import time
 from functools import partial
+from pathlib import Path
 
 from takead.app.cli import views
 from takead.app.cli.common import UsageError, add_preset_args, at_least_one
@@ -173,10 +174,11 @@ def cmd_render(args) -> int:
     else:
         check_scenario(args.scenario)
         spec = RouteSpec(args.scenario, args.seed, args.split)
+    replaced = Path(args.out).exists()
     r = render_gif(args.policy, spec, args.out, args.every, args.takeovers)
     note = f", shadow takeovers {r.takeovers} ({r.takeover_steps} steps)" if args.takeovers else ""
-    print(f"wrote {args.out}: {r.frames} frames, ended {r.log.ended}, score {route_score(r.log):.1f}, "
-          f"infractions {[i.kind for i in r.log.infractions]}{note}")
+    print(f"{'replaced' if replaced else 'wrote'} {args.out}: {r.frames} frames, ended {r.log.ended}, "
+          f"score {route_score(r.log):.1f}, infractions {[i.kind for i in r.log.infractions]}{note}")
     return 0
 
 
