@@ -461,8 +461,12 @@ def test_cli(tmp_path, written, capsys):
 
     data = path.read_bytes()
     (d / "b.mcap").write_bytes(data[: len(data) // 2])
-    assert run_cli(["data", "inspect", str(d / "b.mcap")]) == 1
+    assert run_cli(["data", "inspect", str(d / "b.mcap")]) == 2  # bad input: exit 2, as every command
     assert "takead data check" in capsys.readouterr().err
+    (d / "noise.bin").write_bytes(np.random.default_rng(0).bytes(5000))
+    assert run_cli(["data", "frame", str(d / "noise.bin"), "--out", str(tmp_path / "f.png")]) == 2
+    assert "truncated or corrupt MCAP file (InvalidMagic" in capsys.readouterr().err
+    (d / "noise.bin").unlink()
     assert run_cli(["data", "check", str(d), "--no-recover"]) == 1
     assert "failed: " in capsys.readouterr().out and not (d / "b.recovered.mcap").exists()
     assert run_cli(["data", "check", str(d)]) == 1
@@ -484,7 +488,7 @@ def test_cli(tmp_path, written, capsys):
     assert "failed: " in capsys.readouterr().out
     assert run_cli(["data", "check", str(tmp_path / "missing.mcap")]) == 2
     (tmp_path / "empty").mkdir()
-    assert run_cli(["data", "check", str(tmp_path / "empty")]) == 1
+    assert run_cli(["data", "check", str(tmp_path / "empty")]) == 2
 
 
 def test_writer_misuse(tmp_path, schema):

@@ -189,7 +189,8 @@ def _parse_schema(where: str, schema: Schema | None, channel: Channel) -> Sample
     return SampleSchema.from_json(schema.data, where=f"{where}: schema {schema.name!r}")
 
 
-def _corrupt(path: PathLike, exc: BaseException) -> DataError:
+def corrupt_error(path: PathLike, exc: BaseException) -> DataError:
+    """The error of a file the ``mcap`` readers cannot read (bad magic, a torn chunk, a CRC)."""
     return DataError(f"{path}: truncated or corrupt MCAP file ({type(exc).__name__}: {exc}); {_hint(path)}")
 
 
@@ -202,7 +203,7 @@ class _Opened:
             self.reader = SeekingReader(f, validate_crcs=True)
             self.summary = self.reader.get_summary()
         except Exception as exc:  # mcap raises McapError, struct.error, ValueError, ... on bad bytes
-            raise _corrupt(path, exc) from None
+            raise corrupt_error(path, exc) from None
         if self.summary is None or self.summary.statistics is None:
             raise DataError(f"{path}: MCAP file has no summary statistics (not finished?); {_hint(path)}")
         chans = [c for c in self.summary.channels.values() if c.topic == SAMPLE_TOPIC]
@@ -217,7 +218,7 @@ class _Opened:
             for _, channel, message in self.reader.iter_messages(topics=topics, log_time_order=False):
                 yield channel, message
         except Exception as exc:
-            raise _corrupt(self.path, exc) from None
+            raise corrupt_error(self.path, exc) from None
 
     def samples(self, fields: list[str] | None = None) -> SampleBatch:
         if fields is not None:

@@ -10,6 +10,7 @@ from pathlib import Path
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from mcap.reader import make_reader
 
+from takead.data.mcap_io import corrupt_error
 from takead.data.schema import DataError
 
 
@@ -23,14 +24,23 @@ def _decoder(schema):
 def scene_state(path: str | Path, index: int) -> tuple[dict, int]:
     """The entities shown after the scene message ``index`` (negative: from the end) and the number
     of scene messages: every update applied in order (deletions first, then entities by id)."""
-
     with open(path, "rb") as f:
-        reader = make_reader(f)
-        schema = next((s for s in reader.get_summary().schemas.values() if s.name == "foxglove.SceneUpdate"), None)
+        try:
+            reader = make_reader(f)
+            summary = reader.get_summary()
+        except Exception as exc:  # mcap raises McapError, struct.error, ValueError, ... on bad bytes
+            raise corrupt_error(path, exc) from None
+        schemas = summary.schemas.values() if summary is not None else []
+        schema = next((s for s in schemas if s.name == "foxglove.SceneUpdate"), None)
         if schema is None:
             raise DataError(f"{path}: no foxglove.SceneUpdate channel (add one with `takead data scene {path}`)")
         decode = _decoder(schema)
-        updates = [decode.FromString(m.data) for _, _, m in reader.iter_messages(topics=["/takead/scene"])]
+        try:
+            updates = [decode.FromString(m.data) for _, _, m in reader.iter_messages(topics=["/takead/scene"])]
+        except DataError:
+            raise
+        except Exception as exc:
+            raise corrupt_error(path, exc) from None
     if not updates or not -len(updates) <= index < len(updates):
         raise DataError(f"{path}: scene message {index} out of range (it has {len(updates)})")
     shown: dict = {}

@@ -17,7 +17,7 @@ def _error(cmd: str, msg: str) -> None:
 
 
 def cmd_inspect(args: argparse.Namespace) -> int:
-    """Print per-file channels, schema, time range, field statistics; 1 if a file is unreadable."""
+    """Print per-file channels, schema, time range, field statistics; 2 if a file is unreadable."""
     if not Path(args.path).exists():
         _error("inspect", f"{args.path}: no such file or directory")
         return 2
@@ -25,7 +25,7 @@ def cmd_inspect(args: argparse.Namespace) -> int:
         result = inspect(args.path)
     except DataError as exc:
         _error("inspect", str(exc))
-        return 1
+        return 2
     if args.json:
         print(json.dumps(result, indent=2))
     else:
@@ -43,7 +43,7 @@ def _recordings(cmd: str, path: str) -> list[Path] | int:
     files = [f for f in mcap_files(path, recursive=True) if not f.name.endswith(".recovered.mcap")]
     if not files:
         _error(cmd, f"{path}: no *.mcap files in it or below")
-        return 1
+        return 2
     return files
 
 
@@ -81,7 +81,7 @@ def cmd_scene(args: argparse.Namespace) -> int:
             n = add_scenes(f)
         except DataError as exc:
             _error("scene", str(exc))
-            return 1
+            return 2
         print(f"{f}: {f'added {n} scenes (frame ego)' if n else 'has a scene channel already, left as it is'}")
     return 0
 
@@ -97,7 +97,7 @@ def cmd_frame(args: argparse.Namespace) -> int:
         n = draw_frame(args.path, args.out, args.index)
     except DataError as exc:
         _error("frame", str(exc))
-        return 1
+        return 2
     print(f"wrote {args.out} ({n} entities)")
     return 0
 
@@ -110,7 +110,8 @@ def add_parsers(subparsers) -> None:
     i.add_argument("path", help="an .mcap file or a directory of them")
     i.add_argument("--json", action="store_true", help="print JSON instead of tables")
     i.set_defaults(fn=cmd_inspect)
-    c = sub.add_parser("check", help="verify files; save the complete chunks of damaged ones as <stem>.recovered.mcap")
+    c = sub.add_parser("check", help="verify files; save the complete chunks of damaged ones as <stem>.recovered.mcap "
+                       "(exit 1 if any file is damaged, 2 on bad input)")
     c.add_argument("path", help="an .mcap file or a directory of them")
     c.add_argument("--no-recover", action="store_true", help="only report, write no recovered file")
     c.set_defaults(fn=cmd_check)
