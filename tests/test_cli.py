@@ -192,3 +192,10 @@ def test_a_closed_pipe_ends_quietly_and_redirected_output_has_no_colour_codes():
         assert "\x1b[" not in proc.stdout + proc.stderr, args
     full = subprocess.run([sys.executable, "-m", "takead.app.cli", "scenarios"], capture_output=True, text=True).stdout
     assert "takead/obstacle_overtake-v0" in full and "takead/emergency_vehicle-v0" in full  # ids users copy, whole
+
+
+def test_log_times_read_as_dates_or_seconds():
+    from takead.app.cli.views import log_time
+
+    assert log_time(22_000_000_000) == "22.000 s"  # a recording's own timeline
+    assert log_time(1_797_956_406_143_520_511) == "2026-12-22 16:20:06.143 UTC"  # a wall-clock stamp

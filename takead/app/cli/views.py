@@ -7,6 +7,7 @@ import time
 from collections import defaultdict
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from datetime import UTC, datetime
 
 from rich.console import Console, Group
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
@@ -239,12 +240,20 @@ def _num(v) -> str:
     return f"{v:.4g}" if isinstance(v, float) else str(v)
 
 
+def log_time(ns: int) -> str:
+    """An MCAP log time as a person reads it: a UTC date and time for a wall-clock stamp (a store's
+    shards), seconds from 0 for a recording's own timeline (a demo route)."""
+    if ns >= 10**18:  # after 2001-09-09 as nanoseconds since the epoch
+        return datetime.fromtimestamp(ns / 1e9, UTC).strftime("%Y-%m-%d %H:%M:%S.%f")[:-3] + " UTC"
+    return f"{ns / 1e9:.3f} s"
+
+
 def print_sample_file(out: Console, info: dict) -> None:
     """One file of ``takead data inspect``: channels, schema, time range, field statistics."""
     t = info["time"]
     out.print(f"[bold]{info['path']}[/bold]: {info['samples']} samples, {info['messages']} messages, "
               f"schema {info['schema']['name']} v{info['schema']['version']}, "
-              f"log time {t['start_ns']} .. {t['end_ns']} ns ({t['duration_s']:.3f} s)")
+              f"log time {log_time(t['start_ns'])} .. {log_time(t['end_ns'])} ({t['duration_s']:.3f} s)")
     ch = Table(title="channels")
     for col in ("topic", "messages", "schema", "encoding"):
         ch.add_column(col, justify="right" if col == "messages" else "left")
