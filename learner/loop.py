@@ -26,9 +26,9 @@ from pathlib import Path
 
 from actors.demo import collect_demos
 from actors.rollout import RolloutSpec, rollout_schema
-from learner.collect import CollectStatus
 from learner.rundir import Progress, RunDir, as_json, differs, eval_name, preset_stages
 from learner.services import Services
+from learner.status import CollectStatus
 from learner.tracking import RoundTracker
 from takead.errors import InputError
 from takead.evaluate import evaluate_to_file

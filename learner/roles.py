@@ -32,9 +32,9 @@ from ray.util import ActorPool
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
 from actors.rollout import RolloutSpec, RolloutWorker, Segment, rollout_schema, slot_routes
-from learner.collect import CollectStatus, refresh, write_status
 from learner.pool import CONTROL_NAME, PoolControl
 from learner.services import RoundLearner, pretrain
+from learner.status import CollectStatus, refresh, write_status
 from learner.store import DaggerSources, ReplayStore
 from takead.config import LearnerConfig, RolloutConfig
 from takead.data import SampleSchema

@@ -15,11 +15,11 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 
-from learner.collect import CollectStatus
 from learner.loop import RoundLoop
 from learner.roles import RayServices
 from learner.rundir import RunDir, as_json, changed, same_path
 from learner.services import LocalServices, Services
+from learner.status import CollectStatus
 from learner.tracking import require_wandb
 from takead.errors import InputError
 from takead.presets import Preset, load_preset
@@ -124,7 +124,7 @@ def run(request: RunRequest, resume: bool = False, auto_resume: bool = False, lo
     """Run (or continue) the rounds of ``request``; returns the per-round results.
 
     ``local``: every service in this process (no Ray); ``on_status`` gets each collection's
-    :class:`learner.collect.CollectStatus` as it changes; ``before_stage`` is called with each
+    :class:`learner.status.CollectStatus` as it changes; ``before_stage`` is called with each
     stage's key before it runs (a test seam: raising there is a crash at that stage)."""
     request, preset, resume = resolve(request, resume, auto_resume, log)
     if request.collected and not request.init:

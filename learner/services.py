@@ -27,8 +27,9 @@ import torch
 from torch.utils.tensorboard import SummaryWriter
 
 from actors.rollout import RolloutSpec
-from learner.collect import CollectStatus, LocalCollection
+from learner.collect import LocalCollection
 from learner.learner import Learner
+from learner.status import CollectStatus
 from learner.store import DaggerSources, ReplayStore
 from takead.config import LearnerConfig, ModelConfig, PretrainConfig
 from takead.data import SampleSchema

@@ -131,7 +131,7 @@ def test_the_per_type_table_names_why_a_route_without_an_infraction_failed():
                 "infractions": [{"kind": k} for k in infractions], "off_road_pct": off_road}
 
     report = {"routes": [route(False, off_road=3.6), route(False, ["collision_vehicle"]), route(True)]}
-    console = Console(width=200, record=True)
+    console = Console(width=400, record=True)
     console.print(per_type_table(report))
     text = console.export_text()
     assert "collision_vehicle×1" in text and "off_road×1" in text and "off-road %" in text and "1.2" in text  # 3.6 / 3
@@ -199,3 +199,34 @@ def test_log_times_read_as_dates_or_seconds():
 
     assert log_time(22_000_000_000) == "22.000 s"  # a recording's own timeline
     assert log_time(1_797_956_406_143_520_511) == "2026-12-22 16:20:06.143 UTC"  # a wall-clock stamp
+
+
+def test_status_of_a_finished_run_lists_every_round_without_loading_torch():
+    run = Path(__file__).resolve().parents[1] / "results" / "runs" / "takead-s0"
+    code = ("import sys; from takead.app.cli import main; rc = main(['status', sys.argv[1]]); "
+            "print('torch loaded' if 'torch' in sys.modules else 'no torch'); sys.exit(rc)")
+    proc = subprocess.run([sys.executable, "-c", code, str(run)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-1000:]
+    out = proc.stdout
+    assert "14 of 14 stages done; finished" in out and out.rstrip().endswith("no torch")
+    rows = [line.split("│")[1].strip() for line in out.splitlines() if line.startswith("│") and line.split("│")[1].strip()]
+    assert rows == ["0", "1", "2", "3", "4"], rows  # every round, not only the last collection's
+    assert "chosen: round 3 (best DS on val); on the test split DS 78.78" in out
+
+
+def test_status_of_a_finished_collection_says_so_instead_of_a_pool(tmp_path):
+    from takead.app.cli.views import status_view
+
+    doc = {"round": 2, "stored": 176, "target": 150, "done": True, "pool": {"running": 0, "pending": 0, "target": 2},
+           "actors": {"actor-0": {"takeovers": {"steer": 8}, "state": "retired", "steps_per_s": 0, "env_steps": 200,
+                                  "episodes": 1, "segments": 10, "samples": 100, "discarded": {}, "policy_version": 1}},
+           "totals": {"env_steps_per_s": 0.0, "mean_env_steps_per_s": 32.6, "samples_per_s": 16.4, "takeovers_per_km": 2.0,
+                      "discarded": {}, "eta_s": 0},
+           "store": {"round": {"by_trigger": {"steer": 156, "collision_risk": 20}}}}
+    from rich.console import Console
+
+    console = Console(width=400, record=True)
+    console.print(status_view(doc))
+    text = console.export_text()
+    assert "collection done: 1 actor(s) retired" in text and "ETA" not in text and "0 running" not in text
+    assert "stored by trigger: steer 156, collision_risk 20; discarded: none" in text

@@ -279,8 +279,8 @@ def test_store_refuses_a_bad_segment_and_keeps_what_it_has(worker_segments, tmp_
 
 @pytest.mark.ray
 def test_collect_round_on_ray_with_two_actors(ray_local, tiny_ckpt, tmp_path, capsys):
-    from learner.collect import read_status
     from learner.roles import RayServices
+    from learner.status import read_status
     from takead.app.cli import main
 
     ck = load_checkpoint(tiny_ckpt)

@@ -79,8 +79,8 @@ def cmd_collect(args) -> int:
 def cmd_status(args) -> int:
     from rich.console import Console
 
-    from learner.collect import read_status
     from learner.rundir import RunDir
+    from learner.status import read_status
 
     if args.address:
         from learner.roles import live_figures
@@ -105,8 +105,17 @@ def cmd_status(args) -> int:
     if stage:
         now = f"now (or next): {stage['current']}" if stage["current"] else "finished"
         print(f"run {args.run_dir}: {len(stage['done'])} of {len(stage['stages'])} stages done; {now}")
+        run_dir = RunDir(args.run_dir)
+        rounds = run_dir.rounds()
+        if rounds:  # every round so far, as the run prints them at its end
+            split = rounds[0].get("split", "test")
+            views.stdout().print(views.rounds_table(rounds, f"rounds of {args.run_dir}, {split} split"))
+        chosen = run_dir.chosen()
+        if chosen is not None:
+            print(f"chosen: round {chosen['round']} ({chosen['chosen_by']}); on the test split DS "
+                  f"{chosen['test']['ds']:.2f}, SR {chosen['test']['sr']:.2f}")
     if doc is None:
-        print("no collection has run there yet")
+        print("no collection has run there yet" if not stage or stage["current"] else "")
         return 0
     Console(width=150).print(views.status_view(doc))
     age = time.time() - doc["updated"]

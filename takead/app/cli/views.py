@@ -193,18 +193,28 @@ def status_view(doc: dict) -> Group:
                   str(a["segments"]), str(a["samples"]), str(sum(a["discarded"].values())), str(a["policy_version"]),
                   str(a.get("inflight", 0)))
     tot = doc["totals"]
-    eta = "—" if tot["eta_s"] is None else f"{tot['eta_s']:.0f} s"
     store = doc.get("store", {})
     by_trigger = store.get("round", {}).get("by_trigger", {})
     pool = doc.get("pool", {})
-    lines = (f"pool: {pool.get('running', 0)} running, {pool.get('pending', 0)} starting, target "
-             f"{pool.get('target', '—')}; total {tot['env_steps_per_s']:.1f} env steps/s (round mean "
-             f"{tot.get('mean_env_steps_per_s', 0):.1f}), {tot['samples_per_s']:.1f} stored samples/s, "
+    if doc.get("done"):  # a finished round: what it took, not a pool that no longer runs
+        head = (f"collection done: {len(doc['actors'])} actor(s) retired, round mean "
+                f"{tot.get('mean_env_steps_per_s', 0):.1f} env steps/s")
+    else:
+        eta = "—" if tot["eta_s"] is None else f"{tot['eta_s']:.0f} s"
+        head = (f"pool: {pool.get('running', 0)} running, {pool.get('pending', 0)} starting, target "
+                f"{pool.get('target', '—')}; total {tot['env_steps_per_s']:.1f} env steps/s (round mean "
+                f"{tot.get('mean_env_steps_per_s', 0):.1f}), ETA {eta}")
+    lines = (f"{head}; {tot['samples_per_s']:.1f} stored samples/s, "
              f"{tot['takeovers_per_km']:.2f} takeovers/km, {tot.get('expert_labels', 0)} expert labels "
-             f"({labels_text(store.get('round', {}).get('labels'))}; {tot.get('expert_labels_per_km', 0):.1f}/km), "
-             f"ETA {eta}; stored by trigger {by_trigger}; "
-             f"discarded {tot['discarded']}; store write p50 {store.get('write_p50_ms', 0):.1f} ms")
+             f"({labels_text(store.get('round', {}).get('labels'))}; {tot.get('expert_labels_per_km', 0):.1f}/km); "
+             f"stored by trigger: {counts_text(by_trigger)}; discarded: {counts_text(tot['discarded'])}; "
+             f"store write p50 {store.get('write_p50_ms', 0):.1f} ms")
     return Group(t, lines)
+
+
+def counts_text(counts: dict) -> str:
+    """``{"steer": 156, "collision_risk": 20}`` → ``steer 156, collision_risk 20`` (``none`` if empty)."""
+    return ", ".join(f"{k} {v}" for k, v in sorted(counts.items(), key=lambda kv: -kv[1])) or "none"
 
 
 def labels_text(labels: dict | None) -> str:
