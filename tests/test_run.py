@@ -338,3 +338,21 @@ def test_a_run_is_another_runs_first_rounds_only_with_the_same_config_init_demos
     assert not same_rounds(req(demos=str(src / "demos")), src, 1)
     assert not same_rounds(req(collected=None), src, 1)  # it would collect its own takeovers
     assert not same_rounds(req(), tmp_path / "missing", 1)
+
+
+def test_ctrl_c_ends_a_run_with_one_line_saying_how_to_resume(tmp_path):
+    import signal
+    import time
+
+    out = tmp_path / "run"
+    env = {k: v for k, v in os.environ.items() if k != "TAKEAD_METRICS_PORT"}
+    p = subprocess.Popen([sys.executable, "-m", "takead.app.cli", "run", "--preset", "smoke", "--local", "--out", str(out),
+                          "--quiet"], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while not (out / "run.json").is_file() and time.time() < deadline and p.poll() is None:
+        time.sleep(0.2)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err[-2000:]
+    assert f"takead run: interrupted; what is done is kept; continue with: takead run --resume {out}" in err
+    assert "Traceback" not in err

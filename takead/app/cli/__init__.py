@@ -14,6 +14,7 @@ import warnings
 
 from takead import __version__
 from takead.app.cli import configs, data, evaluation, experiment, rounds, training
+from takead.app.cli.common import Interrupted
 from takead.errors import InputError
 
 GROUPS = (evaluation, training, data, rounds, experiment, configs)
@@ -58,6 +59,12 @@ def main(argv: list[str] | None = None) -> int:
     except InputError as exc:
         print(f"takead {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except Interrupted as exc:  # Ctrl-C: one line saying how to go on, not a traceback
+        print(f"takead {args.command}: interrupted; {exc}", file=sys.stderr)
+        return 130
+    except KeyboardInterrupt:
+        print(f"takead {args.command}: interrupted", file=sys.stderr)
+        return 130
     except BrokenPipeError:  # the reader stopped reading (`takead scenarios | head -1`): not an error
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # so the exit's flush cannot fail again
         return 0

@@ -9,6 +9,10 @@ class UsageError(InputError):
     """A bad command-line value: printed as one line, exit status 2."""
 
 
+class Interrupted(Exception):
+    """Ctrl-C in a resumable command; the message says how to go on (printed as one line, exit 130)."""
+
+
 def at_least_one(flag: str, value: int | None) -> None:
     if value is not None and value < 1:
         raise UsageError(f"{flag} must be >= 1, got {value}")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 
 from takead.app.cli import views
-from takead.app.cli.common import UsageError
+from takead.app.cli.common import Interrupted, UsageError
 
 
 def _seeds(text: str) -> tuple[int, ...]:
@@ -24,7 +24,10 @@ def cmd_experiment(args) -> int:
                            videos=args.videos, overrides=tuple(args.set),
                            eval_routes=args.eval_routes, local=args.local, log=views.console().print)
     t0 = time.perf_counter()
-    Runner(cfg).run(args.name)
+    try:
+        Runner(cfg).run(args.name)
+    except KeyboardInterrupt:
+        raise Interrupted(f"every finished product is kept in {args.work}; the same command continues") from None
     print(f"experiment {args.name} done in {time.perf_counter() - t0:.0f} s; products in {args.work}")
     return 0
 

@@ -11,7 +11,7 @@ from pathlib import Path
 from rich.live import Live
 
 from takead.app.cli import views
-from takead.app.cli.common import UsageError, add_preset_args
+from takead.app.cli.common import Interrupted, UsageError, add_preset_args
 
 
 def cmd_run(args) -> int:
@@ -25,10 +25,13 @@ def cmd_run(args) -> int:
     request = RunRequest(out, args.preset, tuple(args.set), args.rounds, args.actors, args.demos, args.init,
                          args.collected)
     t0 = time.perf_counter()
-    with Live(console=views.console(), refresh_per_second=2, transient=True) as live:
-        rounds = run(request, resume=bool(args.resume), auto_resume=args.auto_resume, log=live.console.print,
-                     on_status=None if args.quiet else lambda s: live.update(views.status_view(s.to_json())),
-                     local=args.local)
+    try:
+        with Live(console=views.console(), refresh_per_second=2, transient=True) as live:
+            rounds = run(request, resume=bool(args.resume), auto_resume=args.auto_resume, log=live.console.print,
+                         on_status=None if args.quiet else lambda s: live.update(views.status_view(s.to_json())),
+                         local=args.local)
+    except KeyboardInterrupt:
+        raise Interrupted(f"what is done is kept; continue with: takead run --resume {out}") from None
     split = rounds[0].get("split", "test") if rounds else "test"
     views.stdout().print(views.rounds_table(rounds, f"TakeAD rounds in {out}, {split} split "
                                                     f"({time.perf_counter() - t0:.0f} s)"))
