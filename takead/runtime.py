@@ -8,6 +8,7 @@ for, to 127.0.0.1 only. With an address (``auto`` or ``ray://…``) we join that
 
 from __future__ import annotations
 
+import logging
 import os
 
 _started_here = False  # whether this process started the Ray instance it is connected to
@@ -36,6 +37,9 @@ def init_ray(address: str | None = None, num_cpus: int | None = None, dashboard:
         ip = os.environ.get("TAKEAD_NODE_IP")
         ray.init(address=address, log_to_driver=True, **({"_node_ip_address": ip} if ip else {}))
         return
+    # Ray warns at every start of a local instance that it turned token authentication on (its
+    # default, which we keep); README says so once ("Ray's token authentication")
+    logging.getLogger("ray._private.authentication.authentication_token_setup").setLevel(logging.ERROR)
     port = os.environ.get("TAKEAD_METRICS_PORT")  # Prometheus endpoint of this node's Ray metrics
     ray.init(
         num_cpus=num_cpus,
