@@ -22,7 +22,7 @@ def test_eval_json_has_the_documented_keys(tmp_path, capsys):
     path = tmp_path / "out.json"
     code, out, _ = run(["eval", "--policy", "idm", "--routes", "3", "--workers", "1", "--json", str(path), "--quiet"],
                        capsys)
-    assert code == 0 and "DS" in out
+    assert code == 0 and "DS" in out and "above 100 = faster than the traffic around it" in " ".join(out.split())
     doc = json.loads(path.read_text())
     for key in ("ds", "sr", "efficiency", "comfort", "abilities", "routes"):
         assert key in doc

@@ -36,8 +36,12 @@ def _ability_columns() -> list[str]:
 
 
 # -- evaluation ---------------------------------------------------------------------------------
+EFFICIENCY_NOTE = ("Efficiency: 100 × the ego's speed ÷ the mean speed of the moving traffic within 50 m "
+                   "(Bench2Drive's; above 100 = faster than the traffic around it)")
+
+
 def eval_table(report: dict, title: str) -> Table:
-    t = Table(title=title)
+    t = Table(title=title, caption=EFFICIENCY_NOTE)
     for col in ("DS", "SR (%)", "Efficiency", "Comfort", *_ability_columns(), "Mean"):
         t.add_column(col, justify="right")
     ab = report["abilities"]
