@@ -18,8 +18,10 @@ not on where the learner ran (the learner is deterministic:
 from __future__ import annotations
 
 import os
+import sys
 from collections.abc import Callable, Iterator
 from contextlib import AbstractContextManager, contextmanager
+from functools import partial
 from pathlib import Path
 from typing import Protocol
 
@@ -35,6 +37,7 @@ from takead.config import LearnerConfig, ModelConfig, PretrainConfig
 from takead.data import SampleSchema
 from takead.policy.checkpoint import Checkpoint
 from takead.policy.train import pretrain_checkpoint
+from takead.progress import progress_lines
 from takead.workers import PoolFactory, local_pool
 
 
@@ -122,7 +125,9 @@ def pretrain(demo_dir: str, ckpt_dir: str, tensorboard: str, model: ModelConfig,
     """Imitation pre-training with ``threads`` torch threads (the round-0 checkpoint ``ckpt_dir``)."""
 
     torch.set_num_threads(threads)
-    return pretrain_checkpoint(demo_dir, ckpt_dir, model, cfg, policy, tensorboard, log=print, meta=meta)
+    log = partial(print, file=sys.stderr, flush=True)  # progress on stderr, as every stage's (results: stdout)
+    return pretrain_checkpoint(demo_dir, ckpt_dir, model, cfg, policy, tensorboard, progress_lines(log), log=log,
+                               meta=meta)
 
 
 class LocalServices:

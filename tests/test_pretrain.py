@@ -84,3 +84,17 @@ def test_inference_is_deterministic(trained):
     a = run_route(make_policy(str(trained / "ckpt")), spec)
     b = run_route(make_policy(str(trained / "ckpt")), spec)
     assert a.ended != "error" and a.distance == b.distance and a.completion == b.completion
+
+
+def test_progress_lines_log_each_tenth_of_a_stage_once():
+    from takead.progress import progress_lines
+
+    lines = []
+    progress = progress_lines(lines.append)
+    for step in range(1, 28):
+        progress("control", step, 27, {"loss": 1.0, "samples_per_s": 100.0})
+    assert len(lines) == 10 and lines[-1].startswith("pretrain control: 100 % (step 27/27), loss 1.000")
+    lines.clear()
+    for step in range(1, 4):  # fewer steps than tenths: every step
+        progress("perception", step, 3, {"loss": 2.0, "samples_per_s": 10.0})
+    assert len(lines) == 3

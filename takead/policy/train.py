@@ -23,6 +23,7 @@ from takead.policy.checkpoint import Checkpoint, save_checkpoint
 from takead.policy.dataset import Batch, SampleTensors, balance_weights, load_samples, vocab_targets
 from takead.policy.model import DrivingModel, ModelOutput, trajectory_log_probs
 from takead.policy.vocab import Vocabulary
+from takead.progress import ProgressFn
 
 STAGES = ("perception", "trajectory", "control")
 
@@ -84,7 +85,6 @@ def validate(model: DrivingModel, data: SampleTensors, cfg: PretrainConfig, devi
     return {k: v / max(n, 1) for k, v in sums.items()}
 
 
-ProgressFn = Callable[[str, int, int, dict], None]
 
 
 def train_stage(model: DrivingModel, train: SampleTensors, stage: str, cfg: PretrainConfig, device: torch.device,

@@ -14,6 +14,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from takead.metrics import ABILITIES
+from takead.progress import progress_lines
 
 
 def console() -> Console:
@@ -150,7 +151,11 @@ def demo_table(results: list, scenarios: dict, out: str) -> tuple[Table, dict[st
 
 @contextmanager
 def pretrain_progress(quiet: bool) -> Iterator[Callable[[str, int, int, dict], None]]:
-    """One bar per pre-training stage; yields the ``progress(stage, step, total, metrics)`` callback."""
+    """One bar per pre-training stage (one line per tenth of a stage where stderr is not a terminal);
+    yields the ``progress(stage, step, total, metrics)`` callback."""
+    if not quiet and not console().is_terminal:
+        yield progress_lines(lambda line: console().print(line, highlight=False))
+        return
     with Progress(TextColumn("[bold]pretrain[/] {task.description}"), BarColumn(), MofNCompleteColumn(),
                   TextColumn("{task.fields[info]}"), TimeElapsedColumn(), TimeRemainingColumn(),
                   console=console(), disable=quiet) as bar:
