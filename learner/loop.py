@@ -185,8 +185,8 @@ class RoundLoop:
             losses = learner.train_round(store.dagger_sources(r), store.simpo_sources(r))
             meta = {"round": r, **self.provenance, "losses": losses, "store": store.figures()["stats"]}
             learner.checkpoint(str(self.dir.round(r)), json.loads(json.dumps(meta, default=str)))
-        for stage, m in losses.items():
-            self.log(f"  {stage}: " + ", ".join(f"{k} {v:.4g}" for k, v in m.items() if isinstance(v, float)))
+        for line in learning_lines(losses):
+            self.log(line)
 
     def evaluate(self, r: int) -> None:
         c = json.loads((self.dir.round(r) / "collect.json").read_text())
@@ -213,3 +213,25 @@ class RoundLoop:
                                else str(ckpt.resolve()), split: best, "test": test})
         self.log(f"chosen round {best['round']} (DS {best['ds']:.2f} on {split}): "
                  f"test DS {test['ds']:.2f}, SR {test['sr']:.2f}")
+
+
+HEADS = (("traj", "traj"), ("throttle", "ctrl/throttle"), ("brake", "ctrl/brake"), ("steer", "ctrl/steer"))
+
+
+def learning_lines(losses: dict[str, dict]) -> list[str]:
+    """A round's learning as a small table, one line per stage: samples, samples/s, loss and per head
+    DAgger's accuracy or SimPO's agreement with the expert before → after (every metric is in the
+    round's ``config.json``, ``meta.losses``, and in TensorBoard)."""
+    lines = [f"  {'stage':<7}{'samples':>9}{'/s':>7}{'loss':>8}  " + "".join(f"{h:>13}" for h, _ in HEADS)
+             + "   (DAgger: accuracy; SimPO: agreement before → after)"]
+    for stage, m in losses.items():
+        cells = []
+        for head, key in HEADS:
+            if stage == "simpo" and f"before/{head}/agree" in m:
+                cells.append(f"{m[f'before/{head}/agree']:.2f} → {m[f'after/{head}/agree']:.2f}")
+            else:
+                v = m.get(f"{key}_acc", m.get(f"{key}/acc"))
+                cells.append("—" if v is None else f"{v:.2f}")
+        lines.append(f"  {stage:<7}{m.get('samples', 0):>9,.0f}{m.get('samples_per_s', 0):>7.0f}{m.get('loss', 0):>8.3f}  "
+                     + "".join(f"{c:>13}" for c in cells))
+    return lines

@@ -296,3 +296,16 @@ def test_simpo_with_recorded_rejections_uses_the_stored_choice(tiny_ckpt):
     loss, m = learner.simpo_loss(batch)
     assert loss.item() == 0.0 and m["steer/agree"] == 1.0  # every pair a tie: nothing to prefer
 
+
+
+def test_a_rounds_learning_is_logged_as_one_line_per_stage():
+    import json
+    from pathlib import Path
+
+    from learner.loop import learning_lines
+
+    run = Path(__file__).resolve().parents[1] / "results" / "runs" / "t5-both-s0" / "round-01" / "config.json"
+    lines = learning_lines(json.loads(run.read_text())["meta"]["losses"])
+    assert len(lines) == 3 and lines[1].split()[:2] == ["dagger", "234,760"] and lines[2].split()[0] == "simpo"
+    assert "0.63 → 0.64" in lines[2]  # SimPO's trajectory agreement with the expert before → after
+    assert all(len(line) < 140 for line in lines)  # no wrapped wall of numbers
