@@ -222,8 +222,8 @@ def learning_lines(losses: dict[str, dict]) -> list[str]:
     """A round's learning as a small table, one line per stage: samples, samples/s, loss and per head
     DAgger's accuracy or SimPO's agreement with the expert before → after (every metric is in the
     round's ``config.json``, ``meta.losses``, and in TensorBoard)."""
-    lines = [f"  {'stage':<7}{'samples':>9}{'/s':>7}{'loss':>8}  " + "".join(f"{h:>13}" for h, _ in HEADS)
-             + "   (DAgger: accuracy; SimPO: agreement before → after)"]
+    lines = ["  learning (per head, DAgger: accuracy; SimPO: agreement with the expert before → after)",
+             f"  {'stage':<7}{'samples':>9}{'/s':>7}{'loss':>8}  " + "".join(f"{h:>13}" for h, _ in HEADS)]
     for stage, m in losses.items():
         cells = []
         for head, key in HEADS:

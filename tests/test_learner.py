@@ -306,6 +306,6 @@ def test_a_rounds_learning_is_logged_as_one_line_per_stage():
 
     run = Path(__file__).resolve().parents[1] / "results" / "runs" / "t5-both-s0" / "round-01" / "config.json"
     lines = learning_lines(json.loads(run.read_text())["meta"]["losses"])
-    assert len(lines) == 3 and lines[1].split()[:2] == ["dagger", "234,760"] and lines[2].split()[0] == "simpo"
-    assert "0.63 → 0.64" in lines[2]  # SimPO's trajectory agreement with the expert before → after
+    assert len(lines) == 4 and lines[2].split()[:2] == ["dagger", "234,760"] and lines[3].split()[0] == "simpo"
+    assert "0.63 → 0.64" in lines[3]  # SimPO's trajectory agreement with the expert before → after
     assert all(len(line) < 140 for line in lines)  # no wrapped wall of numbers
