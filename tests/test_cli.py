@@ -243,3 +243,13 @@ def test_a_command_on_ray_prints_no_token_notice_and_no_colour_codes(tmp_path):
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "Started a local Ray instance" in proc.stderr  # it did start one
     assert "Token authentication" not in proc.stderr and "\x1b[" not in proc.stdout + proc.stderr
+
+
+def test_report_refuses_a_missing_work_directory_and_an_existing_report(tmp_path, capsys):
+    assert main(["report", "--work", str(tmp_path / "nope"), "--out", str(tmp_path / "out")]) == 2
+    assert "no such directory" in capsys.readouterr().err and not (tmp_path / "out").exists()
+    out = tmp_path / "results"
+    out.mkdir()
+    (out / "results.json").write_text("[]\n")
+    assert main(["report", "--work", str(tmp_path), "--out", str(out)]) == 2
+    assert "holds a report already" in capsys.readouterr().err and (out / "results.json").read_text() == "[]\n"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 from takead.app.cli import views
 from takead.app.cli.common import Interrupted, UsageError
@@ -36,6 +37,12 @@ def cmd_report(args) -> int:
     from takead.app.experiments import ExperimentConfig
     from takead.app.report import Report
 
+    if not Path(args.work).is_dir():
+        raise UsageError(f"--work {args.work}: no such directory (the products of takead experiment)")
+    if (Path(args.out) / "results.json").is_file() and not args.force:
+        raise UsageError(f"{args.out} holds a report already ({args.out}/results.json, e.g. the committed results): "
+                         "pass --force to rewrite it (blocks with no products in --work keep what they show), "
+                         "or --out another directory")
     cfg = ExperimentConfig(args.work, seeds=_seeds(args.seeds), strategy_rounds=args.strategy_rounds)
     report = Report(cfg, args.out, args.before)
     blocks = report.write()
@@ -79,6 +86,7 @@ def add_parsers(sub) -> None:
     rp.add_argument("--out", default="results", help="directory of README.md, results.json, figures and checkpoints")
     rp.add_argument("--seeds", default="0,1,2", help="comma-separated seeds of the headline rows")
     rp.add_argument("--strategy-rounds", type=int, default=1, help="the round Table V reads (its runs' last)")
+    rp.add_argument("--force", action="store_true", help="rewrite an OUT that holds a report already")
     rp.add_argument("--before", help="rows of an earlier generation shown below Tables I/II and IV "
                     "(default OUT/before.json, if present)")
     rp.set_defaults(fn=cmd_report)
