@@ -213,6 +213,11 @@ class RoundLoop:
                                else str(ckpt.resolve()), split: best, "test": test})
         self.log(f"chosen round {best['round']} (DS {best['ds']:.2f} on {split}): "
                  f"test DS {test['ds']:.2f}, SR {test['sr']:.2f}")
+        self.tracker.hparams({"preset": self.provenance.get("preset", ""),
+                              "overrides": " ".join(self.provenance.get("overrides", [])) or "-",
+                              "rounds": len(self.prog.rounds) - 1, "chosen_round": best["round"]},
+                             {f"{split}_ds": best["ds"], f"{split}_sr": best["sr"], "test_ds": test["ds"],
+                              "test_sr": test["sr"]})
 
 
 HEADS = (("traj", "traj"), ("throttle", "ctrl/throttle"), ("brake", "ctrl/brake"), ("steer", "ctrl/steer"))

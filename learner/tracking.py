@@ -64,6 +64,14 @@ class RoundTracker:
             self._wandb_run().log({"round": r, **scalars})
         return scalars
 
+    def hparams(self, params: dict, metrics: dict[str, float]) -> None:
+        """The run as one row of TensorBoard's hparams view (``RUN/tensorboard/hparams``): what it
+        was run with and how its chosen round scored, so that runs side by side compare in one table
+        (``tensorboard --logdir DIR_OF_RUNS``)."""
+        with SummaryWriter(str(self.out / "tensorboard" / "hparams")) as w:
+            w.add_hparams({k: v if isinstance(v, (int, float, str, bool)) else str(v) for k, v in params.items()},
+                          {f"hparams/{k}": float(v) for k, v in metrics.items()}, run_name=".")
+
     def _wandb_run(self):
         if self._wandb is None:
             import wandb  # lazy: an optional extra

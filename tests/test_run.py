@@ -131,6 +131,15 @@ def test_every_round_is_in_tensorboard(crashed_twice_then_resumed):
     ds = {e.step: e.value for e in acc.Scalars("closed_loop/val/ds")}  # the resumed rounds are logged once more
     assert ds == pytest.approx({r["round"]: r["ds"] for r in summary})
     assert sorted({e.step for e in acc.Scalars("collection/takeover_samples")}) == [1, 2]
+    # the run as one row of TensorBoard's hparams view: what it ran with, how its chosen round scored
+    hp = EventAccumulator(str(out / "tensorboard" / "hparams"))
+    hp.Reload()
+    chosen = json.loads((out / "chosen.json").read_text())
+    scores = {t: hp.Scalars(t)[-1].value for t in hp.Tags()["scalars"]}
+    assert scores == pytest.approx({"hparams/val_ds": chosen["val"]["ds"], "hparams/val_sr": chosen["val"]["sr"],
+                                    "hparams/test_ds": chosen["test"]["ds"], "hparams/test_sr": chosen["test"]["sr"]})
+    plugin = hp.PluginTagToContent("hparams")
+    assert plugin  # the session's hparams (preset, overrides, rounds, chosen round) are recorded
 
 
 @pytest.mark.e2e
