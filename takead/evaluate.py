@@ -68,6 +68,22 @@ def _env_class(env_id: str):
     return cls, dict(gym.registry[env_id].kwargs or {})
 
 
+def _kind(x) -> str | None:
+    """A config value's kind, as a message names it (None: any, e.g. a default of None)."""
+    for types, name in ((bool, "true or false"), ((int, float), "a number"), (str, "a string"),
+                        ((list, tuple), "a list"), (dict, "a mapping")):
+        if isinstance(x, types):
+            return name
+    return None
+
+
+def _json_type_error(value, default) -> str | None:
+    """Why ``value`` cannot stand where the env's ``default`` is (None if it can): booleans, numbers,
+    strings, lists and mappings keep their kind."""
+    want = _kind(default)
+    return None if want is None or _kind(value) == want else f"must be {want}"
+
+
 def external_config(env_id: str, config: dict) -> dict:
     """The config of ``env_id`` for continuous control at 5 Hz, with ``config`` on top (validated)."""
     cls, spec_kwargs = _env_class(env_id)
@@ -76,6 +92,9 @@ def external_config(env_id: str, config: dict) -> dict:
     unknown = sorted(set(config) - set(defaults))
     if unknown:
         raise ConfigError(f"--config: {env_id} has no key(s) {unknown}; its keys: {sorted(defaults)}")
+    for key, value in config.items():  # the type of the env's own default, where it has one
+        if (why := _json_type_error(value, defaults[key])) is not None:
+            raise ConfigError(f"--config: {env_id} {key} = {value!r}: {why} (its default: {defaults[key]!r})")
     out = {"action": dict(ACTION_CONFIG), "policy_frequency": 5}
     sim = defaults.get("simulation_frequency", 15)
     out["simulation_frequency"] = sim if sim % 5 == 0 else 15

@@ -52,6 +52,15 @@ def test_scenario_filter(capsys):
     (["pretrain", "--data", "d", "--out", "o", "--set", "pretrain.lr=fast"], "pretrain.lr = 'fast': must be a number, got str"),
     (["run", "--out", "o", "--set", "takeover.plan_trigger=maybe"], "takeover.plan_trigger = 'maybe': must be true or false"),
     (["render", "--scenario", "nope"], "unknown scenario 'nope'"),
+    # checked before any route runs (a long evaluation's results are not lost at the end)
+    (["eval", "--routes", "1", "--json", "/nonexistent-dir/x.json"], "--json /nonexistent-dir/x.json: no such directory"),
+    (["eval", "--routes", "1", "--json", "."], "--json .: is a directory, not a file"),
+    (["render", "--out", "/nonexistent-dir/x.gif"], "--out /nonexistent-dir/x.gif: no such directory"),
+    (["eval", "--routes", "1", "--config", '{"lanes_count": 3}'], "--config is the config of an --env"),
+    (["eval", "--env", "highway-fast-v0", "--config", '{"lanes_count": "three"}'],
+     "highway-fast-v0 lanes_count = 'three': must be a number (its default: 3)"),
+    (["run", "--out", "o", "--set", "policy.follower.lookahead=nan"], "policy.follower.lookahead = nan: must be a finite number"),
+    (["run", "--out", "o", "--set", "policy.follower.max_throttle=-1"], "FollowerConfig.max_throttle = -1: must be in (0, 1]"),
 ])
 def test_bad_input_gets_a_clear_error_and_exit_2(args, message, capsys):
     code, _, err = run(args, capsys)

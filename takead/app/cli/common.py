@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 from takead.errors import InputError
 
 
@@ -11,6 +14,21 @@ class UsageError(InputError):
 
 class Interrupted(Exception):
     """Ctrl-C in a resumable command; the message says how to go on (printed as one line, exit 130)."""
+
+
+def output_file(flag: str, path: str | None) -> None:
+    """Refuse an output file that cannot be written, before any work: a directory, or one in a
+    directory that does not exist or is not writable (the results of a long run are not lost at the end)."""
+    if path is None:
+        return
+    p = Path(path)
+    if p.is_dir():
+        raise UsageError(f"{flag} {path}: is a directory, not a file")
+    parent = p.parent if str(p.parent) else Path(".")
+    if not parent.is_dir():
+        raise UsageError(f"{flag} {path}: no such directory {parent}")
+    if not os.access(parent, os.W_OK):
+        raise UsageError(f"{flag} {path}: directory {parent} is not writable")
 
 
 def at_least_one(flag: str, value: int | None) -> None:

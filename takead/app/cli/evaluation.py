@@ -8,7 +8,7 @@ from functools import partial
 from pathlib import Path
 
 from takead.app.cli import views
-from takead.app.cli.common import UsageError, add_preset_args, at_least_one
+from takead.app.cli.common import UsageError, add_preset_args, at_least_one, output_file
 
 
 def _emit(text: str, md: str | None) -> None:
@@ -25,6 +25,8 @@ def _specs(args):
     from takead.evaluate import ExternalSpec, external_config
     from takead.scenarios import split_routes
 
+    if getattr(args, "config", "{}") != "{}" and not args.env:
+        raise UsageError("--config is the config of an --env (a highway-env id); the suite's routes take none")
     if args.env:
         try:
             config = json.loads(args.config)
@@ -47,6 +49,7 @@ def cmd_eval(args) -> int:
 
     policy = policy_spec(args.policy)
     specs = _specs(args)
+    output_file("--json", args.json)
     at_least_one("--workers", args.workers)
     at_least_one("--batch", args.batch)
     console = views.console()
@@ -138,6 +141,8 @@ def cmd_triggers(args) -> int:
     preset = load_preset(args.preset, args.set)
     spec = PolicySpec(args.policy, partial(shadowed_checkpoint, args.policy, asdict(preset.takeover), asdict(preset.expert)))
     specs = _specs(args)
+    output_file("--json", args.json)
+    output_file("--md", args.md)
     extra = {"split": args.split, "takeover": asdict(preset.takeover)}
     if args.json:
         doc = evaluate_to_file(spec, specs, args.json, args.workers, pools(args.workers), extra)
@@ -169,6 +174,7 @@ def cmd_render(args) -> int:
     from takead.metrics import route_score
     from takead.scenarios import RouteSpec, check_scenario
 
+    output_file("--out", args.out)
     if args.env:
         spec = ExternalSpec(args.env, args.seed)
     else:
@@ -188,6 +194,7 @@ def cmd_ablate_policy(args) -> int:
     from takead.io import write_json
 
     specs = _specs(args)
+    output_file("--json", args.json)
     rows = ablate(args.policy, specs, args.workers, pools(args.workers), args.split, log=views.console().print,
                   paper_only=args.paper_only)
     views.stdout().print(views.ablation_table(
