@@ -32,7 +32,7 @@ from takead.control import N_BRAKE, N_STEER, N_THROTTLE
 from takead.data import SampleSchema
 from takead.policy.agent import Distributions, Driver, PolicyNet, PolicyOutput
 from takead.policy.checkpoint import Checkpoint
-from takead.scenarios import SCENARIOS, RouteSpec, make_env
+from takead.scenarios import SCENARIOS, RouteSpec, check_scenarios, make_env
 
 POLICY_SEGMENT = 25  # policy-kind samples per segment sent (5 s of driving at 5 Hz)
 
@@ -61,6 +61,9 @@ class RolloutSpec:
     takeover: TakeoverConfig = field(default_factory=TakeoverConfig)
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     expert: ExpertConfig = field(default_factory=ExpertConfig)
+
+    def __post_init__(self) -> None:
+        check_scenarios(self.rollout.scenarios)  # here, in the driver: not in every actor it would start
 
 
 def rollout_schema(ckpt: Checkpoint) -> SampleSchema:
@@ -120,9 +123,7 @@ def slot_routes(slot: int, round_: int, cfg: RolloutConfig) -> Iterator[RouteSpe
     routes are disjoint between actors, rounds and replacements, whatever the pool's size does."""
     if not 0 <= slot < cfg.slots:
         raise ValueError(f"rollout slot {slot} out of range: a round may start at most rollout.slots={cfg.slots} actors")
-    unknown = [x for x in cfg.scenarios if x not in SCENARIOS]
-    if unknown:
-        raise ValueError(f"rollout.scenarios: unknown scenario type(s) {unknown}; known: {', '.join(SCENARIOS)}")
+    check_scenarios(cfg.scenarios)
     names = list(cfg.scenarios or SCENARIOS)
     base = cfg.seed_base + round_ * cfg.round_stride
     j = slot

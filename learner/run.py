@@ -23,6 +23,7 @@ from learner.status import CollectStatus
 from learner.tracking import require_wandb
 from takead.errors import InputError
 from takead.presets import Preset, load_preset
+from takead.scenarios import check_scenarios
 
 
 @dataclass(frozen=True)
@@ -107,7 +108,12 @@ def resolve(request: RunRequest, resume: bool, auto_resume: bool,
         return request, preset, True
     if (out / RunDir.PROGRESS).exists():
         raise InputError(f"{out} already holds a run; continue it with --resume or choose another --out")
-    return request, request.config(), False
+    if out.is_file() or (out.is_dir() and old is None and any(out.iterdir())):
+        raise InputError(f"--out {out}: {'a file' if out.is_file() else 'a directory that holds other files, not a run'}; "
+                         "a run starts in a new or empty directory")
+    config = request.config()
+    check_scenarios(config.rollout.scenarios)  # before any stage: an actor would fail on it much later
+    return request, config, False
 
 
 def services_for(preset: Preset, local: bool) -> Services:

@@ -59,6 +59,7 @@ def test_scenario_filter(capsys):
     (["eval", "--routes", "1", "--config", '{"lanes_count": 3}'], "--config is the config of an --env"),
     (["eval", "--env", "highway-fast-v0", "--config", '{"lanes_count": "three"}'],
      "highway-fast-v0 lanes_count = 'three': must be a number (its default: 3)"),
+    (["run", "--resume", "a", "--out", "b"], "--resume a continues that run in place; --out b names another directory"),
     (["run", "--out", "o", "--set", "policy.follower.lookahead=nan"], "policy.follower.lookahead = nan: must be a finite number"),
     (["run", "--out", "o", "--set", "policy.follower.max_throttle=-1"], "FollowerConfig.max_throttle = -1: must be in (0, 1]"),
 ])

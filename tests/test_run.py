@@ -365,3 +365,27 @@ def test_ctrl_c_ends_a_run_with_one_line_saying_how_to_resume(tmp_path):
     assert p.returncode == 130, err[-2000:]
     assert f"takead run: interrupted; what is done is kept; continue with: takead run --resume {out}" in err
     assert "Traceback" not in err
+
+
+def test_a_run_refuses_bad_scenarios_and_a_directory_of_other_files_before_any_stage(tmp_path):
+    from learner.run import RunRequest, run
+    from takead.errors import InputError
+
+    with pytest.raises(InputError, match=r"rollout.scenarios: unknown scenario type\(s\) \['nosuch'\]"):
+        run(RunRequest(str(tmp_path / "a"), "smoke", ("rollout.scenarios=[nosuch]",)), log=lambda s: None, local=True)
+    assert not (tmp_path / "a" / "demos").exists()  # refused before the first stage
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("the user's")
+    with pytest.raises(InputError, match="a directory that holds other files, not a run"):
+        run(RunRequest(str(mine), "smoke"), log=lambda s: None, local=True)
+    assert sorted(p.name for p in mine.iterdir()) == ["notes.txt"]
+
+
+def test_collect_refuses_unknown_scenarios_before_starting_an_actor():
+    from actors.rollout import RolloutSpec
+    from takead.config import RolloutConfig
+    from takead.errors import InputError
+
+    with pytest.raises(InputError, match=r"unknown scenario type\(s\) \['nosuch'\]"):
+        RolloutSpec(RolloutConfig(scenarios=("merge", "nosuch")))

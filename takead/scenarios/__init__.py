@@ -65,6 +65,13 @@ def check_scenario(name: str) -> ScenarioType:
     return SCENARIOS[name]
 
 
+def check_scenarios(names, what: str = "rollout.scenarios") -> None:
+    """Refuse unknown scenario type names in a list setting, naming the setting and every unknown one."""
+    unknown = [x for x in names if x not in SCENARIOS]
+    if unknown:
+        raise InputError(f"{what}: unknown scenario type(s) {unknown}; known: {', '.join(SCENARIOS)}")
+
+
 def split_routes(split: str, scenario: str | None = None, n: int | None = None, train_per_type: int = 50) -> list[RouteSpec]:
     """The routes of a split, interleaved over scenario types (so the first N cover every type).
 

@@ -21,6 +21,9 @@ def cmd_run(args) -> int:
     out = args.resume or args.out
     if not out:
         raise UsageError("give --out RUN_DIR (a new run) or --resume RUN_DIR")
+    if args.resume and args.out and Path(args.out).resolve() != Path(args.resume).resolve():
+        raise UsageError(f"--resume {args.resume} continues that run in place; --out {args.out} names another "
+                         "directory (drop --out)")
     _live_view(args)
     request = RunRequest(out, args.preset, tuple(args.set), args.rounds, args.actors, args.demos, args.init,
                          args.collected)
