@@ -263,3 +263,18 @@ def test_report_refuses_a_missing_work_directory_and_an_existing_report(tmp_path
     (out / "results.json").write_text("[]\n")
     assert main(["report", "--work", str(tmp_path), "--out", str(out)]) == 2
     assert "holds a report already" in capsys.readouterr().err and (out / "results.json").read_text() == "[]\n"
+
+
+def test_a_live_view_on_a_taken_port_is_refused_before_any_route(capsys):
+    import socket
+
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        for args in (["eval", "--live-view", str(port), "--workers", "1", "--routes", "1"],
+                     ["collect", "--policy", "results/checkpoints/il", "--live-view", str(port), "--out", "x"]):
+            code, _, err = run(args, capsys)
+            assert code == 2 and f"--live-view {port}: 127.0.0.1:{port} is taken" in err, err
+    code, _, err = run(["eval", "--live-view", "70000", "--workers", "1"], capsys)
+    assert code == 2 and "--live-view must be a port number, got 70000" in err

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import socket
 from pathlib import Path
 
 from takead.errors import InputError
@@ -29,6 +30,17 @@ def output_file(flag: str, path: str | None) -> None:
         raise UsageError(f"{flag} {path}: no such directory {parent}")
     if not os.access(parent, os.W_OK):
         raise UsageError(f"{flag} {path}: directory {parent} is not writable")
+
+
+def free_port(flag: str, port: int, host: str = "127.0.0.1") -> None:
+    """Refuse a port number out of range or one something already listens on, before any work."""
+    if not 0 < port < 65536:
+        raise UsageError(f"{flag} must be a port number, got {port}")
+    with socket.socket() as s:
+        try:
+            s.bind((host, port))
+        except OSError as exc:
+            raise UsageError(f"{flag} {port}: {host}:{port} is taken ({exc.strerror}); choose another port") from None
 
 
 def at_least_one(flag: str, value: int | None) -> None:

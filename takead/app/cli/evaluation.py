@@ -8,7 +8,7 @@ from functools import partial
 from pathlib import Path
 
 from takead.app.cli import views
-from takead.app.cli.common import UsageError, add_preset_args, at_least_one, output_file
+from takead.app.cli.common import UsageError, add_preset_args, at_least_one, free_port, output_file
 
 
 def _emit(text: str, md: str | None) -> None:
@@ -84,8 +84,7 @@ def _live(policy, args):
 
     if args.workers != 1:
         raise UsageError("--live-view shows the routes driven in this process: use it with --workers 1")
-    if not 0 < args.live_view < 65536:
-        raise UsageError(f"--live-view must be a port number, got {args.live_view}")
+    free_port("--live-view", args.live_view)
     view = LiveView(args.live_view)
     make = policy.make
     return PolicySpec(policy.name, lambda: LivePolicy(make(), view, policy.name)), view

@@ -11,7 +11,7 @@ from pathlib import Path
 from rich.live import Live
 
 from takead.app.cli import views
-from takead.app.cli.common import Interrupted, UsageError, add_preset_args
+from takead.app.cli.common import Interrupted, UsageError, add_preset_args, free_port
 
 
 def cmd_run(args) -> int:
@@ -49,8 +49,7 @@ def cmd_run(args) -> int:
 def _live_view(args) -> None:
     """``--live-view PORT``: the ``rollout.live_view`` override (foxglove-sdk's server on loopback)."""
     if args.live_view is not None:
-        if not 0 < args.live_view < 65536:
-            raise UsageError(f"--live-view must be a port number, got {args.live_view}")
+        free_port("--live-view", args.live_view)
         args.set = [*args.set, f"rollout.live_view={args.live_view}"]
         print(f"live view: open ws://127.0.0.1:{args.live_view} in Foxglove (the first actor's first env)")
 
