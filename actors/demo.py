@@ -25,7 +25,7 @@ from takead.config import ExpertConfig, NoiseConfig, ObservationConfig
 from takead.data import SampleWriter, count_samples
 from takead.errors import InputError
 from takead.io import write_bytes
-from takead.scenarios import SCENARIOS, TEST_SEED_BASE, VAL_SEED_BASE, RouteSpec, make_env
+from takead.scenarios import SCENARIOS, TEST_SEED_BASE, VAL_SEED_BASE, RouteSpec, make_env, split_of_seed
 from takead.workers import PoolFactory, local_pool, run_all
 
 INDEX = "index.jsonl"
@@ -140,6 +140,10 @@ def collect_demos(out_dir: str, samples: int, workers: int = 1, split: str = "tr
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     done = load_index(out)
+    other = sorted({split_of_seed(r.seed) for r in done.values()} - {split})
+    if other:  # one split per directory: test demonstrations beside the train ones would be trained on
+        raise InputError(f"{out} holds demonstrations of the {' and '.join(other)} split; record the {split} split's "
+                         "into a directory of their own")
     total = sum(r.samples for r in done.values() if r.status == "kept")
     todo = (s for s in demo_routes(split) if (s.scenario, s.seed) not in done)
     if progress:

@@ -239,8 +239,8 @@ class Learner:
         if cfg.dagger and cfg.dagger_epochs:
             out["dagger"] = self.dagger(dagger_data(dagger_sources, cfg), progress)
         if cfg.simpo and cfg.simpo_epochs and simpo_sources:
-            out["simpo"] = self.simpo(load_samples(*simpo_sources, with_versions=True, policy_choice=True, canonical=True),
-                                      progress)
+            pairs = load_samples(*simpo_sources, with_versions=True, policy_choice=True, canonical=True, train_only=True)
+            out["simpo"] = self.simpo(pairs, progress)
         if cfg.blend < 1:
             out["blend"] = self.blend_with_start()
         return out
@@ -327,11 +327,11 @@ def dagger_data(sources: DaggerSources, cfg: LearnerConfig) -> SampleTensors:
     (``balance``, as pre-training's)."""
     parts = []
     if sources.demos:
-        demos = load_samples(*sources.demos, with_versions=True)
+        demos = load_samples(*sources.demos, with_versions=True, train_only=True)
         demos.data["meta/kind"].zero_()  # a demonstration directory holds demos, whatever its samples' meta say
         parts.append(demos)
     if sources.rollouts:  # in a fixed order, whatever order the actors' segments reached the store in
-        parts.append(load_samples(*sources.rollouts, with_versions=True, canonical=True))
+        parts.append(load_samples(*sources.rollouts, with_versions=True, canonical=True, train_only=True))
     data = SampleTensors.concat(parts)
     per_kind = torch.tensor([1.0, cfg.takeover_weight, cfg.pre_weight, cfg.policy_weight])
     w = per_kind[data.data["meta/kind"]]

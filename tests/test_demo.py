@@ -3,6 +3,7 @@
 import json
 
 import numpy as np
+import pytest
 from support import scene_messages
 
 from actors.demo import INDEX, collect_demos, load_index
@@ -91,3 +92,20 @@ def test_noise_injected_demos_carry_the_experts_label_at_the_perturbed_state(tmp
         env.step(executed)
     clean, _ = DemoWorker(scene=False, noise=NoiseConfig(share=0.0)).run(spec)
     assert clean.status == "kept"
+
+
+def test_test_split_demos_never_mix_with_train_demos_or_reach_training(tmp_path, capsys):
+    from takead.data import DataError
+    from takead.policy.dataset import load_samples
+
+    test_dir = tmp_path / "test-demos"
+    assert main(["demo", "--split", "test", "--samples", "20", "--workers", "1", "--out", str(test_dir), "--quiet"]) == 0
+    capsys.readouterr()
+    assert main(["demo", "--split", "train", "--samples", "20", "--workers", "1", "--out", str(test_dir), "--quiet"]) == 2
+    assert "holds demonstrations of the test split" in capsys.readouterr().err
+    with pytest.raises(DataError, match="a test route: training learns from train routes only"):
+        load_samples(test_dir, train_only=True)
+    assert len(load_samples(test_dir)) >= 20  # read as data, they load; only training refuses them
+    assert main(["pretrain", "--data", str(test_dir), "--out", str(tmp_path / "ckpt"), "--preset", "smoke",
+                 "--quiet"]) == 2
+    assert "training learns from train routes only" in capsys.readouterr().err and not (tmp_path / "ckpt").exists()

@@ -18,6 +18,7 @@ from takead.config import ModelConfig
 from takead.control import N_BRAKE, N_STEER, N_THROTTLE
 from takead.data import DataError, read_dir, read_samples
 from takead.data.schema import OBS_KEYS
+from takead.scenarios import split_of_seed
 
 FIELDS = [*(f"obs/{k}" for k in OBS_KEYS), "expert/plan", "expert/bins", "truth/agents", "truth/future",
           "truth/future_valid"]
@@ -112,8 +113,17 @@ def _check_finite(arrays: dict[str, np.ndarray], meta: list[dict], where: str) -
                             f"(scenario {m.get('scenario')}, seed {m.get('seed')}, step {m.get('step')})")
 
 
+def _check_train(meta: list[dict], where: str) -> None:
+    for m in meta:
+        seed = int(m.get("seed", 0))
+        if split_of_seed(seed) != "train":
+            raise DataError(f"{where}: a sample of {m.get('scenario', '?')} route {seed}, a {split_of_seed(seed)} route: "
+                            "training learns from train routes only (record demos with --split train into their "
+                            "own directory)")
+
+
 def load_samples(*sources: str | Path, max_samples: int = 0, with_versions: bool = False,
-                 policy_choice: bool = False, canonical: bool = False) -> SampleTensors:
+                 policy_choice: bool = False, canonical: bool = False, train_only: bool = False) -> SampleTensors:
     """Samples of MCAP files and/or directories of shards (NaN/inf refused, by file and sample);
     ``with_versions`` keeps each sample's policy version (``meta/policy_version``, demos 0) and its
     kind (``meta/kind``, a :data:`KINDS` index); ``policy_choice`` keeps what the policy chose at
@@ -121,7 +131,10 @@ def load_samples(*sources: str | Path, max_samples: int = 0, with_versions: bool
 
     ``canonical`` orders the samples by route and step (scenario, seed, step, kind) instead of as
     stored: rollout segments reach the store in whatever order the actors finish them, and learning
-    from the same samples must not depend on it."""
+    from the same samples must not depend on it.
+
+    ``train_only`` (every training call): a sample of a val or test route (its seed says which) is
+    refused, naming the file: the held-out splits cannot leak into training."""
     fields = FIELDS + list(POLICY_CHOICE) if policy_choice else FIELDS
     data: dict[str, list[np.ndarray]] = {k: [] for k in fields}
     routes: list[tuple[str, int]] = []
@@ -131,6 +144,8 @@ def load_samples(*sources: str | Path, max_samples: int = 0, with_versions: bool
     for src in sources:
         batch = read_dir(src, fields) if Path(src).is_dir() else read_samples(src, fields)
         _check_finite(batch.arrays, batch.meta, str(src))
+        if train_only:
+            _check_train(batch.meta, str(src))
         for k in fields:
             data[k].append(batch.arrays[k])
         routes += [(m.get("scenario", "?"), int(m.get("seed", -1))) for m in batch.meta]

@@ -169,7 +169,7 @@ def pretrain_checkpoint(demo_dir: str, out: str, model_cfg: ModelConfig, cfg: Pr
 
 
     t0 = time.perf_counter()
-    data = load_samples(demo_dir)
+    data = load_samples(demo_dir, train_only=True)
     log(f"{len(data)} samples from {len(set(data.routes))} routes in {demo_dir}")
     writer = SummaryWriter(tensorboard) if tensorboard else None
     try:
