@@ -38,7 +38,7 @@ from learner.status import CollectStatus, refresh, write_status
 from learner.store import DaggerSources, ReplayStore
 from takead.config import LearnerConfig, RolloutConfig
 from takead.data import SampleSchema
-from takead.errors import InputError
+from takead.errors import InputError, StopError
 from takead.policy.checkpoint import Checkpoint, pack_checkpoint, unpack_checkpoint
 from takead.runtime import init_ray, local_instance
 from takead.telemetry import metric
@@ -284,6 +284,23 @@ def live_figures() -> dict:
     return doc
 
 # -- one round's collection on Ray ------------------------------------------------------------------
+FAILED_STARTS = 3
+"""Rollout actors in a row that die before their first chunk (each replaced on a fresh slot) after
+which a collection stops: a constructor that fails for a deterministic reason (bad weights, a bad
+setting) fails every replacement too, and the round would never end."""
+
+
+class CollectionError(StopError):
+    """A collection that cannot go on (every rollout actor it starts dies before it drives)."""
+
+
+def _cause(exc: BaseException) -> str:
+    """The last line of the error an actor died of (its creation task's exception, as Ray reports it)."""
+    lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+    named = [line for line in lines if ("Error" in line or "Exception" in line) and ":" in line]
+    return (named or lines or [type(exc).__name__])[-1][:500]
+
+
 class Collection:
     """One round's pool of rollout actors: it follows the control's target, keeps one chunk in
     flight per actor, and publishes the status after every chunk, until the store holds
@@ -304,6 +321,7 @@ class Collection:
         self.reported: set = set()  # actors that returned a chunk
         self.pending: dict = {}  # chunk ref -> actor handle
         self.requested: int | None = None  # rollout bundles asked of the autoscaler
+        self.failed_starts = 0  # actors in a row that died before their first chunk
 
     def launch(self, i: int) -> None:
         g = self.generation[i] = self.generation.get(i, -1) + 1
@@ -371,11 +389,18 @@ class Collection:
         i, name = self.pool[actor]
         try:
             stats = ray.get(ready[0])
-        except ray.exceptions.RayActorError:  # died (killed, OOM, node lost): replaced by resize()
+        except ray.exceptions.RayActorError as exc:  # died (killed, OOM, node lost): replaced by resize()
             status.failures += 1
+            started = actor in self.reported
             self.remove(actor, "failed")
+            self.failed_starts = 0 if started else self.failed_starts + 1
+            if self.failed_starts >= FAILED_STARTS:
+                self.publish()
+                raise CollectionError(f"round {self.round}: {FAILED_STARTS} rollout actors in a row died before their "
+                                      f"first chunk ({name} the last); the collection stops. Cause: {_cause(exc)}") from None
             self.resize()
             return
+        self.failed_starts = 0
         self.reported.add(actor)
         status.actors[name] = {**stats, "state": "running", "index": i}
         refresh(status, ray.get(self.store.figures.remote()))

@@ -308,6 +308,32 @@ def test_collect_round_on_ray_with_two_actors(ray_local, tiny_ckpt, tmp_path, ca
     assert len(load_samples(*sorted(str(p) for p in (tmp_path / "store" / "round-01").glob("*.mcap")))) == doc["stored"]
 
 
+@pytest.mark.ray
+@pytest.mark.timeout(300)
+def test_actors_that_die_as_they_start_stop_the_collection_with_their_cause(ray_local, tiny_ckpt, tmp_path,
+                                                                            monkeypatch):
+    """Weights every actor fails to load: a bounded number of replacements, then one error naming
+    the cause (before: a new actor every few seconds, for ever)."""
+    import learner.roles as roles
+    from learner.roles import FAILED_STARTS, CollectionError, RayServices
+    from learner.status import read_status
+
+    ck = load_checkpoint(tiny_ckpt)
+    packed = roles.pack_checkpoint(ck)
+    monkeypatch.setattr(roles, "pack_checkpoint", lambda c: {**packed, "weights": packed["weights"][:100]})
+    services = RayServices(2, 1, 256)
+    services.open_store(str(tmp_path / "store"), rollout_schema(ck), None)
+    try:
+        with pytest.raises(CollectionError, match=rf"{FAILED_STARTS} rollout actors in a row died before their first "
+                                                  r"chunk .*Cause: .*") as err:
+            services.collect(ck, 1, 40, str(tmp_path), RolloutSpec(RolloutConfig(chunk_steps=20)), None)
+    finally:
+        services.close()
+    assert "CheckpointError" in str(err.value) or "safetensors" in str(err.value).lower(), str(err.value)
+    doc = read_status(tmp_path)
+    assert doc["failures"] == FAILED_STARTS and {a["state"] for a in doc["actors"].values()} <= {"failed"}
+
+
 def _drive_with_monitor(scenario, seed, policy_steer, steps=400):
     """The expert drives (as it would during a takeover it keeps winning); the monitor compares a
     scripted policy's steer with it every step. Returns the monitor's decisions with the expert's steer."""

@@ -15,7 +15,7 @@ import warnings
 from takead import __version__
 from takead.app.cli import configs, data, evaluation, experiment, rounds, training
 from takead.app.cli.common import Interrupted
-from takead.errors import InputError
+from takead.errors import InputError, StopError
 
 GROUPS = (evaluation, training, data, rounds, experiment, configs)
 
@@ -59,6 +59,9 @@ def main(argv: list[str] | None = None) -> int:
     except InputError as exc:
         print(f"takead {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except StopError as exc:
+        print(f"takead {args.command}: stopped: {exc}", file=sys.stderr)
+        return 1
     except Interrupted as exc:  # Ctrl-C: one line saying how to go on, not a traceback
         print(f"takead {args.command}: interrupted; {exc}", file=sys.stderr)
         return 130
