@@ -78,9 +78,11 @@ def test_constant_scores_below_idm_on_emergency_brake_routes():
 
 
 def test_a_route_that_fails_to_run_scores_zero_and_says_why():
-    log = run_route(make_policy("idm"), ExternalSpec("highway-fast-v0", 0, json.dumps({"lanes_count": "many"})))
-    assert log.ended == "error" and "TypeError" in log.error
+    log = run_route(make_policy("idm"), ExternalSpec("highway-fast-v0", 0, json.dumps({"lanes_count": 0})))
+    assert log.ended == "error" and log.error.startswith("ValueError: ")  # highway-env cannot build a road of 0 lanes
     assert route_record(log)["score"] == 0.0
+    log = run_route(make_policy("idm"), ExternalSpec("highway-fast-v0", 0, json.dumps({"lanes_count": "many"})))
+    assert log.ended == "error" and "lanes_count = 'many': must be a number" in log.error  # refused by its kind
 
 
 def test_zero_shot_on_a_highway_env_env():
