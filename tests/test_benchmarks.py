@@ -62,6 +62,7 @@ def test_store_section_measures_real_segments(tiny_ckpt):
     assert "12 real takeover segments" in s.about
 
 
+@pytest.mark.e2e  # a whole benchmark section on Ray, as `python -m benchmarks --quick` runs it
 def test_learner_and_evaluation_sections(tiny_ckpt, ray_local):
     from benchmarks.evaluation import section as evaluation
     from benchmarks.learner import section as learner
@@ -76,6 +77,7 @@ def test_learner_and_evaluation_sections(tiny_ckpt, ray_local):
         f"evaluation routes/min, batch 2 ÷ one route at a time ({w}), same report" for w in ("1 worker", "2 workers")]
 
 
+@pytest.mark.e2e  # a whole benchmark section on Ray, as `python -m benchmarks --quick` runs it
 def test_collect_section_compares_like_with_like(tiny_ckpt, ray_local):
     from benchmarks.collect import section
 

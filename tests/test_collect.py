@@ -309,6 +309,7 @@ def test_collect_round_on_ray_with_two_actors(ray_local, tiny_ckpt, tmp_path, ca
 
 
 @pytest.mark.ray
+@pytest.mark.e2e  # a fault test: a collection on Ray whose every actor fails as it starts
 @pytest.mark.timeout(300)
 def test_actors_that_die_as_they_start_stop_the_collection_with_their_cause(ray_local, tiny_ckpt, tmp_path,
                                                                             monkeypatch):
