@@ -356,13 +356,16 @@ def test_ctrl_c_ends_a_run_with_one_line_saying_how_to_resume(tmp_path):
     out = tmp_path / "run"
     env = {k: v for k, v in os.environ.items() if k != "TAKEAD_METRICS_PORT"}
     p = subprocess.Popen([sys.executable, "-m", "takead.app.cli", "run", "--preset", "smoke", "--local", "--out", str(out),
-                          "--quiet"], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                          "--quiet"], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         # as a terminal's Ctrl-C finds it: a suite started in the background inherits SIGINT ignored
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 120
     while not (out / "run.json").is_file() and time.time() < deadline and p.poll() is None:
         time.sleep(0.2)
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=120)
     assert p.returncode == 130, err[-2000:]
+    assert "round 1:" not in err  # interrupted early, not finished
     assert f"takead run: interrupted; what is done is kept; continue with: takead run --resume {out}" in err
     assert "Traceback" not in err
 

@@ -18,8 +18,10 @@ from takead.progress import progress_lines
 
 
 def console() -> Console:
-    """Progress and messages: on stderr."""
-    return Console(stderr=True)
+    """Progress and messages: on stderr; lines not wrapped at 80 columns where it is not a terminal
+    (a log file keeps each message on its line)."""
+    err = Console(stderr=True)
+    return err if err.is_terminal else Console(stderr=True, width=150, soft_wrap=True)
 
 
 def stdout() -> Console:
