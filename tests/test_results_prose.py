@@ -42,7 +42,7 @@ def _analysis(name: str):
 def test_each_post_optimised_row_is_quoted_as_results_json_has_it():
     text = _prose()
     il = {r["seed"]: r for r in _records("I/II", "il")}
-    for row in ("dagger-all", "takead"):
+    for row in ("dagger-all", "takead", "takead+pre"):
         rows, (head,) = _records("I/II", row), _records("headline", row)
         quoted = (f"{_ms([il[r['seed']]['ds'] for r in rows])} → {_ms([r['ds'] for r in rows])} DS, "
                   f"{_interval(head['delta_ds_by_route'])}")
@@ -129,3 +129,20 @@ def test_where_takeover_data_falls_short_is_by_type_json():
     stop = " / ".join(f"{t['stop_sign'][r]['ds']:.1f}" for r in rows)
     assert f"stop_sign DS {stop}" in text
     assert f"--seeds {','.join(map(str, doc['seeds']))}`" in text
+
+
+def test_takead_pre_against_takead_is_the_runs_paired_interval():
+    """The hindsight relabels' effect: `takead+pre` − `takead`, the same ILs, routes and seeds, from
+    the chosen rounds' test evaluations of the committed runs."""
+    from learner.rundir import RunDir
+    from takead.breakdown import pooled_interval
+
+    runs = RESULTS / "runs"
+    pairs = [tuple(json.loads((RunDir(runs / f"{row}-s{s}").chosen_checkpoint() / "eval.json").read_text())
+                   for row in ("takead", "takead+pre")) for s in (0, 1, 2)]
+    mean, lo, hi = pooled_interval(pairs)
+    quoted = f"{mean:+.2f} [95 % {lo:+.2f}, {hi:+.2f}] DS against `takead`"
+    assert quoted in _prose(), quoted
+    (head,) = _records("headline", "takead+pre")
+    assert f"{head['expert_labels_pct_of_oracle']:.1f} % of `dagger-all`'s expert labels" in _prose()
+
