@@ -9,6 +9,8 @@ import pytest
 from support import RUN_MARK, stray_processes
 
 os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+# Ray exports its metrics every 10 s by default; the tests that read them back wait for that
+os.environ.setdefault("RAY_metrics_report_interval_ms", "1000")
 os.environ.setdefault("TAKEAD_NODE_IP", "127.0.0.2")
 os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")  # "dummy" renders black frames
 

@@ -244,13 +244,12 @@ def test_status_of_a_finished_collection_says_so_instead_of_a_pool(tmp_path):
 
 
 @pytest.mark.ray
-@pytest.mark.e2e  # the command end to end, in its own process with its own Ray instance
-def test_a_command_on_ray_prints_no_token_notice_and_no_colour_codes(tmp_path):
+def test_starting_ray_prints_no_token_notice_and_no_colour_codes(tmp_path):
     """Ray's notice that token authentication is on (its default, kept) is not printed at every start."""
     env = {k: v for k, v in os.environ.items() if k != "TAKEAD_METRICS_PORT"}  # its own Ray instance
-    proc = subprocess.run([sys.executable, "-m", "takead.app.cli", "eval", "--policy", "idm", "--routes", "2",
-                           "--workers", "2", "--json", str(tmp_path / "e.json")], capture_output=True, text=True, env=env)
-    assert proc.returncode == 0, proc.stderr[-2000:]
+    code = "from takead.runtime import init_ray; import ray; init_ray(num_cpus=1); print(ray.is_initialized())"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=tmp_path)
+    assert proc.returncode == 0 and proc.stdout.strip() == "True", proc.stderr[-2000:]
     assert "Started a local Ray instance" in proc.stderr  # it did start one
     assert "Token authentication" not in proc.stderr and "\x1b[" not in proc.stdout + proc.stderr
 

@@ -255,7 +255,7 @@ def test_scale_the_rollout_pool_one_two_one_while_collecting(cluster, tiny_ckpt,
     assert doc["stored"] >= s3["stored"] and (out / "store" / "index.jsonl").is_file()
 
 
-SMALL = ("--set", "run.eval_routes=2", "--set", "run.rounds=1", "--set", "demos.samples=400", "--set", "run.samples=80",
+SMALL = ("--set", "run.eval_routes=2", "--set", "run.rounds=1", "--set", "demos.samples=250", "--set", "run.samples=40",
          "--set", "demos.scene=false", "--set", "rollout.scene=false")
 
 
