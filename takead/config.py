@@ -20,6 +20,13 @@ __all__ = ["ConfigError", "from_dict", "parse_overrides"]  # and the config clas
 
 T = TypeVar("T")
 
+# the rules most fields share, by name
+Positive = Annotated[float, Range(gt=0)]
+NonNegative = Annotated[float, Range(ge=0)]
+Share = Annotated[float, Range(ge=0, le=1)]
+AtLeastOne = Annotated[int, Range(ge=1)]
+Count = Annotated[int, Range(ge=0)]
+
 DEVICE = Check(lambda d: d == "auto" or d.startswith(("cpu", "cuda", "mps")), "must be auto, cpu, cuda[:i] or mps")
 """Where torch runs: ``auto`` (a GPU when present, else the CPU), ``cpu``, ``cuda``, ``cuda:1``, ``mps``."""
 SEED_BASE = Range(ge=401_000, lt=1_000_000, why="must be a rollout training seed (401,000 <= seed < 1,000,000: below "
@@ -100,36 +107,36 @@ class ObservationConfig:
     defaults below.
     """
 
-    max_agents: Annotated[int, Range(ge=1)] = 16
+    max_agents: AtLeastOne = 16
     """N_a: agent slots, nearest first."""
-    max_lanes: Annotated[int, Range(ge=1)] = 12
+    max_lanes: AtLeastOne = 12
     """N_m: lane centreline polylines, nearest first."""
     lane_points: Annotated[int, Range(ge=2)] = 10
     """P: points per polyline, resampled uniformly over the part inside the box."""
-    front: Annotated[float, Range(gt=0)] = 80.0
+    front: Positive = 80.0
     """Box extent ahead of the ego [m] (120 m × 30 m box: 80 ahead, 40 behind, 15 each side; v1:
     40 and 20, shorter than what the expert reacts to, so its passing decisions were unlearnable)."""
-    back: Annotated[float, Range(gt=0)] = 40.0
+    back: Positive = 40.0
     """Box extent behind the ego [m]."""
     siren_range: Annotated[float, Range(ge=0, why="must be >= 0 (0 = off)")] = 120.0
     """An ego feature ``siren``: 1 while an emergency vehicle is behind the ego within this range
     [m] — what a driver hears, and how far back the expert makes way for one. 0 = no such
     feature (v1 observations: ``ego`` has 3 values)."""
-    side: Annotated[float, Range(gt=0)] = 15.0
+    side: Positive = 15.0
     """Box half-width [m]."""
-    pos_noise: Annotated[float, Range(ge=0)] = 0.2
+    pos_noise: NonNegative = 0.2
     """Std of agent position noise [m] at the ego, growing by ``pos_noise_per_m`` per metre."""
-    pos_noise_per_m: Annotated[float, Range(ge=0)] = 0.01
+    pos_noise_per_m: NonNegative = 0.01
     """Extra position noise std per metre of distance."""
-    vel_noise: Annotated[float, Range(ge=0)] = 0.3
+    vel_noise: NonNegative = 0.3
     """Std of agent velocity noise [m/s]."""
-    heading_noise: Annotated[float, Range(ge=0)] = 0.03
+    heading_noise: NonNegative = 0.03
     """Std of agent heading noise [rad]."""
     dropout: Annotated[float, Range(ge=0, lt=1)] = 0.05
     """Probability that a visible agent is missed in a step."""
     occlusion: bool = True
     """Drop agents hidden behind a nearer agent (angular shadow)."""
-    lane_spacing: Annotated[float, Range(gt=0)] = 2.0
+    lane_spacing: Positive = 2.0
     """Spacing of the cached lane samples [m]."""
 
     def __post_init__(self) -> None:
@@ -140,15 +147,15 @@ class ObservationConfig:
 class TakeoverConfig:
     """When the expert takes over and for how long."""
 
-    duration: Annotated[float, Range(gt=0)] = 2.0
+    duration: Positive = 2.0
     """Takeover length [s], fixed."""
-    steer_threshold: Annotated[float, Range(ge=0)] = 0.2
+    steer_threshold: NonNegative = 0.2
     """Trigger when ``abs(steer_policy − steer_expert)`` exceeds this (normalised steer)."""
     risk_trigger: bool = True
     """Trigger when the expert forecasts that the policy's plan collides."""
     steer_trigger: bool = True
     """Trigger on the steering difference."""
-    stuck_speed: Annotated[float, Range(ge=0)] = 0.1
+    stuck_speed: NonNegative = 0.1
     """A segment where the ego stays below this speed [m/s] throughout ..."""
     stuck_allowed: bool = True
     """... is kept when the expert meant to stand (a red light, a queue); False discards it."""
@@ -156,15 +163,15 @@ class TakeoverConfig:
     """Not one of the paper's triggers (off by default): trigger when the ego has stood still (below
     ``stall_speed``) for ``stall_after`` seconds while the expert would drive off (throttle, no brake) —
     the imitation policy's inertia, which neither the collision nor the steering trigger sees."""
-    stall_speed: Annotated[float, Range(ge=0)] = 0.5
+    stall_speed: NonNegative = 0.5
     """Speed [m/s] below which the ego counts as standing still, for the stall trigger."""
-    stall_after: Annotated[float, Range(ge=0)] = 1.0
+    stall_after: NonNegative = 1.0
     """Seconds standing still before the stall trigger may fire."""
     plan_trigger: bool = False
     """Not one of the paper's triggers (off by default): trigger when the policy's chosen plan leaves
     the expert's plan sideways by more than ``plan_threshold`` metres within ``plan_horizon`` seconds —
     a missed lane change or overtake, a turn cut or run wide, a drift off the lane centre."""
-    plan_threshold: Annotated[float, Range(ge=0)] = 1.0
+    plan_threshold: NonNegative = 1.0
     """Lateral distance [m] between the two plans' waypoints (same time) that fires the plan trigger."""
     plan_horizon: Annotated[float, Range(ge=0.5, le=3, why="must be in [0.5, 3] s (the plans' waypoints are 0.5 s "
                                                            "apart, 3 s long)")] = 2.0
@@ -173,7 +180,7 @@ class TakeoverConfig:
     """Not one of the paper's triggers (off by default): trigger when the speed the policy's plan asks
     for over its first second differs from the expert's plan's by more than ``speed_threshold`` —
     going where the expert stops or brakes hard, standing or crawling where it drives on."""
-    speed_threshold: Annotated[float, Range(ge=0)] = 3.0
+    speed_threshold: NonNegative = 3.0
     """Speed difference [m/s] between the two plans (over their first second) that fires the speed trigger."""
     pre_window: Annotated[float, Range(ge=0, le=3, why="must be in [0, 3] s (a sample leaves the actor once its 3 s "
                                                        "future is known)")] = 0.0
@@ -192,20 +199,20 @@ class TakeoverConfig:
 class RolloutConfig:
     """What each rollout actor runs."""
 
-    envs: Annotated[int, Range(ge=1)] = 1
+    envs: AtLeastOne = 1
     """Envs per actor (one batched policy forward per step across them)."""
     seed_base: Annotated[int, SEED_BASE] = 500_000
     """Takeover routes are training seeds from here (demos use seeds from 0, the val split 400,000–400,999),
     ``round_stride`` apart per round."""
-    round_stride: Annotated[int, Range(ge=1)] = 50_000
-    chunk_steps: Annotated[int, Range(ge=1)] = 100
+    round_stride: AtLeastOne = 50_000
+    chunk_steps: AtLeastOne = 100
     """Env steps per ``run`` call: one Ray call per chunk, never per step."""
-    max_inflight: Annotated[int, Range(ge=1)] = 4
+    max_inflight: AtLeastOne = 4
     """Segments sent to the store and not yet acknowledged before the actor waits (back-pressure)."""
-    slots: Annotated[int, Range(ge=1)] = 256
+    slots: AtLeastOne = 256
     """The most rollout actors one round may start (scale-ups and replacements included); routes are
     disjoint between slots."""
-    num_cpus: Annotated[float, Range(gt=0)] = 1.0
+    num_cpus: Positive = 1.0
     """CPUs each rollout actor reserves."""
     resource: Annotated[str, Check(lambda r: r not in ("CPU", "GPU", "memory"),
                                          "must be a custom resource name (CPUs are num_cpus)")] = ""
@@ -236,16 +243,16 @@ class LearnerConfig:
     """Post-optimise the trajectory branch."""
     control: bool = True
     """Post-optimise the control branch."""
-    dagger_epochs: Annotated[int, Range(ge=0)] = 1
-    dagger_lr: Annotated[float, Range(gt=0)] = 5e-5
-    takeover_weight: Annotated[float, Range(gt=0)] = 1.0
+    dagger_epochs: Count = 1
+    dagger_lr: Positive = 5e-5
+    takeover_weight: Positive = 1.0
     """DAgger loss weight of a takeover sample relative to a demo sample (1 = the paper's plain
     union of the data)."""
-    pre_weight: Annotated[float, Range(gt=0)] = 1.0
+    pre_weight: Positive = 1.0
     """DAgger loss weight of a ``pre`` sample (the policy's own step before a trigger, ``takeover.pre_window``)."""
-    policy_weight: Annotated[float, Range(gt=0)] = 1.0
+    policy_weight: Positive = 1.0
     """DAgger loss weight of a ``policy`` sample (any policy step, ``takeover.record_policy``)."""
-    balance: Annotated[float, Range(ge=0)] = 0.0
+    balance: NonNegative = 0.0
     """DAgger weights each sample by the frequency of its expert bins to the power −balance, as
     pre-training does (``pretrain.balance``); 0 = the paper's plain KL."""
     takeover_share: Annotated[float, Range(ge=0, lt=1)] = 0.0
@@ -255,13 +262,13 @@ class LearnerConfig:
     """Not in the paper (1 = the paper: every demo in every DAgger epoch): each DAgger epoch passes
     over a fresh random subset of this share of the demos (the rollout samples all stay), so a
     round's learning costs this share of the time."""
-    rollout_cap: Annotated[int, Range(ge=0)] = 0
+    rollout_cap: Count = 0
     """Not in the paper (0 = the paper: every rollout sample of every round in every DAgger epoch):
     each DAgger epoch passes over at most this many rollout samples (takeover, pre, policy), a
     fresh random subset of all rounds' each epoch, so a round's learning stops growing with the
     rounds. A round with fewer keeps them all (the same batches as 0)."""
-    simpo_epochs: Annotated[int, Range(ge=0)] = 10
-    simpo_lr: Annotated[float, Range(gt=0)] = 1e-6
+    simpo_epochs: Count = 10
+    simpo_lr: Positive = 1e-6
     simpo_optimizer: Annotated[str, OneOf("shared", "own")] = "shared"
     """``shared``: SimPO steps DAgger's AdamW (its moments carry over; the paper is silent);
     ``own``: SimPO has its own AdamW state, saved and resumed with the learner's."""
@@ -276,11 +283,11 @@ class LearnerConfig:
     """SimPO's dispreferred action y_l: ``argmax`` — the current policy's top-1, recomputed at every
     step (the paper); ``recorded`` — what the policy chose at that state when it was collected
     (stored with every rollout sample)."""
-    simpo_anchor: Annotated[float, Range(ge=0)] = 0.0
+    simpo_anchor: NonNegative = 0.0
     """Not in the paper (0 = the paper): weight of an NLL term on y_w added to SimPO's loss, against
     lowering the loss by flattening the whole distribution (as CPO / SimPO+SFT do)."""
-    beta: Annotated[float, Range(gt=0)] = 0.1
-    gamma: Annotated[float, Range(ge=0)] = 0.1
+    beta: Positive = 0.1
+    gamma: NonNegative = 0.1
     blend: Annotated[float, Range(gt=0, le=1)] = 1.0
     """Not in the paper (1 = the paper: the trained weights as they are): the round's checkpoint is
     ``blend`` × the weights it trained to + (1 − ``blend``) × the weights the round started from
@@ -289,13 +296,13 @@ class LearnerConfig:
     lr_schedule: Annotated[str, OneOf("cosine", "constant")] = "cosine"
     """Within each stage: ``cosine`` anneals from ``dagger_lr`` / ``simpo_lr`` to 0 (the paper's
     "initial learning rates", read as its pre-training's cosine annealing); ``constant`` keeps them."""
-    batch_size: Annotated[int, Range(ge=1)] = 64
-    target_temperature: Annotated[float, Range(gt=0)] = 1.0
-    weight_decay: Annotated[float, Range(ge=0)] = 0.0
-    grad_clip: Annotated[float, Range(ge=0)] = 1.0
+    batch_size: AtLeastOne = 64
+    target_temperature: Positive = 1.0
+    weight_decay: NonNegative = 0.0
+    grad_clip: NonNegative = 1.0
     device: Annotated[str, DEVICE] = "auto"
-    seed: Annotated[int, Range(ge=0)] = 0
-    threads: Annotated[int, Range(ge=0)] = 0
+    seed: Count = 0
+    threads: Count = 0
     """Torch threads of the learner on the CPU (0 = one per CPU of its node). Learning is
     bit-reproducible for the same stored samples, config, seed and thread count."""
 
@@ -309,15 +316,15 @@ class LearnerConfig:
 class RunConfig:
     """The round loop of ``takead run``."""
 
-    rounds: Annotated[int, Range(ge=1)] = 4
+    rounds: AtLeastOne = 4
     """Post-optimisation rounds (the paper's gains saturate after 4)."""
-    samples: Annotated[int, Range(ge=1)] = 2000
+    samples: AtLeastOne = 2000
     """Takeover samples to store per round."""
-    actors: Annotated[int, Range(ge=1)] = 2
+    actors: AtLeastOne = 2
     """Rollout actors."""
-    eval_routes: Annotated[int, Range(ge=0)] = 0
+    eval_routes: Count = 0
     """Routes of ``eval_split`` evaluated after every round (0 = the whole split)."""
-    eval_workers: Annotated[int, Range(ge=1)] = 2
+    eval_workers: AtLeastOne = 2
     eval_split: Annotated[str, OneOf("val", "test")] = "val"
     """The split every round is evaluated on, and the run's round chosen by (best DS): ``val``; ``test``
     evaluates every round on the test split (how the v1 results were made; no choice then)."""
@@ -345,28 +352,28 @@ BACKENDS = ("eager", "onnx")
 class ModelConfig:
     """Sizes of the model. Observation sizes must match the :class:`ObservationConfig` used."""
 
-    d_model: Annotated[int, Range(ge=1)] = 64
+    d_model: AtLeastOne = 64
     """Token width C."""
-    heads: Annotated[int, Range(ge=1)] = 4
+    heads: AtLeastOne = 4
     """Attention heads (must divide ``d_model``)."""
-    encoder_layers: Annotated[int, Range(ge=1)] = 2
+    encoder_layers: AtLeastOne = 2
     """Self-attention layers of the scene encoder."""
-    ffn: Annotated[int, Range(ge=1)] = 128
+    ffn: AtLeastOne = 128
     """Hidden width of the feed-forward blocks."""
-    modes: Annotated[int, Range(ge=1)] = 6
+    modes: AtLeastOne = 6
     """N_mod: future modes per agent of the prediction head."""
-    vocab_size: Annotated[int, Range(ge=1)] = 256
+    vocab_size: AtLeastOne = 256
     """k: entries of the trajectory vocabulary."""
-    plan_points: Annotated[int, Range(ge=1)] = 6
+    plan_points: AtLeastOne = 6
     """Waypoints per trajectory (0.5 s apart)."""
-    n_agents: Annotated[int, Range(ge=1)] = 16
-    agent_features: Annotated[int, Range(ge=1)] = 10
-    n_lanes: Annotated[int, Range(ge=1)] = 12
-    lane_points: Annotated[int, Range(ge=1)] = 10
-    lane_features: Annotated[int, Range(ge=1)] = 10
-    ego_features: Annotated[int, Range(ge=1)] = 4
+    n_agents: AtLeastOne = 16
+    agent_features: AtLeastOne = 10
+    n_lanes: AtLeastOne = 12
+    lane_points: AtLeastOne = 10
+    lane_features: AtLeastOne = 10
+    ego_features: AtLeastOne = 4
     """speed, acceleration, steer (+ siren, with ``observation.siren_range`` > 0)."""
-    commands: Annotated[int, Range(ge=1)] = 7
+    commands: AtLeastOne = 7
     ego_action_inputs: bool = False
     """Feed the ego's last acceleration and steer (observation ``ego[1:]``) to the model. Off by
     default: the previous action predicts the next one so well that imitation learns to copy it
@@ -392,16 +399,16 @@ class ModelConfig:
 class FollowerConfig:
     """Gains of the trajectory follower (TCP/Transfuser-style, tuned on highway-env)."""
 
-    speed_kp: Annotated[float, Range(ge=0)] = 0.25
-    speed_ki: Annotated[float, Range(ge=0)] = 0.05
-    speed_kd: Annotated[float, Range(ge=0)] = 0.1
-    angle_kp: Annotated[float, Range(ge=0)] = 1.0
-    angle_ki: Annotated[float, Range(ge=0)] = 0.0
-    angle_kd: Annotated[float, Range(ge=0)] = 0.2
-    lookahead: Annotated[float, Range(gt=0)] = 1.0
+    speed_kp: NonNegative = 0.25
+    speed_ki: NonNegative = 0.05
+    speed_kd: NonNegative = 0.1
+    angle_kp: NonNegative = 1.0
+    angle_ki: NonNegative = 0.0
+    angle_kd: NonNegative = 0.2
+    lookahead: Positive = 1.0
     """Look-ahead time for the aim point [s] (at least ``min_lookahead`` metres)."""
-    min_lookahead: Annotated[float, Range(ge=0)] = 5.0
-    brake_speed: Annotated[float, Range(ge=0)] = 0.4
+    min_lookahead: NonNegative = 5.0
+    brake_speed: NonNegative = 0.4
     """Brake when the trajectory asks for less than this speed [m/s] ..."""
     brake_ratio: Annotated[float, Range(ge=1)] = 1.15
     """... or when we are this much faster than it asks for."""
@@ -410,7 +417,7 @@ class FollowerConfig:
     """How a curvature becomes steer: ``bicycle`` (the wheel angle the env's bicycle model needs,
     through the same angle gain as the bins) or ``lateral`` (v1: ``v²·κ / 8 m/s²``, which
     under-steers below ~6 m/s where the angle gain is capped)."""
-    hold_throttle: Annotated[float, Range(ge=0, le=1)] = COAST / THROTTLE_ACC
+    hold_throttle: Share = COAST / THROTTLE_ACC
     """Feed-forward throttle that holds the speed (cancels the coasting deceleration), so the PID
     needs no steady-state error to cruise."""
 
@@ -418,7 +425,7 @@ class FollowerConfig:
     """``binary`` (v1: brake 1 whenever it brakes) or ``graded``: the brake that reaches the plan's
     speed in ``brake_time`` (coasting first), and for a standing plan the one that stops within
     the plan's distance; full brake only to hold a standstill."""
-    brake_time: Annotated[float, Range(gt=0)] = 1.0
+    brake_time: Positive = 1.0
     """[s] over which a ``graded`` brake closes the gap to the plan's speed."""
 
     def __post_init__(self) -> None:
@@ -434,21 +441,21 @@ class PolicyConfig:
     ``control`` (control branch only)."""
     creeping: bool = True
     """Safety creeping: no leader and still for ``creep_after`` s → throttle 0.7 for 1 s."""
-    creep_after: Annotated[float, Range(gt=0)] = 2.5
-    creep_duration: Annotated[float, Range(gt=0)] = 1.0
-    creep_throttle: Annotated[float, Range(ge=0, le=1)] = 0.7
+    creep_after: Positive = 2.5
+    creep_duration: Positive = 1.0
+    creep_throttle: Share = 0.7
     creep_leader_resets: bool = True
     """A leader seen while standing restarts the creeping count (the paper's rule). ``false``: only
     moving restarts it, and creeping waits for a step with no leader — a parked or waiting car at
     the edge of the leader corridor (its noisy position flickering in and out) then no longer
     keeps the ego standing for ever."""
-    temperature: Annotated[float, Range(ge=0)] = 0.0
+    temperature: NonNegative = 0.0
     """0 = top-1 (the default); > 0 samples from the distributions sharpened/flattened by it."""
-    top_k: Annotated[int, Range(ge=0)] = 0
+    top_k: Count = 0
     """With ``temperature > 0``: sample among the ``top_k`` most likely only (0 = all)."""
-    leader_distance: Annotated[float, Range(gt=0)] = 30.0
+    leader_distance: Positive = 30.0
     """A valid observed agent within this distance ahead [m] ..."""
-    leader_half_width: Annotated[float, Range(gt=0)] = 2.0
+    leader_half_width: Positive = 2.0
     """... and this lateral offset [m] is a leader (creeping stays off)."""
     threads: Annotated[int, Range(ge=0, why="must be >= 0 (0 = torch default)")] = 1
     """torch threads for inference (1 per actor: actors run side by side)."""
@@ -457,13 +464,13 @@ class PolicyConfig:
     brake), or, when the branches disagree (steer ``ensemble_apart`` or more apart, or one
     braking and the other not), the whole control of one branch — ``prefer-trajectory`` /
     ``prefer-control`` — so the car never drives between two manoeuvres; they agree: Eq. (10)."""
-    ensemble_apart: Annotated[float, Range(gt=0)] = 0.2
+    ensemble_apart: Positive = 0.2
     """Steer units (1 = 8 m/s² lateral) from which the branches disagree."""
     backend: Annotated[str, OneOf(*BACKENDS)] = "eager"
     """Inference engine for the branches: ``eager`` (PyTorch) or ``onnx`` (ONNX Runtime on the
     CPU, the graph re-exported for every weight version; same choices, faster at small batches:
     ``benchmarks/RESULTS.md``)."""
-    block: Annotated[int, Range(ge=0)] = 8
+    block: Count = 8
     """Every forward pass runs in blocks of exactly this many observations (the last one padded):
     a matrix kernel's rounding depends on how many rows it gets, so only then does a route's result
     not depend on how many routes share the pass (evaluation is identical for any ``--batch`` and
@@ -481,15 +488,15 @@ class NoiseConfig:
     perturbed in bursts, while every sample keeps the expert's label at the state it reached — so
     the demos show how to come back from off-centre, too-fast and too-slow states."""
 
-    share: Annotated[float, Range(ge=0, le=1)] = 0.0
+    share: Share = 0.0
     """Share of demo routes driven with perturbations (chosen per route, from its seed; 0 = none)."""
-    rate: Annotated[float, Range(ge=0)] = 0.25
+    rate: NonNegative = 0.25
     """Bursts per second of driving (a burst starts with probability ``rate·dt`` per step)."""
-    duration: Annotated[float, Range(ge=0)] = 1.0
+    duration: NonNegative = 1.0
     """Length of a burst [s]."""
-    steer: Annotated[float, Range(ge=0)] = 0.15
+    steer: NonNegative = 0.15
     """Largest steer offset of a burst (steer units, 1 = 8 m/s² lateral), drawn uniformly ±."""
-    accel: Annotated[float, Range(ge=0)] = 1.5
+    accel: NonNegative = 1.5
     """Largest acceleration offset of a burst [m/s²], drawn uniformly ±."""
 
     def __post_init__(self) -> None:
@@ -500,7 +507,7 @@ class NoiseConfig:
 class DemoConfig:
     """Expert demonstrations recorded before pre-training."""
 
-    samples: Annotated[int, Range(ge=1)] = 20000
+    samples: AtLeastOne = 20000
     """Stop once the demo directory holds this many samples."""
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     scene: bool = True
@@ -515,31 +522,31 @@ class DemoConfig:
 class PretrainConfig:
     """Three-stage imitation pre-training."""
 
-    perception_epochs: Annotated[int, Range(ge=0)] = 8
+    perception_epochs: Count = 8
     """Stage 1: detection denoising + multi-modal prediction."""
-    trajectory_epochs: Annotated[int, Range(ge=0)] = 3
+    trajectory_epochs: Count = 3
     """Stage 2: + trajectory branch (KL to the vocabulary targets)."""
-    control_epochs: Annotated[int, Range(ge=0)] = 3
+    control_epochs: Count = 3
     """Stage 3: + control branch (KL to the expert's bins)."""
-    batch_size: Annotated[int, Range(ge=1)] = 128
-    lr: Annotated[float, Range(gt=0)] = 2e-4
+    batch_size: AtLeastOne = 128
+    lr: Positive = 2e-4
     """Initial learning rate of every stage's cosine schedule."""
-    weight_decay: Annotated[float, Range(ge=0)] = 0.01
-    grad_clip: Annotated[float, Range(ge=0)] = 1.0
+    weight_decay: NonNegative = 0.01
+    grad_clip: NonNegative = 1.0
     """Max global gradient norm (0 = off)."""
-    aux_weight: Annotated[float, Range(ge=0)] = 1.0
+    aux_weight: NonNegative = 1.0
     """Weight of the earlier stages' losses in the later stages."""
-    target_temperature: Annotated[float, Range(gt=0)] = 1.0
+    target_temperature: Positive = 1.0
     """τ of the trajectory target softmax(−d²/τ) [m²]."""
-    balance: Annotated[float, Range(ge=0)] = 0.5
+    balance: NonNegative = 0.5
     """Weight each sample by the frequency of its expert bins to the power −balance in the branch
     losses (0 = off): braking is 3 % of the demos, steering 16 %."""
     val_fraction: Annotated[float, Range(ge=0, lt=1)] = 0.1
     """Share of demo routes held out for validation."""
-    seed: Annotated[int, Range(ge=0)] = 0
+    seed: Count = 0
     device: Annotated[str, DEVICE] = "auto"
     """``auto`` (a GPU when present, else CPU), ``cpu``, ``cuda``, ``cuda:1`` ..."""
-    threads: Annotated[int, Range(ge=0)] = 0
+    threads: Count = 0
     """torch CPU threads (0 = torch's default)."""
 
     def __post_init__(self) -> None:
@@ -553,25 +560,25 @@ class PretrainConfig:
 class ExpertConfig:
     """Tuning of the expert."""
 
-    risk_horizon: Annotated[float, Range(gt=0)] = 2.0
+    risk_horizon: Positive = 2.0
     """Horizon of ``collision_risk`` (the takeover trigger) [s]."""
-    plan_horizon: Annotated[float, Range(gt=0)] = 3.0
+    plan_horizon: Positive = 3.0
     """Horizon of the expert's own forecast check [s]."""
-    a_max: Annotated[float, Range(gt=0)] = 2.0
+    a_max: Positive = 2.0
     """IDM maximum acceleration [m/s²]."""
-    b_comfort: Annotated[float, Range(gt=0)] = 3.0
+    b_comfort: Positive = 3.0
     """IDM comfortable deceleration [m/s²]."""
-    time_gap: Annotated[float, Range(gt=0)] = 1.3
+    time_gap: Positive = 1.3
     """IDM time headway [s]."""
-    min_gap: Annotated[float, Range(gt=0)] = 3.0
+    min_gap: Positive = 3.0
     """IDM jam distance, bumper to bumper [m]."""
-    turn_lat_acc: Annotated[float, Range(gt=0)] = 2.5
+    turn_lat_acc: Positive = 2.5
     """Lateral acceleration allowed in junction curves [m/s²]."""
-    zone_decel: Annotated[float, Range(gt=0)] = 1.5
+    zone_decel: Positive = 1.5
     """Deceleration used to reach a lower speed limit at its start [m/s²]."""
-    yield_window: Annotated[float, Range(gt=0)] = 1.5
+    yield_window: Positive = 1.5
     """Give way when another vehicle would be where the ego will be within ± this [s]."""
-    yield_distance: Annotated[float, Range(gt=0)] = 45.0
+    yield_distance: Positive = 45.0
     """Start checking a junction's conflicts this far before its entry [m]."""
 
     def __post_init__(self) -> None:

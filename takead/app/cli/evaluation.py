@@ -203,14 +203,19 @@ def cmd_ablate_policy(args) -> int:
     return 0
 
 
+def _route_args(p, split: str) -> None:
+    """The routes a command drives and its workers (eval, triggers, ablate-policy)."""
+    p.add_argument("--split", default=split, choices=["train", "val", "test"], help="route split")
+    p.add_argument("--scenario", help="only this scenario type")
+    p.add_argument("--routes", type=int, help="the first N routes of the split, spread over scenario types")
+    p.add_argument("--workers", type=int, default=2, help="parallel route workers (Ray actors; 1 = in process)")
+
+
 def add_parsers(sub) -> None:
     e = sub.add_parser("eval", help="closed-loop evaluation with Bench2Drive-style metrics")
     e.add_argument("--policy", default="idm", help="idm | constant | expert | expert-binned | a checkpoint directory "
                    "(DIR or DIR?mode=trajectory&creeping=false) | module.path:factory | an installed plugin's name")
-    e.add_argument("--split", default="test", choices=["train", "val", "test"], help="route split")
-    e.add_argument("--scenario", help="only this scenario type")
-    e.add_argument("--routes", type=int, help="the first N routes of the split, spread over scenario types")
-    e.add_argument("--workers", type=int, default=2, help="parallel route workers (Ray actors; 1 = in process)")
+    _route_args(e, "test")
     e.add_argument("--batch", type=int, default=8, help="routes each worker drives side by side with a learned "
                    "policy, one batched forward per step (1 = one after the other; the results are the same)")
     e.add_argument("--live-view", type=int, metavar="PORT",
@@ -233,10 +238,7 @@ def add_parsers(sub) -> None:
     t = sub.add_parser("triggers", help="what each takeover trigger catches: the policy keeps driving with the "
                        "expert in shadow; takeover starts per trigger by scenario type, lateral offset and outcome")
     t.add_argument("--policy", required=True, help="checkpoint directory")
-    t.add_argument("--split", default="val", choices=["train", "val", "test"], help="route split")
-    t.add_argument("--scenario", help="only this scenario type")
-    t.add_argument("--routes", type=int, help="the first N routes of the split, spread over scenario types")
-    t.add_argument("--workers", type=int, default=2, help="parallel route workers (Ray actors; 1 = in process)")
+    _route_args(t, "val")
     t.add_argument("--json", help="also write the shadowed evaluation (per-route takeover_events) here")
     t.add_argument("--md", help="also write the table here (Markdown)")
     add_preset_args(t)
@@ -248,10 +250,7 @@ def add_parsers(sub) -> None:
     ab = sub.add_parser("ablate-policy", help="Table IV: trajectory only / control only / hybrid (Eq. 10) / "
                         "hybrid + creeping, then the control-layer options (ensemble arbitration, graded brake, v1 steer)")
     ab.add_argument("--policy", required=True, help="checkpoint directory")
-    ab.add_argument("--split", default="test", choices=["train", "val", "test"], help="route split")
-    ab.add_argument("--scenario", help="only this scenario type")
-    ab.add_argument("--routes", type=int, help="the first N routes of the split")
-    ab.add_argument("--workers", type=int, default=2, help="parallel route workers (Ray actors; 1 = in process)")
+    _route_args(ab, "test")
     ab.add_argument("--json", help="write the rows as JSON here")
     ab.add_argument("--paper-only", action="store_true", help="only the paper's four rows")
     ab.set_defaults(fn=cmd_ablate_policy, env=None)
