@@ -23,7 +23,10 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-os.environ.setdefault("TAKEAD_METRICS_PORT", str(_free_port()))
+if os.environ.get("PYTEST_XDIST_WORKER"):  # each xdist worker has its own Ray instance, so its own port
+    os.environ["TAKEAD_METRICS_PORT"] = str(_free_port())
+else:
+    os.environ.setdefault("TAKEAD_METRICS_PORT", str(_free_port()))
 os.environ[RUN_MARK] = uuid.uuid4().hex
 warnings.filterwarnings("ignore", category=DeprecationWarning)
 
@@ -35,6 +38,18 @@ def _terminated(signum, frame):
 # A run ended by SIGTERM (a CI time-out, `kill`) still runs its fixtures' teardowns, which stop the
 # Ray nodes and jobs the tests started (they live in sessions of their own and would outlive it).
 signal.signal(signal.SIGTERM, _terminated)
+
+
+def pytest_collection_modifyitems(config, items):
+    """The end-to-end files first, wholly end-to-end ones (the longest) before the others: each
+    such file is one worker's long job (``--dist loadfile``), so they start together on different
+    workers and the short files fill in around them (xdist's own reordering is turned off)."""
+    def weight(item) -> int:
+        if item.getparent(pytest.Module).get_closest_marker("e2e"):
+            return 0
+        return 1 if item.get_closest_marker("e2e") else 2
+
+    items.sort(key=weight)  # a stable sort: each file's own order is kept
 
 
 @pytest.fixture(scope="module", autouse=True)

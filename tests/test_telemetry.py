@@ -42,20 +42,27 @@ def test_the_queried_names_are_the_ones_the_table_promises():
 @pytest.mark.ray
 def test_every_queried_name_is_exported_exactly_so(ray_local):
     @ray_local.remote(num_cpus=0)
-    def record_each() -> None:  # in a Ray worker, as the actors record them
-        for spec in METRICS.values():
-            m = metric(spec.name)
-            tags = {t: "contract-probe" for t in spec.tags}
-            if spec.kind == "counter":
-                m.inc(1.0, tags=tags)
-            elif spec.kind == "gauge":
-                m.set(1.0, tags=tags)
-            else:
-                m.observe(0.003, tags=tags)
+    class Recorder:  # a Ray actor, as the rollout actors and the learner record them
+        def record_each(self) -> None:
+            for spec in METRICS.values():
+                m = metric(spec.name)
+                tags = {t: "contract-probe" for t in spec.tags}
+                if spec.kind == "counter":
+                    m.inc(1.0, tags=tags)
+                elif spec.kind == "gauge":
+                    m.set(1.0, tags=tags)
+                else:
+                    m.observe(0.003, tags=tags)
 
-    ray_local.get(record_each.remote())
+    # an actor, alive until the names are read back: a task's idle worker can be ended by Ray before
+    # it exports what it recorded (seen once in a full suite, where the pool holds many idle workers)
+    recorder = Recorder.remote()
+    ray_local.get(recorder.record_each.remote())
     queried = sorted(queried_names())
-    exported = wait_for_metrics(local_metrics_url(), queried, timeout=90)
+    try:
+        exported = wait_for_metrics(local_metrics_url(), queried, timeout=90)
+    finally:
+        ray_local.kill(recorder)
     by_name = {n: spec for spec in METRICS.values() for n in prometheus_names(spec)}
     for name in queried:  # the dashboard filters by SessionName and groups by the metric's tags
         probes = [labels for labels in exported[name] if set(by_name[name].tags) <= set(labels)]
