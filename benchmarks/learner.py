@@ -21,6 +21,7 @@ import ray
 import torch
 
 from benchmarks.common import Figure, Section, Target, ratios
+from benchmarks.profile import profile_dagger
 from learner.learner import Learner
 from takead.config import LearnerConfig, ObservationConfig
 from takead.policy.checkpoint import Checkpoint, pack_checkpoint, unpack_checkpoint
@@ -75,7 +76,8 @@ def section(preset_name: str = "default", samples: int = 4096, repeats: int = 3,
         torch.manual_seed(seed)
         return DrivingModel(mcfg, vocab)
 
-    figs = {(stage, who): Figure() for stage in ("dagger", "simpo") for who in ("ours", "bare")}
+    previous = LearnerConfig(**{**cfg.__dict__, "split_queries": False})  # the learner before the split route
+    figs = {(stage, who): Figure() for stage in ("dagger", "simpo") for who in ("ours", "bare", "previous")}
     for rep in range(repeats + 1):  # the first round warms up
         for stage in ("dagger", "simpo"):
             learner = Learner(Checkpoint(fresh(rep), ObservationConfig()), cfg)
@@ -83,15 +85,26 @@ def section(preset_name: str = "default", samples: int = 4096, repeats: int = 3,
             ref = Learner(Checkpoint(fresh(rep), ObservationConfig()), cfg)  # its loss code on the bare model
             bare = bare_loop(ref.model, batches, getattr(ref, f"{stage}_loss"),
                              cfg.dagger_lr if stage == "dagger" else cfg.simpo_lr)
+            before = getattr(Learner(Checkpoint(fresh(rep), ObservationConfig()), previous), stage)(data)["samples_per_s"]
             if rep:
                 figs[stage, "ours"].add(ours)
                 figs[stage, "bare"].add(bare)
+                figs[stage, "previous"].add(before)
         log(f"  learner repeat {rep}/{repeats}: dagger {ours:.0f} samples/s")
     rows, targets = [], []
     for stage in ("dagger", "simpo"):
         r = ratios(figs[stage, "ours"], figs[stage, "bare"])
-        rows.append([f"{stage} (samples/s)", figs[stage, "ours"].fmt(0), figs[stage, "bare"].fmt(0), r.fmt(2)])
+        gain = ratios(figs[stage, "ours"], figs[stage, "previous"])
+        rows.append([f"{stage} (samples/s)", figs[stage, "ours"].fmt(0), figs[stage, "bare"].fmt(0), r.fmt(2),
+                     figs[stage, "previous"].fmt(0), gain.fmt(2)])
         targets.append(Target(f"learner {stage} ÷ bare PyTorch loop", "≥ 0.90", r.median, r.median >= 0.9))
+        targets.append(Target(f"learner {stage} samples/s ÷ the previous learner (same run)", "≥ 2.0",
+                              gain.median, gain.median >= 2.0))
+    prof = profile_dagger(preset_name, steps=3, threads=torch.get_num_threads(), samples=min(samples, 1024))
+    share = prof["gflops"] / prof["peak_gflops"]
+    rows.append(["dagger step: GFLOP/s (profiler-counted) ÷ a dense matmul's", f"{prof['gflops']:.1f}",
+                 f"{prof['peak_gflops']:.1f}", f"{share:.2f}", "—", "—"])
+    targets.append(Target("learner GFLOP/s ÷ matmul peak (reported)", "reported", share, True))
     init_ray(num_cpus=32)  # logical: the weight-holding actors are idle but for the load
     ckpt = Checkpoint(fresh(0), ObservationConfig())
     packed = pack_checkpoint(ckpt)
@@ -108,7 +121,7 @@ def section(preset_name: str = "default", samples: int = 4096, repeats: int = 3,
                 f.add(1000 * (time.perf_counter() - t0))
         for a in holders:
             ray.kill(a)
-        rows.append([f"broadcast to {n} actors (ms, {mb:.2f} MB)", f.fmt(1), "—", "—"])
+        rows.append([f"broadcast to {n} actors (ms, {mb:.2f} MB)", f.fmt(1), "—", "—", "—", "—"])
         targets.append(Target(f"broadcast to {n} actors (s)", "< 0.5", f.median / 1000, f.median < 500))
     return Section(
         "Learner and weight broadcast",
@@ -116,9 +129,10 @@ def section(preset_name: str = "default", samples: int = 4096, repeats: int = 3,
         f"{samples} synthetic samples, batch {cfg.batch_size}, one epoch per figure, torch threads "
         f"{torch.get_num_threads()}. Ours = `Learner.dagger` / `Learner.simpo` (shuffled gathers, losses, "
         "clipping, LR schedule, metrics, version lag); bare = the same loss functions over batches sliced "
-        "beforehand, backward, AdamW. Broadcast = one `ray.put` of the safetensors weights, then every actor "
+        "beforehand, backward, AdamW; previous = `Learner` with `learner.split_queries=false` (the reference "
+        "query route, the learner before it). Broadcast = one `ray.put` of the safetensors weights, then every actor "
         "loading it into its `PolicyNet`, until all acknowledge.",
-        ["what", "ours", "bare", "ours ÷ bare"], rows, targets)
+        ["what", "ours", "bare", "ours ÷ bare", "previous", "ours ÷ previous"], rows, targets)
 
 
 def main(argv=None) -> int:

@@ -91,7 +91,7 @@ def profile_dagger(preset_name: str, steps: int, threads: int, samples: int = 40
         with record_function("batch assembly"):
             batch = data.batch(rng.choice(len(data), cfg.batch_size, replace=False), learner.device)
         with record_function("forward"):
-            out = model(batch.obs, heads=False)
+            out = model(batch.obs, heads=False, split_queries=cfg.split_queries)
         with record_function("losses"):
             target, nearest = vocab_targets(batch.plan, model.vocab, cfg.target_temperature)
             loss = trajectory_kl(out.traj_logits, target, nearest, batch.weight)[0] + \

@@ -140,7 +140,8 @@ class Learner:
     def dagger_loss(self, batch) -> tuple[torch.Tensor, dict]:
         """KL of the enabled branches to the expert, for one batch."""
         cfg = self.cfg
-        out = self.model(batch.obs, heads=False)  # the perception heads take no part in post-optimisation
+        # the perception heads take no part in post-optimisation
+        out = self.model(batch.obs, heads=False, split_queries=self.cfg.split_queries)
         total, m = 0.0, {}
         if cfg.trajectory:
             target, nearest = vocab_targets(batch.plan, self.model.vocab, cfg.target_temperature)
@@ -157,7 +158,8 @@ class Learner:
         (the entry nearest its plan; its bins), y_l = the current argmax or, with
         ``simpo_rejected=recorded``, the policy's choice when the sample was collected."""
         cfg = self.cfg
-        out = self.model(batch.obs, heads=False)  # the perception heads take no part in post-optimisation
+        # the perception heads take no part in post-optimisation
+        out = self.model(batch.obs, heads=False, split_queries=self.cfg.split_queries)
         total, m = out.traj_logits.sum() * 0.0, {}
         for name, lp, y, rejected in self._heads(out, batch):
             loss, mh = simpo_loss(lp, y, cfg.beta, cfg.gamma, self._pairs(lp, y, rejected), rejected, cfg.simpo_anchor)
@@ -201,7 +203,7 @@ class Learner:
         sums: dict[str, float] = defaultdict(float)
         for i in range(0, len(data), 256):
             batch = data.batch(np.arange(i, min(i + 256, len(data))), self.device)
-            out = self.model(batch.obs, heads=False)
+            out = self.model(batch.obs, heads=False, split_queries=self.cfg.split_queries)
             for name, lp, y, rejected in self._heads(out, batch):
                 _, m = simpo_loss(lp, y, self.cfg.beta, self.cfg.gamma, rejected=rejected)
                 sums[f"{name}/agree"] += m["argmax_agree"] * len(y)

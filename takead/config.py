@@ -305,6 +305,10 @@ class LearnerConfig:
     threads: Count = 0
     """Torch threads of the learner on the CPU (0 = one per CPU of its node). Learning is
     bit-reproducible for the same stored samples, config, seed and thread count."""
+    split_queries: bool = True
+    """Project each branch's shared queries and their per-sample command part apart in training
+    (``DrivingModel.forward(split_queries=True)``): the same outputs up to float rounding, ~1.4x
+    the samples/s of the reference route (``false``, the learner before it; kept for the benchmark)."""
 
     def __post_init__(self) -> None:
         validate(self)
@@ -548,6 +552,10 @@ class PretrainConfig:
     """``auto`` (a GPU when present, else CPU), ``cpu``, ``cuda``, ``cuda:1`` ..."""
     threads: Count = 0
     """torch CPU threads (0 = torch's default)."""
+    split_queries: bool = True
+    """Project each branch's shared queries and their per-sample command part apart in training
+    (``DrivingModel.forward(split_queries=True)``): the same outputs up to float rounding, ~1.4x
+    the samples/s of the reference route (``false``, the learner before it; kept for the benchmark)."""
 
     def __post_init__(self) -> None:
         validate(self)

@@ -68,8 +68,13 @@ def test_learner_and_evaluation_sections(tiny_ckpt, ray_local):
     from benchmarks.learner import section as learner
 
     s = learner("smoke", samples=128, repeats=1, actors=(2,), log=lambda m: None)
-    assert [r[0].split(" (")[0] for r in s.rows] == ["dagger", "simpo", "broadcast to 2 actors"]
-    assert {t.what for t in s.targets} >= {"learner dagger ÷ bare PyTorch loop", "broadcast to 2 actors (s)"}
+    assert [r[0].split(" (")[0].split(":")[0] for r in s.rows] == ["dagger", "simpo", "dagger step", "broadcast to 2 actors"]
+    assert {t.what for t in s.targets} >= {"learner dagger ÷ bare PyTorch loop", "broadcast to 2 actors (s)",
+                                           "learner dagger samples/s ÷ the previous learner (same run)",
+                                           "learner GFLOP/s ÷ matmul peak (reported)"}
+    assert all(float(r[4]) > 0 and float(r[5]) > 0 for r in s.rows[:2]), "the previous learner is measured too"
+    share = next(t.value for t in s.targets if t.what.startswith("learner GFLOP/s"))
+    assert 0 < share < 1.5, share  # the achieved rate is a share of a dense matmul's
     e = evaluation(tiny_ckpt, routes=2, repeats=1, batch=2, log=lambda m: None)
     assert [r[:2] for r in e.rows] == [["1 worker", "1"], ["1 worker", "2"], ["2 workers", "1"], ["2 workers", "2"]]
     assert all(float(r[2].split()[0]) > 0 for r in e.rows)

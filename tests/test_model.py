@@ -54,6 +54,27 @@ def test_forward_shapes_and_distributions_sum_to_one():
         assert torch.allclose(lp.exp().sum(-1), torch.ones(4))
 
 
+@pytest.mark.parametrize("empty", [False, True])
+def test_split_queries_give_the_reference_outputs_and_gradients(empty):
+    """Training's route (the shared queries and the command part projected apart) computes what
+    the reference route (nn.MultiheadAttention on their sum) does, padding masks included."""
+    torch.manual_seed(0)
+    model = DrivingModel(CFG, _vocab())
+    obs = _obs(b=5, seed=3, empty=empty)
+    obs["command"] = F.one_hot(torch.tensor([0, 1, 2, 3, 6]), 7).float()  # a different command part per sample
+    outs, grads = [], []
+    for split in (False, True):
+        model.zero_grad()
+        out = model(obs, heads=False, split_queries=split)
+        ctrl = sum(lp[:, 0].sum() for lp in control_log_probs(out.ctrl_logits))
+        (trajectory_log_probs(out.traj_logits)[:, 1].sum() + ctrl).backward()
+        outs.append(torch.cat([out.traj_logits, *out.ctrl_logits], -1).detach())
+        grads.append(torch.cat([p.grad.flatten() for p in model.parameters() if p.grad is not None]))
+    assert torch.allclose(outs[0], outs[1], atol=1e-5, rtol=1e-5)
+    assert len(grads[0]) == len(grads[1]) and torch.allclose(grads[0], grads[1], atol=1e-5, rtol=1e-4)
+    assert not torch.equal(outs[0], outs[0].roll(1, 0)), "the samples differ (the check is not vacuous)"
+
+
 def test_an_empty_scene_gives_finite_outputs():
     out = _model()(_obs(empty=True))
     assert all(torch.isfinite(t).all() for t in (out.traj_logits, out.det, out.pred, *out.ctrl_logits))

@@ -68,6 +68,20 @@ def posenc(x: Tensor, bands: int = 6) -> Tensor:
     return torch.cat([a.sin(), a.cos()], dim=-1).flatten(-2)
 
 
+def _split_attention(mha: nn.MultiheadAttention, base: Tensor, add: Tensor, kv: Tensor, pad: Tensor) -> Tensor:
+    """``mha(q, kv, kv)`` for the queries ``q = base[None] + add[:, None]`` ((Q, d) shared, (B, d) per
+    sample), without building ``q`` first: the query projection is linear, so it runs on Q + B rows
+    instead of Q·B. Equal to ``mha``'s output up to float rounding (a test checks)."""
+    d, h = mha.embed_dim, mha.num_heads
+    w, b = mha.in_proj_weight, mha.in_proj_bias
+    q = F.linear(base, w[:d])[None] + F.linear(add, w[:d], b[:d])[:, None]  # (B, Q, d)
+    k, v = F.linear(kv, w[d:2 * d], b[d:2 * d]), F.linear(kv, w[2 * d:], b[2 * d:])
+    (bsz, nq, _), nk = q.shape, kv.shape[1]
+    heads = [x.view(bsz, n, h, d // h).transpose(1, 2) for x, n in ((q, nq), (k, nk), (v, nk))]
+    out = F.scaled_dot_product_attention(*heads, attn_mask=~pad[:, None, None, :])
+    return F.linear(out.transpose(1, 2).reshape(bsz, nq, d), mha.out_proj.weight, mha.out_proj.bias)
+
+
 class Fuse(nn.Module):
     """Cross-attention of queries to the agent tokens and to the map tokens, then
     ``MLP(Cat(E_agt, E_map))`` → one logit per query."""
@@ -80,9 +94,19 @@ class Fuse(nn.Module):
         self.norm_agt, self.norm_map = nn.LayerNorm(d), nn.LayerNorm(d)
         self.head = mlp(2 * d, cfg.ffn, 1)
 
-    def forward(self, q: Tensor, agents: Tensor, agent_pad: Tensor, lanes: Tensor, lane_pad: Tensor) -> Tensor:
-        e_agt = self.norm_agt(q + self.agt(q, agents, agents, key_padding_mask=agent_pad, need_weights=False)[0])
-        e_map = self.norm_map(q + self.map(q, lanes, lanes, key_padding_mask=lane_pad, need_weights=False)[0])
+    def forward(self, q: Tensor | tuple[Tensor, Tensor], agents: Tensor, agent_pad: Tensor, lanes: Tensor,
+                lane_pad: Tensor) -> Tensor:
+        """``q``: the queries (B, Q, d), or the pair (shared (Q, d), per sample (B, d)) they are the
+        sum of — the same result by a cheaper route (:func:`_split_attention`; training takes it)."""
+        if isinstance(q, tuple):
+            base, add = q
+            q = base[None] + add[:, None]
+            a = _split_attention(self.agt, base, add, agents, agent_pad)
+            m = _split_attention(self.map, base, add, lanes, lane_pad)
+        else:
+            a = self.agt(q, agents, agents, key_padding_mask=agent_pad, need_weights=False)[0]
+            m = self.map(q, lanes, lanes, key_padding_mask=lane_pad, need_weights=False)[0]
+        e_agt, e_map = self.norm_agt(q + a), self.norm_map(q + m)
         return self.head(torch.cat([e_agt, e_map], dim=-1)).squeeze(-1)
 
 
@@ -154,10 +178,14 @@ class DrivingModel(nn.Module):
         on the weights only, so inference computes it once per weight version."""
         return self.traj_pos(posenc(self.vocab.flatten(1) / POS_SCALE))
 
-    def forward(self, obs: dict[str, Tensor], heads: bool = True, traj_pos: Tensor | None = None) -> ModelOutput:
-        """``heads=False`` skips the perception heads (training needs them, driving does not);
+    def forward(self, obs: dict[str, Tensor], heads: bool = True, traj_pos: Tensor | None = None,
+                split_queries: bool = False) -> ModelOutput:
+        """``heads=False`` skips the perception heads (post-optimisation and driving need none);
         ``traj_pos``: :meth:`traj_positions` computed before for these weights. Neither changes the
-        branches' outputs by a bit."""
+        branches' outputs by a bit. ``split_queries``: project each branch's shared queries and its
+        per-sample command part apart (:func:`_split_attention`) — the same outputs up to float
+        rounding, a training step ~1.4x faster; inference keeps the reference route, so that its
+        decisions stay bit-identical to those recorded before."""
         cfg = self.cfg
         a_tok, a_pad, m_tok, m_pad = self.encode(obs)
         b = a_tok.shape[0]
@@ -171,10 +199,10 @@ class DrivingModel(nn.Module):
         cmd = obs["command"]
         # trajectory branch
         pos = self.traj_positions() if traj_pos is None else traj_pos  # (K, d)
-        q = (self.traj_embed + pos)[None] + self.traj_cmd(cmd)[:, None]
-        traj_logits = self.traj_fuse(q, a_tok, a_pad, m_tok, m_pad)
+        q = (self.traj_embed + pos, self.traj_cmd(cmd))
+        traj_logits = self.traj_fuse(q if split_queries else q[0][None] + q[1][:, None], a_tok, a_pad, m_tok, m_pad)
         # control branch
-        qc = self.ctrl_embed[None] + self.ctrl_cmd(cmd)[:, None]
-        logits = self.ctrl_fuse(qc, a_tok, a_pad, m_tok, m_pad)
+        qc = (self.ctrl_embed, self.ctrl_cmd(cmd))
+        logits = self.ctrl_fuse(qc if split_queries else qc[0][None] + qc[1][:, None], a_tok, a_pad, m_tok, m_pad)
         ctrl = tuple(torch.split(logits, CONTROL_GROUPS, dim=-1))
         return ModelOutput(traj_logits, ctrl, det, pred, pred_logits)

@@ -42,7 +42,7 @@ def stage_loss(model: DrivingModel, batch: Batch, stage: str, cfg: PretrainConfi
                out: ModelOutput | None = None) -> tuple[torch.Tensor, dict]:
     """The loss of ``stage`` (its own head + ``aux_weight`` × the earlier ones) and its metrics;
     ``out``: the model's output for ``batch`` when the caller already has it."""
-    out = model(batch.obs) if out is None else out
+    out = model(batch.obs, split_queries=cfg.split_queries) if out is None else out
     level = STAGES.index(stage)
     det, m_det = detection_loss(out.det, batch.truth)
     pred, m_pred = prediction_loss(out.pred, out.pred_logits, batch.future, batch.future_valid)
@@ -69,7 +69,7 @@ def validate(model: DrivingModel, data: SampleTensors, cfg: PretrainConfig, devi
     sums: dict[str, float] = defaultdict(float)
     n = 0
     for batch in data.batches(512, device, shuffle=False):
-        out = model(batch.obs)  # one forward for every loss and the L2
+        out = model(batch.obs, split_queries=cfg.split_queries)  # one forward for every loss and the L2
         _, m = stage_loss(model, batch, "control", cfg, out)
         plan = model.vocab[trajectory_log_probs(out.traj_logits).argmax(-1)]
         err = (plan - batch.plan).norm(dim=-1)  # (B, P)
