@@ -99,7 +99,8 @@ def test_learner_losses_without_the_heads_are_bit_identical(stage, monkeypatch):
         model = _model(0).train()
         if heads:  # what the losses computed before: the full forward, heads included
             plain = DrivingModel.forward
-            monkeypatch.setattr(DrivingModel, "forward", lambda self, obs, **kw: plain(self, obs))
+            monkeypatch.setattr(DrivingModel, "forward",  # the heads back on; the query route kept
+                                lambda self, obs, **kw: plain(self, obs, split_queries=kw["split_queries"]))
         learner = Learner(Checkpoint(model, ObservationConfig()), LearnerConfig(device="cpu"))
         loss, _ = getattr(learner, f"{stage}_loss")(batch)
         loss.backward()
