@@ -37,8 +37,10 @@ def from_dict(cls: type[T], data: dict[str, Any] | None, where: str = "") -> T:
     """Build the frozen dataclass ``cls`` from ``data``, refusing unknown keys and wrong types by the
     path the user typed (``pretrain.batch_size = 64.5: must be an integer, got float``); the ranges
     are checked by the class itself."""
-    data = dict(data or {})
     where = where or cls.__name__
+    if data is not None and not isinstance(data, dict):
+        raise ConfigError(f"{where}: expected a mapping of fields, got {type(data).__name__} {data!r:.60}")
+    data = dict(data or {})
     specs = field_specs(cls)
     unknown = sorted(set(data) - set(specs))
     if unknown:
@@ -79,7 +81,10 @@ def parse_overrides(items: list[str], what: str = "--set") -> dict:
             node = node.setdefault(p, {})
             if not isinstance(node, dict):
                 raise ConfigError(f"{what} {item!r}: {p!r} is a value, not a section")
-        parsed = yaml.safe_load(value)
+        try:
+            parsed = yaml.safe_load(value)
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"{what} {item!r}: the value is not valid YAML ({str(exc).splitlines()[0]})") from None
         if isinstance(parsed, str):  # YAML 1.1 reads 1e-5 as a string; a number is meant
             try:
                 parsed = float(parsed) if any(c in parsed for c in ".eE") else int(parsed)

@@ -5,7 +5,7 @@ import math
 
 import pytest
 
-from takead.config import ConfigError, FollowerConfig, RolloutConfig, TakeoverConfig, from_dict
+from takead.config import ConfigError, FollowerConfig, LearnerConfig, RolloutConfig, TakeoverConfig, from_dict, parse_overrides
 from takead.presets import Preset, load_preset, preset_names
 from takead.validation import Range, field_specs
 
@@ -83,3 +83,10 @@ def test_config_show_prints_each_fields_rule_beside_its_help():
 
     text = to_yaml(load_preset("smoke"))
     assert "(must be in [0, 1])\n    share: 0.0" in text and "(must be graded or binary)" in text
+
+
+def test_a_set_value_that_is_not_yaml_and_a_section_that_is_not_a_mapping_are_refused_by_name():
+    with pytest.raises(ConfigError, match=r"""--set "learner.seed='x": the value is not valid YAML"""):
+        parse_overrides(["learner.seed='x"])
+    with pytest.raises(ConfigError, match=r"run\.json: learner: expected a mapping of fields, got list"):
+        from_dict(LearnerConfig, [1, 2], "run.json: learner")

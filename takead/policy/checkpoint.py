@@ -172,8 +172,12 @@ def unpack_checkpoint(blob: dict[str, bytes], device: str | torch.device = "cpu"
     try:
         doc = json.loads(blob["config"])
         vocab, state = load_bytes(blob["vocab"]), load_bytes(blob["weights"])
-    except (KeyError, json.JSONDecodeError, SafetensorError) as exc:
+    except (KeyError, ValueError, SafetensorError) as exc:  # ValueError: bad JSON or not UTF-8 at all
         raise CheckpointError(f"packed checkpoint: unreadable ({type(exc).__name__}: {exc})") from None
+    if not isinstance(doc, dict):
+        raise CheckpointError(f"packed checkpoint: config must be a JSON object, got {type(doc).__name__}")
+    if not isinstance(doc.get("version", 0), int) or isinstance(doc.get("version"), bool):
+        raise CheckpointError(f"packed checkpoint: version must be an integer, got {doc.get('version')!r}")
     if doc.get("format") != FORMAT or doc.get("format_version") != FORMAT_VERSION:
         raise CheckpointError(f"packed checkpoint: format {doc.get('format')!r} v{doc.get('format_version')!r}")
     try:
