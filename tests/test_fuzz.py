@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import functools
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,7 +15,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from takead.config import ConfigError, LearnerConfig, ModelConfig, ObservationConfig, RolloutConfig, from_dict
-from takead.data.mcap_io import read_samples
+from takead.data.mcap_io import SampleWriter, check_file, read_samples
 from takead.data.schema import DataError, sample_schema
 from takead.errors import InputError
 from takead.policy.checkpoint import Checkpoint, CheckpointError, pack_checkpoint, unpack_checkpoint
@@ -75,6 +76,34 @@ def test_any_file_reads_as_samples_or_a_data_error(data, tmp_path):
     path.write_bytes(data)
     with pytest.raises(InputError):  # no bytes this short hold a sample
         read_samples(path)
+
+
+@functools.cache
+def shard() -> bytes:
+    """A finished shard of 3 samples, as bytes (chunk size 1 kB: several chunks to damage)."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "s.mcap"
+        arrays = {f.name: np.zeros(f.shape, dtype=f.np_dtype) for f in SCHEMA.fields}
+        with SampleWriter(path, SCHEMA, scene=False, scalars=False, chunk_size=1024) as w:
+            for i in range(3):
+                w.write(arrays, {"scenario": "merge", "seed": 3, "split": "train", "step": i}, i * 100_000_000)
+        return path.read_bytes()
+
+
+@BUDGET
+@given(edits=EDITS)
+def test_a_damaged_shard_reads_or_is_refused_and_its_check_never_raises(edits, tmp_path):
+    path = tmp_path / "shard.mcap"
+    path.write_bytes(_mutated(shard(), edits))
+    try:
+        batch = read_samples(path)
+        assert len(batch) <= 3
+    except InputError:
+        pass
+    result = check_file(path, recover=False)  # the reader of `takead data check`: a verdict, never a traceback
+    assert result.ok or result.error
 
 
 @functools.cache
