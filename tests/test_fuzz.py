@@ -18,7 +18,14 @@ from takead.config import ConfigError, LearnerConfig, ModelConfig, ObservationCo
 from takead.data.mcap_io import SampleWriter, check_file, read_samples
 from takead.data.schema import DataError, sample_schema
 from takead.errors import InputError
-from takead.policy.checkpoint import Checkpoint, CheckpointError, pack_checkpoint, unpack_checkpoint
+from takead.policy.checkpoint import (
+    Checkpoint,
+    CheckpointError,
+    load_checkpoint,
+    pack_checkpoint,
+    save_checkpoint,
+    unpack_checkpoint,
+)
 from takead.policy.model import DrivingModel
 from takead.presets import load_preset
 
@@ -150,4 +157,18 @@ def test_any_set_overrides_build_a_preset_or_a_config_error(items):
     try:
         load_preset("smoke", items)
     except ConfigError:
+        pass
+
+
+@BUDGET
+@given(key=st.sampled_from(["files", "version", "model", "observation", "policy", "meta", "format_version"]),
+       value=JSON)
+def test_a_checkpoint_directory_with_any_value_in_its_config_loads_or_is_refused(key, value, tmp_path_factory):
+    d = tmp_path_factory.mktemp("ckpt") / "c"
+    save_checkpoint(d, unpack_checkpoint(packed()))
+    doc = json.loads((d / "config.json").read_text())
+    (d / "config.json").write_text(json.dumps({**doc, key: value}))
+    try:
+        load_checkpoint(d)
+    except CheckpointError:
         pass

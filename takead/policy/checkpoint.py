@@ -87,7 +87,20 @@ def read_config(directory: str | Path) -> dict:
         raise CheckpointError(f"{path}: format is {doc.get('format') if isinstance(doc, dict) else doc!r}, expected {FORMAT!r}")
     if doc.get("format_version") != FORMAT_VERSION:
         raise CheckpointError(f"{path}: format_version {doc.get('format_version')!r}, this takead reads {FORMAT_VERSION}")
+    check_kinds(doc, str(path))
     return doc
+
+
+def check_kinds(doc: dict, where: str) -> None:
+    """The optional entries of a checkpoint config have the kind their readers expect."""
+    version = doc.get("version", 0)
+    if not isinstance(version, int) or isinstance(version, bool):
+        raise CheckpointError(f"{where}: version must be an integer, got {version!r}")
+    for key in ("files", "policy", "meta"):
+        if not isinstance(doc.get(key, {}), dict):
+            raise CheckpointError(f"{where}: {key} must be a JSON object, got {doc.get(key)!r:.60}")
+    if not all(isinstance(h, str) for h in doc.get("files", {}).values()):
+        raise CheckpointError(f"{where}: files must map each file name to its SHA-256 (a string)")
 
 
 def _load_tensors(path: Path, want_hash: str | None) -> dict[str, torch.Tensor]:
@@ -176,8 +189,7 @@ def unpack_checkpoint(blob: dict[str, bytes], device: str | torch.device = "cpu"
         raise CheckpointError(f"packed checkpoint: unreadable ({type(exc).__name__}: {exc})") from None
     if not isinstance(doc, dict):
         raise CheckpointError(f"packed checkpoint: config must be a JSON object, got {type(doc).__name__}")
-    if not isinstance(doc.get("version", 0), int) or isinstance(doc.get("version"), bool):
-        raise CheckpointError(f"packed checkpoint: version must be an integer, got {doc.get('version')!r}")
+    check_kinds(doc, "packed checkpoint")
     if doc.get("format") != FORMAT or doc.get("format_version") != FORMAT_VERSION:
         raise CheckpointError(f"packed checkpoint: format {doc.get('format')!r} v{doc.get('format_version')!r}")
     try:
