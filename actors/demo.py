@@ -87,7 +87,7 @@ class DemoWorker:
             samples = rec.finish(log.dt)
             with tempfile.TemporaryDirectory() as tmp:
                 path = Path(tmp) / shard_name(spec)
-                with SampleWriter(path, self.schema, scene=self.scene) as writer:
+                with SampleWriter(path, self.schema, scene=self.scene, split=spec.split) as writer:
                     for arrays, m, scene in samples:
                         writer.write(arrays, m, int(round(m["time"] * 1e9)), scene=scene)
                 data = path.read_bytes()

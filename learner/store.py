@@ -38,6 +38,7 @@ from learner.rundir import round_name
 from takead.data import DataError, SampleSchema, SampleWriter, check_file, count_samples
 from takead.data.mcap_io import mcap_files
 from takead.io import atomic_path
+from takead.scenarios import split_of_seed
 
 
 @dataclass(frozen=True)
@@ -144,7 +145,7 @@ class ReplayStore:
             while (d / f"shard-{n:04d}.mcap").exists():
                 n += 1
             self._shard_path = d / f"shard-{n:04d}.mcap"
-            self._writer = SampleWriter(self._shard_path, self.schema, scene=True)
+            self._writer = SampleWriter(self._shard_path, self.schema, scene=True, split="train")  # rollouts drive train routes
             self._next_ns = 0
             self._writer_round = round_
         return self._writer
@@ -210,6 +211,9 @@ class ReplayStore:
         if not rec.discarded:
             if not seg.samples:
                 raise DataError(f"segment {seg.actor}/{seg.scenario}#{seg.seed}/{seg.index}: no samples")
+            if split_of_seed(seg.seed) != "train":  # its shards say "train": held-out routes never reach the store
+                raise DataError(f"segment {seg.actor}/{seg.scenario}#{seg.seed}/{seg.index}: route {seg.seed} is a "
+                                f"{split_of_seed(seg.seed)} route; the store keeps train routes only")
             # validate all first: a bad segment leaves nothing behind
             decoded = [self.schema.decode(data) for data in seg.samples]
             scenes = getattr(seg, "scenes", None) or [None] * len(seg.samples)

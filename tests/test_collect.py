@@ -14,10 +14,12 @@ from actors.takeover import TakeoverMonitor, discard_reason
 from learner.store import ReplayStore
 from takead.config import ConfigError, LearnerConfig, PolicyConfig, RolloutConfig, TakeoverConfig
 from takead.control import Control
-from takead.data import DataError
+from takead.data import DataError, read_samples
+from takead.data.mcap_io import mcap_files
 from takead.metrics import Infraction
 from takead.policy.checkpoint import load_checkpoint, weights_blob
 from takead.policy.dataset import load_samples
+from takead.scenarios import VAL_SEED_BASE
 
 
 def ctrl(steer: float = 0.0, throttle: float = 0.0, brake: float = 0.0) -> Control:
@@ -265,6 +267,8 @@ def test_store_refuses_a_bad_segment_and_keeps_what_it_has(worker_segments, tmp_
     bad = Segment(**{**good.__dict__, "index": 90, "samples": [good.samples[0], good.samples[0][:-8]]})
     with pytest.raises(DataError):
         store.add(bad)
+    with pytest.raises(DataError, match=rf"route {VAL_SEED_BASE} is a val route; the store keeps train routes only"):
+        store.add(Segment(**{**good.__dict__, "index": 92, "seed": VAL_SEED_BASE}))
     assert store.add(good)["duplicate"]  # resent (after a store restart): stored once
     store.add(Segment(**{**good.__dict__, "index": 91, "samples": [], "discarded": "collision_vehicle"}))
     st = store.stats()[1]
@@ -275,6 +279,9 @@ def test_store_refuses_a_bad_segment_and_keeps_what_it_has(worker_segments, tmp_
     rounds_of = lambda files: sorted({int(f.split("round-")[1].split("/")[0]) for f in files if "round-" in f})  # noqa: E731
     assert rounds_of(store.dagger_sources(2).rollouts) == [1, 2]  # DAgger: all so far
     assert rounds_of(store.simpo_sources(2)) == [2] and rounds_of(store.dagger_sources(3).rollouts) == [1, 2, 3]  # SimPO
+    store.close()
+    shards = [f for src in store.dagger_sources(3).rollouts for f in mcap_files(src, recursive=True)]
+    assert shards and {s for f in shards for s in read_samples(f).splits.values()} == {"train"}  # recorded per shard
 
 
 @pytest.mark.ray

@@ -95,7 +95,7 @@ def test_noise_injected_demos_carry_the_experts_label_at_the_perturbed_state(tmp
 
 
 def test_test_split_demos_never_mix_with_train_demos_or_reach_training(tmp_path, capsys):
-    from takead.data import DataError
+    from takead.data import DataError, SampleWriter, read_samples
     from takead.policy.dataset import load_samples
 
     test_dir = tmp_path / "test-demos"
@@ -103,8 +103,18 @@ def test_test_split_demos_never_mix_with_train_demos_or_reach_training(tmp_path,
     capsys.readouterr()
     assert main(["demo", "--split", "train", "--samples", "20", "--workers", "1", "--out", str(test_dir), "--quiet"]) == 2
     assert "holds demonstrations of the test split" in capsys.readouterr().err
-    with pytest.raises(DataError, match="a test route: training learns from train routes only"):
+    shards = sorted(test_dir.glob("*.mcap"))
+    assert {s for f in shards for s in read_samples(f).splits.values()} == {"test"}  # in the sample channel's metadata
+    with pytest.raises(DataError, match=r"\.mcap: a file of test-split routes \(its sample channel says so\)"):
         load_samples(test_dir, train_only=True)
+    old = read_samples(shards[0])  # a file written before the split was recorded: each sample's seed says it
+    (tmp_path / "older").mkdir()
+    with SampleWriter(tmp_path / "older" / "x.mcap", old.schema, scene=False) as w:
+        for i, m in enumerate(old.meta):
+            w.write({k: v[i] for k, v in old.arrays.items()}, m, i)
+    assert not read_samples(tmp_path / "older" / "x.mcap").splits
+    with pytest.raises(DataError, match="a test route: training learns from train routes only"):
+        load_samples(tmp_path / "older", train_only=True)
     assert len(load_samples(test_dir)) >= 20  # read as data, they load; only training refuses them
     assert main(["pretrain", "--data", str(test_dir), "--out", str(tmp_path / "ckpt"), "--preset", "smoke",
                  "--quiet"]) == 2

@@ -15,7 +15,7 @@ import json
 import os
 from collections import Counter
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -55,7 +55,9 @@ class SampleWriter:
     """
 
     def __init__(self, path: PathLike, schema: SampleSchema, scene: bool = True, chunk_size: int = 1 << 20,
-                 scalars: bool = True):
+                 scalars: bool = True, split: str | None = None):
+        """``split``: the split of every route the file will hold (``train``, ``val``, ``test``),
+        recorded in the sample channel's metadata so that readers can refuse a file of the wrong one."""
         self.path = str(path)
         self.schema = schema
         self.messages = 0  # on every channel
@@ -65,7 +67,8 @@ class SampleWriter:
         self._writer.start(profile="", library="takead")
         sid = self._writer.register_schema(SCHEMA_NAME, SCHEMA_ENCODING, schema.to_json())
         self._sample_channel = self._writer.register_channel(
-            SAMPLE_TOPIC, MESSAGE_ENCODING, sid, metadata={"schema_version": str(VERSION)}
+            SAMPLE_TOPIC, MESSAGE_ENCODING, sid,
+            metadata={"schema_version": str(VERSION), **({"split": split} if split else {})},
         )
         self._scene_channel = self._scalars_channel = None
         if scene:
@@ -155,6 +158,8 @@ class SampleBatch:
     arrays: dict[str, np.ndarray]
     meta: list[dict]
     schema: SampleSchema
+    splits: dict[str, str] = field(default_factory=dict)
+    """Each file read → the split its sample channel records (files written before it: absent)."""
 
     def __len__(self) -> int:
         return len(self.meta)
@@ -233,7 +238,8 @@ class _Opened:
             arrays, meta = self.schema.decode_many(payloads, fields)
         except DataError as exc:
             raise DataError(f"{self.path}: {exc}; {_hint(self.path)}") from None
-        return SampleBatch(arrays, meta, self.schema)
+        split = self.channel.metadata.get("split")
+        return SampleBatch(arrays, meta, self.schema, {self.path: split} if split else {})
 
 
 def read_samples(path: PathLike, fields: list[str] | None = None) -> SampleBatch:
@@ -264,7 +270,8 @@ def read_dir(directory: PathLike, fields: list[str] | None = None) -> SampleBatc
         if b.schema != first.schema:
             raise DataError(f"{f}: its sample schema differs from that of {first_file}")
     arrays = {k: np.concatenate([b.arrays[k] for _, b in batches]) for k in first.arrays}
-    return SampleBatch(arrays, [m for _, b in batches for m in b.meta], first.schema)
+    return SampleBatch(arrays, [m for _, b in batches for m in b.meta], first.schema,
+                       {f: s for _, b in batches for f, s in b.splits.items()})
 
 
 def count_samples(path: PathLike) -> int:

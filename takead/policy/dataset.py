@@ -16,7 +16,7 @@ from torch import Tensor
 
 from takead.config import ModelConfig
 from takead.control import N_BRAKE, N_STEER, N_THROTTLE
-from takead.data import DataError, read_dir, read_samples
+from takead.data import DataError, SampleBatch, read_dir, read_samples
 from takead.data.schema import OBS_KEYS
 from takead.scenarios import split_of_seed
 
@@ -113,8 +113,12 @@ def _check_finite(arrays: dict[str, np.ndarray], meta: list[dict], where: str) -
                             f"(scenario {m.get('scenario')}, seed {m.get('seed')}, step {m.get('step')})")
 
 
-def _check_train(meta: list[dict], where: str) -> None:
-    for m in meta:
+def _check_train(batch: SampleBatch, where: str) -> None:
+    for path, split in batch.splits.items():
+        if split != "train":
+            raise DataError(f"{path}: a file of {split}-split routes (its sample channel says so): training learns "
+                            "from train routes only (record demos with --split train into their own directory)")
+    for m in batch.meta:
         seed = int(m.get("seed", 0))
         if split_of_seed(seed) != "train":
             raise DataError(f"{where}: a sample of {m.get('scenario', '?')} route {seed}, a {split_of_seed(seed)} route: "
@@ -145,7 +149,7 @@ def load_samples(*sources: str | Path, max_samples: int = 0, with_versions: bool
         batch = read_dir(src, fields) if Path(src).is_dir() else read_samples(src, fields)
         _check_finite(batch.arrays, batch.meta, str(src))
         if train_only:
-            _check_train(batch.meta, str(src))
+            _check_train(batch, str(src))
         for k in fields:
             data[k].append(batch.arrays[k])
         routes += [(m.get("scenario", "?"), int(m.get("seed", -1))) for m in batch.meta]
