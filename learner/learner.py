@@ -141,7 +141,7 @@ class Learner:
         """KL of the enabled branches to the expert, for one batch."""
         cfg = self.cfg
         # the perception heads take no part in post-optimisation
-        out = self.model(batch.obs, heads=False, split_queries=self.cfg.split_queries)
+        out = self.model(batch.obs, heads=False, split_queries=cfg.split_queries)
         total, m = 0.0, {}
         if cfg.trajectory:
             target, nearest = vocab_targets(batch.plan, self.model.vocab, cfg.target_temperature)
@@ -159,7 +159,7 @@ class Learner:
         ``simpo_rejected=recorded``, the policy's choice when the sample was collected."""
         cfg = self.cfg
         # the perception heads take no part in post-optimisation
-        out = self.model(batch.obs, heads=False, split_queries=self.cfg.split_queries)
+        out = self.model(batch.obs, heads=False, split_queries=cfg.split_queries)
         total, m = out.traj_logits.sum() * 0.0, {}
         for name, lp, y, rejected in self._heads(out, batch):
             loss, mh = simpo_loss(lp, y, cfg.beta, cfg.gamma, self._pairs(lp, y, rejected), rejected, cfg.simpo_anchor)

@@ -312,7 +312,7 @@ class LearnerConfig:
     bit-reproducible for the same stored samples, config, seed and thread count."""
     split_queries: bool = True
     """Project each branch's shared queries and their per-sample command part apart in training
-    (``DrivingModel.forward(split_queries=True)``): the same outputs up to float rounding, ~1.4x
+    (``DrivingModel.forward(split_queries=True)``): the same outputs up to float rounding, ~1.1x
     the samples/s of the reference route (``false``, the learner before it; kept for the benchmark)."""
 
     def __post_init__(self) -> None:
@@ -559,7 +559,7 @@ class PretrainConfig:
     """torch CPU threads (0 = torch's default)."""
     split_queries: bool = True
     """Project each branch's shared queries and their per-sample command part apart in training
-    (``DrivingModel.forward(split_queries=True)``): the same outputs up to float rounding, ~1.4x
+    (``DrivingModel.forward(split_queries=True)``): the same outputs up to float rounding, ~1.1x
     the samples/s of the reference route (``false``, the learner before it; kept for the benchmark)."""
 
     def __post_init__(self) -> None:

@@ -94,13 +94,12 @@ class Fuse(nn.Module):
         self.norm_agt, self.norm_map = nn.LayerNorm(d), nn.LayerNorm(d)
         self.head = mlp(2 * d, cfg.ffn, 1)
 
-    def forward(self, q: Tensor | tuple[Tensor, Tensor], agents: Tensor, agent_pad: Tensor, lanes: Tensor,
-                lane_pad: Tensor) -> Tensor:
-        """``q``: the queries (B, Q, d), or the pair (shared (Q, d), per sample (B, d)) they are the
-        sum of — the same result by a cheaper route (:func:`_split_attention`; training takes it)."""
-        if isinstance(q, tuple):
-            base, add = q
-            q = base[None] + add[:, None]
+    def forward(self, base: Tensor, add: Tensor, agents: Tensor, agent_pad: Tensor, lanes: Tensor, lane_pad: Tensor,
+                split: bool = False) -> Tensor:
+        """Queries ``base[None] + add[:, None]`` (shared (Q, d) + per sample (B, d)); ``split``: the
+        same result by a cheaper route (:func:`_split_attention`; training takes it)."""
+        q = base[None] + add[:, None]
+        if split:
             a = _split_attention(self.agt, base, add, agents, agent_pad)
             m = _split_attention(self.map, base, add, lanes, lane_pad)
         else:
@@ -184,7 +183,7 @@ class DrivingModel(nn.Module):
         ``traj_pos``: :meth:`traj_positions` computed before for these weights. Neither changes the
         branches' outputs by a bit. ``split_queries``: project each branch's shared queries and its
         per-sample command part apart (:func:`_split_attention`) — the same outputs up to float
-        rounding, a training step ~1.4x faster; inference keeps the reference route, so that its
+        rounding, ~1.1x the training samples/s (`python -m benchmarks.learner`); inference keeps the reference route, so that its
         decisions stay bit-identical to those recorded before."""
         cfg = self.cfg
         a_tok, a_pad, m_tok, m_pad = self.encode(obs)
@@ -199,10 +198,8 @@ class DrivingModel(nn.Module):
         cmd = obs["command"]
         # trajectory branch
         pos = self.traj_positions() if traj_pos is None else traj_pos  # (K, d)
-        q = (self.traj_embed + pos, self.traj_cmd(cmd))
-        traj_logits = self.traj_fuse(q if split_queries else q[0][None] + q[1][:, None], a_tok, a_pad, m_tok, m_pad)
+        traj_logits = self.traj_fuse(self.traj_embed + pos, self.traj_cmd(cmd), a_tok, a_pad, m_tok, m_pad, split_queries)
         # control branch
-        qc = (self.ctrl_embed, self.ctrl_cmd(cmd))
-        logits = self.ctrl_fuse(qc if split_queries else qc[0][None] + qc[1][:, None], a_tok, a_pad, m_tok, m_pad)
+        logits = self.ctrl_fuse(self.ctrl_embed, self.ctrl_cmd(cmd), a_tok, a_pad, m_tok, m_pad, split_queries)
         ctrl = tuple(torch.split(logits, CONTROL_GROUPS, dim=-1))
         return ModelOutput(traj_logits, ctrl, det, pred, pred_logits)
