@@ -27,6 +27,7 @@ from takead.config import LearnerConfig, ObservationConfig
 from takead.policy.checkpoint import Checkpoint, pack_checkpoint, unpack_checkpoint
 from takead.policy.dataset import synthetic_samples
 from takead.policy.model import DrivingModel
+from takead.policy.parallel import layout
 from takead.policy.vocab import Vocabulary
 from takead.presets import load_preset
 from takead.runtime import init_ray
@@ -76,21 +77,40 @@ def section(preset_name: str = "default", samples: int = 4096, repeats: int = 3,
         torch.manual_seed(seed)
         return DrivingModel(mcfg, vocab)
 
-    previous = LearnerConfig(**{**cfg.__dict__, "split_queries": False})  # the learner before the split route
-    figs = {(stage, who): Figure() for stage in ("dagger", "simpo") for who in ("ours", "bare", "previous")}
-    for rep in range(repeats + 1):  # the first round warms up
-        for stage in ("dagger", "simpo"):
-            learner = Learner(Checkpoint(fresh(rep), ObservationConfig()), cfg)
-            ours = getattr(learner, stage)(data)["samples_per_s"]
-            ref = Learner(Checkpoint(fresh(rep), ObservationConfig()), cfg)  # its loss code on the bare model
-            bare = bare_loop(ref.model, batches, getattr(ref, f"{stage}_loss"),
-                             cfg.dagger_lr if stage == "dagger" else cfg.simpo_lr)
-            before = getattr(Learner(Checkpoint(fresh(rep), ObservationConfig()), previous), stage)(data)["samples_per_s"]
-            if rep:
-                figs[stage, "ours"].add(ours)
-                figs[stage, "bare"].add(bare)
-                figs[stage, "previous"].add(before)
-        log(f"  learner repeat {rep}/{repeats}: dagger {ours:.0f} samples/s")
+    threads = torch.get_num_threads()
+    processes, own_threads = layout(cfg.processes, threads, torch.device("cpu"))
+    # the learner before this issue: the reference query route, one process with every thread
+    previous = LearnerConfig(**{**cfg.__dict__, "split_queries": False})
+    who = ("ours", "bare", "previous", "processes")
+    figs = {(stage, w): Figure() for stage in ("dagger", "simpo") for w in who}
+    # data-parallel over one process per thread (learner.processes = 0), started once as a run's is
+    par = Learner(Checkpoint(fresh(0), ObservationConfig()), cfg, processes=threads) if threads > 1 else None
+    try:
+        for rep in range(repeats + 1):  # the first round warms up
+            for stage in ("dagger", "simpo"):
+                torch.set_num_threads(own_threads)
+                with Learner(Checkpoint(fresh(rep), ObservationConfig()), cfg, processes=processes) as ours:
+                    rate = getattr(ours, stage)(data)["samples_per_s"]
+                torch.set_num_threads(threads)
+                ref = Learner(Checkpoint(fresh(rep), ObservationConfig()), cfg)  # its loss code on the bare model
+                bare = bare_loop(ref.model, batches, getattr(ref, f"{stage}_loss"),
+                                 cfg.dagger_lr if stage == "dagger" else cfg.simpo_lr)
+                before = getattr(Learner(Checkpoint(fresh(rep), ObservationConfig()), previous), stage)(data)
+                if par is not None:
+                    torch.set_num_threads(1)
+                    spread = getattr(par, stage)(data)["samples_per_s"]
+                    torch.set_num_threads(threads)
+                if rep:
+                    figs[stage, "ours"].add(rate)
+                    figs[stage, "bare"].add(bare)
+                    figs[stage, "previous"].add(before["samples_per_s"])
+                    if par is not None:
+                        figs[stage, "processes"].add(spread)
+            log(f"  learner repeat {rep}/{repeats}: dagger {rate:.0f} samples/s")
+    finally:
+        if par is not None:
+            par.close()
+        torch.set_num_threads(threads)
     rows, targets = [], []
     for stage in ("dagger", "simpo"):
         r = ratios(figs[stage, "ours"], figs[stage, "bare"])
@@ -100,10 +120,21 @@ def section(preset_name: str = "default", samples: int = 4096, repeats: int = 3,
         targets.append(Target(f"learner {stage} ÷ bare PyTorch loop", "≥ 0.90", r.median, r.median >= 0.9))
         targets.append(Target(f"learner {stage} samples/s ÷ the previous learner (same run)", "≥ 2.0",
                               gain.median, gain.median >= 2.0))
-    prof = profile_dagger(preset_name, steps=3, threads=torch.get_num_threads(), samples=min(samples, 1024))
-    share = prof["gflops"] / prof["peak_gflops"]
-    rows.append(["dagger step: GFLOP/s (profiler-counted) ÷ a dense matmul's", f"{prof['gflops']:.1f}",
-                 f"{prof['peak_gflops']:.1f}", f"{share:.2f}", "—", "—"])
+    if par is not None:
+        for stage in ("dagger", "simpo"):
+            vs_ours = ratios(figs[stage, "processes"], figs[stage, "ours"])
+            rows.append([f"{stage} over {threads} processes x 1 thread (samples/s; ÷ ours in the bare columns)",
+                         figs[stage, "processes"].fmt(0), figs[stage, "ours"].fmt(0), vs_ours.fmt(2),
+                         figs[stage, "previous"].fmt(0), ratios(figs[stage, "processes"], figs[stage, "previous"]).fmt(2)])
+            targets.append(Target(f"learner {stage} over {threads} processes ÷ in one process (reported)", "reported",
+                                  vs_ours.median, True))
+    # FLOP per sample counted by the profiler in one process; achieved = that × the learner's samples/s,
+    # against a dense matmul on every thread of the machine (what the learner's processes share)
+    prof = profile_dagger(preset_name, steps=3, threads=threads, samples=min(samples, 1024))
+    achieved = prof["gflop_per_step"] / prof["batch"] * figs["dagger", "ours"].median
+    share = achieved / prof["peak_gflops"]
+    rows.append([f"dagger step: GFLOP/s (profiler-counted FLOP × samples/s) ÷ a dense matmul's ({threads} threads)",
+                 f"{achieved:.1f}", f"{prof['peak_gflops']:.1f}", f"{share:.2f}", "—", "—"])
     targets.append(Target("learner GFLOP/s ÷ matmul peak (reported)", "reported", share, True))
     init_ray(num_cpus=32)  # logical: the weight-holding actors are idle but for the load
     ckpt = Checkpoint(fresh(0), ObservationConfig())
@@ -126,12 +157,15 @@ def section(preset_name: str = "default", samples: int = 4096, repeats: int = 3,
     return Section(
         "Learner and weight broadcast",
         f"Preset `{preset_name}` model ({sum(q.numel() for q in ckpt.model.parameters()):,} parameters), "
-        f"{samples} synthetic samples, batch {cfg.batch_size}, one epoch per figure, torch threads "
-        f"{torch.get_num_threads()}. Ours = `Learner.dagger` / `Learner.simpo` (shuffled gathers, losses, "
-        "clipping, LR schedule, metrics, version lag); bare = the same loss functions over batches sliced "
-        "beforehand, backward, AdamW; previous = `Learner` with `learner.split_queries=false` (the reference "
-        "query route, the learner before it). Broadcast = one `ray.put` of the safetensors weights, then every actor "
-        "loading it into its `PolicyNet`, until all acknowledge.",
+        f"{samples} synthetic samples, batch {cfg.batch_size}, one epoch per figure. Ours = `Learner.dagger` / "
+        f"`Learner.simpo` as the preset runs them ({processes} process(es) of {own_threads} torch thread(s): "
+        "`learner.processes`; shuffled gathers, losses, clipping, LR schedule, metrics, version lag); bare = the "
+        f"same loss functions over batches sliced beforehand, backward, AdamW, in one process of {threads} "
+        "thread(s); previous = `Learner` with `learner.split_queries=false` in one process of "
+        f"{threads} thread(s) (the learner before this issue); processes = ours over {threads} data-parallel "
+        "processes of one thread each (`learner.processes=0`, `takead/policy/parallel.py`). Broadcast = one "
+        "`ray.put` of the safetensors weights, then every actor loading it into its `PolicyNet`, until all "
+        "acknowledge.",
         ["what", "ours", "bare", "ours ÷ bare", "previous", "ours ÷ previous"], rows, targets)
 
 

@@ -20,6 +20,7 @@ import json
 import math
 import time
 from collections import defaultdict
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -32,15 +33,20 @@ from takead.io import atomic_path, write_json
 from takead.losses import control_kl, simpo_loss, trajectory_kl
 from takead.policy.checkpoint import Checkpoint, save_checkpoint, weights_blob
 from takead.policy.dataset import KINDS, SampleTensors, balance_weights, load_samples, vocab_targets
-from takead.policy.model import control_log_probs, trajectory_log_probs
+from takead.policy.model import ModelOutput, control_log_probs, trajectory_log_probs
+from takead.policy.parallel import gradients
 from takead.policy.train import resolve_device
 
 
 class Learner:
-    def __init__(self, ckpt: Checkpoint, cfg: LearnerConfig, writer=None):
+    """``processes`` > 1: every step's gradient over that many local processes
+    (:mod:`takead.policy.parallel`; the caller sets this one's torch threads); :meth:`close` stops them."""
+
+    def __init__(self, ckpt: Checkpoint, cfg: LearnerConfig, writer=None, processes: int = 1):
         self.cfg, self.writer = cfg, writer
         self.device = resolve_device(cfg.device)
         self.model = ckpt.model.to(self.device)
+        self.grads = gradients(self.model, processes if self.device.type == "cpu" else 1)
         self.version = ckpt.version
         self.opt = torch.optim.AdamW(self.model.parameters(), lr=cfg.dagger_lr, weight_decay=cfg.weight_decay)
         self.simpo_opt = self.opt if cfg.simpo_optimizer == "shared" else \
@@ -110,11 +116,10 @@ class Learner:
             for g in opt.param_groups:
                 g["lr"] = self._lr(lr, k, total)
             batch = data.batch(idx, self.device)
-            loss, m = loss_fn(batch)
-            m["lr"] = opt.param_groups[0]["lr"]
             opt.zero_grad(set_to_none=True)
+            loss, m = self.grads.backward(batch.obs, partial(loss_fn, batch), False, self.cfg.split_queries)
+            m["lr"] = opt.param_groups[0]["lr"]
             if loss.requires_grad:
-                loss.backward()
                 if self.cfg.grad_clip:
                     torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.cfg.grad_clip)
                 opt.step()
@@ -137,11 +142,15 @@ class Learner:
         out["samples"] = n
         return out
 
-    def dagger_loss(self, batch) -> tuple[torch.Tensor, dict]:
-        """KL of the enabled branches to the expert, for one batch."""
-        cfg = self.cfg
+    def _forward(self, batch) -> ModelOutput:
         # the perception heads take no part in post-optimisation
-        out = self.model(batch.obs, heads=False, split_queries=cfg.split_queries)
+        return self.model(batch.obs, heads=False, split_queries=self.cfg.split_queries)
+
+    def dagger_loss(self, batch, out: ModelOutput | None = None) -> tuple[torch.Tensor, dict]:
+        """KL of the enabled branches to the expert, for one batch (``out``: the model's output
+        for it, when the caller has it)."""
+        cfg = self.cfg
+        out = self._forward(batch) if out is None else out
         total, m = 0.0, {}
         if cfg.trajectory:
             target, nearest = vocab_targets(batch.plan, self.model.vocab, cfg.target_temperature)
@@ -153,13 +162,12 @@ class Learner:
         m["loss"] = float(total.item())
         return total, m
 
-    def simpo_loss(self, batch) -> tuple[torch.Tensor, dict]:
+    def simpo_loss(self, batch, out: ModelOutput | None = None) -> tuple[torch.Tensor, dict]:
         """The preference loss of the enabled branches, for one batch: y_w = the expert's choice
         (the entry nearest its plan; its bins), y_l = the current argmax or, with
         ``simpo_rejected=recorded``, the policy's choice when the sample was collected."""
         cfg = self.cfg
-        # the perception heads take no part in post-optimisation
-        out = self.model(batch.obs, heads=False, split_queries=cfg.split_queries)
+        out = self._forward(batch) if out is None else out
         total, m = out.traj_logits.sum() * 0.0, {}
         for name, lp, y, rejected in self._heads(out, batch):
             loss, mh = simpo_loss(lp, y, cfg.beta, cfg.gamma, self._pairs(lp, y, rejected), rejected, cfg.simpo_anchor)
@@ -203,7 +211,7 @@ class Learner:
         sums: dict[str, float] = defaultdict(float)
         for i in range(0, len(data), 256):
             batch = data.batch(np.arange(i, min(i + 256, len(data))), self.device)
-            out = self.model(batch.obs, heads=False, split_queries=self.cfg.split_queries)
+            out = self._forward(batch)
             for name, lp, y, rejected in self._heads(out, batch):
                 _, m = simpo_loss(lp, y, self.cfg.beta, self.cfg.gamma, rejected=rejected)
                 sums[f"{name}/agree"] += m["argmax_agree"] * len(y)
@@ -246,6 +254,16 @@ class Learner:
         if cfg.blend < 1:
             out["blend"] = self.blend_with_start()
         return out
+
+    def close(self) -> None:
+        """Stop the gradient processes (none with ``processes`` = 1)."""
+        self.grads.close()
+
+    def __enter__(self) -> Learner:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
     def publish(self) -> tuple[int, bytes]:
         """The next version's weights, ``(version, safetensors bytes)``, for one ``ray.put``."""

@@ -495,6 +495,7 @@ class RayServices:
         handle = start_learner(ray.put(pack_checkpoint(ckpt)), cfg, tensorboard, state_dir)
         try:
             yield Remote(handle)
+            ray.get(handle.close.remote())  # its gradient processes stop (killed with it otherwise: they see it go)
         finally:
             ray.kill(handle)
 

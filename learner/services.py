@@ -36,7 +36,8 @@ from learner.store import DaggerSources, ReplayStore
 from takead.config import LearnerConfig, ModelConfig, PretrainConfig
 from takead.data import SampleSchema
 from takead.policy.checkpoint import Checkpoint
-from takead.policy.train import pretrain_checkpoint
+from takead.policy.parallel import layout
+from takead.policy.train import pretrain_checkpoint, resolve_device
 from takead.progress import progress_lines
 from takead.workers import PoolFactory, local_pool
 
@@ -87,20 +88,22 @@ def learner_threads(cfg: LearnerConfig) -> int:
 
 
 class RoundLearner:
-    """A :class:`~learner.learner.Learner` set up as every round's is: ``threads`` torch threads,
+    """A :class:`~learner.learner.Learner` set up as every round's is: ``threads`` torch threads
+    (or that many processes of one thread each: ``learner.processes``),
     deterministic algorithms (with the fixed sample order: bit-reproducible), TensorBoard if asked,
     the optimiser/RNG state of ``state_dir`` if given; it checkpoints with ``ckpt``'s observation
     and driving configs."""
 
     def __init__(self, ckpt: Checkpoint, cfg: LearnerConfig, threads: int, tensorboard: str | None = None,
                  state_dir: str | None = None, progress: Callable | None = None):
-        torch.set_num_threads(threads)
+        self.processes, self.threads = layout(cfg.processes, threads, resolve_device(cfg.device))
+        torch.set_num_threads(self.threads)
         torch.use_deterministic_algorithms(True)
-        self.ckpt, self.threads, self.progress = ckpt, threads, progress
+        self.ckpt, self.progress = ckpt, progress
         self.writer = None
         if tensorboard:
             self.writer = SummaryWriter(tensorboard)
-        self.learner = Learner(ckpt, cfg, self.writer)
+        self.learner = Learner(ckpt, cfg, self.writer, self.processes)
         if state_dir:
             self.learner.load_state(state_dir)
 
@@ -108,7 +111,7 @@ class RoundLearner:
         out = self.learner.train_round(dagger_sources, simpo_sources, self.progress)
         for m in out.values():
             if "samples_per_s" in m:
-                m["threads"] = self.threads
+                m["threads"], m["processes"] = self.threads, self.processes
         return out
 
     def checkpoint(self, directory: str, meta: dict) -> int:
@@ -116,6 +119,7 @@ class RoundLearner:
         return self.learner.checkpoint(directory, self.ckpt.observation, self.ckpt.policy, meta)
 
     def close(self) -> None:
+        self.learner.close()
         if self.writer is not None:
             self.writer.close()
 

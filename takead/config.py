@@ -309,7 +309,14 @@ class LearnerConfig:
     seed: Count = 0
     threads: Count = 0
     """Torch threads of the learner on the CPU (0 = one per CPU of its node). Learning is
-    bit-reproducible for the same stored samples, config, seed and thread count."""
+    bit-reproducible for the same stored samples, config, seed and thread and process counts."""
+    processes: Count = 1
+    """Data-parallel training processes on the CPU (:mod:`takead.policy.parallel`): each batch split
+    across them, one torch thread each, the gradient summed; the same step up to float rounding.
+    0 = one per thread it would have (``threads``, else one per CPU); 1 = one process with
+    ``threads`` torch threads (the default: on the 2-vCPU machine it was measured on, 2 processes
+    gave 0.84-1.04x the samples/s of 1 process with 2 threads, ``python -m benchmarks.learner``,
+    which measures it on yours). A GPU learner runs in one process."""
     split_queries: bool = True
     """Project each branch's shared queries and their per-sample command part apart in training
     (``DrivingModel.forward(split_queries=True)``): the same outputs up to float rounding, ~1.1x
@@ -393,12 +400,15 @@ class ModelConfig:
         check_field(self.d_model % self.heads == 0, "ModelConfig", "heads", self.heads,
                     f"must divide d_model = {self.d_model}")
 
-    def check_observation(self, shapes: dict[str, tuple]) -> None:
-        """Refuse observation shapes that this model was not built for, naming the field."""
-        want = {"agents": (self.n_agents, self.agent_features), "lanes": (self.n_lanes, self.lane_points, 2),
+    def observation_shapes(self) -> dict[str, tuple[int, ...]]:
+        """Each observation array's shape per sample, as this model reads it."""
+        return {"agents": (self.n_agents, self.agent_features), "lanes": (self.n_lanes, self.lane_points, 2),
                 "lane_attrs": (self.n_lanes, self.lane_features), "ego": (self.ego_features,),
                 "command": (self.commands,)}
-        for k, shape in want.items():
+
+    def check_observation(self, shapes: dict[str, tuple]) -> None:
+        """Refuse observation shapes that this model was not built for, naming the field."""
+        for k, shape in self.observation_shapes().items():
             got = tuple(shapes.get(k, ()))
             if got != shape:
                 raise ConfigError(f"observation {k!r} has shape {got}, the model expects {shape}")
@@ -557,6 +567,13 @@ class PretrainConfig:
     """``auto`` (a GPU when present, else CPU), ``cpu``, ``cuda``, ``cuda:1`` ..."""
     threads: Count = 0
     """torch CPU threads (0 = torch's default)."""
+    processes: Count = 1
+    """Data-parallel training processes on the CPU (:mod:`takead.policy.parallel`): each batch split
+    across them, one torch thread each, the gradient summed; the same step up to float rounding.
+    0 = one per thread it would have (``threads``, else one per CPU); 1 = one process with
+    ``threads`` torch threads (the default: on the 2-vCPU machine it was measured on, 2 processes
+    gave 0.84-1.04x the samples/s of 1 process with 2 threads, ``python -m benchmarks.learner``,
+    which measures it on yours). A GPU learner runs in one process."""
     split_queries: bool = True
     """Project each branch's shared queries and their per-sample command part apart in training
     (``DrivingModel.forward(split_queries=True)``): the same outputs up to float rounding, ~1.1x

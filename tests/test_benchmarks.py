@@ -64,11 +64,17 @@ def test_store_section_measures_real_segments(tiny_ckpt):
 
 @pytest.mark.e2e  # a whole benchmark section on Ray, as `python -m benchmarks --quick` runs it
 def test_learner_and_evaluation_sections(tiny_ckpt, ray_local):
+    import torch
+
     from benchmarks.evaluation import section as evaluation
     from benchmarks.learner import section as learner
 
+    n = torch.get_num_threads()
     s = learner("smoke", samples=128, repeats=1, actors=(2,), log=lambda m: None)
-    assert [r[0].split(" (")[0].split(":")[0] for r in s.rows] == ["dagger", "simpo", "dagger step", "broadcast to 2 actors"]
+    spread = [f"{stage} over {n} processes x 1 thread" for stage in ("dagger", "simpo")] if n > 1 else []
+    assert [r[0].split(" (")[0].split(":")[0] for r in s.rows] == ["dagger", "simpo", *spread, "dagger step",
+                                                                   "broadcast to 2 actors"]
+    assert all(float(r[1].split()[0]) > 0 and float(r[3].split()[0]) > 0 for r in s.rows[2:2 + len(spread)])
     assert {t.what for t in s.targets} >= {"learner dagger ÷ bare PyTorch loop", "broadcast to 2 actors (s)",
                                            "learner dagger samples/s ÷ the previous learner (same run)",
                                            "learner GFLOP/s ÷ matmul peak (reported)"}

@@ -12,6 +12,7 @@ import math
 import time
 from collections import defaultdict
 from collections.abc import Callable
+from functools import partial
 
 import numpy as np
 import torch
@@ -22,6 +23,7 @@ from takead.losses import control_kl, detection_loss, prediction_loss, trajector
 from takead.policy.checkpoint import Checkpoint, save_checkpoint
 from takead.policy.dataset import Batch, SampleTensors, balance_weights, load_samples, vocab_targets
 from takead.policy.model import DrivingModel, ModelOutput, trajectory_log_probs
+from takead.policy.parallel import LocalGradients, ParallelGradients, gradients, layout
 from takead.policy.vocab import Vocabulary
 from takead.progress import ProgressFn
 
@@ -88,8 +90,11 @@ def validate(model: DrivingModel, data: SampleTensors, cfg: PretrainConfig, devi
 
 
 def train_stage(model: DrivingModel, train: SampleTensors, stage: str, cfg: PretrainConfig, device: torch.device,
-                rng: np.random.Generator, progress: ProgressFn | None = None, writer=None, global_step: int = 0) -> int:
-    """One stage; returns the global step count after it."""
+                rng: np.random.Generator, progress: ProgressFn | None = None, writer=None, global_step: int = 0,
+                grads: LocalGradients | ParallelGradients | None = None) -> int:
+    """One stage; returns the global step count after it. ``grads``: how each step's gradient is
+    computed (:mod:`takead.policy.parallel`; None: in this process)."""
+    grads = grads or LocalGradients(model)
     epochs = cfg.epochs(stage)
     steps = epochs * math.ceil(len(train) / cfg.batch_size)
     if steps == 0:
@@ -100,9 +105,9 @@ def train_stage(model: DrivingModel, train: SampleTensors, stage: str, cfg: Pret
     step, t0, seen = 0, time.perf_counter(), 0
     for _ in range(epochs):
         for batch in train.batches(cfg.batch_size, device, rng=rng):
-            loss, metrics = stage_loss(model, batch, stage, cfg)
             opt.zero_grad(set_to_none=True)
-            loss.backward()
+            loss, metrics = grads.backward(batch.obs, partial(stage_loss, model, batch, stage, cfg), True,
+                                           cfg.split_queries)
             if cfg.grad_clip:
                 torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
             opt.step()
@@ -130,9 +135,9 @@ def pretrain(data: SampleTensors, model_cfg: ModelConfig, cfg: PretrainConfig, p
     CPU) and a report: sizes, per-stage validation metrics, wall times."""
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
-    if cfg.threads:
-        torch.set_num_threads(cfg.threads)
     device = resolve_device(cfg.device)
+    processes, threads = layout(cfg.processes, cfg.threads or torch.get_num_threads(), device)
+    torch.set_num_threads(threads)
     model_cfg.check_observation(data.obs_shapes)
     train, val = data.split(cfg.val_fraction, cfg.seed)
     if cfg.balance:
@@ -144,19 +149,24 @@ def pretrain(data: SampleTensors, model_cfg: ModelConfig, cfg: PretrainConfig, p
     report = {"device": str(device), "train_samples": len(train), "val_samples": len(val),
               "train_routes": len(set(train.routes)), "val_routes": len(set(val.routes)),
               "parameters": sum(p.numel() for p in model.parameters()), "stages": {}}
+    report.update(processes=processes, threads=threads)
     step = 0
-    for stage in STAGES:
-        t = time.perf_counter()
-        step = train_stage(model, train, stage, cfg, device, rng, progress, writer, step)
-        wall = time.perf_counter() - t
-        metrics = validate(model, val, cfg, device) if len(val) else {}
-        if writer is not None:
-            for k, v in metrics.items():
-                writer.add_scalar(f"val/{k}", v, step)
-        report["stages"][stage] = {"epochs": cfg.epochs(stage), "seconds": round(wall, 1), "val": metrics}
-        log(f"{stage}: {cfg.epochs(stage)} epoch(s) in {wall:.0f} s; val " +
-            ", ".join(f"{k} {v:.3f}" for k, v in metrics.items() if k in ("loss", "traj/acc", "l2/mean", "ctrl/steer_acc",
-                                                                           "det/pos_err_m", "pred/minade_m")))
+    grads = gradients(model, processes)
+    try:
+        for stage in STAGES:
+            t = time.perf_counter()
+            step = train_stage(model, train, stage, cfg, device, rng, progress, writer, step, grads)
+            wall = time.perf_counter() - t
+            metrics = validate(model, val, cfg, device) if len(val) else {}
+            if writer is not None:
+                for k, v in metrics.items():
+                    writer.add_scalar(f"val/{k}", v, step)
+            report["stages"][stage] = {"epochs": cfg.epochs(stage), "seconds": round(wall, 1), "val": metrics}
+            log(f"{stage}: {cfg.epochs(stage)} epoch(s) in {wall:.0f} s; val " +
+                ", ".join(f"{k} {v:.3f}" for k, v in metrics.items() if k in ("loss", "traj/acc", "l2/mean", "ctrl/steer_acc",
+                                                                               "det/pos_err_m", "pred/minade_m")))
+    finally:
+        grads.close()
     return model.cpu().eval(), report
 
 
