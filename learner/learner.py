@@ -39,14 +39,14 @@ from takead.policy.train import resolve_device
 
 
 class Learner:
-    """``processes`` > 1: every step's gradient over that many local processes
+    """``processes`` > 1: every step's gradient over that many local processes on the CPU
     (:mod:`takead.policy.parallel`; the caller sets this one's torch threads); :meth:`close` stops them."""
 
     def __init__(self, ckpt: Checkpoint, cfg: LearnerConfig, writer=None, processes: int = 1):
         self.cfg, self.writer = cfg, writer
         self.device = resolve_device(cfg.device)
         self.model = ckpt.model.to(self.device)
-        self.grads = gradients(self.model, processes if self.device.type == "cpu" else 1)
+        self.grads = gradients(self.model, processes)
         self.version = ckpt.version
         self.opt = torch.optim.AdamW(self.model.parameters(), lr=cfg.dagger_lr, weight_decay=cfg.weight_decay)
         self.simpo_opt = self.opt if cfg.simpo_optimizer == "shared" else \

@@ -239,7 +239,25 @@ class RolloutConfig:
 
 
 @dataclass(frozen=True)
-class LearnerConfig:
+class TrainingRoute:
+    """How a training step is computed, shared by pre-training and the learner: neither changes
+    what is learned beyond float rounding."""
+
+    processes: Count = 1
+    """Data-parallel training processes on the CPU (:mod:`takead.policy.parallel`): each batch split
+    across them, one torch thread each, the gradient summed; the same step up to float rounding.
+    0 = one per thread it would have (``threads``, else one per CPU); 1 = one process with
+    ``threads`` torch threads (the default: on the 2-vCPU machine it was measured on, 2 processes
+    gave 0.84-1.04x the samples/s of 1 process with 2 threads, ``python -m benchmarks.learner``,
+    which measures it on yours). On a GPU, training runs in one process."""
+    split_queries: bool = True
+    """Project each branch's shared queries and their per-sample command part apart in training
+    (``DrivingModel.forward(split_queries=True)``): the same outputs up to float rounding, ~1.1x
+    the samples/s of the reference route (``false``, the learner before it; kept for the benchmark)."""
+
+
+@dataclass(frozen=True)
+class LearnerConfig(TrainingRoute):
     """Post-optimisation per round (paper defaults; the presets tune them)."""
 
     dagger: bool = True
@@ -310,17 +328,6 @@ class LearnerConfig:
     threads: Count = 0
     """Torch threads of the learner on the CPU (0 = one per CPU of its node). Learning is
     bit-reproducible for the same stored samples, config, seed and thread and process counts."""
-    processes: Count = 1
-    """Data-parallel training processes on the CPU (:mod:`takead.policy.parallel`): each batch split
-    across them, one torch thread each, the gradient summed; the same step up to float rounding.
-    0 = one per thread it would have (``threads``, else one per CPU); 1 = one process with
-    ``threads`` torch threads (the default: on the 2-vCPU machine it was measured on, 2 processes
-    gave 0.84-1.04x the samples/s of 1 process with 2 threads, ``python -m benchmarks.learner``,
-    which measures it on yours). A GPU learner runs in one process."""
-    split_queries: bool = True
-    """Project each branch's shared queries and their per-sample command part apart in training
-    (``DrivingModel.forward(split_queries=True)``): the same outputs up to float rounding, ~1.1x
-    the samples/s of the reference route (``false``, the learner before it; kept for the benchmark)."""
 
     def __post_init__(self) -> None:
         validate(self)
@@ -538,7 +545,7 @@ class DemoConfig:
 
 
 @dataclass(frozen=True)
-class PretrainConfig:
+class PretrainConfig(TrainingRoute):
     """Three-stage imitation pre-training."""
 
     perception_epochs: Count = 8
@@ -567,17 +574,6 @@ class PretrainConfig:
     """``auto`` (a GPU when present, else CPU), ``cpu``, ``cuda``, ``cuda:1`` ..."""
     threads: Count = 0
     """torch CPU threads (0 = torch's default)."""
-    processes: Count = 1
-    """Data-parallel training processes on the CPU (:mod:`takead.policy.parallel`): each batch split
-    across them, one torch thread each, the gradient summed; the same step up to float rounding.
-    0 = one per thread it would have (``threads``, else one per CPU); 1 = one process with
-    ``threads`` torch threads (the default: on the 2-vCPU machine it was measured on, 2 processes
-    gave 0.84-1.04x the samples/s of 1 process with 2 threads, ``python -m benchmarks.learner``,
-    which measures it on yours). A GPU learner runs in one process."""
-    split_queries: bool = True
-    """Project each branch's shared queries and their per-sample command part apart in training
-    (``DrivingModel.forward(split_queries=True)``): the same outputs up to float rounding, ~1.1x
-    the samples/s of the reference route (``false``, the learner before it; kept for the benchmark)."""
 
     def __post_init__(self) -> None:
         validate(self)

@@ -16,10 +16,14 @@ from takead.validation import describe
 
 @cache
 def field_docs(cls: type) -> dict[str, str]:
-    """``{field: docstring}`` of a dataclass: the string literal right after each field's annotation."""
+    """``{field: docstring}`` of a dataclass: the string literal right after each field's annotation
+    (the base dataclasses' fields included)."""
+    docs = {}
+    for base in cls.__bases__:
+        if is_dataclass(base):
+            docs.update(field_docs(base))
     tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
     body = next(n for n in tree.body if isinstance(n, ast.ClassDef)).body
-    docs = {}
     for node, after in zip(body, body[1:]):
         if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name) and isinstance(after, ast.Expr) \
                 and isinstance(after.value, ast.Constant) and isinstance(after.value.value, str):

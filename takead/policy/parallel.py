@@ -83,7 +83,7 @@ def as_output(fields: list[Tensor]) -> ModelOutput:
 
 
 def _flat(tensors: list[Tensor], n: int) -> Tensor:
-    return torch.cat([t.reshape(n, -1) for t in tensors], dim=1) if n else torch.zeros(0)
+    return torch.cat([t.reshape(n, -1) for t in tensors], dim=1)
 
 
 def _unflat(flat: Tensor, shapes: list[tuple[int, ...]]) -> list[Tensor]:
@@ -161,7 +161,8 @@ class ParallelGradients:
         for r in range(1, self.processes):
             if sizes[r]:
                 self.group.send(flat_obs[starts[r]:starts[r + 1]].contiguous(), r)
-        own = output_fields(self.model(self._obs(flat_obs[:sizes[0]]), heads=heads, split_queries=split_queries))
+        own = output_fields(self.model({k: v[:sizes[0]] for k, v in obs.items()}, heads=heads,
+                                       split_queries=split_queries))
         shapes = [tuple(f.shape[1:]) for f in own]
         width = sum(int(np.prod(s)) for s in shapes)
         parts = [_flat([f.detach() for f in own], sizes[0])]
@@ -192,9 +193,6 @@ class ParallelGradients:
             if obs[k].dtype != torch.float32:
                 raise TypeError(f"observation {k!r} is {obs[k].dtype}; parallel training sends float32")
         return _flat([obs[k] for k in self.obs_shapes], n)
-
-    def _obs(self, flat: Tensor) -> dict[str, Tensor]:
-        return dict(zip(self.obs_shapes, _unflat(flat, list(self.obs_shapes.values()))))
 
     def close(self) -> None:
         """Stop the helpers (they exit on the stop header) and leave the process group."""
@@ -227,7 +225,7 @@ def _backward_shard(outputs: list[Tensor], grads: list[Tensor], fields: Tensor, 
     wanted = [p for p, t in zip(params, train) if t]
     pick = [i for i, f in enumerate(fields.tolist()) if f]
     got = [None] * len(wanted)
-    if pick and len(outputs[0]):
+    if pick:
         got = torch.autograd.grad([outputs[i] for i in pick], wanted, [grads[i] for i in pick], allow_unused=True)
     flat = torch.cat([(torch.zeros_like(p) if g is None else g).reshape(-1) for p, g in zip(wanted, got)])
     return flat, [g is not None for g in got]
