@@ -213,7 +213,7 @@ class RolloutWorker:
         for _ in range(steps or self.cfg.chunk_steps):
             dist = self.net([s.obs for s in self.episodes])
             for i, ep in enumerate(self.episodes):
-                self._step(ep, dist, i)
+                self.step_env(ep, dist, i)
         self.stats.seconds += time.perf_counter() - t0
         self.stats.km = self._km_done + sum(s.env.route_log.distance for s in self.episodes) / 1000
         return self.stats
@@ -221,7 +221,11 @@ class RolloutWorker:
     def _records_policy_steps(self) -> bool:
         return self.takeover_cfg.pre_window > 0 or self.takeover_cfg.record_policy
 
-    def _step(self, ep: _Episode, dist: Distributions, i: int) -> None:
+    def step_env(self, ep: _Episode, dist: Distributions, i: int) -> None:
+        """One step of the env ``ep`` given the policy's outputs ``dist`` (row ``i`` is this env's):
+        the driver's control, the shadow expert and the takeover monitor, recording, the env step,
+        shipping finished segments and, at the episode's end, a fresh episode in its place. RLlib's
+        like-for-like peer (:class:`benchmarks.rllib.TakeoverEnv`) runs exactly this per step."""
         env, st = ep.env, self.stats
         mine: PolicyOutput = ep.driver.control(ep.obs, dist, i)
         shadow = ep.shadow.step(env, mine)  # every step: the shadow expert keeps its own state

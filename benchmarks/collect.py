@@ -11,9 +11,11 @@ actors, and bare and ours, do the same work per actor); only one group runs at a
   in turn, a fresh env per episode, as the rollout actor makes one;
 * **ours**: a rollout actor — the policy (batched over its envs) + the shadow expert + the takeover
   monitor + recording + streaming segments to the replay store actor;
-* **RLlib** (when the ``bench`` group is installed): PPO's EnvRunners, policy only
-  (:mod:`benchmarks.rllib`), with a torch MLP of the same parameter count (``rllib``) and with our
-  driving model itself as the RLModule (``rllib-ours``: the same compute per observation).
+* **RLlib** (when the ``bench`` group is installed): PPO's EnvRunners (:mod:`benchmarks.rllib`), policy
+  only with a torch MLP of the same parameter count (``rllib``) and with our driving model itself as
+  the RLModule (``rllib-ours``: the same compute per observation), and doing all of a rollout actor's
+  work (``rllib-takeover``: our inference in the RLModule, our per-env step — driver, shadow expert,
+  takeover monitor and its risk query, recording, segments to the same store actor — in the env).
 
 Each actor times its own work (Ray's call overhead is outside every figure). A figure is the
 median over ``--repeats`` runs (min–max); every ratio is taken per run, then its median.
@@ -167,7 +169,7 @@ def section(policy: str, steps: int, repeats: int, envs: tuple[int, ...] = (1, 4
     """``peer_envs``: envs per RLlib EnvRunner to measure (default 1 and ``max(envs)``)."""
     init_ray(num_cpus=32)  # logical CPUs: every group stays alive; only one runs at a time
     peer_envs = sorted(peer_envs or {1, max(envs)})  # RLlib: one env per runner and as many as our largest
-    n_actors = 6 * len(envs) + 6 * len(peer_envs)  # 1 + 2 actors of bare and ours per envs, RLlib's 1 + 2 runners x 2 modules
+    n_actors = 6 * len(envs) + 9 * len(peer_envs)  # 1 + 2 actors of bare and ours per envs, RLlib's 1 + 2 runners x 3 modules
     cpus = min(1.0, ray.cluster_resources().get("CPU", 1.0) / n_actors)  # what each reserves, to fit them all
     ckpt = load_checkpoint(policy)
     perception = asdict(ckpt.observation)
@@ -190,8 +192,9 @@ def section(policy: str, steps: int, repeats: int, envs: tuple[int, ...] = (1, 4
             for e in peer_envs:
                 g = rllib.RLlibSampler(n, params, perception, cpus=cpus, envs=e)
                 groups[f"rllib x{n} envs={e}"], rl_params = g, g.params
-                groups[f"rllib-ours x{n} envs={e}"] = rllib.RLlibSampler(n, params, perception, cpus=cpus, envs=e,
-                                                                         module="ours", policy=policy)
+                for module in ("ours", "takeover"):
+                    groups[f"rllib-{module} x{n} envs={e}"] = rllib.RLlibSampler(n, params, perception, cpus=cpus,
+                                                                                 envs=e, module=module, policy=policy)
     log(f"collection: {len(groups)} groups started")
     figs = {k: Figure() for k in groups}
     for rep in range(repeats):
@@ -214,9 +217,9 @@ def section(policy: str, steps: int, repeats: int, envs: tuple[int, ...] = (1, 4
         peer_key = f"rllib x{n} envs={e}"
         peer = ratios(f, figs[peer_key]) if peer_key in figs and k.startswith("ours") else None
         like = ratios(f, figs["rllib-ours" + peer_key[5:]]) if peer else None
+        same = ratios(f, figs["rllib-takeover" + peer_key[5:]]) if peer else None
         scale = ratios(Figure([2 * v for v in f.values]), figs[k.replace("x2", "x1")]) if n == 2 else None
-        rows.append([k, f.fmt(1), bare.fmt(2), peer.fmt(2) if peer else "—", like.fmt(2) if like else "—",
-                     scale.fmt(2) if scale else "—"])
+        rows.append([k, f.fmt(1), bare.fmt(2), *(r.fmt(2) if r else "—" for r in (peer, like, same, scale))])
     best = max(envs, key=lambda e: figs[f"ours x1 envs={e}"].median)
     for n in (1, 2):
         r = ratios(figs[f"ours x{n} envs={best}"], figs[f"bare x{n} envs={best}"]).median
@@ -232,10 +235,15 @@ def section(policy: str, steps: int, repeats: int, envs: tuple[int, ...] = (1, 4
             r = ratios(figs[f"ours x{n} envs={e}"], figs[f"rllib-ours x{n} envs={e}"]).median
             targets.append(Target(f"collection (with expert) ÷ RLlib running our model, x{n} envs={e}", "≥ 1.00", r,
                                   r >= 1.0))
+            r = ratios(figs[f"ours x{n} envs={e}"], figs[f"rllib-takeover x{n} envs={e}"]).median
+            targets.append(Target(f"collection ÷ RLlib doing the same work, x{n} envs={e}", "≥ 1.00", r, r >= 1.0))
     notes = [f"Our policy: {params:,} parameters; RLlib's sampling module: "
              + (f"{rl_params:,} parameters (PPO default MLP, ~30× less compute per observation); rllib-ours: "
                 f"our driving model as an RLModule (`benchmarks/rllib_module.py`: the same weights and inference "
-                f"path, top-1 control bins as the action)." if not missing else f"not measured — {missing}."),
+                f"path, top-1 control bins as the action); rllib-takeover: RLlib doing a rollout actor's work "
+                f"(`TakeoverEnv` runs `RolloutWorker.step_env` on the outputs of our inference in the RLModule; "
+                f"segments to the same store actor; pinned byte-identical to a rollout worker's by "
+                f"`tests/test_benchmarks.py`)." if not missing else f"not measured — {missing}."),
              "The bare envs, driven by a constant action, end episodes (collide, stand, finish) at other times "
              "than ours, so bare and ours step different states and the per-run ratios swing; the next table "
              "measures the simulator's share of a collection step on the same states. The bare rows' "
@@ -245,10 +253,11 @@ def section(policy: str, steps: int, repeats: int, envs: tuple[int, ...] = (1, 4
         f"{steps} env steps per actor per run, {repeats} runs; the training routes of round {ROUND}. "
         "bare = `env.step` with a constant action; ours = policy + shadow expert + takeover monitor + "
         "recording + streaming to the store actor; rllib = PPO EnvRunners with PPO's default MLP, rllib-ours = the "
-        "same EnvRunners running our driving model (policy only, `envs` = `num_envs_per_env_runner`). "
+        "same EnvRunners running our driving model (policy only), rllib-takeover = the same EnvRunners doing all "
+        "of ours' work (`envs` = `num_envs_per_env_runner`). "
         "Median (min–max) over runs; ratios per run, then their median.",
         ["what", "env steps/s per actor", "÷ bare (same actors)", "÷ RLlib MLP (same actors)",
-         "÷ RLlib, our model (same actors)", "2 actors ÷ 1 (total)"],
+         "÷ RLlib, our model (same actors)", "÷ RLlib, same work (same actors)", "2 actors ÷ 1 (total)"],
         rows, targets, notes)
 
 

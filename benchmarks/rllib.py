@@ -11,6 +11,14 @@ count: ~30× less compute per observation than ours), or ``ours``, :class:`bench
 driving model itself (the checkpoint's weights, its inference path: branches without perception
 heads, the trajectory and control distributions and their top-1 choices) — the same compute per
 observation as our rollout actors, without their per-env control layer, shadow expert and recording.
+
+The like-for-like peer (``takeover``) does all of a rollout actor's work inside RLlib: the module
+(:class:`benchmarks.rllib_module.DecisionRLModule`) runs our inference (:class:`PolicyNet`, batched over the
+EnvRunner's envs) and hands each env its row of the outputs packed into one vector
+(:func:`pack_decisions`); the env (:class:`TakeoverEnv`) runs a rollout worker's own per-env step on it
+(:meth:`RolloutWorker.step_env`: driver, shadow expert, takeover monitor with its risk query,
+recording, segments sent to the store actor with the same bound on segments in flight).
+
 Each EnvRunner times its own ``sample()`` call, as our actors time their own ``run()``: Ray's call
 overhead is outside both figures.
 """
@@ -23,8 +31,10 @@ import time
 import gymnasium as gym
 import numpy as np
 
-from actors.rollout import slot_routes
+from actors.rollout import RolloutSpec, RolloutWorker, slot_routes
 from takead.config import RolloutConfig
+from takead.policy.agent import Distributions, policy_config
+from takead.policy.checkpoint import load_checkpoint
 from takead.scenarios import make_env
 
 
@@ -79,6 +89,86 @@ class MixEnv(gym.Env):
         return gym.spaces.flatten(self._space, obs), float(reward), terminated, truncated, {}
 
 
+def decision_size(vocab: int, points: int) -> int:
+    """Length of one env's packed policy outputs (:func:`pack_decisions`)."""
+    return vocab + 5 + 2 + 9 + 1 + 3 + 2 * points
+
+
+def pack_decisions(dist: Distributions) -> np.ndarray:
+    """A batch's policy outputs as one float32 row per env: the trajectory, throttle, brake and
+    steer distributions, the chosen vocabulary entry, the chosen bins, the chosen plan. Lossless:
+    the probabilities and plans are float32 already, the indices small whole numbers."""
+    b = len(dist.traj_index)
+    return np.concatenate([dist.traj_probs, dist.throttle_probs, dist.brake_probs, dist.steer_probs,
+                           dist.traj_index.reshape(b, 1), dist.bins, dist.plans.reshape(b, -1)],
+                          axis=1).astype(np.float32)
+
+
+def unpack_decision(row: np.ndarray, vocab: int, points: int) -> Distributions:
+    """One env's packed outputs back as a batch of one (the inverse of :func:`pack_decisions`)."""
+    row = np.asarray(row, dtype=np.float32)
+    if row.shape != (decision_size(vocab, points),):
+        raise ValueError(f"unpack_decision: expected {decision_size(vocab, points)} values, got shape {row.shape}")
+    cut = np.cumsum([vocab, 5, 2, 9, 1, 3])
+    traj, thr, brk, steer, idx, bins, plan = np.split(row[None], cut, axis=1)
+    return Distributions(traj, thr, brk, steer, idx[:, 0].astype(np.int64), bins.astype(np.int64),
+                         plan.reshape(1, points, 2))
+
+
+_SINKS: dict[int, object] = {}  # per process: one sink to the store actor, as a rollout actor has one
+
+
+def _store_sink(max_inflight: int):
+    if max_inflight not in _SINKS:
+        import ray
+
+        from learner.roles import NAMESPACE, STORE_NAME, BoundedSink
+
+        _SINKS[max_inflight] = BoundedSink(ray.get_actor(STORE_NAME, namespace=NAMESPACE), max_inflight)
+    return _SINKS[max_inflight]
+
+
+class TakeoverEnv(gym.Env):
+    """One env of the like-for-like peer: a rollout worker of one env whose policy outputs come in
+    as the action (one :func:`pack_decisions` row, computed by the EnvRunner's module) and whose
+    step is the rollout actor's own (:meth:`RolloutWorker.step_env`). Episodes follow a rollout
+    slot's training routes, the sub-envs of one EnvRunner drawing from one sequence.
+
+    ``config``: ``policy`` (checkpoint directory: the observation config, the policy config, the
+    sample schema), ``slot``, ``round``, ``store`` (true: segments go to the running store actor
+    through one bounded sink per process, as from a rollout actor; false: kept in ``segments``)."""
+
+    def __init__(self, config: dict | None = None):
+        config = dict(config or {})
+        key = (int(config.get("slot", 0)), int(config.get("round", 1)))
+        if key not in _ROUTES:
+            _ROUTES[key] = slot_routes(*key, RolloutConfig())
+        ckpt = load_checkpoint(config["policy"])
+        rollout = RolloutConfig(envs=1)
+        self.segments: list = []
+        sink = _store_sink(rollout.max_inflight) if config.get("store") else self.segments.append
+        self.worker = RolloutWorker(f"rllib-slot{key[0]}", ckpt, RolloutSpec(rollout, policy=policy_config(ckpt)),
+                                    key[1], _ROUTES[key], sink)
+        self.vocab, self.points = ckpt.model.vocab.shape[:2]
+        self._space = self.worker.episodes[0].env.observation_space
+        self.observation_space = gym.spaces.flatten_space(self._space)
+        self.action_space = gym.spaces.Box(-np.inf, np.inf, (decision_size(self.vocab, self.points),), np.float32)
+
+    @property
+    def episode(self):
+        return self.worker.episodes[0]
+
+    def reset(self, *, seed=None, options=None):
+        """The episode the worker drives now (it starts the next route itself when one ends)."""
+        return gym.spaces.flatten(self._space, self.episode.obs), {}
+
+    def step(self, action):
+        ep = self.episode
+        self.worker.step_env(ep, unpack_decision(action, self.vocab, self.points), 0)
+        ended = self.episode is not ep
+        return gym.spaces.flatten(self._space, self.episode.obs), 0.0, ended, False, {}
+
+
 def hidden_for(params: int, obs_dim: int, act_dim: int) -> int:
     """The width ``h`` of PPO's default ``[h, h]`` MLP whose sampling module (what an EnvRunner runs:
     the encoder ``obs·h + h + h·h + h`` and the policy head ``h → 2·act``, no value net) has about
@@ -95,8 +185,9 @@ def _timed_sample(runner, steps: int) -> tuple[int, float]:
 
 class RLlibSampler:
     """PPO's EnvRunnerGroup of ``runners`` remote EnvRunners (``envs`` envs each, ``cpus`` reserved each),
-    sampling with ``module``: ``mlp`` (PPO's default, ``params`` parameters) or ``ours`` (our
-    driving model, the checkpoint ``policy``)."""
+    sampling with ``module``: ``mlp`` (PPO's default, ``params`` parameters), ``ours`` (our
+    driving model, the checkpoint ``policy``) or ``takeover`` (our inference and our per-env step
+    on :class:`TakeoverEnv`, segments to the running store actor: the same work as a rollout actor)."""
 
     def __init__(self, runners: int, params: int, perception: dict, slot: int = 0, cpus: float = 1.0,
                  envs: int = 1, module: str = "mlp", policy: str | None = None):
@@ -105,10 +196,11 @@ class RLlibSampler:
         from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
         from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
-        from benchmarks.rllib_module import DrivingRLModule
+        from benchmarks.rllib_module import DecisionRLModule, DrivingRLModule
 
-        if module not in ("mlp", "ours") or (module == "ours" and not policy):
-            raise ValueError(f"RLlibSampler: module must be 'mlp' or 'ours' (with policy=CKPT_DIR), got {module!r}")
+        if module not in ("mlp", "ours", "takeover") or (module != "mlp" and not policy):
+            raise ValueError(f"RLlibSampler: module must be 'mlp', 'ours' or 'takeover' (the last two with "
+                             f"policy=CKPT_DIR), got {module!r}")
         probe = MixEnv({"slot": slot, "perception": perception})
         h = hidden_for(params, probe.observation_space.shape[0], probe.action_space.shape[0])
         space = probe.env.observation_space
@@ -120,7 +212,12 @@ class RLlibSampler:
                                rollout_fragment_length="auto")
                   .learners(num_learners=0)
                   .debugging(log_level="ERROR"))
-        if module == "ours":
+        if module == "takeover":  # our env step on the packed outputs: no rescaling or clipping of the action
+            config = config.environment(TakeoverEnv, env_config={"slot": slot, "policy": str(policy), "store": True},
+                                        normalize_actions=False, clip_actions=False)
+            config = config.rl_module(rl_module_spec=RLModuleSpec(
+                module_class=DecisionRLModule, model_config={"policy": str(policy), "space": space}))
+        elif module == "ours":
             config = config.rl_module(rl_module_spec=RLModuleSpec(
                 module_class=DrivingRLModule, model_config={"policy": str(policy), "space": space}))
         else:

@@ -1,7 +1,9 @@
-"""Our driving model as an RLlib module, so that RLlib's EnvRunners can sample with it (the
-like-for-like peer of :mod:`benchmarks.rllib`). Imports RLlib: load it only where RLlib is installed."""
+"""Our driving model as RLlib modules, so that RLlib's EnvRunners can sample with it (the peers
+of :mod:`benchmarks.rllib`). Imports RLlib: load it only where RLlib is installed."""
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import gymnasium as gym
 import torch
@@ -9,7 +11,9 @@ from ray.rllib.core.columns import Columns
 from ray.rllib.core.rl_module.apis import ValueFunctionAPI
 from ray.rllib.core.rl_module.torch import TorchRLModule
 
+from benchmarks.rllib import pack_decisions
 from takead.control import BRAKE_BINS, STEER_BINS, THROTTLE_BINS
+from takead.policy.agent import PolicyNet, policy_config
 from takead.policy.checkpoint import load_checkpoint
 from takead.policy.model import control_log_probs, trajectory_log_probs
 
@@ -24,7 +28,7 @@ class DrivingRLModule(TorchRLModule, ValueFunctionAPI):
 
     def setup(self):
         torch.set_num_threads(1)  # as each of our rollout actors runs its forward
-        ckpt = load_checkpoint(self.model_config["policy"])
+        self.ckpt = ckpt = load_checkpoint(self.model_config["policy"])
         self.net = ckpt.model.eval()
         self.parts, start = [], 0  # the flat observation's slices, in gymnasium's flatten order
         for key, sub in self.model_config["space"].spaces.items():
@@ -51,3 +55,19 @@ class DrivingRLModule(TorchRLModule, ValueFunctionAPI):
 
     def compute_values(self, batch, embeddings=None):  # PPO's module API asks for it; sampling never calls it
         return torch.zeros(batch[Columns.OBS].shape[0])
+
+
+class DecisionRLModule(DrivingRLModule):
+    """The like-for-like peer's module: our rollout worker's own inference (:class:`PolicyNet` with
+    the checkpoint's policy config, no padding blocks, as :class:`actors.rollout.RolloutWorker`
+    builds it) over the EnvRunner's envs at once; each env's row of outputs is its action
+    (:func:`benchmarks.rllib.pack_decisions`), which :class:`benchmarks.rllib.TakeoverEnv` drives on."""
+
+    def setup(self):
+        super().setup()
+        self.policy = PolicyNet(self.ckpt, replace(policy_config(self.ckpt), block=0))
+
+    def _forward(self, batch, **kwargs):
+        obs = {k: v.numpy() for k, v in self.observation(batch[Columns.OBS].float()).items()}
+        rows = [{k: v[i] for k, v in obs.items()} for i in range(len(batch[Columns.OBS]))]
+        return {Columns.ACTIONS: torch.from_numpy(pack_decisions(self.policy(rows)))}

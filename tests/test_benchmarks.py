@@ -98,14 +98,15 @@ def test_collect_section_compares_like_with_like(tiny_ckpt, ray_local):
         assert f"bare x{n} envs=1" in names and f"ours x{n} envs=1" in names
     by = {r[0]: r for r in s.rows}
     assert by["bare x1 envs=1"][2].startswith("1.00")  # bare ÷ bare
-    assert by["ours x2 envs=1"][5] != "—"  # scaling is given for 2 actors
+    assert by["ours x2 envs=1"][6] != "—"  # scaling is given for 2 actors
     assert any(t.what.startswith("2 actors ÷ 1 actor") for t in s.targets)
     from benchmarks.rllib import available
 
     if not available():  # the bench group: both peers, ours compared with each
-        assert {"rllib x1 envs=1", "rllib-ours x1 envs=1", "rllib-ours x2 envs=1"} <= set(names)
-        assert by["ours x1 envs=1"][3] != "—" and by["ours x1 envs=1"][4] != "—"
+        assert {"rllib x1 envs=1", "rllib-ours x1 envs=1", "rllib-ours x2 envs=1", "rllib-takeover x2 envs=1"} <= set(names)
+        assert all(by["ours x1 envs=1"][c] != "—" for c in (3, 4, 5))
         assert any(t.what == "collection (with expert) ÷ RLlib running our model, x2 envs=1" for t in s.targets)
+        assert any(t.what == "collection ÷ RLlib doing the same work, x2 envs=1" for t in s.targets)
 
 
 def test_memory_sampler_puts_each_process_in_its_role_and_round(tmp_path, ray_local):
@@ -167,6 +168,50 @@ def test_rllib_env_drives_a_rollout_slots_routes_with_a_flat_observation():
     assert env.route == next(want)
 
 
+def test_the_like_for_like_peer_env_does_a_rollout_workers_work(tiny_ckpt):
+    """RLlib's like-for-like peer needs no RLlib to check: driven by our inference's packed outputs,
+    :class:`TakeoverEnv` steps the rollout slot's routes exactly as a rollout worker of one env does —
+    the same takeovers, episodes and segments, sample for sample."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from actors.rollout import RolloutSpec, RolloutWorker, slot_routes
+    from benchmarks.rllib import TakeoverEnv, pack_decisions, unpack_decision
+    from takead.config import RolloutConfig
+    from takead.policy.agent import PolicyNet, policy_config
+    from takead.policy.checkpoint import load_checkpoint
+
+    ckpt = load_checkpoint(tiny_ckpt)
+    spec = RolloutSpec(RolloutConfig(envs=1), policy=policy_config(ckpt))
+    net = PolicyNet(ckpt, replace(spec.policy, block=0))  # as a rollout worker runs it
+    dist = net([{k: np.zeros_like(v) for k, v in TakeoverEnv({"policy": tiny_ckpt, "slot": 5}).episode.obs.items()}])
+    back = unpack_decision(pack_decisions(dist)[0], *ckpt.model.vocab.shape[:2])
+    for field in ("traj_probs", "throttle_probs", "brake_probs", "steer_probs", "traj_index", "bins", "plans"):
+        np.testing.assert_array_equal(getattr(back, field), getattr(dist, field))  # lossless
+    with pytest.raises(ValueError, match="expected"):
+        unpack_decision(np.zeros(3), *ckpt.model.vocab.shape[:2])
+
+    theirs = TakeoverEnv({"policy": tiny_ckpt, "slot": 4, "round": 2})
+    ours_segments: list = []
+    ours = RolloutWorker("rllib-slot4", ckpt, spec, 2, slot_routes(4, 2, RolloutConfig()), ours_segments.append)
+    flat, _ = theirs.reset()
+    ended = 0
+    for _ in range(400):
+        ours.run(1)
+        raw = theirs.episode.obs
+        assert flat.shape == theirs.observation_space.shape
+        flat, reward, term, trunc, _ = theirs.step(pack_decisions(net([raw]))[0])
+        ended += term
+        if term:
+            flat, _ = theirs.reset()
+    a, b = ours.stats, theirs.worker.stats
+    assert (a.env_steps, a.episodes, a.takeovers, a.segments, a.samples) == \
+        (b.env_steps, b.episodes, b.takeovers, b.segments, b.samples)
+    assert a.episodes == ended >= 1 and a.segments >= 1  # episodes ended and takeovers were recorded
+    assert ours_segments == theirs.segments  # the same segments, byte for byte
+
+
 def test_inference_section_compares_the_backends_on_the_same_observations(tiny_ckpt):
     from benchmarks.inference import section
 
@@ -225,6 +270,25 @@ def test_rllib_module_runs_our_model_on_the_flat_observation():
     bins = PolicyNet(ckpt, PolicyConfig())(raw).bins
     want = np.stack([THROTTLE_BINS[bins[:, 0]] - BRAKE_BINS[bins[:, 1]], STEER_BINS[bins[:, 2]]], axis=-1)
     np.testing.assert_allclose(got, want, atol=1e-6)
+
+    # the like-for-like peer's module: a rollout worker's own inference, each env's outputs packed as its action
+    from dataclasses import replace
+
+    from benchmarks.rllib import TakeoverEnv, pack_decisions
+    from benchmarks.rllib_module import DecisionRLModule
+    from takead.policy.agent import policy_config
+
+    peer = TakeoverEnv({"policy": il})
+    assert peer.observation_space == env.observation_space  # the same flat vector as the policy-only peer
+    try:
+        module = DecisionRLModule(observation_space=peer.observation_space, action_space=peer.action_space,
+                                  model_config={"policy": il, "space": env._space})
+        got = module._forward({"obs": torch.as_tensor(np.stack(flat))})["actions"].numpy()
+    finally:
+        torch.set_num_threads(threads)
+    want = pack_decisions(PolicyNet(ckpt, replace(policy_config(ckpt), block=0))(raw))
+    assert got.shape == (len(flat), *peer.action_space.shape)
+    np.testing.assert_array_equal(got, want)
 
 
 def test_the_profile_cuts_a_dagger_step_into_its_parts_and_counts_its_flops(tiny_ckpt, tmp_path):
