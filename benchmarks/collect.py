@@ -1,6 +1,6 @@
 """Collection throughput against the bare simulator and against RLlib's samplers, 1 and 2 at once.
 
-    python -m benchmarks.collect --policy CKPT_DIR [--steps 1000] [--repeats 3] [--envs 1 4 16]
+    python -m benchmarks.collect --policy CKPT_DIR [--steps 1000] [--repeats 3] [--envs 1 4 16] [--peer-envs 16]
 
 Every group below lives for the whole run (started once, so start-up is outside the figures) and
 every actor in it drives the training routes of rollout slot 0 in the same order (so 1 and 2
@@ -267,8 +267,11 @@ def main(argv=None) -> int:
     p.add_argument("--steps", type=int, default=1000, help="env steps per actor per run")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--envs", type=int, nargs="+", default=[1, 4, 16], help="envs per rollout actor to measure")
+    p.add_argument("--peer-envs", type=int, nargs="+", default=None,
+                   help="envs per RLlib EnvRunner to measure (default: 1 and the largest --envs)")
     args = p.parse_args(argv)
-    print(section(args.policy, args.steps, args.repeats, tuple(args.envs)).markdown())
+    peer = tuple(args.peer_envs) if args.peer_envs else None
+    print(section(args.policy, args.steps, args.repeats, tuple(args.envs), peer).markdown())
     return 0
 
 
