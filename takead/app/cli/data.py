@@ -1,4 +1,5 @@
-"""``takead data inspect|check|scene``: look into, repair and add Foxglove scenes to sample files."""
+"""``takead data inspect|check|scene|frame|export``: look into, repair, add Foxglove scenes to,
+draw and export sample files."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ from pathlib import Path
 from takead.app.cli import views
 from takead.data.mcap_io import check_file, inspect, mcap_files
 from takead.data.schema import DataError
+from takead.errors import InputError
 
 
 def _error(cmd: str, msg: str) -> None:
@@ -102,6 +104,25 @@ def cmd_frame(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_export(args: argparse.Namespace) -> int:
+    """Export a demo directory, a run's store or rounds of it as a parquet dataset with its card."""
+    from takead.data.export import export_parquet
+
+    def progress(n: int, total: int, f: Path) -> None:
+        print(f"  [{n}/{total}] {f}", file=sys.stderr, flush=True)
+
+    try:
+        report = export_parquet(args.source, args.out, args.round, progress=None if args.quiet else progress)
+    except (InputError, DataError) as exc:
+        _error("export", str(exc))
+        return 2
+    splits = ", ".join(f"{s} {n}" for s, n in sorted(report.splits.items()))
+    kinds = ", ".join(f"{k} {n}" for k, n in sorted(report.kinds.items()))
+    print(f"wrote {report.samples} samples ({splits}; by kind: {kinds}) in {len(report.files)} parquet files "
+          f"and the dataset card {Path(args.out) / 'README.md'}")
+    return 0
+
+
 def add_parsers(subparsers) -> None:
     """``data inspect PATH [--json]``, ``data check PATH [--no-recover]`` and ``data scene PATH``."""
     p = subparsers.add_parser("data", help="inspect and check/recover MCAP sample files")
@@ -123,4 +144,13 @@ def add_parsers(subparsers) -> None:
     fr.add_argument("--index", type=int, default=-1, help="which scene message (negative: from the end)")
     fr.add_argument("--out", default="frame.png", help="the PNG to write")
     fr.set_defaults(fn=cmd_frame)
+    ex = sub.add_parser("export", help="a demo directory, a run's store or rounds of it as a parquet dataset "
+                        "(pandas, pyarrow, Hugging Face datasets) with a dataset card")
+    ex.add_argument("source", help="a demo directory, a run's store (RUN_DIR/store) or one round's directory")
+    ex.add_argument("--out", required=True, help="the dataset directory to write (must not exist or be empty)")
+    ex.add_argument("--format", choices=["parquet"], default="parquet", help="what to write (default: parquet)")
+    ex.add_argument("--round", type=int, action="append", default=None,
+                    help="only this round of a store (repeat for several; default: every round)")
+    ex.add_argument("--quiet", action="store_true", help="no per-file progress on stderr")
+    ex.set_defaults(fn=cmd_export)
     sub.metavar = "{" + ",".join(sub.choices) + "}"  # what a missing subcommand error names
