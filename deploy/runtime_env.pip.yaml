@@ -30,5 +30,6 @@ pip:
   - "matplotlib>=3.8"
   - "tensorboard>=2.15"
   - "psutil>=5.9"
+  - "pyarrow>=15"
 env_vars:
   PYTHONUNBUFFERED: "1"

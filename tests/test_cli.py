@@ -100,7 +100,7 @@ def test_version_and_a_missing_subcommand_are_named(capsys):
     assert version.value.code == 0 and capsys.readouterr().out.startswith("takead 0.")
     with pytest.raises(SystemExit) as missing:
         main(["data"])
-    assert missing.value.code == 2 and "required: {inspect,check,scene,frame}" in capsys.readouterr().err
+    assert missing.value.code == 2 and "required: {inspect,check,scene,frame,export}" in capsys.readouterr().err
 
 
 def test_config_show_prints_the_resolved_preset_with_each_fields_help(capsys, tmp_path):

@@ -477,7 +477,7 @@ def test_the_recorded_choice_is_what_the_policy_chose_at_that_state(tiny_ckpt, m
     trajectory and control bins at that step of collection (at the policy's own steps, what it drove
     with); the store counts each kind of label."""
     chosen: dict[tuple, tuple] = {}  # (scenario, seed, step) -> the driver's choice there
-    step = RolloutWorker._step
+    step = RolloutWorker.step_env
 
     def logged(self, ep, dist, i):
         key, real = (ep.spec.scenario, ep.spec.seed, ep.step), ep.driver.control
@@ -493,7 +493,7 @@ def test_the_recorded_choice_is_what_the_policy_chose_at_that_state(tiny_ckpt, m
         finally:
             del ep.driver.control
 
-    monkeypatch.setattr(RolloutWorker, "_step", logged)
+    monkeypatch.setattr(RolloutWorker, "step_env", logged)
     ck = load_checkpoint(tiny_ckpt)
     cfg = RolloutConfig(envs=2)
     take = TakeoverConfig(pre_window=1.0, record_policy=True, steer_trigger=False, speed_trigger=True, speed_threshold=10.0)
