@@ -296,6 +296,11 @@ def test_collect_round_on_ray_with_two_actors(ray_local, tiny_ckpt, tmp_path, ca
     status = services.collect(ck, 1, 40, str(tmp_path), RolloutSpec(RolloutConfig(chunk_steps=40)), None)
     # both started; one that had not reported when the target was met is stopped, not waited for
     assert status.done and status.new >= 40 and set(status.actors) <= {"actor-0", "actor-1"} and status.actors
+    # while the store and the control live, and soon after the round (the control's gauges stop being
+    # re-set when it ends; a gauge of a killed actor may leave the export before it is scraped)
+    wait_for_metrics(local_metrics_url(), ["ray_takead_env_steps_total", "ray_takead_takeovers_total",
+                                           "ray_takead_segments_stored_total", "ray_takead_store_write_seconds_bucket",
+                                           "ray_takead_collect_samples_per_s", "ray_takead_rollout_target"])
     doc = read_status(tmp_path)
     assert doc["store"]["round"]["samples"] == doc["stored"] >= 40
     assert {a["state"] for a in doc["actors"].values()} == {"retired"} and doc["pool"]["running"] == 0
@@ -307,10 +312,6 @@ def test_collect_round_on_ray_with_two_actors(ray_local, tiny_ckpt, tmp_path, ca
     assert main(["status", "--address", "auto", "--json"]) == 0
     live = json.loads(capsys.readouterr().out)
     assert live["status"]["stored"] == doc["stored"] and live["store"]["stats"]["1"]["samples"] == doc["stored"]
-    # while the store and the control live: a gauge of a killed actor may leave the export before it is scraped
-    wait_for_metrics(local_metrics_url(), ["ray_takead_env_steps_total", "ray_takead_takeovers_total",
-                                           "ray_takead_segments_stored_total", "ray_takead_store_write_seconds_bucket",
-                                           "ray_takead_collect_samples_per_s", "ray_takead_rollout_target"])
     services.close()
     assert len(load_samples(*sorted(str(p) for p in (tmp_path / "store" / "round-01").glob("*.mcap")))) == doc["stored"]
 
