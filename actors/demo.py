@@ -87,7 +87,10 @@ class DemoWorker:
             samples = rec.finish(log.dt)
             with tempfile.TemporaryDirectory() as tmp:
                 path = Path(tmp) / shard_name(spec)
-                with SampleWriter(path, self.schema, scene=self.scene, split=spec.split) as writer:
+                info = {"round": 0, "kind": "demonstrations", "scenario": spec.scenario, "seed": spec.seed,
+                        "perception": asdict(self.perception), "expert": asdict(self.expert or ExpertConfig()),
+                        "noise": asdict(self.noise)}
+                with SampleWriter(path, self.schema, scene=self.scene, split=spec.split, metadata=info) as writer:
                     for arrays, m, scene in samples:
                         writer.write(arrays, m, int(round(m["time"] * 1e9)), scene=scene)
                 data = path.read_bytes()

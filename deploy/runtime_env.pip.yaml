@@ -31,5 +31,6 @@ pip:
   - "tensorboard>=2.15"
   - "psutil>=5.9"
   - "pyarrow>=15"
+  - "protobuf>=4.25"
 env_vars:
   PYTHONUNBUFFERED: "1"

@@ -99,8 +99,10 @@ class RoundLoop:
         """The run's replay store, opened by the first stage that needs it (a resumed run whose
         rounds are all done opens none)."""
         if self._store is None:
-            self._store = self.services.open_store(str(self.dir.store), rollout_schema(load_checkpoint(self.first)),
-                                                   self.demo_dir)
+            ck = load_checkpoint(self.first)
+            self._store = self.services.open_store(str(self.dir.store), rollout_schema(ck), self.demo_dir,
+                                                   {"perception": asdict(ck.observation), **self.provenance,
+                                                    "config": as_json(self.preset)})
         return self._store
 
     def previous(self, r: int) -> Path:

@@ -11,7 +11,7 @@ nodes and scaling down lets idle ones go (after the cluster's idle timeout). A p
 from __future__ import annotations
 
 from takead.errors import InputError
-from takead.telemetry import metric
+from takead.telemetry import LiveGauges, metric
 
 CONTROL_NAME = "takead-control"
 
@@ -26,12 +26,13 @@ class PoolControl:
         self.m_actors, self.m_target = metric("takead_rollout_actors"), metric("takead_rollout_target")
         self.m_rate, self.m_samples = metric("takead_collect_env_steps_per_s"), metric("takead_collect_samples_per_s")
         self.m_round = metric("takead_collect_round")
-        self.m_target.set(self.target)
+        self.gauges = LiveGauges()  # the pool's size and rate are state: kept exported while the control lives
+        self.gauges.set(self.m_target, self.target)
 
     def scale(self, actors: int) -> int:
         """Ask for ``actors`` rollout actors; returns the previous target."""
         before, self.target = self.target, _checked(actors, self.slots)
-        self.m_target.set(self.target)
+        self.gauges.set(self.m_target, self.target)
         return before
 
     def target_actors(self) -> int:
@@ -41,11 +42,10 @@ class PoolControl:
         """The driver's latest collection status (collect-status JSON)."""
         self.status = doc
         tot = doc["totals"]
-        self.m_target.set(self.target)  # re-set with the others: Ray drops a gauge series not set for a while
-        self.m_actors.set(doc["pool"]["running"] if not doc.get("done") else 0)
-        self.m_rate.set(tot["env_steps_per_s"] if not doc.get("done") else 0.0)
-        self.m_samples.set(tot["samples_per_s"])
-        self.m_round.set(doc["round"])
+        self.gauges.set(self.m_actors, doc["pool"]["running"] if not doc.get("done") else 0)
+        self.gauges.set(self.m_rate, tot["env_steps_per_s"] if not doc.get("done") else 0.0)
+        self.gauges.set(self.m_samples, tot["samples_per_s"])
+        self.gauges.set(self.m_round, doc["round"])
 
     def figures(self) -> dict:
         return {"target": self.target, "status": self.status}

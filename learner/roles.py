@@ -41,7 +41,7 @@ from takead.data import SampleSchema
 from takead.errors import InputError, StopError
 from takead.policy.checkpoint import Checkpoint, pack_checkpoint, unpack_checkpoint
 from takead.runtime import init_ray, local_instance
-from takead.telemetry import metric
+from takead.telemetry import LiveGauges, metric
 from takead.workers import PoolFactory, local_pool
 
 NAMESPACE = "takead"
@@ -74,8 +74,9 @@ def learner_options(device: str = "auto") -> tuple[dict, int]:
 class StoreActor(ReplayStore):
     """The replay store with its metrics (a Ray actor)."""
 
-    def __init__(self, root: str, schema_json: bytes, demos: str | None = None, shard_samples: int = 5000):
-        super().__init__(root, SampleSchema.from_json(schema_json, "store schema"), demos, shard_samples)
+    def __init__(self, root: str, schema_json: bytes, demos: str | None = None, shard_samples: int = 5000,
+                 info: dict | None = None):
+        super().__init__(root, SampleSchema.from_json(schema_json, "store schema"), demos, shard_samples, info=info)
         self.latest_version = 0
         self.m_stored = metric("takead_segments_stored")
         self.m_samples = metric("takead_samples_stored")
@@ -138,6 +139,7 @@ class RolloutActor:
         self.m_rate = metric("takead_env_steps_per_s")
         self.m_inflight = metric("takead_inflight_segments")
         self.m_version = metric("takead_policy_version")
+        self.gauges = LiveGauges()  # per-chunk state: kept exported between chunks (and after, while the actor lives)
         self._last = asdict(self.worker.stats)
 
     def set_weights(self, version: int, blob: bytes) -> int:
@@ -153,9 +155,9 @@ class RolloutActor:
             d = n - self._last["takeovers"].get(trig, 0)
             if d:
                 self.m_takeovers.inc(d, {"actor": st.actor, "trigger": trig})
-        self.m_rate.set(st.steps_per_s, tag)
-        self.m_inflight.set(len(self.sink.inflight), tag)
-        self.m_version.set(st.policy_version, tag)
+        self.gauges.set(self.m_rate, st.steps_per_s, tag)
+        self.gauges.set(self.m_inflight, len(self.sink.inflight), tag)
+        self.gauges.set(self.m_version, st.policy_version, tag)
         self._last = cur
         return {**cur, "steps_per_s": st.steps_per_s, "inflight": len(self.sink.inflight), "sink_waits": self.sink.waits}
 
@@ -165,16 +167,17 @@ class RolloutActor:
     def retire(self) -> None:
         """Leaving the pool: everything sent is acknowledged, the rate gauge reads 0."""
         self.sink.drain()
-        self.m_rate.set(0.0, {"actor": self.worker.stats.actor})
-        self.m_inflight.set(0.0, {"actor": self.worker.stats.actor})
+        self.gauges.set(self.m_rate, 0.0, {"actor": self.worker.stats.actor})
+        self.gauges.set(self.m_inflight, 0.0, {"actor": self.worker.stats.actor})
 
 
-def start_store(root: str, schema: SampleSchema, demos: str | None = None, shard_samples: int = 5000):
+def start_store(root: str, schema: SampleSchema, demos: str | None = None, shard_samples: int = 5000,
+                info: dict | None = None):
     """The named store actor on the driver's node; reused if it already runs."""
     store = ray.remote(StoreActor).options(
         name=STORE_NAME, namespace=NAMESPACE, get_if_exists=True, num_cpus=0, max_restarts=-1, max_task_retries=-1,
         scheduling_strategy=NodeAffinitySchedulingStrategy(driver_node(), soft=False),
-    ).remote(root, schema.to_json(), demos, shard_samples)
+    ).remote(root, schema.to_json(), demos, shard_samples, info)
     running = ray.get(store.location.remote())
     if running != str(root):
         raise RuntimeError(f"a store for {running} already runs in this Ray cluster; stop it or use that run directory")
@@ -207,7 +210,8 @@ class LearnerActor(RoundLearner):
         super().__init__(unpack_checkpoint(packed), cfg, threads, tensorboard, state_dir, self._progress)
         self.m_loss, self.m_rate = metric("takead_learner_loss"), metric("takead_learner_samples_per_s")
         self.m_lag, self.m_version = metric("takead_learner_version_lag"), metric("takead_learner_version")
-        self.m_version.set(self.learner.version)
+        self.gauges = LiveGauges()  # the published version is state: kept exported while the learner lives
+        self.gauges.set(self.m_version, self.learner.version)
 
     def _progress(self, stage: str, k: int, total: int, m: dict) -> None:
         if k % 10 == 0 or k == total:
@@ -224,7 +228,7 @@ class LearnerActor(RoundLearner):
 
     def checkpoint(self, directory: str, meta: dict) -> int:
         version = super().checkpoint(directory, meta)
-        self.m_version.set(version)
+        self.gauges.set(self.m_version, version)
         return version
 
 
@@ -479,9 +483,9 @@ class RayServices:
     def pretrain(self, demo_dir, ckpt_dir, tensorboard, model, cfg, policy, meta) -> dict:
         return pretrain_remote(demo_dir, ckpt_dir, tensorboard, model, cfg, policy, meta)
 
-    def open_store(self, root: str, schema: SampleSchema, demos: str | None) -> Remote:
+    def open_store(self, root: str, schema: SampleSchema, demos: str | None, info: dict | None = None) -> Remote:
         if self.store is None:
-            self.store = start_store(root, schema, demos)
+            self.store = start_store(root, schema, demos, info=info)
         return Remote(self.store)
 
     def collect(self, ckpt, round_, samples, run_dir, spec, on_update) -> CollectStatus:
@@ -519,7 +523,9 @@ def collect(ckpt: Checkpoint, round_: int, samples: int, actors: int, run_dir: s
     Path(run_dir).mkdir(parents=True, exist_ok=True)
     services = RayServices(actors, actors, spec.rollout.slots)
     try:
-        services.open_store(str(Path(run_dir) / "store"), rollout_schema(ckpt), demos)
+        services.open_store(str(Path(run_dir) / "store"), rollout_schema(ckpt), demos,
+                            {"perception": asdict(ckpt.observation), "rollout": asdict(spec.rollout),
+                             "takeover": asdict(spec.takeover)})
         return services.collect(ckpt, round_, samples, run_dir, spec, on_update)
     finally:
         services.close()

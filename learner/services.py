@@ -67,8 +67,9 @@ class Services(Protocol):
                  policy: dict, meta: dict) -> dict:
         """Imitation pre-training into the round-0 checkpoint ``ckpt_dir``; its report."""
 
-    def open_store(self, root: str, schema: SampleSchema, demos: str | None) -> Store:
-        """The run's replay store (started once, closed by :meth:`close`)."""
+    def open_store(self, root: str, schema: SampleSchema, demos: str | None, info: dict | None = None) -> Store:
+        """The run's replay store (started once, closed by :meth:`close`); ``info``: what made its
+        data (perception, config), in every shard's metadata record."""
 
     def collect(self, ckpt: Checkpoint, round_: int, samples: int, run_dir: str, spec: RolloutSpec,
                 on_update: Callable[[CollectStatus], None] | None) -> CollectStatus:
@@ -147,9 +148,9 @@ class LocalServices:
     def pretrain(self, demo_dir, ckpt_dir, tensorboard, model, cfg, policy, meta) -> dict:
         return pretrain(demo_dir, ckpt_dir, tensorboard, model, cfg, policy, os.cpu_count() or 1, meta)
 
-    def open_store(self, root: str, schema: SampleSchema, demos: str | None) -> ReplayStore:
+    def open_store(self, root: str, schema: SampleSchema, demos: str | None, info: dict | None = None) -> ReplayStore:
         if self.store is None:
-            self.store = ReplayStore(root, schema, demos)
+            self.store = ReplayStore(root, schema, demos, info=info)
         return self.store
 
     def collect(self, ckpt, round_, samples, run_dir, spec, on_update) -> CollectStatus:

@@ -80,7 +80,8 @@ before a trigger (a hindsight relabel), at any other state the policy drove (ful
 
 class ReplayStore:
     def __init__(self, root: str | os.PathLike, schema: SampleSchema, demos: str | None = None,
-                 shard_samples: int = 5000, staging: str | os.PathLike | None = None, readonly: bool = False):
+                 shard_samples: int = 5000, staging: str | os.PathLike | None = None, readonly: bool = False,
+                 info: dict | None = None):
         self.uri = str(root) if "://" in str(root) else None
         if self.uri:
             key = hashlib.sha256(self.uri.encode()).hexdigest()[:16]
@@ -99,6 +100,7 @@ class ReplayStore:
         self._shard_path: Path | None = None
         self.write_seconds: list[float] = []
         self.readonly = readonly
+        self.info = info or {}  # what made the data (perception, config): each shard's metadata record
         """A reader beside the store (``takead learn``): it changes no file, so a shard still being
         written by a running collection is left alone (a writer's store would recover it in place)."""
         self._reload()
@@ -145,7 +147,8 @@ class ReplayStore:
             while (d / f"shard-{n:04d}.mcap").exists():
                 n += 1
             self._shard_path = d / f"shard-{n:04d}.mcap"
-            self._writer = SampleWriter(self._shard_path, self.schema, scene=True, split="train")  # rollouts drive train routes
+            self._writer = SampleWriter(self._shard_path, self.schema, scene=True, split="train",  # rollouts drive train routes
+                                        metadata={**self.info, "round": round_, "kind": "takeover rollouts"})
             self._next_ns = 0
             self._writer_round = round_
         return self._writer

@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+from dataclasses import asdict
 
 import numpy as np
 import pytest
@@ -14,7 +15,7 @@ from actors.takeover import TakeoverMonitor, discard_reason
 from learner.store import ReplayStore
 from takead.config import ConfigError, LearnerConfig, PolicyConfig, RolloutConfig, TakeoverConfig
 from takead.control import Control
-from takead.data import DataError, read_samples
+from takead.data import DataError, file_metadata, read_samples
 from takead.data.mcap_io import mcap_files
 from takead.metrics import Infraction
 from takead.policy.checkpoint import load_checkpoint, weights_blob
@@ -229,11 +230,13 @@ def test_a_takeover_shard_plays_in_foxglove(worker_segments, tmp_path):
 
     _, segs, _, ck = worker_segments
     kept = [s for s in segs if not s.discarded][:2]
-    store = ReplayStore(tmp_path / "store", rollout_schema(ck))
+    store = ReplayStore(tmp_path / "store", rollout_schema(ck), info={"perception": asdict(ck.observation)})
     for seg in kept:
         store.add(seg)
     store.close()
     shard = next((tmp_path / "store").rglob("*.mcap"))
+    info = file_metadata(shard)  # the shard says what made it
+    assert info["round"] == str(kept[0].round) and json.loads(info["perception"]) == asdict(ck.observation)
     with open(shard, "rb") as f:
         msgs = [(c.topic, m.log_time, m.data) for _, c, m in make_reader(f).iter_messages(log_time_order=False)]
     by = {t: [(lt, d) for tt, lt, d in msgs if tt == t] for t in ("/takead/sample", "/takead/scene", "/takead/scalars")}
@@ -292,27 +295,28 @@ def test_collect_round_on_ray_with_two_actors(ray_local, tiny_ckpt, tmp_path, ca
 
     ck = load_checkpoint(tiny_ckpt)
     services = RayServices(2, 2, 256)
-    services.open_store(str(tmp_path / "store"), rollout_schema(ck), None)
-    status = services.collect(ck, 1, 40, str(tmp_path), RolloutSpec(RolloutConfig(chunk_steps=40)), None)
-    # both started; one that had not reported when the target was met is stopped, not waited for
-    assert status.done and status.new >= 40 and set(status.actors) <= {"actor-0", "actor-1"} and status.actors
-    # while the store and the control live, and soon after the round (the control's gauges stop being
-    # re-set when it ends; a gauge of a killed actor may leave the export before it is scraped)
-    wait_for_metrics(local_metrics_url(), ["ray_takead_env_steps_total", "ray_takead_takeovers_total",
-                                           "ray_takead_segments_stored_total", "ray_takead_store_write_seconds_bucket",
-                                           "ray_takead_collect_samples_per_s", "ray_takead_rollout_target"])
-    doc = read_status(tmp_path)
-    assert doc["store"]["round"]["samples"] == doc["stored"] >= 40
-    assert {a["state"] for a in doc["actors"].values()} == {"retired"} and doc["pool"]["running"] == 0
-    assert sum(doc["totals"]["takeovers"].values()) >= 4 and doc["totals"]["mean_env_steps_per_s"] > 0
-    assert main(["status", str(tmp_path)]) == 0
-    assert "retired" in capsys.readouterr().out
-    assert main(["status", "--address", "auto"]) == 0  # the running control and store, asked through the cluster
-    assert "round 1:" in capsys.readouterr().out
-    assert main(["status", "--address", "auto", "--json"]) == 0
-    live = json.loads(capsys.readouterr().out)
-    assert live["status"]["stored"] == doc["stored"] and live["store"]["stats"]["1"]["samples"] == doc["stored"]
-    services.close()
+    try:
+        services.open_store(str(tmp_path / "store"), rollout_schema(ck), None)
+        status = services.collect(ck, 1, 40, str(tmp_path), RolloutSpec(RolloutConfig(chunk_steps=40)), None)
+        # both started; one that had not reported when the target was met is stopped, not waited for
+        assert status.done and status.new >= 40 and set(status.actors) <= {"actor-0", "actor-1"} and status.actors
+        # while the store and the control live (the control keeps its gauges exported: LiveGauges)
+        wait_for_metrics(local_metrics_url(), ["ray_takead_env_steps_total", "ray_takead_takeovers_total",
+                                               "ray_takead_segments_stored_total", "ray_takead_store_write_seconds_bucket",
+                                               "ray_takead_collect_samples_per_s", "ray_takead_rollout_target"])
+        doc = read_status(tmp_path)
+        assert doc["store"]["round"]["samples"] == doc["stored"] >= 40
+        assert {a["state"] for a in doc["actors"].values()} == {"retired"} and doc["pool"]["running"] == 0
+        assert sum(doc["totals"]["takeovers"].values()) >= 4 and doc["totals"]["mean_env_steps_per_s"] > 0
+        assert main(["status", str(tmp_path)]) == 0
+        assert "retired" in capsys.readouterr().out
+        assert main(["status", "--address", "auto"]) == 0  # the running control and store, asked through the cluster
+        assert "round 1:" in capsys.readouterr().out
+        assert main(["status", "--address", "auto", "--json"]) == 0
+        live = json.loads(capsys.readouterr().out)
+        assert live["status"]["stored"] == doc["stored"] and live["store"]["stats"]["1"]["samples"] == doc["stored"]
+    finally:
+        services.close()  # a failure here leaves no store actor for the next test
     assert len(load_samples(*sorted(str(p) for p in (tmp_path / "store" / "round-01").glob("*.mcap")))) == doc["stored"]
 
 

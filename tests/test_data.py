@@ -33,6 +33,7 @@ from takead.data import (
     sample_schema,
 )
 from takead.data.scene import SCALARS_JSON_SCHEMA, SCALARS_SCHEMA_NAME, step_scalars
+from takead.data.schema import LEGACY_MESSAGE_ENCODING, LEGACY_SCHEMA_ENCODING
 
 OBS = {"agents": (16, 10), "lanes": (12, 10, 2), "lane_attrs": (12, 10), "ego": (3,), "command": (7,)}
 POLICY = {"traj_scores": (256,), "throttle": (5,), "brake": (2,), "steer": (9,), "action": (2,)}
@@ -152,12 +153,9 @@ def test_encode_decode_and_casts(schema):
     # int32 -> int64 and Python lists are fine; bins given as a list of ints
     ok = dict(a, **{"expert/bins": [1, 0, 4], "truth/agent_ids": np.arange(16, dtype=np.int32)})
     schema.decode(schema.encode(ok, {}))
-    with pytest.raises(DataError, match="needs"):
-        schema.decode(data[:-1])
-    with pytest.raises(DataError, match="needs"):
-        schema.decode(data + b"\0")
-    with pytest.raises(DataError, match="too short"):
-        schema.decode(b"\1")
+    for bad in (data[:-1], data + b"\0", b"\1"):  # truncated, a trailing byte, a lone byte
+        with pytest.raises(DataError, match="not a valid takead.Sample protobuf message"):
+            schema.decode(bad)
 
 
 @pytest.mark.parametrize("name, value, needle", [
@@ -190,7 +188,9 @@ def test_encode_refuses_missing_unknown_and_bad_meta(schema):
         schema.encode(a, {"seed": [1, 2]})
     with pytest.raises(DataError, match="'time'"):
         schema.encode(a, {"time": float("nan")})
-    assert schema.decode(schema.encode(a, {"seed": np.int64(4), "step": np.float32(0.5)}))[1] == {"seed": 4, "step": 0.5}
+    with pytest.raises(DataError, match="'step': expected a int64 value, got 0.5"):  # typed (META_TYPES)
+        schema.encode(a, {"step": 0.5})
+    assert schema.decode(schema.encode(a, {"seed": np.int64(4), "time": np.float32(0.5)}))[1] == {"seed": 4, "time": 0.5}
 
 
 # ---------------------------------------------------------------------------- round trip
@@ -327,8 +327,10 @@ def write_foreign(path: Path, schema_name="foo.Bar", schema_encoding=SCHEMA_ENCO
 @pytest.mark.parametrize("kwargs, needle", [
     ({"schema_name": "foo.Bar"}, "'foo.Bar'"),
     ({"schema_name": SCHEMA_NAME, "message_encoding": "cdr"}, "'cdr'"),
-    ({"schema_name": SCHEMA_NAME, "schema_encoding": "protobuf"}, "'protobuf'"),
-    ({"schema_name": SCHEMA_NAME, "schema_data": b'{"name":"x","version":7,"fields":[],"meta_keys":[]}'}, "version 7"),
+    ({"schema_name": SCHEMA_NAME, "schema_encoding": "jsonschema"}, "'jsonschema'"),
+    ({"schema_name": SCHEMA_NAME}, "format_version None"),  # protobuf, but not written by takead
+    ({"schema_name": SCHEMA_NAME, "schema_encoding": LEGACY_SCHEMA_ENCODING, "message_encoding": LEGACY_MESSAGE_ENCODING,
+      "schema_data": b'{"name":"x","version":7,"fields":[],"meta_keys":[]}'}, "version 7"),
 ])
 def test_foreign_files_refused(tmp_path, kwargs, needle):
     path = tmp_path / "foreign.mcap"

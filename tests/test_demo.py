@@ -1,6 +1,7 @@
 """Expert demonstrations: recorded to MCAP, resumable without duplicates, readable for training."""
 
 import json
+from dataclasses import asdict
 
 import numpy as np
 import pytest
@@ -8,7 +9,8 @@ from support import scene_messages
 
 from actors.demo import INDEX, collect_demos, load_index
 from takead.app.cli import main
-from takead.data import read_dir, read_samples
+from takead.config import ObservationConfig
+from takead.data import file_metadata, read_dir, read_samples
 
 
 def test_demos_are_recorded_and_resume_without_duplicates(tmp_path):
@@ -33,6 +35,9 @@ def test_demos_are_recorded_and_resume_without_duplicates(tmp_path):
     scenes = scene_messages(shard)  # a demo opens in Foxglove: one scene per sample, lanes in the first
     assert len(scenes) == kept[0].samples and "lanes" in {e.id for e in scenes[0].entities}
     assert all(e.frame_id == "world" and e.cubes for s in scenes for e in s.entities if e.id.startswith("v"))
+    info = file_metadata(shard)  # what made it, for a reader without this run: the env's perception among it
+    assert info["split"] == "train" and info["kind"] == "demonstrations" and int(info["seed"]) == kept[0].seed
+    assert json.loads(info["perception"]) == asdict(ObservationConfig()) and "expert" in info and "noise" in info
 
 
 def test_a_shard_without_an_index_line_is_counted_not_redone(tmp_path):

@@ -11,12 +11,13 @@ from __future__ import annotations
 
 import json
 import re
+import time
 from pathlib import Path
 
 import pytest
 from support import local_metrics_url, wait_for_metrics
 
-from takead.telemetry import METRICS, metric, prometheus_names
+from takead.telemetry import METRICS, LiveGauges, metric, prometheus_names
 
 DEPLOY = Path(__file__).resolve().parents[1] / "deploy"
 
@@ -44,13 +45,14 @@ def test_every_queried_name_is_exported_exactly_so(ray_local):
     @ray_local.remote(num_cpus=0)
     class Recorder:  # a Ray actor, as the rollout actors and the learner record them
         def record_each(self) -> None:
+            self.live = LiveGauges()  # Ray drops a gauge not set within two report intervals: kept set, as ours are
             for spec in METRICS.values():
                 m = metric(spec.name)
                 tags = {t: "contract-probe" for t in spec.tags}
                 if spec.kind == "counter":
                     m.inc(1.0, tags=tags)
                 elif spec.kind == "gauge":
-                    m.set(1.0, tags=tags)
+                    self.live.set(m, 1.0, tags)
                 else:
                     m.observe(0.003, tags=tags)
 
@@ -67,3 +69,25 @@ def test_every_queried_name_is_exported_exactly_so(ray_local):
     for name in queried:  # the dashboard filters by SessionName and groups by the metric's tags
         probes = [labels for labels in exported[name] if set(by_name[name].tags) <= set(labels)]
         assert probes and all("SessionName" in labels for labels in probes), (name, exported[name])
+
+
+def test_live_gauges_re_set_every_kept_value_until_the_process_ends():
+    """Ray drops a gauge series not set within two report intervals: a state gauge is re-set."""
+    class Gauge:
+        def __init__(self):
+            self.calls = []
+
+        def set(self, value, tags=None):
+            self.calls.append((value, tags))
+
+    target, rate = Gauge(), Gauge()
+    live = LiveGauges(refresh_s=0.01)
+    live.set(target, 2)
+    live.set(rate, 5.0, {"actor": "a-0"})
+    live.set(rate, 7.0, {"actor": "a-1"})
+    live.set(target, 3)  # replaces the kept value
+    deadline = time.time() + 30
+    while time.time() < deadline and len(target.calls) < 5:
+        time.sleep(0.01)
+    assert target.calls[:2] == [(2, None), (3, None)] and set(target.calls[2:]) == {(3, None)} and len(target.calls) >= 5
+    assert all(c in [(5.0, {"actor": "a-0"}), (7.0, {"actor": "a-1"})] for c in rate.calls) and len(rate.calls) >= 4

@@ -24,14 +24,13 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from takead.data.mcap_io import mcap_files, read_samples
+from takead.data.schema import META_TYPES as SAMPLE_META_TYPES
 from takead.data.schema import DataError, SampleSchema
 from takead.errors import InputError
 
 # the metadata keys' column types (a key a sample does not carry is null in its row)
-META_TYPES = {"scenario": pa.string(), "seed": pa.int64(), "split": pa.string(), "step": pa.int64(),
-              "time": pa.float64(), "round": pa.int64(), "policy_version": pa.int64(), "actor": pa.string(),
-              "trigger": pa.string(), "segment": pa.int64(), "driver": pa.string(), "perturbed": pa.bool_(),
-              "executed_acceleration": pa.float64(), "executed_steering": pa.float64(), "kind": pa.string()}
+_ARROW = {"string": pa.string(), "int64": pa.int64(), "double": pa.float64(), "bool": pa.bool_()}
+META_TYPES = {k: _ARROW[t] for k, t in SAMPLE_META_TYPES.items()}
 KINDS = ("demo", "takeover", "pre", "policy")
 
 

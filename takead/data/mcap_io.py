@@ -21,13 +21,16 @@ from typing import Any
 
 import numpy as np
 from mcap.reader import SeekingReader
-from mcap.records import Channel, Message, Schema
+from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
 from takead.data.scene import SCALARS_JSON_SCHEMA, SCALARS_SCHEMA_NAME, SCENE_SCHEMA, ego_frame_scene, scene_update, step_scalars
 from takead.data.schema import (
     BIN_COLUMNS,
+    FORMAT_VERSION,
+    LEGACY_MESSAGE_ENCODING,
+    LEGACY_SCHEMA_ENCODING,
     MESSAGE_ENCODING,
     SCHEMA_ENCODING,
     SCHEMA_NAME,
@@ -40,6 +43,7 @@ from takead.io import atomic_path
 SAMPLE_TOPIC = "/takead/sample"
 SCENE_TOPIC = "/takead/scene"
 SCALARS_TOPIC = "/takead/scalars"
+METADATA_NAME = "takead"  # the file's metadata record: format_version, split, round, config ...
 PathLike = str | os.PathLike
 
 
@@ -55,9 +59,11 @@ class SampleWriter:
     """
 
     def __init__(self, path: PathLike, schema: SampleSchema, scene: bool = True, chunk_size: int = 1 << 20,
-                 scalars: bool = True, split: str | None = None):
+                 scalars: bool = True, split: str | None = None, metadata: dict[str, Any] | None = None):
         """``split``: the split of every route the file will hold (``train``, ``val``, ``test``),
-        recorded in the sample channel's metadata so that readers can refuse a file of the wrong one."""
+        recorded in the sample channel's metadata so that readers can refuse a file of the wrong one.
+        ``metadata``: what made the file (round, config, ...), written with ``format_version`` and
+        ``split`` as the MCAP metadata record ``takead`` (a non-string value as its JSON)."""
         self.path = str(path)
         self.schema = schema
         self.messages = 0  # on every channel
@@ -65,11 +71,15 @@ class SampleWriter:
         self._file = open(self.path, "wb")
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library="takead")
-        sid = self._writer.register_schema(SCHEMA_NAME, SCHEMA_ENCODING, schema.to_json())
+        sid = self._writer.register_schema(SCHEMA_NAME, SCHEMA_ENCODING, schema.proto.descriptor_set)
         self._sample_channel = self._writer.register_channel(
             SAMPLE_TOPIC, MESSAGE_ENCODING, sid,
-            metadata={"schema_version": str(VERSION), **({"split": split} if split else {})},
+            metadata={"format_version": str(FORMAT_VERSION), "schema_version": str(VERSION),
+                      "sample_schema": schema.to_json().decode(), **({"split": split} if split else {})},
         )
+        record = {"format_version": FORMAT_VERSION, **({"split": split} if split else {}), **(metadata or {})}
+        self._writer.add_metadata(METADATA_NAME, {k: v if isinstance(v, str) else json.dumps(v, sort_keys=True)
+                                                  for k, v in record.items()})
         self._scene_channel = self._scalars_channel = None
         if scene:
             scid = self._writer.register_schema(SCENE_SCHEMA.name, SCENE_SCHEMA.encoding, SCENE_SCHEMA.data)
@@ -170,7 +180,23 @@ class _Foreign(DataError):
     """A readable file that is not a TakeAD sample file (recovery cannot help)."""
 
 
-def _sample_schema(where: str, schema: Schema | None, channel: Channel) -> SampleSchema:
+@dataclass(frozen=True)
+class _SampleChannel:
+    """A file's sample schema and the message format its sample channel uses (1 or 2)."""
+
+    schema: SampleSchema
+    format: int
+
+    def decode(self, data: bytes) -> tuple[dict[str, np.ndarray], dict]:
+        return self.schema.decode(data) if self.format == 2 else self.schema.decode_raw_v1(data)
+
+    def decode_many(self, messages, fields=None) -> tuple[dict[str, np.ndarray], list[dict]]:
+        if self.format == 2:
+            return self.schema.decode_many(messages, fields)
+        return self.schema.decode_many_raw_v1(messages, fields)
+
+
+def _sample_schema(where: str, schema: Schema | None, channel: Channel) -> _SampleChannel:
     """Validate the sample channel's schema and encodings; refuse anything but ours, by name."""
     try:
         return _parse_schema(where, schema, channel)
@@ -178,20 +204,32 @@ def _sample_schema(where: str, schema: Schema | None, channel: Channel) -> Sampl
         raise _Foreign(str(exc)) from None
 
 
-def _parse_schema(where: str, schema: Schema | None, channel: Channel) -> SampleSchema:
+def _parse_schema(where: str, schema: Schema | None, channel: Channel) -> _SampleChannel:
     if schema is None:
         raise DataError(f"{where}: channel {channel.topic} has no schema")
     if schema.name != SCHEMA_NAME:
         raise DataError(f"{where}: channel {channel.topic} uses schema {schema.name!r}, expected {SCHEMA_NAME!r}")
-    if schema.encoding != SCHEMA_ENCODING:
-        raise DataError(f"{where}: schema {schema.name!r} is encoded as {schema.encoding!r}, expected {SCHEMA_ENCODING!r}")
-    if channel.message_encoding != MESSAGE_ENCODING:
-        raise DataError(f"{where}: channel {channel.topic} message encoding is {channel.message_encoding!r}, "
-                        f"expected {MESSAGE_ENCODING!r}")
+    encodings = {(SCHEMA_ENCODING, MESSAGE_ENCODING): 2, (LEGACY_SCHEMA_ENCODING, LEGACY_MESSAGE_ENCODING): 1}
+    fmt = encodings.get((schema.encoding, channel.message_encoding))
+    if fmt is None:
+        raise DataError(f"{where}: channel {channel.topic} has schema encoding {schema.encoding!r} and message encoding "
+                        f"{channel.message_encoding!r}; this takead reads {MESSAGE_ENCODING!r} (format 2) and "
+                        f"{LEGACY_MESSAGE_ENCODING!r} (format 1)")
     version = channel.metadata.get("schema_version", str(VERSION))
     if version != str(VERSION):
         raise DataError(f"{where}: channel {channel.topic} has schema_version {version!r}, this takead reads {VERSION}")
-    return SampleSchema.from_json(schema.data, where=f"{where}: schema {schema.name!r}")
+    if fmt == 1:
+        return _SampleChannel(SampleSchema.from_json(schema.data, where=f"{where}: schema {schema.name!r}"), 1)
+    got = channel.metadata.get("format_version")
+    if got != str(FORMAT_VERSION):
+        raise DataError(f"{where}: channel {channel.topic} has format_version {got!r}, this takead reads {FORMAT_VERSION}")
+    if "sample_schema" not in channel.metadata:
+        raise DataError(f"{where}: channel {channel.topic} lacks its sample_schema metadata")
+    sample = SampleSchema.from_json(channel.metadata["sample_schema"].encode(), where=f"{where}: sample_schema")
+    if bytes(schema.data) != sample.proto.descriptor_set:
+        raise DataError(f"{where}: the protobuf schema of {channel.topic} is not the one its sample_schema metadata "
+                        "describes (the file was altered or written by another tool)")
+    return _SampleChannel(sample, 2)
 
 
 def corrupt_error(path: PathLike, exc: BaseException) -> DataError:
@@ -201,6 +239,8 @@ def corrupt_error(path: PathLike, exc: BaseException) -> DataError:
 
 class _Opened:
     """A seeking reader over a complete file, with its summary and sample channel resolved."""
+
+    codec: _SampleChannel
 
     def __init__(self, path: PathLike, f: io.BufferedReader):
         self.path = str(path)
@@ -215,7 +255,8 @@ class _Opened:
         if len(chans) != 1:
             raise _Foreign(f"{path}: expected one {SAMPLE_TOPIC} channel, found {len(chans)}")
         self.channel = chans[0]
-        self.schema = _sample_schema(self.path, self.summary.schemas.get(self.channel.schema_id), self.channel)
+        self.codec = _sample_schema(self.path, self.summary.schemas.get(self.channel.schema_id), self.channel)
+        self.schema = self.codec.schema
         self.n_samples = self.summary.statistics.channel_message_counts.get(self.channel.id, 0)
 
     def messages(self, topics: list[str] | None = None) -> Iterator[tuple[Channel, Message]]:
@@ -235,7 +276,7 @@ class _Opened:
         if len(payloads) != self.n_samples:
             raise DataError(f"{self.path}: summary counts {self.n_samples} samples, read {len(payloads)}; {_hint(self.path)}")
         try:
-            arrays, meta = self.schema.decode_many(payloads, fields)
+            arrays, meta = self.codec.decode_many(payloads, fields)
         except DataError as exc:
             raise DataError(f"{self.path}: {exc}; {_hint(self.path)}") from None
         split = self.channel.metadata.get("split")
@@ -274,6 +315,18 @@ def read_dir(directory: PathLike, fields: list[str] | None = None) -> SampleBatc
                        {f: s for _, b in batches for f, s in b.splits.items()})
 
 
+def file_metadata(path: PathLike) -> dict[str, str]:
+    """The file's ``takead`` metadata record (format_version, split, round, config ...; values as
+    written: strings, the others as JSON text); empty for files of format 1, which have none."""
+    with open(path, "rb") as f:
+        opened = _Opened(path, f)
+        try:
+            records = [dict(r.metadata) for r in opened.reader.iter_metadata() if r.name == METADATA_NAME]
+        except Exception as exc:
+            raise corrupt_error(path, exc) from None
+    return records[-1] if records else {}
+
+
 def count_samples(path: PathLike) -> int:
     """Samples in a finished file, from its summary statistics (nothing is decoded)."""
     with open(path, "rb") as f:
@@ -302,7 +355,7 @@ def _full_check(path: PathLike) -> int:
             n += 1
             if channel.id == opened.channel.id:
                 try:
-                    opened.schema.decode(message.data)
+                    opened.codec.decode(message.data)
                 except DataError as exc:
                     raise DataError(f"{path}: sample {message.sequence}: {exc}") from None
         if n != opened.summary.statistics.message_count:
@@ -319,12 +372,12 @@ def _summary_count(path: PathLike) -> int:
         return -1
 
 
-def _scan(path: PathLike) -> tuple[dict[int, Schema], dict[int, Channel], list[Message], str]:
-    """Schemas, channels and messages of the complete, CRC-valid chunks, up to the first error."""
+def _scan(path: PathLike) -> tuple[dict[int, Schema], dict[int, Channel], list[Message | Metadata], str]:
+    """Schemas, channels, metadata records and messages of the complete, CRC-valid chunks, up to the first error."""
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
     messages: list[Message] = []
-    sample_schema: SampleSchema | None = None
+    sample_schema: _SampleChannel | None = None
     sample_id = None
     stop = ""
     with open(path, "rb") as f:
@@ -343,6 +396,8 @@ def _scan(path: PathLike) -> tuple[dict[int, Schema], dict[int, Channel], list[M
                     if rec.channel_id == sample_id:
                         sample_schema.decode(rec.data)
                     messages.append(rec)
+                elif isinstance(rec, Metadata):
+                    messages.append(rec)
         except _Foreign:
             raise  # a foreign file, not a damaged one
         except Exception as exc:
@@ -359,11 +414,15 @@ def _copy_layout(f, library: str, schemas: dict[int, Schema], channels: dict[int
                for old, c in channels.items()}
 
 
-def _write_recovered(out: Path, schemas: dict[int, Schema], channels: dict[int, Channel], messages: list[Message]) -> None:
-    """Write ``messages`` with the same schemas and channels to ``out`` (via a temporary file)."""
+def _write_recovered(out: Path, schemas: dict[int, Schema], channels: dict[int, Channel],
+                     messages: list[Message | Metadata]) -> None:
+    """Write ``messages`` (and metadata records) with the same schemas and channels to ``out`` (via a temporary file)."""
     with atomic_path(out) as tmp, open(tmp, "wb") as f:
         w, cid = _copy_layout(f, "takead recover", schemas, channels)
         for m in messages:
+            if isinstance(m, Metadata):
+                w.add_metadata(m.name, dict(m.metadata))
+                continue
             w.add_message(cid[m.channel_id], log_time=m.log_time, data=m.data, publish_time=m.publish_time,
                           sequence=m.sequence)
         w.finish()
@@ -398,7 +457,8 @@ def check_file(path: PathLike, recover: bool = True) -> CheckResult:
         result.error += f" (the scan of complete chunks stopped at {stop})"
     out = path.with_name(f"{path.stem}.recovered.mcap")
     _write_recovered(out, schemas, channels, messages)
-    result.recovered_path, result.recovered_messages = str(out), len(messages)
+    result.recovered_path = str(out)
+    result.recovered_messages = sum(isinstance(m, Message) for m in messages)
     return result
 
 
@@ -417,8 +477,11 @@ def add_scenes(path: PathLike) -> int:
             return 0
         schemas, channels = dict(opened.summary.schemas), dict(opened.summary.channels)
         messages = [m for _, m in opened.messages()]
+        records = list(opened.reader.iter_metadata())
     with atomic_path(path) as tmp, open(tmp, "wb") as out:
         w, cid = _copy_layout(out, "takead data scene", schemas, channels)
+        for r in records:
+            w.add_metadata(r.name, dict(r.metadata))
         scene_ch = w.register_channel(SCENE_TOPIC, "protobuf", w.register_schema(
             SCENE_SCHEMA.name, SCENE_SCHEMA.encoding, SCENE_SCHEMA.data))
         scalars_ch = None if SCALARS_TOPIC in topics else w.register_channel(SCALARS_TOPIC, "json", w.register_schema(
@@ -430,7 +493,7 @@ def add_scenes(path: PathLike) -> int:
                           sequence=m.sequence)
             if m.channel_id != opened.channel.id:
                 continue
-            arrays, meta = opened.schema.decode(m.data)
+            arrays, meta = opened.codec.decode(m.data)
             update, ids = scene_update(ego_frame_scene(arrays), m.log_time, ids)
             w.add_message(scene_ch, log_time=m.log_time, data=update.encode(), publish_time=m.log_time, sequence=added)
             if scalars_ch is not None:
@@ -481,6 +544,8 @@ def inspect_file(path: PathLike) -> dict:
         "messages": st.message_count,
         "channels": channels,
         "schema": {"name": opened.schema.name, "version": opened.schema.version},
+        "format": opened.codec.format,
+        "metadata": file_metadata(path),
         "time": {"start_ns": st.message_start_time, "end_ns": st.message_end_time,
                  "duration_s": (st.message_end_time - st.message_start_time) / 1e9 if st.message_count else 0.0},
         "samples": len(batch),
@@ -500,5 +565,6 @@ def inspect(path: PathLike) -> dict:
 
 __all__ = [
     "SAMPLE_TOPIC", "SCENE_TOPIC", "SCALARS_TOPIC", "SampleWriter", "SampleBatch", "CheckResult",
-    "read_samples", "read_dir", "count_samples", "check_file", "inspect", "inspect_file", "mcap_files", "add_scenes",
+    "read_samples", "read_dir", "count_samples", "file_metadata", "check_file", "inspect", "inspect_file", "mcap_files",
+    "add_scenes",
 ]

@@ -1,15 +1,17 @@
-"""The typed per-step sample record: its schema and its binary message layout.
+"""The typed per-step sample record: its schema and its message layouts.
 
 A :class:`SampleSchema` lists named, fixed-shape numpy fields plus a set of allowed scalar
-metadata keys. One sample encodes to one MCAP message (message encoding
-:data:`MESSAGE_ENCODING`)::
+metadata keys. One sample is one MCAP message. Files written now (format 2) encode it as the
+protobuf message ``takead.Sample`` that :mod:`takead.data.proto` derives from the schema (message
+and schema encoding ``protobuf``: the schema record carries its ``FileDescriptorSet``, so Foxglove
+and the ``mcap`` readers decode it; the sample schema itself, with the fields' shapes, is the
+channel's ``sample_schema`` metadata). Files of format 1 (message encoding
+:data:`LEGACY_MESSAGE_ENCODING`, schema encoding :data:`LEGACY_SCHEMA_ENCODING`: the schema JSON)
+still read; their layout was::
 
     uint32 (little-endian)  n = length of the metadata JSON
     n bytes                 compact UTF-8 JSON object of the metadata (keys from ``meta_keys``)
     record_size bytes       raw C-order bytes of every field, in schema order
-
-The schema itself travels in the MCAP schema record (encoding :data:`SCHEMA_ENCODING`) as
-:meth:`SampleSchema.to_json`, so a file can always be decoded without this package's defaults.
 """
 
 from __future__ import annotations
@@ -24,28 +26,31 @@ from typing import Any
 
 import numpy as np
 
-from takead.errors import InputError
+from takead.data.errors import DataError
+from takead.data.proto import ProtoCodec
 
 SCHEMA_NAME = "takead.Sample"
-SCHEMA_ENCODING = "takead-schema-json"
-MESSAGE_ENCODING = "takead-raw-v1"
-VERSION = 1
+SCHEMA_ENCODING = MESSAGE_ENCODING = "protobuf"  # format 2 (takead.data.proto)
+FORMAT_VERSION = 2  # of the sample channel's message layout (its ``format_version`` metadata)
+LEGACY_SCHEMA_ENCODING, LEGACY_MESSAGE_ENCODING = "takead-schema-json", "takead-raw-v1"  # format 1: read only
+VERSION = 1  # of the sample schema document (SampleSchema.to_json)
 
 META_KEYS = ("scenario", "seed", "split", "step", "time", "round", "policy_version", "actor", "trigger", "segment", "driver",
              "perturbed", "executed_acceleration", "executed_steering", "kind")
 # "kind" (rollout samples): takeover (the expert drove), pre (the policy drove, just before a trigger),
 # policy (any other step the policy drove); every label is the expert's at the sample's state
 # the last three only on demo steps whose executed (normalised) action was perturbed (DART); the label stays the expert's
+META_TYPES = {"scenario": "string", "seed": "int64", "split": "string", "step": "int64", "time": "double",
+              "round": "int64", "policy_version": "int64", "actor": "string", "trigger": "string", "segment": "int64",
+              "driver": "string", "perturbed": "bool", "executed_acceleration": "double", "executed_steering": "double",
+              "kind": "string"}
+"""Each known metadata key's type in a format-2 message (any other key travels as its JSON text)."""
 OBS_KEYS = ("agents", "lanes", "lane_attrs", "ego", "command")
 BIN_COLUMNS = ("throttle", "brake", "steer")  # the columns of ``expert/bins``
 
 _LEN = struct.Struct("<I")
 # Plain numeric dtypes only, little-endian (or byte-order-free), as numpy's ``dtype.str`` spells them.
 _DTYPES = frozenset({"|b1", "|i1", "|u1", "<i2", "<u2", "<i4", "<u4", "<i8", "<u8", "<f2", "<f4", "<f8"})
-
-
-class DataError(InputError):
-    """A sample, schema or file that does not match what it claims to be."""
 
 
 @dataclass(frozen=True)
@@ -170,7 +175,8 @@ class SampleSchema:
             raise DataError(f"{where}: {exc}") from None
 
     # -------------------------------------------------------------- messages
-    def _meta_json(self, meta: dict) -> bytes:
+    def clean_meta(self, meta: dict) -> dict[str, Any]:
+        """``meta`` checked (known keys; int, float, str or bool; finite) with numpy scalars as Python's."""
         unknown = sorted(set(meta) - set(self.meta_keys))
         if unknown:
             raise DataError(f"meta keys {unknown} are not in the schema's meta_keys {list(self.meta_keys)}")
@@ -183,7 +189,7 @@ class SampleSchema:
             if isinstance(v, float) and not math.isfinite(v):
                 raise DataError(f"meta {k!r}: value must be finite, got {v}")
             clean[k] = v
-        return json.dumps(clean, separators=(",", ":"), ensure_ascii=False).encode()
+        return clean
 
     def _checked(self, f: FieldSpec, value: Any) -> np.ndarray:
         arr = np.asarray(value)
@@ -211,19 +217,30 @@ class SampleSchema:
             raise DataError(f"field {f.name!r}: contains NaN or inf (or values beyond {target.name} range)")
         return out
 
-    def encode(self, arrays: dict[str, np.ndarray], meta: dict) -> bytes:
-        """One message: length-prefixed metadata JSON, then every field's raw bytes in order."""
-        unknown = sorted(set(arrays) - set(self.by_name))
-        if unknown:
-            raise DataError(f"fields {unknown} are not in schema {self.name!r}")
-        parts = [b"", self._meta_json(meta)]
-        parts[0] = _LEN.pack(len(parts[1]))
-        for f in self.fields:
-            if f.name not in arrays:
-                raise DataError(f"field {f.name!r}: missing")
-            parts.append(np.ascontiguousarray(self._checked(f, arrays[f.name])).tobytes())
-        return b"".join(parts)
+    @cached_property
+    def proto(self) -> ProtoCodec:
+        """This schema's protobuf codec (:class:`takead.data.proto.ProtoCodec`)."""
+        return ProtoCodec(self)
 
+    @property
+    def meta_types(self) -> dict[str, str]:
+        """Each metadata key's type in a format-2 message (:data:`META_TYPES`; ``json`` for any other)."""
+        return {k: META_TYPES.get(k, "json") for k in self.meta_keys}
+
+    def encode(self, arrays: dict[str, np.ndarray], meta: dict) -> bytes:
+        """One format-2 message (``takead.Sample``, protobuf); arrays and metadata checked."""
+        return self.proto.encode(arrays, meta)
+
+    def decode(self, data: bytes) -> tuple[dict[str, np.ndarray], dict]:
+        """Inverse of :meth:`encode`; the arrays are read-only views of ``data``."""
+        return self.proto.decode(data)
+
+    def decode_many(self, messages: Sequence[bytes], fields: Sequence[str] | None = None
+                    ) -> tuple[dict[str, np.ndarray], list[dict]]:
+        """Decode many format-2 messages into arrays stacked along a new first axis (one copy per field)."""
+        return self.proto.decode_many(messages, fields)
+
+    # ---------------------------------------------------------- format 1 (read only)
     def _split(self, data: bytes) -> tuple[dict, memoryview]:
         view = memoryview(data)
         if len(view) < _LEN.size:
@@ -241,8 +258,8 @@ class SampleSchema:
             raise DataError(f"message metadata must be a JSON object, got {type(meta).__name__}")
         return meta, view[_LEN.size + n:]
 
-    def decode(self, data: bytes) -> tuple[dict[str, np.ndarray], dict]:
-        """Inverse of :meth:`encode`; the arrays are read-only views of ``data``."""
+    def decode_raw_v1(self, data: bytes) -> tuple[dict[str, np.ndarray], dict]:
+        """One format-1 (``takead-raw-v1``) message; the arrays are read-only views of ``data``."""
         meta, body = self._split(data)
         arrays = {
             f.name: np.frombuffer(body, dtype=f.np_dtype, count=f.size, offset=self.offsets[f.name]).reshape(f.shape)
@@ -250,9 +267,9 @@ class SampleSchema:
         }
         return arrays, meta
 
-    def decode_many(self, messages: Sequence[bytes], fields: Sequence[str] | None = None
-                    ) -> tuple[dict[str, np.ndarray], list[dict]]:
-        """Decode many messages into arrays stacked along a new first axis (one copy per field)."""
+    def decode_many_raw_v1(self, messages: Sequence[bytes], fields: Sequence[str] | None = None
+                           ) -> tuple[dict[str, np.ndarray], list[dict]]:
+        """Many format-1 messages into arrays stacked along a new first axis (one copy per field)."""
         specs = self.fields if fields is None else tuple(self.by_name[n] for n in fields)
         buf = np.empty((len(messages), self.record_size), dtype=np.uint8)
         metas = []

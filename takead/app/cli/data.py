@@ -105,17 +105,37 @@ def cmd_frame(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    """Export a demo directory, a run's store or rounds of it as a parquet dataset with its card."""
+    """Export a demo directory, a run's store or rounds of it as a parquet dataset with its card, or
+    as Minari datasets (one per split and scenario type)."""
     from takead.data.export import export_parquet
+    from takead.data.minari_export import export_minari
 
     def progress(n: int, total: int, f: Path) -> None:
         print(f"  [{n}/{total}] {f}", file=sys.stderr, flush=True)
 
+    shown = None if args.quiet else progress
     try:
-        report = export_parquet(args.source, args.out, args.round, progress=None if args.quiet else progress)
+        if args.format == "minari":
+            report = export_minari(args.source, args.out, args.round, args.name, progress=shown)
+        else:
+            if args.name is not None:
+                raise InputError("--name names Minari datasets (--format minari); a parquet dataset is its directory")
+            report = export_parquet(args.source, args.out, args.round, progress=shown)
     except (InputError, DataError) as exc:
         _error("export", str(exc))
         return 2
+    if args.format == "minari":
+        for did, d in sorted(report.datasets.items()):
+            print(f"{did}: {d['episodes']} episodes, {d['steps']} steps ({d['samples']} samples)")
+        if report.single:
+            print(f"{report.single} stretch(es) of one recorded step left out (a Minari episode needs a step)",
+                  file=sys.stderr)
+        if report.assumed_default:
+            print(f"{len(report.assumed_default)} file(s) of format 1 record no perception config: their env spec "
+                  "uses the default one (their observation shapes match it)", file=sys.stderr)
+        print(f"wrote {len(report.datasets)} Minari datasets ({report.samples} samples) under {args.out}; load one with "
+              f"MINARI_DATASETS_PATH={Path(args.out).resolve()} and minari.load_dataset(ID)")
+        return 0
     splits = ", ".join(f"{s} {n}" for s, n in sorted(report.splits.items()))
     kinds = ", ".join(f"{k} {n}" for k, n in sorted(report.kinds.items()))
     print(f"wrote {report.samples} samples ({splits}; by kind: {kinds}) in {len(report.files)} parquet files "
@@ -145,10 +165,14 @@ def add_parsers(subparsers) -> None:
     fr.add_argument("--out", default="frame.png", help="the PNG to write")
     fr.set_defaults(fn=cmd_frame)
     ex = sub.add_parser("export", help="a demo directory, a run's store or rounds of it as a parquet dataset "
-                        "(pandas, pyarrow, Hugging Face datasets) with a dataset card")
+                        "(pandas, pyarrow, Hugging Face datasets) with a dataset card, or as Minari datasets")
     ex.add_argument("source", help="a demo directory, a run's store (RUN_DIR/store) or one round's directory")
     ex.add_argument("--out", required=True, help="the dataset directory to write (must not exist or be empty)")
-    ex.add_argument("--format", choices=["parquet"], default="parquet", help="what to write (default: parquet)")
+    ex.add_argument("--format", choices=["parquet", "minari"], default="parquet",
+                    help="parquet: one row per sample, loadable with datasets/pandas; minari: one Minari dataset per "
+                         "split and scenario type, episodes = recorded stretches of a route (default: parquet)")
+    ex.add_argument("--name", default=None, help="--format minari: the datasets' name, takead/<scenario>/NAME-<split>-v0 "
+                    "(default: demos, or takeover for a store)")
     ex.add_argument("--round", type=int, action="append", default=None,
                     help="only this round of a store (repeat for several; default: every round)")
     ex.add_argument("--quiet", action="store_true", help="no per-file progress on stderr")

@@ -273,8 +273,12 @@ def print_sample_file(out: Console, info: dict) -> None:
     """One file of ``takead data inspect``: channels, schema, time range, field statistics."""
     t = info["time"]
     out.print(f"[bold]{info['path']}[/bold]: {info['samples']} samples, {info['messages']} messages, "
-              f"schema {info['schema']['name']} v{info['schema']['version']}, "
+              f"schema {info['schema']['name']} v{info['schema']['version']} (message format {info['format']}), "
               f"log time {log_time(t['start_ns'])} .. {log_time(t['end_ns'])} ({t['duration_s']:.3f} s)")
+    meta = info.get("metadata") or {}
+    if meta:  # what made the file; long values (configs) shortened: --json has them whole
+        out.print("made by: " + ", ".join(f"{k} {v if len(v) <= 40 else v[:37] + '...'}" for k, v in meta.items()),
+                  markup=False)
     ch = Table(title="channels")
     for col in ("topic", "messages", "schema", "encoding"):
         ch.add_column(col, justify="right" if col == "messages" else "left")
