@@ -10,18 +10,29 @@ nodes and scaling down lets idle ones go (after the cluster's idle timeout). A p
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 from takead.errors import InputError
+from takead.io import write_json
 from takead.telemetry import LiveGauges, metric
 
 CONTROL_NAME = "takead-control"
+CONTROL_STATE = "control.json"  # in the run directory: the target, for a restarted control
 
 
 class PoolControl:
-    """Target pool size + the latest collection status (a Ray actor; plain class)."""
+    """Target pool size + the latest collection status (a Ray actor; plain class).
 
-    def __init__(self, actors: int, slots: int):
-        self.slots = slots
+    ``state``: a JSON file holding the target (written by :meth:`scale`); a control started again
+    on it (Ray restarting a killed one) resumes that target instead of ``actors``. The status comes
+    back with the driver's next report."""
+
+    def __init__(self, actors: int, slots: int, state: str | None = None):
+        self.slots, self.state = slots, Path(state) if state else None
         self.target = _checked(actors, slots)
+        if self.state is not None and self.state.is_file():
+            self.target = _checked(json.loads(self.state.read_text())["target"], slots)
         self.status: dict = {}
         self.m_actors, self.m_target = metric("takead_rollout_actors"), metric("takead_rollout_target")
         self.m_rate, self.m_samples = metric("takead_collect_env_steps_per_s"), metric("takead_collect_samples_per_s")
@@ -32,6 +43,8 @@ class PoolControl:
     def scale(self, actors: int) -> int:
         """Ask for ``actors`` rollout actors; returns the previous target."""
         before, self.target = self.target, _checked(actors, self.slots)
+        if self.state is not None:
+            write_json(self.state, {"target": self.target})
         self.gauges.set(self.m_target, self.target)
         return before
 

@@ -32,7 +32,7 @@ from ray.util import ActorPool
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
 from actors.rollout import RolloutSpec, RolloutWorker, Segment, rollout_schema, slot_routes
-from learner.pool import CONTROL_NAME, PoolControl
+from learner.pool import CONTROL_NAME, CONTROL_STATE, PoolControl
 from learner.services import RoundLearner, pretrain
 from learner.status import CollectStatus, refresh, write_status
 from learner.store import DaggerSources, ReplayStore
@@ -232,6 +232,11 @@ class LearnerActor(RoundLearner):
         return version
 
 
+LEARNER_RESTARTS = 2
+"""How often a learner that died is started again, the calls it had answered made again on the new
+one: learning is deterministic, so it reaches the same state (one that keeps dying fails the stage)."""
+
+
 def start_learner(packed_ref, cfg: LearnerConfig, tensorboard: str | None = None, state_dir: str | None = None):
     """The learner actor, placed by :func:`learner_options` (the store's node; its GPU if any)."""
     opts, threads = learner_options(cfg.device)
@@ -247,13 +252,14 @@ def pretrain_remote(demo_dir: str, ckpt_dir: str, tensorboard: str, model_cfg, p
     return ray.get(task.remote(demo_dir, ckpt_dir, tensorboard, model_cfg, pretrain_cfg, policy, threads, meta))
 
 
-def start_control(actors: int, slots: int):
+def start_control(actors: int, slots: int, state: str | None = None):
     """The named control actor on the driver's node; owned by the driver (it goes when the driver
-    does), so a second collection in the same cluster is refused by name."""
+    does), so a second collection in the same cluster is refused by name. Killed, Ray starts it
+    again (its calls wait and are retried) on ``state``: the target ``takead scale`` last set."""
     try:
         return ray.remote(PoolControl).options(
-            name=CONTROL_NAME, namespace=NAMESPACE, num_cpus=0, max_restarts=0,
-            scheduling_strategy=NodeAffinitySchedulingStrategy(driver_node(), soft=False)).remote(actors, slots)
+            name=CONTROL_NAME, namespace=NAMESPACE, num_cpus=0, max_restarts=-1, max_task_retries=-1,
+            scheduling_strategy=NodeAffinitySchedulingStrategy(driver_node(), soft=False)).remote(actors, slots, state)
     except ValueError as exc:
         raise RuntimeError(f"another collection already runs in this Ray cluster ({CONTROL_NAME} exists): {exc}") from None
 
@@ -465,6 +471,36 @@ class Remote:
         return lambda *args: ray.get(method.remote(*args))
 
 
+class Relaunched:
+    """A learner's handle whose methods answer synchronously; a learner that dies during a call is
+    started again (up to :data:`LEARNER_RESTARTS` times) and every call of this handle is made again
+    on it, in order (a retried round learns the same weights; a checkpoint asked after it saves
+    them). Done here, not by Ray's actor restarts: those keep the constructor's object-store
+    arguments alive only as long as their owner does, and warn so at every start."""
+
+    def __init__(self, start: Callable[[], object]):
+        self.start, self.handle, self.calls, self.restarts = start, start(), [], 0
+
+    def __getattr__(self, name: str):
+        def call(*args):
+            self.calls.append((name, args))
+            while True:
+                try:
+                    out = None
+                    for n, a in self.calls[-1:] if not self._fresh else self.calls:
+                        out = ray.get(getattr(self.handle, n).remote(*a))
+                    self._fresh = False
+                    return out
+                except ray.exceptions.RayActorError:
+                    if self.restarts >= LEARNER_RESTARTS:
+                        raise
+                    self.restarts += 1
+                    self.handle, self._fresh = self.start(), True
+        return call
+
+    _fresh = False  # a new learner: the calls so far are made again first
+
+
 class RayServices:
     """The round loop's services (:class:`learner.services.Services`) as Ray actors and tasks on a
     local instance of ``cpus`` CPUs or the cluster ``RAY_ADDRESS`` names: the named store and pool
@@ -490,18 +526,20 @@ class RayServices:
 
     def collect(self, ckpt, round_, samples, run_dir, spec, on_update) -> CollectStatus:
         if self.control is None:
-            self.control = start_control(self.actors, self.slots)  # `takead scale` resizes the pool
+            # `takead scale` resizes the pool; its target survives the control's restart (control.json)
+            self.control = start_control(self.actors, self.slots, str(Path(run_dir) / CONTROL_STATE))
         self.bundle = rollout_resources(spec.rollout)
         return Collection(ckpt, round_, samples, Path(run_dir), spec, self.store, self.control, on_update).run()
 
     @contextmanager
-    def learner(self, ckpt, cfg, tensorboard, state_dir) -> Iterator[Remote]:
-        handle = start_learner(ray.put(pack_checkpoint(ckpt)), cfg, tensorboard, state_dir)
+    def learner(self, ckpt, cfg, tensorboard, state_dir) -> Iterator[Relaunched]:
+        packed = ray.put(pack_checkpoint(ckpt))  # held here: a learner started again reads it too
+        learner = Relaunched(lambda: start_learner(packed, cfg, tensorboard, state_dir))
         try:
-            yield Remote(handle)
-            ray.get(handle.close.remote())  # its gradient processes stop (killed with it otherwise: they see it go)
+            yield learner
+            ray.get(learner.handle.close.remote())  # its gradient processes stop (killed with it otherwise: they see it go)
         finally:
-            ray.kill(handle)
+            ray.kill(learner.handle)
 
     def close(self) -> None:
         if self.control is not None:

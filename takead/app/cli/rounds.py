@@ -3,8 +3,10 @@ learning round from a stored collection, and the running collection's figures an
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -12,6 +14,7 @@ from rich.live import Live
 
 from takead.app.cli import views
 from takead.app.cli.common import Interrupted, UsageError, add_preset_args, free_port
+from takead.io import write_json
 
 
 def cmd_run(args) -> int:
@@ -154,7 +157,39 @@ def cmd_scale(args) -> int:
     return 0
 
 
+def cmd_chaos(args: argparse.Namespace) -> int:
+    """takead run with each component SIGKILLed in turn; the invariants after (exit 1 if one broke)."""
+    from learner.chaos import run_chaos
+
+    run_args = args.run_args[1:] if args.run_args[:1] == ["--"] else args.run_args
+    kills = [k.strip() for k in args.kill.split(",") if k.strip()]
+    report = run_chaos(run_args, args.out, kills, timeout_s=args.timeout,
+                       log=lambda line: print(line, file=sys.stderr, flush=True))
+    if args.json:
+        write_json(args.json, report.to_json())
+    for k in report.kills:
+        print(f"killed {k.what:<8} pid {k.pid:<7} at {k.at_s:7.1f} s  "
+              + (f"round {k.stage} collection, {k.stored} samples stored" if k.stored is not None else f"after {k.stage}"))
+    for what in report.missed:
+        print(f"not killed: {what} (the run ended first)")
+    for name, verdict in report.invariants.items():
+        print(f"{'ok  ' if verdict == 'ok' else 'FAIL'} {name}" + ("" if verdict == "ok" else f": {verdict}"))
+    print(f"chaos {'passed' if report.ok else 'FAILED'} in {report.seconds:.0f} s (exit codes {report.returncodes}); "
+          f"the run's output: {args.out}.chaos.log")
+    return 0 if report.ok else 1
+
+
 def add_parsers(sub) -> None:
+    ch = sub.add_parser("chaos", help="takead run while each component is SIGKILLed in turn (rollout actor, store, "
+                        "pool control, learner, driver), then the checks that nothing was lost or stored twice")
+    ch.add_argument("--out", required=True, help="the new run directory")
+    ch.add_argument("--kill", default="rollout,store,control,learner,driver",
+                    help="what to kill, in this order (comma-separated)")
+    ch.add_argument("--timeout", type=float, default=3600, help="seconds before the run is given up")
+    ch.add_argument("--json", help="also write the report (kills, invariants) to this JSON file")
+    ch.add_argument("run_args", nargs=argparse.REMAINDER, help="takead run's options, after --: -- --preset smoke")
+    ch.set_defaults(fn=cmd_chaos)
+
     r = sub.add_parser("run", help="everything: demos, pre-training, rounds of collect/DAgger/SimPO/eval (resumable)")
     r.add_argument("--rounds", type=int, help="post-optimisation rounds (default from the preset; with "
                    "--resume: extend the run to this many rounds)")
