@@ -544,6 +544,10 @@ class RayServices:
     def close(self) -> None:
         if self.control is not None:
             request_rollout_resources(0, self.bundle)
+            try:
+                ray.get(self.control.target_actors.remote(), timeout=30)  # after the reports sent before it
+            except Exception:  # noqa: BLE001 - closing after a failure: the control may be gone with it
+                pass
             ray.kill(self.control, no_restart=True)
             self.control = None
         if self.store is not None:

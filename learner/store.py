@@ -37,6 +37,7 @@ import fsspec
 from learner.rundir import round_name
 from takead.data import DataError, SampleSchema, SampleWriter, check_file, count_samples
 from takead.data.mcap_io import mcap_files
+from takead.errors import StopError
 from takead.io import atomic_path
 from takead.scenarios import split_of_seed
 
@@ -49,6 +50,10 @@ class DaggerSources:
 
     demos: list[str]
     rollouts: list[str]
+
+
+class StoreWriteError(StopError):
+    """The store could not write (a full disk, a file-size limit); what it acknowledged is safe."""
 
 
 @dataclass
@@ -99,6 +104,7 @@ class ReplayStore:
         self._writer_round = -1
         self._shard_path: Path | None = None
         self.write_seconds: list[float] = []
+        self._broken: list[Path] = []  # shards a failed write left unfinished (recovered before the next)
         self.readonly = readonly
         self.info = info or {}  # what made the data (perception, config): each shard's metadata record
         """A reader beside the store (``takead learn``): it changes no file, so a shard still being
@@ -126,14 +132,18 @@ class ReplayStore:
         for path in [] if self.readonly else sorted(self.root.glob("round-*/*.mcap")):
             if path.name.endswith(".recovered.mcap"):
                 continue
-            result = check_file(path, recover=True)
-            if result.ok:
-                continue
-            if not result.recovered_path:
-                raise DataError(f"{path}: damaged and nothing could be recovered ({result.error})")
-            os.replace(path, path.with_suffix(".damaged"))
-            os.replace(result.recovered_path, path)
-            self.recovered.append(str(path))
+            self._recover(path)
+
+    def _recover(self, path: Path) -> None:
+        """A shard checked; a damaged one replaced by its complete chunks (kept as ``.damaged``)."""
+        result = check_file(path, recover=True)
+        if result.ok:
+            return
+        if not result.recovered_path:
+            raise DataError(f"{path}: damaged and nothing could be recovered ({result.error})")
+        os.replace(path, path.with_suffix(".damaged"))
+        os.replace(result.recovered_path, path)
+        self.recovered.append(str(path))
 
     def _open(self, round_: int) -> SampleWriter:
         if self.readonly:
@@ -141,6 +151,9 @@ class ReplayStore:
         if self._writer is not None and (self._writer_round != round_ or self._writer.samples >= self.shard_samples):
             self.close()
         if self._writer is None:
+            while self._broken:  # a shard a failed write left unfinished: its complete chunks first
+                self._recover(self._broken[0])
+                self._broken.pop(0)
             d = self.root / round_name(round_)
             d.mkdir(exist_ok=True)
             n = len(list(d.glob("shard-*.mcap")))
@@ -223,16 +236,41 @@ class ReplayStore:
             if len(scenes) != len(seg.samples):
                 raise DataError(f"segment {seg.actor}/{seg.scenario}#{seg.seed}/{seg.index}: {len(scenes)} scenes "
                                 f"for {len(seg.samples)} samples")
-            w = self._open(seg.round)
-            times = self._timeline([float(meta.get("time", 0.0)) for _, meta in decoded])
-            for t, data, scene, dec in zip(times, seg.samples, scenes, decoded):
-                w.write_encoded(data, t, scene=scene, decoded=dec)
-            w.flush()
+            try:
+                w = self._open(seg.round)
+                times = self._timeline([float(meta.get("time", 0.0)) for _, meta in decoded])
+                for t, data, scene, dec in zip(times, seg.samples, scenes, decoded):
+                    w.write_encoded(data, t, scene=scene, decoded=dec)
+                w.flush()
+            except OSError as exc:  # a full disk, a file-size limit: nothing of this segment is acknowledged
+                raise self._write_failed(exc) from None
             rec.shard = str(self._shard_path.relative_to(self.root))
-        self._index(rec)
+        try:
+            self._index(rec)
+        except OSError as exc:
+            raise self._write_failed(exc, self.index_path) from None
         self.write_seconds.append(time.perf_counter() - t0)
         return {"round": rec.round, "shard": rec.shard, "samples": rec.samples, "discarded": rec.discarded,
                 "seconds": self.write_seconds[-1]}
+
+    def _write_failed(self, exc: OSError, where: Path | None = None) -> StoreWriteError:
+        """Give up the shard being written (recovered from its complete chunks before the next one)."""
+        where = where or self._shard_path or self.root
+        if self._writer is not None:
+            # back to the last acknowledged segment: a chunk written whole before the failure (its
+            # index records were not) must not come back with the recovery, unacknowledged
+            keep = self._writer.flushed_bytes()
+            self._writer.abandon()
+            self._writer = None
+            if keep:
+                os.truncate(self._shard_path, keep)
+                self._broken.append(self._shard_path)
+            else:
+                self._shard_path.unlink(missing_ok=True)  # nothing of it was acknowledged
+        return StoreWriteError(
+            f"{where}: cannot write ({exc.strerror or exc}); the {len(self.records)} segments acknowledged so far are "
+            "safe (flushed and indexed): free space, then run the command again (a run: takead run --resume): the "
+            "store recovers the unfinished shard's complete chunks and the collection goes on")
 
     def _timeline(self, times: list[float]) -> list[int]:
         """Log times of a segment's samples in its shard: the segments one after another with a 1 s

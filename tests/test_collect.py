@@ -223,6 +223,51 @@ def test_store_acknowledged_segments_survive_a_crash(worker_segments, tmp_path):
     assert len(load_samples(*store.simpo_sources(1))) == n
 
 
+def test_a_store_out_of_space_fails_clearly_keeps_what_it_acknowledged_and_resumes(worker_segments, tmp_path):
+    """A store whose process may write files of 64 KiB at most (RLIMIT_FSIZE; a full disk gives the
+    same OSError): the segment that does not fit is refused with one error naming the shard, every
+    acknowledged segment reads back, and a store opened once space is back recovers and goes on."""
+    import base64
+    from dataclasses import asdict
+
+    _, segs, _, ck = worker_segments
+    kept = [s for s in segs if not s.discarded]
+    root = tmp_path / "store"
+    code = (
+        "import json, resource, signal, sys, base64\n"
+        "from actors.rollout import Segment\n"
+        "from learner.store import ReplayStore, StoreWriteError\n"
+        "from takead.data import SampleSchema\n"
+        "d = json.loads(sys.stdin.read())\n"
+        "signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write past the limit fails (EFBIG) instead of killing\n"
+        "resource.setrlimit(resource.RLIMIT_FSIZE, (64 * 1024, resource.RLIM_INFINITY))\n"
+        "store = ReplayStore(d['root'], SampleSchema.from_json(base64.b64decode(d['schema']), 's'))\n"
+        "acked = 0\n"
+        "for k in range(200):\n"
+        "    s = dict(d['segs'][k % len(d['segs'])], index=1000 + k)\n"
+        "    s['samples'] = [base64.b64decode(x) for x in s['samples']]\n"
+        "    s['scenes'] = [base64.b64decode(x) for x in s['scenes']]\n"
+        "    try:\n"
+        "        acked += store.add(Segment(**s))['samples']\n"
+        "    except StoreWriteError as exc:\n"
+        "        print(json.dumps({'acked': acked, 'error': str(exc), 'k': k})); break\n")
+    payload = {"root": str(root), "schema": base64.b64encode(rollout_schema(ck).to_json()).decode(),
+               "segs": [{**asdict(s), "samples": [base64.b64encode(x).decode() for x in s.samples],
+                         "scenes": [base64.b64encode(x).decode() for x in s.scenes]} for s in kept]}
+    out = subprocess.run([sys.executable, "-c", code], input=json.dumps(payload), text=True, capture_output=True,
+                         check=True).stdout
+    result = json.loads(out)
+    assert result["k"] > 0 and "shard-0000.mcap: cannot write (File too large)" in result["error"]
+    assert "segments acknowledged so far are safe" in result["error"] and "takead run --resume" in result["error"]
+    store = ReplayStore(root, rollout_schema(ck))  # space is back
+    assert store.recovered and store.stats()[1]["samples"] == store.samples_on_disk(1) == result["acked"]
+    assert len(load_samples(*store.simpo_sources(1))) == result["acked"]  # every acknowledged sample reads
+    store.add(Segment(**{**asdict(kept[0]), "index": 5000}))  # and the round goes on
+    store.close()
+    again = ReplayStore(root, rollout_schema(ck))
+    assert again.stats()[1]["samples"] == again.samples_on_disk(1) == result["acked"] + len(kept[0].samples)
+
+
 def test_a_takeover_shard_plays_in_foxglove(worker_segments, tmp_path):
     """Stored segments carry their scenes and scalars; the shard's log times put the segments one
     after another, each at the pace it was driven."""

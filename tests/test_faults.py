@@ -111,3 +111,19 @@ def test_a_learner_that_dies_in_a_call_is_started_again_and_its_calls_made_again
     with pytest.raises(ray.exceptions.RayActorError):
         handle.train_round("more")
     assert len(started) == 1 + roles.LEARNER_RESTARTS
+
+
+def test_a_stop_raised_in_a_remote_call_prints_as_its_own_one_line():
+    """Ray wraps an error raised in an actor (the store's StoreWriteError, seen through a rollout
+    actor: wrapped twice); the CLI prints the error itself, not the remote traceback."""
+    from learner.store import StoreWriteError
+    from takead.app.cli import _cause
+
+    inner = StoreWriteError("store/round-01/shard-0000.mcap: cannot write (No space left on device); ...")
+
+    class Wrapped(StoreWriteError):  # what RayTaskError.as_instanceof_cause builds: the cause's class, a traceback text
+        def __init__(self, cause):
+            super().__init__("Traceback (most recent call last):\n  ...")
+            self.cause = cause
+
+    assert _cause(Wrapped(Wrapped(inner))) is inner and _cause(inner) is inner

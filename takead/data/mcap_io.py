@@ -91,6 +91,7 @@ class SampleWriter:
                      if cid is not None}
         self._vehicle_ids: set[str] = set()
         self._closed = False
+        self._flushed = 0
 
     def _add(self, channel: int, data: bytes, log_time_ns: int) -> None:
         seq = self._seq[channel]
@@ -141,6 +142,22 @@ class SampleWriter:
         self._writer.flush()
         self._file.flush()
         os.fsync(self._file.fileno())
+        self._flushed = self._file.tell()
+
+    def flushed_bytes(self) -> int:
+        """The file's length after the last :meth:`flush` (what a crash from here on keeps)."""
+        return self._flushed
+
+    def abandon(self) -> None:
+        """Close the file as it is, unfinished (after a failed write: finishing would write more);
+        what was flushed reads back after recovery (:func:`check_file`)."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._file.close()
+        except OSError:
+            pass  # the buffered bytes could not be written either: they were never flushed
 
     def close(self) -> None:
         """Finish the file (summary, indexes, footer), fsync and close it. Idempotent."""

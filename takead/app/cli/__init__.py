@@ -50,6 +50,14 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _cause(exc: BaseException) -> BaseException:
+    """The error itself where Ray wrapped it (a ``RayTaskError`` of a remote one, maybe twice:
+    raised in a store call made by a rollout actor), whose text is a remote traceback."""
+    while isinstance(getattr(exc, "cause", None), BaseException):
+        exc = exc.cause
+    return exc
+
+
 def main(argv: list[str] | None = None) -> int:
     warnings.filterwarnings("ignore", category=DeprecationWarning)
     warnings.filterwarnings("ignore", message=".*env.unwrapped.*")
@@ -60,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"takead {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except StopError as exc:
-        print(f"takead {args.command}: stopped: {exc}", file=sys.stderr)
+        print(f"takead {args.command}: stopped: {_cause(exc)}", file=sys.stderr)
         return 1
     except Interrupted as exc:  # Ctrl-C: one line saying how to go on, not a traceback
         print(f"takead {args.command}: interrupted; {exc}", file=sys.stderr)
