@@ -12,6 +12,8 @@ Sections (each also runs alone as ``python -m benchmarks.NAME``):
 * ``store``     replay store write / read MB/s against plain file I/O of the same bytes
 * ``evaluation`` test routes per minute, 1 and 2 workers
 * ``memory``    peak RSS of every process of a real 3-round run, per round
+* ``load``      one collection round with 16 rollout actors on this machine's cores against 2:
+                back-pressure, store latency, peak RSS
 
 ``--quick`` runs the same table with short budgets (under 5 minutes on 2 cores); the full run
 writes ``--out`` (default ``benchmarks/RESULTS.md``) and, beside it, its targets table as
@@ -33,7 +35,7 @@ from pathlib import Path
 
 from benchmarks.common import Section, table
 
-SECTIONS = ("collect", "inference", "learner", "store", "evaluation", "memory")
+SECTIONS = ("collect", "inference", "learner", "store", "evaluation", "memory", "load")
 # per section: (full budget, quick budget) keyword arguments
 BUDGETS = {
     "collect": ({"steps": 1000, "repeats": 5, "envs": (1, 4, 16)},
@@ -44,6 +46,7 @@ BUDGETS = {
     "evaluation": ({"routes": 14, "repeats": 3}, {"routes": 3, "repeats": 2}),
     "memory": ({"rounds": 3, "samples": 300, "eval_routes": 7, "demos": 600},
                {"rounds": 3, "samples": 40, "eval_routes": 1, "demos": 200}),
+    "load": ({"actors": 16, "samples": 600}, {"actors": 4, "samples": 60}),
 }
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -65,6 +68,8 @@ def run_section(name: str, policy: str, quick: bool) -> list[Section]:
         from benchmarks.store import section
     elif name == "evaluation":
         from benchmarks.evaluation import section
+    elif name == "load":
+        from benchmarks.load import section
     else:
         from benchmarks.memory import section
     return [section(policy, **kw)]

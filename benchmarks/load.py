@@ -69,12 +69,14 @@ def one_round(policy: str, actors: int, samples: int) -> dict:
     with tempfile.TemporaryDirectory(prefix="takead-bench-load-") as tmp:
         services = RayServices(actors, actors, spec.rollout.slots)
         inflight: list[int] = []
+        waits: dict[str, int] = {}
         try:
             store = services.open_store(str(Path(tmp) / "store"), rollout_schema(ck), None)
             peaks.start()
             t0 = time.perf_counter()
             status = services.collect(ck, 1, samples, tmp, spec,
-                                      lambda st: inflight.extend(a.get("inflight", 0) for a in st.actors.values()))
+                                      lambda st: (inflight.extend(a.get("inflight", 0) for a in st.actors.values()),
+                                                  waits.update({k: a.get("sink_waits", 0) for k, a in st.actors.items()})))
             seconds = time.perf_counter() - t0
             figures = store.figures()
         finally:
@@ -83,6 +85,7 @@ def one_round(policy: str, actors: int, samples: int) -> dict:
             ray.shutdown()
     return {"actors": actors, "seconds": seconds, "stored": status.stored, "samples_per_s": status.stored / seconds,
             "inflight_max": max(inflight, default=0), "max_inflight": spec.rollout.max_inflight,
+            "sink_waits": sum(waits.values()),
             "write_p50_ms": figures["write_p50_ms"], "write_max_ms": figures["write_max_ms"],
             "peaks": dict(peaks.peaks), "total_mb": peaks.total}
 
@@ -93,14 +96,17 @@ def section(policy: str, actors: int = 16, samples: int = 600, log=print) -> Sec
     rows = []
     for r in runs:
         rows.append([str(r["actors"]), f"{r['stored']}", f"{r['seconds']:.0f}", f"{r['samples_per_s']:.1f}",
-                     f"{r['inflight_max']} / {r['max_inflight']}", f"{r['write_p50_ms']:.1f} / {r['write_max_ms']:.0f}",
+                     f"{r['inflight_max']} / {r['max_inflight']}", str(r["sink_waits"]),
+                     f"{r['write_p50_ms']:.1f} / {r['write_max_ms']:.0f}",
                      f"{r['peaks'].get('RolloutActor', 0):.0f}", f"{r['peaks'].get('StoreActor', 0):.0f}",
                      f"{r['peaks'].get('driver', 0):.0f}", f"{r['total_mb']:.0f}"])
     targets = [
         Target(f"segments awaiting acknowledgement per actor, x{actors}", f"≤ {big['max_inflight']}",
                big["inflight_max"], big["inflight_max"] <= big["max_inflight"]),
-        Target(f"store write median, x{actors} ÷ x2", "≤ 2.00", big["write_p50_ms"] / base["write_p50_ms"],
-               big["write_p50_ms"] <= 2 * base["write_p50_ms"]),
+        # waits are back-pressure working (the 2-actor baseline waits too); more of them with more actors
+        # would mean the store falls behind
+        Target(f"the store keeps up: sink waits, x{actors} ÷ x2", "≤ 1.00", big["sink_waits"] / max(base["sink_waits"], 1),
+               big["sink_waits"] <= max(base["sink_waits"], 1)),
         Target(f"rollout actor peak RSS, x{actors} ÷ x2", "≤ 1.10",
                big["peaks"]["RolloutActor"] / base["peaks"]["RolloutActor"],
                big["peaks"]["RolloutActor"] <= 1.10 * base["peaks"]["RolloutActor"]),
@@ -110,9 +116,10 @@ def section(policy: str, actors: int = 16, samples: int = 600, log=print) -> Sec
         f"One collection round of {samples} takeover samples (the default rollout and takeover settings, this "
         f"checkpoint) with {actors} rollout actors against 2, each on a fresh local Ray instance given as many "
         "logical CPUs as actors. In flight: the most segments one actor had awaiting the store's acknowledgement "
-        "(its sink's bound after the slash). RSS peaks in MiB, sampled twice a second; the sum is over every "
+        "(its sink's bound after the slash); sink waits: how often an actor found its bound reached and waited "
+        "for the store. RSS peaks in MiB, sampled twice a second; the sum is over every "
         "process of the instance (Ray's own included).",
-        ["actors", "stored", "s", "samples/s", "in flight (max / bound)", "store write median / max (ms)",
+        ["actors", "stored", "s", "samples/s", "in flight (max / bound)", "sink waits", "store write median / max (ms)",
          "rollout actor RSS", "store RSS", "driver RSS", "all processes RSS"], rows, targets)
 
 
