@@ -105,6 +105,7 @@ class ReplayStore:
         self._shard_path: Path | None = None
         self.write_seconds: list[float] = []
         self._broken: list[Path] = []  # shards a failed write left unfinished (recovered before the next)
+        self._acked_bytes = 0
         self.readonly = readonly
         self.info = info or {}  # what made the data (perception, config): each shard's metadata record
         """A reader beside the store (``takead learn``): it changes no file, so a shard still being
@@ -164,6 +165,7 @@ class ReplayStore:
                                         metadata={**self.info, "round": round_, "kind": "takeover rollouts"})
             self._next_ns = 0
             self._writer_round = round_
+            self._acked_bytes = 0  # the shard's length at its last acknowledged (indexed) segment
         return self._writer
 
     def close(self) -> None:
@@ -249,6 +251,8 @@ class ReplayStore:
             self._index(rec)
         except OSError as exc:
             raise self._write_failed(exc, self.index_path) from None
+        if self._writer is not None and not rec.discarded:
+            self._acked_bytes = self._writer.flushed_bytes()
         self.write_seconds.append(time.perf_counter() - t0)
         return {"round": rec.round, "shard": rec.shard, "samples": rec.samples, "discarded": rec.discarded,
                 "seconds": self.write_seconds[-1]}
@@ -257,9 +261,9 @@ class ReplayStore:
         """Give up the shard being written (recovered from its complete chunks before the next one)."""
         where = where or self._shard_path or self.root
         if self._writer is not None:
-            # back to the last acknowledged segment: a chunk written whole before the failure (its
-            # index records were not) must not come back with the recovery, unacknowledged
-            keep = self._writer.flushed_bytes()
+            # back to the last acknowledged segment: a chunk flushed whole before the failure (of its
+            # message indexes, or of the index line) must not come back with the recovery, unacknowledged
+            keep = self._acked_bytes
             self._writer.abandon()
             self._writer = None
             if keep:
