@@ -13,8 +13,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from actors.expert import PLAN_DT, Expert, ExpertOutput
-from actors.takeover import TakeoverMonitor
+from actors.rules import RuleCheck
+from actors.takeover import TRIGGERS, TakeoverMonitor, firing
 from takead.config import ExpertConfig, TakeoverConfig, from_dict
+from takead.control import ACC_RANGE, STEER_RANGE
 from takead.policy import load_learned
 from takead.policy.agent import PolicyOutput
 
@@ -34,24 +36,42 @@ class ShadowExpert:
         self.expert = Expert(expert)
         self.expert.reset(env, tracker)
         self.monitor = TakeoverMonitor(takeover, 1.0 / env.config["policy_frequency"])
+        self.rules = RuleCheck(env, tracker, takeover.rule_horizon, takeover.route_margin)
+        self._inputs: dict = {}
 
     def step(self, env, mine: PolicyOutput) -> ShadowStep:
         """The expert acts; the monitor compares it with the policy's output ``mine``."""
         e = self.expert.act(env)
-        driver, trigger, started = self.monitor.decide(
-            mine.control.steer, e.control, lambda: self.expert.collision_risk(("trajectory", mine.plan, PLAN_DT)),
-            float(env.vehicle.speed), (mine.plan, e.plan))
+        self.rules.update()
+        intents = ((mine.plan, (float(mine.action[0]) * ACC_RANGE, float(mine.action[1]) * STEER_RANGE)),
+                   (e.plan, (e.acceleration, e.angle)))
+        self._inputs = dict(
+            policy_steer=mine.control.steer, expert=e.control,
+            risk=lambda: self.expert.collision_risk(("trajectory", mine.plan, PLAN_DT)), plans=(mine.plan, e.plan),
+            rules=lambda i: self.rules.broken(*intents[i]), branches=(mine.control_branch, mine.trajectory_control),
+            entropy=mine.entropy)
+        driver, trigger, started = self.monitor.decide(speed=float(env.vehicle.speed), **self._inputs)
         return ShadowStep(driver, trigger, started, e)
+
+    def firing(self, triggers: tuple[str, ...] = TRIGGERS) -> tuple[str, ...]:
+        """Every trigger of ``triggers`` that fires on the last :meth:`step`, each evaluated on its
+        own whether or not the expert drives (what ``takead triggers`` measures)."""
+        m = self.monitor
+        return tuple(firing(m.cfg, triggers, stalled=m.still >= m.stall_steps, **self._inputs))
 
 
 class ShadowedPolicy:
     """A learned policy that keeps driving while a :class:`ShadowExpert` runs beside it; records, per
     step, whether the expert would be driving and the trigger of each takeover start (what
-    collection would have recorded) — also into the route's log (``takeover_events``), which is how
-    ``takead triggers`` reports what each trigger catches."""
+    collection would have recorded) — also into the route's log (``takeover_events``). With
+    ``coverage``, every trigger of :data:`~actors.takeover.TRIGGERS` is also evaluated on its own at
+    every step and the steps it fires on go to the log (``trigger_steps``), with the trajectory
+    scores' entropy per step (``entropy``): what ``takead triggers`` reports."""
 
-    def __init__(self, policy, takeover: TakeoverConfig | None = None, expert: ExpertConfig | None = None):
+    def __init__(self, policy, takeover: TakeoverConfig | None = None, expert: ExpertConfig | None = None,
+                 coverage: bool = False):
         self.policy, self.takeover, self.expert = policy, takeover or TakeoverConfig(), expert
+        self.coverage = coverage
         self.name = getattr(policy, "name", "policy")
         self.observation = getattr(policy, "observation", None)  # what the wrapped policy sees
         self.active: list[bool] = []
@@ -68,6 +88,10 @@ class ShadowedPolicy:
         self.active.append(s.driver == "expert")
         self.triggers.append(s.trigger if s.started else None)
         log = getattr(env, "route_log", None)
+        if self.coverage and log is not None:
+            for t in self.shadow.firing():
+                log.trigger_steps.setdefault(t, []).append(self.step)
+            log.entropy.append(round(float(self.policy.last.entropy), 3))
         if s.started and log is not None:
             ego = env.vehicle
             _, lateral = ego.lane.local_coordinates(ego.position) if ego.lane is not None else (0.0, 0.0)
@@ -82,7 +106,7 @@ class ShadowedPolicy:
         return explain() if explain is not None else None
 
 
-def shadowed_checkpoint(spec: str, takeover: dict, expert: dict | None = None) -> ShadowedPolicy:
+def shadowed_checkpoint(spec: str, takeover: dict, expert: dict | None = None, coverage: bool = False) -> ShadowedPolicy:
     """The factory of a shadowed checkpoint policy (module level: Ray workers build it by name)."""
     return ShadowedPolicy(load_learned(spec), from_dict(TakeoverConfig, takeover, "takeover"),
-                          from_dict(ExpertConfig, expert, "expert") if expert is not None else None)
+                          from_dict(ExpertConfig, expert, "expert") if expert is not None else None, coverage)

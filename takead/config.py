@@ -187,6 +187,37 @@ class TakeoverConfig:
     going where the expert stops or brakes hard, standing or crawling where it drives on."""
     speed_threshold: NonNegative = 3.0
     """Speed difference [m/s] between the two plans (over their first second) that fires the speed trigger."""
+    red_light_trigger: bool = False
+    """A rule trigger (off by default; it needs no model of the expert's intent): the policy's plan
+    crosses a stop line while its light is red, and the expert's plan does not."""
+    stop_sign_trigger: bool = False
+    """A rule trigger: the policy's plan crosses a stop-sign line the ego has not stopped at, without a
+    full stop in the stop zone first, and the expert's plan does not."""
+    speeding_trigger: bool = False
+    """A rule trigger: over a whole second of the policy's plan, its speed is above what the infraction
+    monitor tolerates (110 % of the lane's limit + 0.5 m/s) where it drives, and the expert's plan is not."""
+    off_route_trigger: bool = False
+    """A rule trigger: a waypoint of the policy's plan lies on no lane (off the drivable area) or more
+    than ``route_margin`` from the route's lanes, and the expert's plan keeps to them."""
+    emergency_trigger: bool = False
+    """A rule trigger: an emergency vehicle is close behind in the ego's lane and the policy's plan is
+    still in that lane at the rule horizon, while the expert's plan makes way."""
+    rule_horizon: Annotated[float, Range(ge=0.5, le=3, why="must be in [0.5, 3] s (the plans' waypoints are 0.5 s "
+                                                           "apart, 3 s long)")] = 2.0
+    """The rule triggers look this far [s] along each plan."""
+    route_margin: Positive = 4.0
+    """Distance [m] from every lane of the route's current and next leg past which a plan's waypoint is off the route."""
+    branches_trigger: bool = False
+    """An uncertainty trigger (off by default; ThriftyDAgger's novelty, beyond the paper): the policy's
+    two branches ask for different manoeuvres — steer ``branches_apart`` or more apart, or one brakes
+    and the other does not."""
+    branches_apart: NonNegative = 0.2
+    """Steer difference (normalised) between the branches that counts as a different manoeuvre."""
+    entropy_trigger: bool = False
+    """An uncertainty trigger: the entropy of the policy's trajectory scores exceeds ``entropy_threshold``."""
+    entropy_threshold: NonNegative = 3.0
+    """Entropy [nats] of the trajectory scores above which the entropy trigger fires (a uniform
+    score over 256 entries: 5.55)."""
     pre_window: Annotated[float, Range(ge=0, le=3, why="must be in [0, 3] s (a sample leaves the actor once its 3 s "
                                                        "future is known)")] = 0.0
     """Seconds of the policy's own driving just before each trigger to record too, each step labelled

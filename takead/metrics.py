@@ -74,6 +74,7 @@ class RouteLog:
     infractions: list[Infraction] = field(default_factory=list)
     distance: float = 0.0  # driven [m]
     off_road_distance: float = 0.0  # driven with the ego centre on no lane [m]
+    off_road_step: int | None = None  # the first step that ended with the ego centre on no lane
     ego_x: list[float] = field(default_factory=list)
     ego_y: list[float] = field(default_factory=list)
     ego_heading: list[float] = field(default_factory=list)
@@ -83,6 +84,11 @@ class RouteLog:
     takeover_events: list[dict] = field(default_factory=list)
     """Each takeover start of a shadowed evaluation (``takead triggers``): trigger, step, the ego's
     lateral offset from its lane centre [m] and speed [m/s] then."""
+    trigger_steps: dict[str, list[int]] = field(default_factory=dict)
+    """A coverage run of ``takead triggers``: per trigger, the policy steps (0 = the first action)
+    it fired on, each trigger evaluated on its own at every step."""
+    entropy: list[float] = field(default_factory=list)
+    """A coverage run: the entropy [nats] of the policy's trajectory scores at each step."""
     error: str = ""
     decisions: list[dict] = field(default_factory=list)
     """What the policy decided at each infraction and at the end (policies that explain themselves:
@@ -174,6 +180,8 @@ def route_record(log: RouteLog) -> dict:
         "steps": max(len(log.ego_speed) - 1, 0),
         "takeovers": log.takeovers,
         "takeover_events": log.takeover_events,
+        **({"trigger_steps": log.trigger_steps, "entropy": log.entropy} if log.entropy else {}),
+        "off_road_step": log.off_road_step,
         "error": log.error,
         "decisions": log.decisions,
     }

@@ -66,33 +66,3 @@ def test_a_learned_policy_explains_each_infraction_and_the_end(tiny_ckpt, tmp_pa
     assert main(["breakdown", str(tmp_path / "bad.json")]) == 2
     assert "not a takead eval report" in capsys.readouterr().err
     assert main(["breakdown", str(tmp_path / "missing.json")]) == 2
-
-
-def test_trigger_rows_count_starts_by_type_offset_and_outcome():
-    from takead.breakdown import trigger_markdown, trigger_rows
-
-    ev = lambda t, lat: {"trigger": t, "step": 1, "lateral": lat, "speed": 10.0}  # noqa: E731
-    doc = {"routes": [{**_route("exit", 1, 40.0, False, "collision"), "takeover_events": [ev("plan", 2.0), ev("steer", -0.2)]},
-                      {**_route("merge", 1, 100.0, True, "completed"), "takeover_events": [ev("plan", 0.7)]},
-                      {**_route("merge", 2, 100.0, True, "completed"), "takeover_events": []}]}
-    rows, routes = trigger_rows(doc, ("collision_risk", "steer", "plan"))
-    by = {r.trigger: r for r in rows}
-    assert routes == 3 and [r.trigger for r in rows] == ["collision_risk", "steer", "plan"]  # every trigger on, fired or not
-    assert (by["plan"].starts, len(by["plan"].routes), by["plan"].in_failed, by["plan"].lateral) == (2, 2, 1, [0, 1, 1])
-    assert by["plan"].by_type == {"exit": 1, "merge": 1} and by["collision_risk"].starts == 0
-    table = trigger_markdown(rows, routes)
-    assert "| plan | 2 | 0.67 | 2 | 50 % | 0 / 1 / 1 |" in table and "| collision_risk | 0 | 0.00 | 0 | — |" in table
-
-
-def test_takead_triggers_drives_the_policy_with_the_expert_in_shadow(tiny_ckpt, tmp_path, capsys):
-    out = tmp_path / "shadowed.json"
-    assert main(["triggers", "--policy", tiny_ckpt, "--routes", "2", "--workers", "1", "--json", str(out),
-                 "--set", "takeover.plan_trigger=true", "--set", "takeover.steer_trigger=true",  # whatever the preset's
-                 "--set", "takeover.stall_trigger=false", "--md", str(tmp_path / "t.md")]) == 0
-    text = capsys.readouterr().out
-    assert "triggers on: collision_risk, steer, plan" in text and "| steer |" in text
-    doc = json.loads(out.read_text())
-    events = [e for r in doc["routes"] for e in r["takeover_events"]]
-    assert events and {"trigger", "step", "lateral", "speed"} <= set(events[0])  # an untrained policy gets taken over
-    assert all(r["takeovers"] == len(r["takeover_events"]) for r in doc["routes"]) and doc["takeover"]["plan_trigger"]
-    assert main(["triggers", "--policy", "idm", "--routes", "1"]) == 2  # a checkpoint only

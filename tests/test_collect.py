@@ -36,7 +36,7 @@ def test_monitor_triggers_and_holds_for_two_seconds():
     held = [m.decide(0.0, ctrl(0.0), calm) for _ in range(12)]
     assert [d for d, _, _ in held] == ["expert"] * 9 + ["policy"] * 3  # 10 steps = 2 s in all
     assert m.decide(0.0, ctrl(0.0), lambda: True) == ("expert", "collision_risk", True)
-    assert m.counts == {"collision_risk": 1, "steer": 1, "plan": 0, "speed": 0, "stall": 0} and m.segment == 1
+    assert {t: n for t, n in m.counts.items() if n} == {"collision_risk": 1, "steer": 1} and m.segment == 1
     asked = []
     off = TakeoverMonitor(TakeoverConfig(risk_trigger=False, steer_threshold=0.5), dt=0.2)
     assert off.decide(0.4, ctrl(0.0), lambda: asked.append(1) or True)[0] == "policy" and not asked

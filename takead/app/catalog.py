@@ -30,6 +30,11 @@ TIERS = {  # DESIGN.md §8: what a row's expert labels are
     "every-state": ("takeover.pre_window=2.0", "takeover.record_policy=true"),    # + every policy state: an oracle
 }
 TAKEAD_RECIPE: tuple[str, ...] = ()  # the takeover-only learner recipe chosen on val (filled in by issue 37's screening)
+# The trigger set chosen on val from the trigger study (results/analysis/triggers.md; DESIGN.md §9): the
+# default preset's (the collision forecast, the stall) and the rule triggers, which need no model of the
+# expert's intent (a fleet could run them too)
+RULE_TRIGGERS: tuple[str, ...] = tuple(f"takeover.{t}_trigger=true" for t in (
+    "red_light", "stop_sign", "speeding", "off_route", "emergency"))
 PAPER_ROW = "takead-paper"
 ORACLE_ROW = "dagger-all"
 # Table I/II's post-optimised rows, each run as {row}-s{S} from il-s{S}: its ``--set`` overrides on
@@ -37,6 +42,7 @@ ORACLE_ROW = "dagger-all"
 ROWS: dict[str, tuple[str, ...]] = {
     "takead": (*TIERS["takeover"], *TAKEAD_RECIPE),
     "takead+pre": (*TIERS["takeover+pre"], *TAKEAD_RECIPE),
+    "takead-rules": (*TIERS["takeover"], *TAKEAD_RECIPE, *RULE_TRIGGERS),  # takeover segments, more triggers
     ORACLE_ROW: TIERS["every-state"],
     PAPER_ROW: (),
 }
@@ -53,4 +59,4 @@ SIMPO_ROW = "takead"
 SIMPO_SETTING: tuple[str, ...] = ("learner.dagger=false", "learner.simpo=true", "learner.simpo_data=takeover",
                                   "learner.simpo_optimizer=own", "learner.simpo_lr=1e-5", "learner.simpo_anchor=1.0")
 SIMPO_REJECTED = ("argmax", "recorded")
-EXPERIMENTS = ("baselines", "il", *ROWS, "strategies", "simpo", "ablation", "zeroshot", "videos", "all")
+EXPERIMENTS = ("baselines", "il", *ROWS, "strategies", "simpo", "ablation", "zeroshot", "probe", "videos", "all")

@@ -137,6 +137,28 @@ def _eval(policy: str, out: Path, cfg: ExperimentConfig, extra: dict | None = No
                                 pools(cfg.workers), {"split": "test", **(extra or {})})
 
 
+def probe(ckpt: Path, out: Path, takeover, expert, workers: int = 2) -> dict:
+    """``ckpt`` driven on the probe routes with the expert in shadow (``takeover``'s triggers take
+    over; every trigger also evaluated on its own): ``out`` holds the summary, the takeovers per km
+    and each trigger's starts per km (no per-route records: they are large)."""
+    from actors.shadow import shadowed_checkpoint
+    from actors.takeover import TRIGGERS, enabled
+    from takead.coverage import coverage
+    from takead.policy import PolicySpec
+    from takead.scenarios import probe_routes
+
+    spec = PolicySpec(str(ckpt), partial(shadowed_checkpoint, str(ckpt), asdict(takeover), asdict(expert), True))
+    doc = report(str(ckpt), evaluate(spec, probe_routes(), workers, pools(workers)),
+                 {"split": "train", "probe": True, "takeover": asdict(takeover)})
+    on = enabled(takeover)
+    summary = {k: v for k, v in doc.items() if k != "routes"} | {
+        "triggers_on": list(on), "probe_routes": len(doc["routes"]),
+        "starts_per_km": {t: coverage(doc, (t,), takeover.duration).starts_per_km for t in TRIGGERS},
+        "union": coverage(doc, on, takeover.duration).record() if on else None}
+    write_json(out, summary)
+    return summary
+
+
 def read_json(path: Path):
     """``path``'s JSON, or None if there is no such file."""
     return json.loads(path.read_text()) if path.is_file() else None
@@ -360,6 +382,28 @@ class Runner:
                     doc[key] = {k: v for k, v in rep.items() if k != "routes"}
                     write_json(out, doc)
 
+    def probe(self) -> None:
+        """Every round of every row's run in the work directory (finished or not) driven in shadow on
+        the fixed probe routes (:func:`takead.scenarios.probe_routes`) with its run's triggers, every
+        trigger also evaluated on its own: ``round-RR/probe.json``. A takeover rate measured on the same
+        routes each round, unlike the collection's (each round drives new routes)."""
+        for row in ROWS:
+            for seed in self.cfg.seeds:
+                run_dir = RunDir(self.work / f"{row}-s{seed}")
+                if not run_dir.exists():
+                    continue
+                takeover = run_dir.config().takeover
+                init = run_dir.request().get("init")
+                for r, done in enumerate(["r0/eval", *(f"r{k}/learn" for k in range(1, 100))]):
+                    if done not in run_dir.done():
+                        break
+                    ckpt = Path(init) if r == 0 and init else run_dir.round(r)
+                    out = run_dir.round(r) / "probe.json"
+                    if not out.is_file():
+                        self.cfg.log(f"probe routes: {run_dir.path.name} round {r}")
+                        with timed(self.work, f"{run_dir.path.name}/probe"):
+                            probe(ckpt, out, takeover, self.preset.expert, self.cfg.workers)
+
     def videos(self) -> None:
         ckpts = self.final_pair()
         d = self.work / "videos"
@@ -387,7 +431,7 @@ class Runner:
         steps = {"baselines": [self.baselines], "il": [self.all_il],
                  **{row: [partial(self.all_seeds, row)] for row in ROWS},
                  "strategies": [self.strategies], "simpo": [self.simpo], "ablation": [self.ablation], "zeroshot": [self.zeroshot],
-                 "videos": [self.videos]}
+                 "probe": [self.probe], "videos": [self.videos]}
         steps["all"] = [f for k in EXPERIMENTS[:-1] for f in steps[k]]
         for step in steps[name]:
             step()

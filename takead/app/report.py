@@ -36,7 +36,9 @@ from takead.metrics import ABILITIES
 COLS = [("DS", "ds"), ("SR (%)", "sr"), ("Efficiency", "efficiency"), ("Comfort", "comfort")]
 VARIANTS = tuple(ROWS)  # run directories {row}-s{seed}: the post-optimised rows, named by their data
 ROW_NAMES = {"idm": "IDM (rule-based baseline)", "il": "TakeAD w.o. post (IL)", "takead": "TakeAD (takeover data only)",
-             "takead+pre": "TakeAD + pre-trigger relabels", ORACLE_ROW: "DAgger, every state labelled (oracle reference)",
+             "takead+pre": "TakeAD + pre-trigger relabels",
+             "takead-rules": "TakeAD, rule triggers too (takeover data only)",
+             ORACLE_ROW: "DAgger, every state labelled (oracle reference)",
              PAPER_ROW: "TakeAD (paper's settings)", "expert-binned": "Expert through the policy's control bins",
              "expert": "Expert (privileged, the PDM-Lite row)",
              "il-v1": "before: IL v1", "takead-v1": "before: TakeAD v1 (paper's triggers, from IL v1)",

@@ -51,6 +51,8 @@ class PolicyOutput:
     control: Control
     action: np.ndarray
     creeping: bool
+    entropy: float = 0.0
+    """Entropy [nats] of the trajectory scores (the policy's doubt over its plans)."""
 
     def summary(self, apart: float = 0.2) -> dict:
         """Plain numbers (JSON): the branches' and the executed control, whether the branches
@@ -161,8 +163,10 @@ class Driver:
         if cfg.creeping:
             crept = self.creeper(control, speed, has_leader(obs["agents"], cfg.leader_distance, cfg.leader_half_width))
             creeping, control = crept is not control, crept
+        p = dist.traj_probs[i]
+        entropy = float(-np.sum(p * np.log(np.clip(p, 1e-12, None))))
         return PolicyOutput(int(dist.traj_index[i]), (t, b, s), plan, branch, traj, control,
-                            to_action(control, speed), creeping)
+                            to_action(control, speed), creeping, entropy)
 
 
 def policy_config(ckpt: Checkpoint, overrides: dict | None = None) -> PolicyConfig:

@@ -11,7 +11,10 @@ Splits are fixed and disjoint, by seed:
 * ``val``: seeds ``VAL_SEED_BASE + k`` (``k <`` the type's ``val_routes``), the *train*
   parameter ranges: where every choice (a fix, a hyperparameter, a checkpoint) is made;
 * ``test``: seeds ``TEST_SEED_BASE + k`` (``k <`` the type's ``test_routes``) and the test
-  parameter ranges: run once per reported row.
+  parameter ranges: run once per reported row;
+* ``ext``: the extended evaluation split, seeds ``EXT_SEED_BASE + k`` (``k <`` the type's
+  ``ext_routes``: 448 routes) drawn like the test split. Fixed once, used only to report paired
+  effects with more power than the test split's 112 routes, never to choose.
 """
 
 from __future__ import annotations
@@ -29,10 +32,13 @@ from takead.scenarios.types import SPLITS, ScenarioType
 TEST_SEED_BASE = 1_000_000
 VAL_SEED_BASE = 400_000
 VAL_SEED_END = 401_000  # seeds reserved for the validation split (train seeds skip them)
+EXT_SEED_BASE = 2_000_000  # the extended evaluation split: 2,000,000–2,000,999
 
 
 def split_of_seed(seed: int) -> str:
     """The split a seed belongs to (``val`` for the whole reserved block)."""
+    if seed >= EXT_SEED_BASE:
+        return "ext"
     if seed >= TEST_SEED_BASE:
         return "test"
     return "val" if VAL_SEED_BASE <= seed < VAL_SEED_END else "train"
@@ -59,6 +65,15 @@ class RouteSpec:
         return env_id(self.scenario)
 
 
+PROBE_SEED_BASE = 990_000  # train seeds above every round's collection routes (rollout.seed_base + r · round_stride)
+
+
+def probe_routes(per_type: int = 2) -> list[RouteSpec]:
+    """The fixed probe routes (train split, ``per_type`` of each type from ``PROBE_SEED_BASE``): every
+    round's policy driven on the same routes in shadow, so its takeover rate is comparable across rounds."""
+    return [RouteSpec(t, PROBE_SEED_BASE + k, "train") for k in range(per_type) for t in SCENARIOS]
+
+
 def check_scenario(name: str) -> ScenarioType:
     if name not in SCENARIOS:
         raise InputError(f"unknown scenario {name!r}; known scenarios: {', '.join(SCENARIOS)}")
@@ -82,9 +97,10 @@ def split_routes(split: str, scenario: str | None = None, n: int | None = None, 
     if split not in SPLITS:
         raise InputError(f"unknown split {split!r}; known splits: {', '.join(SPLITS)}")
     types = [check_scenario(scenario)] if scenario else list(SCENARIOS.values())
-    count = {"train": lambda t: train_per_type, "val": lambda t: t.val_routes, "test": lambda t: t.test_routes}[split]
+    count = {"train": lambda t: train_per_type, "val": lambda t: t.val_routes, "test": lambda t: t.test_routes,
+             "ext": lambda t: t.ext_routes}[split]
     per_type = {t.name: count(t) for t in types}
-    base = {"train": 0, "val": VAL_SEED_BASE, "test": TEST_SEED_BASE}[split]
+    base = {"train": 0, "val": VAL_SEED_BASE, "test": TEST_SEED_BASE, "ext": EXT_SEED_BASE}[split]
     routes = []
     for k in range(max(per_type.values())):
         for t in types:

@@ -78,6 +78,8 @@ class InfractionMonitor:
         log.distance += moved
         if not self._on_road(position):
             log.off_road_distance += moved
+            if log.off_road_step is None and moved > 0:
+                log.off_road_step = self.step_count
 
         if self.tracker is not None:
             self.tracker.update(position)

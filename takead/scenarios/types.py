@@ -11,7 +11,8 @@ from highway_env.envs.common.abstract import AbstractEnv
 
 from takead.road.route import Route
 
-SPLITS = ("train", "val", "test")  # val: held-out seeds with the train parameter ranges
+SPLITS = ("train", "val", "test", "ext")  # val: held-out seeds with the train parameter ranges
+TEST_RANGES = ("test", "ext")  # the splits drawn from the test parameter ranges
 
 
 class Params:
@@ -21,13 +22,13 @@ class Params:
         self.rng, self.split, self.values = rng, split, {}
 
     def uniform(self, name: str, train: tuple[float, float], test: tuple[float, float] | None = None) -> float:
-        lo, hi = test if (self.split == "test" and test is not None) else train
+        lo, hi = test if (self.split in TEST_RANGES and test is not None) else train
         value = float(self.rng.uniform(lo, hi))
         self.values[name] = value
         return value
 
     def integer(self, name: str, train: tuple[int, int], test: tuple[int, int] | None = None) -> int:
-        lo, hi = test if (self.split == "test" and test is not None) else train
+        lo, hi = test if (self.split in TEST_RANGES and test is not None) else train
         value = int(self.rng.integers(lo, hi + 1))
         self.values[name] = value
         return value
@@ -66,3 +67,4 @@ class ScenarioType:
     build: Callable[[AbstractEnv, Params], Setup]
     test_routes: int = 8
     val_routes: int = 8
+    ext_routes: int = 32

@@ -127,35 +127,64 @@ def cmd_breakdown(args) -> int:
 def cmd_triggers(args) -> int:
     from dataclasses import asdict
 
-    from actors.shadow import shadowed_checkpoint
-    from actors.takeover import TRIGGERS
-    from learner.roles import pools
-    from takead.breakdown import trigger_markdown, trigger_rows
-    from takead.evaluate import evaluate_to_file, report
-    from takead.policy import PolicySpec, is_checkpoint
+    from actors.takeover import TRIGGERS, enabled
+    from takead.coverage import report
+    from takead.io import write_json
     from takead.presets import load_preset
+
+    preset = load_preset(args.preset, args.set)
+    unions = {}
+    for text in args.union or ():
+        name, _, body = text.rpartition("=")
+        members = tuple(t.strip() for t in body.split(",") if t.strip())
+        unknown = [t for t in members if t not in TRIGGERS]
+        if unknown or not members:
+            raise UsageError(f"--union {text!r}: unknown trigger(s) {unknown or '(none)'}; known: {', '.join(TRIGGERS)}")
+        unions[name or "+".join(members)] = members
+    if not unions:
+        unions[f"preset ({'+'.join(enabled(preset.takeover))})"] = enabled(preset.takeover)
+    output_file("--json", args.json)
+    output_file("--md", args.md)
+    output_file("--summary", args.summary)
+    if args.runs:
+        docs = [_eval_doc(p) for p in args.runs]
+        source = ", ".join(args.runs)
+    else:
+        if not args.policy:
+            raise UsageError("give --policy CKPT to drive, or coverage runs to read (takead triggers --json's files)")
+        docs = [_coverage_run(args, preset)]
+        source = args.policy
+    try:
+        text, summary = report(docs, TRIGGERS, unions, preset.takeover.duration)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    split = {d.get("split", "?") for d in docs}
+    title = (f"## What each takeover trigger catches: {source} ({', '.join(sorted(split))}), the expert in shadow, "
+             f"every trigger evaluated on its own at every step\n\n")
+    _emit(title + text, args.md)
+    if args.summary:
+        write_json(args.summary, {"source": source, "split": sorted(split), "takeover": asdict(preset.takeover), **summary})
+    return 0
+
+
+def _coverage_run(args, preset) -> dict:
+    """Drive the routes with the policy, every trigger evaluated at every step (ShadowedPolicy's coverage)."""
+    from dataclasses import asdict
+
+    from actors.shadow import shadowed_checkpoint
+    from learner.roles import pools
+    from takead.evaluate import evaluate, evaluate_to_file, report
+    from takead.policy import PolicySpec, is_checkpoint
 
     if not is_checkpoint(args.policy):
         raise UsageError(f"--policy {args.policy!r} is not a checkpoint directory")
-    preset = load_preset(args.preset, args.set)
-    spec = PolicySpec(args.policy, partial(shadowed_checkpoint, args.policy, asdict(preset.takeover), asdict(preset.expert)))
+    spec = PolicySpec(args.policy, partial(shadowed_checkpoint, args.policy, asdict(preset.takeover),
+                                           asdict(preset.expert), True))
     specs = _specs(args)
-    output_file("--json", args.json)
-    output_file("--md", args.md)
     extra = {"split": args.split, "takeover": asdict(preset.takeover)}
     if args.json:
-        doc = evaluate_to_file(spec, specs, args.json, args.workers, pools(args.workers), extra)
-    else:
-        from takead.evaluate import evaluate
-
-        doc = report(spec.name, evaluate(spec, specs, args.workers, pools(args.workers)), extra)
-    on = [t for t in TRIGGERS if t == "collision_risk" and preset.takeover.risk_trigger
-          or getattr(preset.takeover, f"{t}_trigger", False)]
-    rows, routes = trigger_rows(doc, tuple(on))
-    text = (f"## What each takeover trigger catches: {args.policy} driving {routes} {args.split} routes, "
-            f"the expert in shadow (triggers on: {', '.join(on) or 'none'})\n\n{trigger_markdown(rows, routes)}")
-    _emit(text, args.md)
-    return 0
+        return evaluate_to_file(spec, specs, args.json, args.workers, pools(args.workers), extra)
+    return report(spec.name, evaluate(spec, specs, args.workers, pools(args.workers)), extra)
 
 
 def cmd_scenarios(args) -> int:
@@ -205,7 +234,8 @@ def cmd_ablate_policy(args) -> int:
 
 def _route_args(p, split: str) -> None:
     """The routes a command drives and its workers (eval, triggers, ablate-policy)."""
-    p.add_argument("--split", default=split, choices=["train", "val", "test"], help="route split")
+    p.add_argument("--split", default=split, choices=["train", "val", "test", "ext"],
+                   help="route split (ext: the extended evaluation split, 448 routes drawn like test)")
     p.add_argument("--scenario", help="only this scenario type")
     p.add_argument("--routes", type=int, help="the first N routes of the split, spread over scenario types")
     p.add_argument("--workers", type=int, default=2, help="parallel route workers (Ray actors; 1 = in process)")
@@ -235,12 +265,19 @@ def add_parsers(sub) -> None:
     b.add_argument("--md", help="also write the table here (Markdown)")
     b.set_defaults(fn=cmd_breakdown)
 
-    t = sub.add_parser("triggers", help="what each takeover trigger catches: the policy keeps driving with the "
-                       "expert in shadow; takeover starts per trigger by scenario type, lateral offset and outcome")
-    t.add_argument("--policy", required=True, help="checkpoint directory")
+    t = sub.add_parser("triggers", help="which takeover triggers are worth their labels: the policy keeps driving "
+                       "with the expert in shadow, every trigger evaluated at every step; failure recall, false "
+                       "alarms per km and expert samples per km, per trigger, union and scenario type")
+    t.add_argument("runs", nargs="*", metavar="COVERAGE.json",
+                   help="read these coverage runs (an earlier --json; several pool their routes) instead of driving")
+    t.add_argument("--policy", help="checkpoint directory to drive")
     _route_args(t, "val")
-    t.add_argument("--json", help="also write the shadowed evaluation (per-route takeover_events) here")
-    t.add_argument("--md", help="also write the table here (Markdown)")
+    t.add_argument("--union", action="append", metavar="[NAME=]T1,T2,...",
+                   help="also report the union of these triggers (repeatable; default: the preset's triggers); "
+                        "the failures the last one misses are listed")
+    t.add_argument("--json", help="also write the coverage run (per-route trigger_steps) here")
+    t.add_argument("--md", help="also write the tables here (Markdown)")
+    t.add_argument("--summary", help="also write the figures here (JSON)")
     add_preset_args(t)
     t.set_defaults(fn=cmd_triggers, env=None)
 
