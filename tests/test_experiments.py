@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from actors.takeover import TRIGGERS
 from takead.app.catalog import ROWS, TIERS
 from takead.app.cli import main
 from takead.app.experiments import chosen_checkpoint
@@ -44,6 +45,7 @@ def test_every_experiment_leaves_its_products(experiment):
     for p in ("eval-idm.json", "eval-expert.json", "eval-expert-binned.json",
               "il-s0/eval.json", "il-s0/l2.json", *[f"{row}-s0/summary.json" for row in ROWS],
               *[f"{row}-s0/round-01/eval-val.json" for row in ROWS], "ablation-il.json",
+              *[f"{row}-s0/round-{r:02d}/probe.json" for row in ROWS for r in (0, 1)],
               "ablation-dagger-all.json", "zeroshot.json", "dagger-all-s0/round-01/eval.json",
               *[f"t5-{n}-s0/round-01/eval.json" for n in ("dagger-only", "simpo-only", "trajectory-only", "control-only")]):
         assert (w / p).is_file(), p
@@ -57,8 +59,15 @@ def test_every_experiment_leaves_its_products(experiment):
     for row, tier in (("takead", "takeover"), ("takead+pre", "takeover+pre"), ("dagger-all", "every-state")):
         ran = json.loads((w / f"{row}-s0" / "run.json").read_text())["config"]["takeover"]
         assert ran == asdict(load_preset("smoke", list(TIERS[tier])).takeover), row
-    for row in ("takead", "takead+pre", "takead-paper"):
+    for row in ("takead", "takead+pre", "takead-paper", "takead-rules"):
         assert all(x["kind"] == "takeover" for x in _index(w / f"{row}-s0")), row
+    rules = json.loads((w / "takead-rules-s0" / "run.json").read_text())["config"]["takeover"]
+    takead = json.loads((w / "takead-s0" / "run.json").read_text())["config"]["takeover"]
+    on = ("red_light", "stop_sign", "speeding", "off_route", "emergency")
+    assert rules == {**takead, **{f"{t}_trigger": True for t in on}}  # takead's data and triggers, and the rules
+    probe = json.loads((w / "takead-rules-s0/round-01/probe.json").read_text())
+    assert probe["probe_routes"] == 1 and set(on) <= set(probe["triggers_on"])
+    assert set(probe["starts_per_km"]) == set(TRIGGERS) and probe["union"]["name"] == "+".join(probe["triggers_on"])
     assert all(x["pre"] == 0 for x in _index(w / "takead-s0"))
     gifs = sorted(g.name for g in (w / "videos").glob("*.gif"))
     routes = {g.removesuffix(f"-{k}.gif") for g in gifs for k in ("il", "dagger-all") if g.endswith(f"-{k}.gif")}

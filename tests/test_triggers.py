@@ -205,3 +205,42 @@ def test_takead_triggers_drives_every_trigger_and_reads_its_runs_back(tiny_ckpt,
     assert "unknown trigger" in capsys.readouterr().err
     assert main(["triggers", "--policy", "idm", "--routes", "1"]) == 2  # a checkpoint only
     assert main(["triggers"]) == 2
+
+
+# -- the noise floor and the probe routes --------------------------------------------------------
+
+def test_noise_floor_evaluates_perturbed_copies_on_the_same_routes_and_resumes(tiny_ckpt, tmp_path, capsys):
+    from safetensors.torch import load_file
+
+    from takead.app.noise import perturbed
+
+    out = tmp_path / "floor"
+    assert main(["noise-floor", "--policy", tiny_ckpt, "--routes", "2", "--workers", "1", "--copies", "2",
+                 "--scale", "1e-3", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "Noise floor of" in text and "| copy-2 |" in text
+    floor = json.loads((out / "floor.json").read_text())
+    assert set(floor["ds"]) == {"original", "copy-1", "copy-2"} and floor["routes"] == 2
+    assert set(floor["delta"]) == {"copy-1", "copy-2"} and floor["ds_range"] >= 0
+    a, b = load_file(f"{tiny_ckpt}/model.safetensors"), load_file(out / "copy-1" / "model.safetensors")
+    ratio = [((b[k] - a[k]).abs() / a[k].abs().clamp_min(1e-12)).max().item() for k in a if a[k].is_floating_point()]
+    assert 0 < max(ratio) < 1e-2  # every weight moved, by about 1e-3 of itself
+    again = perturbed(tiny_ckpt, tmp_path / "again", 1e-3, seed=1)
+    assert all((load_file(again / "model.safetensors")[k] == b[k]).all() for k in b)  # the same copy from its seed
+    before = (out / "eval-copy-1.json").stat().st_mtime_ns
+    assert main(["noise-floor", "--policy", tiny_ckpt, "--routes", "2", "--workers", "1", "--copies", "2",
+                 "--scale", "1e-3", "--out", str(out)]) == 0
+    assert (out / "eval-copy-1.json").stat().st_mtime_ns == before  # resumed: nothing evaluated again
+    assert main(["noise-floor", "--policy", tiny_ckpt, "--out", str(out), "--scale", "0"]) == 2
+
+
+def test_probe_routes_are_fixed_train_routes_beyond_every_rounds_collection():
+    from takead.config import RolloutConfig
+    from takead.scenarios import SCENARIOS, probe_routes, split_routes
+
+    routes = probe_routes()
+    assert len(routes) == 2 * len(SCENARIOS) and {r.split for r in routes} == {"train"} and routes == probe_routes()
+    cfg = RolloutConfig()
+    assert min(r.seed for r in routes) >= cfg.seed_base + 9 * cfg.round_stride  # rounds 1-8 collect below
+    ext = split_routes("ext")
+    assert len(ext) == 448 and ext[0].seed == 2_000_000 and max(r.seed for r in ext) == 2_000_031

@@ -187,6 +187,23 @@ def _coverage_run(args, preset) -> dict:
     return report(spec.name, evaluate(spec, specs, args.workers, pools(args.workers)), extra)
 
 
+def cmd_noise_floor(args) -> int:
+    from learner.roles import pools
+    from takead.app.noise import markdown, noise_floor
+    from takead.policy import is_checkpoint
+
+    if not is_checkpoint(args.policy):
+        raise UsageError(f"--policy {args.policy!r} is not a checkpoint directory")
+    at_least_one("--copies", args.copies)
+    if not args.scale > 0:
+        raise UsageError(f"--scale must be > 0, got {args.scale}")
+    specs = _specs(args)
+    floor = noise_floor(args.policy, specs, args.out, args.copies, args.scale, args.workers, pools(args.workers),
+                        args.split, log=views.console().print)
+    _emit(markdown(floor), args.md)
+    return 0
+
+
 def cmd_scenarios(args) -> int:
     from takead.scenarios import SCENARIOS, env_id
 
@@ -280,6 +297,16 @@ def add_parsers(sub) -> None:
     t.add_argument("--summary", help="also write the figures here (JSON)")
     add_preset_args(t)
     t.set_defaults(fn=cmd_triggers, env=None)
+
+    n = sub.add_parser("noise-floor", help="the evaluation's noise floor: DS of a checkpoint and of copies whose "
+                       "weights moved by a negligible amount (× (1 + scale·ε)), on the same routes (resumable)")
+    n.add_argument("--policy", required=True, help="checkpoint directory")
+    _route_args(n, "val")
+    n.add_argument("--copies", type=int, default=5, help="perturbed copies")
+    n.add_argument("--scale", type=float, default=1e-6, help="relative size of each weight's perturbation")
+    n.add_argument("--out", required=True, help="directory for the copies, their evaluations and floor.json")
+    n.add_argument("--md", help="also write the table here (Markdown)")
+    n.set_defaults(fn=cmd_noise_floor, env=None)
 
     s = sub.add_parser("scenarios", help="list the scenario types, their abilities and split sizes")
     s.set_defaults(fn=cmd_scenarios)
