@@ -40,7 +40,8 @@ class RunRequest:
     actors: int | None = None
     """``run.actors`` (None: the preset's); the one setting a resumed run may change."""
     demos: str | None = None
-    """A demonstration directory to use (recorded there if short; None: ``OUT/demos``)."""
+    """A demonstration directory to use (None: ``OUT/demos``). A run that pre-trains records demos there
+    until it holds ``demos.samples``; a run from ``init`` records none, and its DAgger needs this one."""
     init: str | None = None
     """Start from this checkpoint instead of pre-training."""
     collected: str | None = None
@@ -136,6 +137,10 @@ def run(request: RunRequest, resume: bool = False, auto_resume: bool = False, lo
     if request.collected and not request.init:
         raise InputError(f"{request.out}: a run takes round 1's takeovers from another (collected "
                          f"{request.collected}) only from the same --init checkpoint; give --init")
+    if request.init and not request.demos and preset.learner.dagger and not resume:
+        raise InputError(f"--init {request.init} without --demos: a run from a checkpoint records no demonstrations, "
+                         "and DAgger replays them; add --demos DIR (the demos the checkpoint learned from, e.g. "
+                         "results/work/demos) or --set learner.dagger=false")
     rundir = RunDir(request.out)
     require_wandb(preset.run.wandb_project)
     rundir.path.mkdir(parents=True, exist_ok=True)

@@ -1,8 +1,12 @@
-"""Presets: YAML files of config sections (``smoke``, ``default``, ``paper``), every field
-overridable with ``--set section.field=value``.
+"""Presets: YAML files of config sections, every field overridable with ``--set section.field=value``.
 
-A preset is a name (``takead/presets/<name>.yaml``) or a path to a YAML file. Sections map to
-frozen dataclasses; unknown sections, keys and bad values are refused by name.
+Named by what the run learns from: ``takead`` (takeover segments only: the method, the main job),
+``dagger-all`` (every state labelled: the oracle reference), ``paper`` (the paper's settings),
+``smoke`` (tiny budgets); ``default`` is an alias of ``takead``.
+
+A preset is a name (``takead/presets/<name>.yaml``) or a path to a YAML file. Its first comment line
+says what it is (``name: one line``); ``extends: OTHER`` starts from preset OTHER's sections. Sections
+map to frozen dataclasses; unknown sections, keys and bad values are refused by name.
 """
 
 from __future__ import annotations
@@ -50,6 +54,38 @@ def preset_names() -> list[str]:
     return sorted(p.stem for p in PRESET_DIR.glob("*.yaml"))
 
 
+def preset_summary(name: str) -> str:
+    """The one line a preset file's first comment gives (after ``name:``)."""
+    first = (PRESET_DIR / f"{name}.yaml").read_text().split("\n", 1)[0]
+    return first.lstrip("# ").removeprefix(f"{name}:").strip()
+
+
+def _path(name: str) -> Path:
+    path = Path(name) if name.endswith((".yaml", ".yml")) else PRESET_DIR / f"{name}.yaml"
+    if not path.is_file():
+        raise ConfigError(f"preset {name!r}: no such file {path}; presets: {', '.join(preset_names())}")
+    return path
+
+
+def _read(name: str, seen: tuple[str, ...] = ()) -> dict:
+    """A preset's sections, its ``extends`` chain merged underneath."""
+    path = _path(name)
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not valid YAML ({exc})") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: must be a mapping of sections, got {type(data).__name__}")
+    base = data.pop("extends", None)
+    if base is None:
+        return data
+    if not isinstance(base, str) or base.endswith((".yaml", ".yml")):
+        raise ConfigError(f"{path}: extends = {base!r}: must name a preset ({', '.join(preset_names())})")
+    if base in seen:
+        raise ConfigError(f"{path}: extends {base!r}, which extends it back ({' -> '.join((*seen, base))})")
+    return _merge(_read(base, (*seen, base)), data)
+
+
 def _merge(base: dict, over: dict) -> dict:
     out = dict(base)
     for k, v in over.items():
@@ -58,17 +94,8 @@ def _merge(base: dict, over: dict) -> dict:
 
 
 def load_preset(name: str = "default", overrides: list[str] | None = None) -> Preset:
-    path = Path(name) if name.endswith((".yaml", ".yml")) else PRESET_DIR / f"{name}.yaml"
-    if not path.is_file():
-        raise ConfigError(f"preset {name!r}: no such file {path}; presets: {', '.join(preset_names())}")
-    try:
-        data = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML ({exc})") from None
-    if not isinstance(data, dict):
-        raise ConfigError(f"{path}: must be a mapping of sections, got {type(data).__name__}")
-    data = _merge(data, parse_overrides(overrides or []))
-    return from_dict(Preset, data, f"preset {path.stem}")
+    data = _merge(_read(name, (Path(name).stem,)), parse_overrides(overrides or []))
+    return from_dict(Preset, data, f"preset {_path(name).stem}")
 
 
 def _yaml_value(v) -> str:

@@ -289,6 +289,31 @@ def test_presets_load_and_refuse_unknown_keys():
         load_preset("nope")
 
 
+def test_presets_are_named_by_their_data_and_extend_each_other(tmp_path, capsys):
+    from takead.app.cli import main
+    from takead.presets import preset_summary
+
+    assert {"takead", "dagger-all", "paper", "smoke", "default"} <= set(preset_names())
+    takead, oracle = load_preset("takead"), load_preset("dagger-all")
+    assert load_preset("default") == takead  # the alias
+    assert (takead.takeover.pre_window, takead.takeover.record_policy) == (0.0, False)  # takeover segments only
+    assert oracle.takeover.record_policy and oracle.takeover.pre_window == 2.0  # every state labelled
+    assert takead == load_preset("dagger-all", ["takeover.pre_window=0", "takeover.record_policy=false"])
+    assert all(preset_summary(n) and "\n" not in preset_summary(n) for n in preset_names())
+    with pytest.raises(SystemExit):
+        main(["run", "--help"])
+    out = capsys.readouterr().out
+    assert all(f"  {n} " in out for n in preset_names()) and "takeover segments only" in out
+    (tmp_path / "a.yaml").write_text("extends: b.yaml\n")
+    with pytest.raises(ConfigError, match="must name a preset"):
+        load_preset(str(tmp_path / "a.yaml"))
+    (tmp_path / "mine.yaml").write_text("extends: smoke\nrun:\n  rounds: 7\n")
+    mine = load_preset(str(tmp_path / "mine.yaml"))
+    assert mine.run.rounds == 7 and mine.model == load_preset("smoke").model
+    with pytest.raises(ConfigError, match="no such file"):
+        load_preset(str(tmp_path / "x.yaml"))
+
+
 def test_paper_post_overrides_turn_any_preset_back_into_the_papers_post_optimisation():
     from dataclasses import asdict
 

@@ -392,3 +392,13 @@ def test_collect_refuses_unknown_scenarios_before_starting_an_actor():
 
     with pytest.raises(InputError, match=r"unknown scenario type\(s\) \['nosuch'\]"):
         RolloutSpec(RolloutConfig(scenarios=("merge", "nosuch")))
+
+
+def test_a_run_from_a_checkpoint_without_demos_is_refused_before_any_work(tiny_ckpt, tmp_path, capsys):
+    from takead.app.cli import main
+
+    out = tmp_path / "run"
+    assert main(["run", "--preset", "smoke", "--init", tiny_ckpt, "--out", str(out), "--local"]) == 2
+    err = capsys.readouterr().err
+    assert "without --demos" in err and "add --demos DIR" in err and "learner.dagger=false" in err
+    assert not out.exists()  # nothing written

@@ -1,5 +1,5 @@
-# The paper's constants where they carry over (DESIGN.md section 5): 3 stages of 8, 3, 3 epochs,
-# cosine LR from 2e-4. The paper's k = 4096 vocabulary is scaled to our data (1024).
+# paper: the paper's settings, where they carry over (DESIGN.md section 5), at the paper's scale.
+# 3 stages of 8, 3, 3 epochs, cosine LR from 2e-4; the paper's k = 4096 vocabulary is scaled to our data (1024).
 demos:
   samples: 100000
 model:

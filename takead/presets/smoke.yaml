@@ -1,4 +1,4 @@
-# Tiny budgets for tests: trains in well under 2 minutes on 2 cores.
+# smoke: tiny budgets for tests: trains in well under 2 minutes on 2 cores.
 demos:
   samples: 1500
 model:

@@ -21,7 +21,13 @@ GROUPS = (evaluation, training, data, rounds, experiment, configs)
 
 
 class _Help(argparse.HelpFormatter):
-    """Each option's help ends with its default, where it has a meaningful one."""
+    """Each option's help ends with its default, where it has a meaningful one; a description or
+    epilog written in lines keeps them (a list)."""
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        if "\n" in text:
+            return "".join(indent + line for line in text.splitlines(keepends=True))
+        return super()._fill_text(text, width, indent)
 
     def _get_help_string(self, action: argparse.Action) -> str:
         text = action.help or ""

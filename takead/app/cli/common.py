@@ -49,7 +49,11 @@ def at_least_one(flag: str, value: int | None) -> None:
 
 
 def add_preset_args(p, default: str = "default") -> None:
-    p.add_argument("--preset", default=default, help="smoke | default | paper | path/to/preset.yaml")
+    from takead.presets import preset_names, preset_summary
+
+    p.add_argument("--preset", default=default, help="a preset (listed below) or path/to/preset.yaml")
+    width = max(map(len, preset_names()))
+    p.epilog = "presets:\n" + "".join(f"  {n:<{width}}  {preset_summary(n)}\n" for n in preset_names())
     p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
                    help="override a preset field, e.g. --set pretrain.batch_size=64 (repeatable); "
                         "`takead config show` lists every field with its help")

@@ -198,7 +198,9 @@ def add_parsers(sub) -> None:
     r.add_argument("--resume", metavar="RUN_DIR", help="continue a run from its last completed stage")
     r.add_argument("--auto-resume", action="store_true",
                    help="with --out: continue the run there if it holds one with the same settings (job retries)")
-    r.add_argument("--demos", help="use this demonstration directory (recorded there if short)")
+    r.add_argument("--demos", help="demonstration directory: without --init the run records demos there (default "
+                   "OUT/demos) until it holds demos.samples; with --init it records none, and DAgger replays these "
+                   "(required then)")
     r.add_argument("--init", help="start from this checkpoint instead of pre-training")
     r.add_argument("--collected", metavar="RUN_DIR", help="take round 1's takeovers from this run (same --init, "
                    "config differing only in learner.*) instead of collecting them")
