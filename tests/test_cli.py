@@ -277,3 +277,27 @@ def test_a_live_view_on_a_taken_port_is_refused_before_any_route(capsys):
             assert code == 2 and f"--live-view {port}: 127.0.0.1:{port} is taken" in err, err
     code, _, err = run(["eval", "--live-view", "70000", "--workers", "1"], capsys)
     assert code == 2 and "--live-view must be a port number, got 70000" in err
+
+
+def test_help_groups_the_commands_and_prints_each_default_once(capsys):
+    import argparse
+    import re
+
+    from takead.app.cli import COMMAND_GROUPS, build_parser
+
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    out = capsys.readouterr().out
+    for title, commands in COMMAND_GROUPS.items():
+        block = out.split(f"{title}:\n", 1)[1].split("\n\n", 1)[0]
+        assert all(re.search(rf"^  {re.escape(c)} ", block, re.M) for c in commands), title
+    parser = build_parser()
+    subs = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    twice = []
+    for name, sub in subs.choices.items():
+        for action in sub._actions:
+            if action.help and action.help != argparse.SUPPRESS:
+                text = sub.formatter_class("x")._get_help_string(action) % {**vars(action), "prog": name}
+                if text.count("default: ") > 1:
+                    twice.append((name, action.dest, text))
+    assert not twice

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import textwrap
 import warnings
 
 from takead import __version__
@@ -18,6 +19,14 @@ from takead.app.cli.common import Interrupted
 from takead.errors import InputError, StopError
 
 GROUPS = (evaluation, training, data, rounds, experiment, configs)
+# `takead --help` lists the commands by what a user does with them
+COMMAND_GROUPS = {
+    "run and inspect": ("run", "status", "eval", "breakdown", "triggers", "render", "scenarios", "config"),
+    "data and training steps": ("demo", "pretrain", "collect", "learn", "data"),
+    "cluster": ("scale",),
+    "reproduce the paper": ("experiment", "report", "ablate-policy", "noise-floor"),
+    "development": ("chaos",),
+}
 
 
 class _Help(argparse.HelpFormatter):
@@ -50,9 +59,23 @@ def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="takead", description="TakeAD on highway-env: imitation pre-training, takeover "
                                 "collection on Ray and preference post-optimisation, closed-loop evaluation")
     p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
-    sub = p.add_subparsers(dest="command", required=True)
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND",
+                           help="one of the commands below (`takead COMMAND --help` says more)")
     for group in GROUPS:
         group.add_parsers(sub)
+    helps = {a.dest: a.help for a in sub._choices_actions}
+    listed = [c for cs in COMMAND_GROUPS.values() for c in cs]
+    if sorted(listed) != sorted(helps):  # a new command must be placed in a group
+        raise AssertionError(f"COMMAND_GROUPS lists {sorted(listed)}, the parsers are {sorted(helps)}")
+    sub._choices_actions.clear()  # listed by group in the epilog instead
+    width = max(map(len, helps)) + 4
+    lines = []
+    for title, commands in COMMAND_GROUPS.items():
+        lines.append(f"{chr(10) if lines else ''}{title}:\n")
+        for c in commands:
+            text = textwrap.wrap(helps[c], 96 - width) or [""]
+            lines.append(f"  {c:<{width - 2}}{text[0]}\n" + "".join(f"{' ' * width}{t}\n" for t in text[1:]))
+    p.epilog = "".join(lines)
     return p
 
 

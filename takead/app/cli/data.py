@@ -170,7 +170,7 @@ def add_parsers(subparsers) -> None:
     ex.add_argument("--out", required=True, help="the dataset directory to write (must not exist or be empty)")
     ex.add_argument("--format", choices=["parquet", "minari"], default="parquet",
                     help="parquet: one row per sample, loadable with datasets/pandas; minari: one Minari dataset per "
-                         "split and scenario type, episodes = recorded stretches of a route (default: parquet)")
+                         "split and scenario type, episodes = recorded stretches of a route")
     ex.add_argument("--name", default=None, help="--format minari: the datasets' name, takead/<scenario>/NAME-<split>-v0 "
                     "(default: demos, or takeover for a store)")
     ex.add_argument("--round", type=int, action="append", default=None,

@@ -246,5 +246,5 @@ def add_parsers(sub) -> None:
 
     k = sub.add_parser("scale", help="resize the rollout pool of the collection running in a Ray cluster")
     k.add_argument("--actors", type=int, required=True, help="rollout actors wanted (the autoscaler is asked for them)")
-    k.add_argument("--address", default="auto", help="the cluster (default: auto, this node's cluster; or RAY_ADDRESS)")
+    k.add_argument("--address", default="auto", help="the cluster (auto: this node's cluster, or RAY_ADDRESS)")
     k.set_defaults(fn=cmd_scale)
