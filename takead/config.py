@@ -65,6 +65,11 @@ def from_dict(cls: type[T], data: dict[str, Any] | None, where: str = "") -> T:
         return cls(**kwargs)
     except TypeError as exc:
         raise ConfigError(f"{where}: {exc}") from None
+    except ConfigError as exc:  # a rule of the class's own, named by the path the user typed
+        text = str(exc)
+        if where != cls.__name__ and text.startswith(f"{cls.__name__}."):
+            raise ConfigError(f"{where}.{text.removeprefix(cls.__name__ + '.')}") from None
+        raise
 
 
 def parse_overrides(items: list[str], what: str = "--set") -> dict:
@@ -231,6 +236,19 @@ class TakeoverConfig:
         validate(self)
 
 
+class KnownScenarios:
+    """Every name is a scenario type of the suite (``takead scenarios``)."""
+
+    def __call__(self, names) -> str | None:
+        from takead.scenarios.catalog import SCENARIOS  # lazy: the scenarios build on this module
+
+        unknown = [n for n in names if n not in SCENARIOS]
+        return f"unknown scenario type(s) {unknown}; known: {', '.join(SCENARIOS)}" if unknown else None
+
+    def describe(self) -> str:
+        return "scenario types (takead scenarios lists them)"
+
+
 @dataclass(frozen=True)
 class RolloutConfig:
     """What each rollout actor runs."""
@@ -254,7 +272,7 @@ class RolloutConfig:
                                          "must be a custom resource name (CPUs are num_cpus)")] = ""
     """A custom resource each actor also asks one unit of (e.g. ``rollout``, declared by the cluster's
     rollout node type), so that rollout actors land on rollout nodes only; empty: CPUs only."""
-    scenarios: tuple[str, ...] = ()
+    scenarios: Annotated[tuple[str, ...], KnownScenarios()] = ()
     """Collect on these scenario types only (empty: every type); ``run.collect_below`` sets it per round."""
     scene: bool = True
     """Store a Foxglove scene with every rollout sample (vehicles, lanes, the expert's and the

@@ -61,7 +61,13 @@ def test_scenario_filter(capsys):
      "highway-fast-v0 lanes_count = 'three': must be a number (its default: 3)"),
     (["run", "--resume", "a", "--out", "b"], "--resume a continues that run in place; --out b names another directory"),
     (["run", "--out", "o", "--set", "policy.follower.lookahead=nan"], "policy.follower.lookahead = nan: must be a finite number"),
-    (["run", "--out", "o", "--set", "policy.follower.max_throttle=-1"], "FollowerConfig.max_throttle = -1: must be in (0, 1]"),
+    (["run", "--out", "o", "--set", "policy.follower.max_throttle=-1"], "policy.follower.max_throttle = -1: must be in (0, 1]"),
+    (["render", "--every", "0"], "--every must be >= 1, got 0"),
+    (["render", "--every", "-3"], "--every must be >= 1, got -3"),
+    # a bad scenario name in every command that reads a preset, before Ray starts
+    (["collect", "--policy", "results/checkpoints/il", "--out", "o", "--set", "rollout.scenarios=[merge,nope]"],
+     "rollout.scenarios = ('merge', 'nope'): unknown scenario type(s) ['nope']"),
+    (["config", "show", "--set", "rollout.scenarios=[nope]"], "unknown scenario type(s) ['nope']"),
 ])
 def test_bad_input_gets_a_clear_error_and_exit_2(args, message, capsys):
     code, _, err = run(args, capsys)

@@ -283,7 +283,7 @@ def test_presets_load_and_refuse_unknown_keys():
     assert p.pretrain.lr == 1e-5
     with pytest.raises(ConfigError, match="unknown key.*'pretrian'"):
         load_preset("smoke", ["pretrian.batch_size=7"])
-    with pytest.raises(ConfigError, match="PretrainConfig.lr = -1"):
+    with pytest.raises(ConfigError, match="preset smoke.pretrain.lr = -1"):  # the path the user typed
         load_preset("smoke", ["pretrain.lr=-1"])
     with pytest.raises(ConfigError, match="no such file"):
         load_preset("nope")

@@ -72,7 +72,7 @@ def test_eval_and_ablation_run_a_checkpoint(trained, tmp_path, capsys):
 
 def test_a_checkpoint_with_a_bad_policy_override_is_refused(trained, capsys):
     assert main(["eval", "--policy", f"{trained / 'ckpt'}?mode=both", "--routes", "1", "--workers", "1"]) == 2
-    assert "PolicyConfig.mode = 'both'" in capsys.readouterr().err
+    assert "policy.mode = 'both'" in capsys.readouterr().err  # the path of the override
 
 
 def test_inference_is_deterministic(trained):

@@ -220,6 +220,7 @@ def cmd_render(args) -> int:
     from takead.scenarios import RouteSpec, check_scenario
 
     output_file("--out", args.out)
+    at_least_one("--every", args.every)
     if args.env:
         spec = ExternalSpec(args.env, args.seed)
     else:
