@@ -96,7 +96,12 @@ def test_report_fills_every_table_and_ships_checkpoints(experiment, tmp_path):
     out = tmp_path / "results"
     out.mkdir()
     shutil.copy(ROOT / "results" / "README.md", out / "README.md")
-    assert main(["report", "--work", str(experiment), "--out", str(out), "--seeds", "0", "--strategy-rounds", "1"]) == 0
+    shutil.copy(ROOT / "README.md", tmp_path / "README.md")
+    assert main(["report", "--work", str(experiment), "--out", str(out), "--seeds", "0", "--strategy-rounds", "1",
+                 "--readme", str(tmp_path / "README.md")]) == 0
+    from takead.app.headline import headline_table, shown
+
+    assert shown((tmp_path / "README.md").read_text()) == headline_table(json.loads((out / "results.json").read_text()))
     text = (out / "README.md").read_text()
     simpo = re.search(r"<!-- BEGIN simpo -->\n(.*?)<!-- END simpo -->", text, re.S).group(1)
     takead_round = json.loads((experiment / "takead-s0" / "chosen.json").read_text())["round"]

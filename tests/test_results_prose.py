@@ -146,3 +146,15 @@ def test_takead_pre_against_takead_is_the_runs_paired_interval():
     (head,) = _records("headline", "takead+pre")
     assert f"{head['expert_labels_pct_of_oracle']:.1f} % of `dagger-all`'s expert labels" in _prose()
 
+
+
+def test_the_project_readme_shows_the_committed_headline_table():
+    from takead.app.headline import headline_table, shown
+
+    text = (RESULTS.parent / "README.md").read_text()
+    records = json.loads((RESULTS / "results.json").read_text())
+    assert shown(text) == headline_table(records)  # `takead report --readme README.md` writes it
+    first = text.splitlines()[:40]
+    assert sum(line.startswith("python3 -m venv") for line in first) == 2  # both commands on the first screen
+    assert any("fig_labels.png" in line for line in first) and any("mermaid" in line for line in first)
+    assert "takead run --preset takead" in "\n".join(first)  # the main job is the method

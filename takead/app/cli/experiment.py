@@ -35,10 +35,13 @@ def cmd_experiment(args) -> int:
 
 def cmd_report(args) -> int:
     from takead.app.experiments import ExperimentConfig
+    from takead.app.headline import fill
     from takead.app.report import Report
 
     if not Path(args.work).is_dir():
         raise UsageError(f"--work {args.work}: no such directory (the products of takead experiment)")
+    if args.readme and not Path(args.readme).is_file():
+        raise UsageError(f"--readme {args.readme}: no such file")
     if (Path(args.out) / "results.json").is_file() and not args.force:
         raise UsageError(f"{args.out} holds a report already ({args.out}/results.json, e.g. the committed results): "
                          "pass --force to rewrite it (blocks with no products in --work keep what they show), "
@@ -46,6 +49,10 @@ def cmd_report(args) -> int:
     cfg = ExperimentConfig(args.work, seeds=_seeds(args.seeds), strategy_rounds=args.strategy_rounds)
     report = Report(cfg, args.out, args.before)
     blocks = report.write()
+    if args.readme:
+        if not fill(Path(args.readme), report.records):
+            raise UsageError(f"--readme {args.readme}: no <!-- BEGIN headline --> ... <!-- END headline --> block")
+        print(f"updated {args.readme}'s results table")
     missing = [k for k, v in blocks.items() if v.startswith("_Not run yet")]
     print(f"wrote {args.out}/README.md, results.json" + (f"; not run yet: {', '.join(missing)}" if missing else "")
           + (f"; kept as they were (no products in {args.work}): {', '.join(report.kept)}" if report.kept else ""))
@@ -89,4 +96,6 @@ def add_parsers(sub) -> None:
     rp.add_argument("--force", action="store_true", help="rewrite an OUT that holds a report already")
     rp.add_argument("--before", help="rows of an earlier generation shown below Tables I/II and IV "
                     "(default OUT/before.json, if present)")
+    rp.add_argument("--readme", help="also write the headline results table into this file's headline block "
+                    "(the project's README.md)")
     rp.set_defaults(fn=cmd_report)
