@@ -72,7 +72,7 @@ def test_every_experiment_leaves_its_products(experiment):
     gifs = sorted(g.name for g in (w / "videos").glob("*.gif"))
     routes = {g.removesuffix(f"-{k}.gif") for g in gifs for k in ("il", "dagger-all") if g.endswith(f"-{k}.gif")}
     assert len(routes) == 1 and gifs == sorted(f"{r}-{k}.gif" for r in routes for k in ("il", "dagger-all"))
-    assert sorted(json.loads((w / "zeroshot.json").read_text())) == ["highway-fast-v0/dagger-all", "highway-fast-v0/il"]
+    assert sorted(json.loads((w / "zeroshot.json").read_text())) == sorted(f"highway-fast-v0/{r}" for r in ("il", *ROWS))
     assert len(json.loads((w / "eval-idm.json").read_text())["routes"]) == 1
     reference = sorted((x for x in _index(w / "dagger-all-s0") if x["round"] == 1), key=json.dumps)
     # the smoke preset's learner is the paper's (both stages, both branches): Table V's "both" is the

@@ -97,6 +97,9 @@ class ExperimentConfig:
     """Extra ``section.field=value`` for every run (e.g. a smaller budget)."""
     eval_routes: int | None = None
     """Evaluate on the first N test routes only (None: the whole test split)."""
+    checkpoints: str = "results/checkpoints"
+    """Where a report committed each row's seed-0 checkpoint (Table III reads one there when the row's
+    run is not in the work directory)."""
     local: bool = False
     """Every run's services in this process (``takead run --local``); demos and evaluation on
     ``workers`` Ray workers still, as ``--workers`` says."""
@@ -366,8 +369,23 @@ class Runner:
                     write_json(out, ablate(str(ckpt), split_routes("test", None, self.cfg.eval_routes),
                                            self.cfg.workers, pools(self.cfg.workers), log=self.cfg.log))
 
+    def zeroshot_checkpoints(self) -> dict[str, Path]:
+        """Table III's policies: the first seed's IL and every row's checkpoint of the round its run
+        chose on val — from its run in the work directory once finished, else the one a report
+        committed (``checkpoints/ROW`` of ``cfg.checkpoints``); rows with neither are left out."""
+        seed = self.cfg.seeds[0]
+        out = {"il": self.il(seed)}
+        for row in ROWS:
+            run_dir = RunDir(self.work / f"{row}-s{seed}")
+            committed = Path(self.cfg.checkpoints) / row
+            if run_dir.exists() and run_dir.chosen() is not None:
+                out[row] = run_dir.chosen_checkpoint()
+            elif (committed / "config.json").is_file():
+                out[row] = committed
+        return out
+
     def zeroshot(self) -> None:
-        ckpts = self.final_pair()
+        ckpts = self.zeroshot_checkpoints()
         out = self.work / "zeroshot.json"
         doc = json.loads(out.read_text()) if out.is_file() else {}
         for env in self.cfg.zero_shot_envs:

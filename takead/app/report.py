@@ -478,16 +478,18 @@ class Report:
         doc = read_json(self.work / "zeroshot.json")
         if not doc:
             return Block("_Not run yet: `takead experiment zeroshot`._")
+        rows = [r for r in ("il", *ROWS) if any(k.endswith(f"/{r}") for k in doc)]
         records = []
-        lines = [f"| environment | IL DS | IL SR (%) | `{REFERENCE_ROW}` DS | `{REFERENCE_ROW}` SR (%) |",
-                 "|---|---|---|---|---|"]
+        lines = ["| environment | " + " | ".join(f"{ROW_NAMES.get(r, r)} DS / SR (%)" for r in rows) + " |",
+                 "|---|" + "---|" * len(rows)]
         for env in ZERO_SHOT:
-            il, td = doc.get(f"{env}/il"), doc.get(f"{env}/{REFERENCE_ROW}")
-            for row, d in (("il", il), (REFERENCE_ROW, td)):
+            cells = []
+            for row in rows:
+                d = doc.get(f"{env}/{row}")
                 if d:
                     records.append({"table": "III", "row": row, "env": env, **d})
-            fmt = lambda d, k: f"{d[k]:.2f}" if d else "—"  # noqa: E731
-            lines.append(f"| {env} | {fmt(il, 'ds')} | {fmt(il, 'sr')} | {fmt(td, 'ds')} | {fmt(td, 'sr')} |")
+                cells.append(f"{d['ds']:.2f} / {d['sr']:.1f}" if d else "—")
+            lines.append(f"| {env} | " + " | ".join(cells) + " |")
         return Block("\n".join(lines), records)
 
     def videos(self) -> Block:
