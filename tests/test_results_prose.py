@@ -158,3 +158,40 @@ def test_the_project_readme_shows_the_committed_headline_table():
     assert sum(line.startswith("python3 -m venv") for line in first) == 2  # both commands on the first screen
     assert any("fig_labels.png" in line for line in first) and any("mermaid" in line for line in first)
     assert "takead run --preset takead" in "\n".join(first)  # the main job is the method
+
+
+def test_the_trigger_study_is_its_coverage_run_and_its_prose_the_json():
+    from actors.takeover import TRIGGERS
+    from takead.coverage import report
+
+    summary = json.loads((RESULTS / "analysis" / "triggers.json").read_text())
+    coverage = json.loads((RESULTS / "analysis" / "triggers" / "coverage-takead-s0-val.json").read_text())
+    unions = {k: tuple(v) for k, v in summary["unions"].items()}
+    text, regenerated = report([coverage], TRIGGERS, unions, summary["duration"])
+    md = (RESULTS / "analysis" / "triggers.md").read_text()
+    assert text in md and regenerated["rows"] == summary["rows"]  # the tables are what the run gives
+    rows = {r["name"]: r for r in summary["rows"]}
+    prose = " ".join(md.split("112 routes, ")[0].split())
+    preset, rules, off = rows["preset"], rows["rules"], rows["off_route"]
+    assert f"{preset['recall_pct']:.0f} % of the failed routes ({preset['recalled']}/{preset['failed_routes']})" in prose
+    assert f"{rules['recall_pct']:.0f} % ({rules['recalled']}/{rules['failed_routes']})" in prose
+    assert f"{rules['false_alarms_per_km']:.2f} false alarms per km" in prose
+    assert f"(the preset: {preset['false_alarms_per_km']:.2f})" in prose
+    assert f"{rules['samples_per_km']:.0f} expert samples per km (the preset: {preset['samples_per_km']:.0f})" in prose
+    assert f"`off_route` alone catches {off['recalled']} failures at {off['false_alarms_per_km']:.2f}" in prose
+    assert f"({coverage['ds']:.2f} DS" in prose or f"{coverage['ds']:.2f} DS" in prose
+    from collections import Counter
+
+    from takead.coverage import first_failure
+
+    first = Counter(e[1] for r in coverage["routes"] if (e := first_failure(r)))
+    assert (f"{first['off_road']} of the {sum(first.values())} failures start by leaving the road" in prose
+            and f"{first['collision_vehicle']} with a collision, {first['emergency_blocked']} by holding up an "
+                f"emergency vehicle, {first['timeout']} with a time-out" in prose)
+    for name in ("steer", "plan", "entropy", "branches"):
+        assert f"`{name}` {'fires ' if name == 'steer' else ''}on {rows[name]['good_step_pct']:.0f} %" in prose, name
+    e = summary["entropy"]
+    assert f"median {e['failed']['q50']:.2f} vs {e['good']['q50']:.2f}" in prose
+    wide = rows["rules+branches"]
+    assert (f"`rules+branches` ({wide['recall_pct']:.0f} % recall, but {wide['false_alarms_per_km']:.1f} false alarms "
+            f"per km and {wide['samples_per_km']:.0f} samples per km)" in prose)
