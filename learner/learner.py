@@ -170,7 +170,8 @@ class Learner:
         out = self._forward(batch) if out is None else out
         total, m = out.traj_logits.sum() * 0.0, {}
         for name, lp, y, rejected in self._heads(out, batch):
-            loss, mh = simpo_loss(lp, y, cfg.beta, cfg.gamma, self._pairs(lp, y, rejected), rejected, cfg.simpo_anchor)
+            loss, mh = simpo_loss(lp, y, cfg.beta, cfg.gamma, self._pairs(lp, y, rejected), rejected, cfg.simpo_anchor,
+                                  cfg.simpo_preference)
             total = total + loss
             m.update({f"{name}/{k}": v for k, v in mh.items()})
         m["loss"] = float(total.item())

@@ -358,6 +358,9 @@ class LearnerConfig(TrainingRoute):
     simpo_anchor: NonNegative = 0.0
     """Not in the paper (0 = the paper): weight of an NLL term on y_w added to SimPO's loss, against
     lowering the loss by flattening the whole distribution (as CPO / SimPO+SFT do)."""
+    simpo_preference: NonNegative = 1.0
+    """Weight of SimPO's preference term (1 = the paper; 0 with ``simpo_anchor`` > 0: the NLL anchor
+    alone, the control arm that shows what the preference itself adds)."""
     beta: Positive = 0.1
     gamma: NonNegative = 0.1
     blend: Annotated[float, Range(gt=0, le=1)] = 1.0

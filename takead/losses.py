@@ -100,7 +100,7 @@ def control_kl(ctrl_logits: tuple[Tensor, Tensor, Tensor], bins: Tensor, weight:
 
 def simpo_loss(log_probs: Tensor, preferred: Tensor, beta: float, gamma: float,
                weight: Tensor | None = None, rejected: Tensor | None = None,
-               anchor: float = 0.0) -> tuple[Tensor, Metrics]:
+               anchor: float = 0.0, preference: float = 1.0) -> tuple[Tensor, Metrics]:
     """The paper's preference loss ``L_PO = L_SimPO + log σ(−γ)`` with |y| = 1, where
     ``L_SimPO = −log σ(β·log π(y_w|x) − β·log π(y_l|x) − γ)``.
 
@@ -109,14 +109,15 @@ def simpo_loss(log_probs: Tensor, preferred: Tensor, beta: float, gamma: float,
     when it was collected), else the current argmax, recomputed on every call (the paper). A sample
     whose y_l is y_w contributes exactly 0 (and no gradient). ``anchor`` > 0 adds ``anchor`` × the
     NLL of y_w (as CPO / SimPO+SFT do): without it the loss can fall by flattening the whole
-    distribution rather than raising y_w."""
+    distribution rather than raising y_w. ``preference`` weighs the preference term (0: the anchor
+    alone, the arm that tells what the preference itself adds)."""
     rejected = log_probs.detach().argmax(-1) if rejected is None else rejected
     lp_w = log_probs.gather(-1, preferred[:, None]).squeeze(-1)
     lp_l = log_probs.gather(-1, rejected[:, None]).squeeze(-1)
     margin = beta * (lp_w - lp_l)
     same = preferred == rejected
     per = torch.where(same, torch.zeros_like(margin), -F.logsigmoid(margin - gamma) + F.logsigmoid(margin.new_tensor(-gamma)))
-    loss = _mean(per, weight)
+    loss = preference * _mean(per, weight)
     if anchor:
         loss = loss + anchor * _mean(-lp_w, weight)
     with torch.no_grad():

@@ -260,6 +260,11 @@ def test_simpo_against_a_recorded_rejection_and_with_an_anchor():
     assert loss.item() == pytest.approx(want.item()) and m["agree"] == 0.5 and m["argmax_agree"] == 0.5
     anchored, _ = simpo_loss(lp, preferred, beta=0.1, gamma=0.1, rejected=recorded, anchor=0.5)
     assert anchored.item() == pytest.approx(loss.item() + 0.5 * float(-lp[[0, 1], [1, 1]].mean()))
+    alone, _ = simpo_loss(lp, preferred, beta=0.1, gamma=0.1, rejected=recorded, anchor=0.5, preference=0.0)
+    assert alone.item() == pytest.approx(0.5 * float(-lp[[0, 1], [1, 1]].mean()))  # the anchor arm: no preference
+    (g,) = torch.autograd.grad(alone, logits, retain_graph=True)
+    nll = torch.autograd.grad(0.5 * -lp[[0, 1], [1, 1]].mean(), logits)[0]
+    assert torch.allclose(g, nll)
 
 
 def _rollout(data, kinds: list[int], choice: torch.Tensor | None = None):
