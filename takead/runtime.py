@@ -10,6 +10,9 @@ from __future__ import annotations
 
 import logging
 import os
+import socket
+
+from takead.errors import InputError
 
 _started_here = False  # whether this process started the Ray instance it is connected to
 
@@ -20,6 +23,36 @@ def local_instance() -> bool:
     import ray  # lazy: as in init_ray
 
     return _started_here and ray.is_initialized()
+
+
+PROBE_TIMEOUT = 3.0  # [s] to open a TCP connection to a cluster's address before Ray tries (and retries)
+
+
+def resolve_address(address: str, temp_dir: str | None = None) -> str:
+    """The cluster ``address`` names, checked before Ray tries it: ``auto`` is ``RAY_ADDRESS`` or the
+    cluster ``ray start`` started on this node (never any other Ray instance found running here,
+    as Ray's own ``auto`` would take: another user's job); a ``HOST:PORT`` must accept a connection
+    within :data:`PROBE_TIMEOUT` (Ray would retry for minutes). ``ray://`` addresses go as they are."""
+    from ray._private.services import find_bootstrap_address  # lazy: as in init_ray
+
+    given = address
+    if address == "auto":
+        env = os.environ.get("RAY_ADDRESS", "")
+        address = env if env not in ("", "auto") else find_bootstrap_address(temp_dir)
+        if not address:
+            raise InputError("--address auto: no Ray cluster was started on this node (`ray start --head`, or "
+                             "deploy/README.md); name one with --address HOST:PORT or RAY_ADDRESS")
+    if address.startswith("ray://"):
+        return address
+    host, sep, port = address.rpartition(":")
+    if not sep or not port.isdigit():
+        raise InputError(f"--address {given}: not HOST:PORT, auto or ray://…")
+    try:
+        socket.create_connection((host, int(port)), timeout=PROBE_TIMEOUT).close()
+    except OSError as exc:
+        raise InputError(f"--address {given}: no Ray cluster answers at {address} ({exc.strerror or exc}); "
+                         "is it running? (`ray status` there)") from None
+    return address
 
 
 def init_ray(address: str | None = None, num_cpus: int | None = None, dashboard: bool = False) -> None:
@@ -35,7 +68,7 @@ def init_ray(address: str | None = None, num_cpus: int | None = None, dashboard:
     _started_here = not address
     if address:  # join a cluster; TAKEAD_NODE_IP names this machine's node when it has several addresses
         ip = os.environ.get("TAKEAD_NODE_IP")
-        ray.init(address=address, log_to_driver=True, **({"_node_ip_address": ip} if ip else {}))
+        ray.init(address=resolve_address(address), log_to_driver=True, **({"_node_ip_address": ip} if ip else {}))
         return
     # Ray warns at every start of a local instance that it turned token authentication on (its
     # default, which we keep); README says so once ("Ray's token authentication")

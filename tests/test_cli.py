@@ -307,3 +307,38 @@ def test_help_groups_the_commands_and_prints_each_default_once(capsys):
                 if text.count("default: ") > 1:
                     twice.append((name, action.dest, text))
     assert not twice
+
+
+def test_joining_a_cluster_that_is_not_there_is_one_line_within_seconds(tmp_path, monkeypatch, capsys):
+    import socket
+    import time
+
+    from takead.errors import InputError
+    from takead.runtime import resolve_address
+
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    with pytest.raises(InputError, match="no Ray cluster was started on this node"):
+        resolve_address("auto", temp_dir=str(tmp_path))  # no `ray start` here: not any other instance either
+    free = socket.socket()
+    free.bind(("127.0.0.1", 0))
+    port = free.getsockname()[1]
+    free.close()  # nobody listens there now
+    t0 = time.perf_counter()
+    for argv in (["scale", "--actors", "2", "--address", f"127.0.0.1:{port}"],
+                 ["status", "--address", f"127.0.0.1:{port}"]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert f"no Ray cluster answers at 127.0.0.1:{port}" in err and err.count("\n") == 1, err
+    assert time.perf_counter() - t0 < 30  # not Ray's minutes of retries (no timing is asserted tighter)
+    assert main(["scale", "--actors", "2", "--address", "nowhere"]) == 2
+    assert "not HOST:PORT" in capsys.readouterr().err
+    listening = socket.socket()
+    listening.bind(("127.0.0.1", 0))
+    listening.listen()
+    try:
+        address = f"127.0.0.1:{listening.getsockname()[1]}"
+        assert resolve_address(address) == address
+        monkeypatch.setenv("RAY_ADDRESS", address)
+        assert resolve_address("auto") == address  # RAY_ADDRESS names it
+    finally:
+        listening.close()
