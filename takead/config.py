@@ -236,19 +236,6 @@ class TakeoverConfig:
         validate(self)
 
 
-class KnownScenarios:
-    """Every name is a scenario type of the suite (``takead scenarios``)."""
-
-    def __call__(self, names) -> str | None:
-        from takead.scenarios.catalog import SCENARIOS  # lazy: the scenarios build on this module
-
-        unknown = [n for n in names if n not in SCENARIOS]
-        return f"unknown scenario type(s) {unknown}; known: {', '.join(SCENARIOS)}" if unknown else None
-
-    def describe(self) -> str:
-        return "scenario types (takead scenarios lists them)"
-
-
 @dataclass(frozen=True)
 class RolloutConfig:
     """What each rollout actor runs."""
@@ -272,7 +259,7 @@ class RolloutConfig:
                                          "must be a custom resource name (CPUs are num_cpus)")] = ""
     """A custom resource each actor also asks one unit of (e.g. ``rollout``, declared by the cluster's
     rollout node type), so that rollout actors land on rollout nodes only; empty: CPUs only."""
-    scenarios: Annotated[tuple[str, ...], KnownScenarios()] = ()
+    scenarios: tuple[str, ...] = ()
     """Collect on these scenario types only (empty: every type); ``run.collect_below`` sets it per round."""
     scene: bool = True
     """Store a Foxglove scene with every rollout sample (vehicles, lanes, the expert's and the

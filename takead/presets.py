@@ -94,8 +94,15 @@ def _merge(base: dict, over: dict) -> dict:
 
 
 def load_preset(name: str = "default", overrides: list[str] | None = None) -> Preset:
+    from takead.scenarios import SCENARIOS  # lazy: the scenario suite loads highway-env
+
     data = _merge(_read(name, (Path(name).stem,)), parse_overrides(overrides or []))
-    return from_dict(Preset, data, f"preset {_path(name).stem}")
+    preset = from_dict(Preset, data, f"preset {_path(name).stem}")
+    unknown = [x for x in preset.rollout.scenarios if x not in SCENARIOS]
+    if unknown:  # a rule across modules: checked here, before any process starts
+        raise ConfigError(f"preset {_path(name).stem}.rollout.scenarios = {preset.rollout.scenarios}: unknown "
+                          f"scenario type(s) {unknown}; known: {', '.join(SCENARIOS)}")
+    return preset
 
 
 def _yaml_value(v) -> str:
