@@ -195,3 +195,9 @@ def test_the_trigger_study_is_its_coverage_run_and_its_prose_the_json():
     wide = rows["rules+branches"]
     assert (f"`rules+branches` ({wide['recall_pct']:.0f} % recall, but {wide['false_alarms_per_km']:.1f} false alarms "
             f"per km and {wide['samples_per_km']:.0f} samples per km)" in prose)
+
+
+def test_user_documentation_cites_no_issue_numbers():
+    for doc in (ROOT / "README.md", ROOT / "ARCHITECTURE.md"):
+        hits = re.findall(r"[Ii]ssue \d+", doc.read_text())
+        assert not hits, (doc.name, hits)  # a reader cannot see the tracker
