@@ -201,3 +201,10 @@ def test_user_documentation_cites_no_issue_numbers():
     for doc in (ROOT / "README.md", ROOT / "ARCHITECTURE.md"):
         hits = re.findall(r"[Ii]ssue \d+", doc.read_text())
         assert not hits, (doc.name, hits)  # a reader cannot see the tracker
+
+
+def test_readme_quotes_the_trigger_study_as_its_json():
+    rows = {r["name"]: r for r in json.loads((RESULTS / "analysis" / "triggers.json").read_text())["rows"]}
+    readme = " ".join((ROOT / "README.md").read_text().split())
+    assert (f"the rule triggers raise recall from {rows['preset']['recall_pct']:.0f} % to "
+            f"{rows['rules']['recall_pct']:.0f} %") in readme
