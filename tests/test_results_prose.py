@@ -208,3 +208,8 @@ def test_readme_quotes_the_trigger_study_as_its_json():
     readme = " ".join((ROOT / "README.md").read_text().split())
     assert (f"the rule triggers raise recall from {rows['preset']['recall_pct']:.0f} % to "
             f"{rows['rules']['recall_pct']:.0f} %") in readme
+
+
+def test_the_rule_trigger_comparison_page_is_what_the_committed_runs_give():
+    page = _analysis("rules_vs").page(RESULTS / "runs", [0])
+    assert (RESULTS / "analysis" / "rules_vs.md").read_text() == page
