@@ -213,3 +213,13 @@ def test_readme_quotes_the_trigger_study_as_its_json():
 def test_the_rule_trigger_comparison_page_is_what_the_committed_runs_give():
     page = _analysis("rules_vs").page(RESULTS / "runs", [0])
     assert (RESULTS / "analysis" / "rules_vs.md").read_text() == page
+
+
+def test_readme_quotes_the_rule_trigger_runs_as_their_page():
+    import re
+
+    page = (RESULTS / "analysis" / "rules_vs.md").read_text()
+    sentence = re.search(r"Seed 0: `takead-rules` reaches .*?\)\.", page, re.S).group(0)
+    assert " ".join(sentence.split()) in " ".join((ROOT / "README.md").read_text().split())
+    results = " ".join((RESULTS / "README.md").read_text().split())
+    assert " ".join(sentence.split()) in results
