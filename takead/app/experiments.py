@@ -158,6 +158,7 @@ def probe(ckpt: Path, out: Path, takeover, expert, workers: int = 2, routes: int
         "triggers_on": list(on), "probe_routes": len(doc["routes"]),
         "starts_per_km": {t: coverage(doc, (t,), takeover.duration).starts_per_km for t in TRIGGERS},
         "union": coverage(doc, on, takeover.duration).record() if on else None}
+    out.parent.mkdir(parents=True, exist_ok=True)  # round-00 of a run from --init has no directory of its own
     write_json(out, summary)
     return summary
 
