@@ -52,6 +52,18 @@ def page(runs: Path, seeds: list[int]) -> str:
             kinds = ", ".join(f"{k} {v}" for k, v in labels["labels"].items() if v)
             out.append(f"| `{row}` | {chosen['round']} | {labels['expert_labels']} ({kinds}) | {test['ds']:.2f} | "
                        f"{test['sr']:.1f} |")
+        probes = [json.loads(f.read_text()) for k in range(n)
+                  if (f := runs / f"takead-rules-s{seed}" / f"round-{k:02d}" / "probe.json").is_file()]
+        if probes:
+            out += ["", f"`takead-rules`' takeovers per km on the same {probes[0]['probe_routes']} probe routes each round "
+                    "(train split, the policy driving, the expert in shadow; `takead experiment probe`), beside "
+                    "the collection's own rate (new routes each round):", "",
+                    "| round | probe takeovers / km | probe DS | collection takeovers / km |", "|---|---|---|---|"]
+            rounds = runs_["takead-rules"][0]
+            for k, pr in enumerate(probes):
+                col = rounds[k + 1].get("collection_takeovers_per_km") if k + 1 < len(rounds) else None
+                out.append(f"| {k} | {pr['takeovers_per_km']:.2f} | {pr['ds']:.1f} | "
+                           f"{'—' if col is None else f'{col:.2f} (round {k + 1})'} |")
         new = runs_["takead-rules"][2]
         mine = cumulative_labels(runs / f"takead-rules-s{seed}", runs_["takead-rules"][1]["round"])["expert_labels"]
         oracle = cumulative_labels(runs / f"dagger-all-s{seed}", runs_["dagger-all"][1]["round"])["expert_labels"]
