@@ -223,3 +223,11 @@ def test_readme_quotes_the_rule_trigger_runs_as_their_page():
     assert " ".join(sentence.split()) in " ".join((ROOT / "README.md").read_text().split())
     results = " ".join((RESULTS / "README.md").read_text().split())
     assert " ".join(sentence.split()) in results
+
+
+def test_table_iii_for_every_row_is_its_json(tmp_path):
+    from takead.app.experiments import ExperimentConfig
+    from takead.app.report import Report
+
+    body = Report(ExperimentConfig(work=str(RESULTS / "analysis"), seeds=(0,)), tmp_path).table3().body
+    assert body in (RESULTS / "analysis" / "zeroshot.md").read_text() and "TakeAD, rule triggers too" in body
