@@ -140,7 +140,8 @@ def _eval(policy: str, out: Path, cfg: ExperimentConfig, extra: dict | None = No
                                 pools(cfg.workers), {"split": "test", **(extra or {})})
 
 
-def probe(ckpt: Path, out: Path, takeover, expert, workers: int = 2, routes: int | None = None) -> dict:
+def probe(ckpt: Path, out: Path, takeover, expert, workers: int = 2, routes: int | None = None,
+          name: str | None = None) -> dict:
     """``ckpt`` driven on the probe routes with the expert in shadow (``takeover``'s triggers take
     over; every trigger also evaluated on its own): ``out`` holds the summary, the takeovers per km
     and each trigger's starts per km (no per-route records: they are large). ``routes``: the first N only."""
@@ -151,7 +152,7 @@ def probe(ckpt: Path, out: Path, takeover, expert, workers: int = 2, routes: int
     from takead.scenarios import probe_routes
 
     spec = PolicySpec(str(ckpt), partial(shadowed_checkpoint, str(ckpt), asdict(takeover), asdict(expert), True))
-    doc = report(str(ckpt), evaluate(spec, probe_routes()[:routes], workers, pools(workers)),
+    doc = report(name or str(ckpt), evaluate(spec, probe_routes()[:routes], workers, pools(workers)),
                  {"split": "train", "probe": True, "takeover": asdict(takeover)})
     on = enabled(takeover)
     summary = {k: v for k, v in doc.items() if k != "routes"} | {
@@ -421,7 +422,8 @@ class Runner:
                     if not out.is_file():
                         self.cfg.log(f"probe routes: {run_dir.path.name} round {r}")
                         with timed(self.work, f"{run_dir.path.name}/probe"):
-                            probe(ckpt, out, takeover, self.preset.expert, self.cfg.workers, self.cfg.eval_routes)
+                            probe(ckpt, out, takeover, self.preset.expert, self.cfg.workers, self.cfg.eval_routes,
+                                  os.path.relpath(ckpt, self.work))  # no machine's path in a product
 
     def videos(self) -> None:
         ckpts = self.final_pair()
