@@ -374,7 +374,7 @@ def test_a_run_refuses_bad_scenarios_and_a_directory_of_other_files_before_any_s
     from learner.run import RunRequest, run
     from takead.errors import InputError
 
-    with pytest.raises(InputError, match=r"rollout.scenarios: unknown scenario type\(s\) \['nosuch'\]"):
+    with pytest.raises(InputError, match=r"rollout.scenarios = \('nosuch',\): unknown scenario type\(s\) \['nosuch'\]"):
         run(RunRequest(str(tmp_path / "a"), "smoke", ("rollout.scenarios=[nosuch]",)), log=lambda s: None, local=True)
     assert not (tmp_path / "a" / "demos").exists()  # refused before the first stage
     mine = tmp_path / "mine"
