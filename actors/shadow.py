@@ -9,6 +9,7 @@ expert would have taken over.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
 
@@ -45,10 +46,11 @@ class ShadowExpert:
         self.rules.update()
         intents = ((mine.plan, (float(mine.action[0]) * ACC_RANGE, float(mine.action[1]) * STEER_RANGE)),
                    (e.plan, (e.acceleration, e.angle)))
+        # the costly inputs are computed when first asked, once a step (the monitor, then a coverage run)
+        risk = cache(lambda: self.expert.collision_risk(("trajectory", mine.plan, PLAN_DT)))
         self._inputs = dict(
-            policy_steer=mine.control.steer, expert=e.control,
-            risk=lambda: self.expert.collision_risk(("trajectory", mine.plan, PLAN_DT)), plans=(mine.plan, e.plan),
-            rules=lambda i: self.rules.broken(*intents[i]), branches=(mine.control_branch, mine.trajectory_control),
+            policy_steer=mine.control.steer, expert=e.control, risk=risk, plans=(mine.plan, e.plan),
+            rules=cache(lambda i: self.rules.broken(*intents[i])), branches=(mine.control_branch, mine.trajectory_control),
             entropy=mine.entropy)
         driver, trigger, started = self.monitor.decide(speed=float(env.vehicle.speed), **self._inputs)
         return ShadowStep(driver, trigger, started, e)

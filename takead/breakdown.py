@@ -158,6 +158,3 @@ def markdown(rows: list[TypeBreakdown], delta: dict | None = None, top: int = 3,
         ci = f" (95 % route bootstrap [{interval[0]:+.2f}, {interval[1]:+.2f}])" if interval else ""
         lines.append(f"\nPaired over {d[2]} routes: ΔDS {d[0]:+.2f}{ci}, ΔSR {d[1]:+.1f}.")
     return "\n".join(lines) + "\n"
-
-
-# -- what each takeover trigger catches (``takead triggers``) ------------------------------------
