@@ -61,14 +61,16 @@ def init_ray(address: str | None = None, num_cpus: int | None = None, dashboard:
     global _started_here
     import ray  # lazy: the in-process path (RoundLoop on LocalServices) never loads Ray
 
+    address = address or os.environ.get("RAY_ADDRESS")
+    if address:  # checked even when Ray is already up in this process: a wrong address is an error, always
+        address = resolve_address(address)
     if ray.is_initialized():
         return
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
-    address = address or os.environ.get("RAY_ADDRESS")
     _started_here = not address
     if address:  # join a cluster; TAKEAD_NODE_IP names this machine's node when it has several addresses
         ip = os.environ.get("TAKEAD_NODE_IP")
-        ray.init(address=resolve_address(address), log_to_driver=True, **({"_node_ip_address": ip} if ip else {}))
+        ray.init(address=address, log_to_driver=True, **({"_node_ip_address": ip} if ip else {}))
         return
     # Ray warns at every start of a local instance that it turned token authentication on (its
     # default, which we keep); README says so once ("Ray's token authentication")

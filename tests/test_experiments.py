@@ -138,6 +138,7 @@ def test_report_fills_every_table_and_ships_checkpoints(experiment, tmp_path):
     for row in ROWS:
         assert re.search(rf"\| {re.escape(row)} \| `takead experiment {re.escape(row)}` \| [12] \|", text), row
     assert "| il | `takead experiment il` | 2 |" in text
+    assert f"| probe | `takead experiment probe` | {len(ROWS)} |" in text  # round 0 of each row (a smoke run)
     assert (out / "fig4_rounds.png").is_file()
     assert sorted(g.name for g in (out / "videos").glob("*.gif")) == sorted(g.name for g in (experiment / "videos").glob("*.gif"))
     # a row whose run chose round 0 is the IL itself: checkpoints/il, not a second copy

@@ -534,8 +534,10 @@ class Report:
         groups = [("demos", "`takead experiment il` (first step)", lambda k: k == "demos"),
                   ("baselines", "`takead experiment baselines`", lambda k: k.startswith("eval-")),
                   ("il", "`takead experiment il`", lambda k: k.startswith("il-s")),
-                  *[(row, f"`takead experiment {row}`", lambda k, row=row: k.split("/")[0].rsplit("-s", 1)[0] == row)
+                  *[(row, f"`takead experiment {row}`",
+                     lambda k, row=row: k.split("/")[0].rsplit("-s", 1)[0] == row and not k.endswith("/probe"))
                     for row in VARIANTS],
+                  ("probe", "`takead experiment probe`", lambda k: k.endswith("/probe")),
                   ("strategies", "`takead experiment strategies`", lambda k: k.startswith("t5-")),
                   ("ablation", "`takead experiment ablation`", lambda k: k.startswith("ablation-")),
                   ("zeroshot", "`takead experiment zeroshot`", lambda k: k.startswith("zeroshot/")),
