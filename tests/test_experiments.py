@@ -110,7 +110,9 @@ def test_report_fills_every_table_and_ships_checkpoints(experiment, tmp_path):
         assert simpo.strip() == re.search(r"<!-- BEGIN simpo -->\n(.*?)<!-- END simpo -->", shown, re.S).group(1).strip()
     else:
         assert "| argmax |" in simpo and "| recorded |" in simpo
-    assert "Not run yet" not in text.replace(simpo, "") and "TakeAD w.o. post (IL)" in text and "dagger-only" in text
+    arms = re.search(r"<!-- BEGIN simpo-arms -->\n(.*?)<!-- END simpo-arms -->", text, re.S).group(1)  # its own test
+    assert "Not run yet" not in text.replace(simpo, "").replace(arms, "")
+    assert "TakeAD w.o. post (IL)" in text and "dagger-only" in text
     assert "TakeAD (paper's settings) − IL (paired by seed, n = 1)" in text and "of the IL-to-expert DS gap" in text
     assert "round chosen on val: seed 0 →" in text
     assert re.search(r"\| 3 \| simpo-only \| × \| ✓ \| × \| ✓ \|", text)  # Table V's stages as each run ran them
@@ -178,6 +180,53 @@ def test_simpo_on_takeover_data_sits_on_the_chosen_round(experiment, tmp_path):
     records = [r for r in json.loads((out / "results.json").read_text()) if r["table"] == "V-takeover"]
     rows = {(f"simpo-{y}", per_seed) for y in ("argmax", "recorded") for per_seed in (True, False)}
     assert {(r["row"], "seed" in r) for r in records} == rows
+
+
+def test_simpo_arms_screen_on_val_choose_there_and_pair_on_test_and_ext(experiment, tmp_path):
+    from takead.app.simpo_arms import SPLITS, settings
+
+    # as above: say the rule-trigger run chose round 1 (a smoke run may choose round 0)
+    work = tmp_path / "work"
+    shutil.copytree(experiment, work, ignore=shutil.ignore_patterns("videos", "t5-*", "simpo-*", "arms-*"))
+    (work / "takead-rules-s0" / "chosen.json").write_text(json.dumps({"round": 1, "chosen_by": "test",
+                                                                      "checkpoint": "round-01"}))
+    assert main(["experiment", "simpo-arms", "--work", str(work), *ARGS]) == 0  # one seed: the screen only
+    doc = json.loads((work / "simpo-arms.json").read_text())
+    names = [s.name for s in settings()]
+    assert sorted(r["setting"] for r in doc["screen"]) == sorted(names) and "choice" not in doc
+    assert not list(work.glob("arms-s0/*/eval.json"))
+    assert main(["experiment", "simpo-arms", "--work", str(work), "--screen-seeds", "1", *ARGS]) == 0
+    doc = json.loads((work / "simpo-arms.json").read_text())
+    assert sorted(doc["choice"]) == ["anchor", "both-argmax", "both-recorded", "simpo-argmax", "simpo-recorded"]
+    start = work / "takead-rules-s0" / "round-01"
+    for s in settings():
+        d = work / "arms-s0" / s.name
+        meta = json.loads((d / "config.json").read_text())["meta"]
+        learner = meta["learner"]
+        assert meta["offline"]["init"].endswith("takead-rules-s0/round-01") and not learner["dagger"]
+        assert learner["simpo_lr"] == s.lr and learner["simpo_data"] == "takeover"
+        assert (learner["simpo_preference"], learner["simpo_anchor"]) == {"anchor": (0.0, 1.0), "simpo": (1.0, 0.0),
+                                                                          "both": (1.0, 1.0)}[s.arm]
+        assert s.rejected is None or learner["simpo_rejected"] == s.rejected
+        assert json.loads((d / "eval-val.json").read_text())["split"] == "val"
+        tested = doc["choice"][s.key] == s.lr  # only the LR chosen on val is evaluated on test and ext
+        for split, file in SPLITS.items():
+            assert (d / file).is_file() == tested, (s.name, file)
+            if tested:
+                ev, base = (json.loads((p / file).read_text()) for p in (d, start))
+                assert ev["split"] == base["split"] == split
+                assert [r["seed"] for r in ev["routes"]] == [r["seed"] for r in base["routes"]]
+    assert {(p["setting"], p["split"]) for p in doc["paired"]} == {
+        (s.name, split) for s in settings() if doc["choice"][s.key] == s.lr for split in SPLITS}
+    out = tmp_path / "results"
+    out.mkdir()
+    shutil.copy(ROOT / "results" / "README.md", out / "README.md")
+    assert main(["report", "--work", str(work), "--out", str(out), "--seeds", "0"]) == 0
+    body = re.search(r"<!-- BEGIN simpo-arms -->\n(.*?)<!-- END simpo-arms -->", (out / "README.md").read_text(),
+                     re.S).group(1)
+    assert body.count("**chosen**") == 5 and "| ext |" in body and "| test |" in body
+    records = [r for r in json.loads((out / "results.json").read_text()) if r["table"] == "simpo-arms"]
+    assert len(records) == len(names) + 5 * len(SPLITS)
 
 
 def test_a_rerun_redoes_nothing(experiment, capsys):

@@ -78,7 +78,8 @@ def test_a_partial_work_directory_regenerates_its_tables_and_keeps_the_others(wo
 def test_an_empty_page_says_what_to_run_and_a_bad_before_file_is_named(work, tmp_path):
     out = tmp_path / "results"
     out.mkdir()
-    names = ("table-1", "rounds", "labels", "table-3", "table-4", "table-5", "simpo", "lr-schedule", "videos", "wall-times")
+    names = ("table-1", "rounds", "labels", "table-3", "table-4", "table-5", "simpo", "simpo-arms", "lr-schedule",
+             "videos", "wall-times")
     (out / "README.md").write_text("".join(f"<!-- BEGIN {n} -->\n<!-- END {n} -->\n" for n in names))
     Report(ExperimentConfig(str(work), seeds=(0,)), str(out)).write()
     text = (out / "README.md").read_text()
@@ -86,6 +87,7 @@ def test_an_empty_page_says_what_to_run_and_a_bad_before_file_is_named(work, tmp
     assert "_Not run yet: `takead experiment takead`" in block(text, "labels")
     assert "TakeAD w.o. post (IL)" in block(text, "table-1")
     assert "_Not run yet: `takead experiment simpo`._" in block(text, "simpo")
+    assert "_Not run yet: `takead experiment simpo-arms`._" in block(text, "simpo-arms")
     bad = tmp_path / "before.json"
     bad.write_text(json.dumps({"il": 1}))
     with pytest.raises(InputError, match="before.json: not a list of result records"):
@@ -241,7 +243,8 @@ def test_the_report_gathers_the_same_blocks_in_any_order(tmp_path):
     forward = report.blocks(previous)
     methods = {"table-1": report.table1, "rounds": report.table_rounds, "labels": report.table_labels,
                "table-3": report.table3, "table-4": report.table4, "table-5": report.table5,
-               "simpo": report.table_simpo, "videos": report.videos, "wall-times": lambda: report.wall_times(previous)}
+               "simpo": report.table_simpo, "simpo-arms": report.table_simpo_arms, "videos": report.videos,
+               "wall-times": lambda: report.wall_times(previous)}
     assert list(methods) == list(forward)
     backward = {name: methods[name]() for name in reversed(list(methods))}
     assert {k: backward[k] for k in forward} == forward

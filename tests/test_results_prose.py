@@ -16,9 +16,10 @@ ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "results"
 
 
-def _prose() -> str:
-    """The README without its generated blocks, one line (prose wraps anywhere), ASCII minus signs."""
-    text = (RESULTS / "README.md").read_text()
+def _prose(page: str = "README.md") -> str:
+    """A results page (results/README.md unless named) without its generated blocks, one line (prose
+    wraps anywhere), ASCII minus signs."""
+    text = (RESULTS / page).read_text()
     text = re.sub(r"<!-- BEGIN (\S+) -->.*?<!-- END \1 -->", "", text, flags=re.S)
     return " ".join(text.replace("−", "-").split())
 
@@ -64,14 +65,15 @@ def test_takeads_label_share_is_the_headlines():
 def test_the_simpo_screen_table_is_its_json_and_the_choice_its_best_mean():
     screen = _analysis("simpo_screen")
     rows = json.loads((RESULTS / "val" / "takeover" / "simpo-screen-s0.json").read_text())
-    assert screen.markdown(rows) in (RESULTS / "README.md").read_text()
+    page = "analysis/simpo-screen.md"  # the screen's own page; results/README.md links it
+    assert screen.markdown(rows) in (RESULTS / page).read_text()
     ds = {r["setting"]: r["ds"] for r in rows}
     settings = {"paper": ("paper-argmax", "paper-recorded"), "own1e-5": ("own1e-5-argmax", "own1e-5-recorded"),
                 "own1e-5-anchor1": ("own1e-5-argmax-anchor1", "own1e-5-recorded-anchor1")}
     both = {name: (ds[a] + ds[r]) / 2 for name, (a, r) in settings.items()}  # every setting run with both y_l
     best = max(both, key=both.get)
     assert best.endswith("anchor1")  # what takead.app.catalog.SIMPO_SETTING runs
-    text = _prose()
+    text = _prose(page)
     assert f"({both['own1e-5-anchor1']:.2f}), tied with the paper's 1e-6 on DAgger's AdamW ({both['paper']:.2f})" in text
     deltas = [r["delta_ds"] for r in rows if "delta_ds" in r]
     assert max(deltas) < 0 and f"**Every setting lowers val DS** ({max(deltas):.1f} to {min(deltas):.1f})" in text
@@ -158,6 +160,15 @@ def test_the_project_readme_shows_the_committed_headline_table():
     assert sum(line.startswith("python3 -m venv") for line in first) == 2  # both commands on the first screen
     assert any("fig_labels.png" in line for line in first) and any("mermaid" in line for line in first)
     assert "takead run --preset takead" in "\n".join(first)  # the main job is the method
+
+
+def test_the_results_summary_is_the_committed_json():
+    from takead.app.headline import SUMMARY, SUMMARY_ROWS, headline_table, shown
+
+    records = json.loads((RESULTS / "results.json").read_text())
+    text = (RESULTS / "README.md").read_text()
+    assert shown(text, SUMMARY) == headline_table(records, SUMMARY_ROWS, 2)  # `takead report` writes it
+    assert text.index("<!-- BEGIN summary -->") < text.index("\n## ", text.index("## Summary") + 1)  # it opens the page
 
 
 def test_the_trigger_study_is_its_coverage_run_and_its_prose_the_json():

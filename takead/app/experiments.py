@@ -17,6 +17,9 @@ experiment continues where it stopped and a finished one is skipped:
     simpo-{y_l}-s{S}/ SimPO on takeover data: SimPO (``SIMPO_SETTING``, y_l = ``argmax`` or ``recorded``) on
                       top of ``takead``-s{S}'s round chosen on val, from that round's takeover samples
                       only (``takead learn``), tested once on test against that round's own test
+    arms-s{S}/{setting}/  the decisive test of SimPO (``takead.app.simpo_arms``): each arm's setting on
+                      top of ``ARMS_ROW``-s{S}'s chosen round, screened on val (eval-val.json), the
+                      setting chosen there tested with its start on test and ext; simpo-arms.json
     ablation-{il,REFERENCE_ROW}.json, zeroshot.json, videos/   (IL seed 0 against REFERENCE_ROW's seed 0)
 
 ``takead report`` turns the work directory into ``results/README.md``'s tables, ``results.json``,
@@ -45,7 +48,9 @@ from learner.offline import learn_offline
 from learner.roles import pools
 from learner.run import RunRequest, run
 from learner.rundir import RunDir, differs, same_path
+from takead.app import simpo_arms as arms
 from takead.app.catalog import (
+    ARMS_ROW,
     BASELINES,
     EXPERIMENTS,
     PAPER_ROW,
@@ -103,6 +108,8 @@ class ExperimentConfig:
     local: bool = False
     """Every run's services in this process (``takead run --local``); demos and evaluation on
     ``workers`` Ray workers still, as ``--workers`` says."""
+    screen_seeds: int = 2
+    """SimPO arms: how many seeds' val screens must be in before a setting is chosen and tested."""
     log: Callable[[str], None] = field(default=print, compare=False)
 
     def __post_init__(self) -> None:
@@ -110,6 +117,8 @@ class ExperimentConfig:
             raise InputError(f"seeds must be distinct and non-empty, got {self.seeds}")
         if self.rounds is not None and self.rounds < 1:
             raise InputError(f"rounds must be >= 1, got {self.rounds}")
+        if self.screen_seeds < 1:
+            raise InputError(f"screen_seeds must be >= 1, got {self.screen_seeds}")
         if self.videos is not None and self.videos < 1:
             raise InputError(f"videos must be >= 1, got {self.videos}")
         unknown = [e for e in self.zero_shot_envs if e not in ZERO_SHOT]
@@ -129,15 +138,15 @@ def timed(work: Path, key: str):
     write_json(path, doc)
 
 
-def _eval(policy: str, out: Path, cfg: ExperimentConfig, extra: dict | None = None) -> dict:
-
+def _eval(policy: str, out: Path, cfg: ExperimentConfig, extra: dict | None = None, split: str = "test") -> dict:
+    """``policy`` on ``split`` (its first ``cfg.eval_routes`` routes) → ``out``, unless ``out`` exists."""
     if out.is_file():
         return json.loads(out.read_text())
-    cfg.log(f"evaluating {policy} -> {out}")
+    cfg.log(f"evaluating {policy} on {split} -> {out}")
     work = Path(cfg.work)
     with timed(work, str(out.relative_to(work)) if out.is_relative_to(work) else out.name):
-        return evaluate_to_file(policy_spec(policy), split_routes("test", None, cfg.eval_routes), out, cfg.workers,
-                                pools(cfg.workers), {"split": "test", **(extra or {})})
+        return evaluate_to_file(policy_spec(policy), split_routes(split, None, cfg.eval_routes), out, cfg.workers,
+                                pools(cfg.workers), {"split": split, **(extra or {})})
 
 
 def probe(ckpt: Path, out: Path, takeover, expert, workers: int = 2, routes: int | None = None,
@@ -358,6 +367,47 @@ class Runner:
                 _eval(str(out), out / "eval.json", self.cfg, {"row": f"simpo-{rejected}", "seed": seed,
                                                               "start": str(start.relative_to(self.work))})
 
+    def simpo_arms(self) -> None:
+        """The decisive test of SimPO (:mod:`takead.app.simpo_arms`): every arm's setting learned from
+        each finished ``ARMS_ROW`` run's chosen round and screened on val; once ``screen_seeds`` seeds
+        are screened, per arm and y_l the LR best on val, evaluated with its start on test and ext."""
+        starts: dict[int, Path] = {}
+        for seed in self.cfg.seeds:
+            run_dir = self.work / f"{ARMS_ROW}-s{seed}"
+            chosen = RunDir(run_dir).chosen()
+            if chosen is None or chosen["round"] < 1:
+                self.cfg.log(f"SimPO arms: {run_dir.name} has no chosen DAgger round yet "
+                             f"(`takead experiment {ARMS_ROW}`); seed {seed} left out")
+                continue
+            starts[seed] = start = chosen_checkpoint(run_dir)
+            for s in arms.settings():
+                out = arms.setting_dir(self.work, seed, s)
+                if not (out / "config.json").is_file():
+                    cfg = load_preset(self.cfg.preset, [*self.cfg.overrides, f"learner.seed={seed}",
+                                                        *self.row_overrides(ARMS_ROW), *s.overrides()]).learner
+                    self.cfg.log(f"SimPO arm {s.name} on {run_dir.name}'s round {chosen['round']} -> {out}")
+                    tmp = out.with_name(out.name + ".tmp")
+                    shutil.rmtree(tmp, ignore_errors=True)
+                    with timed(self.work, f"arms-s{seed}/{s.name}/learn"):
+                        learn_offline(str(start), str(run_dir / "store"), chosen["round"], cfg, str(tmp))
+                    os.replace(tmp, out)
+                _eval(str(out), out / "eval-val.json", self.cfg, {"row": f"arms-{s.name}", "seed": seed}, "val")
+        seeds = sorted(starts)
+        rows = arms.screen_rows(self.work, seeds, starts)
+        doc = {"row": ARMS_ROW, "seeds": seeds, "screen": rows}
+        if len(seeds) >= self.cfg.screen_seeds:
+            doc["choice"] = choice = arms.choose(rows, seeds)
+            for seed in seeds:
+                for split, file in arms.SPLITS.items():
+                    _eval(str(starts[seed]), starts[seed] / file, self.cfg, {"row": ARMS_ROW, "seed": seed}, split)
+                    for s in arms.chosen_settings(choice):
+                        out = arms.setting_dir(self.work, seed, s)
+                        _eval(str(out), out / file, self.cfg, {"row": f"arms-{s.name}", "seed": seed}, split)
+            doc["paired"] = arms.paired(self.work, seeds, starts, choice)
+        else:
+            self.cfg.log(f"SimPO arms: {len(seeds)} seed(s) screened, {self.cfg.screen_seeds} needed to choose and test")
+        write_json(self.work / arms.CHOICE, doc)
+
     def ablation(self) -> None:
         # the IL checkpoint always; REFERENCE_ROW's once its run has finished (``all`` runs it first)
         seed = self.cfg.seeds[0]
@@ -451,7 +501,8 @@ class Runner:
             raise InputError(f"unknown experiment {name!r}; one of {', '.join(EXPERIMENTS)}")
         steps = {"baselines": [self.baselines], "il": [self.all_il],
                  **{row: [partial(self.all_seeds, row)] for row in ROWS},
-                 "strategies": [self.strategies], "simpo": [self.simpo], "ablation": [self.ablation], "zeroshot": [self.zeroshot],
+                 "strategies": [self.strategies], "simpo": [self.simpo], "simpo-arms": [self.simpo_arms],
+                 "ablation": [self.ablation], "zeroshot": [self.zeroshot],
                  "probe": [self.probe], "videos": [self.videos]}
         steps["all"] = [f for k in EXPERIMENTS[:-1] for f in steps[k]]
         for step in steps[name]:

@@ -27,8 +27,10 @@ import numpy as np
 from actors.takeover import TRIGGERS
 from learner.rundir import RunDir, round_name
 from learner.store import LABEL_KINDS
+from takead.app import simpo_arms as arms
 from takead.app.catalog import ORACLE_ROW, PAPER_ROW, REFERENCE_ROW, ROWS, SIMPO_REJECTED, SIMPO_ROW, TIMES, ZERO_SHOT
 from takead.app.experiments import ExperimentConfig, chosen_checkpoint, read_json, strategy_run
+from takead.app.headline import SUMMARY, SUMMARY_ROWS, fill
 from takead.breakdown import pooled_interval
 from takead.errors import InputError
 from takead.metrics import ABILITIES
@@ -47,7 +49,8 @@ SHORT = {"collision_risk": "risk"}
 BEFORE = "before.json"
 # the results.json tables behind each README block (what a kept block carries over)
 BLOCK_TABLES = {"table-1": ("I/II", "headline"), "rounds": ("fig4",), "labels": ("labels",), "table-3": ("III",),
-                "table-4": ("IV",), "table-5": ("V",), "simpo": ("V-takeover",), "videos": (), "wall-times": ("wall-times",)}
+                "table-4": ("IV",), "table-5": ("V",), "simpo": ("V-takeover",), "simpo-arms": ("simpo-arms",), "videos": (),
+                "wall-times": ("wall-times",)}
 # blocks of an earlier generation that no experiment makes any more: kept verbatim, with their records
 FROZEN = {"lr-schedule": ("lr-schedule",)}
 NOT_RUN = "_Not run yet"
@@ -460,6 +463,19 @@ class Report:
                                  "delta_ds_by_route": {"mean": mean, "ci95": [lo, hi]}})
         return Block("\n".join(lines), records) if found else Block("_Not run yet: `takead experiment simpo`._")
 
+    def table_simpo_arms(self) -> Block:
+        """The decisive test of SimPO: its val screen (margins and agreement) and the chosen settings'
+        paired effects on test and ext (``simpo-arms.json``, :mod:`takead.app.simpo_arms`), with the
+        noise floor on val beside the screen when ``analysis/noise-floor`` holds it."""
+        doc = read_json(self.work / arms.CHOICE)
+        if not doc or not doc["screen"]:
+            return Block(f"{NOT_RUN}: `takead experiment simpo-arms`._")
+        floor = read_json(self.out / "analysis" / "noise-floor" / f"{doc['row']}-val-1e-3.json")
+        records = [{"table": "simpo-arms", "stage": "screen", "row": f"arms-{r['setting']}", **r} for r in doc["screen"]]
+        records += [{"table": "simpo-arms", "stage": p["split"], "row": f"arms-{p['setting']}", **p}
+                    for p in doc.get("paired", [])]
+        return Block(arms.markdown(doc, floor["ds_range"] if floor else None), records)
+
     def table4(self) -> Block:
         lines = ["| policy | variant | DS | SR (%) | RC | IS | time-outs | blocked | vehicle collisions |",
                  "|---|---|---|---|---|---|---|---|---|"]
@@ -593,7 +609,8 @@ class Report:
         rendered beside it); independent of the order they are asked for in."""
         return {"table-1": self.table1(), "rounds": self.table_rounds(), "labels": self.table_labels(),
                 "table-3": self.table3(), "table-4": self.table4(), "table-5": self.table5(),
-                "simpo": self.table_simpo(), "videos": self.videos(), "wall-times": self.wall_times(previous)}
+                "simpo": self.table_simpo(), "simpo-arms": self.table_simpo_arms(), "videos": self.videos(),
+                "wall-times": self.wall_times(previous)}
 
     def write(self) -> dict[str, str]:
         """Fill every block of ``README.md`` and write ``results.json``; returns each block's body
@@ -606,6 +623,7 @@ class Report:
         readme.write_text(fill_readme(readme.read_text() if readme.is_file() else "", blocks, readme))
         self.records = [self._portable(r) for r in records]
         (self.out / "results.json").write_text(json.dumps(self.records, indent=1, default=str) + "\n")
+        fill(readme, self.records, SUMMARY_ROWS, SUMMARY, digits=2)  # the summary table, from the same records
         self.checkpoints()
         return {name: b.body for name, b in blocks.items()}
 

@@ -23,7 +23,8 @@ def cmd_experiment(args) -> int:
                            strategy_rounds=args.strategy_rounds, actors=args.actors,
                            workers=args.workers, zero_shot_episodes=args.episodes, zero_shot_envs=args.zero_shot_envs,
                            videos=args.videos, overrides=tuple(args.set),
-                           eval_routes=args.eval_routes, local=args.local, log=views.console().print)
+                           eval_routes=args.eval_routes, local=args.local, screen_seeds=args.screen_seeds,
+                           log=views.console().print)
     t0 = time.perf_counter()
     try:
         Runner(cfg).run(args.name)
@@ -86,6 +87,8 @@ def add_parsers(sub) -> None:
     x.add_argument("--videos", type=int, help="render the first N of Fig. 5's routes only (default: all)")
     x.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE", help="override for every run")
     x.add_argument("--local", action="store_true", help="every run's services in this process (takead run --local)")
+    x.add_argument("--screen-seeds", type=int, default=2, help="simpo-arms: seeds screened on val before a setting "
+                   "is chosen and tested")
     x.set_defaults(fn=cmd_experiment)
 
     rp = sub.add_parser("report", help="results/README.md tables, results.json, figures, checkpoints from the work directory")
