@@ -342,3 +342,18 @@ def test_joining_a_cluster_that_is_not_there_is_one_line_within_seconds(tmp_path
         assert resolve_address("auto") == address  # RAY_ADDRESS names it
     finally:
         listening.close()
+
+
+def test_a_runs_final_table_fits_100_columns_and_names_where_the_rest_is():
+    from rich.console import Console
+
+    from takead.app.cli.views import rounds_table
+
+    doc = json.loads((Path(__file__).resolve().parents[1] / "results" / "runs" / "takead-rules-s0" / "summary.json")
+                     .read_text())
+    rounds = doc["rounds"] if isinstance(doc, dict) else doc
+    console = Console(width=200, record=True)
+    console.print(rounds_table(rounds, "TakeAD rounds in results/work/takead-rules-s0, val split (6036 s)"))
+    text = console.export_text()
+    assert max(len(line.rstrip()) for line in text.splitlines()) <= 100
+    assert "89.76" in text and "7599" in text and "summary.json" in text  # round 5's DS, the labels so far

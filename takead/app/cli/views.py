@@ -236,21 +236,17 @@ def labels_text(labels: dict | None) -> str:
 
 
 def rounds_table(rounds: list[dict], title: str) -> Table:
-    t = Table(title=title)
-    for col in ("round", "DS", "SR (%)", "Efficiency", "Comfort", *_ability_columns(), "Mean", "takeover samples",
-                "takeovers/km (collection)", "expert labels (takeover / pre / policy)", "labels/km", "labels so far"):
+    """A run's rounds in under 100 columns: closed-loop DS, SR and the abilities' mean, the takeover
+    rate of the round's collection and its expert labels (summary.json has every metric)."""
+    t = Table(title=title, caption="every metric per round: summary.json")
+    for col in ("round", "DS", "SR %", "abilities", "takeovers/km", "expert labels", "labels so far"):
         t.add_column(col, justify="right")
     total = 0
     for r in rounds:
-        ab = r["abilities"]
         total += r.get("expert_labels") or 0
-        km = r.get("collection_km")
-        t.add_row(str(r["round"]), *_cells([r["ds"], r["sr"], r["efficiency"], r["comfort"], *[ab[a] for a in ABILITIES],
-                                            ab["mean"]]),
-                  str(r.get("takeover_samples", "—")),
+        t.add_row(str(r["round"]), *_cells([r["ds"], r["sr"], r["abilities"]["mean"]]),
                   f"{r['collection_takeovers_per_km']:.2f}" if "collection_takeovers_per_km" in r else "—",
-                  f"{r['expert_labels']} ({labels_text(r.get('labels'))})" if "expert_labels" in r else "—",
-                  f"{r['expert_labels'] / km:.1f}" if "expert_labels" in r and km else "—", str(total))
+                  str(r.get("expert_labels", "—")), str(total))
     return t
 
 
