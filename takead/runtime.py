@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 import os
 import socket
+import sys
 
 from takead.errors import InputError
 
@@ -53,6 +54,16 @@ def resolve_address(address: str, temp_dir: str | None = None) -> str:
         raise InputError(f"--address {given}: no Ray cluster answers at {address} ({exc.strerror or exc}); "
                          "is it running? (`ray status` there)") from None
     return address
+
+
+def plain_worker_lines(stream=None) -> None:
+    """Worker lines Ray forwards to a file or a pipe come as plain lines: no colour codes and no
+    ``(name pid=…)`` prefix. Ray reads both settings when it is imported (call this first); a terminal
+    keeps Ray's own (the prefix says which worker spoke), and so does a setting the user made."""
+    stream = sys.stderr if stream is None else stream
+    if not stream.isatty():
+        os.environ.setdefault("RAY_COLOR_PREFIX", "0")
+        os.environ.setdefault("RAY_DISABLE_WORKER_LOG_PREFIX", "1")
 
 
 def init_ray(address: str | None = None, num_cpus: int | None = None, dashboard: bool = False) -> None:

@@ -17,6 +17,7 @@ from takead import __version__
 from takead.app.cli import configs, data, evaluation, experiment, rounds, training
 from takead.app.cli.common import Interrupted
 from takead.errors import InputError, StopError
+from takead.runtime import plain_worker_lines
 
 GROUPS = (evaluation, training, data, rounds, experiment, configs)
 # `takead --help` lists the commands by what a user does with them
@@ -91,6 +92,7 @@ def main(argv: list[str] | None = None) -> int:
     warnings.filterwarnings("ignore", category=DeprecationWarning)
     warnings.filterwarnings("ignore", message=".*env.unwrapped.*")
     args = build_parser().parse_args(argv)
+    plain_worker_lines()  # before any command imports Ray
     try:
         return args.fn(args)
     except InputError as exc:
