@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from takead.app.cli import main
 from takead.app.experiments import ExperimentConfig
 from takead.app.report import Report
 from takead.errors import InputError
@@ -249,3 +250,14 @@ def test_the_report_gathers_the_same_blocks_in_any_order(tmp_path):
     backward = {name: methods[name]() for name in reversed(list(methods))}
     assert {k: backward[k] for k in forward} == forward
     assert forward["table-1"].records and forward["simpo"].records  # something was gathered
+
+
+def test_a_report_into_a_fresh_directory_writes_a_whole_page_from_runs_kept_without_weights(tmp_path, capsys):
+    out = tmp_path / "fresh"  # no README.md there to fill: the report writes its own page
+    assert main(["report", "--work", str(ROOT / "results" / "runs"), "--out", str(out)]) == 0
+    text = (out / "README.md").read_text()
+    for name in [*Report(ExperimentConfig(str(ROOT / "results" / "runs")), str(tmp_path / "x")).blocks([]), "summary"]:
+        assert f"<!-- BEGIN {name} -->" in text, name
+    assert "| `takead-rules` |" in block(text, "summary") and "TakeAD w.o. post (IL)" in block(text, "table-1")
+    printed = capsys.readouterr().out
+    assert "checkpoints/takead-rules: not copied" in printed and "holds no weights" in printed  # said, not a traceback

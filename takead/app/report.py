@@ -53,6 +53,20 @@ BLOCK_TABLES = {"table-1": ("I/II", "headline"), "rounds": ("fig4",), "labels": 
                 "wall-times": ("wall-times",)}
 # blocks of an earlier generation that no experiment makes any more: kept verbatim, with their records
 FROZEN = {"lr-schedule": ("lr-schedule",)}
+# the sections of a page a report writes into a directory that has none (results/README.md is the
+# committed one, with the prose around each block)
+TITLES = {"summary": "Summary", "table-1": "Table I/II analog: closed loop and abilities (test split)",
+          "rounds": "Fig. 4 analog: rounds of post-optimisation", "labels": "Label efficiency",
+          "table-3": "Table III analog: zero-shot", "table-4": "Table IV analog: control branch and safety creeping",
+          "table-5": "Table V analog: post-optimisation strategies", "simpo": "Table V on takeover data: SimPO",
+          "simpo-arms": "The decisive test of SimPO", "videos": "Fig. 5 analog: routes before and after",
+          "wall-times": "Wall times"}
+
+
+def blank_page() -> str:
+    """A results page with every block empty, one section each (what ``takead report --out NEW`` fills)."""
+    return "# Results\n\nWritten by `takead report`.\n" + "".join(
+        f"\n## {title}\n\n<!-- BEGIN {name} -->\n<!-- END {name} -->\n" for name, title in TITLES.items())
 NOT_RUN = "_Not run yet"
 
 
@@ -178,6 +192,7 @@ class Report:
         self.records: list[dict] = []
         self.kept: list[str] = []  # blocks left as they were (no products in the work directory)
         self.same_checkpoint: dict[str, str] = {}  # checkpoints/NAME not copied: it is checkpoints/OTHER's
+        self.no_weights: dict[str, Path] = {}  # checkpoints/NAME not copied: its run directory has no weights
         path = Path(before) if before else self.out / BEFORE
         self.before: list[dict] = read_json(path) or []
         if not isinstance(self.before, list) or not all(isinstance(r, dict) and "table" in r for r in self.before):
@@ -576,9 +591,12 @@ class Report:
         s0 = self.cfg.seeds[0]
         copied: list[str] = []
         sources: dict[Path, str] = {}
-        self.same_checkpoint = {}
+        self.same_checkpoint, self.no_weights = {}, {}
         for name, src in (("il", self.work / f"il-s{s0}"), *((row, self.final(row, s0)) for row in VARIANTS)):
             if src is None or not (src / "config.json").is_file():
+                continue
+            if not (src / "model.safetensors").is_file():  # a run kept without its weights (results/runs)
+                self.no_weights[name] = src
                 continue
             dest = self.out / "checkpoints" / name
             if src.resolve() in sources:
@@ -620,7 +638,7 @@ class Report:
         records = merge_records(blocks, previous, self.kept_blocks(blocks))
         self.out.mkdir(parents=True, exist_ok=True)
         readme = self.out / "README.md"
-        readme.write_text(fill_readme(readme.read_text() if readme.is_file() else "", blocks, readme))
+        readme.write_text(fill_readme(readme.read_text() if readme.is_file() else blank_page(), blocks, readme))
         self.records = [self._portable(r) for r in records]
         (self.out / "results.json").write_text(json.dumps(self.records, indent=1, default=str) + "\n")
         fill(readme, self.records, SUMMARY_ROWS, SUMMARY, digits=2)  # the summary table, from the same records

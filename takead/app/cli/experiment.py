@@ -57,6 +57,8 @@ def cmd_report(args) -> int:
     missing = [k for k, v in blocks.items() if v.startswith("_Not run yet")]
     print(f"wrote {args.out}/README.md, results.json" + (f"; not run yet: {', '.join(missing)}" if missing else "")
           + (f"; kept as they were (no products in {args.work}): {', '.join(report.kept)}" if report.kept else ""))
+    for name, src in report.no_weights.items():
+        print(f"{args.out}/checkpoints/{name}: not copied, {src} holds no weights (a run kept without them)")
     for name, same in report.same_checkpoint.items():
         print(f"{args.out}/checkpoints/{name}: not copied, its run chose the checkpoint of checkpoints/{same}")
     return 0
