@@ -11,6 +11,10 @@ instance, or the cluster ``RAY_ADDRESS`` names), and SIGKILLs, in turn, while th
 * ``driver``: the run's own process, at the next stage, and every process it started (a lost
   machine); then ``takead run --resume OUT`` finishes the run.
 
+With ``TAKEAD_STORE_FAULT=MARKER`` in the environment, the store also kills itself once, right
+after a segment's samples are flushed and before its index line (:func:`learner.store.fault_point`):
+the window a SIGKILL from outside rarely hits.
+
 Each component is found by its Ray process title (``ray::StoreActor`` ...) among the run's
 processes. Then :func:`check_run` checks the invariants: the run completed (every stage, the
 summary); every round has its products; the store's index holds each segment once; its counts

@@ -11,8 +11,9 @@ Layout under ``root``::
 :meth:`add` checks every sample against the schema, appends it, flushes the chunk and fsyncs the
 file, then appends the index line (fsynced): a segment the store has acknowledged survives a
 crash of the store process. A new store on the same root reloads the index and recovers any shard
-left unfinished by a crash (its complete chunks, via MCAP's own chunk records), so nothing
-acknowledged is lost and nothing is collected twice.
+left unfinished by a crash (its complete chunks, via MCAP's own chunk records), then cuts from
+each shard what the index does not hold (a segment flushed but killed before its index line: its
+actor sends it again), so nothing acknowledged is lost and nothing is stored twice.
 
 ``root`` may also be an fsspec URI (``s3://bucket/run/store``, ``gs://…``, ``memory://…``): shards
 are then written to a local staging directory (acknowledged = durable on the store's node) and
@@ -26,6 +27,7 @@ import hashlib
 import json
 import os
 import shutil
+import signal
 import tempfile
 import time
 from collections import defaultdict
@@ -35,11 +37,23 @@ from pathlib import Path
 import fsspec
 
 from learner.rundir import round_name
-from takead.data import DataError, SampleSchema, SampleWriter, check_file, count_samples
+from takead.data import DataError, SampleSchema, SampleWriter, check_file, count_samples, cut_samples
 from takead.data.mcap_io import mcap_files
 from takead.errors import StopError
 from takead.io import atomic_path
 from takead.scenarios import split_of_seed
+
+FAULT_ENV = "TAKEAD_STORE_FAULT"
+
+
+def fault_point() -> None:
+    """Fault injection (tests, ``takead chaos``): with ``TAKEAD_STORE_FAULT=MARKER`` set, the store's
+    process is killed right after a segment's samples are flushed and before they are indexed, once:
+    it creates MARKER first, and a store that finds MARKER goes on."""
+    marker = os.environ.get(FAULT_ENV)
+    if marker and not os.path.exists(marker):
+        Path(marker).touch()
+        os.kill(os.getpid(), signal.SIGKILL)
 
 
 @dataclass(frozen=True)
@@ -99,6 +113,7 @@ class ReplayStore:
         self.records: list[SegmentRecord] = []
         self.keys: set[tuple] = set()  # (round, actor, scenario, seed, segment): a resent segment is not stored twice
         self.recovered: list[str] = []
+        self.reconciled: list[str] = []
         self._writer: SampleWriter | None = None
         self._next_ns = 0  # where the next segment starts on the shard's playback timeline
         self._writer_round = -1
@@ -134,6 +149,23 @@ class ReplayStore:
             if path.name.endswith(".recovered.mcap"):
                 continue
             self._recover(path)
+        if not self.readonly:
+            self._reconcile()
+
+    def _reconcile(self) -> None:
+        """Cut from each shard the samples the index does not hold: a store killed between a segment's
+        flush and its index line wrote them but never acknowledged them, so their actor sends them
+        again (stored then once, in the shard in progress). Each cut is said in ``self.reconciled``."""
+        indexed: dict[str, int] = defaultdict(int)
+        for rec in self.records:
+            if rec.shard and not rec.discarded:
+                indexed[rec.shard] += rec.samples
+        for path in sorted(self.root.glob("round-*/shard-*.mcap")):
+            rel = str(path.relative_to(self.root))
+            cut = cut_samples(path, indexed[rel])
+            if cut:
+                self.reconciled.append(f"{rel}: {cut} samples the index does not hold cut (kept as "
+                                       f"{path.with_suffix('.unindexed').name})")
 
     def _recover(self, path: Path) -> None:
         """A shard checked; a damaged one replaced by its complete chunks (kept as ``.damaged``)."""
@@ -244,6 +276,7 @@ class ReplayStore:
                 for t, data, scene, dec in zip(times, seg.samples, scenes, decoded):
                     w.write_encoded(data, t, scene=scene, decoded=dec)
                 w.flush()
+                fault_point()
             except OSError as exc:  # a full disk, a file-size limit: nothing of this segment is acknowledged
                 raise self._write_failed(exc) from None
             rec.shard = str(self._shard_path.relative_to(self.root))

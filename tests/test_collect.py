@@ -223,6 +223,49 @@ def test_store_acknowledged_segments_survive_a_crash(worker_segments, tmp_path):
     assert len(load_samples(*store.simpo_sources(1))) == n
 
 
+def test_a_store_killed_between_flush_and_index_stores_the_resent_segment_once(worker_segments, tmp_path):
+    import base64
+    from dataclasses import asdict
+
+    from learner.store import FAULT_ENV
+    from takead.data import count_samples
+
+    _, segs, _, ck = worker_segments
+    kept = [s for s in segs if not s.discarded][:3]
+    root, marker = tmp_path / "store", tmp_path / "fault-fired"
+    # a child stores the segments; the fault hook kills it (SIGKILL) after the third one's samples
+    # are flushed to its shard and before its index line: written, never acknowledged
+    code = (
+        "import sys, json, base64\n"
+        "from actors.rollout import Segment\n"
+        "from learner.store import ReplayStore\n"
+        "from takead.data import SampleSchema\n"
+        "d = json.loads(sys.stdin.read())\n"
+        "store = ReplayStore(d['root'], SampleSchema.from_json(base64.b64decode(d['schema']), 's'))\n"
+        "for k, s in enumerate(d['segs']):\n"
+        "    s['samples'] = [base64.b64decode(x) for x in s['samples']]\n"
+        "    s['scenes'] = [base64.b64decode(x) for x in s['scenes']]\n"
+        "    if k == len(d['segs']) - 1:\n"
+        "        import os; os.environ[d['env']] = d['marker']\n"
+        "    store.add(Segment(**s))\n")
+    payload = {"root": str(root), "schema": base64.b64encode(rollout_schema(ck).to_json()).decode(),
+               "env": FAULT_ENV, "marker": str(marker),
+               "segs": [{**asdict(s), "samples": [base64.b64encode(x).decode() for x in s.samples],
+                         "scenes": [base64.b64encode(x).decode() for x in s.scenes]} for s in kept]}
+    child = subprocess.run([sys.executable, "-c", code], input=json.dumps(payload), text=True)
+    assert child.returncode == -9 and marker.is_file()  # killed at the fault point
+    acked = sum(len(s.samples) for s in kept[:2])
+    shard = next(root.glob("round-01/shard-*.mcap"))
+    store = ReplayStore(root, rollout_schema(ck))
+    assert store.reconciled and store.stats()[1]["samples"] == acked  # the unindexed tail was cut …
+    assert count_samples(shard) == acked and shard.with_suffix(".unindexed").is_file()  # … and kept aside
+    assert store.add(kept[2])["samples"] == len(kept[2].samples)  # the actor's resend is stored, once
+    n = acked + len(kept[2].samples)
+    assert store.samples_on_disk(1) == n and len(load_samples(*store.simpo_sources(1))) == n
+    store.close()
+    assert not ReplayStore(root, rollout_schema(ck)).reconciled  # nothing more to cut on the next open
+
+
 def test_a_store_out_of_space_fails_clearly_keeps_what_it_acknowledged_and_resumes(worker_segments, tmp_path):
     """A store whose process may write files of 64 KiB at most (RLIMIT_FSIZE; a full disk gives the
     same OSError): the segment that does not fit is refused with one error naming the shard, every

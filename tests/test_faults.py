@@ -63,12 +63,17 @@ def test_a_run_survives_each_component_killed_in_turn(tmp_path, monkeypatch):
     during the collection, the learner while it trains, then the driver and every process it
     started; ``--resume`` finishes. Nothing stored is lost, nothing is stored twice."""
     monkeypatch.delenv("TAKEAD_METRICS_PORT", raising=False)  # the run's own Ray instance, its own port
+    from learner.store import FAULT_ENV
+
+    marker = tmp_path / "store-fault-fired"  # and the store killed once between a segment's flush and its index
+    monkeypatch.setenv(FAULT_ENV, str(marker))
     out = tmp_path / "chaos"
     report = run_chaos(["--preset", "smoke", "--rounds", "1", "--set", "run.samples=300", "--quiet"], out,
                        timeout_s=1200, log=lambda line: None)
     log = (tmp_path / "chaos.chaos.log").read_text()
     assert [k.what for k in report.kills] == list(KILLS), (report.to_json(), log[-3000:])
     assert not report.missed and report.returncodes[-1] == 0, (report.to_json(), log[-3000:])
+    assert marker.is_file()  # the fault point was reached: the index still equals the shards (no duplicate)
     assert report.invariants == {k: "ok" for k in report.invariants} and len(report.invariants) == 5, report.invariants
     collected = [k for k in report.kills if k.what in ("rollout", "store", "control")]
     assert all(k.stored for k in collected)  # each one killed while the collection had stored samples

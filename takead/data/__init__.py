@@ -9,6 +9,7 @@ from takead.data.mcap_io import (
     SampleWriter,
     check_file,
     count_samples,
+    cut_samples,
     file_metadata,
     inspect,
     inspect_file,
@@ -35,6 +36,6 @@ from takead.data.schema import (
 __all__ = [
     "BIN_COLUMNS", "FORMAT_VERSION", "MESSAGE_ENCODING", "META_KEYS", "META_TYPES", "OBS_KEYS", "SAMPLE_TOPIC",
     "SCALARS_TOPIC", "SCENE_TOPIC", "SCHEMA_ENCODING", "SCHEMA_NAME", "VERSION", "CheckResult", "DataError", "FieldSpec",
-    "SampleBatch", "SampleSchema", "SampleWriter", "check_file", "count_samples", "file_metadata", "inspect",
+    "SampleBatch", "SampleSchema", "SampleWriter", "check_file", "count_samples", "cut_samples", "file_metadata", "inspect",
     "inspect_file", "mcap_files", "read_dir", "read_samples", "sample_schema",
 ]

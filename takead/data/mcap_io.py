@@ -13,6 +13,7 @@ from __future__ import annotations
 import io
 import json
 import os
+import shutil
 from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -477,6 +478,27 @@ def check_file(path: PathLike, recover: bool = True) -> CheckResult:
     result.recovered_path = str(out)
     result.recovered_messages = sum(isinstance(m, Message) for m in messages)
     return result
+
+
+def cut_samples(path: PathLike, keep: int) -> int:
+    """Rewrite a finished file with its first ``keep`` samples and what was written with each (its
+    scalars and scene come after it): the tail a crash left written but never acknowledged. The
+    original stays beside it as ``<stem>.unindexed`` (with ``keep`` = 0 only that remains); returns
+    the samples cut (0: the file holds no more than ``keep``, and is left as it is)."""
+    path = Path(path)
+    if count_samples(path) <= keep:
+        return 0
+    schemas, channels, messages, _ = _scan(path)
+    samples = {cid for cid, c in channels.items() if c.topic == SAMPLE_TOPIC}
+    is_sample = [isinstance(m, Message) and m.channel_id in samples for m in messages]
+    end = [i for i, s in enumerate(is_sample) if s][keep] if sum(is_sample) > keep else len(messages)
+    backup = path.with_suffix(".unindexed")
+    if keep == 0:
+        os.replace(path, backup)
+    else:
+        shutil.copy2(path, backup)
+        _write_recovered(path, schemas, channels, messages[:end])
+    return sum(is_sample) - keep
 
 
 def add_scenes(path: PathLike) -> int:
