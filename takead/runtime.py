@@ -12,6 +12,7 @@ import logging
 import os
 import socket
 import sys
+from pathlib import Path
 
 from takead.errors import InputError
 
@@ -66,6 +67,31 @@ def plain_worker_lines(stream=None) -> None:
         os.environ.setdefault("RAY_DISABLE_WORKER_LOG_PREFIX", "1")
 
 
+PACKAGES = ("takead", "actors", "learner")  # installed side by side (pyproject.toml)
+
+
+def installed_first(root: str):
+    """A Ray worker setup hook: the workers import :data:`PACKAGES` from ``root``, where they are
+    installed, even though Ray puts the driver's working directory first on every worker's
+    ``sys.path`` (a folder named ``learner/`` where the user happens to be would otherwise shadow
+    them). Every other import is left as it is, so a user's own module there (``--policy
+    mymodule:factory``) still imports. Local function and class: Ray ships them by value, so the
+    hook itself imports nothing a folder there could shadow."""
+
+    def import_installed_packages() -> None:
+        import importlib.machinery
+        import sys
+
+        class Installed:
+            @staticmethod
+            def find_spec(name, path=None, target=None):
+                return importlib.machinery.PathFinder.find_spec(name, [root]) if name in PACKAGES else None
+
+        sys.meta_path.insert(0, Installed)
+
+    return import_installed_packages
+
+
 def init_ray(address: str | None = None, num_cpus: int | None = None, dashboard: bool = False) -> None:
     """Start a local Ray instance on loopback with ``num_cpus`` logical CPUs, or join ``address`` /
     ``RAY_ADDRESS``; nothing if Ray is already initialised (the first call's size stays)."""
@@ -88,6 +114,7 @@ def init_ray(address: str | None = None, num_cpus: int | None = None, dashboard:
     logging.getLogger("ray._private.authentication.authentication_token_setup").setLevel(logging.ERROR)
     port = os.environ.get("TAKEAD_METRICS_PORT")  # Prometheus endpoint of this node's Ray metrics
     ray.init(
+        runtime_env={"worker_process_setup_hook": installed_first(str(Path(__file__).resolve().parents[1]))},
         num_cpus=num_cpus,
         _metrics_export_port=int(port) if port else None,
         _node_ip_address=os.environ.get("TAKEAD_NODE_IP", "127.0.0.2"),

@@ -158,3 +158,24 @@ def test_routes_side_by_side_fail_alone_and_refill_their_slots(monkeypatch):
         assert route_record(logs[k]) == route_record(alone[k])
     assert max(first.net) == 2 and first.net.count(2) >= 3  # two in flight; the third started when one ended
     assert len(first.net) < sum(len(log.ego_x) for log in alone)  # batched: fewer calls than steps
+
+
+@pytest.mark.ray
+def test_ray_workers_import_the_installed_package_not_a_folder_of_that_name_where_the_user_is(tmp_path):
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    scratch = tmp_path / "scratch"  # where the user happens to be: folders named like ours
+    for name in ("takead", "actors", "learner"):
+        (scratch / name).mkdir(parents=True)
+        (scratch / name / "__init__.py").write_text(f"raise ImportError('the decoy {name}/ in the current directory')\n")
+    env = {k: v for k, v in os.environ.items() if k not in ("RAY_ADDRESS", "TAKEAD_METRICS_PORT")}
+    out = tmp_path / "eval.json"
+    done = subprocess.run([str(Path(sys.executable).parent / "takead"), "eval", "--policy", "idm", "--routes", "2",
+                           "--workers", "2", "--quiet", "--json", str(out)], cwd=scratch, env=env, capture_output=True,
+                          text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert "decoy" not in done.stdout + done.stderr
+    assert len(json.loads(out.read_text())["routes"]) == 2  # two Ray workers, each importing takead, drove them

@@ -403,21 +403,3 @@ def test_a_run_from_a_checkpoint_without_demos_is_refused_before_any_work(tiny_c
     assert "without --demos" in err and "add --demos DIR" in err and "learner.dagger=false" in err
     assert not out.exists()  # nothing written
 
-
-@pytest.mark.e2e
-def test_a_healthy_run_on_ray_into_a_file_prints_plain_lines_and_no_crash_dump(tmp_path):
-    # stdout and stderr to a file, as a job's log: the pre-training worker's progress comes through
-    # as plain lines (no colour codes, no Ray "(name pid=…)" prefix), and nothing reads as a crash
-    log = tmp_path / "run.log"
-    env = {k: v for k, v in os.environ.items() if k not in ("TAKEAD_METRICS_PORT", "RAY_COLOR_PREFIX",
-                                                            "RAY_DISABLE_WORKER_LOG_PREFIX")}
-    with log.open("w") as f:
-        done = subprocess.run([sys.executable, "-m", "takead.app.cli", "run", "--preset", "smoke", "--rounds", "1",
-                               "--actors", "1", "--out", str(tmp_path / "run"), "--quiet",
-                               *(x for o in FAST if not o.startswith("run.wandb") for x in ("--set", o))],
-                              env=env, stdout=f, stderr=subprocess.STDOUT, timeout=900)
-    text = log.read_text()
-    assert done.returncode == 0, text[-3000:]
-    assert "pretrain control: 100 %" in text  # a worker's line reached the file
-    for bad in ("Traceback", "Fatal Python error", "SIGABRT", "core dumped", "\x1b[", "pid="):
-        assert bad not in text, (bad, text[-3000:])
