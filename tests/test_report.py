@@ -259,5 +259,9 @@ def test_a_report_into_a_fresh_directory_writes_a_whole_page_from_runs_kept_with
     for name in [*Report(ExperimentConfig(str(ROOT / "results" / "runs")), str(tmp_path / "x")).blocks([]), "summary"]:
         assert f"<!-- BEGIN {name} -->" in text, name
     assert "| `takead-rules` |" in block(text, "summary") and "TakeAD w.o. post (IL)" in block(text, "table-1")
+    probe = json.loads((ROOT / "results" / "runs" / "takead-rules-s0" / "round-05" / "probe.json").read_text())
+    # the label-efficiency table: round 5's collection rate and its rate on the fixed probe routes
+    assert f"| TakeAD, rule triggers too (takeover data only) | 5 | 1 | 89.76 | 7599 | 3.32 | " \
+           f"{probe['takeovers_per_km']:.2f} |" in block(text, "labels")
     printed = capsys.readouterr().out
     assert "checkpoints/takead-rules: not copied" in printed and "holds no weights" in printed  # said, not a traceback

@@ -144,9 +144,11 @@ def _with_labels(run: Path, record: dict) -> dict:
     total, own = cumulative_labels(run, r), round_labels(run, r) if r else None
     km = record.get("collection_km") or \
         ((read_json(RunDir(run).round(r) / "collect.json") or {}).get("totals") or {}).get("km")
+    probe = read_json(RunDir(run).round(r) / "probe.json") or {}  # `takead experiment probe`: fixed routes
     return {**record, "cumulative_expert_labels": total and total["expert_labels"],
             "cumulative_labels": total and total["labels"],
-            "expert_labels_per_km": own["expert_labels"] / km if own and km else None}
+            "expert_labels_per_km": own["expert_labels"] / km if own and km else None,
+            "probe_takeovers_per_km": probe.get("takeovers_per_km")}
 
 
 def _furthest(per_seed: dict[int, list[dict]]) -> list[list[dict]]:
@@ -366,24 +368,27 @@ class Report:
             return Block("_Not run yet: `takead experiment takead` (and the other rows of Table I/II)._")
         records = []
         lines = [f"| run | round | seeds | DS ({_split(per_row)[0]}) | expert labels (cumulative) | "
-                 "takeovers / km (collection) |", "|---|---|---|---|---|---|"]
+                 "takeovers / km (collection) | takeovers / km (probe routes) |", "|---|---|---|---|---|---|---|"]
         for row, per_seed in per_row.items():
             for r in range(max(len(v) for v in per_seed.values())):
                 docs = {s: v[r] for s, v in per_seed.items() if len(v) > r}
                 records += [{"table": "labels", "row": row, "seed": s, "round": r, "split": d.get("split"),
                                   "ds": d["ds"], "expert_labels": d["cumulative_expert_labels"],
                                   "labels": d["cumulative_labels"],
-                                  "takeovers_per_km": d.get("collection_takeovers_per_km")} for s, d in docs.items()]
+                                  "takeovers_per_km": d.get("collection_takeovers_per_km"),
+                                  "probe_takeovers_per_km": d["probe_takeovers_per_km"]} for s, d in docs.items()]
+                probe = [d["probe_takeovers_per_km"] for d in docs.values() if d["probe_takeovers_per_km"] is not None]
                 lines.append(f"| {ROW_NAMES[row]} | {r} | {len(docs)} | {_ms([d['ds'] for d in docs.values()])} | "
                              f"{_ms([d['cumulative_expert_labels'] for d in docs.values()], 0)} | "
-                             f"{_ms([d.get('collection_takeovers_per_km') for d in docs.values()]) if r else '—'} |")
+                             f"{_ms([d.get('collection_takeovers_per_km') for d in docs.values()]) if r else '—'} | "
+                             f"{_ms(probe) if probe else '—'} |")
         self._plot_labels(per_row)
         return Block("\n".join(lines) + "\n\n![DS against the expert labels learned from; takeovers per km](fig_labels.png)",
                      records)
 
     def _plot_labels(self, per_row: dict[str, dict[int, list[dict]]]) -> None:
         plt = _figure()
-        fig, (ax, bx) = plt.subplots(1, 2, figsize=(10, 3.6))
+        fig, (ax, bx, px) = plt.subplots(1, 3, figsize=(14, 3.6))
         positive = []  # the scale is linear below the first round's labels, logarithmic above
         for row, per_seed in per_row.items():
             runs = [v for v in _furthest(per_seed) if all(d["cumulative_expert_labels"] is not None for d in v)]
@@ -397,12 +402,17 @@ class Report:
                 bx.set_xticks(range(1, n))
                 _band(bx, range(1, n), np.array([[d.get("collection_takeovers_per_km", np.nan) for d in v[1:]] for v in runs]),
                       ROW_NAMES[row])
+            probed = [v for v in runs if all(d["probe_takeovers_per_km"] is not None for d in v)]
+            if probed:  # the same fixed routes every round, round 0 (the IL) included
+                _band(px, range(n), np.array([[d["probe_takeovers_per_km"] for d in v] for v in probed]), ROW_NAMES[row])
         ax.set_xscale("symlog", linthresh=min(positive, default=1.0))
         ax.set_xlabel("expert labels learned from (cumulative; 0 = the IL)")
         ax.set_ylabel("DS")
         bx.set_xlabel("round")
         bx.set_ylabel("takeovers / km (collection)")
-        for a in (ax, bx):
+        px.set_xlabel("round")
+        px.set_ylabel("takeovers / km (the fixed probe routes)")
+        for a in (ax, bx, px):
             a.grid(alpha=0.3)
         ax.legend(fontsize=7)
         fig.suptitle(f"label efficiency: closed loop on the {_split(per_row)[1]}, mean ± std over seeds", fontsize=10)
