@@ -276,6 +276,45 @@ def test_truncated_files_refused_and_recovered(tmp_path, written, schema):
     assert {c: 0 for c in cuts if sum(n for end, n, _ in ends if end <= c) == 0} == {400: 0}
 
 
+def test_following_each_damage_message_ends_in_success_or_a_final_message(tmp_path, written, capsys, caplog):
+    import logging
+    import shlex
+
+    from takead.app.cli import main
+    from takead.data import read_dir
+
+    path, _, _ = written
+    data = path.read_bytes()
+    demos = tmp_path / "demos"
+    demos.mkdir()
+    shutil.copy(path, demos / "a.mcap")
+    bad = demos / "b.mcap"
+    bad.write_bytes(data[:len(data) // 2])
+    # a reader refuses the damaged file by name and says what to run …
+    with pytest.raises(DataError) as e:
+        read_dir(demos)
+    assert str(bad) in str(e.value)
+    advice = re.search(r"`(takead data check [^`]+)`", str(e.value)).group(1)
+    assert main(shlex.split(advice)[1:]) == 1  # … which recovers its complete chunks (1: a file was damaged)
+    assert f"recovered {bad}" in capsys.readouterr().out
+    with caplog.at_level(logging.WARNING, logger="takead.data"):  # … and then every reader reads the copy
+        batch = read_dir(demos)
+        assert len(read_dir(demos)) == len(batch) == N + count_samples(bad.with_name("b.recovered.mcap"))
+        assert main(["data", "inspect", str(demos)]) == 0
+    assert sum("reading its recovered copy" in r.getMessage() for r in caplog.records) == 1  # said once
+    capsys.readouterr()
+    # a file of which nothing can be kept: the check says so and what to do, and doing it ends the errors
+    junk = demos / "c.mcap"
+    junk.write_bytes(data[:400])
+    with pytest.raises(DataError, match="takead data check"):
+        read_dir(demos)
+    assert main(["data", "check", str(junk)]) == 1
+    out = capsys.readouterr().out
+    assert f"failed: {junk}" in out and "nothing in it could be kept" in out and f"move {junk} out" in out
+    junk.rename(tmp_path / "c.mcap")
+    assert len(read_dir(demos)) == len(batch)
+
+
 def test_flush_bounds_crash_loss(tmp_path, schema):
     """A writer that dies without close(): everything before the last flush() is recoverable."""
     path, crashed = tmp_path / "live.mcap", tmp_path / "crashed.mcap"

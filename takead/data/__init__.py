@@ -16,6 +16,8 @@ from takead.data.mcap_io import (
     mcap_files,
     read_dir,
     read_samples,
+    readable,
+    recovered_copy,
 )
 from takead.data.schema import (
     BIN_COLUMNS,
@@ -37,5 +39,5 @@ __all__ = [
     "BIN_COLUMNS", "FORMAT_VERSION", "MESSAGE_ENCODING", "META_KEYS", "META_TYPES", "OBS_KEYS", "SAMPLE_TOPIC",
     "SCALARS_TOPIC", "SCENE_TOPIC", "SCHEMA_ENCODING", "SCHEMA_NAME", "VERSION", "CheckResult", "DataError", "FieldSpec",
     "SampleBatch", "SampleSchema", "SampleWriter", "check_file", "count_samples", "cut_samples", "file_metadata", "inspect",
-    "inspect_file", "mcap_files", "read_dir", "read_samples", "sample_schema",
+    "inspect_file", "mcap_files", "read_dir", "read_samples", "readable", "recovered_copy", "sample_schema",
 ]

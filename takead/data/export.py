@@ -23,7 +23,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from takead.data.mcap_io import mcap_files, read_samples
+from takead.data.mcap_io import mcap_files, read_samples, readable
 from takead.data.schema import META_TYPES as SAMPLE_META_TYPES
 from takead.data.schema import DataError, SampleSchema
 from takead.errors import InputError
@@ -56,11 +56,6 @@ class ExportReport:
         return sum(self.splits.values())
 
 
-def recovered(f: Path) -> Path:
-    """Where ``takead data check`` writes the complete chunks of a damaged file."""
-    return f.with_name(f.name[:-len(".mcap")] + ".recovered.mcap")
-
-
 def sample_files(source: str | Path, rounds: list[int] | None = None) -> list[Path]:
     """The sample files of ``source``: a demo directory, a replay store (its ``round-*/`` shards) or
     one round's directory; ``rounds``: only a store's ``round-NN`` directories of these numbers.
@@ -69,8 +64,7 @@ def sample_files(source: str | Path, rounds: list[int] | None = None) -> list[Pa
     root = Path(source)
     if not root.is_dir():
         raise InputError(f"{source}: not a directory (a demo directory, a run's store or one round of it)")
-    files = [f for f in mcap_files(root, recursive=True) if not f.name.endswith(".recovered.mcap")]
-    files = [recovered(f) if recovered(f).is_file() else f for f in files]
+    files = [readable(f) for f in mcap_files(root, recursive=True)]
     if rounds is not None:
         def round_of(f: Path) -> int | None:
             d = f.parent.name

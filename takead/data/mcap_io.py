@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import io
 import json
+import logging
 import os
 import shutil
 from collections import Counter
@@ -49,7 +50,34 @@ PathLike = str | os.PathLike
 
 
 def _hint(path: PathLike) -> str:
-    return f"run `takead data check {path}` to diagnose it and recover its complete chunks"
+    return (f"run `takead data check {path}` to diagnose it and recover its complete chunks "
+            "(every reader then reads the recovered copy)")
+
+
+RECOVERED = ".recovered.mcap"
+log = logging.getLogger("takead.data")
+_said: set[str] = set()
+
+
+def recovered_copy(path: PathLike) -> Path:
+    """Where :func:`check_file` saves the complete chunks of a damaged ``path``."""
+    p = Path(path)
+    return p if p.name.endswith(RECOVERED) else p.with_name(p.name[:-len(".mcap")] + RECOVERED)
+
+
+def readable(path: PathLike) -> Path:
+    """The file to read for ``path``: its recovered copy when ``takead data check`` wrote one beside
+    it (the damaged original is not read again), else ``path`` itself. The first time a copy is read
+    in this process, it is said once (a warning of the ``takead.data`` logger)."""
+    p = Path(path)
+    copy = recovered_copy(p)
+    if copy != p and copy.is_file():
+        if str(p) not in _said:
+            _said.add(str(p))
+            log.warning("%s: reading its recovered copy %s (its complete chunks, saved by takead data check)", p,
+                        copy.name)
+        return copy
+    return p
 
 
 class SampleWriter:
@@ -302,7 +330,9 @@ class _Opened:
 
 
 def read_samples(path: PathLike, fields: list[str] | None = None) -> SampleBatch:
-    """Every sample of one finished file (CRCs checked), optionally only ``fields``."""
+    """Every sample of one finished file (CRCs checked; its recovered copy if it has one), optionally
+    only ``fields``."""
+    path = readable(path)
     with open(path, "rb") as f:
         return _Opened(path, f).samples(fields)
 
@@ -311,8 +341,8 @@ def mcap_files(path: PathLike, recursive: bool = False) -> list[Path]:
     """``path`` itself if it is a file, else the ``*.mcap`` files in it (``recursive``: in it and
     below, e.g. a replay store's ``round-RRR/`` shards), sorted by path."""
     p = Path(path)
-    if p.is_dir():
-        return sorted(p.rglob("*.mcap") if recursive else p.glob("*.mcap"))
+    if p.is_dir():  # a recovered copy stands in for its original (readable), never beside it
+        return sorted(f for f in (p.rglob("*.mcap") if recursive else p.glob("*.mcap")) if not f.name.endswith(RECOVERED))
     if not p.exists():
         raise DataError(f"{path}: no such file or directory")
     return [p]
@@ -336,6 +366,7 @@ def read_dir(directory: PathLike, fields: list[str] | None = None) -> SampleBatc
 def file_metadata(path: PathLike) -> dict[str, str]:
     """The file's ``takead`` metadata record (format_version, split, round, config ...; values as
     written: strings, the others as JSON text); empty for files of format 1, which have none."""
+    path = readable(path)
     with open(path, "rb") as f:
         opened = _Opened(path, f)
         try:
@@ -346,7 +377,8 @@ def file_metadata(path: PathLike) -> dict[str, str]:
 
 
 def count_samples(path: PathLike) -> int:
-    """Samples in a finished file, from its summary statistics (nothing is decoded)."""
+    """Samples in a finished file (or its recovered copy), from its summary statistics (nothing is decoded)."""
+    path = readable(path)
     with open(path, "rb") as f:
         return _Opened(path, f).n_samples
 
@@ -473,7 +505,7 @@ def check_file(path: PathLike, recover: bool = True) -> CheckResult:
         return result  # nothing of ours survived: no recovered file
     if stop:
         result.error += f" (the scan of complete chunks stopped at {stop})"
-    out = path.with_name(f"{path.stem}.recovered.mcap")
+    out = recovered_copy(path)
     _write_recovered(out, schemas, channels, messages)
     result.recovered_path = str(out)
     result.recovered_messages = sum(isinstance(m, Message) for m in messages)
@@ -567,7 +599,9 @@ def _stats(batch: SampleBatch) -> dict[str, dict]:
 
 
 def inspect_file(path: PathLike) -> dict:
-    """Channels, schema, time range, per-field statistics and scenario/trigger counts of one file."""
+    """Channels, schema, time range, per-field statistics and scenario/trigger counts of one file
+    (its recovered copy if it has one)."""
+    path = readable(path)
     with open(path, "rb") as f:
         opened = _Opened(path, f)
         batch = opened.samples()
@@ -605,5 +639,5 @@ def inspect(path: PathLike) -> dict:
 __all__ = [
     "SAMPLE_TOPIC", "SCENE_TOPIC", "SCALARS_TOPIC", "SampleWriter", "SampleBatch", "CheckResult",
     "read_samples", "read_dir", "count_samples", "file_metadata", "check_file", "inspect", "inspect_file", "mcap_files",
-    "add_scenes",
+    "add_scenes", "readable", "recovered_copy", "cut_samples",
 ]

@@ -10,7 +10,7 @@ from pathlib import Path
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from mcap.reader import make_reader
 
-from takead.data.mcap_io import corrupt_error
+from takead.data.mcap_io import corrupt_error, readable
 from takead.data.schema import DataError
 
 
@@ -24,6 +24,7 @@ def _decoder(schema):
 def scene_state(path: str | Path, index: int) -> tuple[dict, int]:
     """The entities shown after the scene message ``index`` (negative: from the end) and the number
     of scene messages: every update applied in order (deletions first, then entities by id)."""
+    path = readable(path)
     with open(path, "rb") as f:
         try:
             reader = make_reader(f)

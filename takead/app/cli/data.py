@@ -42,7 +42,7 @@ def _recordings(cmd: str, path: str) -> list[Path] | int:
     if not Path(path).exists():
         _error(cmd, f"{path}: no such file or directory")
         return 2
-    files = [f for f in mcap_files(path, recursive=True) if not f.name.endswith(".recovered.mcap")]
+    files = mcap_files(path, recursive=True)
     if not files:
         _error(cmd, f"{path}: no *.mcap files in it or below")
         return 2
@@ -68,6 +68,9 @@ def cmd_check(args: argparse.Namespace) -> int:
             print(f"  damage: {r.error}")
         else:
             print(f"failed: {r.error}")
+            if not args.no_recover:
+                print(f"  nothing in it could be kept: move {r.path} out of its directory (every reader then skips "
+                      "it) or restore it from a copy")
     return 0 if all_ok else 1
 
 
