@@ -22,6 +22,7 @@ from learner.services import LocalServices, Services
 from learner.status import CollectStatus
 from learner.tracking import require_wandb
 from takead.errors import InputError
+from takead.policy.checkpoint import read_config
 from takead.presets import Preset, load_preset
 from takead.scenarios import check_scenarios
 
@@ -141,6 +142,10 @@ def run(request: RunRequest, resume: bool = False, auto_resume: bool = False, lo
         raise InputError(f"--init {request.init} without --demos: a run from a checkpoint records no demonstrations, "
                          "and DAgger replays them; add --demos DIR (the demos the checkpoint learned from, e.g. "
                          "results/work/demos) or --set learner.dagger=false")
+    if request.init and not resume:  # checked before the run directory exists: a refused run leaves nothing
+        read_config(request.init)
+    if request.collected and not resume and not RunDir(request.collected).exists():
+        raise InputError(f"--collected {request.collected}: not a run directory (no run.json)")
     rundir = RunDir(request.out)
     require_wandb(preset.run.wandb_project)
     rundir.path.mkdir(parents=True, exist_ok=True)

@@ -357,3 +357,20 @@ def test_a_runs_final_table_fits_100_columns_and_names_where_the_rest_is():
     text = console.export_text()
     assert max(len(line.rstrip()) for line in text.splitlines()) <= 100
     assert "89.76" in text and "7599" in text and "summary.json" in text  # round 5's DS, the labels so far
+
+
+def test_a_refused_command_leaves_nothing_behind(tmp_path, monkeypatch, capsys):
+    # each refused before any work, from a scratch directory: nothing appears there or at --out
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "notes.md").write_text("no headline block here\n")
+    runs = str(Path(__file__).resolve().parents[1] / "results" / "runs")
+    refused = [["run", "--init", "nowhere/", "--demos", "demos/", "--out", "run/"],
+               ["run", "--init", str(Path(runs).parent / "checkpoints" / "il"), "--demos", "demos/", "--collected",
+                "nowhere/", "--out", "run/"],
+               ["report", "--work", runs, "--out", "report/", "--readme", "notes.md"],
+               ["data", "export", "nowhere/", "--out", "export/"],
+               ["render", "--policy", "nowhere/", "--scenario", "merge", "--out", "clip.gif"]]
+    for argv in refused:
+        assert main(argv) == 2, argv
+        assert "error:" in capsys.readouterr().err
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.md"], argv

@@ -36,13 +36,15 @@ def cmd_experiment(args) -> int:
 
 def cmd_report(args) -> int:
     from takead.app.experiments import ExperimentConfig
-    from takead.app.headline import fill
+    from takead.app.headline import fill, shown
     from takead.app.report import Report
 
     if not Path(args.work).is_dir():
         raise UsageError(f"--work {args.work}: no such directory (the products of takead experiment)")
     if args.readme and not Path(args.readme).is_file():
         raise UsageError(f"--readme {args.readme}: no such file")
+    if args.readme and shown(Path(args.readme).read_text()) is None:  # before anything is written
+        raise UsageError(f"--readme {args.readme}: no <!-- BEGIN headline --> ... <!-- END headline --> block")
     if (Path(args.out) / "results.json").is_file() and not args.force:
         raise UsageError(f"{args.out} holds a report already ({args.out}/results.json, e.g. the committed results): "
                          "pass --force to rewrite it (blocks with no products in --work keep what they show), "
