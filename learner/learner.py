@@ -247,10 +247,20 @@ class Learner:
         """One round of learning: DAgger on ``dagger_sources``, then SimPO on ``simpo_sources`` (the
         round's shards), then the blend, each as the config switches them; their metrics by stage."""
         cfg, out = self.cfg, {}
+        pairs = load_samples(*simpo_sources, with_versions=True, policy_choice=True, canonical=True,
+                             train_only=True) if simpo_sources else None
         if cfg.dagger and cfg.dagger_epochs:
+            # the round's own takeover samples, before → after: what this round taught (no RNG, no update)
+            taken = pairs.subset(np.flatnonzero((pairs.data["meta/kind"] == KINDS.index("takeover")).numpy())) \
+                if pairs is not None else None
+            if taken is not None and not ("policy/choice" in taken.data or cfg.simpo_rejected == "argmax"):
+                taken = None  # agreement against a recorded y_l needs the recorded choices
+            before = self.preference_metrics(taken) if taken is not None and len(taken) else {}
             out["dagger"] = self.dagger(dagger_data(dagger_sources, cfg), progress)
-        if cfg.simpo and cfg.simpo_epochs and simpo_sources:
-            pairs = load_samples(*simpo_sources, with_versions=True, policy_choice=True, canonical=True, train_only=True)
+            if before:
+                out["dagger"].update({f"before/{k}": v for k, v in before.items()})
+                out["dagger"].update({f"after/{k}": v for k, v in self.preference_metrics(taken).items()})
+        if cfg.simpo and cfg.simpo_epochs and pairs is not None:
             out["simpo"] = self.simpo(pairs, progress)
         if cfg.blend < 1:
             out["blend"] = self.blend_with_start()

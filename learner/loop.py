@@ -227,14 +227,15 @@ HEADS = (("traj", "traj"), ("throttle", "ctrl/throttle"), ("brake", "ctrl/brake"
 
 def learning_lines(losses: dict[str, dict]) -> list[str]:
     """A round's learning as a small table, one line per stage: samples, samples/s, loss and per head
-    DAgger's accuracy or SimPO's agreement with the expert before → after (every metric is in the
-    round's ``config.json``, ``meta.losses``, and in TensorBoard)."""
-    lines = ["  learning (per head, DAgger: accuracy; SimPO: agreement with the expert before → after)",
+    the argmax's agreement with the expert on the round's takeover samples before → after the stage
+    (DAgger's accuracy on all its data where the round has none; every metric is in the round's
+    ``config.json``, ``meta.losses``, and in TensorBoard)."""
+    lines = ["  learning (per head: agreement with the expert on the round's takeover samples, before → after)",
              f"  {'stage':<7}{'samples':>9}{'/s':>7}{'loss':>8}  " + "".join(f"{h:>13}" for h, _ in HEADS)]
     for stage, m in losses.items():
         cells = []
         for head, key in HEADS:
-            if stage == "simpo" and f"before/{head}/agree" in m:
+            if f"before/{head}/agree" in m:
                 cells.append(f"{m[f'before/{head}/agree']:.2f} → {m[f'after/{head}/agree']:.2f}")
             else:
                 v = m.get(f"{key}_acc", m.get(f"{key}/acc"))

@@ -99,8 +99,8 @@ def init_ray(address: str | None = None, num_cpus: int | None = None, dashboard:
     import ray  # lazy: the in-process path (RoundLoop on LocalServices) never loads Ray
 
     address = address or os.environ.get("RAY_ADDRESS")
-    if address:  # checked even when Ray is already up in this process: a wrong address is an error, always
-        address = resolve_address(address)
+    if address and not (address == "auto" and ray.is_initialized()):  # an address that names a cluster is
+        address = resolve_address(address)  # checked even when Ray is up in this process (auto: that one)
     if ray.is_initialized():
         return
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")

@@ -224,7 +224,7 @@ def test_simpo_arms_screen_on_val_choose_there_and_pair_on_test_and_ext(experime
     assert main(["report", "--work", str(work), "--out", str(out), "--seeds", "0"]) == 0
     body = re.search(r"<!-- BEGIN simpo-arms -->\n(.*?)<!-- END simpo-arms -->", (out / "README.md").read_text(),
                      re.S).group(1)
-    assert body.count("**chosen**") == 5 and "| ext |" in body and "| test |" in body
+    assert body.count("**chosen** |") == 5 and "| ext |" in body and "| test |" in body  # one LR per arm and y_l
     records = [r for r in json.loads((out / "results.json").read_text()) if r["table"] == "simpo-arms"]
     assert len(records) == len(names) + 5 * len(SPLITS)
 

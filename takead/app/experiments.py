@@ -406,7 +406,8 @@ class Runner:
             doc["paired"] = arms.paired(self.work, seeds, starts, choice)
         else:
             self.cfg.log(f"SimPO arms: {len(seeds)} seed(s) screened, {self.cfg.screen_seeds} needed to choose and test")
-        write_json(self.work / arms.CHOICE, doc)
+        if read_json(self.work / arms.CHOICE) != json.loads(json.dumps(doc)):  # a rerun that adds nothing rewrites nothing
+            write_json(self.work / arms.CHOICE, doc)
 
     def ablation(self) -> None:
         # the IL checkpoint always; REFERENCE_ROW's once its run has finished (``all`` runs it first)
