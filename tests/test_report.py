@@ -263,5 +263,10 @@ def test_a_report_into_a_fresh_directory_writes_a_whole_page_from_runs_kept_with
     # the label-efficiency table: round 5's collection rate and its rate on the fixed probe routes
     assert f"| TakeAD, rule triggers too (takeover data only) | 5 | 1 | 89.76 | 7599 | 3.32 | " \
            f"{probe['takeovers_per_km']:.2f} |" in block(text, "labels")
+    rows = {(r["row"], r["seed"]): r for r in json.loads((out / "results.json").read_text())
+            if r["table"] == "I/II" and "seed" in r}
+    rules, takead = rows[("takead-rules", 0)], rows[("takead", 0)]  # each row and seed: its triggers and round
+    assert rules["triggers"] == ["collision_risk", "red_light", "stop_sign", "speeding", "off_route", "emergency", "stall"]
+    assert takead["triggers"] == ["collision_risk", "stall"] and rules["round"] == 5 and rules["expert_labels"] == 7599
     printed = capsys.readouterr().out
     assert "checkpoints/takead-rules: not copied" in printed and "holds no weights" in printed  # said, not a traceback

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from actors.takeover import TRIGGERS
+from actors.takeover import TRIGGERS, enabled
 from learner.rundir import RunDir, round_name
 from learner.store import LABEL_KINDS
 from takead.app import simpo_arms as arms
@@ -224,7 +224,7 @@ class Report:
                     chosen = RunDir(run).chosen()["round"]
                     labels = cumulative_labels(run, chosen) or {"expert_labels": None, "labels": None}
                     rows.setdefault(row, []).append({**_strip(td), "seed": s, "l2": l2.get("l2/mean"), "round": chosen,
-                                                     **labels})
+                                                     **labels, "triggers": list(enabled(RunDir(run).config().takeover))})
         return rows
 
     def final(self, row: str, seed: int) -> Path | None:
