@@ -151,6 +151,11 @@ def _with_labels(run: Path, record: dict) -> dict:
             "probe_takeovers_per_km": probe.get("takeovers_per_km")}
 
 
+def _triggers(run: Path) -> list[str] | None:
+    """The triggers ``run`` took over on (None: a run directory without its run.json)."""
+    return list(enabled(RunDir(run).config().takeover)) if RunDir(run).exists() else None
+
+
 def _furthest(per_seed: dict[int, list[dict]]) -> list[list[dict]]:
     """The round records of the runs that got furthest (the others are still running)."""
     n = max(len(v) for v in per_seed.values())
@@ -163,12 +168,13 @@ def _split(per_row: dict[str, dict[int, list[dict]]]) -> tuple[str, str]:
     return first.get("split", "test"), f"{first.get('split', 'test')} split ({first.get('n_routes', '?')} routes)"
 
 
-def _band(ax, x, vals, label: str) -> None:
-    """The mean over seeds (rows of ``vals``) against ``x``, with a ± std band."""
+def _band(ax, x, vals, label: str, color: str | None = None) -> None:
+    """The mean over seeds (rows of ``vals``) against ``x``, with a ± std band (``color``: the row's
+    own, so a row looks alike in every panel)."""
 
     m, sd = vals.mean(0), vals.std(0, ddof=1) if len(vals) > 1 else np.zeros(vals.shape[1])
-    ax.plot(x, m, "o-", label=f"{label} ({len(vals)} seed{'s' if len(vals) > 1 else ''})")
-    ax.fill_between(x, m - sd, m + sd, alpha=0.2)
+    ax.plot(x, m, "o-", label=f"{label} ({len(vals)} seed{'s' if len(vals) > 1 else ''})", color=color)
+    ax.fill_between(x, m - sd, m + sd, alpha=0.2, color=color)
 
 
 def _figure():
@@ -224,7 +230,7 @@ class Report:
                     chosen = RunDir(run).chosen()["round"]
                     labels = cumulative_labels(run, chosen) or {"expert_labels": None, "labels": None}
                     rows.setdefault(row, []).append({**_strip(td), "seed": s, "l2": l2.get("l2/mean"), "round": chosen,
-                                                     **labels, "triggers": list(enabled(RunDir(run).config().takeover))})
+                                                     **labels, "triggers": _triggers(run)})
         return rows
 
     def final(self, row: str, seed: int) -> Path | None:
@@ -317,8 +323,10 @@ class Report:
         if not per_row:
             return Block("_Not run yet: `takead experiment takead`._")
         records = []
+        fired = [t for t in TRIGGERS if any(d.get("takeovers", {}).get(t) for v in per_row.values()
+                                            for docs in v.values() for d in docs)]  # the columns: triggers that fired
         lines = ["| run | round | seeds | DS | SR (%) | time-outs | takeover samples | takeovers / km (collection) | "
-                 f"by trigger ({' / '.join(SHORT.get(t, t) for t in TRIGGERS)}) | discarded | "
+                 f"by trigger ({' / '.join(SHORT.get(t, t) for t in fired)}) | discarded | "
                  "expert labels (cumulative) | expert labels / km (collection) |",
                  "|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for row, per_seed in per_row.items():
@@ -332,7 +340,7 @@ class Report:
                     _ms([d["timeouts"] for d in docs], 1),
                     _ms([d["takeover_samples"] for d in docs if "takeover_samples" in d], 0),
                     _ms([d["collection_takeovers_per_km"] for d in docs if "collection_takeovers_per_km" in d]),
-                    " / ".join(_ms([t.get(k, 0) for t in trig], 0) for k in TRIGGERS) if r else "—",
+                    " / ".join(_ms([t.get(k, 0) for t in trig], 0) for k in fired) if r else "—",
                     _ms(disc, 1) if disc else "—", _ms([d["cumulative_expert_labels"] for d in docs], 0),
                     _ms([d["expert_labels_per_km"] for d in docs], 1)]) + " |")
         self._plot_rounds(per_row)
@@ -390,21 +398,25 @@ class Report:
         plt = _figure()
         fig, (ax, bx, px) = plt.subplots(1, 3, figsize=(14, 3.6))
         positive = []  # the scale is linear below the first round's labels, logarithmic above
-        for row, per_seed in per_row.items():
+        for k, (row, per_seed) in enumerate(per_row.items()):
+            color = f"C{k}"
             runs = [v for v in _furthest(per_seed) if all(d["cumulative_expert_labels"] is not None for d in v)]
             if not runs:
                 continue
             n = len(runs[0])
             labels = np.array([[d["cumulative_expert_labels"] for d in v] for v in runs], dtype=float).mean(0)
             positive += [x for x in labels if x > 0]
-            _band(ax, labels, np.array([[d["ds"] for d in v] for v in runs]), ROW_NAMES[row])
+            _band(ax, labels, np.array([[d["ds"] for d in v] for v in runs]), ROW_NAMES[row], color)
             if n > 1:
-                bx.set_xticks(range(1, n))
                 _band(bx, range(1, n), np.array([[d.get("collection_takeovers_per_km", np.nan) for d in v[1:]] for v in runs]),
-                      ROW_NAMES[row])
+                      ROW_NAMES[row], color)
             probed = [v for v in runs if all(d["probe_takeovers_per_km"] is not None for d in v)]
             if probed:  # the same fixed routes every round, round 0 (the IL) included
-                _band(px, range(n), np.array([[d["probe_takeovers_per_km"] for d in v] for v in probed]), ROW_NAMES[row])
+                _band(px, range(n), np.array([[d["probe_takeovers_per_km"] for d in v] for v in probed]), ROW_NAMES[row],
+                      color)
+        longest = max(len(v) for per_seed in per_row.values() for v in per_seed.values())
+        bx.set_xticks(range(1, max(longest, 2)))
+        px.set_xticks(range(longest))
         ax.set_xscale("symlog", linthresh=min(positive, default=1.0))
         ax.set_xlabel("expert labels learned from (cumulative; 0 = the IL)")
         ax.set_ylabel("DS")
