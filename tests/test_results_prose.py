@@ -269,3 +269,17 @@ def test_the_retrained_il_seed_1_page_is_its_evaluations():
     differ = sum(a["score"] != b["score"] for a, b in zip(new["routes"], old["routes"]))
     assert f"test DS {new['ds']:.2f} and SR {new['sr']:.2f}, against the original's {old['ds']:.2f} and {old['sr']:.2f}" \
         f" ({differ} of {len(new['routes'])} routes score differently)" in text
+
+
+def test_the_stop_sign_bound_is_its_coverage_run_and_collection():
+    cov = json.loads((RESULTS / "analysis" / "triggers" / "coverage-takead-rules-s0-val-stop_sign.json").read_text())
+    failed = sum(not r["success"] for r in cov["routes"])
+    page = (RESULTS / "analysis" / "triggers" / "coverage-takead-rules-s0-val-stop_sign.md").read_text()
+    caught = re.search(r"\| rules \| \d+ % \((\d+)/(\d+)\)", page)
+    collect = RESULTS / "runs" / "takead-rules-s0" / "round-05" / "collect.json"
+    takeovers = json.loads(collect.read_text())["totals"]["takeovers"]
+    text = _prose()
+    assert {r["scenario"] for r in cov["routes"]} == {"stop_sign"} and int(caught.group(2)) == failed
+    assert f"fails {failed} of the {len(cov['routes'])} stop-sign val routes" in text
+    assert f"catch {caught.group(1)} of those {failed} in time" in text
+    assert f"took over {takeovers['stop_sign']} times on `stop_sign` out of {sum(takeovers.values())} takeovers" in text
