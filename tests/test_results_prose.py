@@ -10,6 +10,8 @@ import re
 import statistics
 from pathlib import Path
 
+import pytest
+
 from takead.app.report import _ms
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -263,9 +265,10 @@ def test_the_simpo_arms_prose_is_the_screens_json():
     assert f"collapses (-{-bad['delta_ds']:.2f} DS; agreement 0.719 → {bad['learner']['traj']['agree'][1]:.3f})" in text
 
 
-def test_the_retrained_il_seed_1_page_is_its_evaluations():
-    new, old = (json.loads((RESULTS / "runs" / "il-s1" / p / "eval.json").read_text()) for p in ("retrained", "."))
-    text = (RESULTS / "runs" / "il-s1" / "retrained" / "README.md").read_text()
+@pytest.mark.parametrize("seed", [1, 2])
+def test_a_retrained_il_page_is_its_evaluations(seed):
+    new, old = (json.loads((RESULTS / "runs" / f"il-s{seed}" / p / "eval.json").read_text()) for p in ("retrained", "."))
+    text = (RESULTS / "runs" / f"il-s{seed}" / "retrained" / "README.md").read_text()
     differ = sum(a["score"] != b["score"] for a, b in zip(new["routes"], old["routes"]))
     assert f"test DS {new['ds']:.2f} and SR {new['sr']:.2f}, against the original's {old['ds']:.2f} and {old['sr']:.2f}" \
         f" ({differ} of {len(new['routes'])} routes score differently)" in text
