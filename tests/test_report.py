@@ -220,6 +220,16 @@ def test_a_row_that_chose_round_0_ships_no_second_copy_of_the_il(work, tmp_path)
     assert "| TakeAD (paper's settings) | 1 | 66.00 |" in t1 and "seed 0 → 0" in t1
 
 
+def test_every_seeds_il_is_shipped_the_first_as_il(work, tmp_path):
+    for seed in (0, 1):  # the rows of seed 1 start from il-s1: its weights are kept too
+        (work / f"il-s{seed}").mkdir(exist_ok=True)
+        for f in ("config.json", "model.safetensors", "vocab.safetensors"):
+            (work / f"il-s{seed}" / f).write_text(f"{f} {seed}")
+    report = Report(ExperimentConfig(str(work), seeds=(0, 1)), str(tmp_path / "results"))
+    assert report.checkpoints() == ["il", "il-s1"]
+    assert (tmp_path / "results" / "checkpoints" / "il-s1" / "model.safetensors").read_text() == "model.safetensors 1"
+
+
 def test_the_interval_over_seeds_resamples_routes_with_all_their_seeds():
     """Three seeds' Δ on one route move together: the cluster bootstrap resamples 2 routes (each with
     its 3 pairs), so its interval is wider than that of 6 independent pairs would be."""

@@ -2,8 +2,8 @@
 
 Writes ``results/results.json`` (one record per row and seed, with ``takead eval``'s fields and,
 for a post-optimised row, the expert labels it learned from), ``results/fig4_rounds.png`` and
-``results/fig_labels.png``, copies seed 0's IL and each row's chosen checkpoint to
-``results/checkpoints/{il,ROW}`` and fills the generated blocks of ``results/README.md``
+``results/fig_labels.png``, copies every seed's IL and seed 0's chosen checkpoint of each row to
+``results/checkpoints/{il,il-sN,ROW}`` and fills the generated blocks of ``results/README.md``
 (between ``<!-- BEGIN name -->`` and ``<!-- END name -->``; the prose around them is hand-written).
 
 A block whose products are not in the work directory keeps what it showed (and its records in
@@ -607,14 +607,16 @@ class Report:
 
     # -- output ---------------------------------------------------------------------------------------
     def checkpoints(self) -> list[str]:
-        """Copy the first seed's IL and each post-optimised row's chosen checkpoint to ``checkpoints/NAME``;
+        """Copy every seed's IL (the first seed's as ``checkpoints/il``, the others' as ``checkpoints/il-sN``:
+        the rows of each seed start there) and each post-optimised row's chosen checkpoint to ``checkpoints/NAME``;
         returns the names copied. A row whose run chose round 0 (the IL itself) gets no second copy
         of the IL's weights (and loses a stale one): ``self.same_checkpoint`` says which it is."""
         s0 = self.cfg.seeds[0]
         copied: list[str] = []
         sources: dict[Path, str] = {}
         self.same_checkpoint, self.no_weights = {}, {}
-        for name, src in (("il", self.work / f"il-s{s0}"), *((row, self.final(row, s0)) for row in VARIANTS)):
+        ils = [("il", self.work / f"il-s{s0}"), *((f"il-s{s}", self.work / f"il-s{s}") for s in self.cfg.seeds[1:])]
+        for name, src in (*ils, *((row, self.final(row, s0)) for row in VARIANTS)):  # every seed's IL: rows start there
             if src is None or not (src / "config.json").is_file():
                 continue
             if not (src / "model.safetensors").is_file():  # a run kept without its weights (results/runs)
