@@ -231,7 +231,7 @@ class Learner:
         takeover segments' with ``simpo_data=takeover``), with the agreement and margin on them
         before and after (``before/…``, ``after/…``)."""
         if self.cfg.simpo_data == "takeover":
-            data = data.subset(np.flatnonzero((data.data["meta/kind"] == KINDS.index("takeover")).numpy()))
+            data = takeover_samples(data)
         if not len(data):
             return {"samples": 0}
         before = self.preference_metrics(data)
@@ -251,8 +251,7 @@ class Learner:
                              train_only=True) if simpo_sources else None
         if cfg.dagger and cfg.dagger_epochs:
             # the round's own takeover samples, before → after: what this round taught (no RNG, no update)
-            taken = pairs.subset(np.flatnonzero((pairs.data["meta/kind"] == KINDS.index("takeover")).numpy())) \
-                if pairs is not None else None
+            taken = takeover_samples(pairs) if pairs is not None else None
             if taken is not None and not ("policy/choice" in taken.data or cfg.simpo_rejected == "argmax"):
                 taken = None  # agreement against a recorded y_l needs the recorded choices
             before = self.preference_metrics(taken) if taken is not None and len(taken) else {}
@@ -350,6 +349,11 @@ def mixed_batches(demo_idx: np.ndarray, rollout_idx: np.ndarray, batch_size: int
     rollout = np.concatenate(passes)[:need]
     return [np.concatenate([demos[i * (batch_size - k):(i + 1) * (batch_size - k)], rollout[i * k:(i + 1) * k]])
             for i in range(n)]
+
+
+def takeover_samples(data: SampleTensors) -> SampleTensors:
+    """The samples of ``data`` the expert drove in a takeover (no pre-trigger relabels, no policy steps)."""
+    return data.subset(np.flatnonzero((data.data["meta/kind"] == KINDS.index("takeover")).numpy()))
 
 
 def dagger_data(sources: DaggerSources, cfg: LearnerConfig) -> SampleTensors:

@@ -250,19 +250,26 @@ def test_the_simpo_arms_prose_is_the_screens_json():
     doc = json.loads((RESULTS / "runs" / "simpo-arms.json").read_text())
     rows = {r["setting"]: r for r in doc["screen"]}
     text = _prose()
+
+    def gap(r):
+        return f"{r['delta_ds']:.2f} [{r['ci95'][0]:.2f}, {r['ci95'][1]:+.2f}]"
+
     assert doc["seeds"] == [0] and "choice" not in doc and len(rows) == 10  # seed 0 only: nothing chosen yet
-    assert all(r["delta_ds"] < 0 for r in rows.values()) and "every arm lowers val DS" in text
+    assert all(r["delta_ds"] < 0 for r in rows.values()) and "no arm raises val DS" in text
+    holding = sorted((r for r in rows.values() if r["ci95"][1] > 0), key=lambda r: -r["delta_ds"])
+    assert [r["setting"] for r in holding] == ["both-recorded-lr1e-05", "simpo-argmax-lr1e-05", "anchor-lr1e-05"]
+    assert f"three settings' intervals hold 0: `both` with y_l = recorded ({gap(holding[0])}), `simpo` with y_l = " \
+           f"argmax ({gap(holding[1])}) and `anchor` ({gap(holding[2])})" in text
     floor = json.loads((RESULTS / "analysis" / "noise-floor" / "takead-rules-val-1e-3.json").read_text())["ds_range"]
-    best = sorted(rows.values(), key=lambda r: -r["delta_ds"])[:2]
-    assert [b["setting"] for b in best] == ["both-recorded-lr1e-05", "simpo-argmax-lr1e-05"]
-    assert all(-b["delta_ds"] < floor for b in best) and f"inside the noise floor ({floor:.2f})" in text
-    assert f"(-{-best[0]['delta_ds']:.2f}) and `simpo` with y_l = argmax at 1e-5 (-{-best[1]['delta_ds']:.2f})" in text
+    assert [-r["delta_ds"] < floor for r in holding] == [True, True, False]
+    assert f"The first two are also inside the noise floor ({floor:.2f})" in text
     high = [r for r in rows.values() if r["lr"] == 1e-4 and r["setting"] != "simpo-recorded-lr0.0001"]
     lo, hi = min(-r["delta_ds"] for r in high), max(-r["delta_ds"] for r in high)
     agree = [r["learner"]["traj"]["agree"][1] for r in high]
-    assert f"loses {lo:.2f} to {hi:.2f} DS" in text and f"0.719 to {min(agree):.3f}-{max(agree):.3f}" in text
+    assert all(r["ci95"][1] < 0 for r in high) and f"loses {lo:.2f} to {hi:.2f} DS, each interval below 0" in text
+    assert f"0.719 to {min(agree):.3f}-{max(agree):.3f}" in text
     bad = rows["simpo-recorded-lr0.0001"]
-    assert f"collapses (-{-bad['delta_ds']:.2f} DS; agreement 0.719 → {bad['learner']['traj']['agree'][1]:.3f})" in text
+    assert f"collapses ({gap(bad)} DS; agreement 0.719 → {bad['learner']['traj']['agree'][1]:.3f})" in text
 
 
 @pytest.mark.parametrize("seed", [1, 2])

@@ -56,16 +56,16 @@ REFERENCE_ROW = ORACLE_ROW
 # over both y_l (80.19, tied with the paper's 1e-6 on DAgger's AdamW at 80.17; every setting was
 # below the DAgger round's own 83.62)
 SIMPO_ROW = "takead"
-SIMPO_SETTING: tuple[str, ...] = ("learner.dagger=false", "learner.simpo=true", "learner.simpo_data=takeover",
-                                  "learner.simpo_optimizer=own", "learner.simpo_lr=1e-5", "learner.simpo_anchor=1.0")
+# SimPO alone, offline on one round's takeover samples, with its own AdamW (both SimPO experiments)
+SIMPO_OFFLINE: tuple[str, ...] = ("learner.dagger=false", "learner.simpo=true", "learner.simpo_data=takeover",
+                                  "learner.simpo_optimizer=own")
+SIMPO_SETTING: tuple[str, ...] = (*SIMPO_OFFLINE, "learner.simpo_lr=1e-5", "learner.simpo_anchor=1.0")
 SIMPO_REJECTED = ("argmax", "recorded")
-# The decisive test of SimPO (takead.app.simpo_arms): on top of ARMS_ROW's round chosen on val, offline
-# on that round's takeover samples with its own AdamW, each arm adds one thing: (a) the NLL of the
-# expert's choice y_w alone; (b) the preference alone, on the pairs where y_l is not y_w; (c) both (the
-# anchor on every sample, the paper's preference term). Each at every LR of ARMS_LRS, chosen on val.
+# The decisive test of SimPO (takead.app.simpo_arms): on top of ARMS_ROW's round chosen on val,
+# SIMPO_OFFLINE, each arm adds one thing: (a) the NLL of the expert's choice y_w alone; (b) the
+# preference alone, on the pairs where y_l is not y_w; (c) both (the anchor on every sample, the
+# paper's preference term). Each at every LR of ARMS_LRS, chosen on val.
 ARMS_ROW = "takead-rules"
-ARMS_BASE: tuple[str, ...] = ("learner.dagger=false", "learner.simpo=true", "learner.simpo_data=takeover",
-                              "learner.simpo_optimizer=own")
 SIMPO_ARMS: dict[str, tuple[str, ...]] = {
     "anchor": ("learner.simpo_anchor=1.0", "learner.simpo_preference=0.0"),
     "simpo": ("learner.simpo_anchor=0.0", "learner.simpo_pairs=disagree"),

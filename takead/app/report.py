@@ -53,6 +53,7 @@ BLOCK_TABLES = {"table-1": ("I/II", "headline"), "rounds": ("fig4",), "labels": 
                 "wall-times": ("wall-times",)}
 # blocks of an earlier generation that no experiment makes any more: kept verbatim, with their records
 FROZEN = {"lr-schedule": ("lr-schedule",)}
+NOT_RUN = "_Not run yet"
 # the sections of a page a report writes into a directory that has none (results/README.md is the
 # committed one, with the prose around each block)
 TITLES = {"summary": "Summary", "table-1": "Table I/II analog: closed loop and abilities (test split)",
@@ -67,7 +68,6 @@ def blank_page() -> str:
     """A results page with every block empty, one section each (what ``takead report --out NEW`` fills)."""
     return "# Results\n\nWritten by `takead report`.\n" + "".join(
         f"\n## {title}\n\n<!-- BEGIN {name} -->\n<!-- END {name} -->\n" for name, title in TITLES.items())
-NOT_RUN = "_Not run yet"
 
 
 def _strip(doc: dict) -> dict:

@@ -22,7 +22,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from takead.app.catalog import ARMS_BASE, ARMS_LRS, ARMS_ROW, SIMPO_ARMS
+from takead.app.catalog import ARMS_LRS, ARMS_ROW, SIMPO_ARMS, SIMPO_OFFLINE
 from takead.breakdown import pooled_interval
 
 HEADS = ("traj", "throttle", "brake", "steer")
@@ -49,7 +49,7 @@ class Setting:
 
     def overrides(self) -> list[str]:
         rejected = [f"learner.simpo_rejected={self.rejected}"] if self.rejected else []
-        return [*ARMS_BASE, *SIMPO_ARMS[self.arm], *rejected, f"learner.simpo_lr={self.lr:g}"]
+        return [*SIMPO_OFFLINE, *SIMPO_ARMS[self.arm], *rejected, f"learner.simpo_lr={self.lr:g}"]
 
 
 def settings() -> list[Setting]:
@@ -142,14 +142,15 @@ def markdown(doc: dict, floor: float | None = None) -> str:
     floor_note = f" The evaluation's noise floor on val (DS range of 1e-3 weight copies): {floor:.2f}." if floor else ""
     lines = [f"Screen on val, from {ARMS_ROW}'s chosen round (seeds {', '.join(map(str, seeds))}); "
              f"**chosen** = the LR with the best mean val DS per arm and y_l.{floor_note}", "",
-             "| arm | y_l | LR | val DS per seed | mean ΔDS vs start | traj agreement before → after | "
+             "| arm | y_l | LR | val DS per seed | ΔDS vs start per seed [95 %] | traj agreement before → after | "
              "traj margin before → after | steer margin before → after |", "|---|---|---|---|---|---|---|---|"]
     for s in settings():
         got = [r for r in rows if r["setting"] == s.name]
         if not got:
             continue
         ds = " / ".join(f"{r['ds']:.2f}" for r in sorted(got, key=lambda r: r["seed"]))
-        delta = sum(r["delta_ds"] for r in got) / len(got)
+        delta = " / ".join(f"{r['delta_ds']:+.2f} [{r['ci95'][0]:+.2f}, {r['ci95'][1]:+.2f}]"
+                           for r in sorted(got, key=lambda r: r["seed"]))
         lm = [r["learner"] for r in got]
 
         def mean_of(head: str, key: str, k: int) -> str:
@@ -157,7 +158,7 @@ def markdown(doc: dict, floor: float | None = None) -> str:
             return f"{sum(vals) / len(vals):.3f}" if vals else "—"
 
         mark = " **chosen**" if choice.get(s.key) == s.lr else ""
-        lines.append(f"| {s.arm}{mark} | {s.rejected or '—'} | {s.lr:g} | {ds} | {delta:+.2f} | "
+        lines.append(f"| {s.arm}{mark} | {s.rejected or '—'} | {s.lr:g} | {ds} | {delta} | "
                      f"{mean_of('traj', 'agree', 0)} → {mean_of('traj', 'agree', 1)} | "
                      f"{mean_of('traj', 'margin', 0)} → {mean_of('traj', 'margin', 1)} | "
                      f"{mean_of('steer', 'margin', 0)} → {mean_of('steer', 'margin', 1)} |")
