@@ -18,9 +18,9 @@ from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from actors.expert import Expert
-from actors.noise import Perturbation
-from actors.recording import EpisodeRecorder, demo_schema
+from takead.actors.expert import Expert
+from takead.actors.noise import Perturbation
+from takead.actors.recording import EpisodeRecorder, demo_schema
 from takead.config import ExpertConfig, NoiseConfig, ObservationConfig
 from takead.data import SampleWriter, count_samples
 from takead.errors import InputError

@@ -2,7 +2,7 @@
 
 With the true simulator state, every step it:
 
-1. forecasts every nearby object for 3 s (:class:`~actors.forecast.TrafficForecast`);
+1. forecasts every nearby object for 3 s (:class:`~takead.actors.forecast.TrafficForecast`);
 2. picks a target lane: the route's required lane, a free side lane to pass a stopped or slow
    leader or to let an emergency vehicle through, or the oncoming lane of a two-way road when
    the oncoming traffic leaves a gap long enough to pass (gap acceptance on forecasts);
@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from highway_env.road.lane import CircularLane
 
-from actors.forecast import (
+from takead.actors.forecast import (
     TrafficForecast,
     lane_sequence,
     positions_along,

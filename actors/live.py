@@ -10,7 +10,7 @@ import foxglove
 import numpy as np
 from foxglove.channels import SceneUpdateChannel
 
-from actors.recording import lanes_of, scene_of
+from takead.actors.recording import lanes_of, scene_of
 from takead.data.scene import (
     EXPERT_PLAN_RGBA,
     POLICY_PLAN_RGBA,

@@ -14,7 +14,7 @@ from collections.abc import Callable
 from importlib.metadata import entry_points
 from pathlib import Path
 
-from actors.expert import BinnedExpertPolicy, ExpertPolicy
+from takead.actors.expert import BinnedExpertPolicy, ExpertPolicy
 from takead.baselines import ConstantPolicy, IDMPolicy
 from takead.errors import InputError
 from takead.policy import Policy, PolicySpec, checkpoint_policy, is_checkpoint

@@ -13,8 +13,8 @@ from dataclasses import dataclass
 import imageio.v2 as imageio
 import numpy as np
 
-from actors.policies import make_policy
-from actors.shadow import ShadowedPolicy
+from takead.actors.policies import make_policy
+from takead.actors.shadow import ShadowedPolicy
 from takead.errors import InputError
 from takead.evaluate import ExternalSpec, run_route
 from takead.metrics import RouteLog

@@ -1,5 +1,5 @@
 """The rollout worker: the current policy drives training routes, the expert shadows it, takeover
-segments go to a sink (the replay store). A plain class; :mod:`learner.roles` wraps it in Ray.
+segments go to a sink (the replay store). A plain class; :mod:`takead.run.roles` wraps it in Ray.
 
 One worker runs ``envs`` envs side by side and batches the policy's forward pass across them.
 Samples are of three kinds (``meta.kind``), every one labelled by the shadow expert at its state:
@@ -23,10 +23,10 @@ import numpy as np
 import torch
 from safetensors.torch import load as load_safetensors
 
-from actors.live import LiveView
-from actors.recording import EpisodeRecorder, demo_schema, lanes_of, segment_scenes
-from actors.shadow import ShadowExpert
-from actors.takeover import discard_reason
+from takead.actors.live import LiveView
+from takead.actors.recording import EpisodeRecorder, demo_schema, lanes_of, segment_scenes
+from takead.actors.shadow import ShadowExpert
+from takead.actors.takeover import discard_reason
 from takead.config import ExpertConfig, PolicyConfig, RolloutConfig, TakeoverConfig
 from takead.control import N_BRAKE, N_STEER, N_THROTTLE
 from takead.data import SampleSchema

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from actors.forecast import rollout_held_control
+from takead.actors.forecast import rollout_held_control
 from takead.control import PLAN_DT
 from takead.frame import to_world
 from takead.road.traffic import RED, STOP

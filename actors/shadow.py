@@ -13,9 +13,9 @@ from functools import cache
 
 import numpy as np
 
-from actors.expert import PLAN_DT, Expert, ExpertOutput
-from actors.rules import RuleCheck
-from actors.takeover import TRIGGERS, TakeoverMonitor, firing
+from takead.actors.expert import PLAN_DT, Expert, ExpertOutput
+from takead.actors.rules import RuleCheck
+from takead.actors.takeover import TRIGGERS, TakeoverMonitor, firing
 from takead.config import ExpertConfig, TakeoverConfig, from_dict
 from takead.control import ACC_RANGE, STEER_RANGE
 from takead.policy import load_learned
@@ -66,7 +66,7 @@ class ShadowedPolicy:
     """A learned policy that keeps driving while a :class:`ShadowExpert` runs beside it; records, per
     step, whether the expert would be driving and the trigger of each takeover start (what
     collection would have recorded) — also into the route's log (``takeover_events``). With
-    ``coverage``, every trigger of :data:`~actors.takeover.TRIGGERS` is also evaluated on its own at
+    ``coverage``, every trigger of :data:`~takead.actors.takeover.TRIGGERS` is also evaluated on its own at
     every step and the steps it fires on go to the log (``trigger_steps``), with the trajectory
     scores' entropy per step (``entropy``): what ``takead triggers`` reports."""
 

@@ -8,7 +8,7 @@ normalised steer unit of :mod:`takead.control`). Optional, not in the paper (DES
 * disagreement with the expert — the policy's chosen plan leaves the expert's plan sideways by more
   than ``plan_threshold`` m within ``plan_horizon`` s (``plan``); the two plans ask for speeds more
   than ``speed_threshold`` m/s apart over their first second (``speed``);
-* rules (:mod:`actors.rules`) — the policy's plan breaks a rule the expert's plan keeps:
+* rules (:mod:`takead.actors.rules`) — the policy's plan breaks a rule the expert's plan keeps:
   ``red_light``, ``stop_sign``, ``speeding``, ``off_route``, ``emergency`` (not making way);
 * uncertainty, the policy's own doubt (no expert needed): its two branches ask for different
   manoeuvres (``branches``), or its trajectory scores' entropy exceeds ``entropy_threshold`` nats
@@ -69,7 +69,7 @@ def firing(cfg: TakeoverConfig, triggers: tuple[str, ...], policy_steer: float, 
     (the risk forecast, the rule geometry) are computed only when reached. ``stalled``: the ego has
     stood still long enough for the stall trigger; ``plans``: (the policy's chosen plan, the
     expert's plan), ego frame; ``rules(i)``: the rules driver i breaks (0 the policy, 1 the expert:
-    :meth:`actors.rules.RuleCheck.broken` of its plan and executed control);
+    :meth:`takead.actors.rules.RuleCheck.broken` of its plan and executed control);
     ``branches``: (control branch, trajectory branch) controls; ``entropy``: of the trajectory scores [nats].
     A trigger whose input is missing stays silent."""
     broken: dict[int, frozenset[str]] = {}

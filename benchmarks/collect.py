@@ -33,13 +33,14 @@ from dataclasses import asdict
 import numpy as np
 import ray
 
-from actors.rollout import RolloutSpec, rollout_schema, slot_routes
 from benchmarks import rllib
 from benchmarks.common import Figure, Section, Target, ratios
-from learner.roles import start_rollout_actor, start_store
+from takead.actors.rollout import RolloutSpec, rollout_schema, slot_routes
 from takead.config import RolloutConfig
 from takead.policy.agent import policy_config
 from takead.policy.checkpoint import load_checkpoint, pack_checkpoint
+from takead.run.roles.rollout_actor import start_rollout_actor
+from takead.run.roles.store_actor import start_store
 from takead.runtime import init_ray
 from takead.scenarios import make_env
 
@@ -96,7 +97,7 @@ class _Bare:
 @contextmanager
 def _timing(totals: dict[str, float]):
     """Time every call of the parts of a collection step (restored afterwards)."""
-    from actors.expert import Expert
+    from takead.actors.expert import Expert
     from takead.policy.agent import Driver, PolicyNet
     from takead.scenarios.base import ScenarioEnv
 
@@ -130,7 +131,7 @@ def breakdown(policy: str, steps: int, envs: int, repeats: int, backend: str = "
     ``backend`` (``policy.backend``)."""
     import torch
 
-    from actors.rollout import RolloutWorker
+    from takead.actors.rollout import RolloutWorker
 
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # as a rollout actor runs (restored at the end)

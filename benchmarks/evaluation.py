@@ -16,8 +16,8 @@ import argparse
 import json
 import time
 
-from actors.policies import policy_spec
 from benchmarks.common import Figure, Section, Target, ratios
+from takead.actors.policies import policy_spec
 from takead.evaluate import RouteWorker, evaluate, report
 from takead.policy.checkpoint import load_checkpoint
 from takead.scenarios import split_routes
@@ -44,7 +44,7 @@ class _Kept:
 
 
 def section(policy: str, routes: int = 14, repeats: int = 3, batch: int = 8, log=print) -> Section:
-    from learner.roles import RayPool
+    from takead.run.roles.ray_pool import RayPool
 
     specs = split_routes("test", n=routes)
     spec = policy_spec(policy)

@@ -18,8 +18,8 @@ import warnings
 
 import numpy as np
 
-from actors.expert import Expert
-from actors.forecast import TrafficForecast
+from takead.actors.expert import Expert
+from takead.actors.forecast import TrafficForecast
 from takead.baselines import IDMPolicy
 from takead.config import ObservationConfig
 from takead.evaluate import ExternalSpec, make_external_env

@@ -4,7 +4,7 @@
 
 Same model (the preset's size), same synthetic samples, same run:
 
-* DAgger / SimPO: :class:`learner.learner.Learner` (shuffled gathers from ``SampleTensors``, the
+* DAgger / SimPO: :class:`takead.learner.learning.Learner` (shuffled gathers from ``SampleTensors``, the
   losses, clipping, metrics, version lag) vs a bare loop (batches sliced beforehand, the same loss
   function, backward, AdamW step);
 * broadcast: ``ray.put`` of the packed weights once, then every actor loading that one reference
@@ -22,8 +22,8 @@ import torch
 
 from benchmarks.common import Figure, Section, Target, ratios
 from benchmarks.profile import profile_dagger
-from learner.learner import Learner
 from takead.config import LearnerConfig, ObservationConfig
+from takead.learner.learning import Learner
 from takead.policy.checkpoint import Checkpoint, pack_checkpoint, unpack_checkpoint
 from takead.policy.dataset import synthetic_samples
 from takead.policy.model import DrivingModel

@@ -2,7 +2,7 @@
 
     python -m benchmarks.load --policy CKPT_DIR [--actors 16] [--samples 600]
 
-Each group is one real collection round on a local Ray instance (:func:`learner.roles.collect`:
+Each group is one real collection round on a local Ray instance (:func:`takead.run.roles.ray_services.collect`:
 the store actor, the pool control, N rollout actors with their bounded sinks), Ray given N logical
 CPUs on this machine's cores. A sampler polls every process twice a second (peak RSS by role);
 the store reports its write latency and every actor the most segments it had awaiting the
@@ -58,10 +58,10 @@ def one_round(policy: str, actors: int, samples: int) -> dict:
     """One collection round with ``actors`` rollout actors on a fresh local Ray instance."""
     import ray
 
-    from actors.rollout import RolloutSpec, rollout_schema
-    from learner.roles import RayServices
+    from takead.actors.rollout import RolloutSpec, rollout_schema
     from takead.config import RolloutConfig
     from takead.policy.checkpoint import load_checkpoint
+    from takead.run.roles.ray_services import RayServices
 
     ck = load_checkpoint(policy)
     spec = RolloutSpec(RolloutConfig())

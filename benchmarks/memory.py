@@ -2,7 +2,7 @@
 
     python -m benchmarks.memory --policy CKPT_DIR [--rounds 3] [--samples 300]
 
-A small but complete run (:func:`learner.run.run`: demos, then per round collection by rollout
+A small but complete run (:func:`takead.run.launch.run`: demos, then per round collection by rollout
 actors into the store actor, DAgger + SimPO in the learner actor, evaluation workers) from the
 checkpoint, while a sampler polls every process of the local Ray instance twice a second (Ray's
 worker processes are titled ``ray::ClassName``) and the driver itself. Each process is put in its
@@ -72,9 +72,9 @@ class Sampler(threading.Thread):
 
 def section(policy: str, rounds: int = 3, samples: int = 300, eval_routes: int = 7, demos: int = 600,
             log=print) -> Section:
-    from actors.demo import collect_demos
-    from learner.roles import RayPool
-    from learner.run import RunRequest, run
+    from takead.actors.demo import collect_demos
+    from takead.run.launch import RunRequest, run
+    from takead.run.roles.ray_pool import RayPool
     from takead.runtime import init_ray
 
     init_ray(num_cpus=2)

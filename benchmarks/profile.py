@@ -3,7 +3,7 @@
     python -m benchmarks.profile [--preset default] [--steps 30] [--threads 1 2] [--policy results/checkpoints/il]
                                  [--rollout-steps 300] [--out benchmarks/PROFILE.md]
 
-One :class:`learner.learner.Learner` on synthetic samples of the preset's shapes (the model a round
+One :class:`takead.learner.learning.Learner` on synthetic samples of the preset's shapes (the model a round
 trains), ``--steps`` DAgger steps under ``torch.profiler`` after a warm-up. Every step is cut into
 the parts the learner runs one after the other — batch assembly, the forward pass (each part of the
 model timed by hooks on its modules), the losses, backward, gradient clipping and the optimiser —
@@ -27,8 +27,8 @@ import torch
 from torch.profiler import ProfilerActivity, profile, record_function
 
 from benchmarks.collect import breakdown
-from learner.learner import Learner
 from takead.config import LearnerConfig, ObservationConfig
+from takead.learner.learning import Learner
 from takead.losses import control_kl, trajectory_kl
 from takead.policy.checkpoint import Checkpoint
 from takead.policy.dataset import synthetic_samples, vocab_targets

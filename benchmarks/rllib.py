@@ -31,7 +31,7 @@ import time
 import gymnasium as gym
 import numpy as np
 
-from actors.rollout import RolloutSpec, RolloutWorker, slot_routes
+from takead.actors.rollout import RolloutSpec, RolloutWorker, slot_routes
 from takead.config import RolloutConfig
 from takead.policy.agent import Distributions, policy_config
 from takead.policy.checkpoint import load_checkpoint
@@ -122,7 +122,9 @@ def _store_sink(max_inflight: int):
     if max_inflight not in _SINKS:
         import ray
 
-        from learner.roles import NAMESPACE, STORE_NAME, BoundedSink
+        from takead.run.roles.placement import NAMESPACE
+        from takead.run.roles.rollout_actor import BoundedSink
+        from takead.run.roles.store_actor import STORE_NAME
 
         _SINKS[max_inflight] = BoundedSink(ray.get_actor(STORE_NAME, namespace=NAMESPACE), max_inflight)
     return _SINKS[max_inflight]

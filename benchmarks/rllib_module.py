@@ -59,7 +59,7 @@ class DrivingRLModule(TorchRLModule, ValueFunctionAPI):
 
 class DecisionRLModule(DrivingRLModule):
     """The like-for-like peer's module: our rollout worker's own inference (:class:`PolicyNet` with
-    the checkpoint's policy config, no padding blocks, as :class:`actors.rollout.RolloutWorker`
+    the checkpoint's policy config, no padding blocks, as :class:`takead.actors.rollout.RolloutWorker`
     builds it) over the EnvRunner's envs at once; each env's row of outputs is its action
     (:func:`benchmarks.rllib.pack_decisions`), which :class:`benchmarks.rllib.TakeoverEnv` drives on."""
 

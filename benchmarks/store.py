@@ -21,10 +21,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from actors.rollout import RolloutSpec, RolloutWorker, Segment, slot_routes
 from benchmarks.common import Figure, Section, ratios
-from learner.store import ReplayStore
+from takead.actors.rollout import RolloutSpec, RolloutWorker, Segment, slot_routes
 from takead.config import RolloutConfig
+from takead.learner.store import ReplayStore
 from takead.policy.agent import policy_config
 from takead.policy.checkpoint import load_checkpoint
 from takead.policy.dataset import load_samples

@@ -1,2 +1,3 @@
-"""What stores, learns and drives rounds: the replay store, the DAgger/SimPO learner, the Ray roles,
-the pool control, one collection round, the round loop (ARCHITECTURE.md)."""
+"""Learning (installed as ``takead.learner``): the DAgger/SimPO learner, one round's learner as every
+round sets it up, pre-training, the replay store it reads, and learning offline from a stored
+collection (ARCHITECTURE.md)."""

@@ -4,7 +4,7 @@ What a fleet does with its disengagement logs: the store of a finished collectio
 ``store/``, any round), the demonstrations, and a checkpoint to start from → the learner's round
 (DAgger on the demos and every round up to ``round``, then SimPO on that round, as the config
 switches them) → a new checkpoint, with the learner's metrics in its ``meta``. The same
-:class:`learner.learner.Learner` the round loop runs; its state (optimiser, RNG) is taken from the
+:class:`takead.learner.learning.Learner` the round loop runs; its state (optimiser, RNG) is taken from the
 start checkpoint's directory when it holds one, as a run's next round would.
 """
 
@@ -13,11 +13,11 @@ from __future__ import annotations
 from dataclasses import asdict
 from pathlib import Path
 
-from actors.rollout import rollout_schema
-from learner.services import RoundLearner, learner_threads
-from learner.store import ReplayStore
+from takead.actors.rollout import rollout_schema
 from takead.config import LearnerConfig
 from takead.errors import InputError
+from takead.learner.round_learner import RoundLearner, learner_threads
+from takead.learner.store import ReplayStore
 from takead.policy.checkpoint import load_checkpoint
 
 

@@ -1,10 +1,10 @@
 """The replay store: takeover segments as MCAP shards per round, an index, stats, and the data
-the learner samples (a plain class; :mod:`learner.roles` makes it one Ray actor).
+the learner samples (a plain class; :mod:`takead.run.roles` makes it one Ray actor).
 
 Layout under ``root``::
 
     round-01/shard-0000.mcap ...    samples of round 1 (a new shard every ``shard_samples``; the run's round
-                                    name, :func:`learner.rundir.round_name`; a store from before reads its
+                                    name, :func:`takead.io.round_name`; a store from before reads its
                                     round-001 alike)
     index.jsonl                     one line per segment: stored (shard, samples) or discarded (reason)
 
@@ -36,11 +36,10 @@ from pathlib import Path
 
 import fsspec
 
-from learner.rundir import round_name
 from takead.data import DataError, SampleSchema, SampleWriter, check_file, count_samples, cut_samples
 from takead.data.mcap_io import mcap_files
 from takead.errors import StopError
-from takead.io import atomic_path
+from takead.io import atomic_path, round_name
 from takead.scenarios import split_of_seed
 
 FAULT_ENV = "TAKEAD_STORE_FAULT"
@@ -250,7 +249,7 @@ class ReplayStore:
 
     # -- the actors' side ---------------------------------------------------------------------------
     def add(self, seg) -> dict:
-        """Store a :class:`actors.rollout.Segment` (or index its discard); returns the acknowledgement."""
+        """Store a :class:`takead.actors.rollout.Segment` (or index its discard); returns the acknowledgement."""
         t0 = time.perf_counter()
         rec = SegmentRecord(seg.round, seg.actor, seg.trigger, seg.scenario, seg.seed, seg.index,
                             seg.policy_version, len(seg.samples), discarded=getattr(seg, "discarded", ""),

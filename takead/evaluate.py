@@ -3,7 +3,7 @@
 ``run_route`` is a plain function: one route, one process. ``run_routes`` drives several side by
 side, one step of each at a time, so that a learned policy runs one batched forward pass per step
 for all of them. ``evaluate`` runs many through a worker pool (:mod:`takead.workers`: this process,
-or Ray actors from ``learner.roles.pools``) and returns the same results in the same order whatever
+or Ray actors from ``takead.run.roles.ray_pool.pools``) and returns the same results in the same order whatever
 the pool and the batch: every route is seeded by its own spec and shares no state with another.
 """
 

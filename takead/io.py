@@ -1,4 +1,5 @@
-"""Files appear whole or not at all: every file the system writes goes through :func:`atomic_path`."""
+"""Files appear whole or not at all: every file the system writes goes through :func:`atomic_path`.
+And the one name of a round's directory, in a run and in its replay store."""
 
 from __future__ import annotations
 
@@ -30,3 +31,8 @@ def write_bytes(path: str | Path, data: bytes) -> None:
 def write_json(path: str | Path, doc, indent: int | None = 1) -> None:
     with atomic_path(path) as tmp:
         tmp.write_text(json.dumps(doc, indent=indent, default=str))
+
+
+def round_name(r: int) -> str:
+    """A round's directory name, in the run and in its store (``round-01``)."""
+    return f"round-{r:02d}"

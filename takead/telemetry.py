@@ -29,7 +29,7 @@ class MetricSpec:
 _LATENCY = (0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0)
 
 METRICS: dict[str, MetricSpec] = {m.name: m for m in (
-    # rollout actors (learner/roles.py: RolloutActor)
+    # rollout actors (takead/run/roles/rollout_actor.py: RolloutActor)
     MetricSpec("takead_env_steps", "counter", "env steps driven", ("actor",)),
     MetricSpec("takead_episodes", "counter", "episodes finished", ("actor",)),
     MetricSpec("takead_takeovers", "counter", "takeovers started", ("actor", "trigger")),

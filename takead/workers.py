@@ -2,7 +2,7 @@
 
 A component that runs many independent items (routes to evaluate, demonstrations to record) is
 written against :class:`WorkerPool` and given a :data:`PoolFactory`: :func:`local_pool` runs one
-worker in this process; :class:`learner.roles.RayPool` runs one Ray actor per worker (Ray's
+worker in this process; :class:`takead.run.roles.ray_pool.RayPool` runs one Ray actor per worker (Ray's
 ``ActorPool``). Results come back in completion order; each carries what identifies its item.
 """
 

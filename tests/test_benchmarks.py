@@ -112,8 +112,8 @@ def test_collect_section_compares_like_with_like(tiny_ckpt, ray_local):
 def test_memory_sampler_puts_each_process_in_its_role_and_round(tmp_path, ray_local):
     import ray
 
-    from actors.policies import policy_spec
     from benchmarks.memory import Sampler
+    from takead.actors.policies import policy_spec
     from takead.config import ObservationConfig
     from takead.evaluate import RouteWorker
 
@@ -153,8 +153,8 @@ def test_rllib_env_drives_a_rollout_slots_routes_with_a_flat_observation():
     """The peer's env needs no RLlib: the rollout actor's routes in order, one flat vector per step."""
     import numpy as np
 
-    from actors.rollout import slot_routes
     from benchmarks.rllib import MixEnv
+    from takead.actors.rollout import slot_routes
     from takead.config import RolloutConfig
 
     env = MixEnv({"slot": 3, "round": 1})
@@ -176,8 +176,8 @@ def test_the_like_for_like_peer_env_does_a_rollout_workers_work(tiny_ckpt):
 
     import numpy as np
 
-    from actors.rollout import RolloutSpec, RolloutWorker, slot_routes
     from benchmarks.rllib import TakeoverEnv, pack_decisions, unpack_decision
+    from takead.actors.rollout import RolloutSpec, RolloutWorker, slot_routes
     from takead.config import RolloutConfig
     from takead.policy.agent import PolicyNet, policy_config
     from takead.policy.checkpoint import load_checkpoint

@@ -10,13 +10,13 @@ import pytest
 import torch
 from support import local_metrics_url, scene_messages, wait_for_metrics
 
-from actors.rollout import RolloutSpec, RolloutWorker, Segment, rollout_schema, slot_routes
-from actors.takeover import TakeoverMonitor, discard_reason
-from learner.store import ReplayStore
+from takead.actors.rollout import RolloutSpec, RolloutWorker, Segment, rollout_schema, slot_routes
+from takead.actors.takeover import TakeoverMonitor, discard_reason
 from takead.config import ConfigError, LearnerConfig, PolicyConfig, RolloutConfig, TakeoverConfig
 from takead.control import Control
 from takead.data import DataError, file_metadata, read_samples
 from takead.data.mcap_io import mcap_files
+from takead.learner.store import ReplayStore
 from takead.metrics import Infraction
 from takead.policy.checkpoint import load_checkpoint, weights_blob
 from takead.policy.dataset import load_samples
@@ -129,7 +129,7 @@ def test_rollout_worker_emits_stamped_segments(worker_segments):
 
 
 def test_pre_trigger_and_policy_samples_carry_the_experts_label_at_the_policys_state(tiny_ckpt, monkeypatch):
-    from actors.shadow import ShadowExpert
+    from takead.actors.shadow import ShadowExpert
 
     labels: dict[tuple, list] = {}  # (scenario, seed) -> the shadow expert's bins at each step
     step = ShadowExpert.step
@@ -227,8 +227,8 @@ def test_a_store_killed_between_flush_and_index_stores_the_resent_segment_once(w
     import base64
     from dataclasses import asdict
 
-    from learner.store import FAULT_ENV
     from takead.data import count_samples
+    from takead.learner.store import FAULT_ENV
 
     _, segs, _, ck = worker_segments
     kept = [s for s in segs if not s.discarded][:3]
@@ -377,9 +377,9 @@ def test_store_refuses_a_bad_segment_and_keeps_what_it_has(worker_segments, tmp_
 
 @pytest.mark.ray
 def test_collect_round_on_ray_with_two_actors(ray_local, tiny_ckpt, tmp_path, capsys):
-    from learner.roles import RayServices
-    from learner.status import read_status
     from takead.app.cli import main
+    from takead.run.roles.ray_services import RayServices
+    from takead.run.status import read_status
 
     ck = load_checkpoint(tiny_ckpt)
     services = RayServices(2, 2, 256)
@@ -415,9 +415,10 @@ def test_actors_that_die_as_they_start_stop_the_collection_with_their_cause(ray_
                                                                             monkeypatch):
     """Weights every actor fails to load: a bounded number of replacements, then one error naming
     the cause (before: a new actor every few seconds, for ever)."""
-    import learner.roles as roles
-    from learner.roles import FAILED_STARTS, CollectionError, RayServices
-    from learner.status import read_status
+    import takead.run.roles.ray_collection as roles
+    from takead.run.roles.ray_collection import FAILED_STARTS, CollectionError
+    from takead.run.roles.ray_services import RayServices
+    from takead.run.status import read_status
 
     ck = load_checkpoint(tiny_ckpt)
     packed = roles.pack_checkpoint(ck)
@@ -438,7 +439,7 @@ def test_actors_that_die_as_they_start_stop_the_collection_with_their_cause(ray_
 def _drive_with_monitor(scenario, seed, policy_steer, steps=400):
     """The expert drives (as it would during a takeover it keeps winning); the monitor compares a
     scripted policy's steer with it every step. Returns the monitor's decisions with the expert's steer."""
-    from actors.expert import PLAN_DT, Expert
+    from takead.actors.expert import PLAN_DT, Expert
     from takead.scenarios import RouteSpec, make_env
 
     env = make_env(RouteSpec(scenario, seed, "train")).unwrapped
@@ -478,7 +479,7 @@ def test_a_policy_that_follows_the_expert_never_triggers(scenario):
 def test_back_pressure_bounds_the_segments_in_flight(ray_local):
     import time
 
-    from learner.roles import BoundedSink
+    from takead.run.roles.rollout_actor import BoundedSink
 
     @ray_local.remote(num_cpus=0)
     class SlowStore:
@@ -497,10 +498,10 @@ def test_back_pressure_bounds_the_segments_in_flight(ray_local):
 
 
 def test_dagger_data_is_demos_and_every_round_with_takeover_weights(worker_segments, tmp_path):
-    from actors.recording import demo_schema
-    from learner.learner import dagger_data
-    from learner.store import DaggerSources
+    from takead.actors.recording import demo_schema
     from takead.data import SampleWriter
+    from takead.learner.learning import dagger_data
+    from takead.learner.store import DaggerSources
 
     _, segs, _, ck = worker_segments
     kept = [s for s in segs if not s.discarded]
@@ -610,7 +611,7 @@ def test_the_recorded_choice_is_what_the_policy_chose_at_that_state(tiny_ckpt, m
 def test_two_learners_on_the_same_segments_stored_in_any_order_learn_identical_weights(worker_segments, tmp_path):
     """Rollout samples load in a canonical order (route, step), so learning does not depend on the
     order the actors' segments reached the store in; the rest is deterministic for a seed."""
-    from learner.learner import Learner, dagger_data
+    from takead.learner.learning import Learner, dagger_data
 
     _, segs, _, ck = worker_segments
     kept = [s for s in segs if not s.discarded]
@@ -686,9 +687,9 @@ def test_a_read_only_store_leaves_a_shard_being_written_alone(worker_segments, t
 def test_the_learner_in_this_process_and_on_ray_give_identical_weights(ray_local, worker_segments, tmp_path):
     """``LocalServices`` and ``RayServices`` learn the same round from the same store into
     bit-identical checkpoints (the learner is deterministic; where it runs does not matter)."""
-    from learner.roles import RayServices
-    from learner.services import LocalServices
     from takead.config import LearnerConfig
+    from takead.run.roles.ray_services import RayServices
+    from takead.run.services import LocalServices
 
     _, segs, _, ck = worker_segments
     store = ReplayStore(tmp_path / "store", rollout_schema(ck))

@@ -98,7 +98,7 @@ def test_the_exported_trajectory_log_probs_are_eagers_without_underflow():
 def test_evaluation_drives_the_same_routes_with_either_backend_and_exports_once():
     """``takead eval --policy DIR?backend=onnx``: the policy is built afresh for every route, the
     compiled graph is not (one export per weight version per process); the routes end the same."""
-    from actors.policies import policy_spec
+    from takead.actors.policies import policy_spec
     from takead.evaluate import RouteWorker
     from takead.policy import compiled
     from takead.scenarios import split_routes

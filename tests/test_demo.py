@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from support import scene_messages
 
-from actors.demo import INDEX, collect_demos, load_index
+from takead.actors.demo import INDEX, collect_demos, load_index
 from takead.app.cli import main
 from takead.config import ObservationConfig
 from takead.data import file_metadata, read_dir, read_samples
@@ -63,8 +63,8 @@ def test_noise_injected_demos_carry_the_experts_label_at_the_perturbed_state(tmp
     with a fresh expert gives the same labels, step by step)."""
     from dataclasses import asdict
 
-    from actors.demo import DemoWorker
-    from actors.expert import Expert
+    from takead.actors.demo import DemoWorker
+    from takead.actors.expert import Expert
     from takead.config import NoiseConfig, ObservationConfig
     from takead.scenarios import RouteSpec, make_env
 

@@ -252,9 +252,11 @@ def test_runtime_envs_parse_and_ship_the_code_without_bulk(name):
 
 def test_the_dockerfile_installs_the_packages_pyproject_declares():
     text = (DEPLOY / "Dockerfile").read_text()
-    pkgs = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]["find"]["include"]
-    for pkg in pkgs:
-        assert f"COPY --chown=ray:users {pkg.rstrip('*')} " in text, pkg
+    setup = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    folders = {"takead", *setup["package-dir"].values()}  # the package's own folder and those mapped into it
+    assert {p.split(".")[0] for p in setup["packages"]} == {"takead"} and folders == {"takead", "actors", "learner"}
+    for folder in folders:
+        assert f"COPY --chown=ray:users {folder} /home/ray/takead/{folder}" in text, folder
     assert "pip install --no-cache-dir -c /home/ray/takead/deploy/constraints.txt" in text, "install through the lock"
     base = re.search(r"ARG BASE=rayproject/ray:([\d.]+)-py(\d+)", text)
     assert base and base.group(1) == ray.__version__ and base.group(2) == "311"

@@ -4,11 +4,11 @@ import json
 
 import pytest
 
-from actors.policies import make_policy, policy_spec
-from learner.roles import RayPool
+from takead.actors.policies import make_policy, policy_spec
 from takead.errors import InputError
 from takead.evaluate import ExternalSpec, evaluate, report, run_route
 from takead.metrics import route_record
+from takead.run.roles.ray_pool import RayPool
 from takead.scenarios import RouteSpec, split_routes
 
 
@@ -52,7 +52,7 @@ def test_a_policy_named_by_module_and_factory_runs_on_ray_workers(ray_local):
 
 
 def test_an_installed_packages_policy_is_found_by_its_entry_point(monkeypatch):
-    import actors.policies as policies
+    import takead.actors.policies as policies
 
     class EntryPoint:
         name = "my-idm"

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from actors.takeover import TRIGGERS
+from takead.actors.takeover import TRIGGERS
 from takead.app.catalog import ROWS, TIERS
 from takead.app.cli import main
 from takead.app.experiments import chosen_checkpoint

@@ -6,7 +6,7 @@ from highway_env.road.road import Road, RoadNetwork
 from highway_env.vehicle.kinematics import Vehicle
 from highway_env.vehicle.objects import Obstacle
 
-from actors.expert import Expert
+from takead.actors.expert import Expert
 from takead.control import BRAKE_BINS, STEER_BINS, THROTTLE_BINS, Control, from_bins, from_physical, to_action, to_bins
 from takead.road.traffic import NPCVehicle, StopLine
 from takead.scenarios import make_env
@@ -182,8 +182,8 @@ def test_the_decision_trace_reports_passing_and_giving_way_and_changes_nothing()
     leads to it; the expert drives exactly as without the hook (one route of each kind)."""
     import numpy as np
 
-    from actors.decisions import summary, trace_routes
-    from actors.expert import Expert
+    from takead.actors.decisions import summary, trace_routes
+    from takead.actors.expert import Expert
     from takead.config import ObservationConfig
     from takead.scenarios import make_env, split_routes
 

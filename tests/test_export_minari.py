@@ -10,7 +10,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from actors.recording import demo_schema
+from takead.actors.recording import demo_schema
 from takead.config import ObservationConfig
 from takead.data import SampleWriter, read_samples
 from takead.data.export import column, export_parquet

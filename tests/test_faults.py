@@ -7,13 +7,13 @@ import json
 
 import pytest
 
-from learner.chaos import KILLS, check_run, run_chaos
-from learner.pool import PoolControl
 from takead.errors import InputError
+from takead.run.chaos import KILLS, check_run, run_chaos
+from takead.run.control import PoolControl
 
 
 def test_a_restarted_pool_control_keeps_the_target_it_was_scaled_to(tmp_path, monkeypatch):
-    import learner.pool as pool
+    import takead.run.control as pool
 
     class Gauge:  # no Ray here: the gauges only record
         def set(self, value, tags=None):
@@ -63,7 +63,7 @@ def test_a_run_survives_each_component_killed_in_turn(tmp_path, monkeypatch):
     during the collection, the learner while it trains, then the driver and every process it
     started; ``--resume`` finishes. Nothing stored is lost, nothing is stored twice."""
     monkeypatch.delenv("TAKEAD_METRICS_PORT", raising=False)  # the run's own Ray instance, its own port
-    from learner.store import FAULT_ENV
+    from takead.learner.store import FAULT_ENV
 
     marker = tmp_path / "store-fault-fired"  # and the store killed once between a segment's flush and its index
     monkeypatch.setenv(FAULT_ENV, str(marker))
@@ -84,7 +84,7 @@ def test_a_learner_that_dies_in_a_call_is_started_again_and_its_calls_made_again
     on the new learner (a checkpoint asked after a retried round saves the retried round)."""
     import ray
 
-    from learner import roles
+    from takead.run.roles import learner_actor as roles
 
     log, dying = [], {"checkpoint": 1}  # the first learner dies in its first checkpoint call
 
@@ -121,8 +121,8 @@ def test_a_learner_that_dies_in_a_call_is_started_again_and_its_calls_made_again
 def test_a_stop_raised_in_a_remote_call_prints_as_its_own_one_line():
     """Ray wraps an error raised in an actor (the store's StoreWriteError, seen through a rollout
     actor: wrapped twice); the CLI prints the error itself, not the remote traceback."""
-    from learner.store import StoreWriteError
     from takead.app.cli import _cause
+    from takead.learner.store import StoreWriteError
 
     inner = StoreWriteError("store/round-01/shard-0000.mcap: cannot write (No space left on device); ...")
 

@@ -1,5 +1,5 @@
 """The layering of ARCHITECTURE.md stays true: imports go only downward, there is no import cycle,
-Ray is called (``ray.remote/get/put/wait/kill``) in ``learner/roles.py`` only, and the round loop
+Ray is called (``ray.remote/get/put/wait/kill``) in ``takead/run/roles/`` only, and the round loop
 runs without Ray.
 
 Every ``import`` of every module counts, also those inside functions (a lazy import is still a
@@ -13,27 +13,29 @@ import ast
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-LAYERS = ("core", "actors", "learner", "app")  # bottom to top
-DIRECTORIES = {"takead/app": "app", "takead": "core", "actors": "actors", "learner": "learner"}  # the layer is the directory
-RAY_ROLES = "learner.roles"
+LAYERS = ("core", "actors", "learner", "run", "app")  # bottom to top
+# the layer is the package (actors/ and learner/ are installed as takead.actors and takead.learner)
+PACKAGES = {"takead.app": "app", "takead.run": "run", "takead.learner": "learner", "takead.actors": "actors",
+            "takead": "core"}
+FOLDERS = {"takead": "takead", "actors": "takead.actors", "learner": "takead.learner"}  # folder -> package
+RAY_ROLES = "takead.run.roles"
 RAY_CALLS = ("remote", "get", "put", "wait", "kill")
 
 
 def layer(module: str) -> str:
-    """The layer of ``module``: the first of :data:`DIRECTORIES` its file lies in (``python -m
-    takead``'s ``takead/__main__.py`` is the command too)."""
+    """The layer of ``module``: the first of :data:`PACKAGES` it lies in (``python -m takead``'s
+    ``takead/__main__.py`` is the command too)."""
     if module == "takead.__main__":
         return "app"
-    path = module.replace(".", "/")
-    return next(layer for d, layer in DIRECTORIES.items() if path == d or path.startswith(d + "/"))
+    return next(layer for p, layer in PACKAGES.items() if module == p or module.startswith(p + "."))
 
 
 def sources() -> dict[str, str]:
     out = {}
-    for package in ("takead", "actors", "learner"):
-        for path in sorted((ROOT / package).rglob("*.py")):
-            parts = path.relative_to(ROOT).with_suffix("").parts
-            out[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path.read_text()
+    for folder, package in FOLDERS.items():
+        for path in sorted((ROOT / folder).rglob("*.py")):
+            parts = path.relative_to(ROOT / folder).with_suffix("").parts
+            out[".".join((package, *(parts[:-1] if parts[-1] == "__init__" else parts)))] = path.read_text()
     return out
 
 
@@ -102,7 +104,7 @@ def violations(srcs: dict[str, str]) -> list[str]:
     for m, text in sorted(srcs.items()):
         calls = sorted({n.attr for n in ast.walk(ast.parse(text)) if isinstance(n, ast.Attribute)
                         and n.attr in RAY_CALLS and isinstance(n.value, ast.Name) and n.value.id == "ray"})
-        if calls and m != RAY_ROLES:
+        if calls and m != RAY_ROLES and not m.startswith(RAY_ROLES + "."):
             bad.append(f"{m} calls ray.{'/'.join(calls)} (only {RAY_ROLES} does)")
     return bad
 
@@ -115,22 +117,25 @@ def test_imports_go_only_downward_without_cycles():
 
 def test_the_check_catches_an_upward_import_a_cycle_and_a_stray_ray_remote():
     srcs = sources()
-    srcs["takead.evaluate"] += "\n\ndef _bad():\n    from learner.roles import pools\n"
+    srcs["takead.evaluate"] += "\n\ndef _bad():\n    from takead.run.roles.ray_pool import pools\n"
     srcs["takead.metrics"] += "\nimport takead.evaluate\n"
-    srcs["actors.demo"] += "\nimport ray\nWorker = ray.remote(object)\n"
+    srcs["takead.actors.demo"] += "\nimport ray\nWorker = ray.remote(object)\n"
+    srcs["takead.learner.store"] += "\nfrom takead.run.directory import RunDir\n"
     found = violations(srcs)
-    assert "takead.evaluate (core) imports learner.roles (learner)" in found
+    assert "takead.evaluate (core) imports takead.run.roles.ray_pool (run)" in found
+    assert "takead.learner.store (learner) imports takead.run.directory (run)" in found
     assert any(v.startswith("import cycle:") and "takead.metrics" in v for v in found)
-    assert "actors.demo calls ray.remote (only learner.roles does)" in found
-    srcs["learner.loop"] += "\nimport ray\nray.get(None)\n"
-    assert "learner.loop calls ray.get (only learner.roles does)" in violations(srcs)
+    assert "takead.actors.demo calls ray.remote (only takead.run.roles does)" in found
+    srcs["takead.run.loop"] += "\nimport ray\nray.get(None)\n"
+    assert "takead.run.loop calls ray.get (only takead.run.roles does)" in violations(srcs)
 
 
 def test_the_round_loop_and_its_local_services_import_no_ray():
     import subprocess
     import sys
 
-    code = "import sys, learner.loop, learner.services, learner.rundir; print('ray' in sys.modules)"
+    code = ("import sys, takead.run.loop, takead.run.services, takead.run.directory, takead.learner.round_learner; "
+            "print('ray' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
 

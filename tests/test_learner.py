@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import torch
 
-from learner.learner import Learner
 from takead.config import ConfigError, LearnerConfig, PolicyConfig
+from takead.learner.learning import Learner
 from takead.losses import simpo_loss
 from takead.policy.agent import PolicyNet
 from takead.policy.checkpoint import load_checkpoint
@@ -119,7 +119,7 @@ def _with_kinds(data, rollout: int):
 
 
 def test_mixed_batches_hold_the_rollout_share_and_pass_over_every_demo_once():
-    from learner.learner import mixed_batches
+    from takead.learner.learning import mixed_batches
 
     rng = np.random.default_rng(0)
     demos, rollout = np.arange(0, 200), np.arange(200, 210)
@@ -307,7 +307,7 @@ def test_a_rounds_learning_is_logged_as_one_line_per_stage():
     import json
     from pathlib import Path
 
-    from learner.loop import learning_lines
+    from takead.run.loop import learning_lines
 
     run = Path(__file__).resolve().parents[1] / "results" / "runs" / "t5-both-s0" / "round-01" / "config.json"
     lines = learning_lines(json.loads(run.read_text())["meta"]["losses"])

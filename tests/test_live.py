@@ -11,7 +11,7 @@ import threading
 import aiohttp
 import pytest
 
-from actors.rollout import RolloutSpec, RolloutWorker, slot_routes
+from takead.actors.rollout import RolloutSpec, RolloutWorker, slot_routes
 from takead.config import RolloutConfig
 from takead.errors import InputError
 from takead.policy.checkpoint import load_checkpoint

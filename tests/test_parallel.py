@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 import torch
 
-from learner.learner import Learner
 from takead.config import LearnerConfig, ModelConfig, PretrainConfig
+from takead.learner.learning import Learner
 from takead.losses import control_kl, detection_loss, trajectory_kl
 from takead.policy.checkpoint import load_checkpoint
 from takead.policy.dataset import synthetic_samples, vocab_targets

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from actors import forecast
-from actors.forecast import boxes_overlap, separating_axes
+from takead.actors import forecast
+from takead.actors.forecast import boxes_overlap, separating_axes
 from takead.policy.model import DrivingModel
 
 
@@ -87,8 +87,8 @@ def test_inference_without_heads_and_with_cached_queries_is_bit_identical():
 
 @pytest.mark.parametrize("stage", ["dagger", "simpo"])
 def test_learner_losses_without_the_heads_are_bit_identical(stage, monkeypatch):
-    from learner.learner import Learner
     from takead.config import LearnerConfig, ModelConfig, ObservationConfig
+    from takead.learner.learning import Learner
     from takead.policy.checkpoint import Checkpoint
     from takead.policy.dataset import synthetic_samples
 
@@ -116,7 +116,7 @@ def test_learner_losses_without_the_heads_are_bit_identical(stage, monkeypatch):
 def test_a_rollout_is_bit_identical_with_every_fast_path_off(tiny_ckpt, monkeypatch):
     """Same routes, same policy: the encoded takeover segments and the statistics are identical
     whether the rollout uses the fast paths or the plain ones."""
-    from actors.rollout import RolloutSpec, RolloutWorker, slot_routes
+    from takead.actors.rollout import RolloutSpec, RolloutWorker, slot_routes
     from takead.config import RolloutConfig
     from takead.policy.checkpoint import load_checkpoint
 

@@ -76,7 +76,7 @@ def test_a_checkpoint_with_a_bad_policy_override_is_refused(trained, capsys):
 
 
 def test_inference_is_deterministic(trained):
-    from actors.policies import make_policy
+    from takead.actors.policies import make_policy
     from takead.evaluate import run_route
     from takead.scenarios import RouteSpec
 

@@ -138,8 +138,8 @@ def test_where_takeover_data_falls_short_is_by_type_json():
 def test_takead_pre_against_takead_is_the_runs_paired_interval():
     """The hindsight relabels' effect: `takead+pre` − `takead`, the same ILs, routes and seeds, from
     the chosen rounds' test evaluations of the committed runs."""
-    from learner.rundir import RunDir
     from takead.breakdown import pooled_interval
+    from takead.run.directory import RunDir
 
     runs = RESULTS / "runs"
     pairs = [tuple(json.loads((RunDir(runs / f"{row}-s{s}").chosen_checkpoint() / "eval.json").read_text())
@@ -174,7 +174,7 @@ def test_the_results_summary_is_the_committed_json():
 
 
 def test_the_trigger_study_is_its_coverage_run_and_its_prose_the_json():
-    from actors.takeover import TRIGGERS
+    from takead.actors.takeover import TRIGGERS
     from takead.coverage import report
 
     summary = json.loads((RESULTS / "analysis" / "triggers.json").read_text())

@@ -37,7 +37,7 @@ def crashed_twice_then_resumed(tmp_path_factory):
     """One smoke run (2 rounds) that crashes mid-way through round 1's collection (through the
     collection callback), is resumed in process and crashes again before round 2's learning
     (through the stage hook), then is finished by ``takead run --resume`` in its own process."""
-    from learner.run import RunRequest, run
+    from takead.run.launch import RunRequest, run
 
     out = tmp_path_factory.mktemp("run") / "smoke"
 
@@ -146,7 +146,7 @@ def test_every_round_is_in_tensorboard(crashed_twice_then_resumed):
 def test_wandb_mirrors_the_round_scalars_into_one_run_across_resumes(crashed_twice_then_resumed):
     from support import wandb_offline_history
 
-    from learner.tracking import round_scalars
+    from takead.run.tracker import round_scalars
 
     out = crashed_twice_then_resumed[0]
     history = wandb_offline_history(out)
@@ -162,8 +162,8 @@ def test_wandb_mirrors_the_round_scalars_into_one_run_across_resumes(crashed_twi
 
 
 def test_wandb_project_without_wandb_is_refused_before_the_run(tmp_path, monkeypatch):
-    from learner.run import RunRequest, run
     from takead.errors import InputError
+    from takead.run.launch import RunRequest, run
 
     monkeypatch.setitem(sys.modules, "wandb", None)  # `import wandb` raises ImportError
     with pytest.raises(InputError, match=r"run.wandb_project='p' needs Weights & Biases: pip install 'takead\[wandb\]'"):
@@ -187,8 +187,8 @@ def test_run_refuses_to_overwrite_a_run(crashed_twice_then_resumed):
 
 @pytest.mark.e2e
 def test_resume_adds_rounds_to_a_finished_run_and_refuses_to_drop_them(crashed_twice_then_resumed):
-    from learner.run import RunRequest, run
     from takead.errors import InputError
+    from takead.run.launch import RunRequest, run
 
     out = crashed_twice_then_resumed[0]  # finished: 2 rounds, its chosen round tested (this test runs last)
     with pytest.raises(InputError, match="can add rounds, not drop them"):
@@ -213,8 +213,8 @@ def _started_run(out, preset, overrides=()):
     """A run directory as `takead run` leaves it before its first stage: ``run.json`` only."""
     from dataclasses import asdict
 
-    from learner.run import RunRequest
     from takead.io import write_json
+    from takead.run.launch import RunRequest
 
     req = RunRequest(out=str(out), preset=str(preset), overrides=tuple(overrides))
     out.mkdir(parents=True)
@@ -225,8 +225,8 @@ def _started_run(out, preset, overrides=()):
 
 
 def test_a_resumed_run_keeps_the_config_it_started_with_when_the_preset_changes(tmp_path):
-    from learner.run import RunRequest, resolve
     from takead.errors import InputError
+    from takead.run.launch import RunRequest, resolve
 
     preset = tmp_path / "mine.yaml"
     preset.write_text("learner:\n  dagger_epochs: 3\n")
@@ -242,7 +242,7 @@ def test_a_resumed_run_keeps_the_config_it_started_with_when_the_preset_changes(
 
 
 def test_a_run_started_before_a_config_field_existed_auto_resumes_with_its_default(tmp_path):
-    from learner.run import resolve
+    from takead.run.launch import resolve
 
     preset = tmp_path / "mine.yaml"
     preset.write_text("learner:\n  dagger_epochs: 3\n")
@@ -262,8 +262,8 @@ def test_a_work_directory_moved_whole_still_auto_resumes(tmp_path, monkeypatch):
     cwd's, as it was written."""
     import shutil
 
-    from learner.run import RunRequest, resolve, save_run_json
     from takead.errors import InputError
+    from takead.run.launch import RunRequest, resolve, save_run_json
 
     old, new = tmp_path / "old" / "work", tmp_path / "new" / "work"
     for d in ("demos", "il-s0", "takead-s0"):
@@ -293,12 +293,12 @@ def test_a_work_directory_moved_whole_still_auto_resumes(tmp_path, monkeypatch):
 def test_a_run_takes_round_1_only_from_a_run_that_collected_what_it_would(tmp_path, tiny_ckpt):
     """``collected``: refused without --init, from a run that has not collected, and from one whose
     config differs outside the learner's section (its takeovers would not be this run's)."""
-    from learner.loop import RoundLoop
-    from learner.run import RunRequest, run
-    from learner.rundir import RunDir
-    from learner.services import LocalServices
     from takead.errors import InputError
     from takead.io import write_json
+    from takead.run.directory import RunDir
+    from takead.run.launch import RunRequest, run
+    from takead.run.loop import RoundLoop
+    from takead.run.services import LocalServices
 
     with pytest.raises(InputError, match="give --init"):
         run(RunRequest(str(tmp_path / "x"), "smoke", collected=str(tmp_path / "src")), log=lambda s: None)
@@ -325,9 +325,9 @@ def test_a_run_takes_round_1_only_from_a_run_that_collected_what_it_would(tmp_pa
 def test_a_run_is_another_runs_first_rounds_only_with_the_same_config_init_demos_and_takeovers(tmp_path, tiny_ckpt):
     """``same_rounds``: Table V's variant with the headline's own config reads its rounds instead of
     learning them again; any other config, init, demos, data source, or an unfinished round is not."""
-    from learner.run import RunRequest
     from takead.app.experiments import same_rounds
     from takead.io import write_json
+    from takead.run.launch import RunRequest
 
     src = tmp_path / "src"
     _started_run(src, "smoke", ["learner.seed=3"])
@@ -371,8 +371,8 @@ def test_ctrl_c_ends_a_run_with_one_line_saying_how_to_resume(tmp_path):
 
 
 def test_a_run_refuses_bad_scenarios_and_a_directory_of_other_files_before_any_stage(tmp_path):
-    from learner.run import RunRequest, run
     from takead.errors import InputError
+    from takead.run.launch import RunRequest, run
 
     with pytest.raises(InputError, match=r"rollout.scenarios = \('nosuch',\): unknown scenario type\(s\) \['nosuch'\]"):
         run(RunRequest(str(tmp_path / "a"), "smoke", ("rollout.scenarios=[nosuch]",)), log=lambda s: None, local=True)
@@ -386,7 +386,7 @@ def test_a_run_refuses_bad_scenarios_and_a_directory_of_other_files_before_any_s
 
 
 def test_collect_refuses_unknown_scenarios_before_starting_an_actor():
-    from actors.rollout import RolloutSpec
+    from takead.actors.rollout import RolloutSpec
     from takead.config import RolloutConfig
     from takead.errors import InputError
 

@@ -7,7 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from learner.rundir import FORMAT_VERSION, RunDir, migrate, preset_stages, round_name, stage_keys
+from takead.io import round_name
+from takead.run.directory import FORMAT_VERSION, RunDir, migrate, preset_stages, stage_keys
 
 ROOT = Path(__file__).resolve().parents[1]
 OLD_RUN = ROOT / "results" / "runs" / "default-run"  # committed before run.json had a format_version
@@ -15,7 +16,7 @@ OLD_RUN = ROOT / "results" / "runs" / "default-run"  # committed before run.json
 
 def _stages_resume_runs(out: Path) -> list[str]:
     """The stages ``takead run --resume out`` would run, from the config it resolves."""
-    from learner.run import RunRequest, resolve
+    from takead.run.launch import RunRequest, resolve
 
     request, preset, resumed = resolve(RunRequest(str(out)), True, False, log=lambda s: None)
     assert resumed
@@ -65,7 +66,7 @@ def test_each_format_migrates_to_the_newest(tmp_path, monkeypatch):
 def test_a_written_run_json_has_the_format_and_paths_relative_to_the_run(tmp_path):
     from dataclasses import asdict
 
-    from learner.run import RunRequest
+    from takead.run.launch import RunRequest
 
     req = RunRequest(str(tmp_path / "run"), "smoke", demos=str(tmp_path / "demos"))
     (tmp_path / "run").mkdir()

@@ -34,8 +34,8 @@ def test_splits_are_disjoint_and_first_n_spread_over_types():
 def test_the_validation_split_is_disjoint_from_every_other_seed_range():
     import itertools
 
-    from actors.demo import demo_routes
-    from actors.rollout import slot_routes
+    from takead.actors.demo import demo_routes
+    from takead.actors.rollout import slot_routes
     from takead.config import ConfigError, RolloutConfig
 
     val = split_routes("val")

@@ -6,9 +6,9 @@ import json
 import numpy as np
 import pytest
 
-from actors.expert import Expert
-from actors.rules import RuleCheck
-from actors.takeover import TRIGGERS, TakeoverMonitor, enabled, firing
+from takead.actors.expert import Expert
+from takead.actors.rules import RuleCheck
+from takead.actors.takeover import TRIGGERS, TakeoverMonitor, enabled, firing
 from takead.app.cli import main
 from takead.config import ConfigError, TakeoverConfig
 from takead.control import PLAN_DT, Control

@@ -10,7 +10,7 @@ one core).
 
 import numpy as np
 
-from actors.decisions import trace_routes
+from takead.actors.decisions import trace_routes
 from takead.config import ObservationConfig
 from takead.scenarios import split_routes
 

@@ -41,13 +41,9 @@ from pathlib import Path
 
 import torch
 
-from actors.demo import collect_demos, load_index
-from actors.policies import policy_spec
-from actors.render import render_gif
-from learner.offline import learn_offline
-from learner.roles import pools
-from learner.run import RunRequest, run
-from learner.rundir import RunDir, differs, same_path
+from takead.actors.demo import collect_demos, load_index
+from takead.actors.policies import policy_spec
+from takead.actors.render import render_gif
 from takead.app import simpo_arms as arms
 from takead.app.catalog import (
     ARMS_ROW,
@@ -69,11 +65,15 @@ from takead.app.paper import ablate, paper_post_overrides
 from takead.errors import InputError
 from takead.evaluate import ExternalSpec, evaluate, evaluate_to_file, report
 from takead.io import atomic_path, write_json
+from takead.learner.offline import learn_offline
 from takead.policy import checkpoint_policy
 from takead.policy.checkpoint import load_checkpoint
 from takead.policy.dataset import load_samples
 from takead.policy.train import pretrain_checkpoint, validate
 from takead.presets import load_preset
+from takead.run.directory import RunDir, differs, same_path
+from takead.run.launch import RunRequest, run
+from takead.run.roles.ray_pool import pools
 from takead.scenarios import RouteSpec, split_routes
 
 
@@ -154,8 +154,8 @@ def probe(ckpt: Path, out: Path, takeover, expert, workers: int = 2, routes: int
     """``ckpt`` driven on the probe routes with the expert in shadow (``takeover``'s triggers take
     over; every trigger also evaluated on its own): ``out`` holds the summary, the takeovers per km
     and each trigger's starts per km (no per-route records: they are large). ``routes``: the first N only."""
-    from actors.shadow import shadowed_checkpoint
-    from actors.takeover import TRIGGERS, enabled
+    from takead.actors.shadow import shadowed_checkpoint
+    from takead.actors.takeover import TRIGGERS, enabled
     from takead.coverage import coverage
     from takead.policy import PolicySpec
     from takead.scenarios import probe_routes
@@ -193,7 +193,7 @@ def chosen_checkpoint(run_dir: Path) -> Path:
 def same_rounds(request: RunRequest, other: Path, rounds: int) -> bool:
     """Whether ``request``'s first ``rounds`` rounds are those the run in ``other`` has finished:
     the same config (but for ``run.rounds`` / ``run.test_chosen``), init and demos, and round 1's
-    takeovers taken from ``other`` (``learner.run.RunRequest.collected``). Then the rounds need not be learned
+    takeovers taken from ``other`` (``takead.run.launch.RunRequest.collected``). Then the rounds need not be learned
     again: a Table V variant that is the headline run's own first round reads that round."""
     theirs = RunDir(other)
     if not theirs.exists() or not (theirs.path / RunDir.PROGRESS).is_file() or request.init is None:

@@ -42,7 +42,7 @@ def perturbed(ckpt_dir: str | Path, out: Path, scale: float, seed: int) -> Path:
 def noise_floor(ckpt_dir: str, specs: list, out: str | Path, copies: int = 5, scale: float = 1e-6,
                 workers: int = 1, pools: PoolFactory = local_pool, split: str = "val", log=print) -> dict:
     """Evaluate ``ckpt_dir`` and ``copies`` perturbed copies of it on ``specs``; ``out/floor.json``."""
-    from actors.policies import policy_spec
+    from takead.actors.policies import policy_spec
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -24,16 +24,17 @@ from pathlib import Path
 
 import numpy as np
 
-from actors.takeover import TRIGGERS, enabled
-from learner.rundir import RunDir, round_name
-from learner.store import LABEL_KINDS
+from takead.actors.takeover import TRIGGERS, enabled
 from takead.app import simpo_arms as arms
 from takead.app.catalog import ORACLE_ROW, PAPER_ROW, REFERENCE_ROW, ROWS, SIMPO_REJECTED, SIMPO_ROW, TIMES, ZERO_SHOT
 from takead.app.experiments import ExperimentConfig, chosen_checkpoint, read_json, strategy_run
 from takead.app.headline import SUMMARY, SUMMARY_ROWS, fill
 from takead.breakdown import pooled_interval
 from takead.errors import InputError
+from takead.io import round_name
+from takead.learner.store import LABEL_KINDS
 from takead.metrics import ABILITIES
+from takead.run.directory import RunDir
 
 COLS = [("DS", "ds"), ("SR (%)", "sr"), ("Efficiency", "efficiency"), ("Comfort", "comfort")]
 VARIANTS = tuple(ROWS)  # run directories {row}-s{seed}: the post-optimised rows, named by their data

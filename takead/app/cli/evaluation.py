@@ -42,10 +42,10 @@ def _specs(args):
 
 
 def cmd_eval(args) -> int:
-    from actors.policies import policy_spec
-    from learner.roles import pools
+    from takead.actors.policies import policy_spec
     from takead.evaluate import evaluate, report
     from takead.io import write_json
+    from takead.run.roles.ray_pool import pools
 
     policy = policy_spec(args.policy)
     specs = _specs(args)
@@ -79,7 +79,7 @@ def cmd_eval(args) -> int:
 
 def _live(policy, args):
     """``--live-view PORT``: the policy wrapped to stream every step to Foxglove (this process only)."""
-    from actors.live import LivePolicy, LiveView
+    from takead.actors.live import LivePolicy, LiveView
     from takead.policy import PolicySpec
 
     if args.workers != 1:
@@ -127,7 +127,7 @@ def cmd_breakdown(args) -> int:
 def cmd_triggers(args) -> int:
     from dataclasses import asdict
 
-    from actors.takeover import TRIGGERS, enabled
+    from takead.actors.takeover import TRIGGERS, enabled
     from takead.coverage import report
     from takead.io import write_json
     from takead.presets import load_preset
@@ -171,10 +171,10 @@ def _coverage_run(args, preset) -> dict:
     """Drive the routes with the policy, every trigger evaluated at every step (ShadowedPolicy's coverage)."""
     from dataclasses import asdict
 
-    from actors.shadow import shadowed_checkpoint
-    from learner.roles import pools
+    from takead.actors.shadow import shadowed_checkpoint
     from takead.evaluate import evaluate, evaluate_to_file, report
     from takead.policy import PolicySpec, is_checkpoint
+    from takead.run.roles.ray_pool import pools
 
     if not is_checkpoint(args.policy):
         raise UsageError(f"--policy {args.policy!r} is not a checkpoint directory")
@@ -188,9 +188,9 @@ def _coverage_run(args, preset) -> dict:
 
 
 def cmd_noise_floor(args) -> int:
-    from learner.roles import pools
     from takead.app.noise import markdown, noise_floor
     from takead.policy import is_checkpoint
+    from takead.run.roles.ray_pool import pools
 
     if not is_checkpoint(args.policy):
         raise UsageError(f"--policy {args.policy!r} is not a checkpoint directory")
@@ -214,7 +214,7 @@ def cmd_scenarios(args) -> int:
 
 
 def cmd_render(args) -> int:
-    from actors.render import render_gif
+    from takead.actors.render import render_gif
     from takead.evaluate import ExternalSpec
     from takead.metrics import route_score
     from takead.scenarios import RouteSpec, check_scenario
@@ -235,9 +235,9 @@ def cmd_render(args) -> int:
 
 
 def cmd_ablate_policy(args) -> int:
-    from learner.roles import pools
     from takead.app.paper import ablate
     from takead.io import write_json
+    from takead.run.roles.ray_pool import pools
 
     specs = _specs(args)
     output_file("--json", args.json)

@@ -18,8 +18,8 @@ from takead.io import write_json
 
 
 def cmd_run(args) -> int:
-    from learner.run import RunRequest, run
-    from learner.rundir import RunDir
+    from takead.run.directory import RunDir
+    from takead.run.launch import RunRequest, run
 
     out = args.resume or args.out
     if not out:
@@ -58,11 +58,11 @@ def _live_view(args) -> None:
 
 
 def cmd_collect(args) -> int:
-    from actors.rollout import RolloutSpec
-    from learner.roles import collect
+    from takead.actors.rollout import RolloutSpec
     from takead.policy.agent import policy_config
     from takead.policy.checkpoint import load_checkpoint
     from takead.presets import load_preset
+    from takead.run.roles.ray_services import collect
     from takead.runtime import init_ray
 
     _live_view(args)
@@ -87,11 +87,11 @@ def cmd_collect(args) -> int:
 def cmd_status(args) -> int:
     from rich.console import Console
 
-    from learner.rundir import RunDir
-    from learner.status import read_status
+    from takead.run.directory import RunDir
+    from takead.run.status import read_status
 
     if args.address:
-        from learner.roles import live_figures
+        from takead.run.roles.control_actor import live_figures
         from takead.runtime import init_ray
 
         init_ray(address=args.address)
@@ -132,7 +132,7 @@ def cmd_status(args) -> int:
 
 
 def cmd_learn(args) -> int:
-    from learner.offline import learn_offline
+    from takead.learner.offline import learn_offline
     from takead.presets import load_preset
 
     preset = load_preset(args.preset, args.set)
@@ -147,7 +147,7 @@ def cmd_learn(args) -> int:
 
 
 def cmd_scale(args) -> int:
-    from learner.roles import scale
+    from takead.run.roles.control_actor import scale
     from takead.runtime import init_ray
 
     if args.actors < 1:
@@ -159,7 +159,7 @@ def cmd_scale(args) -> int:
 
 def cmd_chaos(args: argparse.Namespace) -> int:
     """takead run with each component SIGKILLed in turn; the invariants after (exit 1 if one broke)."""
-    from learner.chaos import run_chaos
+    from takead.run.chaos import run_chaos
 
     run_args = args.run_args[1:] if args.run_args[:1] == ["--"] else args.run_args
     kills = [k.strip() for k in args.kill.split(",") if k.strip()]

@@ -14,8 +14,8 @@ def record_demos(out: str, samples: int, workers: int, quiet: bool, split: str =
                  expert=None, noise=None) -> tuple[list, int]:
     """``collect_demos`` behind the demo progress bar; returns every route and the samples ``out``
     held before (it resumes)."""
-    from actors.demo import collect_demos
-    from learner.roles import pools
+    from takead.actors.demo import collect_demos
+    from takead.run.roles.ray_pool import pools
 
     with views.demo_progress(out, samples, quiet) as bar:
         results = collect_demos(out, samples, workers, split, scene=scene, progress=bar, pools=pools(workers),

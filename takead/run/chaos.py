@@ -12,7 +12,7 @@ instance, or the cluster ``RAY_ADDRESS`` names), and SIGKILLs, in turn, while th
   machine); then ``takead run --resume OUT`` finishes the run.
 
 With ``TAKEAD_STORE_FAULT=MARKER`` in the environment, the store also kills itself once, right
-after a segment's samples are flushed and before its index line (:func:`learner.store.fault_point`):
+after a segment's samples are flushed and before its index line (:func:`takead.learner.store.fault_point`):
 the window a SIGKILL from outside rarely hits.
 
 Each component is found by its Ray process title (``ray::StoreActor`` ...) among the run's
@@ -37,9 +37,9 @@ from pathlib import Path
 
 import psutil
 
-from learner.rundir import eval_name
 from takead.data import read_samples
 from takead.errors import InputError
+from takead.run.directory import eval_name
 
 KILLS = ("rollout", "store", "control", "learner", "driver")
 TITLES = {"rollout": "ray::RolloutActor", "store": "ray::StoreActor", "control": "ray::PoolControl",

@@ -1,13 +1,13 @@
 """The round loop's services, behind small protocols, and their composition in one process.
 
-:class:`learner.loop.RoundLoop` asks a :class:`Services` for everything that is not bookkeeping:
+:class:`takead.run.loop.RoundLoop` asks a :class:`Services` for everything that is not bookkeeping:
 worker pools (evaluation, demonstrations), pre-training, the replay store, one round's
 collection and one round's learner. Two compositions implement it:
 
 * :class:`LocalServices` (here): the plain classes in this process — the store a
-  :class:`~learner.store.ReplayStore`, rollout workers driving in turn, the learner a
+  :class:`~takead.learner.store.ReplayStore`, rollout workers driving in turn, the learner a
   :class:`RoundLearner`; ``takead run --local``, and the loop's tests;
-* :class:`learner.roles.RayServices`: the same classes as Ray actors and tasks (the only place that
+* :class:`takead.run.roles.ray_services.RayServices`: the same classes as Ray actors and tasks (the only place that
   calls ``ray.get/put/remote/kill``).
 
 Both give the same files: a round's checkpoint depends on the stored data, the config and the seed,
@@ -18,32 +18,24 @@ not on where the learner ran (the learner is deterministic:
 from __future__ import annotations
 
 import os
-import sys
 from collections.abc import Callable, Iterator
 from contextlib import AbstractContextManager, contextmanager
-from functools import partial
 from pathlib import Path
 from typing import Protocol
 
-import torch
-from torch.utils.tensorboard import SummaryWriter
-
-from actors.rollout import RolloutSpec
-from learner.collect import LocalCollection
-from learner.learner import Learner
-from learner.status import CollectStatus
-from learner.store import DaggerSources, ReplayStore
+from takead.actors.rollout import RolloutSpec
 from takead.config import LearnerConfig, ModelConfig, PretrainConfig
 from takead.data import SampleSchema
+from takead.learner.round_learner import RoundLearner, learner_threads, pretrain
+from takead.learner.store import DaggerSources, ReplayStore
 from takead.policy.checkpoint import Checkpoint
-from takead.policy.parallel import layout
-from takead.policy.train import pretrain_checkpoint, resolve_device
-from takead.progress import progress_lines
+from takead.run.collection import LocalCollection
+from takead.run.status import CollectStatus
 from takead.workers import PoolFactory, local_pool
 
 
 class Store(Protocol):
-    """The replay store as the loop uses it (:class:`learner.store.ReplayStore`'s methods)."""
+    """The replay store as the loop uses it (:class:`takead.learner.store.ReplayStore`'s methods)."""
 
     def figures(self) -> dict: ...
     def dagger_sources(self, round_: int) -> DaggerSources: ...
@@ -81,58 +73,6 @@ class Services(Protocol):
 
     def close(self) -> None:
         """Stop what the services started (the store, the pool's control)."""
-
-
-def learner_threads(cfg: LearnerConfig) -> int:
-    """Torch threads of a learner in this process: ``cfg.threads``, else one per CPU."""
-    return cfg.threads or os.cpu_count() or 1
-
-
-class RoundLearner:
-    """A :class:`~learner.learner.Learner` set up as every round's is: ``threads`` torch threads
-    (or that many processes of one thread each: ``learner.processes``),
-    deterministic algorithms (with the fixed sample order: bit-reproducible), TensorBoard if asked,
-    the optimiser/RNG state of ``state_dir`` if given; it checkpoints with ``ckpt``'s observation
-    and driving configs."""
-
-    def __init__(self, ckpt: Checkpoint, cfg: LearnerConfig, threads: int, tensorboard: str | None = None,
-                 state_dir: str | None = None, progress: Callable | None = None):
-        self.processes, self.threads = layout(cfg.processes, threads, resolve_device(cfg.device))
-        torch.set_num_threads(self.threads)
-        torch.use_deterministic_algorithms(True)
-        self.ckpt, self.progress = ckpt, progress
-        self.writer = None
-        if tensorboard:
-            self.writer = SummaryWriter(tensorboard)
-        self.learner = Learner(ckpt, cfg, self.writer, self.processes)
-        if state_dir:
-            self.learner.load_state(state_dir)
-
-    def train_round(self, dagger_sources: DaggerSources, simpo_sources: list[str]) -> dict:
-        out = self.learner.train_round(dagger_sources, simpo_sources, self.progress)
-        for m in out.values():
-            if "samples_per_s" in m:
-                m["threads"], m["processes"] = self.threads, self.processes
-        return out
-
-    def checkpoint(self, directory: str, meta: dict) -> int:
-        """Publish the next version and save it (weights + optimiser/RNG state) to ``directory``."""
-        return self.learner.checkpoint(directory, self.ckpt.observation, self.ckpt.policy, meta)
-
-    def close(self) -> None:
-        self.learner.close()
-        if self.writer is not None:
-            self.writer.close()
-
-
-def pretrain(demo_dir: str, ckpt_dir: str, tensorboard: str, model: ModelConfig, cfg: PretrainConfig, policy: dict,
-             threads: int, meta: dict | None) -> dict:
-    """Imitation pre-training with ``threads`` torch threads (the round-0 checkpoint ``ckpt_dir``)."""
-
-    torch.set_num_threads(threads)
-    log = partial(print, file=sys.stderr, flush=True)  # progress on stderr, as every stage's (results: stdout)
-    return pretrain_checkpoint(demo_dir, ckpt_dir, model, cfg, policy, tensorboard, progress_lines(log), log=log,
-                               meta=meta)
 
 
 class LocalServices:

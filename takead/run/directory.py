@@ -29,17 +29,12 @@ from pathlib import Path
 
 from takead.config import from_dict
 from takead.errors import InputError
-from takead.io import write_json
+from takead.io import round_name, write_json
 from takead.presets import Preset
 
 FORMAT_VERSION = 2
 PATHS = ("demos", "init", "collected")
 """The request's paths, kept in ``run.json`` relative to the run directory."""
-
-
-def round_name(r: int) -> str:
-    """A round's directory name, in the run and in its store (``round-01``)."""
-    return f"round-{r:02d}"
 
 
 def eval_name(split: str) -> str:

@@ -11,9 +11,9 @@ round is chosen there (``chosen.json``), and only that round is evaluated on the
 on the scenario types the previous round scored below it on (the paper's DS < 60).
 
 The loop does bookkeeping only: it names stages, reads and writes the run directory
-(:class:`learner.rundir.RunDir`), and asks its :class:`learner.services.Services` for the work —
-in this process (:class:`~learner.services.LocalServices`) or on Ray
-(:class:`learner.roles.RayServices`). It imports no Ray.
+(:class:`takead.run.directory.RunDir`), and asks its :class:`takead.run.services.Services` for the work —
+in this process (:class:`~takead.run.services.LocalServices`) or on Ray
+(:class:`takead.run.roles.ray_services.RayServices`). It imports no Ray.
 """
 
 from __future__ import annotations
@@ -24,12 +24,8 @@ from collections.abc import Callable
 from dataclasses import asdict, replace
 from pathlib import Path
 
-from actors.demo import collect_demos
-from actors.rollout import RolloutSpec, rollout_schema
-from learner.rundir import Progress, RunDir, as_json, differs, eval_name, preset_stages
-from learner.services import Services
-from learner.status import CollectStatus
-from learner.tracking import RoundTracker
+from takead.actors.demo import collect_demos
+from takead.actors.rollout import RolloutSpec, rollout_schema
 from takead.errors import InputError
 from takead.evaluate import evaluate_to_file
 from takead.io import write_json
@@ -37,6 +33,10 @@ from takead.policy import checkpoint_policy
 from takead.policy.agent import policy_config
 from takead.policy.checkpoint import load_checkpoint
 from takead.presets import Preset
+from takead.run.directory import Progress, RunDir, as_json, differs, eval_name, preset_stages
+from takead.run.services import Services
+from takead.run.status import CollectStatus
+from takead.run.tracker import RoundTracker
 from takead.scenarios import split_routes
 
 COLLECTION_FREE = ("learner.", "run.rounds:", "run.test_chosen:")
@@ -53,7 +53,7 @@ def weak_types(eval_doc: dict, below: float) -> list[str]:
 
 class RoundLoop:
     """The stages of one run, each a method; :meth:`run` calls them through the run's
-    :class:`~learner.rundir.Progress`.
+    :class:`~takead.run.directory.Progress`.
 
     ``init``: start from this checkpoint instead of pre-training; ``demos``: the demonstration
     directory (default ``RUN_DIR/demos``); ``collected``: take round 1's collection from this run;
@@ -87,7 +87,7 @@ class RoundLoop:
         return self.prog.rounds
 
     def stage(self, key: str) -> Callable[[], None]:
-        """The method that does stage ``key`` of :func:`~learner.rundir.stage_keys`."""
+        """The method that does stage ``key`` of :func:`~takead.run.directory.stage_keys`."""
         if "/" not in key:
             return {"demos": self.demos, "pretrain": self.pretrain, "test": self.test_chosen}[key]
         r, what = int(key.split("/")[0][1:]), key.split("/")[1]

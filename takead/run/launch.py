@@ -7,7 +7,7 @@ only once its output is durable (demo shards, checkpoint directory, store index)
 collection continues to the round's target without re-collecting what the store already holds.
 ``--resume RUN_DIR --rounds N`` adds rounds to a run, finished or not (the round to test is then
 chosen again over all of them). This module decides what a request continues (:func:`resolve`)
-and composes the loop (:func:`run`); :mod:`learner.loop` runs it.
+and composes the loop (:func:`run`); :mod:`takead.run.loop` runs it.
 """
 
 from __future__ import annotations
@@ -15,15 +15,15 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 
-from learner.loop import RoundLoop
-from learner.roles import RayServices
-from learner.rundir import RunDir, as_json, changed, same_path
-from learner.services import LocalServices, Services
-from learner.status import CollectStatus
-from learner.tracking import require_wandb
 from takead.errors import InputError
 from takead.policy.checkpoint import read_config
 from takead.presets import Preset, load_preset
+from takead.run.directory import RunDir, as_json, changed, same_path
+from takead.run.loop import RoundLoop
+from takead.run.roles.ray_services import RayServices
+from takead.run.services import LocalServices, Services
+from takead.run.status import CollectStatus
+from takead.run.tracker import require_wandb
 from takead.scenarios import check_scenarios
 
 
@@ -132,7 +132,7 @@ def run(request: RunRequest, resume: bool = False, auto_resume: bool = False, lo
     """Run (or continue) the rounds of ``request``; returns the per-round results.
 
     ``local``: every service in this process (no Ray); ``on_status`` gets each collection's
-    :class:`learner.status.CollectStatus` as it changes; ``before_stage`` is called with each
+    :class:`takead.run.status.CollectStatus` as it changes; ``before_stage`` is called with each
     stage's key before it runs (a test seam: raising there is a crash at that stage)."""
     request, preset, resume = resolve(request, resume, auto_resume, log)
     if request.collected and not request.init:

@@ -1,6 +1,6 @@
 """The learner: DAgger on the aggregated data, then SimPO on the round's takeovers (paper §III-B).
 
-A plain class (:mod:`learner.roles` may place it on a GPU as a Ray actor). Each round:
+A plain class (:mod:`takead.run.roles` may place it on a GPU as a Ray actor). Each round:
 
 * **DAgger**: KL of both branches to the expert on demos ∪ every takeover round so far (optionally
   bin-balanced as in pre-training, with per-kind weights and a fixed rollout share per batch);
@@ -27,9 +27,9 @@ import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
 
-from learner.store import DaggerSources
 from takead.config import LearnerConfig
 from takead.io import atomic_path, write_json
+from takead.learner.store import DaggerSources
 from takead.losses import control_kl, simpo_loss, trajectory_kl
 from takead.policy.checkpoint import Checkpoint, save_checkpoint, weights_blob
 from takead.policy.dataset import KINDS, SampleTensors, balance_weights, load_samples, vocab_targets

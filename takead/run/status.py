@@ -10,12 +10,12 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from learner.rundir import RunDir
 from takead.errors import InputError
 from takead.io import write_json
+from takead.run.directory import RunDir
 
 if TYPE_CHECKING:  # only the annotation: the status is read where no actor runs
-    from actors.rollout import RolloutStats
+    from takead.actors.rollout import RolloutStats
 
 STATUS = RunDir.STATUS  # the run directory names its files
 
@@ -82,7 +82,7 @@ def read_status(run_dir: str | Path) -> dict:
 
 
 def refresh(status: CollectStatus, figures: dict) -> None:
-    """Take the store's ``figures`` (:meth:`learner.store.ReplayStore.figures`) into ``status``."""
+    """Take the store's ``figures`` (:meth:`takead.learner.store.ReplayStore.figures`) into ``status``."""
     status.store = {k: v for k, v in figures.items() if k != "stats"}
     status.store["round"] = figures["stats"].get(status.round, {})
     status.stored = status.store["round"].get("samples", 0)

@@ -1,9 +1,9 @@
 """One round of collection: rollout workers drive until the store holds N samples of the round.
 
-Its live figures are a :class:`learner.status.CollectStatus`, refreshed after every chunk (a few hundred env
+Its live figures are a :class:`takead.run.status.CollectStatus`, refreshed after every chunk (a few hundred env
 steps) and written to ``RUN_DIR/collect-status.json`` (what ``takead status RUN_DIR`` prints).
 :class:`LocalCollection` drives the workers in turn in this process;
-:class:`learner.roles.Collection` drives Ray actors side by side, following the pool's control
+:class:`takead.run.roles.ray_collection.Collection` drives Ray actors side by side, following the pool's control
 (``takead scale``).
 """
 
@@ -13,10 +13,10 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from actors.rollout import RolloutSpec, RolloutWorker, slot_routes
-from learner.status import CollectStatus, actor_figures, refresh, write_status
+from takead.actors.rollout import RolloutSpec, RolloutWorker, slot_routes
 from takead.errors import InputError
 from takead.policy.checkpoint import Checkpoint
+from takead.run.status import CollectStatus, actor_figures, refresh, write_status
 
 
 class LocalCollection:

@@ -5,7 +5,7 @@ actors asked for and the live collection figures. The collecting driver reads th
 every chunk and starts or retires actors to meet it; it also asks the autoscaler for exactly the
 resources of that many actors (``ray.autoscaler.sdk.request_resources``), so that scaling up brings
 nodes and scaling down lets idle ones go (after the cluster's idle timeout). A plain class:
-:mod:`learner.roles` runs it as that actor and asks it from anywhere in the cluster.
+:mod:`takead.run.roles` runs it as that actor and asks it from anywhere in the cluster.
 """
 
 from __future__ import annotations

@@ -1,0 +1,72 @@
+"""One round's learner as every round sets it up, and imitation pre-training: what the run
+system's services start (in this process, or as Ray actors and tasks)."""
+
+from __future__ import annotations
+
+import os
+import sys
+from collections.abc import Callable
+from functools import partial
+
+import torch
+from torch.utils.tensorboard import SummaryWriter
+
+from takead.config import LearnerConfig, ModelConfig, PretrainConfig
+from takead.learner.learning import Learner
+from takead.learner.store import DaggerSources
+from takead.policy.checkpoint import Checkpoint
+from takead.policy.parallel import layout
+from takead.policy.train import pretrain_checkpoint, resolve_device
+from takead.progress import progress_lines
+
+
+def learner_threads(cfg: LearnerConfig) -> int:
+    """Torch threads of a learner in this process: ``cfg.threads``, else one per CPU."""
+    return cfg.threads or os.cpu_count() or 1
+
+
+class RoundLearner:
+    """A :class:`~takead.learner.learning.Learner` set up as every round's is: ``threads`` torch threads
+    (or that many processes of one thread each: ``learner.processes``),
+    deterministic algorithms (with the fixed sample order: bit-reproducible), TensorBoard if asked,
+    the optimiser/RNG state of ``state_dir`` if given; it checkpoints with ``ckpt``'s observation
+    and driving configs."""
+
+    def __init__(self, ckpt: Checkpoint, cfg: LearnerConfig, threads: int, tensorboard: str | None = None,
+                 state_dir: str | None = None, progress: Callable | None = None):
+        self.processes, self.threads = layout(cfg.processes, threads, resolve_device(cfg.device))
+        torch.set_num_threads(self.threads)
+        torch.use_deterministic_algorithms(True)
+        self.ckpt, self.progress = ckpt, progress
+        self.writer = None
+        if tensorboard:
+            self.writer = SummaryWriter(tensorboard)
+        self.learner = Learner(ckpt, cfg, self.writer, self.processes)
+        if state_dir:
+            self.learner.load_state(state_dir)
+
+    def train_round(self, dagger_sources: DaggerSources, simpo_sources: list[str]) -> dict:
+        out = self.learner.train_round(dagger_sources, simpo_sources, self.progress)
+        for m in out.values():
+            if "samples_per_s" in m:
+                m["threads"], m["processes"] = self.threads, self.processes
+        return out
+
+    def checkpoint(self, directory: str, meta: dict) -> int:
+        """Publish the next version and save it (weights + optimiser/RNG state) to ``directory``."""
+        return self.learner.checkpoint(directory, self.ckpt.observation, self.ckpt.policy, meta)
+
+    def close(self) -> None:
+        self.learner.close()
+        if self.writer is not None:
+            self.writer.close()
+
+
+def pretrain(demo_dir: str, ckpt_dir: str, tensorboard: str, model: ModelConfig, cfg: PretrainConfig, policy: dict,
+             threads: int, meta: dict | None) -> dict:
+    """Imitation pre-training with ``threads`` torch threads (the round-0 checkpoint ``ckpt_dir``)."""
+
+    torch.set_num_threads(threads)
+    log = partial(print, file=sys.stderr, flush=True)  # progress on stderr, as every stage's (results: stdout)
+    return pretrain_checkpoint(demo_dir, ckpt_dir, model, cfg, policy, tensorboard, progress_lines(log), log=log,
+                               meta=meta)
