@@ -3,7 +3,7 @@
 Every step the policy drives, the monitor compares it with the expert running in shadow mode.
 The paper's triggers: the expert forecasts that the policy's plan collides (``collision_risk``),
 or the policy's steer differs from the expert's by more than ``steer_threshold`` (both in the
-normalised steer unit of :mod:`takead.control`). Optional, not in the paper (DESIGN.md §9):
+normalised steer unit of :mod:`takead.control`). Optional, not in the paper (the trigger study: results/analysis/triggers.md):
 
 * disagreement with the expert — the policy's chosen plan leaves the expert's plan sideways by more
   than ``plan_threshold`` m within ``plan_horizon`` s (``plan``); the two plans ask for speeds more

@@ -29,9 +29,9 @@ from torch.profiler import ProfilerActivity, profile, record_function
 from benchmarks.collect import breakdown
 from takead.config import LearnerConfig, ObservationConfig
 from takead.learner.learning import Learner
-from takead.losses import control_kl, trajectory_kl
 from takead.policy.checkpoint import Checkpoint
 from takead.policy.dataset import synthetic_samples, vocab_targets
+from takead.policy.losses import control_kl, trajectory_kl
 from takead.policy.model import DrivingModel
 from takead.policy.vocab import Vocabulary
 from takead.presets import load_preset

@@ -15,7 +15,7 @@ observation as our rollout actors, without their per-env control layer, shadow e
 The like-for-like peer (``takeover``) does all of a rollout actor's work inside RLlib: the module
 (:class:`benchmarks.rllib_module.DecisionRLModule`) runs our inference (:class:`PolicyNet`, batched over the
 EnvRunner's envs) and hands each env its row of the outputs packed into one vector
-(:func:`pack_decisions`); the env (:class:`TakeoverEnv`) runs a rollout worker's own per-env step on it
+(:func:`benchmarks.rllib_decisions.pack_decisions`); the env (:class:`TakeoverEnv`) runs a rollout worker's own per-env step on it
 (:meth:`RolloutWorker.step_env`: driver, shadow expert, takeover monitor with its risk query,
 recording, segments sent to the store actor with the same bound on segments in flight).
 
@@ -31,9 +31,10 @@ import time
 import gymnasium as gym
 import numpy as np
 
+from benchmarks.rllib_decisions import decision_size, unpack_decision
 from takead.actors.rollout import RolloutSpec, RolloutWorker, slot_routes
 from takead.config import RolloutConfig
-from takead.policy.agent import Distributions, policy_config
+from takead.policy.agent import policy_config
 from takead.policy.checkpoint import load_checkpoint
 from takead.scenarios import make_env
 
@@ -89,32 +90,6 @@ class MixEnv(gym.Env):
         return gym.spaces.flatten(self._space, obs), float(reward), terminated, truncated, {}
 
 
-def decision_size(vocab: int, points: int) -> int:
-    """Length of one env's packed policy outputs (:func:`pack_decisions`)."""
-    return vocab + 5 + 2 + 9 + 1 + 3 + 2 * points
-
-
-def pack_decisions(dist: Distributions) -> np.ndarray:
-    """A batch's policy outputs as one float32 row per env: the trajectory, throttle, brake and
-    steer distributions, the chosen vocabulary entry, the chosen bins, the chosen plan. Lossless:
-    the probabilities and plans are float32 already, the indices small whole numbers."""
-    b = len(dist.traj_index)
-    return np.concatenate([dist.traj_probs, dist.throttle_probs, dist.brake_probs, dist.steer_probs,
-                           dist.traj_index.reshape(b, 1), dist.bins, dist.plans.reshape(b, -1)],
-                          axis=1).astype(np.float32)
-
-
-def unpack_decision(row: np.ndarray, vocab: int, points: int) -> Distributions:
-    """One env's packed outputs back as a batch of one (the inverse of :func:`pack_decisions`)."""
-    row = np.asarray(row, dtype=np.float32)
-    if row.shape != (decision_size(vocab, points),):
-        raise ValueError(f"unpack_decision: expected {decision_size(vocab, points)} values, got shape {row.shape}")
-    cut = np.cumsum([vocab, 5, 2, 9, 1, 3])
-    traj, thr, brk, steer, idx, bins, plan = np.split(row[None], cut, axis=1)
-    return Distributions(traj, thr, brk, steer, idx[:, 0].astype(np.int64), bins.astype(np.int64),
-                         plan.reshape(1, points, 2))
-
-
 _SINKS: dict[int, object] = {}  # per process: one sink to the store actor, as a rollout actor has one
 
 
@@ -132,7 +107,7 @@ def _store_sink(max_inflight: int):
 
 class TakeoverEnv(gym.Env):
     """One env of the like-for-like peer: a rollout worker of one env whose policy outputs come in
-    as the action (one :func:`pack_decisions` row, computed by the EnvRunner's module) and whose
+    as the action (one :func:`benchmarks.rllib_decisions.pack_decisions` row, computed by the EnvRunner's module) and whose
     step is the rollout actor's own (:meth:`RolloutWorker.step_env`). Episodes follow a rollout
     slot's training routes, the sub-envs of one EnvRunner drawing from one sequence.
 

@@ -11,7 +11,7 @@ from ray.rllib.core.columns import Columns
 from ray.rllib.core.rl_module.apis import ValueFunctionAPI
 from ray.rllib.core.rl_module.torch import TorchRLModule
 
-from benchmarks.rllib import pack_decisions
+from benchmarks.rllib_decisions import pack_decisions
 from takead.control import BRAKE_BINS, STEER_BINS, THROTTLE_BINS
 from takead.policy.agent import PolicyNet, policy_config
 from takead.policy.checkpoint import load_checkpoint
@@ -61,7 +61,7 @@ class DecisionRLModule(DrivingRLModule):
     """The like-for-like peer's module: our rollout worker's own inference (:class:`PolicyNet` with
     the checkpoint's policy config, no padding blocks, as :class:`takead.actors.rollout.RolloutWorker`
     builds it) over the EnvRunner's envs at once; each env's row of outputs is its action
-    (:func:`benchmarks.rllib.pack_decisions`), which :class:`benchmarks.rllib.TakeoverEnv` drives on."""
+    (:func:`benchmarks.rllib_decisions.pack_decisions`), which :class:`benchmarks.rllib.TakeoverEnv` drives on."""
 
     def setup(self):
         super().setup()

@@ -34,8 +34,11 @@ def learn_offline(init: str, store: str, round_: int, cfg: LearnerConfig, out: s
         raise InputError(f"{store}: no shards of round {round_} (rounds there: {sorted(replay.stats())})")
     learner = RoundLearner(ckpt, cfg, learner_threads(cfg), state_dir=init if (Path(init) / "learner.json").is_file()
                            else None, progress=progress)
-    losses = learner.train_round(replay.dagger_sources(round_), replay.simpo_sources(round_))
-    meta = {"round": round_, "offline": {"init": str(init), "store": str(store), "demos": demos},
-            "learner": asdict(cfg), "losses": losses, "store": replay.stats()}
-    learner.checkpoint(out, meta)
+    try:
+        losses = learner.train_round(replay.dagger_sources(round_), replay.simpo_sources(round_))
+        meta = {"round": round_, "offline": {"init": str(init), "store": str(store), "demos": demos},
+                "learner": asdict(cfg), "losses": losses, "store": replay.stats()}
+        learner.checkpoint(out, meta)
+    finally:
+        learner.close()  # its gradient processes (learner.processes > 1) and TensorBoard writer
     return losses

@@ -275,10 +275,24 @@ class RolloutConfig:
 
 
 @dataclass(frozen=True)
-class TrainingRoute:
-    """How a training step is computed, shared by pre-training and the learner: neither changes
-    what is learned beyond float rounding."""
+class TrainingConfig:
+    """The fields pre-training and the learner share: the batch and the optimiser step's shape, the
+    seed, where it runs. ``processes``, ``split_queries``, ``device`` and ``threads`` change how a
+    step is computed, not what is learned (beyond float rounding)."""
 
+    batch_size: AtLeastOne = 64
+    weight_decay: NonNegative = 0.0
+    """AdamW's decoupled weight decay."""
+    grad_clip: NonNegative = 1.0
+    """Max global gradient norm (0 = off)."""
+    target_temperature: Positive = 1.0
+    """τ of the trajectory target softmax(−d²/τ) [m²]."""
+    seed: Count = 0
+    device: Annotated[str, DEVICE] = "auto"
+    """``auto`` (a GPU when present, else CPU), ``cpu``, ``cuda``, ``cuda:1`` ..."""
+    threads: Count = 0
+    """Torch threads on the CPU (0 = one per CPU of the node it runs on). Training is
+    bit-reproducible for the same data, config, seed and thread and process counts."""
     processes: Count = 1
     """Data-parallel training processes on the CPU (:mod:`takead.policy.parallel`): each batch split
     across them, one torch thread each, the gradient summed; the same step up to float rounding.
@@ -293,7 +307,7 @@ class TrainingRoute:
 
 
 @dataclass(frozen=True)
-class LearnerConfig(TrainingRoute):
+class LearnerConfig(TrainingConfig):
     """Post-optimisation per round (paper defaults; the presets tune them)."""
 
     dagger: bool = True
@@ -358,15 +372,6 @@ class LearnerConfig(TrainingRoute):
     lr_schedule: Annotated[str, OneOf("cosine", "constant")] = "cosine"
     """Within each stage: ``cosine`` anneals from ``dagger_lr`` / ``simpo_lr`` to 0 (the paper's
     "initial learning rates", read as its pre-training's cosine annealing); ``constant`` keeps them."""
-    batch_size: AtLeastOne = 64
-    target_temperature: Positive = 1.0
-    weight_decay: NonNegative = 0.0
-    grad_clip: NonNegative = 1.0
-    device: Annotated[str, DEVICE] = "auto"
-    seed: Count = 0
-    threads: Count = 0
-    """Torch threads of the learner on the CPU (0 = one per CPU of its node). Learning is
-    bit-reproducible for the same stored samples, config, seed and thread and process counts."""
 
     def __post_init__(self) -> None:
         validate(self)
@@ -584,7 +589,7 @@ class DemoConfig:
 
 
 @dataclass(frozen=True)
-class PretrainConfig(TrainingRoute):
+class PretrainConfig(TrainingConfig):
     """Three-stage imitation pre-training."""
 
     perception_epochs: Count = 8
@@ -597,22 +602,13 @@ class PretrainConfig(TrainingRoute):
     lr: Positive = 2e-4
     """Initial learning rate of every stage's cosine schedule."""
     weight_decay: NonNegative = 0.01
-    grad_clip: NonNegative = 1.0
-    """Max global gradient norm (0 = off)."""
     aux_weight: NonNegative = 1.0
     """Weight of the earlier stages' losses in the later stages."""
-    target_temperature: Positive = 1.0
-    """τ of the trajectory target softmax(−d²/τ) [m²]."""
     balance: NonNegative = 0.5
     """Weight each sample by the frequency of its expert bins to the power −balance in the branch
     losses (0 = off): braking is 3 % of the demos, steering 16 %."""
     val_fraction: Annotated[float, Range(ge=0, lt=1)] = 0.1
     """Share of demo routes held out for validation."""
-    seed: Count = 0
-    device: Annotated[str, DEVICE] = "auto"
-    """``auto`` (a GPU when present, else CPU), ``cpu``, ``cuda``, ``cuda:1`` ..."""
-    threads: Count = 0
-    """torch CPU threads (0 = torch's default)."""
 
     def __post_init__(self) -> None:
         validate(self)

@@ -1,4 +1,4 @@
-"""Which takeover triggers are worth their expert labels (DESIGN.md §9), from a coverage run.
+"""Which takeover triggers are worth their expert labels (results/analysis/triggers.md), from a coverage run.
 
 A coverage run (``takead triggers``) lets the policy drive every route with the expert in shadow
 and records, per route, the steps each trigger fires on — every trigger evaluated on its own at

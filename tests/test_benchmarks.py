@@ -176,7 +176,8 @@ def test_the_like_for_like_peer_env_does_a_rollout_workers_work(tiny_ckpt):
 
     import numpy as np
 
-    from benchmarks.rllib import TakeoverEnv, pack_decisions, unpack_decision
+    from benchmarks.rllib import TakeoverEnv
+    from benchmarks.rllib_decisions import pack_decisions, unpack_decision
     from takead.actors.rollout import RolloutSpec, RolloutWorker, slot_routes
     from takead.config import RolloutConfig
     from takead.policy.agent import PolicyNet, policy_config
@@ -274,7 +275,8 @@ def test_rllib_module_runs_our_model_on_the_flat_observation():
     # the like-for-like peer's module: a rollout worker's own inference, each env's outputs packed as its action
     from dataclasses import replace
 
-    from benchmarks.rllib import TakeoverEnv, pack_decisions
+    from benchmarks.rllib import TakeoverEnv
+    from benchmarks.rllib_decisions import pack_decisions
     from benchmarks.rllib_module import DecisionRLModule
     from takead.policy.agent import policy_config
 

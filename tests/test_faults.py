@@ -121,7 +121,7 @@ def test_a_learner_that_dies_in_a_call_is_started_again_and_its_calls_made_again
 def test_a_stop_raised_in_a_remote_call_prints_as_its_own_one_line():
     """Ray wraps an error raised in an actor (the store's StoreWriteError, seen through a rollout
     actor: wrapped twice); the CLI prints the error itself, not the remote traceback."""
-    from takead.app.cli import _cause
+    from takead.errors import cause_line, root_cause
     from takead.learner.store import StoreWriteError
 
     inner = StoreWriteError("store/round-01/shard-0000.mcap: cannot write (No space left on device); ...")
@@ -131,4 +131,8 @@ def test_a_stop_raised_in_a_remote_call_prints_as_its_own_one_line():
             super().__init__("Traceback (most recent call last):\n  ...")
             self.cause = cause
 
-    assert _cause(Wrapped(Wrapped(inner))) is inner and _cause(inner) is inner
+    assert root_cause(Wrapped(Wrapped(inner))) is inner and root_cause(inner) is inner
+    died = RuntimeError("The actor died because of an error raised in its creation task\nTraceback (most recent call last):\n"
+                        "  File \"rollout.py\", line 3\nCheckpointError: model.safetensors: truncated\n")
+    assert cause_line(died) == "CheckpointError: model.safetensors: truncated"  # the line naming the error
+    assert cause_line(Wrapped(inner)) == str(inner)

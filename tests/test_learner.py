@@ -6,9 +6,9 @@ import torch
 
 from takead.config import ConfigError, LearnerConfig, PolicyConfig
 from takead.learner.learning import Learner
-from takead.losses import simpo_loss
 from takead.policy.agent import PolicyNet
 from takead.policy.checkpoint import load_checkpoint
+from takead.policy.losses import simpo_loss
 
 
 def test_simpo_is_exactly_zero_when_the_expert_is_already_the_argmax():

@@ -10,10 +10,10 @@ from torch.nn import functional as F
 
 from takead.config import ConfigError, ModelConfig, ObservationConfig, PolicyConfig
 from takead.control import BRAKE_BINS, STEER_BINS, THROTTLE_BINS, Control
-from takead.losses import control_kl, detection_loss, kl, prediction_loss, trajectory_kl
 from takead.policy.agent import Distributions, Driver, PolicyNet, has_leader
 from takead.policy.checkpoint import Checkpoint, CheckpointError, load_checkpoint, save_checkpoint
 from takead.policy.dataset import _check_finite, vocab_targets
+from takead.policy.losses import control_kl, detection_loss, kl, prediction_loss, trajectory_kl
 from takead.policy.model import DrivingModel, control_log_probs, trajectory_log_probs
 from takead.policy.tracking import TrajectoryFollower, ensemble
 from takead.policy.vocab import Vocabulary

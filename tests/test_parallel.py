@@ -13,9 +13,9 @@ import torch
 
 from takead.config import LearnerConfig, ModelConfig, PretrainConfig
 from takead.learner.learning import Learner
-from takead.losses import control_kl, detection_loss, trajectory_kl
 from takead.policy.checkpoint import load_checkpoint
 from takead.policy.dataset import synthetic_samples, vocab_targets
+from takead.policy.losses import control_kl, detection_loss, trajectory_kl
 from takead.policy.model import DrivingModel
 from takead.policy.parallel import LocalGradients, ParallelGradients, gradients, layout
 from takead.policy.train import pretrain

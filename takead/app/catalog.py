@@ -24,13 +24,12 @@ SAME_AS = "t5-same-as.json"  # Table V variants that are another run's first rou
 # Table I/II's reference rows: the rule-based baseline, the privileged expert, and the expert through
 # the policy's control bins (what the bins can drive)
 BASELINES = ("idm", "expert", "expert-binned")
-TIERS = {  # DESIGN.md §8: what a row's expert labels are
+TIERS = {  # what a row's expert labels are (ARCHITECTURE.md's glossary: takeover segment, pre-trigger window, policy sample)
     "takeover": ("takeover.pre_window=0", "takeover.record_policy=false"),        # the segments the expert drove
     "takeover+pre": ("takeover.pre_window=2.0", "takeover.record_policy=false"),  # + hindsight relabels before each trigger
     "every-state": ("takeover.pre_window=2.0", "takeover.record_policy=true"),    # + every policy state: an oracle
 }
-TAKEAD_RECIPE: tuple[str, ...] = ()  # the takeover-only learner recipe chosen on val (filled in by issue 37's screening)
-# The trigger set chosen on val from the trigger study (results/analysis/triggers.md; DESIGN.md §9): the
+# The trigger set chosen on val from the trigger study (results/analysis/triggers.md): the
 # default preset's (the collision forecast, the stall) and the rule triggers, which need no model of the
 # expert's intent (a fleet could run them too)
 RULE_TRIGGERS: tuple[str, ...] = tuple(f"takeover.{t}_trigger=true" for t in (
@@ -40,9 +39,9 @@ ORACLE_ROW = "dagger-all"
 # Table I/II's post-optimised rows, each run as {row}-s{S} from il-s{S}: its ``--set`` overrides on
 # the preset (the paper's row: ``takead.app.paper.paper_post_overrides``, whatever the preset's defaults are)
 ROWS: dict[str, tuple[str, ...]] = {
-    "takead": (*TIERS["takeover"], *TAKEAD_RECIPE),
-    "takead+pre": (*TIERS["takeover+pre"], *TAKEAD_RECIPE),
-    "takead-rules": (*TIERS["takeover"], *TAKEAD_RECIPE, *RULE_TRIGGERS),  # takeover segments, more triggers
+    "takead": TIERS["takeover"],
+    "takead+pre": TIERS["takeover+pre"],
+    "takead-rules": (*TIERS["takeover"], *RULE_TRIGGERS),  # takeover segments, more triggers
     ORACLE_ROW: TIERS["every-state"],
     PAPER_ROW: (),
 }

@@ -8,7 +8,7 @@ experiment continues where it stopped and a finished one is skipped:
     eval-{idm,expert,expert-binned}.json          baselines on the test split
     il-s{S}/          imitation checkpoint of seed S (+ eval.json, l2.json)
     {row}-s{S}/       ``takead run`` from il-s{S} for each row of ``ROWS``, named by the data its expert
-                      labels came from (``TIERS``; DESIGN.md §8): every round evaluated on val
+                      labels came from (``TIERS``; ARCHITECTURE.md's glossary): every round evaluated on val
                       (round-RR/eval-val.json), the round chosen there evaluated once on test
                       (chosen.json, and that round's eval.json)
     t5-{variant}-s{S}/  Table V: post-optimisation variants from il-s{S} (``strategy_rounds`` rounds,

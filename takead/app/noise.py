@@ -1,5 +1,5 @@
-"""The evaluation's noise floor (DESIGN.md §10): how far closed-loop DS moves when a checkpoint's
-weights move by a negligible amount.
+"""The evaluation's noise floor (printed beside every screen in results/README.md): how far
+closed-loop DS moves when a checkpoint's weights move by a negligible amount.
 
 Each copy multiplies every weight by ``1 + scale · ε`` (ε standard normal, its own seed per copy);
 the copies and the checkpoint itself are evaluated on the same routes. The spread of their DS —

@@ -19,9 +19,9 @@ import torch
 from torch.utils.tensorboard import SummaryWriter
 
 from takead.config import ModelConfig, ObservationConfig, PretrainConfig
-from takead.losses import control_kl, detection_loss, prediction_loss, trajectory_kl
 from takead.policy.checkpoint import Checkpoint, save_checkpoint
 from takead.policy.dataset import Batch, SampleTensors, balance_weights, load_samples, vocab_targets
+from takead.policy.losses import control_kl, detection_loss, prediction_loss, trajectory_kl
 from takead.policy.model import DrivingModel, ModelOutput, trajectory_log_probs
 from takead.policy.parallel import LocalGradients, ParallelGradients, gradients, layout
 from takead.policy.vocab import Vocabulary

@@ -1,4 +1,4 @@
-# paper: the paper's settings, where they carry over (DESIGN.md section 5), at the paper's scale.
+# paper: the paper's settings, where they carry over (each deviation: results/README.md#deviations-from-the-paper), at the paper's scale.
 # 3 stages of 8, 3, 3 epochs, cosine LR from 2e-4; the paper's k = 4096 vocabulary is scaled to our data (1024).
 demos:
   samples: 100000

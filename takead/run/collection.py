@@ -16,7 +16,7 @@ from pathlib import Path
 from takead.actors.rollout import RolloutSpec, RolloutWorker, slot_routes
 from takead.errors import InputError
 from takead.policy.checkpoint import Checkpoint
-from takead.run.status import CollectStatus, actor_figures, refresh, write_status
+from takead.run.status import CollectStatus, actor_figures, publish, refresh
 
 
 class LocalCollection:
@@ -34,9 +34,7 @@ class LocalCollection:
         self.status = CollectStatus(round_, samples, before, stored=before, pool_target=actors)
 
     def publish(self) -> None:
-        write_status(self.run_dir, self.status)
-        if self.on_update:
-            self.on_update(self.status)
+        publish(self.run_dir, self.status, self.on_update)
 
     def run(self) -> CollectStatus:
         status, r = self.status, self.status.round

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -72,6 +73,14 @@ class CollectStatus:
 
 def write_status(run_dir: str | Path, status: CollectStatus) -> None:
     write_json(Path(run_dir) / STATUS, status.to_json())
+
+
+def publish(run_dir: str | Path, status: CollectStatus, on_update: Callable[[CollectStatus], None] | None) -> None:
+    """A collection's status after a chunk: written for ``takead status``, then handed to the
+    caller's callback (a progress bar; a test's injected failure)."""
+    write_status(run_dir, status)
+    if on_update:
+        on_update(status)
 
 
 def read_status(run_dir: str | Path) -> dict:

@@ -16,7 +16,7 @@ import warnings
 from takead import __version__
 from takead.app.cli import configs, data, evaluation, experiment, rounds, training
 from takead.app.cli.common import Interrupted
-from takead.errors import InputError, StopError
+from takead.errors import InputError, StopError, root_cause
 from takead.runtime import plain_worker_lines
 
 GROUPS = (evaluation, training, data, rounds, experiment, configs)
@@ -80,14 +80,6 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _cause(exc: BaseException) -> BaseException:
-    """The error itself where Ray wrapped it (a ``RayTaskError`` of a remote one, maybe twice:
-    raised in a store call made by a rollout actor), whose text is a remote traceback."""
-    while isinstance(getattr(exc, "cause", None), BaseException):
-        exc = exc.cause
-    return exc
-
-
 def main(argv: list[str] | None = None) -> int:
     warnings.filterwarnings("ignore", category=DeprecationWarning)
     warnings.filterwarnings("ignore", message=".*env.unwrapped.*")
@@ -99,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"takead {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except StopError as exc:
-        print(f"takead {args.command}: stopped: {_cause(exc)}", file=sys.stderr)
+        print(f"takead {args.command}: stopped: {root_cause(exc)}", file=sys.stderr)
         return 1
     except Interrupted as exc:  # Ctrl-C: one line saying how to go on, not a traceback
         print(f"takead {args.command}: interrupted; {exc}", file=sys.stderr)

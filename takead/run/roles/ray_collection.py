@@ -11,11 +11,11 @@ from pathlib import Path
 import ray
 
 from takead.actors.rollout import RolloutSpec
-from takead.errors import StopError
+from takead.errors import StopError, cause_line
 from takead.policy.checkpoint import Checkpoint, pack_checkpoint
 from takead.run.roles.control_actor import request_rollout_resources
 from takead.run.roles.rollout_actor import rollout_resources, start_rollout_actor
-from takead.run.status import CollectStatus, refresh, write_status
+from takead.run.status import CollectStatus, publish, refresh
 
 FAILED_STARTS = 3
 
@@ -26,13 +26,6 @@ setting) fails every replacement too, and the round would never end."""
 
 class CollectionError(StopError):
     """A collection that cannot go on (every rollout actor it starts dies before it drives)."""
-
-
-def _cause(exc: BaseException) -> str:
-    """The last line of the error an actor died of (its creation task's exception, as Ray reports it)."""
-    lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
-    named = [line for line in lines if ("Error" in line or "Exception" in line) and ":" in line]
-    return (named or lines or [type(exc).__name__])[-1][:500]
 
 
 class Collection:
@@ -91,10 +84,8 @@ class Collection:
         return target
 
     def publish(self) -> None:
-        write_status(self.run_dir, self.status)
-        self.control.report.remote(self.status.to_json())
-        if self.on_update:
-            self.on_update(self.status)
+        self.control.report.remote(self.status.to_json())  # what `takead status --address` asks the cluster
+        publish(self.run_dir, self.status, self.on_update)
 
     def run(self) -> CollectStatus:
         status = self.status
@@ -131,7 +122,7 @@ class Collection:
             if self.failed_starts >= FAILED_STARTS:
                 self.publish()
                 raise CollectionError(f"round {self.round}: {FAILED_STARTS} rollout actors in a row died before their "
-                                      f"first chunk ({name} the last); the collection stops. Cause: {_cause(exc)}") from None
+                                      f"first chunk ({name} the last); the collection stops. Cause: {cause_line(exc)}") from None
             self.resize()
             return
         self.failed_starts = 0
