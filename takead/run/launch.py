@@ -128,10 +128,12 @@ def services_for(preset: Preset, local: bool) -> Services:
 
 def run(request: RunRequest, resume: bool = False, auto_resume: bool = False, log: Callable[[str], None] = print,
         on_status: Callable[[CollectStatus], None] | None = None,
-        before_stage: Callable[[str], None] | None = None, local: bool = False) -> list[dict]:
+        before_stage: Callable[[str], None] | None = None, local: bool = False,
+        services: Services | None = None) -> list[dict]:
     """Run (or continue) the rounds of ``request``; returns the per-round results.
 
-    ``local``: every service in this process (no Ray); ``on_status`` gets each collection's
+    ``local``: every service in this process (no Ray); ``services``: these instead (the tests'
+    :class:`takead.run.fakes.FakeServices`); ``on_status`` gets each collection's
     :class:`takead.run.status.CollectStatus` as it changes; ``before_stage`` is called with each
     stage's key before it runs (a test seam: raising there is a crash at that stage)."""
     request, preset, resume = resolve(request, resume, auto_resume, log)
@@ -157,6 +159,6 @@ def run(request: RunRequest, resume: bool = False, auto_resume: bool = False, lo
             prog.done = [k for k in prog.done if k != "test"]  # the round to test is chosen again
             prog.save()  # durable before any stage runs: a crash now must not keep the old choice
         save_run_json(request, preset)
-    loop = RoundLoop(services_for(preset, local), rundir, preset, prog, log, on_status, request.init, request.demos,
+    loop = RoundLoop(services or services_for(preset, local), rundir, preset, prog, log, on_status, request.init, request.demos,
                      request.collected, {"preset": request.preset, "overrides": list(request.overrides)})
     return loop.run()

@@ -24,12 +24,9 @@ from collections.abc import Callable
 from dataclasses import asdict, replace
 from pathlib import Path
 
-from takead.actors.demo import collect_demos
 from takead.actors.rollout import RolloutSpec, rollout_schema
 from takead.errors import InputError
-from takead.evaluate import evaluate_to_file
 from takead.io import write_json
-from takead.policy import checkpoint_policy
 from takead.policy.agent import policy_config
 from takead.policy.checkpoint import load_checkpoint
 from takead.presets import Preset
@@ -109,9 +106,7 @@ class RoundLoop:
         return self.first if r == 1 else self.dir.round(r - 1)
 
     def demos(self) -> None:
-        p = self.preset
-        collect_demos(self.demo_dir, p.demos.samples, p.run.actors, scene=p.demos.scene,
-                      pools=self.services.pools(p.run.actors), expert=p.expert, noise=p.demos.noise)
+        self.services.demos(self.demo_dir, self.preset.demos, self.preset.run.actors, self.preset.expert)
 
     def pretrain(self) -> None:
         p = self.preset
@@ -130,8 +125,7 @@ class RoundLoop:
         same = doc is not None and doc.get("split") == split and \
             [(x["scenario"], x["seed"]) for x in doc.get("routes", [])] == [(s.scenario, s.seed) for s in specs]
         if not same:
-            doc = evaluate_to_file(checkpoint_policy(str(ckpt_dir)), specs, old, run.eval_workers,
-                                   self.services.pools(run.eval_workers), {"split": split})
+            doc = self.services.evaluate(str(ckpt_dir), specs, old, run.eval_workers, {"split": split})
         return {"round": r, **{k: v for k, v in doc.items() if k != "routes"}, **extra}
 
     def record(self, r: int, ckpt_dir: Path, extra: dict) -> None:

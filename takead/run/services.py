@@ -23,14 +23,18 @@ from contextlib import AbstractContextManager, contextmanager
 from pathlib import Path
 from typing import Protocol
 
+from takead.actors.demo import collect_demos
 from takead.actors.rollout import RolloutSpec
-from takead.config import LearnerConfig, ModelConfig, PretrainConfig
+from takead.config import DemoConfig, ExpertConfig, LearnerConfig, ModelConfig, PretrainConfig
 from takead.data import SampleSchema
+from takead.evaluate import evaluate_to_file
 from takead.learner.round_learner import RoundLearner, learner_threads, pretrain
 from takead.learner.store import DaggerSources, ReplayStore
+from takead.policy import checkpoint_policy
 from takead.policy.checkpoint import Checkpoint
 from takead.run.collection import LocalCollection
 from takead.run.status import CollectStatus
+from takead.scenarios import RouteSpec
 from takead.workers import PoolFactory, local_pool
 
 
@@ -55,6 +59,13 @@ class Services(Protocol):
     def pools(self, workers: int) -> PoolFactory:
         """The pool factory for ``workers`` workers (evaluation routes, demonstrations)."""
 
+    def demos(self, out: str, cfg: DemoConfig, workers: int, expert: ExpertConfig) -> None:
+        """Expert demonstrations into ``out`` until it holds ``cfg.samples`` samples."""
+
+    def evaluate(self, checkpoint: str, specs: list[RouteSpec], path: Path, workers: int, extra: dict) -> dict:
+        """Drive ``checkpoint`` on ``specs``; the report (``takead eval``'s JSON, ``extra`` added),
+        also written to ``path``."""
+
     def pretrain(self, demo_dir: str, ckpt_dir: str, tensorboard: str, model: ModelConfig, cfg: PretrainConfig,
                  policy: dict, meta: dict) -> dict:
         """Imitation pre-training into the round-0 checkpoint ``ckpt_dir``; its report."""
@@ -75,7 +86,22 @@ class Services(Protocol):
         """Stop what the services started (the store, the pool's control)."""
 
 
-class LocalServices:
+class SimulatorWork:
+    """Demonstrations and evaluations on the services' own worker pools (:meth:`pools`): the same
+    in this process and on Ray."""
+
+    def pools(self, workers: int) -> PoolFactory:
+        raise NotImplementedError
+
+    def demos(self, out: str, cfg: DemoConfig, workers: int, expert: ExpertConfig) -> None:
+        collect_demos(out, cfg.samples, workers, scene=cfg.scene, pools=self.pools(workers), expert=expert,
+                      noise=cfg.noise)
+
+    def evaluate(self, checkpoint: str, specs: list[RouteSpec], path: Path, workers: int, extra: dict) -> dict:
+        return evaluate_to_file(checkpoint_policy(checkpoint), specs, path, workers, self.pools(workers), extra)
+
+
+class LocalServices(SimulatorWork):
     """Every service in this process: ``actors`` rollout workers drive in turn, one chunk each."""
 
     def __init__(self, actors: int = 1):

@@ -21,6 +21,7 @@ from takead.run.roles.ray_collection import Collection
 from takead.run.roles.ray_pool import pools
 from takead.run.roles.rollout_actor import rollout_resources
 from takead.run.roles.store_actor import start_store
+from takead.run.services import SimulatorWork
 from takead.run.status import CollectStatus
 from takead.runtime import init_ray
 from takead.workers import PoolFactory
@@ -37,7 +38,7 @@ class Remote:
         return lambda *args: ray.get(method.remote(*args))
 
 
-class RayServices:
+class RayServices(SimulatorWork):
     """The round loop's services (:class:`takead.run.services.Services`) as Ray actors and tasks on a
     local instance of ``cpus`` CPUs or the cluster ``RAY_ADDRESS`` names: the named store and pool
     control on the driver's node, ``actors`` rollout actors (the control's target, ``takead
