@@ -86,3 +86,28 @@ def test_no_run_is_no_standing_and_a_clear_error(tmp_path):
         RunDir(tmp_path).config()
     with pytest.raises(InputError, match="chosen.json: missing"):
         RunDir(tmp_path).chosen_checkpoint()
+
+
+def test_a_config_change_is_a_field_path_matched_by_field_or_section_not_by_text():
+    from takead.run.directory import Change, changed
+
+    found = changed({"learner": {"dagger_lr": 1e-4}, "run": {"rounds": 4, "rounds_cap": 1}},
+                    {"learner": {"dagger_lr": 5e-4}, "run": {"rounds": 6, "rounds_cap": 2}})
+    assert found == [Change(("learner", "dagger_lr"), 1e-4, 5e-4), Change(("run", "rounds"), 4, 6),
+                     Change(("run", "rounds_cap"), 1, 2)]
+    assert str(found[0]) == "learner.dagger_lr: 0.0001 → 0.0005"
+    free = ("learner", "run.rounds")
+    assert [c.within(free) for c in found] == [True, True, False]  # run.rounds_cap is not run.rounds
+
+
+def test_a_collection_record_reads_todays_collect_json_and_one_from_before_the_store_counted_labels():
+    from takead.run.status import CollectionRecord
+
+    totals = {"takeovers": {"stall": 3}, "takeovers_per_km": 1.5, "discarded": {}}
+    old = CollectionRecord.from_json({"stored": 30, "totals": totals})
+    assert (old.expert_labels, old.labels, old.km, old.env_steps_per_s) == (30, None, None, None)
+    new = CollectionRecord.from_json({"stored": 30, "totals": {**totals, "km": 2.0, "mean_env_steps_per_s": 80.0},
+                                      "store": {"round": {"expert_labels": 45, "labels": {"takeover": 30, "pre": 15}}}})
+    assert new.round_fields() == {"takeover_samples": 30, "takeovers": {"stall": 3}, "collection_takeovers_per_km": 1.5,
+                                  "discarded": {}, "collection_env_steps_per_s": 80.0, "collection_km": 2.0,
+                                  "expert_labels": 45, "labels": {"takeover": 30, "pre": 15}}

@@ -201,7 +201,7 @@ def same_rounds(request: RunRequest, other: Path, rounds: int) -> bool:
     done = theirs.done()
     demos = request.demos or str(Path(request.out) / "demos")
     return (all(f"r{r}/eval" in done for r in range(1, rounds + 1))
-            and not differs(theirs, request.config(), request.init, demos, ("run.rounds:", "run.test_chosen:"))
+            and not differs(theirs, request.config(), request.init, demos, ("run.rounds", "run.test_chosen"))
             and same_path(request.collected, theirs.request().get("collected") or str(other)))
 
 

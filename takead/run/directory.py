@@ -24,7 +24,7 @@ import json
 import os
 import time
 from collections.abc import Callable
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from takead.config import from_dict
@@ -249,22 +249,39 @@ def as_json(preset: Preset) -> dict:
     return json.loads(json.dumps(asdict(preset), default=str))
 
 
-def changed(a: dict, b: dict, prefix: str = "") -> list[str]:
-    """``section.field: a → b`` for every leaf where two configs (as JSON) differ."""
+@dataclass(frozen=True)
+class Change:
+    """One config leaf where two runs differ: its field path (``("learner", "dagger_lr")``) and values."""
+
+    path: tuple[str, ...]
+    before: object
+    after: object
+
+    def within(self, fields: tuple[str, ...]) -> bool:
+        """Whether the leaf is one of ``fields`` or lies in one of them (``"learner"``: the section)."""
+        return any(self.path[:len(f.split("."))] == tuple(f.split(".")) for f in fields)
+
+    def __str__(self) -> str:
+        return f"{'.'.join(self.path)}: {self.before!r} → {self.after!r}"
+
+
+def changed(a: dict, b: dict, path: tuple[str, ...] = ()) -> list[Change]:
+    """Every leaf where two configs (as JSON) differ."""
     out = []
     for k in sorted(set(a) | set(b)):
         x, y = a.get(k), b.get(k)
         if isinstance(x, dict) and isinstance(y, dict):
-            out += changed(x, y, f"{prefix}{k}.")
+            out += changed(x, y, (*path, k))
         elif x != y:
-            out.append(f"{prefix}{k}: {x!r} → {y!r}")
+            out.append(Change((*path, k), x, y))
     return out
 
 
 def differs(other: RunDir, preset: Preset, init: str | None, demos: str, free: tuple[str, ...]) -> list[str]:
     """How the run in ``other`` differs from a run of ``preset`` from ``init`` on ``demos``: its
-    config's drift outside the ``free`` prefixes, and whether init or demos differ; empty if not."""
-    drift = [d for d in changed(as_json(other.config()), as_json(preset)) if not d.startswith(free)]
+    config's changes outside the ``free`` fields and sections (``"learner"``, ``"run.rounds"``), and
+    whether init or demos differ; empty if not."""
+    drift = [str(c) for c in changed(as_json(other.config()), as_json(preset)) if not c.within(free)]
     theirs = other.request()
     if not same_path(theirs.get("init"), init) or not same_path(theirs.get("demos") or str(other.demos), demos):
         drift.append("init or demos differ")

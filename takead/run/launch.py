@@ -105,7 +105,7 @@ def resolve(request: RunRequest, resume: bool, auto_resume: bool,
         preset = replace(started, run=replace(started.run, rounds=now.run.rounds, actors=now.run.actors))
         drift = changed(as_json(preset), as_json(now))
         if drift:
-            log(f"{out}: its preset resolves differently today ({'; '.join(drift)}); the run continues with "
+            log(f"{out}: its preset resolves differently today ({'; '.join(map(str, drift))}); the run continues with "
                 f"the config it started with ({RunDir.RUN})")
         return request, preset, True
     if (out / RunDir.PROGRESS).exists():

@@ -32,12 +32,12 @@ from takead.policy.checkpoint import load_checkpoint
 from takead.presets import Preset
 from takead.run.directory import Progress, RunDir, as_json, differs, eval_name, preset_stages
 from takead.run.services import Services
-from takead.run.status import CollectStatus
+from takead.run.status import CollectionRecord, CollectStatus
 from takead.run.tracker import RoundTracker
 from takead.scenarios import split_routes
 
-COLLECTION_FREE = ("learner.", "run.rounds:", "run.test_chosen:")
-"""Config entries a collection does not depend on (a run's ``collected`` source may differ in them)."""
+COLLECTION_FREE = ("learner", "run.rounds", "run.test_chosen")
+"""Config fields and sections a collection does not depend on (a run's ``collected`` source may differ in them)."""
 
 
 def weak_types(eval_doc: dict, below: float) -> list[str]:
@@ -185,16 +185,8 @@ class RoundLoop:
             self.log(line)
 
     def evaluate(self, r: int) -> None:
-        c = json.loads((self.dir.round(r) / "collect.json").read_text())
-        stored = c.get("store", {}).get("round", {})
-        extra = {"takeover_samples": c["stored"], "takeovers": c["totals"]["takeovers"],
-                 "collection_takeovers_per_km": c["totals"]["takeovers_per_km"], "discarded": c["totals"]["discarded"],
-                 "collection_env_steps_per_s": c["totals"].get("mean_env_steps_per_s"),
-                 "collection_km": c["totals"].get("km"),
-                 # what the round's learning used of the expert: every label, and by where it sits
-                 "expert_labels": stored.get("expert_labels", c["stored"] + stored.get("policy_samples", 0)),
-                 "labels": stored.get("labels")}
-        self.record(r, self.dir.round(r), extra)
+        collection = CollectionRecord.from_json(json.loads((self.dir.round(r) / "collect.json").read_text()))
+        self.record(r, self.dir.round(r), collection.round_fields())
 
     def test_chosen(self) -> None:
         """The round with the best DS on ``eval_split`` (the earliest of equals), evaluated once on

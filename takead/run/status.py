@@ -102,3 +102,38 @@ def actor_figures(stats: RolloutStats, index: int, inflight: int = 0, sink_waits
     """One actor's line of :attr:`CollectStatus.actors` after a chunk."""
     return {**asdict(stats), "steps_per_s": stats.steps_per_s, "inflight": inflight, "sink_waits": sink_waits,
             "state": "running", "index": index}
+
+
+@dataclass(frozen=True)
+class CollectionRecord:
+    """What one round's collection gathered (its ``collect.json``), as the round's results record it."""
+
+    takeover_samples: int
+    """Samples the store holds of the round."""
+    takeovers: dict[str, int]
+    """Takeovers started, by trigger."""
+    takeovers_per_km: float
+    """Of the collection's own routes (they differ each round: the probe routes compare rounds)."""
+    discarded: dict[str, int]
+    env_steps_per_s: float | None
+    km: float | None
+    expert_labels: int
+    """Every label the round's learning used, wherever it sits (takeover, pre-trigger, policy)."""
+    labels: dict | None
+    """``expert_labels`` by kind (None for a collection from before the store counted them)."""
+
+    @classmethod
+    def from_json(cls, doc: dict) -> CollectionRecord:
+        """From a ``collect.json`` (:meth:`CollectStatus.to_json`); one written before a field
+        existed reads it as unknown (None) or, for the labels, as what the store held then."""
+        totals, stored = doc["totals"], (doc.get("store") or {}).get("round", {})
+        return cls(doc["stored"], totals["takeovers"], totals["takeovers_per_km"], totals["discarded"],
+                   totals.get("mean_env_steps_per_s"), totals.get("km"),
+                   stored.get("expert_labels", doc["stored"] + stored.get("policy_samples", 0)), stored.get("labels"))
+
+    def round_fields(self) -> dict:
+        """The fields of the round's results record (``progress.json``) this collection gives."""
+        return {"takeover_samples": self.takeover_samples, "takeovers": self.takeovers,
+                "collection_takeovers_per_km": self.takeovers_per_km, "discarded": self.discarded,
+                "collection_env_steps_per_s": self.env_steps_per_s, "collection_km": self.km,
+                "expert_labels": self.expert_labels, "labels": self.labels}
