@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import sys
 from collections.abc import Callable
+from dataclasses import dataclass
 from functools import partial
 
 import torch
@@ -62,11 +63,26 @@ class RoundLearner:
             self.writer.close()
 
 
-def pretrain(demo_dir: str, ckpt_dir: str, tensorboard: str, model: ModelConfig, cfg: PretrainConfig, policy: dict,
-             threads: int, meta: dict | None) -> dict:
-    """Imitation pre-training with ``threads`` torch threads (the round-0 checkpoint ``ckpt_dir``)."""
+@dataclass(frozen=True)
+class PretrainJob:
+    """One imitation pre-training: what it learns from, what it writes, how (the round-0 checkpoint)."""
 
+    demos: str
+    """The demonstration directory."""
+    out: str
+    """The checkpoint directory it writes."""
+    model: ModelConfig
+    cfg: PretrainConfig
+    policy: dict
+    """The checkpoint's driving config (:class:`takead.config.PolicyConfig`'s fields)."""
+    tensorboard: str | None = None
+    meta: dict | None = None
+    """Stored in the checkpoint's config beside the report (provenance)."""
+
+
+def pretrain(job: PretrainJob, threads: int) -> dict:
+    """Imitation pre-training with ``threads`` torch threads; the report (also in the checkpoint)."""
     torch.set_num_threads(threads)
     log = partial(print, file=sys.stderr, flush=True)  # progress on stderr, as every stage's (results: stdout)
-    return pretrain_checkpoint(demo_dir, ckpt_dir, model, cfg, policy, tensorboard, progress_lines(log), log=log,
-                               meta=meta)
+    return pretrain_checkpoint(job.demos, job.out, job.model, job.cfg, job.policy, job.tensorboard, progress_lines(log),
+                               log=log, meta=job.meta)

@@ -20,6 +20,7 @@ from takead.actors.rollout import RolloutStats
 from takead.config import DemoConfig, ExpertConfig, ModelConfig, ObservationConfig
 from takead.evaluate import report
 from takead.io import write_json
+from takead.learner.round_learner import PretrainJob
 from takead.learner.store import DaggerSources
 from takead.metrics import RouteLog
 from takead.policy.checkpoint import Checkpoint, read_config, save_checkpoint
@@ -122,9 +123,9 @@ class FakeServices:
         Path(out).mkdir(parents=True, exist_ok=True)
         write_json(Path(out) / "fake-demos.json", {"samples": cfg.samples})
 
-    def pretrain(self, demo_dir, ckpt_dir, tensorboard, model, cfg, policy, meta) -> dict:
+    def pretrain(self, job: PretrainJob) -> dict:
         self.calls.append(("pretrain", 0))
-        tiny_checkpoint(ckpt_dir, 0, meta)
+        tiny_checkpoint(job.out, 0, job.meta)
         return {"epochs": 0}
 
     def open_store(self, root: str, schema, demos: str | None, info: dict | None = None) -> FakeStore:

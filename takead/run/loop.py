@@ -27,6 +27,7 @@ from pathlib import Path
 from takead.actors.rollout import RolloutSpec, rollout_schema
 from takead.errors import InputError
 from takead.io import write_json
+from takead.learner.round_learner import PretrainJob
 from takead.policy.agent import policy_config
 from takead.policy.checkpoint import load_checkpoint
 from takead.presets import Preset
@@ -110,8 +111,8 @@ class RoundLoop:
 
     def pretrain(self) -> None:
         p = self.preset
-        self.services.pretrain(self.demo_dir, str(self.dir.round(0)), str(self.dir.tensorboard("pretrain")), p.model,
-                               p.pretrain, asdict(p.policy), {**self.provenance, "data": self.demo_dir})
+        self.services.pretrain(PretrainJob(self.demo_dir, str(self.dir.round(0)), p.model, p.pretrain, asdict(p.policy),
+                                           str(self.dir.tensorboard("pretrain")), {**self.provenance, "data": self.demo_dir}))
 
     def evaluation(self, ckpt_dir: Path, r: int, extra: dict, reuse: bool = False, split: str | None = None) -> dict:
         """Evaluate a round's checkpoint on ``split`` (default ``run.eval_split``; ``reuse``: keep an

@@ -25,10 +25,10 @@ from typing import Protocol
 
 from takead.actors.demo import collect_demos
 from takead.actors.rollout import RolloutSpec
-from takead.config import DemoConfig, ExpertConfig, LearnerConfig, ModelConfig, PretrainConfig
+from takead.config import DemoConfig, ExpertConfig, LearnerConfig
 from takead.data import SampleSchema
 from takead.evaluate import evaluate_to_file
-from takead.learner.round_learner import RoundLearner, learner_threads, pretrain
+from takead.learner.round_learner import PretrainJob, RoundLearner, learner_threads, pretrain
 from takead.learner.store import DaggerSources, ReplayStore
 from takead.policy import checkpoint_policy
 from takead.policy.checkpoint import Checkpoint
@@ -66,9 +66,8 @@ class Services(Protocol):
         """Drive ``checkpoint`` on ``specs``; the report (``takead eval``'s JSON, ``extra`` added),
         also written to ``path``."""
 
-    def pretrain(self, demo_dir: str, ckpt_dir: str, tensorboard: str, model: ModelConfig, cfg: PretrainConfig,
-                 policy: dict, meta: dict) -> dict:
-        """Imitation pre-training into the round-0 checkpoint ``ckpt_dir``; its report."""
+    def pretrain(self, job: PretrainJob) -> dict:
+        """Imitation pre-training into the round-0 checkpoint ``job.out``; its report."""
 
     def open_store(self, root: str, schema: SampleSchema, demos: str | None, info: dict | None = None) -> Store:
         """The run's replay store (started once, closed by :meth:`close`); ``info``: what made its
@@ -111,8 +110,8 @@ class LocalServices(SimulatorWork):
     def pools(self, workers: int) -> PoolFactory:
         return local_pool
 
-    def pretrain(self, demo_dir, ckpt_dir, tensorboard, model, cfg, policy, meta) -> dict:
-        return pretrain(demo_dir, ckpt_dir, tensorboard, model, cfg, policy, os.cpu_count() or 1, meta)
+    def pretrain(self, job: PretrainJob) -> dict:
+        return pretrain(job, os.cpu_count() or 1)
 
     def open_store(self, root: str, schema: SampleSchema, demos: str | None, info: dict | None = None) -> ReplayStore:
         if self.store is None:

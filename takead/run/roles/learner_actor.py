@@ -8,7 +8,7 @@ from collections.abc import Callable
 import ray
 
 from takead.config import LearnerConfig
-from takead.learner.round_learner import RoundLearner, pretrain
+from takead.learner.round_learner import PretrainJob, RoundLearner, pretrain
 from takead.learner.store import DaggerSources
 from takead.policy.checkpoint import unpack_checkpoint
 from takead.run.roles.placement import learner_options
@@ -57,13 +57,12 @@ def start_learner(packed_ref, cfg: LearnerConfig, tensorboard: str | None = None
     return ray.remote(LearnerActor).options(**opts).remote(packed_ref, cfg, tensorboard, state_dir, cfg.threads or threads)
 
 
-def pretrain_remote(demo_dir: str, ckpt_dir: str, tensorboard: str, model_cfg, pretrain_cfg, policy: dict,
-                    meta: dict | None = None) -> dict:
+def pretrain_remote(job: PretrainJob) -> dict:
     """Imitation pre-training as a Ray task placed like the learner (driver's node, its GPU if any);
-    the checkpoint (with ``meta`` in its config) is written to ``ckpt_dir`` on that node."""
-    opts, threads = learner_options(pretrain_cfg.device)
+    the checkpoint is written to ``job.out`` on that node."""
+    opts, threads = learner_options(job.cfg.device)
     task = ray.remote(pretrain).options(max_retries=0, **opts)
-    return ray.get(task.remote(demo_dir, ckpt_dir, tensorboard, model_cfg, pretrain_cfg, policy, threads, meta))
+    return ray.get(task.remote(job, threads))
 
 
 class Relaunched:
