@@ -30,7 +30,7 @@ from takead.actors.takeover import discard_reason
 from takead.config import ExpertConfig, PolicyConfig, RolloutConfig, TakeoverConfig
 from takead.control import N_BRAKE, N_STEER, N_THROTTLE
 from takead.data import SampleSchema
-from takead.policy.agent import Distributions, Driver, PolicyNet, PolicyOutput
+from takead.policy.agent import ControlState, Distributions, PolicyNet, PolicyOutput
 from takead.policy.checkpoint import Checkpoint
 from takead.scenarios import SCENARIOS, RouteSpec, check_scenarios, make_env
 
@@ -145,7 +145,7 @@ class _Episode:
         self.obs, _ = self.env.reset(seed=spec.seed)
         self.shadow = ShadowExpert(self.env, self.env.tracker, w.takeover_cfg, w.expert_cfg)
         self.monitor = self.shadow.monitor
-        self.driver = Driver(w.policy_cfg, 1.0 / self.env.config["policy_frequency"])
+        self.control_state = ControlState(w.policy_cfg, 1.0 / self.env.config["policy_frequency"])
         meta = {"scenario": spec.scenario, "seed": spec.seed, "split": spec.split, "round": w.round,
                 "actor": w.actor, "driver": "expert"}
         self.recorder = EpisodeRecorder(meta, scene=w.cfg.scene, lanes=False)
@@ -227,7 +227,7 @@ class RolloutWorker:
         shipping finished segments and, at the episode's end, a fresh episode in its place. RLlib's
         like-for-like peer (:class:`benchmarks.rllib.TakeoverEnv`) runs exactly this per step."""
         env, st = ep.env, self.stats
-        mine: PolicyOutput = ep.driver.control(ep.obs, dist, i)
+        mine: PolicyOutput = ep.control_state.control(ep.obs, dist, i)
         shadow = ep.shadow.step(env, mine)  # every step: the shadow expert keeps its own state
         trigger, started, expert = shadow.trigger, shadow.started, shadow.expert
         if shadow.driver == "expert":

@@ -29,7 +29,7 @@ import numpy as np
 
 from takead.config import TakeoverConfig
 from takead.control import PLAN_DT, Control
-from takead.policy.tracking import branches_disagree
+from takead.policy.follower import branches_disagree
 
 RULE_TRIGGERS = ("red_light", "stop_sign", "speeding", "off_route", "emergency")  # actors.rules.RULES
 UNCERTAINTY_TRIGGERS = ("branches", "entropy")

@@ -98,12 +98,12 @@ class _Bare:
 def _timing(totals: dict[str, float]):
     """Time every call of the parts of a collection step (restored afterwards)."""
     from takead.actors.expert import Expert
-    from takead.policy.agent import Driver, PolicyNet
+    from takead.policy.agent import ControlState, PolicyNet
     from takead.scenarios.base import ScenarioEnv
 
     parts = {"env.step (simulator + observation)": (ScenarioEnv, "step"), "policy forward (batched)": (PolicyNet, "__call__"),
              "shadow expert (Expert.act)": (Expert, "act"), "collision risk of the plan": (Expert, "collision_risk"),
-             "driver (ensemble, follower, creeping)": (Driver, "control")}
+             "control state (ensemble, follower, creeping)": (ControlState, "control")}
     saved = {name: getattr(cls, attr) for name, (cls, attr) in parts.items()}
     for name in parts:  # a part not called in a run (no plan to check, say) took 0 s there
         totals.setdefault(name, 0.0)

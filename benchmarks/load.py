@@ -2,7 +2,7 @@
 
     python -m benchmarks.load --policy CKPT_DIR [--actors 16] [--samples 600]
 
-Each group is one real collection round on a local Ray instance (:func:`takead.run.roles.ray_services.collect`:
+Each group is one real collection round on a local Ray instance (:func:`takead.run.roles.ray_services.collect_round`:
 the store actor, the pool control, N rollout actors with their bounded sinks), Ray given N logical
 CPUs on this machine's cores. A sampler polls every process twice a second (peak RSS by role);
 the store reports its write latency and every actor the most segments it had awaiting the

@@ -10,7 +10,7 @@ from highway_env.vehicle.behavior import IDMVehicle
 from takead.control import normalised_action
 
 
-class ShadowDriver:
+class IDMShadow:
     """A highway-env IDMVehicle kept in sync with the ego, asked what it would do.
 
     It stands in for the ego in ``road.vehicles`` while it decides, so that it does not see the ego
@@ -48,7 +48,7 @@ class IDMPolicy:
 
     def reset(self, env, tracker=None) -> None:
         route = tracker.route.lane_indices() if tracker is not None else None
-        self.driver = ShadowDriver(env, route)
+        self.driver = IDMShadow(env, route)
 
     def act(self, env, obs) -> np.ndarray:
         action = self.driver.decide(env)
@@ -62,7 +62,7 @@ class ConstantPolicy:
 
     def reset(self, env, tracker=None) -> None:
         route = tracker.route.lane_indices() if tracker is not None else None
-        self.driver = ShadowDriver(env, route, lane_change=False)
+        self.driver = IDMShadow(env, route, lane_change=False)
 
     def act(self, env, obs) -> np.ndarray:
         self.driver.decide(env)

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from takead.control import Control
-from takead.policy.tracking import branches_disagree
+from takead.policy.follower import branches_disagree
 
 STEER_APART = 0.2  # steer units (1 = 8 m/s² lateral) between the branches that count as disagreeing
 DISAGREE_STEPS = 3  # of the recorded window before an infraction (takead.evaluate.RECENT_STEPS)
@@ -53,7 +53,7 @@ class TypeBreakdown:
 
 
 def disagree(decision: dict) -> bool:
-    """The two branches asked for different manoeuvres (:func:`takead.policy.tracking.branches_disagree`)."""
+    """The two branches asked for different manoeuvres (:func:`takead.policy.follower.branches_disagree`)."""
     return branches_disagree(Control(*decision["control_branch"]), Control(*decision["trajectory_branch"]), STEER_APART)
 
 

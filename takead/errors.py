@@ -12,6 +12,10 @@ class InputError(ValueError):
     """Bad input, named in the message (file, field, value)."""
 
 
+class DataError(InputError):
+    """A sample, schema or file that does not match what it claims to be."""
+
+
 class StopError(RuntimeError):
     """Work that cannot go on, for a reason the message names (e.g. every rollout actor dying as it
     starts): the CLI prints it as one line with exit status 1."""

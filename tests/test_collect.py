@@ -574,18 +574,18 @@ def test_the_recorded_choice_is_what_the_policy_chose_at_that_state(tiny_ckpt, m
     step = RolloutWorker.step_env
 
     def logged(self, ep, dist, i):
-        key, real = (ep.spec.scenario, ep.spec.seed, ep.step), ep.driver.control
+        key, real = (ep.spec.scenario, ep.spec.seed, ep.step), ep.control_state.control
 
         def spy(obs, d, j):
             out = real(obs, d, j)
             chosen[key] = (out.traj_index, *out.bins)
             return out
 
-        ep.driver.control = spy
+        ep.control_state.control = spy
         try:
             return step(self, ep, dist, i)
         finally:
-            del ep.driver.control
+            del ep.control_state.control
 
     monkeypatch.setattr(RolloutWorker, "step_env", logged)
     ck = load_checkpoint(tiny_ckpt)

@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 
 from takead.actors.takeover import TRIGGERS
-from takead.app.catalog import ROWS, TIERS
 from takead.app.cli import main
+from takead.app.definitions import ROWS, TIERS
 from takead.app.experiments import chosen_checkpoint
 from takead.config import LearnerConfig, TakeoverConfig
 from takead.presets import load_preset

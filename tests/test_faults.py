@@ -9,11 +9,11 @@ import pytest
 
 from takead.errors import InputError
 from takead.run.chaos import KILLS, check_run, run_chaos
-from takead.run.control import PoolControl
+from takead.run.pool_control import PoolControl
 
 
 def test_a_restarted_pool_control_keeps_the_target_it_was_scaled_to(tmp_path, monkeypatch):
-    import takead.run.control as pool
+    import takead.run.pool_control as pool
 
     class Gauge:  # no Ray here: the gauges only record
         def set(self, value, tags=None):
@@ -107,7 +107,7 @@ def test_a_learner_that_dies_in_a_call_is_started_again_and_its_calls_made_again
 
     started = []
     monkeypatch.setattr(roles.ray, "get", lambda x: x)
-    handle = roles.Relaunched(lambda: started.append(len(started)) or Learner(started[-1]))
+    handle = roles.RelaunchingLearner(lambda: started.append(len(started)) or Learner(started[-1]))
     assert handle.train_round("sources") == "train_round('sources',) on 0"
     assert handle.checkpoint("dir") == "checkpoint('dir',) on 1"
     assert log == [(0, "train_round", ("sources",)), (0, "checkpoint", ("dir",)),

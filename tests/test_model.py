@@ -10,12 +10,12 @@ from torch.nn import functional as F
 
 from takead.config import ConfigError, ModelConfig, ObservationConfig, PolicyConfig
 from takead.control import BRAKE_BINS, STEER_BINS, THROTTLE_BINS, Control
-from takead.policy.agent import Distributions, Driver, PolicyNet, has_leader
+from takead.policy.agent import ControlState, Distributions, PolicyNet, has_leader
 from takead.policy.checkpoint import Checkpoint, CheckpointError, load_checkpoint, save_checkpoint
 from takead.policy.dataset import _check_finite, vocab_targets
+from takead.policy.follower import TrajectoryFollower, ensemble
 from takead.policy.losses import control_kl, detection_loss, kl, prediction_loss, trajectory_kl
 from takead.policy.model import DrivingModel, control_log_probs, trajectory_log_probs
-from takead.policy.tracking import TrajectoryFollower, ensemble
 from takead.policy.vocab import Vocabulary
 from takead.presets import load_preset, preset_names
 
@@ -242,7 +242,7 @@ def test_driver_modes_follow_the_paper():
     branch = Control(float(THROTTLE_BINS[3]), float(BRAKE_BINS[0]), float(STEER_BINS[6]))
     traj = TrajectoryFollower(0.5).control(_dist().plans[0], 10.0)
     for mode, want in (("control", branch), ("trajectory", traj), ("hybrid", ensemble(branch, traj))):
-        out = Driver(PolicyConfig(mode=mode, creeping=False), 0.2).control(obs, _dist())
+        out = ControlState(PolicyConfig(mode=mode, creeping=False), 0.2).control(obs, _dist())
         assert out.control == want and out.control_branch == branch
     with pytest.raises(ConfigError, match="PolicyConfig.mode = 'both'"):
         PolicyConfig(mode="both")
@@ -253,14 +253,14 @@ def test_creeping_in_the_driver_needs_no_leader():
     obs["ego"] = np.array([0.0, 0.0, 0.0, 0.0], np.float32)
     obs["agents"][:, -1] = 0
     still = _dist(traj_speed=0.0, bins=(0, 1, 4))
-    drv = Driver(PolicyConfig(), 0.2)
+    drv = ControlState(PolicyConfig(), 0.2)
     outs = [drv.control(obs, still) for _ in range(20)]
     fired = [o.creeping for o in outs]
     assert fired.index(True) == 12 and sum(fired[12:17]) == 5  # after 2.5 s (13 steps), for 1 s (5 steps)
     assert outs[12].control.throttle == 0.7 and outs[12].control.brake == 0.0
     obs["agents"][0, [0, 1, -1]] = [8.0, 0.3, 1.0]  # a leader 8 m ahead in our lane
     assert has_leader(obs["agents"], 30.0, 2.0)
-    drv = Driver(PolicyConfig(), 0.2)
+    drv = ControlState(PolicyConfig(), 0.2)
     assert not any(drv.control(obs, still).creeping for _ in range(20))
 
 

@@ -6,7 +6,7 @@ from highway_env.road.road import Road, RoadNetwork
 from highway_env.vehicle.kinematics import Vehicle
 
 from takead.control import ACC_RANGE, STEER_RANGE, Control, to_action
-from takead.policy.tracking import Creeper, TrajectoryFollower, ensemble
+from takead.policy.follower import Creeper, TrajectoryFollower, ensemble
 from takead.policy.vocab import Vocabulary
 
 
@@ -129,7 +129,7 @@ def test_the_follower_turns_at_the_plans_rate_at_every_speed(speed, curvature):
 
 @pytest.mark.parametrize("rule", ["prefer-trajectory", "prefer-control"])
 def test_an_arbitrated_ensemble_never_drives_between_two_disagreeing_branches(rule):
-    from takead.policy.tracking import branches_disagree
+    from takead.policy.follower import branches_disagree
 
     rng = np.random.default_rng(0)
     split = 0

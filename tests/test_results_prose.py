@@ -74,7 +74,7 @@ def test_the_simpo_screen_table_is_its_json_and_the_choice_its_best_mean():
                 "own1e-5-anchor1": ("own1e-5-argmax-anchor1", "own1e-5-recorded-anchor1")}
     both = {name: (ds[a] + ds[r]) / 2 for name, (a, r) in settings.items()}  # every setting run with both y_l
     best = max(both, key=both.get)
-    assert best.endswith("anchor1")  # what takead.app.catalog.SIMPO_SETTING runs
+    assert best.endswith("anchor1")  # what takead.app.definitions.SIMPO_SETTING runs
     text = _prose(page)
     assert f"({both['own1e-5-anchor1']:.2f}), tied with the paper's 1e-6 on DAgger's AdamW ({both['paper']:.2f})" in text
     deltas = [r["delta_ds"] for r in rows if "delta_ds" in r]

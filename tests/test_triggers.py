@@ -212,7 +212,7 @@ def test_takead_triggers_drives_every_trigger_and_reads_its_runs_back(tiny_ckpt,
 def test_noise_floor_evaluates_perturbed_copies_on_the_same_routes_and_resumes(tiny_ckpt, tmp_path, capsys):
     from safetensors.torch import load_file
 
-    from takead.app.noise import perturbed
+    from takead.app.noise_floor import perturbed
 
     out = tmp_path / "floor"
     assert main(["noise-floor", "--policy", tiny_ckpt, "--routes", "2", "--workers", "1", "--copies", "2",

@@ -45,7 +45,7 @@ from takead.actors.demo import collect_demos, load_index
 from takead.actors.policies import policy_spec
 from takead.actors.render import render_gif
 from takead.app import simpo_arms as arms
-from takead.app.catalog import (
+from takead.app.definitions import (
     ARMS_ROW,
     BASELINES,
     EXPERIMENTS,

@@ -1,7 +1,7 @@
 """The decisive test of SimPO: arms that each add one thing to a takeover-only DAgger round.
 
 On top of ``ARMS_ROW``'s round chosen on val (per seed), offline on that round's takeover samples
-(``takead learn``), each arm of :data:`takead.app.catalog.SIMPO_ARMS` at each learning rate of
+(``takead learn``), each arm of :data:`takead.app.definitions.SIMPO_ARMS` at each learning rate of
 ``ARMS_LRS`` and, where the arm has a y_l, both definitions of it (the current argmax; the policy's
 recorded choice). Three stages, each product resumable:
 
@@ -22,7 +22,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from takead.app.catalog import ARMS_LRS, ARMS_ROW, SIMPO_ARMS, SIMPO_OFFLINE
+from takead.app.definitions import ARMS_LRS, ARMS_ROW, SIMPO_ARMS, SIMPO_OFFLINE
 from takead.breakdown import pooled_interval
 
 HEADS = ("traj", "throttle", "brake", "steer")

@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from takead.data.errors import DataError
+from takead.errors import DataError
 
 PACKAGE, MESSAGE = "takead", "Sample"
 META_BASE = 1000  # the first metadata field number

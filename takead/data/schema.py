@@ -26,8 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from takead.data.errors import DataError
 from takead.data.proto import ProtoCodec
+from takead.errors import DataError
 
 SCHEMA_NAME = "takead.Sample"
 SCHEMA_ENCODING = MESSAGE_ENCODING = "protobuf"  # format 2 (takead.data.proto)

@@ -1,7 +1,7 @@
 """The learned policy at run time: batched inference, then per-env control.
 
 :class:`PolicyNet` runs the model on a batch of observations and returns the full distributions
-and top-1 choices (:class:`Distributions`); it holds no per-episode state. :class:`Driver` holds
+and top-1 choices (:class:`Distributions`); it holds no per-episode state. :class:`ControlState` holds
 the per-env state (PID, creeping counter) and turns one observation's distributions into one
 control (paper §III-C): PID on the chosen trajectory, the control branch's chosen bins, the
 ensemble (mean throttle, mean steer, max brake), then safety creeping. :class:`LearnedPolicy` is
@@ -22,8 +22,8 @@ from takead.control import BRAKE_BINS, PLAN_DT, STEER_BINS, THROTTLE_BINS, Contr
 from takead.data.schema import OBS_KEYS
 from takead.policy.checkpoint import Checkpoint, load_checkpoint
 from takead.policy.compiled import onnx_branches
+from takead.policy.follower import Creeper, TrajectoryFollower, branches_disagree, ensemble
 from takead.policy.model import control_log_probs, trajectory_log_probs
-from takead.policy.tracking import Creeper, TrajectoryFollower, branches_disagree, ensemble
 
 
 @dataclass
@@ -137,7 +137,7 @@ def has_leader(agents: np.ndarray, distance: float, half_width: float) -> bool:
     return bool(np.any(valid & (x > 0) & (x < distance) & (np.abs(y) < half_width)))
 
 
-class Driver:
+class ControlState:
     """Per-env control state: turns one observation's distributions into one control."""
 
     def __init__(self, cfg: PolicyConfig, dt: float):
@@ -185,7 +185,7 @@ class LearnedPolicy:
         self.name, self.cfg = name, cfg
         self.net = PolicyNet(ckpt, cfg, device)
         self.observation = ckpt.observation
-        self.driver: Driver | None = None
+        self.state: ControlState | None = None
         self.last: PolicyOutput | None = None
 
     @classmethod
@@ -201,14 +201,14 @@ class LearnedPolicy:
         if seen is not None and seen != self.observation:
             diff = sorted(k for k, v in asdict(self.observation).items() if getattr(seen, k) != v)
             raise ConfigError(f"{self.name}: the env's observation config differs from the checkpoint's in {diff}")
-        self.driver = Driver(self.cfg, 1.0 / env.config["policy_frequency"])
+        self.state = ControlState(self.cfg, 1.0 / env.config["policy_frequency"])
 
     def act(self, env, obs) -> np.ndarray:
         return self.act_from(obs, self.net([obs]))
 
     def act_from(self, obs, dist: Distributions, i: int = 0) -> np.ndarray:
         """This env's action from row ``i`` of a (batched) forward pass of :attr:`net`."""
-        self.last = self.driver.control(obs, dist, i)
+        self.last = self.state.control(obs, dist, i)
         return self.last.action
 
     def fork(self) -> LearnedPolicy | None:
@@ -216,8 +216,8 @@ class LearnedPolicy:
         both: :meth:`act_batch`); None when sampling (each route then keeps its own generator)."""
         if self.net.gen is not None:
             return None
-        twin = copy.copy(self)  # shallow: the same network, its own driver
-        twin.driver = twin.last = None
+        twin = copy.copy(self)  # shallow: the same network, its own control state
+        twin.state = twin.last = None
         return twin
 
     @staticmethod

@@ -3,7 +3,7 @@
 Its live figures are a :class:`takead.run.status.CollectStatus`, refreshed after every chunk (a few hundred env
 steps) and written to ``RUN_DIR/collect-status.json`` (what ``takead status RUN_DIR`` prints).
 :class:`LocalCollection` drives the workers in turn in this process;
-:class:`takead.run.roles.ray_collection.Collection` drives Ray actors side by side, following the pool's control
+:class:`takead.run.roles.ray_collection.RayCollection` drives Ray actors side by side, following the pool's control
 (``takead scale``).
 """
 

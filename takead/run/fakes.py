@@ -84,7 +84,7 @@ class FakeStore:
         pass
 
 
-class FakeTrainer:
+class FakeLearner:
     """One round's learner: reports the data it was given, checkpoints the next version."""
 
     def __init__(self, services: FakeServices, ckpt: Checkpoint, state_dir: str | None):
@@ -152,8 +152,8 @@ class FakeServices:
         return status
 
     @contextmanager
-    def learner(self, ckpt, cfg, tensorboard, state_dir) -> Iterator[FakeTrainer]:
-        yield FakeTrainer(self, ckpt, state_dir)
+    def learner(self, ckpt, cfg, tensorboard, state_dir) -> Iterator[FakeLearner]:
+        yield FakeLearner(self, ckpt, state_dir)
 
     def evaluate(self, checkpoint: str, specs: list[RouteSpec], path: Path, workers: int, extra: dict) -> dict:
         version = read_config(checkpoint)["version"]

@@ -38,7 +38,7 @@ from takead.scenarios import RouteSpec
 from takead.workers import PoolFactory, local_pool
 
 
-class Store(Protocol):
+class StoreService(Protocol):
     """The replay store as the loop uses it (:class:`takead.learner.store.ReplayStore`'s methods)."""
 
     def figures(self) -> dict: ...
@@ -48,7 +48,7 @@ class Store(Protocol):
     def close(self) -> None: ...
 
 
-class Trainer(Protocol):
+class LearnerService(Protocol):
     """One round's learner (:class:`RoundLearner`)."""
 
     def train_round(self, dagger_sources: DaggerSources, simpo_sources: list[str]) -> dict: ...
@@ -69,7 +69,7 @@ class Services(Protocol):
     def pretrain(self, job: PretrainJob) -> dict:
         """Imitation pre-training into the round-0 checkpoint ``job.out``; its report."""
 
-    def open_store(self, root: str, schema: SampleSchema, demos: str | None, info: dict | None = None) -> Store:
+    def open_store(self, root: str, schema: SampleSchema, demos: str | None, info: dict | None = None) -> StoreService:
         """The run's replay store (started once, closed by :meth:`close`); ``info``: what made its
         data (perception, config), in every shard's metadata record."""
 
@@ -78,7 +78,7 @@ class Services(Protocol):
         """Drive ``ckpt`` until the open store holds ``samples`` samples of ``round_``."""
 
     def learner(self, ckpt: Checkpoint, cfg: LearnerConfig, tensorboard: str | None,
-                state_dir: str | None) -> AbstractContextManager[Trainer]:
+                state_dir: str | None) -> AbstractContextManager[LearnerService]:
         """A context holding one round's learner from ``ckpt`` (its state from ``state_dir``)."""
 
     def close(self) -> None:

@@ -188,7 +188,7 @@ def _coverage_run(args, preset) -> dict:
 
 
 def cmd_noise_floor(args) -> int:
-    from takead.app.noise import markdown, noise_floor
+    from takead.app.noise_floor import markdown, noise_floor
     from takead.policy import is_checkpoint
     from takead.run.roles.ray_pool import pools
 

@@ -72,7 +72,7 @@ def _envs(text: str) -> tuple[str, ...]:
 
 
 def add_parsers(sub) -> None:
-    from takead.app.catalog import EXPERIMENTS, ZERO_SHOT
+    from takead.app.definitions import EXPERIMENTS, ZERO_SHOT
 
     x = sub.add_parser("experiment", help="reproduce a table or figure of the paper (resumable; see results/README.md)")
     x.add_argument("name", metavar="NAME", help=" | ".join(EXPERIMENTS))

@@ -62,7 +62,7 @@ def cmd_collect(args) -> int:
     from takead.policy.agent import policy_config
     from takead.policy.checkpoint import load_checkpoint
     from takead.presets import load_preset
-    from takead.run.roles.ray_services import collect
+    from takead.run.roles.ray_services import collect_round
     from takead.runtime import init_ray
 
     _live_view(args)
@@ -75,7 +75,7 @@ def cmd_collect(args) -> int:
     spec = RolloutSpec(rollout, preset.takeover, policy_config(ckpt), preset.expert)
     t0 = time.perf_counter()
     with Live(console=views.console(), refresh_per_second=2, transient=False) as live:
-        status = collect(ckpt, args.round, args.samples, args.actors, args.out, spec, demos=args.demos,
+        status = collect_round(ckpt, args.round, args.samples, args.actors, args.out, spec, demos=args.demos,
                          on_update=None if args.quiet else lambda s: live.update(views.status_view(s.to_json())))
     doc = status.to_json()
     print(json.dumps({"round": doc["round"], "stored": doc["stored"], "new": doc["new"],

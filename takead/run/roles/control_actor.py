@@ -8,7 +8,7 @@ from ray.autoscaler.sdk import request_resources
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
 from takead.errors import InputError
-from takead.run.control import CONTROL_NAME, PoolControl
+from takead.run.pool_control import CONTROL_NAME, PoolControl
 from takead.run.roles.placement import NAMESPACE, driver_node
 from takead.run.roles.store_actor import STORE_NAME
 

@@ -65,7 +65,7 @@ def pretrain_remote(job: PretrainJob) -> dict:
     return ray.get(task.remote(job, threads))
 
 
-class Relaunched:
+class RelaunchingLearner:
     """A learner's handle whose methods answer synchronously; a learner that dies during a call is
     started again (up to :data:`LEARNER_RESTARTS` times) and every call of this handle is made again
     on it, in order (a retried round learns the same weights; a checkpoint asked after it saves

@@ -28,7 +28,7 @@ class CollectionError(StopError):
     """A collection that cannot go on (every rollout actor it starts dies before it drives)."""
 
 
-class Collection:
+class RayCollection:
     """One round's pool of rollout actors: it follows the control's target, keeps one chunk in
     flight per actor, and publishes the status after every chunk, until the store holds
     ``samples`` takeover samples of the round."""

@@ -14,10 +14,10 @@ from takead.actors.rollout import RolloutSpec, rollout_schema
 from takead.data import SampleSchema
 from takead.errors import InputError
 from takead.policy.checkpoint import Checkpoint, pack_checkpoint
-from takead.run.control import CONTROL_STATE
+from takead.run.pool_control import CONTROL_STATE
 from takead.run.roles.control_actor import request_rollout_resources, start_control
-from takead.run.roles.learner_actor import Relaunched, pretrain_remote, start_learner
-from takead.run.roles.ray_collection import Collection
+from takead.run.roles.learner_actor import RelaunchingLearner, pretrain_remote, start_learner
+from takead.run.roles.ray_collection import RayCollection
 from takead.run.roles.ray_pool import pools
 from takead.run.roles.rollout_actor import rollout_resources
 from takead.run.roles.store_actor import start_store
@@ -66,12 +66,12 @@ class RayServices(SimulatorWork):
             # `takead scale` resizes the pool; its target survives the control's restart (control.json)
             self.control = start_control(self.actors, self.slots, str(Path(run_dir) / CONTROL_STATE))
         self.bundle = rollout_resources(spec.rollout)
-        return Collection(ckpt, round_, samples, Path(run_dir), spec, self.store, self.control, on_update).run()
+        return RayCollection(ckpt, round_, samples, Path(run_dir), spec, self.store, self.control, on_update).run()
 
     @contextmanager
-    def learner(self, ckpt, cfg, tensorboard, state_dir) -> Iterator[Relaunched]:
+    def learner(self, ckpt, cfg, tensorboard, state_dir) -> Iterator[RelaunchingLearner]:
         packed = ray.put(pack_checkpoint(ckpt))  # held here: a learner started again reads it too
-        learner = Relaunched(lambda: start_learner(packed, cfg, tensorboard, state_dir))
+        learner = RelaunchingLearner(lambda: start_learner(packed, cfg, tensorboard, state_dir))
         try:
             yield learner
             ray.get(learner.handle.close.remote())  # its gradient processes stop (killed with it otherwise: they see it go)
@@ -92,7 +92,7 @@ class RayServices(SimulatorWork):
             self.store = None
 
 
-def collect(ckpt: Checkpoint, round_: int, samples: int, actors: int, run_dir: str, spec: RolloutSpec,
+def collect_round(ckpt: Checkpoint, round_: int, samples: int, actors: int, run_dir: str, spec: RolloutSpec,
             demos: str | None = None, on_update: Callable[[CollectStatus], None] | None = None) -> CollectStatus:
     """One collection round on Ray with a store and pool control of its own (``takead collect``):
     until ``run_dir/store`` holds ``samples`` samples of ``round_`` (what an interrupted collection
