@@ -37,7 +37,7 @@ from pathlib import Path
 import fsspec
 
 from takead.data import DataError, SampleSchema, SampleWriter, check_file, count_samples, cut_samples
-from takead.data.mcap_io import mcap_files
+from takead.data.mcap_read import mcap_files
 from takead.errors import StopError
 from takead.io import atomic_path, round_name
 from takead.scenarios import split_of_seed

@@ -15,7 +15,7 @@ from takead.actors.takeover import TakeoverMonitor, discard_reason
 from takead.config import ConfigError, LearnerConfig, PolicyConfig, RolloutConfig, TakeoverConfig
 from takead.control import Control
 from takead.data import DataError, file_metadata, read_samples
-from takead.data.mcap_io import mcap_files
+from takead.data.mcap_read import mcap_files
 from takead.learner.store import ReplayStore
 from takead.metrics import Infraction
 from takead.policy.checkpoint import load_checkpoint, weights_blob

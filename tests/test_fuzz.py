@@ -15,7 +15,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from takead.config import ConfigError, LearnerConfig, ModelConfig, ObservationConfig, RolloutConfig, from_dict
-from takead.data.mcap_io import SampleWriter, check_file, read_samples
+from takead.data.mcap_check import check_file
+from takead.data.mcap_io import SampleWriter
+from takead.data.mcap_read import read_samples
 from takead.data.schema import DataError, sample_schema
 from takead.errors import InputError
 from takead.policy.checkpoint import (

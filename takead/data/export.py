@@ -23,7 +23,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from takead.data.mcap_io import mcap_files, read_samples, readable
+from takead.data.mcap_io import readable
+from takead.data.mcap_read import mcap_files, read_samples
 from takead.data.schema import META_TYPES as SAMPLE_META_TYPES
 from takead.data.schema import DataError, SampleSchema
 from takead.errors import InputError

@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from takead.data.export import sample_files
-from takead.data.mcap_io import file_metadata, read_samples
+from takead.data.mcap_read import file_metadata, read_samples
 from takead.data.schema import META_TYPES, OBS_KEYS, DataError
 from takead.errors import InputError
 

@@ -10,7 +10,8 @@ from pathlib import Path
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from mcap.reader import make_reader
 
-from takead.data.mcap_io import corrupt_error, readable
+from takead.data.mcap_io import readable
+from takead.data.mcap_read import corrupt_error
 from takead.data.schema import DataError
 
 

@@ -9,7 +9,8 @@ import sys
 from pathlib import Path
 
 from takead.app.cli import views
-from takead.data.mcap_io import check_file, inspect, mcap_files
+from takead.data.mcap_check import check_file, inspect
+from takead.data.mcap_read import mcap_files
 from takead.data.schema import DataError
 from takead.errors import InputError
 
@@ -76,7 +77,7 @@ def cmd_check(args: argparse.Namespace) -> int:
 
 def cmd_scene(args: argparse.Namespace) -> int:
     """Add scene (and scalars) channels to every recording under PATH that has none."""
-    from takead.data.mcap_io import add_scenes
+    from takead.data.mcap_check import add_scenes
 
     files = _recordings("scene", args.path)
     if isinstance(files, int):
