@@ -29,7 +29,7 @@ from safetensors.torch import load_file, save_file
 
 from takead.config import LearnerConfig
 from takead.io import atomic_path, write_json
-from takead.learner.store import DaggerSources
+from takead.learner.store_records import DaggerSources
 from takead.policy.checkpoint import Checkpoint, save_checkpoint, weights_blob
 from takead.policy.dataset import KINDS, SampleTensors, balance_weights, load_samples, vocab_targets
 from takead.policy.losses import control_kl, simpo_loss, trajectory_kl

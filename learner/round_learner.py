@@ -14,7 +14,7 @@ from torch.utils.tensorboard import SummaryWriter
 
 from takead.config import LearnerConfig, ModelConfig, PretrainConfig
 from takead.learner.learning import Learner
-from takead.learner.store import DaggerSources
+from takead.learner.store_records import DaggerSources
 from takead.policy.checkpoint import Checkpoint
 from takead.policy.parallel import layout
 from takead.policy.train import pretrain_checkpoint, resolve_device

@@ -27,73 +27,19 @@ import hashlib
 import json
 import os
 import shutil
-import signal
 import tempfile
 import time
 from collections import defaultdict
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
 import fsspec
 
 from takead.data import DataError, SampleSchema, SampleWriter, check_file, count_samples, cut_samples
 from takead.data.mcap_read import mcap_files
-from takead.errors import StopError
 from takead.io import atomic_path, round_name
+from takead.learner.store_records import DaggerSources, SegmentRecord, StoreWriteError, fault_point
 from takead.scenarios import split_of_seed
-
-FAULT_ENV = "TAKEAD_STORE_FAULT"
-
-
-def fault_point() -> None:
-    """Fault injection (tests, ``takead chaos``): with ``TAKEAD_STORE_FAULT=MARKER`` set, the store's
-    process is killed right after a segment's samples are flushed and before they are indexed, once:
-    it creates MARKER first, and a store that finds MARKER goes on."""
-    marker = os.environ.get(FAULT_ENV)
-    if marker and not os.path.exists(marker):
-        Path(marker).touch()
-        os.kill(os.getpid(), signal.SIGKILL)
-
-
-@dataclass(frozen=True)
-class DaggerSources:
-    """DAgger's data, by kind: demonstration directories and the store's shards of every round so far
-    (MCAP paths; their samples are takeover segments, pre-trigger states and policy samples, by
-    ``meta.kind``)."""
-
-    demos: list[str]
-    rollouts: list[str]
-
-
-class StoreWriteError(StopError):
-    """The store could not write (a full disk, a file-size limit); what it acknowledged is safe."""
-
-
-@dataclass
-class SegmentRecord:
-    """One index line."""
-
-    round: int
-    actor: str
-    trigger: str
-    scenario: str
-    seed: int
-    segment: int
-    policy_version: int
-    samples: int
-    shard: str = ""  # relative path; empty when discarded
-    discarded: str = ""  # the reason, when discarded
-    time: float = 0.0
-    kind: str = "takeover"  # or "policy": the policy's own steps (takeover.record_policy)
-    pre: int | None = None
-    """Of ``samples``, the policy's steps before the trigger (kind ``pre``); None in an index line
-    written before the store counted them."""
-
-
-LABEL_KINDS = ("takeover", "pre", "policy")
-"""Where a round's expert labels sit (``ReplayStore.stats``'s ``labels``): at the states of the
-segments the expert drove (from the trigger on: the disengagement log), at the policy's states
-before a trigger (a hindsight relabel), at any other state the policy drove (full DAgger)."""
 
 
 class ReplayStore:
@@ -366,7 +312,7 @@ class ReplayStore:
     def stats(self) -> dict:
         """Per round: stored takeover segments and samples (their ``pre`` samples included), by
         trigger, discards by reason, the policy's own samples (``policy_samples``), and the round's
-        expert labels by where they sit (``labels``, :data:`LABEL_KINDS`; ``takeover`` and ``pre`` None
+        expert labels by where they sit (``labels``, :data:`~takead.learner.store_records.LABEL_KINDS`; ``takeover`` and ``pre`` None
         where an old index did not count them) and in all (``expert_labels``)."""
         rounds: dict[int, dict] = defaultdict(lambda: {"segments": 0, "samples": 0, "by_trigger": defaultdict(int),
                                                        "discarded": defaultdict(int), "policy_versions": set(),

@@ -228,7 +228,7 @@ def test_a_store_killed_between_flush_and_index_stores_the_resent_segment_once(w
     from dataclasses import asdict
 
     from takead.data import count_samples
-    from takead.learner.store import FAULT_ENV
+    from takead.learner.store_records import FAULT_ENV
 
     _, segs, _, ck = worker_segments
     kept = [s for s in segs if not s.discarded][:3]
@@ -501,7 +501,7 @@ def test_dagger_data_is_demos_and_every_round_with_takeover_weights(worker_segme
     from takead.actors.recording import demo_schema
     from takead.data import SampleWriter
     from takead.learner.learning import dagger_data
-    from takead.learner.store import DaggerSources
+    from takead.learner.store_records import DaggerSources
 
     _, segs, _, ck = worker_segments
     kept = [s for s in segs if not s.discarded]

@@ -63,7 +63,7 @@ def test_a_run_survives_each_component_killed_in_turn(tmp_path, monkeypatch):
     during the collection, the learner while it trains, then the driver and every process it
     started; ``--resume`` finishes. Nothing stored is lost, nothing is stored twice."""
     monkeypatch.delenv("TAKEAD_METRICS_PORT", raising=False)  # the run's own Ray instance, its own port
-    from takead.learner.store import FAULT_ENV
+    from takead.learner.store_records import FAULT_ENV
 
     marker = tmp_path / "store-fault-fired"  # and the store killed once between a segment's flush and its index
     monkeypatch.setenv(FAULT_ENV, str(marker))
@@ -122,7 +122,7 @@ def test_a_stop_raised_in_a_remote_call_prints_as_its_own_one_line():
     """Ray wraps an error raised in an actor (the store's StoreWriteError, seen through a rollout
     actor: wrapped twice); the CLI prints the error itself, not the remote traceback."""
     from takead.errors import cause_line, root_cause
-    from takead.learner.store import StoreWriteError
+    from takead.learner.store_records import StoreWriteError
 
     inner = StoreWriteError("store/round-01/shard-0000.mcap: cannot write (No space left on device); ...")
 

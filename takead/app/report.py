@@ -32,7 +32,7 @@ from takead.app.headline import SUMMARY, SUMMARY_ROWS, fill
 from takead.breakdown import pooled_interval
 from takead.errors import InputError
 from takead.io import round_name
-from takead.learner.store import LABEL_KINDS
+from takead.learner.store_records import LABEL_KINDS
 from takead.metrics import ABILITIES
 from takead.run.directory import RunDir
 

@@ -21,7 +21,7 @@ from takead.config import DemoConfig, ExpertConfig, ModelConfig, ObservationConf
 from takead.evaluate import report
 from takead.io import write_json
 from takead.learner.round_learner import PretrainJob
-from takead.learner.store import DaggerSources
+from takead.learner.store_records import DaggerSources
 from takead.metrics import RouteLog
 from takead.policy.checkpoint import Checkpoint, read_config, save_checkpoint
 from takead.run.status import CollectStatus, actor_figures, publish

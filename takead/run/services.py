@@ -29,7 +29,8 @@ from takead.config import DemoConfig, ExpertConfig, LearnerConfig
 from takead.data import SampleSchema
 from takead.evaluate import evaluate_to_file
 from takead.learner.round_learner import PretrainJob, RoundLearner, learner_threads, pretrain
-from takead.learner.store import DaggerSources, ReplayStore
+from takead.learner.store import ReplayStore
+from takead.learner.store_records import DaggerSources
 from takead.policy import checkpoint_policy
 from takead.policy.checkpoint import Checkpoint
 from takead.run.collection import LocalCollection

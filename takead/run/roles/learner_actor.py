@@ -9,7 +9,7 @@ import ray
 
 from takead.config import LearnerConfig
 from takead.learner.round_learner import PretrainJob, RoundLearner, pretrain
-from takead.learner.store import DaggerSources
+from takead.learner.store_records import DaggerSources
 from takead.policy.checkpoint import unpack_checkpoint
 from takead.run.roles.placement import learner_options
 from takead.telemetry import LiveGauges, metric
