@@ -5,13 +5,14 @@ The expert is privileged. Two of its decisions look further than the policy's vi
 (``ObservationConfig``: 80 m ahead, 40 m behind, 15 m to each side): **passing** an obstacle
 through the oncoming lane (``Expert._can_pass``: the oncoming lane clear for the whole pass, often
 150+ m) and **giving way** at junctions (``Expert._crossing_busy``: vehicles within 70 m). Its
-``trace`` hook reports each as a :class:`~takead.actors.expert.Decision`; :func:`trace_routes` drives the
+``trace`` hook reports each as a :class:`~takead.actors.expert_output.Decision`; :func:`trace_routes` drives the
 expert over routes and collects them, :func:`summary` counts them.
 """
 
 from __future__ import annotations
 
-from takead.actors.expert import Decision, Expert
+from takead.actors.expert import Expert
+from takead.actors.expert_output import Decision
 from takead.config import ExpertConfig, ObservationConfig
 from takead.scenarios import RouteSpec, make_env
 

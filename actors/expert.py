@@ -21,16 +21,16 @@ trajectory in the ego frame (``PLAN_POINTS`` waypoints every ``PLAN_DT`` seconds
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
-from highway_env.road.lane import CircularLane
 
+from takead.actors.expert_lanes import LaneChoice
+from takead.actors.expert_output import Decision, ExpertOutput
+from takead.actors.expert_stops import SpeedAndStops
 from takead.actors.forecast import (
     TrafficForecast,
     lane_sequence,
     positions_along,
-    predict_object,
     rollout_held_control,
     trajectory_in_world,
 )
@@ -40,7 +40,6 @@ from takead.control import (
     PLAN_DT,
     PLAN_POINTS,
     STEER_RANGE,
-    Control,
     from_bins,
     from_physical,
     normalised_action,
@@ -49,19 +48,7 @@ from takead.control import (
 )
 from takead.errors import InputError
 from takead.frame import to_ego
-from takead.road.route import LANE_FOLLOW, RouteTracker
-from takead.road.traffic import RED, STOP, YELLOW
-
-
-@dataclass
-class ExpertOutput:
-    action: np.ndarray  # normalised env action [acc, steer]
-    acceleration: float  # [m/s²]
-    angle: float  # wheel angle [rad]
-    control: Control
-    bins: tuple[int, int, int]
-    plan: np.ndarray  # (PLAN_POINTS, 2) in the ego frame
-    reason: str  # what limited the speed
+from takead.road.route import RouteTracker
 
 
 def idm(v: float, v0: float, gap: float | None, v_lead: float, cfg: ExpertConfig) -> float:
@@ -72,25 +59,7 @@ def idm(v: float, v0: float, gap: float | None, v_lead: float, cfg: ExpertConfig
     return cfg.a_max * (free - (s_star / max(gap, 0.1)) ** 2)
 
 
-@dataclass(frozen=True)
-class Decision:
-    """One of the expert's decisions to wait or go on traffic, as its ``trace`` hook reports it.
-
-    ``kind``: ``pass`` (through the oncoming lane, past an obstacle; reported within 30 m of it) or
-    ``give-way`` (at a junction entry); ``go``: it passes / the crossing is clear; ``in_view``:
-    the same decision follows from the vehicles inside the policy's view box alone (``view``:
-    an :class:`~takead.config.ObservationConfig`'s front/back/side) — False where the expert waits
-    on traffic the policy cannot see; ``time``: the simulation time [s]; ``nearest``: for ``pass``,
-    the nearest oncoming vehicle ahead in metres, from 5 m behind the ego (inf: none)."""
-
-    kind: str
-    go: bool
-    in_view: bool
-    time: float
-    nearest: float = float("nan")
-
-
-class Expert:
+class Expert(LaneChoice, SpeedAndStops):
     """Drives one route from the true state. ``reset`` at the start of every route.
 
     ``trace``, if given, is called with a :class:`Decision` at every pass / give-way decision (it
@@ -194,238 +163,19 @@ class Expert:
                     break
         return best, best_d
 
-    def _gap_ok(self, lane_id: int, r_target: float = 0.0) -> bool:
-        """Gap acceptance for moving into ``lane_id`` (same direction): forecast-checked plan."""
-        lanes = self._path(lane_id)
-        times = self.forecast.times
-        pos, head = self._plan(lanes, r_target, 0.0, times, self.env.vehicle.speed)
-        if self.forecast.collides(self.env.vehicle, pos, head, ignore_rear=False)[0]:
-            return False
-        ego = self.env.vehicle
-        s_ego, _ = lanes[0].local_coordinates(ego.position)
-        for o in self.forecast.objects:
-            s, r = lanes[0].local_coordinates(o.position)
-            if abs(r - r_target) > 2.5:
-                continue
-            ds = s - s_ego
-            if -(ego.LENGTH + 6 + 2.0 * max(o.speed - ego.speed, 0)) < ds < ego.LENGTH + 4:
-                return False  # somebody alongside, or a faster follower too close
-        return True
 
-    def _emergency_behind(self, lanes) -> bool:
-        ego = self.env.vehicle
-        s_ego, r_ego = lanes[0].local_coordinates(ego.position)
-        for o in self.forecast.objects:
-            if getattr(o, "is_emergency", False):
-                s, r = lanes[0].local_coordinates(o.position)
-                if -120 < s - s_ego < 0 and abs(r - r_ego) < 2.0:
-                    return True
-        return False
 
-    def _choose_lane(self, v_target: float) -> tuple[int, float, str]:
-        """(target lane id on this leg, lateral target offset, why)."""
-        tr = self.tracker
-        leg = tr.route.legs[tr.leg]
-        lane_id, n_lanes = tr.lane_id, tr.route.n_lanes(tr.leg)
-        current = self.target_lane if self.target_lane is not None else lane_id
-        holding = self.env.time < self.hold_until  # no new lane change for a while after an abort
-        if leg.lanes and lane_id not in leg.lanes:  # the route needs another lane
-            goal = min(leg.lanes, key=lambda k: abs(k - lane_id))
-            step = lane_id + int(np.sign(goal - lane_id))
-            if current == step or (not holding and self._gap_ok(step)):
-                return step, 0.0, "route"
-            return lane_id, 0.0, "route-wait"
-        if current != lane_id:  # finish a lane change under way unless it became unsafe
-            if self._gap_ok(current):
-                return current, 0.0, "lane-change"
-            self.hold_until = self.env.time + 3.0
-            return lane_id, 0.0, "abort"
-        if holding:
-            return lane_id, 0.0, ""
-        lanes = self._path(lane_id)
-        leader, dist = self._leader(lanes, 0.0)
-        blocked = leader is not None and dist < 70 and leader.speed < min(0.6 * v_target, 8.0)
-        reason = "pass" if blocked else ("emergency" if self._emergency_behind(lanes) else "")
-        if reason:
-            sides = sorted([k for k in (lane_id + 1, lane_id - 1) if 0 <= k < n_lanes and
-                            (not leg.lanes or k in leg.lanes)], reverse=True)
-            for k in sides:
-                if self._gap_ok(k):
-                    return k, 0.0, reason
-        if blocked and n_lanes == 1:
-            offset = self._passing_offset()
-            if offset is not None and (self.passing or self._can_pass(leader, dist, offset)):
-                self.passing = True
-                return lane_id, offset, "pass-oncoming"
-        if self.passing:  # back to our lane once clear of what we passed
-            offset = self._passing_offset()
-            if offset is not None and not self._back_clear():
-                return lane_id, offset, "pass-oncoming"
-            self.passing = False
-        return lane_id, 0.0, ""
 
-    def _passing_offset(self) -> float | None:
-        """Lateral offset of an adjacent oncoming lane, in the current lane's frame."""
-        ego, net = self.env.vehicle, self.env.road.network
-        lane = self._path(self.tracker.lane_id)[0]
-        s, _ = lane.local_coordinates(ego.position)
-        p = lane.position(s, 0.0)
-        for other in net.lanes_list():
-            if other is lane:
-                continue
-            so, ro = other.local_coordinates(p)
-            if 0 <= so <= other.length and 3.0 < abs(ro) < 5.0 and np.cos(other.heading_at(so) - lane.heading_at(s)) < -0.9:
-                return float(lane.local_coordinates(other.position(so, 0.0))[1])
-        return None
 
-    def _can_pass(self, leader, dist: float, offset: float) -> bool:
-        """Is the oncoming lane free long enough to pass ``leader`` and get back?"""
-        ok = self._pass_clear(leader, dist, offset)
-        if self.trace is not None and dist <= 30:  # beyond it the expert never passes: not a decision
-            ego = self.env.vehicle
-            lane = self._path(self.tracker.lane_id)[0]
-            s_ego = lane.local_coordinates(ego.position)[0]
-            ahead = [s - s_ego for s, r in (lane.local_coordinates(o.position) for o in self.env.road.vehicles
-                                            if o is not ego and o is not leader)
-                     if abs(r - offset) < 2.5 and s > s_ego - 5]
-            nearest = min(ahead, default=np.inf)
-            self.trace(Decision("pass", ok, ok or nearest <= self.view.front, float(self.env.time), nearest))
-        return ok
 
-    def _pass_clear(self, leader, dist: float, offset: float) -> bool:
-        ego = self.env.vehicle
-        lane = self._path(self.tracker.lane_id)[0]
-        s_ego, _ = lane.local_coordinates(ego.position)
-        if dist > 30:
-            return False
-        v_pass = max(lane.speed_limit or 10.0, 6.0)
-        clear = dist + leader.LENGTH + 14.0  # metres to gain on the leader before we are back
-        # time to gain them, accelerating at a_max from our speed up to the limit
-        t, v, gained, travelled = 0.0, ego.speed, 0.0, 0.0
-        while gained < clear and t < 30.0:
-            v = min(v + self.cfg.a_max * 0.1, v_pass)
-            travelled += v * 0.1
-            gained += (v - leader.speed) * 0.1
-            t += 0.1
-        t += 1.5  # margin to get back into the lane
-        for o in self.env.road.vehicles:  # all of them: the gap needed is longer than the forecast radius
-            s, r = lane.local_coordinates(o.position)
-            if o is not leader and o is not ego and abs(r - offset) < 2.5 and s > s_ego - 5:
-                if s - s_ego < travelled + 10.0 + o.speed * t:
-                    return False
-        return True
 
-    def _back_clear(self) -> bool:
-        ego = self.env.vehicle
-        lane = self._path(self.tracker.lane_id)[0]
-        s_ego, _ = lane.local_coordinates(ego.position)
-        for o in self.forecast.objects:
-            s, r = lane.local_coordinates(o.position)
-            if abs(r) < 2.0 and s_ego - 12.0 - o.LENGTH < s < s_ego + 4.0:
-                return False
-        return True
 
-    def _speed_target(self, lanes) -> float:
-        """The target speed along ``lanes`` from their limits and curvature (once per step)."""
-        return self._once(self._limit_ahead, lanes)
 
-    def _limit_ahead(self, lanes) -> float:
-        ego, cfg = self.env.vehicle, self.cfg
-        s0, _ = lanes[0].local_coordinates(ego.position)
-        target, ahead = np.inf, -s0
-        for lane in lanes:
-            limit = lane.speed_limit if lane.speed_limit is not None else 30.0
-            if isinstance(lane, CircularLane):
-                limit = min(limit, np.sqrt(cfg.turn_lat_acc * lane.radius))
-            d = max(ahead, 0.0)
-            target = min(target, np.sqrt(limit**2 + 2 * cfg.zone_decel * d))
-            ahead += lane.length
-            if ahead > 150:
-                break
-        return float(target)
 
-    def _cautious_passing(self, lanes) -> float:
-        """Close in on a vehicle ahead in a neighbouring lane slowly: it may cut in."""
-        ego = self.env.vehicle
-        s_ego, r_ego = lanes[0].local_coordinates(ego.position)
-        cap = np.inf
-        for o in self.forecast.objects:
-            s, r = lanes[0].local_coordinates(o.position)
-            gap = s - s_ego - (ego.LENGTH + o.LENGTH) / 2
-            if -2.0 < gap < 35.0 and 2.5 < abs(r - r_ego) < 6.0 and o.speed > 0.5 and np.cos(o.heading - ego.heading) > 0.8:
-                cap = min(cap, o.speed + 2.0 + 0.25 * max(gap, 0.0))
-        return cap
 
-    # -- standstill points -----------------------------------------------------------------------
-    def _stops(self, lanes) -> list[tuple[float, str]]:
-        """Distances [m, from the ego's front] to points where the expert must stand still."""
-        ego, road, tr = self.env.vehicle, self.env.road, self.tracker
-        s0, _ = lanes[0].local_coordinates(ego.position)
-        front = s0 + ego.LENGTH / 2
-        out = []
-        offsets, acc = {}, 0.0
-        for lane in lanes:
-            offsets[id(lane)] = acc
-            acc += lane.length
-        for line in getattr(road, "stop_lines", ()):
-            lane = road.network.get_lane(line.lane_index)
-            if id(lane) not in offsets:
-                continue
-            d = offsets[id(lane)] + line.s - front - 1.0
-            if d < -1.0 or d > 80:
-                continue
-            state = line.state(road.time)
-            if state == RED or (state == YELLOW and d > ego.speed**2 / (2 * 3.5)):
-                out.append((d, "red" if state == RED else "yellow"))
-            elif state == STOP and line not in self.stopped_lines:
-                if ego.speed < 0.3 and d < 3.0:
-                    self.stopped_lines.add(line)
-                else:
-                    out.append((d, "stop-sign"))
-        # give way at the next junction entry while the crossing is not clear
-        k_junction = next((k for k in range(tr.leg, len(tr.route.legs)) if tr.route.legs[k].command != LANE_FOLLOW), None)
-        if k_junction is not None and k_junction > tr.leg:
-            entry = sum(lanes[i].length for i in range(min(k_junction - tr.leg, len(lanes)))) - front - 0.5
-            if -0.5 < entry < self.cfg.yield_distance and self._crossing_busy(lanes):
-                out.append((max(entry, 0.0), "give-way"))
-        # the end of a lane that the route leaves (a merge lane)
-        leg = tr.route.legs[tr.leg]
-        if leg.lanes and tr.lane_id not in leg.lanes:
-            out.append((lanes[0].length - front - 6.0, "lane-end"))
-        return out
 
-    def _crossing_busy(self, lanes) -> bool:
-        """Would a vehicle be where the ego will be (within ± yield_window s) if it went now?"""
-        busy = self._busy_with(lanes, self.forecast.objects)
-        if self.trace is not None:
-            seen = self._busy_with(lanes, [o for o in self.forecast.objects if self._in_view(o)])
-            self.trace(Decision("give-way", not busy, seen == busy, float(self.env.time)))
-        return busy
 
-    def _in_view(self, o) -> bool:
-        """Whether ``o`` is inside the policy's view box (before dropout and occlusion)."""
-        ego, box = self.env.vehicle, self.view
-        x, y = to_ego(o.position, ego.position, ego.heading)
-        return -box.back <= x <= box.front and abs(y) <= box.side
 
-    def _busy_with(self, lanes, objects) -> bool:
-        cfg, ego = self.cfg, self.env.vehicle
-        times = np.arange(1, 31) * 0.2  # 6 s
-        v_junction = min(self._speed_target(lanes), 8.0)
-        pos, _ = self._plan(lanes, 0.0, 1.5, times, max(v_junction, 4.0))
-        dt = np.abs(times[:, None] - times[None, :])
-        for o in objects:
-            if o.speed < 0.5 or np.linalg.norm(o.position - ego.position) > 70:
-                continue
-            d_now = o.position - ego.position
-            if np.cos(o.heading - ego.heading) > 0.8 and d_now @ np.array([np.cos(ego.heading), np.sin(ego.heading)]) < 0:
-                continue  # following us on our approach
-            op, _ = predict_object(o, self.env.road.network, times)
-            dist = np.linalg.norm(pos[:, None, :] - op[None, :, :], axis=-1)  # [t_ego, t_other]
-            close = dist < 3.5 + 0.5 * (o.LENGTH - 5.0)
-            if np.any(close & (dt <= cfg.yield_window)):
-                return True
-        return False
 
     def _forecast(self) -> TrafficForecast:
         """This step's forecast, made once per simulation time and shared by every query."""

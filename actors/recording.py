@@ -10,7 +10,8 @@ from __future__ import annotations
 import numpy as np
 from highway_env.vehicle.objects import Landmark
 
-from takead.actors.expert import PLAN_DT, PLAN_POINTS, ExpertOutput
+from takead.actors.expert import PLAN_DT, PLAN_POINTS
+from takead.actors.expert_output import ExpertOutput
 from takead.config import ObservationConfig
 from takead.data import sample_schema
 from takead.data.scene import (

@@ -13,7 +13,8 @@ from functools import cache
 
 import numpy as np
 
-from takead.actors.expert import PLAN_DT, Expert, ExpertOutput
+from takead.actors.expert import PLAN_DT, Expert
+from takead.actors.expert_output import ExpertOutput
 from takead.actors.rules import RuleCheck
 from takead.actors.takeover import TRIGGERS, TakeoverMonitor, firing
 from takead.config import ExpertConfig, TakeoverConfig, from_dict

@@ -312,8 +312,8 @@ class ReplayStore:
     def stats(self) -> dict:
         """Per round: stored takeover segments and samples (their ``pre`` samples included), by
         trigger, discards by reason, the policy's own samples (``policy_samples``), and the round's
-        expert labels by where they sit (``labels``, :data:`~takead.learner.store_records.LABEL_KINDS`; ``takeover`` and ``pre`` None
-        where an old index did not count them) and in all (``expert_labels``)."""
+        expert labels by where they sit (``labels``, :data:`~takead.learner.store_records.LABEL_KINDS`;
+        ``takeover`` and ``pre`` None where an old index did not count them) and in all (``expert_labels``)."""
         rounds: dict[int, dict] = defaultdict(lambda: {"segments": 0, "samples": 0, "by_trigger": defaultdict(int),
                                                        "discarded": defaultdict(int), "policy_versions": set(),
                                                        "policy_samples": 0, "pre": 0})

@@ -1,6 +1,6 @@
 """How often does the expert decide on traffic the policy cannot see?
 
-The expert's ``trace`` hook (``actors.expert.Decision``, ``actors.decisions``) reports every pass
+The expert's ``trace`` hook (``takead.actors.expert_output.Decision``, ``takead.actors.decisions``) reports every pass
 (two_way_overtake: through the oncoming lane, within 30 m of the obstacle) and every give-way check
 (intersection, stop_sign, roundabout), and whether the vehicles inside the policy's view box alone
 lead to the same decision. The expert drives the val routes and some train routes of each type.
