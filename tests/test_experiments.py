@@ -15,7 +15,7 @@ import pytest
 from takead.actors.takeover import TRIGGERS
 from takead.app.cli import main
 from takead.app.definitions import ROWS, TIERS
-from takead.app.experiments import chosen_checkpoint
+from takead.app.workdir import chosen_checkpoint
 from takead.config import LearnerConfig, TakeoverConfig
 from takead.presets import load_preset
 

@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 
 from takead.app.cli import main
-from takead.app.experiments import ExperimentConfig
 from takead.app.report import Report
+from takead.app.workdir import ExperimentConfig
 from takead.errors import InputError
 from takead.metrics import ABILITIES
 

@@ -239,8 +239,8 @@ def test_readme_quotes_the_rule_trigger_runs_as_their_page():
 
 
 def test_table_iii_for_every_row_is_its_json(tmp_path):
-    from takead.app.experiments import ExperimentConfig
     from takead.app.report import Report
+    from takead.app.workdir import ExperimentConfig
 
     body = Report(ExperimentConfig(work=str(RESULTS / "analysis"), seeds=(0,)), tmp_path).table3().body
     assert body in (RESULTS / "analysis" / "zeroshot.md").read_text() and "TakeAD, rule triggers too" in body

@@ -325,7 +325,7 @@ def test_a_run_takes_round_1_only_from_a_run_that_collected_what_it_would(tmp_pa
 def test_a_run_is_another_runs_first_rounds_only_with_the_same_config_init_demos_and_takeovers(tmp_path, tiny_ckpt):
     """``same_rounds``: Table V's variant with the headline's own config reads its rounds instead of
     learning them again; any other config, init, demos, data source, or an unfinished round is not."""
-    from takead.app.experiments import same_rounds
+    from takead.app.workdir import same_rounds
     from takead.io import write_json
     from takead.run.launch import RunRequest
 

@@ -27,8 +27,8 @@ import numpy as np
 from takead.actors.takeover import TRIGGERS, enabled
 from takead.app import simpo_arms as arms
 from takead.app.definitions import ORACLE_ROW, PAPER_ROW, REFERENCE_ROW, ROWS, SIMPO_REJECTED, SIMPO_ROW, TIMES, ZERO_SHOT
-from takead.app.experiments import ExperimentConfig, chosen_checkpoint, read_json, strategy_run
 from takead.app.headline import SUMMARY, SUMMARY_ROWS, fill
+from takead.app.workdir import ExperimentConfig, chosen_checkpoint, read_json, strategy_run
 from takead.breakdown import pooled_interval
 from takead.errors import InputError
 from takead.io import round_name

@@ -17,7 +17,8 @@ def _seeds(text: str) -> tuple[int, ...]:
 
 
 def cmd_experiment(args) -> int:
-    from takead.app.experiments import ExperimentConfig, Runner
+    from takead.app.experiments import Runner
+    from takead.app.workdir import ExperimentConfig
 
     cfg = ExperimentConfig(work=args.work, preset=args.preset, seeds=_seeds(args.seeds), rounds=args.rounds,
                            strategy_rounds=args.strategy_rounds, actors=args.actors,
@@ -35,9 +36,9 @@ def cmd_experiment(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from takead.app.experiments import ExperimentConfig
     from takead.app.headline import fill, shown
     from takead.app.report import Report
+    from takead.app.workdir import ExperimentConfig
 
     if not Path(args.work).is_dir():
         raise UsageError(f"--work {args.work}: no such directory (the products of takead experiment)")
