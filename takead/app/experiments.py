@@ -57,7 +57,7 @@ from takead.app.definitions import (
     VIDEO_ROUTES,
 )
 from takead.app.paper import ablate, paper_post_overrides
-from takead.app.workdir import ExperimentConfig, chosen_checkpoint, probe, read_json, same_rounds, timed
+from takead.app.workdir import ExperimentConfig, chosen_checkpoint, evaluate_row, probe, read_json, same_rounds, timed
 from takead.errors import InputError
 from takead.evaluate import ExternalSpec, evaluate, report
 from takead.io import atomic_path, write_json
@@ -71,7 +71,6 @@ from takead.run.directory import RunDir
 from takead.run.launch import RunRequest, run
 from takead.run.roles.ray_pool import pools
 from takead.scenarios import RouteSpec, split_routes
-from takead.app.workdir import evaluate_row
 
 
 class Runner:
