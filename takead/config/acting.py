@@ -58,7 +58,6 @@ class ObservationConfig:
         validate(self)
 
 
-
 @dataclass(frozen=True)
 class TakeoverConfig:
     """When the expert takes over and for how long."""
@@ -142,7 +141,6 @@ class TakeoverConfig:
         validate(self)
 
 
-
 @dataclass(frozen=True)
 class RolloutConfig:
     """What each rollout actor runs."""
@@ -181,7 +179,6 @@ class RolloutConfig:
         validate(self)
 
 
-
 @dataclass(frozen=True)
 class NoiseConfig:
     """DART-style recovery data: on a share of the demonstration routes the *executed* action is
@@ -203,7 +200,6 @@ class NoiseConfig:
         validate(self)
 
 
-
 @dataclass(frozen=True)
 class DemoConfig:
     """Expert demonstrations recorded before pre-training."""
@@ -217,7 +213,6 @@ class DemoConfig:
 
     def __post_init__(self) -> None:
         validate(self)
-
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,6 @@ ENSEMBLES = ("mean", "prefer-trajectory", "prefer-control")
 BACKENDS = ("eager", "onnx")
 
 
-
 @dataclass(frozen=True)
 class ModelConfig:
     """Sizes of the model. Observation sizes must match the :class:`ObservationConfig` used."""
@@ -65,7 +64,6 @@ class ModelConfig:
                 raise ConfigError(f"observation {k!r} has shape {got}, the model expects {shape}")
 
 
-
 @dataclass(frozen=True)
 class FollowerConfig:
     """Gains of the trajectory follower (TCP/Transfuser-style, tuned on highway-env)."""
@@ -101,7 +99,6 @@ class FollowerConfig:
 
     def __post_init__(self) -> None:
         validate(self)
-
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,6 @@ SEED_BASE = Range(ge=401_000, lt=1_000_000, why="must be a rollout training seed
                   "are the demonstrations' seeds and the validation split's, takead.scenarios.VAL_SEED_END)")
 
 
-
 def from_dict(cls: type[T], data: dict[str, Any] | None, where: str = "") -> T:
     """Build the frozen dataclass ``cls`` from ``data``, refusing unknown keys and wrong types by the
     path the user typed (``pretrain.batch_size = 64.5: must be an integer, got float``); the ranges
@@ -65,7 +64,6 @@ def from_dict(cls: type[T], data: dict[str, Any] | None, where: str = "") -> T:
         raise
 
 
-
 def parse_overrides(items: list[str], what: str = "--set") -> dict:
     """``["a.b=1", "c=x"]`` → ``{"a": {"b": 1}, "c": "x"}``; values parsed as YAML (``1e-5`` a number)."""
 
@@ -91,7 +89,6 @@ def parse_overrides(items: list[str], what: str = "--set") -> dict:
                 pass
         node[leaf] = parsed
     return out
-
 
 
 def check_field(cond: bool, cls: str, name: str, value: Any, why: str) -> None:

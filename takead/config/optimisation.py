@@ -41,7 +41,6 @@ class TrainingConfig:
     the samples/s of the reference route (``false``, the learner before it; kept for the benchmark)."""
 
 
-
 @dataclass(frozen=True)
 class LearnerConfig(TrainingConfig):
     """Post-optimisation per round (paper defaults; the presets tune them)."""
@@ -113,7 +112,6 @@ class LearnerConfig(TrainingConfig):
         validate(self)
         check_field(self.trajectory or self.control, "LearnerConfig", "control", self.control,
                     "at least one branch must be trained")
-
 
 
 @dataclass(frozen=True)
