@@ -43,7 +43,17 @@ class TrainingConfig:
 
 @dataclass(frozen=True)
 class LearnerConfig(TrainingConfig):
-    """Post-optimisation per round (paper defaults; the presets tune them)."""
+    """Post-optimisation per round. Every default reproduces the paper (the presets tune them).
+
+    The paper's own fields (with the paper's values): ``dagger``, ``simpo``,
+    ``trajectory``, ``control``, ``dagger_epochs`` (1), ``dagger_lr`` (5e-5), ``simpo_epochs`` (10),
+    ``simpo_lr`` (1e-6), ``beta`` (0.1), ``gamma`` (0.1), ``batch_size`` (the paper's is 48; 64 here).
+    This project's, each off or neutral by default: the sample weights and shares
+    (``takeover_weight``, ``pre_weight``, ``policy_weight``, ``balance``, ``takeover_share``,
+    ``demo_share``, ``rollout_cap``), SimPO's variants (``simpo_optimizer``, ``simpo_pairs``,
+    ``simpo_data``, ``simpo_rejected``, ``simpo_anchor``, ``simpo_preference``), ``blend``,
+    ``lr_schedule`` (cosine: this project's reading of the paper's "initial learning rates") and
+    the base's execution fields. The ones measured and lost: ARCHITECTURE.md, "Knobs that lost"."""
 
     dagger: bool = True
     simpo: bool = True
