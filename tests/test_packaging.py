@@ -4,6 +4,7 @@ as ``takead.actors`` and ``takead.learner`` (pyproject's ``package-dir``); a che
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 import sys
@@ -50,7 +51,8 @@ def _imports(python_path: Path, cwd: Path, drop_editable: bool) -> str:
             "import takead.actors.rollout as r, takead.learner.store as s\n"
             "print(r.__file__); print(s.__file__)\n"
             "try:\n    import actors\nexcept ImportError:\n    print('no actors')\n")
-    out = subprocess.run([sys.executable, "-c", code], cwd=cwd, capture_output=True, text=True)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}  # only what the install puts on the path
+    out = subprocess.run([sys.executable, "-c", code], cwd=cwd, env=env, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr[-3000:]
     return out.stdout
 
