@@ -1,4 +1,5 @@
-# smoke: tiny budgets for tests: trains in well under 2 minutes on 2 cores.
+# smoke: tiny budgets for tests: trains in well under 2 minutes on 2 cores. Its rounds fit their
+# takeovers (the learning table's agreement rises); its tiny model does not drive better for it.
 demos:
   samples: 1500
 model:
@@ -17,7 +18,9 @@ run:
   actors: 2
   eval_routes: 14
 learner:
-  dagger_epochs: 1
+  dagger_epochs: 10  # the takead preset's fit (10 epochs at 5e-4): each round visibly fits its takeovers
+  dagger_lr: 0.0005
+  demo_share: 0.2
   simpo_epochs: 2
   batch_size: 64
 rollout:
