@@ -126,3 +126,28 @@ def test_auto_resume_continues_the_same_request_and_refuses_another(tmp_path):
     with pytest.raises(InputError, match="it holds another run"):
         run(RunRequest(str(out), "smoke", (*FAST, "run.rounds=1", "learner.dagger_lr=1e-3")), auto_resume=True,
             log=lambda s: None, services=FakeServices())
+
+
+def test_a_run_from_init_keeps_round_0_in_the_run_and_never_writes_into_the_init_checkpoint(tmp_path, tiny_ckpt):
+    import shutil
+
+    from takead.scenarios import split_routes
+
+    init = tmp_path / "il"
+    shutil.copytree(tiny_ckpt, init)
+    before = {p.name: p.stat().st_mtime_ns for p in init.iterdir()}
+
+    def from_init(out):
+        services = FakeServices()
+        run(RunRequest(str(out), "smoke", (*FAST, "run.rounds=1"), demos=str(tmp_path / "demos"), init=str(init)),
+            log=lambda s: None, services=services)
+        return services
+
+    services = from_init(tmp_path / "a")
+    assert {p.name: p.stat().st_mtime_ns for p in init.iterdir()} == before  # nothing written there
+    assert (tmp_path / "a" / "round-00" / "eval-val.json").is_file() and ("evaluate", (0, "val")) in services.calls
+    # an evaluation of the same routes beside the init checkpoint is read (and copied into the run), not redone
+    FakeServices().evaluate(str(init), split_routes("val", None, 2), init / "eval-val.json", 1, {"split": "val"})
+    services = from_init(tmp_path / "b")
+    assert ("evaluate", (0, "val")) not in services.calls
+    assert (tmp_path / "b" / "round-00" / "eval-val.json").read_text() == (init / "eval-val.json").read_text()

@@ -6,7 +6,7 @@ experiment continues where it stopped and a finished one is skipped:
 
     demos/            expert demonstrations (shared by every seed)
     eval-{idm,expert,expert-binned}.json          baselines on the test split
-    il-s{S}/          imitation checkpoint of seed S (+ eval.json, l2.json)
+    il-s{S}/          imitation checkpoint of seed S (+ eval.json, eval-val.json, l2.json)
     {row}-s{S}/       ``takead run`` from il-s{S} for each row of ``ROWS``, named by the data its expert
                       labels came from (``TIERS``; ARCHITECTURE.md's glossary): every round evaluated on val
                       (round-RR/eval-val.json), the round chosen there evaluated once on test
@@ -105,6 +105,8 @@ class Runner:
                                     str(out / "tensorboard"), meta={"data": str(demos.relative_to(self.work)),
                                                                     "preset": self.cfg.preset, "overrides": overrides})
         evaluate_row(str(out), out / "eval.json", self.cfg, {"row": "il", "seed": seed})
+        # on val too: every row's run from this IL reads its round 0 here (a run never writes into its --init)
+        evaluate_row(str(out), out / "eval-val.json", self.cfg, {"row": "il", "seed": seed}, "val")
         self.l2(out, seed)
         return out
 

@@ -114,19 +114,33 @@ class RoundLoop:
         self.services.pretrain(PretrainJob(self.demo_dir, str(self.dir.round(0)), p.model, p.pretrain, asdict(p.policy),
                                            str(self.dir.tensorboard("pretrain")), {**self.provenance, "data": self.demo_dir}))
 
+    def eval_path(self, ckpt_dir: Path, split: str) -> Path:
+        """Where the run keeps a checkpoint's evaluation on ``split``: beside the checkpoint, or in
+        ``round-00/`` for an ``--init`` checkpoint (the user's directory is never written to)."""
+        if ckpt_dir == self.first and self.init:
+            return self.dir.round(0) / eval_name(split)
+        return ckpt_dir / eval_name(split)
+
     def evaluation(self, ckpt_dir: Path, r: int, extra: dict, reuse: bool = False, split: str | None = None) -> dict:
         """Evaluate a round's checkpoint on ``split`` (default ``run.eval_split``; ``reuse``: keep an
-        evaluation the checkpoint already has for exactly these routes, e.g. an ``--init``
-        checkpoint evaluated before)."""
+        evaluation of exactly these routes that the run, or the ``--init`` checkpoint's directory,
+        already holds; the run keeps its own copy)."""
         run = self.preset.run
         split = split or run.eval_split
         specs = split_routes(split, None, run.eval_routes or None)
-        old = ckpt_dir / eval_name(split)
-        doc = json.loads(old.read_text()) if reuse and old.is_file() else None
-        same = doc is not None and doc.get("split") == split and \
-            [(x["scenario"], x["seed"]) for x in doc.get("routes", [])] == [(s.scenario, s.seed) for s in specs]
-        if not same:
-            doc = self.services.evaluate(str(ckpt_dir), specs, old, run.eval_workers, {"split": split})
+        out = self.eval_path(ckpt_dir, split)
+        routes = [(s.scenario, s.seed) for s in specs]
+        for old in dict.fromkeys((out, ckpt_dir / eval_name(split))) if reuse else ():
+            doc = json.loads(old.read_text()) if old.is_file() else None
+            if doc is not None and doc.get("split") == split and \
+                    [(x["scenario"], x["seed"]) for x in doc.get("routes", [])] == routes:
+                if old != out:
+                    out.parent.mkdir(parents=True, exist_ok=True)
+                    write_json(out, doc)
+                break
+        else:
+            out.parent.mkdir(parents=True, exist_ok=True)
+            doc = self.services.evaluate(str(ckpt_dir), specs, out, run.eval_workers, {"split": split})
         return {"round": r, **{k: v for k, v in doc.items() if k != "routes"}, **extra}
 
     def record(self, r: int, ckpt_dir: Path, extra: dict) -> None:
@@ -141,7 +155,7 @@ class RoundLoop:
         p = self.preset
         below, rollout = p.run.collect_below, p.rollout
         if below:
-            doc = json.loads((self.previous(r) / eval_name(p.run.eval_split)).read_text())
+            doc = json.loads(self.eval_path(self.previous(r), p.run.eval_split).read_text())
             weak = weak_types(doc, below)
             self.log(f"round {r}: collecting on {', '.join(weak) or 'every type (none below ' + str(below) + ')'}")
             rollout = replace(rollout, scenarios=tuple(weak))
