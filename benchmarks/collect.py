@@ -40,8 +40,8 @@ from takead.config import RolloutConfig
 from takead.policy.agent import policy_config
 from takead.policy.checkpoint import load_checkpoint, pack_checkpoint
 from takead.run.roles.rollout_actor import start_rollout_actor
+from takead.run.roles.runtime import init_ray
 from takead.run.roles.store_actor import start_store
-from takead.runtime import init_ray
 from takead.scenarios import make_env
 
 ROUND = 1  # the training routes of round 1 (what the first round's actors drive)

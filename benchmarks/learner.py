@@ -30,7 +30,7 @@ from takead.policy.model import DrivingModel
 from takead.policy.parallel import layout
 from takead.policy.vocab import Vocabulary
 from takead.presets import load_preset
-from takead.runtime import init_ray
+from takead.run.roles.runtime import init_ray
 
 
 class WeightsActor:

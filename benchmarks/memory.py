@@ -75,7 +75,7 @@ def section(policy: str, rounds: int = 3, samples: int = 300, eval_routes: int =
     from takead.actors.demo import collect_demos
     from takead.run.launch import RunRequest, run
     from takead.run.roles.ray_pool import RayPool
-    from takead.runtime import init_ray
+    from takead.run.roles.runtime import init_ray
 
     init_ray(num_cpus=2)
     with tempfile.TemporaryDirectory(prefix="takead-bench-mem-") as tmp:

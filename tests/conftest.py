@@ -67,7 +67,7 @@ def ray_local():
     """One local Ray instance for the session, bound to 127.0.0.2, no dashboard."""
     import ray
 
-    from takead.runtime import init_ray
+    from takead.run.roles.runtime import init_ray
 
     init_ray(num_cpus=2)
     assert ray.util.get_node_ip_address().startswith("127."), "Ray must stay on loopback in tests"

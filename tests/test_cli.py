@@ -253,7 +253,7 @@ def test_status_of_a_finished_collection_says_so_instead_of_a_pool(tmp_path):
 def test_starting_ray_prints_no_token_notice_and_no_colour_codes(tmp_path):
     """Ray's notice that token authentication is on (its default, kept) is not printed at every start."""
     env = {k: v for k, v in os.environ.items() if k != "TAKEAD_METRICS_PORT"}  # its own Ray instance
-    code = "from takead.runtime import init_ray; import ray; init_ray(num_cpus=1); print(ray.is_initialized())"
+    code = "from takead.run.roles.runtime import init_ray; import ray; init_ray(num_cpus=1); print(ray.is_initialized())"
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=tmp_path)
     assert proc.returncode == 0 and proc.stdout.strip() == "True", proc.stderr[-2000:]
     assert "Started a local Ray instance" in proc.stderr  # it did start one
@@ -314,7 +314,7 @@ def test_joining_a_cluster_that_is_not_there_is_one_line_within_seconds(tmp_path
     import time
 
     from takead.errors import InputError
-    from takead.runtime import resolve_address
+    from takead.run.roles.runtime import resolve_address
 
     monkeypatch.delenv("RAY_ADDRESS", raising=False)
     with pytest.raises(InputError, match="no Ray cluster was started on this node"):

@@ -1,6 +1,6 @@
 """The layering of ARCHITECTURE.md stays true: imports go only downward, there is no import cycle,
-Ray is called (``ray.remote/get/put/wait/kill``) in ``takead/run/roles/`` only, and the round loop
-runs without Ray.
+Ray is imported and called (``ray.remote/get/put/wait/kill``) in ``takead/run/roles/`` only, and the
+round loop runs without Ray.
 
 Every ``import`` of every module counts, also those inside functions (a lazy import is still a
 dependency), and importing ``a.b.c`` depends on the package ``a.b`` too (Python runs its
@@ -104,8 +104,13 @@ def violations(srcs: dict[str, str]) -> list[str]:
     for m, text in sorted(srcs.items()):
         calls = sorted({n.attr for n in ast.walk(ast.parse(text)) if isinstance(n, ast.Attribute)
                         and n.attr in RAY_CALLS and isinstance(n.value, ast.Name) and n.value.id == "ray"})
-        if calls and m != RAY_ROLES and not m.startswith(RAY_ROLES + "."):
+        roles = m == RAY_ROLES or m.startswith(RAY_ROLES + ".")
+        if calls and not roles:
             bad.append(f"{m} calls ray.{'/'.join(calls)} (only {RAY_ROLES} does)")
+        imports = {a.name for n in ast.walk(ast.parse(text)) if isinstance(n, ast.Import) for a in n.names} | \
+            {n.module for n in ast.walk(ast.parse(text)) if isinstance(n, ast.ImportFrom) and n.module and n.level == 0}
+        if not roles and any(i == "ray" or i.startswith("ray.") for i in imports):
+            bad.append(f"{m} imports ray (only {RAY_ROLES} does)")
     return bad
 
 
@@ -128,6 +133,8 @@ def test_the_check_catches_an_upward_import_a_cycle_and_a_stray_ray_remote():
     assert "takead.actors.demo calls ray.remote (only takead.run.roles does)" in found
     srcs["takead.run.loop"] += "\nimport ray\nray.get(None)\n"
     assert "takead.run.loop calls ray.get (only takead.run.roles does)" in violations(srcs)
+    srcs["takead.evaluate"] += "\n\ndef _lazy():\n    from ray.util import ActorPool\n"
+    assert "takead.evaluate imports ray (only takead.run.roles does)" in violations(srcs)
 
 
 def test_the_round_loop_and_its_local_services_import_no_ray():

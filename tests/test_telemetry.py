@@ -17,7 +17,8 @@ from pathlib import Path
 import pytest
 from support import local_metrics_url, wait_for_metrics
 
-from takead.telemetry import METRICS, LiveGauges, metric, prometheus_names
+from takead.run.roles.metrics import LiveGauges, metric
+from takead.telemetry import METRICS, prometheus_names
 
 DEPLOY = Path(__file__).resolve().parents[1] / "deploy"
 

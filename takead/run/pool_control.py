@@ -15,7 +15,7 @@ from pathlib import Path
 
 from takead.errors import InputError
 from takead.io import write_json
-from takead.telemetry import LiveGauges, metric
+from takead.run.roles.metrics import LiveGauges, metric
 
 CONTROL_NAME = "takead-control"
 CONTROL_STATE = "control.json"  # in the run directory: the target, for a restarted control

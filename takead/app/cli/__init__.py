@@ -17,7 +17,7 @@ from takead import __version__
 from takead.app.cli import configs, data, evaluation, experiment, rounds, training
 from takead.app.cli.common import Interrupted
 from takead.errors import InputError, StopError, root_cause
-from takead.runtime import plain_worker_lines
+from takead.run.roles.runtime import plain_worker_lines
 
 GROUPS = (evaluation, training, data, rounds, experiment, configs)
 # `takead --help` lists the commands by what a user does with them

@@ -63,7 +63,7 @@ def cmd_collect(args) -> int:
     from takead.policy.checkpoint import load_checkpoint
     from takead.presets import load_preset
     from takead.run.roles.ray_services import collect_round
-    from takead.runtime import init_ray
+    from takead.run.roles.runtime import init_ray
 
     _live_view(args)
     preset = load_preset(args.preset, args.set)
@@ -92,7 +92,7 @@ def cmd_status(args) -> int:
 
     if args.address:
         from takead.run.roles.control_actor import live_figures
-        from takead.runtime import init_ray
+        from takead.run.roles.runtime import init_ray
 
         init_ray(address=args.address)
         doc = live_figures()
@@ -148,7 +148,7 @@ def cmd_learn(args) -> int:
 
 def cmd_scale(args) -> int:
     from takead.run.roles.control_actor import scale
-    from takead.runtime import init_ray
+    from takead.run.roles.runtime import init_ray
 
     if args.actors < 1:
         raise UsageError(f"--actors must be >= 1, got {args.actors}")

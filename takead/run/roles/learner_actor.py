@@ -11,8 +11,8 @@ from takead.config import LearnerConfig
 from takead.learner.round_learner import PretrainJob, RoundLearner, pretrain
 from takead.learner.store_records import DaggerSources
 from takead.policy.checkpoint import unpack_checkpoint
+from takead.run.roles.metrics import LiveGauges, metric
 from takead.run.roles.placement import learner_options
-from takead.telemetry import LiveGauges, metric
 
 
 class LearnerActor(RoundLearner):

@@ -7,7 +7,7 @@ from collections.abc import Sequence
 import ray
 from ray.util import ActorPool
 
-from takead.runtime import init_ray, local_instance
+from takead.run.roles.runtime import init_ray, local_instance
 from takead.workers import PoolFactory, local_pool
 
 

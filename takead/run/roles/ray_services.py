@@ -20,10 +20,10 @@ from takead.run.roles.learner_actor import RelaunchingLearner, pretrain_remote, 
 from takead.run.roles.ray_collection import RayCollection
 from takead.run.roles.ray_pool import pools
 from takead.run.roles.rollout_actor import rollout_resources
+from takead.run.roles.runtime import init_ray
 from takead.run.roles.store_actor import start_store
 from takead.run.services import SimulatorWork
 from takead.run.status import CollectStatus
-from takead.runtime import init_ray
 from takead.workers import PoolFactory
 
 

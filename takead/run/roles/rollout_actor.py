@@ -11,8 +11,8 @@ import torch
 from takead.actors.rollout import RolloutSpec, RolloutWorker, Segment, slot_routes
 from takead.config import RolloutConfig
 from takead.policy.checkpoint import unpack_checkpoint
+from takead.run.roles.metrics import LiveGauges, metric
 from takead.run.roles.placement import NAMESPACE
-from takead.telemetry import LiveGauges, metric
 
 
 class BoundedSink:

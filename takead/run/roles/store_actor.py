@@ -8,8 +8,8 @@ from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 from takead.actors.rollout import Segment
 from takead.data import SampleSchema
 from takead.learner.store import ReplayStore
+from takead.run.roles.metrics import metric
 from takead.run.roles.placement import NAMESPACE, driver_node
-from takead.telemetry import metric
 
 STORE_NAME = "takead-store"
 
