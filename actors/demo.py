@@ -20,9 +20,10 @@ from pathlib import Path
 
 from takead.actors.expert import Expert
 from takead.actors.noise import Perturbation
-from takead.actors.recording import EpisodeRecorder, demo_schema
+from takead.actors.recording import EpisodeRecorder
 from takead.config import ExpertConfig, NoiseConfig, ObservationConfig
 from takead.data import SampleWriter, count_samples
+from takead.data.replay_schema import demo_schema
 from takead.errors import InputError
 from takead.io import write_bytes
 from takead.scenarios import SCENARIOS, TEST_SEED_BASE, VAL_SEED_BASE, RouteSpec, make_env, split_of_seed

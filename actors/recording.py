@@ -12,8 +12,6 @@ from highway_env.vehicle.objects import Landmark
 
 from takead.actors.expert import PLAN_DT, PLAN_POINTS
 from takead.actors.expert_output import ExpertOutput
-from takead.config import ObservationConfig
-from takead.data import sample_schema
 from takead.data.scene import (
     EGO_RGBA,
     EXPERT_PLAN_RGBA,
@@ -23,13 +21,6 @@ from takead.data.scene import (
     scene_update,
 )
 from takead.frame import to_ego, to_world
-from takead.perception import observation_space
-
-
-def demo_schema(cfg: ObservationConfig | None = None, policy_fields: dict | None = None):
-    space = observation_space(cfg or ObservationConfig())
-    shapes = {k: space[k].shape for k in ("agents", "lanes", "lane_attrs", "ego", "command")}
-    return sample_schema(shapes, traj_points=PLAN_POINTS, n_agents=shapes["agents"][0], policy_fields=policy_fields)
 
 
 def scene_of(env, with_lanes: bool) -> dict:

@@ -24,23 +24,15 @@ import torch
 from safetensors.torch import load as load_safetensors
 
 from takead.actors.live import LiveView
-from takead.actors.recording import EpisodeRecorder, demo_schema, lanes_of, segment_scenes
+from takead.actors.recording import EpisodeRecorder, lanes_of, segment_scenes
 from takead.actors.shadow import ShadowExpert
 from takead.actors.takeover import discard_reason
 from takead.config import ExpertConfig, PolicyConfig, RolloutConfig, TakeoverConfig
-from takead.control import N_BRAKE, N_STEER, N_THROTTLE
-from takead.data import SampleSchema
 from takead.policy.agent import ControlState, Distributions, PolicyNet, PolicyOutput
 from takead.policy.checkpoint import Checkpoint
 from takead.scenarios import SCENARIOS, RouteSpec, check_scenarios, make_env
 
 POLICY_SEGMENT = 25  # policy-kind samples per segment sent (5 s of driving at 5 Hz)
-
-
-def policy_fields(vocab_size: int, plan_points: int = 6) -> dict[str, tuple]:
-    """The ``policy/*`` fields of a takeover sample: distributions, choices, plan and control."""
-    return {"traj_probs": (vocab_size,), "throttle_probs": (N_THROTTLE,), "brake_probs": (N_BRAKE,), "steer_probs": (N_STEER,),
-            "traj_index": (1,), "bins": (3,), "plan": (plan_points, 2), "control": (3,)}
 
 
 def _policy_fields(dist: Distributions, i: int, mine: PolicyOutput) -> dict[str, np.ndarray]:
@@ -64,12 +56,6 @@ class RolloutSpec:
 
     def __post_init__(self) -> None:
         check_scenarios(self.rollout.scenarios)  # here, in the driver: not in every actor it would start
-
-
-def rollout_schema(ckpt: Checkpoint) -> SampleSchema:
-    """The schema of every sample a rollout records (its takeover segments, pre-trigger states and
-    policy samples alike): the demonstrations' fields and the policy's (:func:`policy_fields`)."""
-    return demo_schema(ckpt.observation, policy_fields(ckpt.model.cfg.vocab_size, ckpt.model.cfg.plan_points))
 
 
 @dataclass
@@ -182,7 +168,7 @@ class RolloutWorker:
 
             torch.set_num_threads(policy_cfg.threads)
         self.net = PolicyNet(ckpt, replace(policy_cfg, block=0))  # no padding: a collection is not replayed
-        self.schema = rollout_schema(ckpt)
+        self.schema = ckpt.replay_schema()
         self.routes = routes
         self.sink = sink or (lambda seg: None)
         self.stats = RolloutStats(actor, policy_version=ckpt.version)

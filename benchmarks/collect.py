@@ -35,7 +35,7 @@ import ray
 
 from benchmarks import rllib
 from benchmarks.common import Figure, Section, Target, ratios
-from takead.actors.rollout import RolloutSpec, rollout_schema, slot_routes
+from takead.actors.rollout import RolloutSpec, slot_routes
 from takead.config import RolloutConfig
 from takead.policy.agent import policy_config
 from takead.policy.checkpoint import load_checkpoint, pack_checkpoint
@@ -176,7 +176,7 @@ def section(policy: str, steps: int, repeats: int, envs: tuple[int, ...] = (1, 4
     perception = asdict(ckpt.observation)
     params = sum(p.numel() for p in ckpt.model.parameters())
     packed = ray.put(pack_checkpoint(ckpt))
-    store = start_store(tempfile.mkdtemp(prefix="takead-bench-store-"), rollout_schema(ckpt))
+    store = start_store(tempfile.mkdtemp(prefix="takead-bench-store-"), ckpt.replay_schema())
     groups: dict[str, object] = {}
     for n in (1, 2):
         for e in envs:

@@ -58,7 +58,7 @@ def one_round(policy: str, actors: int, samples: int) -> dict:
     """One collection round with ``actors`` rollout actors on a fresh local Ray instance."""
     import ray
 
-    from takead.actors.rollout import RolloutSpec, rollout_schema
+    from takead.actors.rollout import RolloutSpec
     from takead.config import RolloutConfig
     from takead.policy.checkpoint import load_checkpoint
     from takead.run.roles.ray_services import RayServices
@@ -71,7 +71,7 @@ def one_round(policy: str, actors: int, samples: int) -> dict:
         inflight: list[int] = []
         waits: dict[str, int] = {}
         try:
-            store = services.open_store(str(Path(tmp) / "store"), rollout_schema(ck), None)
+            store = services.open_store(str(Path(tmp) / "store"), ck.replay_schema(), None)
             peaks.start()
             t0 = time.perf_counter()
             status = services.collect(ck, 1, samples, tmp, spec,

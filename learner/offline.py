@@ -13,7 +13,6 @@ from __future__ import annotations
 from dataclasses import asdict
 from pathlib import Path
 
-from takead.actors.rollout import rollout_schema
 from takead.config import LearnerConfig
 from takead.errors import InputError
 from takead.learner.round_learner import RoundLearner, learner_threads
@@ -29,7 +28,7 @@ def learn_offline(init: str, store: str, round_: int, cfg: LearnerConfig, out: s
     if not (Path(store) / "index.jsonl").is_file():
         raise InputError(f"{store}: not a replay store (no index.jsonl)")
     ckpt = load_checkpoint(init)
-    replay = ReplayStore(store, rollout_schema(ckpt), demos, readonly=True)  # a collection may be writing there
+    replay = ReplayStore(store, ckpt.replay_schema(), demos, readonly=True)  # a collection may be writing there
     if not replay.shards([round_]):
         raise InputError(f"{store}: no shards of round {round_} (rounds there: {sorted(replay.stats())})")
     learner = RoundLearner(ckpt, cfg, learner_threads(cfg), state_dir=init if (Path(init) / "learner.json").is_file()

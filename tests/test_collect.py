@@ -10,7 +10,7 @@ import pytest
 import torch
 from support import local_metrics_url, scene_messages, wait_for_metrics
 
-from takead.actors.rollout import RolloutSpec, RolloutWorker, Segment, rollout_schema, slot_routes
+from takead.actors.rollout import RolloutSpec, RolloutWorker, Segment, slot_routes
 from takead.actors.takeover import TakeoverMonitor, discard_reason
 from takead.config import ConfigError, LearnerConfig, PolicyConfig, RolloutConfig, TakeoverConfig
 from takead.control import Control
@@ -116,7 +116,7 @@ def test_rollout_worker_emits_stamped_segments(worker_segments):
     assert stats.env_steps == 240 and sum(stats.takeovers.values()) >= 1
     kept = [s for s in segs if not s.discarded]
     assert kept and stats.samples == sum(len(s.samples) for s in kept) and stats.segments == len(kept)
-    schema = rollout_schema(ck)
+    schema = ck.replay_schema()
     for seg in kept:
         assert 1 <= len(seg.samples) <= 10 and seg.round == 1 and seg.trigger in ("steer", "collision_risk")
         arrays, meta = schema.decode(seg.samples[0])
@@ -147,7 +147,7 @@ def test_pre_trigger_and_policy_samples_carry_the_experts_label_at_the_policys_s
     segs = []
     w = RolloutWorker("a0", ck, RolloutSpec(cfg, take), 1, slot_routes(0, 1, cfg), segs.append)
     stats = w.run(120)
-    schema = rollout_schema(ck)
+    schema = ck.replay_schema()
     decoded = [(seg, [schema.decode(b) for b in seg.samples]) for seg in segs if not seg.discarded]
     kinds = {m["kind"] for _, items in decoded for _, m in items}
     assert kinds == {"takeover", "pre", "policy"}
@@ -194,7 +194,7 @@ def test_rollout_worker_refuses_stale_weights(worker_segments):
 def test_store_acknowledged_segments_survive_a_crash(worker_segments, tmp_path):
     _, segs, _, ck = worker_segments
     kept = [s for s in segs if not s.discarded][:3]
-    schema_json = rollout_schema(ck).to_json()
+    schema_json = ck.replay_schema().to_json()
     root = tmp_path / "store"
     # a child process stores three segments and dies without closing anything
     code = (
@@ -216,7 +216,7 @@ def test_store_acknowledged_segments_survive_a_crash(worker_segments, tmp_path):
                "segs": [{**asdict(s), "samples": [base64.b64encode(x).decode() for x in s.samples],
                          "scenes": [base64.b64encode(x).decode() for x in s.scenes]} for s in kept]}
     subprocess.run([sys.executable, "-c", code], input=json.dumps(payload), text=True, check=True)
-    store = ReplayStore(root, rollout_schema(ck))
+    store = ReplayStore(root, ck.replay_schema())
     assert store.recovered  # the unfinished shard was recovered from its complete chunks
     n = sum(len(s.samples) for s in kept)
     assert store.stats()[1]["samples"] == n and store.samples_on_disk(1) == n
@@ -248,7 +248,7 @@ def test_a_store_killed_between_flush_and_index_stores_the_resent_segment_once(w
         "    if k == len(d['segs']) - 1:\n"
         "        import os; os.environ[d['env']] = d['marker']\n"
         "    store.add(Segment(**s))\n")
-    payload = {"root": str(root), "schema": base64.b64encode(rollout_schema(ck).to_json()).decode(),
+    payload = {"root": str(root), "schema": base64.b64encode(ck.replay_schema().to_json()).decode(),
                "env": FAULT_ENV, "marker": str(marker),
                "segs": [{**asdict(s), "samples": [base64.b64encode(x).decode() for x in s.samples],
                          "scenes": [base64.b64encode(x).decode() for x in s.scenes]} for s in kept]}
@@ -256,14 +256,14 @@ def test_a_store_killed_between_flush_and_index_stores_the_resent_segment_once(w
     assert child.returncode == -9 and marker.is_file()  # killed at the fault point
     acked = sum(len(s.samples) for s in kept[:2])
     shard = next(root.glob("round-01/shard-*.mcap"))
-    store = ReplayStore(root, rollout_schema(ck))
+    store = ReplayStore(root, ck.replay_schema())
     assert store.reconciled and store.stats()[1]["samples"] == acked  # the unindexed tail was cut …
     assert count_samples(shard) == acked and shard.with_suffix(".unindexed").is_file()  # … and kept aside
     assert store.add(kept[2])["samples"] == len(kept[2].samples)  # the actor's resend is stored, once
     n = acked + len(kept[2].samples)
     assert store.samples_on_disk(1) == n and len(load_samples(*store.simpo_sources(1))) == n
     store.close()
-    assert not ReplayStore(root, rollout_schema(ck)).reconciled  # nothing more to cut on the next open
+    assert not ReplayStore(root, ck.replay_schema()).reconciled  # nothing more to cut on the next open
 
 
 def test_a_store_out_of_space_fails_clearly_keeps_what_it_acknowledged_and_resumes(worker_segments, tmp_path):
@@ -294,7 +294,7 @@ def test_a_store_out_of_space_fails_clearly_keeps_what_it_acknowledged_and_resum
         "        acked += store.add(Segment(**s))['samples']\n"
         "    except StoreWriteError as exc:\n"
         "        print(json.dumps({'acked': acked, 'error': str(exc), 'k': k})); break\n")
-    payload = {"root": str(root), "schema": base64.b64encode(rollout_schema(ck).to_json()).decode(),
+    payload = {"root": str(root), "schema": base64.b64encode(ck.replay_schema().to_json()).decode(),
                "segs": [{**asdict(s), "samples": [base64.b64encode(x).decode() for x in s.samples],
                          "scenes": [base64.b64encode(x).decode() for x in s.scenes]} for s in kept]}
     out = subprocess.run([sys.executable, "-c", code], input=json.dumps(payload), text=True, capture_output=True,
@@ -302,12 +302,12 @@ def test_a_store_out_of_space_fails_clearly_keeps_what_it_acknowledged_and_resum
     result = json.loads(out)
     assert result["k"] > 0 and "shard-0000.mcap: cannot write (File too large)" in result["error"]
     assert "segments acknowledged so far are safe" in result["error"] and "takead run --resume" in result["error"]
-    store = ReplayStore(root, rollout_schema(ck))  # space is back
+    store = ReplayStore(root, ck.replay_schema())  # space is back
     assert store.recovered and store.stats()[1]["samples"] == store.samples_on_disk(1) == result["acked"]
     assert len(load_samples(*store.simpo_sources(1))) == result["acked"]  # every acknowledged sample reads
     store.add(Segment(**{**asdict(kept[0]), "index": 5000}))  # and the round goes on
     store.close()
-    again = ReplayStore(root, rollout_schema(ck))
+    again = ReplayStore(root, ck.replay_schema())
     assert again.stats()[1]["samples"] == again.samples_on_disk(1) == result["acked"] + len(kept[0].samples)
 
 
@@ -318,7 +318,7 @@ def test_a_takeover_shard_plays_in_foxglove(worker_segments, tmp_path):
 
     _, segs, _, ck = worker_segments
     kept = [s for s in segs if not s.discarded][:2]
-    store = ReplayStore(tmp_path / "store", rollout_schema(ck), info={"perception": asdict(ck.observation)})
+    store = ReplayStore(tmp_path / "store", ck.replay_schema(), info={"perception": asdict(ck.observation)})
     for seg in kept:
         store.add(seg)
     store.close()
@@ -353,7 +353,7 @@ def test_a_takeover_shard_plays_in_foxglove(worker_segments, tmp_path):
 def test_store_refuses_a_bad_segment_and_keeps_what_it_has(worker_segments, tmp_path):
     _, segs, _, ck = worker_segments
     good = next(s for s in segs if not s.discarded)
-    store = ReplayStore(tmp_path / "store", rollout_schema(ck), demos="demos/")
+    store = ReplayStore(tmp_path / "store", ck.replay_schema(), demos="demos/")
     store.add(good)
     bad = Segment(**{**good.__dict__, "index": 90, "samples": [good.samples[0], good.samples[0][:-8]]})
     with pytest.raises(DataError):
@@ -384,7 +384,7 @@ def test_collect_round_on_ray_with_two_actors(ray_local, tiny_ckpt, tmp_path, ca
     ck = load_checkpoint(tiny_ckpt)
     services = RayServices(2, 2, 256)
     try:
-        services.open_store(str(tmp_path / "store"), rollout_schema(ck), None)
+        services.open_store(str(tmp_path / "store"), ck.replay_schema(), None)
         status = services.collect(ck, 1, 40, str(tmp_path), RolloutSpec(RolloutConfig(chunk_steps=40)), None)
         # both started; one that had not reported when the target was met is stopped, not waited for
         assert status.done and status.new >= 40 and set(status.actors) <= {"actor-0", "actor-1"} and status.actors
@@ -424,7 +424,7 @@ def test_actors_that_die_as_they_start_stop_the_collection_with_their_cause(ray_
     packed = roles.pack_checkpoint(ck)
     monkeypatch.setattr(roles, "pack_checkpoint", lambda c: {**packed, "weights": packed["weights"][:100]})
     services = RayServices(2, 1, 256)
-    services.open_store(str(tmp_path / "store"), rollout_schema(ck), None)
+    services.open_store(str(tmp_path / "store"), ck.replay_schema(), None)
     try:
         with pytest.raises(CollectionError, match=rf"{FAILED_STARTS} rollout actors in a row died before their first "
                                                   r"chunk .*Cause: .*") as err:
@@ -498,15 +498,15 @@ def test_back_pressure_bounds_the_segments_in_flight(ray_local):
 
 
 def test_dagger_data_is_demos_and_every_round_with_takeover_weights(worker_segments, tmp_path):
-    from takead.actors.recording import demo_schema
     from takead.data import SampleWriter
+    from takead.data.replay_schema import demo_schema
     from takead.learner.learning import dagger_data
     from takead.learner.store_records import DaggerSources
 
     _, segs, _, ck = worker_segments
     kept = [s for s in segs if not s.discarded]
     assert len(kept) >= 3
-    schema = rollout_schema(ck)
+    schema = ck.replay_schema()
     demos = tmp_path / "demos"
     demos.mkdir()
     with SampleWriter(demos / "demo-x.mcap", demo_schema(ck.observation), scene=False) as w:
@@ -536,7 +536,7 @@ def test_a_store_adopts_another_stores_round_once(worker_segments, tmp_path):
     appended, and a repeated adoption (a resumed run) adds nothing."""
     _, segs, _, ck = worker_segments
     kept = [s for s in segs if not s.discarded]
-    schema = rollout_schema(ck)
+    schema = ck.replay_schema()
     source = ReplayStore(tmp_path / "a", schema)
     source.add(Segment(**{**kept[0].__dict__, "round": 1}))
     source.add(Segment(**{**kept[1].__dict__, "round": 2}))  # another round: not taken
@@ -557,7 +557,7 @@ def test_a_takeover_round_stores_expert_labels_only_in_the_segments_the_expert_d
     is a step the expert drove, and the store counts them as such."""
     w, segs, _, ck = worker_segments
     assert w.takeover_cfg.pre_window == 0 and not w.takeover_cfg.record_policy
-    store = ReplayStore(tmp_path / "store", rollout_schema(ck))
+    store = ReplayStore(tmp_path / "store", ck.replay_schema())
     for seg in segs:
         store.add(seg)
     data = load_samples(*store.shards([1]), with_versions=True)
@@ -593,11 +593,11 @@ def test_the_recorded_choice_is_what_the_policy_chose_at_that_state(tiny_ckpt, m
     take = TakeoverConfig(pre_window=1.0, record_policy=True, steer_trigger=False, speed_trigger=True, speed_threshold=10.0)
     segs = []
     RolloutWorker("a0", ck, RolloutSpec(cfg, take), 1, slot_routes(0, 1, cfg), segs.append).run(80)
-    store = ReplayStore(tmp_path / "store", rollout_schema(ck))
+    store = ReplayStore(tmp_path / "store", ck.replay_schema())
     for seg in segs:
         store.add(seg)
     data = load_samples(*store.shards([1]), with_versions=True, policy_choice=True, canonical=True)
-    schema = rollout_schema(ck)
+    schema = ck.replay_schema()
     keys = sorted((m["scenario"], m["seed"], m["step"]) for seg in segs for _, m in map(schema.decode, seg.samples))
     assert len(keys) == len(data) > 0
     for key, row in zip(keys, data.data["policy/choice"].tolist(), strict=True):
@@ -618,7 +618,7 @@ def test_two_learners_on_the_same_segments_stored_in_any_order_learn_identical_w
     assert len(kept) >= 3
     roots = []
     for name, order in (("a", kept), ("b", kept[::-1])):
-        store = ReplayStore(tmp_path / name, rollout_schema(ck))
+        store = ReplayStore(tmp_path / name, ck.replay_schema())
         for seg in order:
             store.add(seg)
         roots.append(store)
@@ -646,7 +646,7 @@ def test_takead_learn_learns_one_stored_round_into_a_checkpoint(worker_segments,
     from takead.app.cli import main
 
     _, segs, _, ck = worker_segments
-    store = ReplayStore(tmp_path / "store", rollout_schema(ck))
+    store = ReplayStore(tmp_path / "store", ck.replay_schema())
     for seg in segs:
         store.add(seg)
     store.close()
@@ -670,17 +670,17 @@ def test_a_read_only_store_leaves_a_shard_being_written_alone(worker_segments, t
     shard the collection is still writing (a writer's store would replace it in place)."""
     _, segs, _, ck = worker_segments
     kept = [s for s in segs if not s.discarded]
-    live = ReplayStore(tmp_path / "store", rollout_schema(ck))
+    live = ReplayStore(tmp_path / "store", ck.replay_schema())
     live.add(kept[0])  # flushed, not finished: the shard has no summary yet
     before = {p.name: p.stat().st_size for p in (tmp_path / "store" / "round-01").iterdir()}
-    reader = ReplayStore(tmp_path / "store", rollout_schema(ck), readonly=True)
+    reader = ReplayStore(tmp_path / "store", ck.replay_schema(), readonly=True)
     assert {p.name: p.stat().st_size for p in (tmp_path / "store" / "round-01").iterdir()} == before
     assert reader.stats() == live.stats() and not reader.recovered
     with pytest.raises(DataError, match="read-only"):
         reader.add(kept[1])
     live.add(kept[1])  # the collection goes on writing to the same file
     live.close()
-    assert ReplayStore(tmp_path / "store", rollout_schema(ck)).samples_on_disk(1) == len(kept[0].samples) + len(kept[1].samples)
+    assert ReplayStore(tmp_path / "store", ck.replay_schema()).samples_on_disk(1) == len(kept[0].samples) + len(kept[1].samples)
 
 
 @pytest.mark.ray
@@ -692,13 +692,13 @@ def test_the_learner_in_this_process_and_on_ray_give_identical_weights(ray_local
     from takead.run.services import LocalServices
 
     _, segs, _, ck = worker_segments
-    store = ReplayStore(tmp_path / "store", rollout_schema(ck))
+    store = ReplayStore(tmp_path / "store", ck.replay_schema())
     for seg in segs:
         store.add(seg)
     store.close()
     cfg = LearnerConfig(dagger_epochs=1, simpo_epochs=1, batch_size=32, threads=2)
     for name, services in (("local", LocalServices()), ("ray", RayServices(2, 1, 4))):
-        opened = services.open_store(str(tmp_path / "store"), rollout_schema(ck), None)
+        opened = services.open_store(str(tmp_path / "store"), ck.replay_schema(), None)
         try:
             with services.learner(_fresh(ck), cfg, None, None) as learner:
                 losses = learner.train_round(opened.dagger_sources(1), opened.simpo_sources(1))

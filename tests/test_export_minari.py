@@ -10,11 +10,11 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from takead.actors.recording import demo_schema
 from takead.config import ObservationConfig
 from takead.data import SampleWriter, read_samples
 from takead.data.export import column, export_parquet
 from takead.data.minari_export import export_minari
+from takead.data.replay_schema import demo_schema
 from takead.errors import InputError
 
 PERCEPTION = ObservationConfig(front=60.0)  # not the default: the env spec must carry the recorded one

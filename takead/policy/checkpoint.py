@@ -23,6 +23,7 @@ from safetensors.torch import load as load_bytes
 from safetensors.torch import load_file, save, save_file
 
 from takead.config import ConfigError, ModelConfig, ObservationConfig, from_dict
+from takead.data.schema import SampleSchema
 from takead.errors import InputError
 from takead.io import atomic_path
 from takead.policy.model import DrivingModel
@@ -43,6 +44,12 @@ class Checkpoint:
     policy: dict = field(default_factory=dict)  # PolicyConfig fields (validated by the policy)
     version: int = 0
     meta: dict = field(default_factory=dict)  # free-form: training metrics, data, time
+
+    def replay_schema(self) -> SampleSchema:
+        """The schema of every sample this checkpoint's rollouts record (the store checks against it)."""
+        from takead.data.replay_schema import replay_schema  # lazy: the perception layer, only where samples are
+
+        return replay_schema(self.observation, self.model.cfg.vocab_size, self.model.cfg.plan_points)
 
 
 def _sha256(path: Path) -> str:

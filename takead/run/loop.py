@@ -24,7 +24,7 @@ from collections.abc import Callable
 from dataclasses import asdict, replace
 from pathlib import Path
 
-from takead.actors.rollout import RolloutSpec, rollout_schema
+from takead.actors.rollout import RolloutSpec
 from takead.errors import InputError
 from takead.io import write_json
 from takead.learner.round_learner import PretrainJob
@@ -98,7 +98,7 @@ class RoundLoop:
         rounds are all done opens none)."""
         if self._store is None:
             ck = load_checkpoint(self.first)
-            self._store = self.services.open_store(str(self.dir.store), rollout_schema(ck), self.demo_dir,
+            self._store = self.services.open_store(str(self.dir.store), ck.replay_schema(), self.demo_dir,
                                                    {"perception": asdict(ck.observation), **self.provenance,
                                                     "config": as_json(self.preset)})
         return self._store

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import ray
 
-from takead.actors.rollout import RolloutSpec, rollout_schema
+from takead.actors.rollout import RolloutSpec
 from takead.data import SampleSchema
 from takead.errors import InputError
 from takead.policy.checkpoint import Checkpoint, pack_checkpoint
@@ -102,7 +102,7 @@ def collect_round(ckpt: Checkpoint, round_: int, samples: int, actors: int, run_
     Path(run_dir).mkdir(parents=True, exist_ok=True)
     services = RayServices(actors, actors, spec.rollout.slots)
     try:
-        services.open_store(str(Path(run_dir) / "store"), rollout_schema(ckpt), demos,
+        services.open_store(str(Path(run_dir) / "store"), ckpt.replay_schema(), demos,
                             {"perception": asdict(ckpt.observation), "rollout": asdict(spec.rollout),
                              "takeover": asdict(spec.takeover)})
         return services.collect(ckpt, round_, samples, run_dir, spec, on_update)
