@@ -24,11 +24,7 @@ def cmd_inspect(args: argparse.Namespace) -> int:
     if not Path(args.path).exists():
         _error("inspect", f"{args.path}: no such file or directory")
         return 2
-    try:
-        result = inspect(args.path)
-    except DataError as exc:
-        _error("inspect", str(exc))
-        return 2
+    result = inspect(args.path)  # a DataError: one line, exit 2 (the command's handler)
     if args.json:
         print(json.dumps(result, indent=2))
     else:
@@ -83,11 +79,7 @@ def cmd_scene(args: argparse.Namespace) -> int:
     if isinstance(files, int):
         return files
     for f in files:
-        try:
-            n = add_scenes(f)
-        except DataError as exc:
-            _error("scene", str(exc))
-            return 2
+        n = add_scenes(f)
         print(f"{f}: {f'added {n} scenes (frame ego)' if n else 'has a scene channel already, left as it is'}")
     return 0
 
@@ -99,11 +91,7 @@ def cmd_frame(args: argparse.Namespace) -> int:
     if not Path(args.path).is_file():
         _error("frame", f"{args.path}: no such file")
         return 2
-    try:
-        n = draw_frame(args.path, args.out, args.index)
-    except DataError as exc:
-        _error("frame", str(exc))
-        return 2
+    n = draw_frame(args.path, args.out, args.index)
     print(f"wrote {args.out} ({n} entities)")
     return 0
 
@@ -154,20 +142,20 @@ def add_parsers(subparsers) -> None:
     i = sub.add_parser("inspect", help="channels, schema, time range and per-field statistics")
     i.add_argument("path", help="an .mcap file or a directory of them")
     i.add_argument("--json", action="store_true", help="print JSON instead of tables")
-    i.set_defaults(fn=cmd_inspect)
+    i.set_defaults(fn=cmd_inspect, command="data inspect")
     c = sub.add_parser("check", help="verify files; save the complete chunks of damaged ones as <stem>.recovered.mcap "
                        "(exit 1 if any file is damaged, 2 on bad input)")
     c.add_argument("path", help="an .mcap file or a directory of them")
     c.add_argument("--no-recover", action="store_true", help="only report, write no recovered file")
-    c.set_defaults(fn=cmd_check)
+    c.set_defaults(fn=cmd_check, command="data check")
     sc = sub.add_parser("scene", help="add Foxglove scene (and scalars) channels to recordings made without them")
     sc.add_argument("path", help="an .mcap file or a directory of them (searched below too)")
-    sc.set_defaults(fn=cmd_scene)
+    sc.set_defaults(fn=cmd_scene, command="data scene")
     fr = sub.add_parser("frame", help="draw one frame of a recording's scene channel (seen from above) to a PNG")
     fr.add_argument("path", help="an .mcap file with a /takead/scene channel")
     fr.add_argument("--index", type=int, default=-1, help="which scene message (negative: from the end)")
     fr.add_argument("--out", default="frame.png", help="the PNG to write")
-    fr.set_defaults(fn=cmd_frame)
+    fr.set_defaults(fn=cmd_frame, command="data frame")
     ex = sub.add_parser("export", help="a demo directory, a run's store or rounds of it as a parquet dataset "
                         "(pandas, pyarrow, Hugging Face datasets) with a dataset card, or as Minari datasets")
     ex.add_argument("source", help="a demo directory, a run's store (RUN_DIR/store) or one round's directory")
