@@ -108,6 +108,7 @@ class TakeoverMonitor:
     def __init__(self, cfg: TakeoverConfig, dt: float):
         self.cfg = cfg
         self.steps = max(1, int(round(cfg.duration / dt)))
+        self.hold_steps = max(self.steps, int(round(cfg.stop_hold_max / dt)))  # a held stop-sign takeover's cap
         self.stall_steps = max(1, int(round(cfg.stall_after / dt)))
         self.on = enabled(cfg)
         self.reset()
@@ -118,6 +119,8 @@ class TakeoverMonitor:
         self.segment = -1  # index of the current/last segment in this episode
         self.counts = {t: 0 for t in TRIGGERS}
         self.still = 0  # consecutive steps the ego has stood still
+        self.holding = False  # this takeover lasts until the ego has stopped and moved off (takeover.stop_hold)
+        self.stopped = False  # ... and it has stopped
 
     @property
     def active(self) -> bool:
@@ -135,12 +138,18 @@ class TakeoverMonitor:
         self.still = self.still + 1 if speed < self.cfg.stall_speed else 0
         if self.left > 0:
             self.left -= 1
+            if self.holding:
+                if speed < self.cfg.stall_speed:
+                    self.stopped = True
+                elif self.stopped:  # moving off after the full stop: the segment's last step
+                    self.left = 0
             return "expert", self.trigger, False
         trigger = next(firing(self.cfg, self.on, policy_steer, expert, risk, self.still >= self.stall_steps,
                               plans, rules, branches, entropy), None)
         if trigger is None:
             return "policy", None, False
-        self.trigger, self.left = trigger, self.steps - 1
+        self.holding = trigger == "stop_sign" and self.cfg.stop_hold
+        self.trigger, self.left, self.stopped = trigger, (self.hold_steps if self.holding else self.steps) - 1, False
         self.segment += 1
         self.counts[trigger] += 1
         return "expert", trigger, True

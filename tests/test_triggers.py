@@ -152,6 +152,27 @@ def test_the_monitor_takes_the_first_enabled_trigger_and_names_it():
         "off_route_trigger", "emergency_trigger", "branches_trigger", "entropy_trigger", "stall_trigger")})))
 
 
+def test_a_held_stop_sign_takeover_lasts_until_the_expert_has_stopped_and_moved_off():
+    """``takeover.stop_hold``: the stop-sign segment holds the whole stop (braking, standing, moving
+    off), capped by ``stop_hold_max``; without it, and for any other trigger, it lasts ``duration``."""
+    def run(cfg, speeds, rule="stop_sign"):
+        m = TakeoverMonitor(cfg, dt=0.5)
+        out = []
+        for k, v in enumerate(speeds):  # the policy's plan breaks the rule at the first step only
+            rules = lambda i, k=k: frozenset({rule}) if i == 0 and k == 0 else frozenset()  # noqa: E731
+            out.append(m.decide(0.0, Control(0, 0, 0), lambda: False, v, None, rules)[0])
+        return out
+
+    base = dict(risk_trigger=False, steer_trigger=False, stop_sign_trigger=True, red_light_trigger=True, duration=1.0)
+    stop = [6.0, 4.0, 2.0, 0.2, 0.0, 0.0, 1.0, 3.0, 5.0]  # brakes, stands 1.5 s, moves off at the 7th step
+    held = run(TakeoverConfig(**base, stop_hold=True), stop)
+    assert held[:7] == ["expert"] * 7 and held[7] == "policy"  # through the stop, up to moving off
+    assert run(TakeoverConfig(**base), stop)[:3] == ["expert", "expert", "policy"]  # duration 1 s: braking only
+    assert run(TakeoverConfig(**base, stop_hold=True), stop, rule="red_light")[:3] == ["expert", "expert", "policy"]
+    never = run(TakeoverConfig(**base, stop_hold=True, stop_hold_max=2.0), [6.0] * 8)  # it never stops: the cap
+    assert never[:4] == ["expert"] * 4 and never[4] == "policy"
+
+
 # -- the study ---------------------------------------------------------------------------------
 
 def _route(scenario, seed, success, km, steps, fired, infractions=(), off_road_step=None):

@@ -103,6 +103,12 @@ class TakeoverConfig:
     stop_sign_trigger: bool = False
     """A rule trigger: the policy's plan crosses a stop-sign line the ego has not stopped at, without a
     full stop in the stop zone first, and the expert's plan does not."""
+    stop_hold: bool = False
+    """Not the paper's (off by default): a stop-sign takeover lasts until the expert has come to a full
+    stop (below ``stall_speed``) and moved off again, at most ``stop_hold_max`` seconds: the segment
+    holds the whole stop the policy rolled through, not only its first ``duration`` seconds of braking."""
+    stop_hold_max: Positive = 8.0
+    """The longest a held stop-sign takeover lasts [s]."""
     speeding_trigger: bool = False
     """A rule trigger: over a whole second of the policy's plan, its speed is above what the infraction
     monitor tolerates (110 % of the lane's limit + 0.5 m/s) where it drives, and the expert's plan is not."""
