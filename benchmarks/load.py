@@ -86,7 +86,7 @@ def one_round(policy: str, actors: int, samples: int) -> dict:
     return {"actors": actors, "seconds": seconds, "stored": status.stored, "samples_per_s": status.stored / seconds,
             "inflight_max": max(inflight, default=0), "max_inflight": spec.rollout.max_inflight,
             "sink_waits": sum(waits.values()),
-            "write_p50_ms": figures["write_p50_ms"], "write_max_ms": figures["write_max_ms"],
+            "write_p50_ms": figures.write_p50_ms, "write_max_ms": figures.write_max_ms,
             "peaks": dict(peaks.peaks), "total_mb": peaks.total}
 
 

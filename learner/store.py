@@ -38,7 +38,7 @@ import fsspec
 from takead.data import DataError, SampleSchema, SampleWriter, check_file, count_samples, cut_samples
 from takead.data.mcap_read import mcap_files
 from takead.io import atomic_path, round_name
-from takead.learner.store_records import DaggerSources, SegmentRecord, StoreWriteError, fault_point
+from takead.learner.store_records import DaggerSources, SegmentRecord, StoreFigures, StoreWriteError, fault_point
 from takead.scenarios import split_of_seed
 
 
@@ -342,11 +342,11 @@ class ReplayStore:
                       "expert_labels": s["samples"] + s["policy_samples"]}
         return out
 
-    def figures(self) -> dict:
+    def figures(self) -> StoreFigures:
         """What a collection shows of the store: :meth:`stats`, write latency, recovered shards."""
         lat = sorted(self.write_seconds)
-        return {"stats": self.stats(), "write_p50_ms": 1000 * lat[len(lat) // 2] if lat else 0.0,
-                "write_max_ms": 1000 * lat[-1] if lat else 0.0, "recovered": self.recovered}
+        return StoreFigures(self.stats(), 1000 * lat[len(lat) // 2] if lat else 0.0, 1000 * lat[-1] if lat else 0.0,
+                            list(self.recovered))
 
     def samples_on_disk(self, round_: int) -> int:
         self.close()

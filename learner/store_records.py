@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import os
 import signal
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from takead.errors import StopError
@@ -62,3 +62,26 @@ LABEL_KINDS = ("takeover", "pre", "policy")
 """Where a round's expert labels sit (``ReplayStore.stats``'s ``labels``): at the states of the
 segments the expert drove (from the trigger on: the disengagement log), at the policy's states
 before a trigger (a hindsight relabel), at any other state the policy drove (full DAgger)."""
+
+
+@dataclass(frozen=True)
+class StoreFigures:
+    """What a collection shows of the replay store (:meth:`takead.learner.store.ReplayStore.figures`)."""
+
+    stats: dict[int, dict]
+    """Per round: :meth:`~takead.learner.store.ReplayStore.stats` (samples, segments, by trigger, labels …)."""
+    write_p50_ms: float = 0.0
+    write_max_ms: float = 0.0
+    """Median and longest segment write, flush and fsync included [ms]."""
+    recovered: list[str] = field(default_factory=list)
+    """Shards the store recovered when it opened (a crash left them unfinished)."""
+
+    def round(self, round_: int) -> dict:
+        """Round ``round_``'s stats (empty before it stored anything)."""
+        return self.stats.get(round_, {})
+
+    def samples(self, round_: int) -> int:
+        return self.round(round_).get("samples", 0)
+
+    def to_json(self) -> dict:
+        return asdict(self)

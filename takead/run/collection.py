@@ -30,7 +30,7 @@ class LocalCollection:
             raise InputError("a collection needs the run's replay store open (Services.open_store)")
         self.ckpt, self.spec, self.store, self.actors = ckpt, spec, store, actors
         self.samples, self.run_dir, self.on_update = samples, run_dir, on_update
-        before = store.figures()["stats"].get(round_, {}).get("samples", 0)
+        before = store.figures().samples(round_)
         self.status = CollectStatus(round_, samples, before, stored=before, pool_target=actors)
 
     def publish(self) -> None:

@@ -21,7 +21,7 @@ from takead.config import DemoConfig, ExpertConfig, ModelConfig, ObservationConf
 from takead.evaluate import report
 from takead.io import write_json
 from takead.learner.round_learner import PretrainJob
-from takead.learner.store_records import DaggerSources
+from takead.learner.store_records import DaggerSources, StoreFigures
 from takead.metrics import RouteLog
 from takead.policy.checkpoint import Checkpoint, read_config, save_checkpoint
 from takead.run.status import CollectStatus, actor_figures, publish
@@ -64,10 +64,9 @@ class FakeStore:
         self.samples[round_] = self.samples.get(round_, 0) + n
         write_json(self.path, self.samples)
 
-    def figures(self) -> dict:
-        return {"stats": {r: {"samples": n, "segments": n // 10, "expert_labels": n,
-                              "labels": {"takeover": n, "pre": 0, "policy": 0}} for r, n in self.samples.items()},
-                "write_p50_ms": 0.0, "write_max_ms": 0.0, "recovered": []}
+    def figures(self) -> StoreFigures:
+        return StoreFigures({r: {"samples": n, "segments": n // 10, "expert_labels": n,
+                                 "labels": {"takeover": n, "pre": 0, "policy": 0}} for r, n in self.samples.items()})
 
     def dagger_sources(self, round_: int) -> DaggerSources:
         return DaggerSources([], [f"round-{r:02d}" for r in sorted(self.samples) if r <= round_])
@@ -145,7 +144,7 @@ class FakeServices:
             status.actors["actor-0"] = actor_figures(RolloutStats(
                 "actor-0", env_steps=10 * status.stored, episodes=1, takeovers={"collision_risk": status.stored // 10},
                 samples=status.stored, policy_version=ckpt.version, seconds=1.0, km=status.stored / 100), 0)
-            status.store = {"round": self.store.figures()["stats"][round_]}
+            status.store = {"round": self.store.figures().round(round_)}
             publish(run_dir, status, on_update)
         status.done = True
         publish(run_dir, status, on_update)

@@ -194,7 +194,7 @@ class RoundLoop:
         with self.services.learner(load_checkpoint(prev), self.preset.learner,
                                    str(self.dir.tensorboard("learner")), state) as learner:
             losses = learner.train_round(store.dagger_sources(r), store.simpo_sources(r))
-            meta = {"round": r, **self.provenance, "losses": losses, "store": store.figures()["stats"]}
+            meta = {"round": r, **self.provenance, "losses": losses, "store": store.figures().stats}
             learner.checkpoint(str(self.dir.round(r)), json.loads(json.dumps(meta, default=str)))
         for line in learning_lines(losses):
             self.log(line)

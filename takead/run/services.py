@@ -30,7 +30,7 @@ from takead.data import SampleSchema
 from takead.evaluate import evaluate_to_file
 from takead.learner.round_learner import PretrainJob, RoundLearner, learner_threads, pretrain
 from takead.learner.store import ReplayStore
-from takead.learner.store_records import DaggerSources
+from takead.learner.store_records import DaggerSources, StoreFigures
 from takead.policy import checkpoint_policy
 from takead.policy.checkpoint import Checkpoint
 from takead.run.collection import LocalCollection
@@ -42,7 +42,7 @@ from takead.workers import PoolFactory, local_pool
 class StoreService(Protocol):
     """The replay store as the loop uses it (:class:`takead.learner.store.ReplayStore`'s methods)."""
 
-    def figures(self) -> dict: ...
+    def figures(self) -> StoreFigures: ...
     def dagger_sources(self, round_: int) -> DaggerSources: ...
     def simpo_sources(self, round_: int) -> list[str]: ...
     def adopt(self, source: str, round_: int) -> int: ...

@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING
 
 from takead.errors import InputError
 from takead.io import write_json
+from takead.learner.store_records import StoreFigures
 from takead.run.directory import RunDir
 
 if TYPE_CHECKING:  # only the annotation: the status is read where no actor runs
@@ -90,11 +91,11 @@ def read_status(run_dir: str | Path) -> dict:
     return json.loads(path.read_text())
 
 
-def refresh(status: CollectStatus, figures: dict) -> None:
-    """Take the store's ``figures`` (:meth:`takead.learner.store.ReplayStore.figures`) into ``status``."""
-    status.store = {k: v for k, v in figures.items() if k != "stats"}
-    status.store["round"] = figures["stats"].get(status.round, {})
-    status.stored = status.store["round"].get("samples", 0)
+def refresh(status: CollectStatus, figures: StoreFigures) -> None:
+    """Take the store's ``figures`` into ``status`` (its round's stats, the write latency)."""
+    status.store = {"write_p50_ms": figures.write_p50_ms, "write_max_ms": figures.write_max_ms,
+                    "recovered": figures.recovered, "round": figures.round(status.round)}
+    status.stored = figures.samples(status.round)
     status.updated = time.time()
 
 

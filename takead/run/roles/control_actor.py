@@ -49,7 +49,7 @@ def live_figures() -> dict:
     the control's target and status, and the store's figures (None if no store runs)."""
     doc = ray.get(get_control().figures.remote())
     try:
-        doc["store"] = ray.get(ray.get_actor(STORE_NAME, namespace=NAMESPACE).figures.remote())
+        doc["store"] = ray.get(ray.get_actor(STORE_NAME, namespace=NAMESPACE).figures.remote()).to_json()
     except ValueError:
         doc["store"] = None
     return doc

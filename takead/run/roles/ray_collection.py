@@ -38,7 +38,7 @@ class RayCollection:
         self.round, self.samples, self.run_dir, self.spec = round_, samples, run_dir, spec
         self.store, self.control, self.on_update = store, control, on_update
         ray.get(store.set_latest_version.remote(ckpt.version))
-        before = ray.get(store.figures.remote())["stats"].get(round_, {}).get("samples", 0)
+        before = ray.get(store.figures.remote()).samples(round_)
         self.status = CollectStatus(round_, samples, before, stored=before)
         self.packed = ray.put(pack_checkpoint(ckpt)) if before < samples else None
         self.bundle = rollout_resources(spec.rollout)
