@@ -220,7 +220,8 @@ def test_every_metric_the_code_creates_is_registered():
     created = set()
     for path in [*ROOT.glob("takead/**/*.py"), *ROOT.glob("actors/*.py"), *ROOT.glob("learner/*.py")]:
         text = path.read_text()
-        assert "metrics.Counter(" not in text and "metrics.Gauge(" not in text or path.name == "telemetry.py", path
+        made_here = path.relative_to(ROOT).as_posix() == "takead/run/roles/metrics.py"  # metric(): the one maker
+        assert "metrics.Counter(" not in text and "metrics.Gauge(" not in text or made_here, path
         created |= set(re.findall(r'\bmetric\("([a-z_]+)"\)', text))
     assert created == set(METRICS), f"registered but never created: {set(METRICS) - created}; " \
                                     f"created but unregistered: {created - set(METRICS)}"

@@ -67,14 +67,16 @@ def plain_worker_lines(stream=None) -> None:
         os.environ.setdefault("RAY_DISABLE_WORKER_LOG_PREFIX", "1")
 
 
-PACKAGES = ("takead", "actors", "learner")  # installed side by side (pyproject.toml)
+INSTALLED = str(Path(__file__).resolve().parents[3])
+"""Where ``takead`` is installed (site-packages, or the checkout of an editable install)."""
+PACKAGES = ("takead",)  # the one package an install puts in site-packages (pyproject.toml)
 
 
 def installed_first(root: str):
     """A Ray worker setup hook: the workers import :data:`PACKAGES` from ``root``, where they are
     installed, even though Ray puts the driver's working directory first on every worker's
-    ``sys.path`` (a folder named ``learner/`` where the user happens to be would otherwise shadow
-    them). Every other import is left as it is, so a user's own module there (``--policy
+    ``sys.path`` (a folder named ``takead/`` where the user happens to be would otherwise shadow
+    it). Every other import is left as it is, so a user's own module there (``--policy
     mymodule:factory``) still imports. Local function and class: Ray ships them by value, so the
     hook itself imports nothing a folder there could shadow."""
 
@@ -114,7 +116,7 @@ def init_ray(address: str | None = None, num_cpus: int | None = None, dashboard:
     logging.getLogger("ray._private.authentication.authentication_token_setup").setLevel(logging.ERROR)
     port = os.environ.get("TAKEAD_METRICS_PORT")  # Prometheus endpoint of this node's Ray metrics
     ray.init(
-        runtime_env={"worker_process_setup_hook": installed_first(str(Path(__file__).resolve().parents[1]))},
+        runtime_env={"worker_process_setup_hook": installed_first(INSTALLED)},
         num_cpus=num_cpus,
         _metrics_export_port=int(port) if port else None,
         _node_ip_address=os.environ.get("TAKEAD_NODE_IP", "127.0.0.2"),
