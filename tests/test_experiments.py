@@ -43,7 +43,7 @@ def experiment(tmp_path_factory):
 def test_every_experiment_leaves_its_products(experiment):
     w = experiment
     for p in ("eval-idm.json", "eval-expert.json", "eval-expert-binned.json",
-              "il-s0/eval.json", "il-s0/l2.json", *[f"{row}-s0/summary.json" for row in ROWS],
+              "il-s0/eval.json", "il-s0/eval-val.json", "il-s0/l2.json", *[f"{row}-s0/summary.json" for row in ROWS],
               *[f"{row}-s0/round-01/eval-val.json" for row in ROWS], "ablation-il.json",
               *[f"{row}-s0/round-{r:02d}/probe.json" for row in ROWS for r in (0, 1)],
               "ablation-dagger-all.json", "zeroshot.json", "dagger-all-s0/round-01/eval.json",
