@@ -139,7 +139,7 @@ def test_report_fills_every_table_and_ships_checkpoints(experiment, tmp_path):
     # the run, and its test-split evaluation of the tables' round unless the run chose that round itself
     for row in ROWS:
         assert re.search(rf"\| {re.escape(row)} \| `takead experiment {re.escape(row)}` \| [12] \|", text), row
-    assert "| il | `takead experiment il` | 2 |" in text
+    assert "| il | `takead experiment il` | 3 |" in text  # pre-training, its test and its val evaluation
     assert f"| probe | `takead experiment probe` | {len(ROWS)} |" in text  # round 0 of each row (a smoke run)
     assert (out / "fig4_rounds.png").is_file()
     assert sorted(g.name for g in (out / "videos").glob("*.gif")) == sorted(g.name for g in (experiment / "videos").glob("*.gif"))

@@ -47,9 +47,9 @@ def test_the_readmes_walk_through_runs_as_written(tmp_path):
     smoke = tmp_path / "takead-smoke"
     rounds = json.loads((smoke / "summary.json").read_text())
     assert [r["round"] for r in rounds] == [0, 1, 2] and (smoke / "chosen.json").is_file()
-    for r in (1, 2):  # each round fits its takeovers: the trajectory head agrees with the expert more after DAgger
+    for r in (1, 2):  # each round fits its takeovers: after DAgger the expert's choices are likelier under the policy
         dagger = json.loads((smoke / f"round-0{r}" / "config.json").read_text())["meta"]["losses"]["dagger"]
-        assert dagger["after/traj/agree"] > dagger["before/traj/agree"], (r, dagger)
+        assert dagger["after/traj/logp_w"] > dagger["before/traj/logp_w"], (r, dagger)
     assert "pretrain control: 100 %" in logs["run"]  # the pre-training worker's lines reached the log
     assert "test" in logs["status"] and "round" in logs["status"]
     page = (tmp_path / "takead-report" / "README.md").read_text()

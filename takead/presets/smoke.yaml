@@ -1,5 +1,5 @@
 # smoke: tiny budgets for tests: trains in well under 2 minutes on 2 cores. Its rounds fit their
-# takeovers (the learning table's agreement rises); its tiny model does not drive better for it.
+# takeovers (the expert's choices become likelier); its tiny model does not drive better for it.
 demos:
   samples: 1500
 model:
