@@ -11,7 +11,7 @@ import yaml
 
 from takead.validation import Check, ConfigError, Range, field_specs, type_error
 
-__all__ = ["ConfigError", "from_dict", "parse_overrides"]  # and the config classes below
+__all__ = ["ConfigError", "check_field", "from_dict", "parse_overrides"]
 T = TypeVar("T")
 # the rules most fields share, by name
 Positive = Annotated[float, Range(gt=0)]

@@ -19,7 +19,7 @@ from pathlib import Path
 from takead.actors.rollout import RolloutStats
 from takead.config import DemoConfig, ExpertConfig, ModelConfig, ObservationConfig
 from takead.evaluate import report
-from takead.io import write_json
+from takead.io import round_name, write_json
 from takead.learner.round_learner import PretrainJob
 from takead.learner.store_records import DaggerSources, StoreFigures
 from takead.metrics import RouteLog
@@ -69,10 +69,10 @@ class FakeStore:
                                  "labels": {"takeover": n, "pre": 0, "policy": 0}} for r, n in self.samples.items()})
 
     def dagger_sources(self, round_: int) -> DaggerSources:
-        return DaggerSources([], [f"round-{r:02d}" for r in sorted(self.samples) if r <= round_])
+        return DaggerSources([], [round_name(r) for r in sorted(self.samples) if r <= round_])
 
     def simpo_sources(self, round_: int) -> list[str]:
-        return [f"round-{round_:02d}"] if round_ in self.samples else []
+        return [round_name(round_)] if round_ in self.samples else []
 
     def adopt(self, source: str, round_: int) -> int:
         n = FakeStore(source).samples.get(round_, 0)
