@@ -29,6 +29,7 @@ from safetensors.torch import load_file, save_file
 
 from takead.config import LearnerConfig
 from takead.io import atomic_path, write_json
+from takead.learner.round_losses import RoundLosses
 from takead.learner.store_records import DaggerSources
 from takead.policy.checkpoint import Checkpoint, save_checkpoint, weights_blob
 from takead.policy.dataset import KINDS, SampleTensors, balance_weights, load_samples, vocab_targets
@@ -243,7 +244,7 @@ class Learner:
         out.update({f"after/{k}": v for k, v in after.items()})
         return out
 
-    def train_round(self, dagger_sources: DaggerSources, simpo_sources: list[str], progress=None) -> dict:
+    def train_round(self, dagger_sources: DaggerSources, simpo_sources: list[str], progress=None) -> RoundLosses:
         """One round of learning: DAgger on ``dagger_sources``, then SimPO on ``simpo_sources`` (the
         round's shards), then the blend, each as the config switches them; their metrics by stage."""
         cfg, out = self.cfg, {}
@@ -263,7 +264,7 @@ class Learner:
             out["simpo"] = self.simpo(pairs, progress)
         if cfg.blend < 1:
             out["blend"] = self.blend_with_start()
-        return out
+        return RoundLosses(**out)
 
     def close(self) -> None:
         """Stop the gradient processes (none with ``processes`` = 1)."""

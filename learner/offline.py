@@ -16,12 +16,13 @@ from pathlib import Path
 from takead.config import LearnerConfig
 from takead.errors import InputError
 from takead.learner.round_learner import RoundLearner, learner_threads
+from takead.learner.round_losses import RoundLosses
 from takead.learner.store import ReplayStore
 from takead.policy.checkpoint import load_checkpoint
 
 
 def learn_offline(init: str, store: str, round_: int, cfg: LearnerConfig, out: str, demos: str | None = None,
-                  progress=None) -> dict:
+                  progress=None) -> RoundLosses:
     """Learn round ``round_`` of ``store`` from the checkpoint ``init`` into ``out``; returns the metrics."""
     if Path(out).exists() and any(Path(out).iterdir()):
         raise InputError(f"{out}: exists and is not empty (choose another --out)")
@@ -36,7 +37,7 @@ def learn_offline(init: str, store: str, round_: int, cfg: LearnerConfig, out: s
     try:
         losses = learner.train_round(replay.dagger_sources(round_), replay.simpo_sources(round_))
         meta = {"round": round_, "offline": {"init": str(init), "store": str(store), "demos": demos},
-                "learner": asdict(cfg), "losses": losses, "store": replay.stats()}
+                "learner": asdict(cfg), "losses": losses.to_json(), "store": replay.stats()}
         learner.checkpoint(out, meta)
     finally:
         learner.close()  # its gradient processes (learner.processes > 1) and TensorBoard writer

@@ -14,6 +14,7 @@ from torch.utils.tensorboard import SummaryWriter
 
 from takead.config import LearnerConfig, ModelConfig, PretrainConfig
 from takead.learner.learning import Learner
+from takead.learner.round_losses import RoundLosses
 from takead.learner.store_records import DaggerSources
 from takead.policy.checkpoint import Checkpoint
 from takead.policy.parallel import layout
@@ -46,12 +47,8 @@ class RoundLearner:
         if state_dir:
             self.learner.load_state(state_dir)
 
-    def train_round(self, dagger_sources: DaggerSources, simpo_sources: list[str]) -> dict:
-        out = self.learner.train_round(dagger_sources, simpo_sources, self.progress)
-        for m in out.values():
-            if "samples_per_s" in m:
-                m["threads"], m["processes"] = self.threads, self.processes
-        return out
+    def train_round(self, dagger_sources: DaggerSources, simpo_sources: list[str]) -> RoundLosses:
+        return self.learner.train_round(dagger_sources, simpo_sources, self.progress).ran(self.threads, self.processes)
 
     def checkpoint(self, directory: str, meta: dict) -> int:
         """Publish the next version and save it (weights + optimiser/RNG state) to ``directory``."""

@@ -14,7 +14,7 @@ hand-built logs.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 
@@ -222,3 +222,38 @@ def summarize(logs: list[RouteLog]) -> dict:
         "n_routes": len(logs),
         "km": km,
     }
+
+
+@dataclass(frozen=True)
+class EvaluationSummary:
+    """An evaluation's aggregate over its routes: the top-level fields of ``takead eval``'s JSON
+    (:func:`summarize`, the policy's name, the split), without the per-route records."""
+
+    policy: str
+    ds: float
+    sr: float
+    efficiency: float
+    comfort: float
+    rc: float
+    infraction_score: float
+    """The mean infraction penalty (the JSON's ``is``)."""
+    abilities: dict[str, float | None]
+    takeovers_per_km: float
+    infractions: dict[str, int]
+    timeouts: int
+    n_routes: int
+    km: float
+    split: str | None = None
+
+    @classmethod
+    def from_report(cls, doc: dict) -> EvaluationSummary:
+        """The summary of an evaluation report (``takead eval``'s JSON); a missing field is named."""
+        names = {f.name: ("is" if f.name == "infraction_score" else f.name) for f in fields(cls)}
+        missing = [key for name, key in names.items() if key not in doc and name != "split"]
+        if missing:
+            raise ValueError(f"evaluation report of {doc.get('policy', '?')}: no field(s) {missing}")
+        return cls(**{name: doc.get(key) for name, key in names.items()})
+
+    def to_json(self) -> dict:
+        """The report's top-level fields, in its order (``is`` for :attr:`infraction_score`)."""
+        return {("is" if k == "infraction_score" else k): v for k, v in asdict(self).items()}

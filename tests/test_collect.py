@@ -702,8 +702,9 @@ def test_the_learner_in_this_process_and_on_ray_give_identical_weights(ray_local
         try:
             with services.learner(_fresh(ck), cfg, None, None) as learner:
                 losses = learner.train_round(opened.dagger_sources(1), opened.simpo_sources(1))
-                assert set(losses) == {"dagger", "simpo"} and losses["dagger"]["threads"] == 2
-                assert learner.checkpoint(str(tmp_path / name), {"losses": losses}) == ck.version + 1
+                assert [s for s, _ in losses.stages()] == ["dagger", "simpo"] and losses.threads == 2
+                assert losses.to_json()["dagger"]["threads"] == 2  # stored with the rate
+                assert learner.checkpoint(str(tmp_path / name), {"losses": losses.to_json()}) == ck.version + 1
         finally:
             services.close()
     a, b = load_checkpoint(tmp_path / "local").model.state_dict(), load_checkpoint(tmp_path / "ray").model.state_dict()

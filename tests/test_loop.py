@@ -147,7 +147,7 @@ def test_a_run_from_init_keeps_round_0_in_the_run_and_never_writes_into_the_init
     assert {p.name: p.stat().st_mtime_ns for p in init.iterdir()} == before  # nothing written there
     assert (tmp_path / "a" / "round-00" / "eval-val.json").is_file() and ("evaluate", (0, "val")) in services.calls
     # an evaluation of the same routes beside the init checkpoint is read (and copied into the run), not redone
-    FakeServices().evaluate(str(init), split_routes("val", None, 2), init / "eval-val.json", 1, {"split": "val"})
+    FakeServices().evaluate(str(init), split_routes("val", None, 2), init / "eval-val.json", 1, "val")
     services = from_init(tmp_path / "b")
     assert ("evaluate", (0, "val")) not in services.calls
     assert (tmp_path / "b" / "round-00" / "eval-val.json").read_text() == (init / "eval-val.json").read_text()

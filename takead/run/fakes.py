@@ -21,8 +21,9 @@ from takead.config import DemoConfig, ExpertConfig, ModelConfig, ObservationConf
 from takead.evaluate import report
 from takead.io import round_name, write_json
 from takead.learner.round_learner import PretrainJob
+from takead.learner.round_losses import RoundLosses
 from takead.learner.store_records import DaggerSources, StoreFigures
-from takead.metrics import RouteLog
+from takead.metrics import EvaluationSummary, RouteLog
 from takead.policy.checkpoint import Checkpoint, read_config, save_checkpoint
 from takead.run.status import CollectStatus, actor_figures, publish
 from takead.scenarios import SCENARIOS, RouteSpec
@@ -89,12 +90,12 @@ class FakeLearner:
     def __init__(self, services: FakeServices, ckpt: Checkpoint, state_dir: str | None):
         self.services, self.ckpt, self.state_dir = services, ckpt, state_dir
 
-    def train_round(self, dagger_sources: DaggerSources, simpo_sources: list[str]) -> dict:
+    def train_round(self, dagger_sources: DaggerSources, simpo_sources: list[str]) -> RoundLosses:
         self.services.calls.append(("train_round", self.ckpt.version + 1))
         if self.services.fail_learning:
             raise RuntimeError("injected learner failure")
-        return {"dagger": {"samples": float(len(dagger_sources.rollouts)), "loss": 1.0 / (self.ckpt.version + 2)},
-                "simpo": {"samples": float(len(simpo_sources)), "loss": 0.5}}
+        return RoundLosses(dagger={"samples": float(len(dagger_sources.rollouts)), "loss": 1.0 / (self.ckpt.version + 2)},
+                           simpo={"samples": float(len(simpo_sources)), "loss": 0.5})
 
     def checkpoint(self, directory: str, meta: dict) -> int:
         version = self.ckpt.version + 1
@@ -122,10 +123,9 @@ class FakeServices:
         Path(out).mkdir(parents=True, exist_ok=True)
         write_json(Path(out) / "fake-demos.json", {"samples": cfg.samples})
 
-    def pretrain(self, job: PretrainJob) -> dict:
+    def pretrain(self, job: PretrainJob) -> None:
         self.calls.append(("pretrain", 0))
         tiny_checkpoint(job.out, 0, job.meta)
-        return {"epochs": 0}
 
     def open_store(self, root: str, schema, demos: str | None, info: dict | None = None) -> FakeStore:
         if self.store is None:
@@ -154,7 +154,7 @@ class FakeServices:
     def learner(self, ckpt, cfg, tensorboard, state_dir) -> Iterator[FakeLearner]:
         yield FakeLearner(self, ckpt, state_dir)
 
-    def evaluate(self, checkpoint: str, specs: list[RouteSpec], path: Path, workers: int, extra: dict) -> dict:
+    def evaluate(self, checkpoint: str, specs: list[RouteSpec], path: Path, workers: int, split: str) -> EvaluationSummary:
         version = read_config(checkpoint)["version"]
         self.calls.append(("evaluate", (version, specs[0].split if specs else None)))
         logs = []
@@ -162,9 +162,9 @@ class FakeServices:
             rc = self.score(version, spec)
             logs.append(RouteLog(spec.scenario, spec.seed, spec.split, SCENARIOS[spec.scenario].abilities, 100.0, [],
                                  0.1, completion=rc, ended="completed" if rc >= 100 else "timeout", distance=rc))
-        doc = report(f"fake-v{version}", logs, extra)
+        doc = report(f"fake-v{version}", logs, {"split": split})
         write_json(path, doc)
-        return doc
+        return EvaluationSummary.from_report(doc)
 
     def close(self) -> None:
         self.calls.append(("close", None))

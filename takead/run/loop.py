@@ -28,6 +28,8 @@ from takead.actors.rollout import RolloutSpec
 from takead.errors import InputError
 from takead.io import write_json
 from takead.learner.round_learner import PretrainJob
+from takead.learner.round_losses import RoundLosses
+from takead.metrics import EvaluationSummary
 from takead.policy.agent import policy_config
 from takead.policy.checkpoint import load_checkpoint
 from takead.presets import Preset
@@ -137,11 +139,12 @@ class RoundLoop:
                 if old != out:
                     out.parent.mkdir(parents=True, exist_ok=True)
                     write_json(out, doc)
+                summary = EvaluationSummary.from_report(doc)
                 break
         else:
             out.parent.mkdir(parents=True, exist_ok=True)
-            doc = self.services.evaluate(str(ckpt_dir), specs, out, run.eval_workers, {"split": split})
-        return {"round": r, **{k: v for k, v in doc.items() if k != "routes"}, **extra}
+            summary = self.services.evaluate(str(ckpt_dir), specs, out, run.eval_workers, split)
+        return {"round": r, **summary.to_json(), **extra}
 
     def record(self, r: int, ckpt_dir: Path, extra: dict) -> None:
         doc = self.evaluation(ckpt_dir, r, extra, reuse=r == 0 and bool(self.init))
@@ -194,7 +197,7 @@ class RoundLoop:
         with self.services.learner(load_checkpoint(prev), self.preset.learner,
                                    str(self.dir.tensorboard("learner")), state) as learner:
             losses = learner.train_round(store.dagger_sources(r), store.simpo_sources(r))
-            meta = {"round": r, **self.provenance, "losses": losses, "store": store.figures().stats}
+            meta = {"round": r, **self.provenance, "losses": losses.to_json(), "store": store.figures().stats}
             learner.checkpoint(str(self.dir.round(r)), json.loads(json.dumps(meta, default=str)))
         for line in learning_lines(losses):
             self.log(line)
@@ -226,14 +229,14 @@ class RoundLoop:
 HEADS = (("traj", "traj"), ("throttle", "ctrl/throttle"), ("brake", "ctrl/brake"), ("steer", "ctrl/steer"))
 
 
-def learning_lines(losses: dict[str, dict]) -> list[str]:
+def learning_lines(losses: RoundLosses) -> list[str]:
     """A round's learning as a small table, one line per stage: samples, samples/s, loss and per head
     the argmax's agreement with the expert on the round's takeover samples before → after the stage
     (DAgger's accuracy on all its data where the round has none; every metric is in the round's
     ``config.json``, ``meta.losses``, and in TensorBoard)."""
     lines = ["  learning (per head: agreement with the expert on the round's takeover samples, before → after)",
              f"  {'stage':<7}{'samples':>9}{'/s':>7}{'loss':>8}  " + "".join(f"{h:>13}" for h, _ in HEADS)]
-    for stage, m in losses.items():
+    for stage, m in losses.stages():
         cells = []
         for head, key in HEADS:
             if f"before/{head}/agree" in m:

@@ -29,8 +29,10 @@ from takead.config import DemoConfig, ExpertConfig, LearnerConfig
 from takead.data import SampleSchema
 from takead.evaluate import evaluate_to_file
 from takead.learner.round_learner import PretrainJob, RoundLearner, learner_threads, pretrain
+from takead.learner.round_losses import RoundLosses
 from takead.learner.store import ReplayStore
 from takead.learner.store_records import DaggerSources, StoreFigures
+from takead.metrics import EvaluationSummary
 from takead.policy import checkpoint_policy
 from takead.policy.checkpoint import Checkpoint
 from takead.run.collection import LocalCollection
@@ -52,7 +54,7 @@ class StoreService(Protocol):
 class LearnerService(Protocol):
     """One round's learner (:class:`RoundLearner`)."""
 
-    def train_round(self, dagger_sources: DaggerSources, simpo_sources: list[str]) -> dict: ...
+    def train_round(self, dagger_sources: DaggerSources, simpo_sources: list[str]) -> RoundLosses: ...
     def checkpoint(self, directory: str, meta: dict) -> int: ...
 
 
@@ -63,12 +65,13 @@ class Services(Protocol):
     def demos(self, out: str, cfg: DemoConfig, workers: int, expert: ExpertConfig) -> None:
         """Expert demonstrations into ``out`` until it holds ``cfg.samples`` samples."""
 
-    def evaluate(self, checkpoint: str, specs: list[RouteSpec], path: Path, workers: int, extra: dict) -> dict:
-        """Drive ``checkpoint`` on ``specs``; the report (``takead eval``'s JSON, ``extra`` added),
-        also written to ``path``."""
+    def evaluate(self, checkpoint: str, specs: list[RouteSpec], path: Path, workers: int, split: str) -> EvaluationSummary:
+        """Drive ``checkpoint`` on ``specs`` (routes of ``split``); the report (``takead eval``'s JSON)
+        is written to ``path``, its summary returned."""
 
-    def pretrain(self, job: PretrainJob) -> dict:
-        """Imitation pre-training into the round-0 checkpoint ``job.out``; its report."""
+    def pretrain(self, job: PretrainJob) -> None:
+        """Imitation pre-training into the round-0 checkpoint ``job.out`` (its report is in that
+        checkpoint's meta)."""
 
     def open_store(self, root: str, schema: SampleSchema, demos: str | None, info: dict | None = None) -> StoreService:
         """The run's replay store (started once, closed by :meth:`close`); ``info``: what made its
@@ -97,8 +100,9 @@ class SimulatorWork:
         collect_demos(out, cfg.samples, workers, scene=cfg.scene, pools=self.pools(workers), expert=expert,
                       noise=cfg.noise)
 
-    def evaluate(self, checkpoint: str, specs: list[RouteSpec], path: Path, workers: int, extra: dict) -> dict:
-        return evaluate_to_file(checkpoint_policy(checkpoint), specs, path, workers, self.pools(workers), extra)
+    def evaluate(self, checkpoint: str, specs: list[RouteSpec], path: Path, workers: int, split: str) -> EvaluationSummary:
+        doc = evaluate_to_file(checkpoint_policy(checkpoint), specs, path, workers, self.pools(workers), {"split": split})
+        return EvaluationSummary.from_report(doc)
 
 
 class LocalServices(SimulatorWork):
@@ -111,8 +115,8 @@ class LocalServices(SimulatorWork):
     def pools(self, workers: int) -> PoolFactory:
         return local_pool
 
-    def pretrain(self, job: PretrainJob) -> dict:
-        return pretrain(job, os.cpu_count() or 1)
+    def pretrain(self, job: PretrainJob) -> None:
+        pretrain(job, os.cpu_count() or 1)
 
     def open_store(self, root: str, schema: SampleSchema, demos: str | None, info: dict | None = None) -> ReplayStore:
         if self.store is None:

@@ -139,7 +139,7 @@ def cmd_learn(args) -> int:
     if args.round < 1:
         raise UsageError(f"--round must be >= 1, got {args.round}")
     losses = learn_offline(args.init, args.store, args.round, preset.learner, args.out, args.demos)
-    for stage, m in losses.items():
+    for stage, m in losses.stages():
         shown = {k: round(v, 4) for k, v in m.items() if isinstance(v, float) and ("/" in k or k in ("loss", "samples_per_s"))}
         print(f"{stage}: {json.dumps(shown)}")
     print(f"wrote {args.out} (evaluate it: takead eval --policy {args.out} --split val)")

@@ -9,6 +9,7 @@ import ray
 
 from takead.config import LearnerConfig
 from takead.learner.round_learner import PretrainJob, RoundLearner, pretrain
+from takead.learner.round_losses import RoundLosses
 from takead.learner.store_records import DaggerSources
 from takead.policy.checkpoint import unpack_checkpoint
 from takead.run.roles.metrics import LiveGauges, metric
@@ -32,9 +33,9 @@ class LearnerActor(RoundLearner):
             if "version_lag" in m:
                 self.m_lag.set(m["version_lag"], {"stage": stage})
 
-    def train_round(self, dagger_sources: DaggerSources, simpo_sources: list[str]) -> dict:
+    def train_round(self, dagger_sources: DaggerSources, simpo_sources: list[str]) -> RoundLosses:
         out = super().train_round(dagger_sources, simpo_sources)
-        for stage, m in out.items():
+        for stage, m in out.stages():
             if "samples_per_s" in m:
                 self.m_rate.set(m["samples_per_s"], {"stage": stage})
         return out

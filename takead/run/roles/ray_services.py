@@ -53,8 +53,8 @@ class RayServices(SimulatorWork):
     def pools(self, workers: int) -> PoolFactory:
         return pools(workers)
 
-    def pretrain(self, job) -> dict:
-        return pretrain_remote(job)
+    def pretrain(self, job) -> None:
+        pretrain_remote(job)
 
     def open_store(self, root: str, schema: SampleSchema, demos: str | None, info: dict | None = None) -> Remote:
         if self.store is None:
