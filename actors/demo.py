@@ -21,7 +21,7 @@ from pathlib import Path
 from takead.actors.expert import Expert
 from takead.actors.noise import Perturbation
 from takead.actors.recording import EpisodeRecorder
-from takead.config import ExpertConfig, NoiseConfig, ObservationConfig
+from takead.config import DemoConfig, ExpertConfig, NoiseConfig, ObservationConfig
 from takead.data import SampleWriter, count_samples
 from takead.data.replay_schema import demo_schema
 from takead.errors import InputError
@@ -130,15 +130,13 @@ def load_index(out: Path) -> dict[tuple[str, int], DemoResult]:
     return done
 
 
-def collect_demos(out_dir: str, samples: int, workers: int = 1, split: str = "train",
-                  perception: ObservationConfig | None = None, scene: bool = True,
-                  progress: Callable[[int, DemoResult | None], None] | None = None,
-                  pools: PoolFactory = local_pool, expert: ExpertConfig | None = None,
-                  noise: NoiseConfig | None = None) -> list[DemoResult]:
+def collect_demos(out_dir: str, cfg: DemoConfig, workers: int = 1, split: str = "train",
+                  perception: ObservationConfig | None = None, expert: ExpertConfig | None = None,
+                  pools: PoolFactory = local_pool,
+                  progress: Callable[[int, DemoResult | None], None] | None = None) -> list[DemoResult]:
     """Drive the expert on ``workers`` workers of ``pools`` until ``out_dir`` holds at least
-    ``samples`` samples; returns every route."""
-    if samples < 1:
-        raise InputError(f"--samples must be >= 1, got {samples}")
+    ``cfg.samples`` samples (with ``cfg``'s scenes and recovery noise); returns every route."""
+    samples = cfg.samples
     if workers < 1:
         raise InputError(f"--workers must be >= 1, got {workers}")
     out = Path(out_dir)
@@ -166,6 +164,6 @@ def collect_demos(out_dir: str, samples: int, workers: int = 1, split: str = "tr
             progress(total, r)
 
     if total < samples:  # every worker busy until enough samples are stored; what is running finishes
-        args = [(perception, scene, f"demo-{i}", expert, noise) for i in range(workers)]
+        args = [(perception, cfg.scene, f"demo-{i}", expert, cfg.noise) for i in range(workers)]
         run_all(pools(DemoWorker, args), todo, workers, lambda result: finished(*result) or total < samples)
     return results

@@ -73,6 +73,7 @@ class Sampler(threading.Thread):
 def section(policy: str, rounds: int = 3, samples: int = 300, eval_routes: int = 7, demos: int = 600,
             log=print) -> Section:
     from takead.actors.demo import collect_demos
+    from takead.config import DemoConfig
     from takead.run.launch import RunRequest, run
     from takead.run.roles.ray_pool import RayPool
     from takead.run.roles.runtime import init_ray
@@ -82,7 +83,7 @@ def section(policy: str, rounds: int = 3, samples: int = 300, eval_routes: int =
         init = Path(tmp) / "init"  # a copy: round 0's evaluation writes its eval.json beside the weights
         shutil.copytree(policy, init)
         demo_dir = Path(tmp) / "demos"
-        collect_demos(str(demo_dir), demos, 2, scene=False, pools=RayPool)
+        collect_demos(str(demo_dir), DemoConfig(samples=demos, scene=False), 2, pools=RayPool)
         out = Path(tmp) / "run"
         sampler = Sampler(out / "progress.json")
         sampler.start()

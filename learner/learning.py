@@ -20,6 +20,7 @@ import json
 import math
 import time
 from collections import defaultdict
+from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
 
@@ -37,6 +38,20 @@ from takead.policy.losses import control_kl, simpo_loss, trajectory_kl
 from takead.policy.model import ModelOutput, control_log_probs, trajectory_log_probs
 from takead.policy.parallel import gradients
 from takead.policy.train import resolve_device
+
+
+@dataclass(frozen=True)
+class Passes:
+    """How one stage of learning passes over its samples."""
+
+    epochs: int
+    lr: float
+    share: float = 0.0
+    """Share of every batch drawn from the rollout samples (0: batches of the plain union)."""
+    demo_share: float = 1.0
+    """Share of the demos each epoch passes over (a fresh random subset; 1 = all)."""
+    rollout_cap: int = 0
+    """At most this many rollout samples an epoch (a fresh random subset; 0 = all)."""
 
 
 class Learner:
@@ -77,11 +92,11 @@ class Learner:
             return base
         return base * 0.5 * (1 + math.cos(math.pi * k / max(total, 1)))
 
-    def _orders(self, data: SampleTensors, epochs: int, share: float, demo_share: float = 1.0,
-                rollout_cap: int = 0) -> list[np.ndarray]:
+    def _orders(self, data: SampleTensors, passes: Passes) -> list[np.ndarray]:
         """Every batch's sample indices, epoch after epoch (:func:`mixed_batches` with a rollout share);
         each epoch over a fresh random ``demo_share`` of the demos (1 = all of them) and a fresh random
         ``rollout_cap`` of the rollout samples (0 = all of them)."""
+        epochs, share, demo_share, rollout_cap = passes.epochs, passes.share, passes.demo_share, passes.rollout_cap
         bs = max(self.cfg.batch_size, 1)
         kinds = data.data.get("meta/kind")
         rollout = None if kinds is None else (kinds != KINDS.index("demo")).numpy()
@@ -102,16 +117,15 @@ class Learner:
                 out += _chunks(self.rng.permutation(np.concatenate([demos, rolls])), bs)
         return out
 
-    def _epochs(self, data: SampleTensors, epochs: int, lr: float, loss_fn, tag: str, progress=None,
-                opt: torch.optim.Optimizer | None = None, share: float = 0.0, demo_share: float = 1.0,
-                rollout_cap: int = 0) -> dict:
+    def _epochs(self, data: SampleTensors, passes: Passes, loss_fn, tag: str, progress=None,
+                opt: torch.optim.Optimizer | None = None) -> dict:
         opt = opt or self.opt
         self.model.train()
         sums: dict[str, float] = defaultdict(float)
         n, t0 = 0, time.perf_counter()
         versions = data.data.get("meta/policy_version")
         kinds = data.data.get("meta/kind")
-        batches = self._orders(data, epochs, share, demo_share, rollout_cap)
+        batches, lr = self._orders(data, passes), passes.lr
         total = len(batches)
         for k, idx in enumerate(batches):
             for g in opt.param_groups:
@@ -223,9 +237,9 @@ class Learner:
 
     def dagger(self, data: SampleTensors, progress=None) -> dict:
         """Imitation (KL) of the enabled branches on the aggregated data."""
-        return self._epochs(data, self.cfg.dagger_epochs, self.cfg.dagger_lr, self.dagger_loss, "dagger", progress,
-                            share=self.cfg.takeover_share, demo_share=self.cfg.demo_share,
-                            rollout_cap=self.cfg.rollout_cap)
+        cfg = self.cfg
+        passes = Passes(cfg.dagger_epochs, cfg.dagger_lr, cfg.takeover_share, cfg.demo_share, cfg.rollout_cap)
+        return self._epochs(data, passes, self.dagger_loss, "dagger", progress)
 
     def simpo(self, data: SampleTensors, progress=None) -> dict:
         """Preference optimisation of the enabled branches on the current round's samples (only the
@@ -236,7 +250,7 @@ class Learner:
         if not len(data):
             return {"samples": 0}
         before = self.preference_metrics(data)
-        out = self._epochs(data, self.cfg.simpo_epochs, self.cfg.simpo_lr, self.simpo_loss, "simpo", progress,
+        out = self._epochs(data, Passes(self.cfg.simpo_epochs, self.cfg.simpo_lr), self.simpo_loss, "simpo", progress,
                            opt=self.simpo_opt)
         after = self.preference_metrics(data)
         out["pairs"] = len(data)  # (``samples``: every one each epoch saw)

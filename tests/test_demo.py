@@ -9,18 +9,18 @@ from support import scene_messages
 
 from takead.actors.demo import INDEX, collect_demos, load_index
 from takead.app.cli import main
-from takead.config import ObservationConfig
+from takead.config import DemoConfig, ObservationConfig
 from takead.data import file_metadata, read_dir, read_samples
 
 
 def test_demos_are_recorded_and_resume_without_duplicates(tmp_path):
-    first = collect_demos(str(tmp_path), samples=150, workers=1)
+    first = collect_demos(str(tmp_path), DemoConfig(samples=150), workers=1)
     kept = [r for r in first if r.status == "kept"]
     assert kept and sum(r.samples for r in kept) >= 150
     shards = sorted(p.name for p in tmp_path.glob("*.mcap"))
-    again = collect_demos(str(tmp_path), samples=150, workers=1)  # already enough: nothing new
+    again = collect_demos(str(tmp_path), DemoConfig(samples=150), workers=1)  # already enough: nothing new
     assert sorted(p.name for p in tmp_path.glob("*.mcap")) == shards and len(again) == len(first)
-    more = collect_demos(str(tmp_path), samples=400, workers=1)
+    more = collect_demos(str(tmp_path), DemoConfig(samples=400), workers=1)
     names = [(r.scenario, r.seed) for r in more]
     assert len(names) == len(set(names)) and len(list(tmp_path.glob("*.mcap"))) > len(shards)
     lines = [json.loads(x) for x in (tmp_path / INDEX).read_text().splitlines()]
@@ -41,7 +41,7 @@ def test_demos_are_recorded_and_resume_without_duplicates(tmp_path):
 
 
 def test_a_shard_without_an_index_line_is_counted_not_redone(tmp_path):
-    collect_demos(str(tmp_path), samples=50, workers=1)
+    collect_demos(str(tmp_path), DemoConfig(samples=50), workers=1)
     (tmp_path / INDEX).unlink()
     done = load_index(tmp_path)
     assert len(done) == len(list(tmp_path.glob("*.mcap")))

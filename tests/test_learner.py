@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from takead.config import ConfigError, LearnerConfig, PolicyConfig
-from takead.learner.learning import Learner
+from takead.learner.learning import Learner, Passes
 from takead.policy.agent import PolicyNet
 from takead.policy.checkpoint import load_checkpoint
 from takead.policy.losses import simpo_loss
@@ -153,13 +153,13 @@ def test_a_demo_share_passes_over_a_fresh_subset_of_the_demos_each_epoch(tiny_ck
     learner = Learner(ck, LearnerConfig(batch_size=32, device="cpu"))
     data = _with_kinds(_data(ck, 256), 16)  # 240 demos, 16 rollout samples
     for share in (0.0, 0.25):  # the union's batches, and batches with a rollout share
-        epochs = [np.concatenate(learner._orders(data, 1, share, demo_share=0.25)) for _ in range(2)]
+        epochs = [np.concatenate(learner._orders(data, Passes(1, 1e-3, share, demo_share=0.25))) for _ in range(2)]
         for seen in epochs:
             demos = seen[seen < 240]
             assert len(demos) == 60 and len(set(demos.tolist())) == 60  # a quarter of the demos, each once
             assert set(range(240, 256)) <= set(seen.tolist())  # every rollout sample stays
         assert set(epochs[0][epochs[0] < 240].tolist()) != set(epochs[1][epochs[1] < 240].tolist())  # a fresh subset
-    full = np.concatenate(learner._orders(data, 1, 0.25))
+    full = np.concatenate(learner._orders(data, Passes(1, 1e-3, 0.25)))
     assert sorted(full[full < 240].tolist()) == list(range(240))  # the default: every demo
     with pytest.raises(ConfigError, match="LearnerConfig.demo_share"):
         LearnerConfig(demo_share=0.0)
@@ -170,15 +170,15 @@ def test_a_rollout_cap_passes_over_a_fresh_subset_of_the_rollout_samples_each_ep
     data = _with_kinds(_data(ck, 256), 64)  # 192 demos, 64 rollout samples
     for demo_share in (1.0, 0.5):
         learner = Learner(ck, LearnerConfig(batch_size=32, device="cpu"))
-        epochs = [np.concatenate(learner._orders(data, 1, 0.0, demo_share, rollout_cap=16)) for _ in range(2)]
+        epochs = [np.concatenate(learner._orders(data, Passes(1, 1e-3, 0.0, demo_share, rollout_cap=16))) for _ in range(2)]
         for seen in epochs:
             rolls = seen[seen >= 192]
             assert len(rolls) == 16 and len(set(rolls.tolist())) == 16  # the cap, each once
             assert (seen < 192).sum() == round(demo_share * 192)  # the demos as without a cap
         assert set(epochs[0][epochs[0] >= 192].tolist()) != set(epochs[1][epochs[1] >= 192].tolist())
     for cap in (64, 1000):  # at or above the rollout count: the same batches as no cap
-        a = Learner(ck, LearnerConfig(batch_size=32, device="cpu"))._orders(data, 2, 0.0, 0.5, rollout_cap=cap)
-        b = Learner(ck, LearnerConfig(batch_size=32, device="cpu"))._orders(data, 2, 0.0, 0.5)
+        a = Learner(ck, LearnerConfig(batch_size=32, device="cpu"))._orders(data, Passes(2, 1e-3, 0.0, 0.5, rollout_cap=cap))
+        b = Learner(ck, LearnerConfig(batch_size=32, device="cpu"))._orders(data, Passes(2, 1e-3, 0.0, 0.5))
         assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
     with pytest.raises(ConfigError, match="LearnerConfig.rollout_cap"):
         LearnerConfig(rollout_cap=-1)
@@ -307,10 +307,11 @@ def test_a_rounds_learning_is_logged_as_one_line_per_stage():
     import json
     from pathlib import Path
 
+    from takead.learner.round_losses import RoundLosses
     from takead.run.loop import learning_lines
 
     run = Path(__file__).resolve().parents[1] / "results" / "runs" / "t5-both-s0" / "round-01" / "config.json"
-    lines = learning_lines(json.loads(run.read_text())["meta"]["losses"])
+    lines = learning_lines(RoundLosses.from_json(json.loads(run.read_text())["meta"]["losses"]))
     assert len(lines) == 4 and lines[2].split()[:2] == ["dagger", "234,760"] and lines[3].split()[0] == "simpo"
     assert "0.63 → 0.64" in lines[3]  # SimPO's trajectory agreement with the expert before → after
     assert all(len(line) < 140 for line in lines)  # no wrapped wall of numbers

@@ -88,8 +88,8 @@ class Runner:
         if not self._demos_ready:
             have = sum(r.samples for r in load_index(d).values() if r.status == "kept") if d.is_dir() else 0
             with timed(self.work, "demos") if have < self.preset.demos.samples else nullcontext():
-                collect_demos(str(d), self.preset.demos.samples, self.cfg.workers, scene=self.preset.demos.scene,
-                              pools=pools(self.cfg.workers), expert=self.preset.expert, noise=self.preset.demos.noise)
+                collect_demos(str(d), self.preset.demos, self.cfg.workers, expert=self.preset.expert,
+                              pools=pools(self.cfg.workers))
             self._demos_ready = True
         return d
 

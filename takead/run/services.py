@@ -97,8 +97,7 @@ class SimulatorWork:
         raise NotImplementedError
 
     def demos(self, out: str, cfg: DemoConfig, workers: int, expert: ExpertConfig) -> None:
-        collect_demos(out, cfg.samples, workers, scene=cfg.scene, pools=self.pools(workers), expert=expert,
-                      noise=cfg.noise)
+        collect_demos(out, cfg, workers, expert=expert, pools=self.pools(workers))
 
     def evaluate(self, checkpoint: str, specs: list[RouteSpec], path: Path, workers: int, split: str) -> EvaluationSummary:
         doc = evaluate_to_file(checkpoint_policy(checkpoint), specs, path, workers, self.pools(workers), {"split": split})

@@ -4,22 +4,20 @@ from __future__ import annotations
 
 import os
 import time
-from dataclasses import asdict
+from dataclasses import asdict, replace
 
 from takead.app.cli import views
 from takead.app.cli.common import add_preset_args
 
 
-def record_demos(out: str, samples: int, workers: int, quiet: bool, split: str = "train", scene: bool = False,
-                 expert=None, noise=None) -> tuple[list, int]:
+def record_demos(out: str, cfg, workers: int, quiet: bool, split: str = "train", expert=None) -> tuple[list, int]:
     """``collect_demos`` behind the demo progress bar; returns every route and the samples ``out``
     held before (it resumes)."""
     from takead.actors.demo import collect_demos
     from takead.run.roles.ray_pool import pools
 
-    with views.demo_progress(out, samples, quiet) as bar:
-        results = collect_demos(out, samples, workers, split, scene=scene, progress=bar, pools=pools(workers),
-                                expert=expert, noise=noise)
+    with views.demo_progress(out, cfg.samples, quiet) as bar:
+        results = collect_demos(out, cfg, workers, split, expert=expert, pools=pools(workers), progress=bar)
     return results, bar.held or 0
 
 
@@ -27,11 +25,10 @@ def cmd_demo(args) -> int:
     from takead.scenarios import SCENARIOS
 
     t0 = time.perf_counter()
-    from takead.config import NoiseConfig
+    from takead.config import DemoConfig, NoiseConfig
 
-    noise = NoiseConfig(share=args.noise_share)
-    results, held = record_demos(args.out, args.samples, args.workers, args.quiet, args.split, scene=not args.no_scene,
-                                 noise=noise)
+    cfg = DemoConfig(samples=args.samples, noise=NoiseConfig(share=args.noise_share), scene=not args.no_scene)
+    results, held = record_demos(args.out, cfg, args.workers, args.quiet, args.split)
     wall = time.perf_counter() - t0
     kept = [r for r in results if r.status == "kept"]
     table, per_ability = views.demo_table(results, SCENARIOS, args.out)
@@ -57,8 +54,7 @@ def cmd_pretrain(args) -> int:
     console = views.console()
     t0 = time.perf_counter()
     if args.collect:
-        record_demos(args.data, preset.demos.samples, args.workers, args.quiet, expert=preset.expert,
-                     noise=preset.demos.noise)
+        record_demos(args.data, replace(preset.demos, scene=False), args.workers, args.quiet, expert=preset.expert)
     t_demo = time.perf_counter() - t0
     tb = args.tensorboard or os.path.join(args.out, "tensorboard")
     # the checkpoint names its demos relative to itself: no path of this machine in its metadata
