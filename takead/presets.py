@@ -30,6 +30,7 @@ from takead.config import (
     from_dict,
     parse_overrides,
 )
+from takead.config.driving import INPUT_FIELDS
 
 PRESET_DIR = Path(__file__).parent / "presets"
 
@@ -97,6 +98,10 @@ def load_preset(name: str = "default", overrides: list[str] | None = None) -> Pr
     from takead.scenarios import SCENARIOS  # lazy: the scenario suite loads highway-env
 
     data = _merge(_read(name, (Path(name).stem,)), parse_overrides(overrides or []))
+    inputs = sorted(set(data.get("model") or {}) & set(INPUT_FIELDS))
+    if inputs:  # one source: the observation the demonstrations were recorded with
+        raise ConfigError(f"preset {_path(name).stem}.model.{inputs[0]}: the model's input sizes "
+                          f"({', '.join(INPUT_FIELDS)}) come from the observation, not from a preset")
     preset = from_dict(Preset, data, f"preset {_path(name).stem}")
     unknown = [x for x in preset.rollout.scenarios if x not in SCENARIOS]
     if unknown:  # a rule across modules: checked here, before any process starts

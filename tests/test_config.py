@@ -90,3 +90,11 @@ def test_a_set_value_that_is_not_yaml_and_a_section_that_is_not_a_mapping_are_re
         parse_overrides(["learner.seed='x"])
     with pytest.raises(ConfigError, match=r"run\.json: learner: expected a mapping of fields, got list"):
         from_dict(LearnerConfig, [1, 2], "run.json: learner")
+
+
+def test_a_preset_cannot_set_the_models_input_sizes_which_come_from_the_observation():
+    from takead.presets import load_preset
+
+    with pytest.raises(ConfigError, match=r"preset smoke.model.n_agents: the model's input sizes .* come from the observation"):
+        load_preset("smoke", ["model.n_agents=8"])
+    assert load_preset("smoke", ["model.d_model=32"]).model.d_model == 32  # its other sizes are the preset's

@@ -83,9 +83,11 @@ def test_an_empty_scene_gives_finite_outputs():
 def test_model_refuses_a_vocabulary_or_observation_of_the_wrong_shape():
     with pytest.raises(ConfigError, match="vocabulary has shape"):
         DrivingModel(CFG, torch.zeros(5, 6, 2))
-    with pytest.raises(ConfigError, match="'agents' has shape"):
-        CFG.check_observation({"agents": (8, 10), "lanes": (12, 10, 2), "lane_attrs": (12, 10), "ego": (4,),
-                               "command": (7,)})
+    shapes = {"agents": (8, 10), "lanes": (12, 5, 2), "lane_attrs": (12, 10), "ego": (3,), "command": (7,)}
+    sized = CFG.with_inputs(shapes)
+    assert sized.observation_shapes() == shapes and sized.d_model == CFG.d_model  # sized from the observation
+    with pytest.raises(ConfigError, match=r"'agents' has shape \(8,\), the model reads one of rank 2"):
+        CFG.with_inputs({**shapes, "agents": (8,)})
     with pytest.raises(ConfigError, match="heads"):
         ModelConfig(d_model=16, heads=3)
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Annotated
 
 from takead.config.fields import AtLeastOne, Count, NonNegative, Positive, Share, check_field
@@ -16,7 +16,9 @@ BACKENDS = ("eager", "onnx")
 
 @dataclass(frozen=True)
 class ModelConfig:
-    """Sizes of the model. Observation sizes must match the :class:`ObservationConfig` used."""
+    """Sizes of the model. The input sizes (:data:`INPUT_FIELDS`) are not a preset's: pre-training
+    reads them from the demonstrations' observation (:meth:`with_inputs`), so the observation config
+    is their one source; the checkpoint records them with the rest."""
 
     d_model: AtLeastOne = 64
     """Token width C."""
@@ -33,8 +35,10 @@ class ModelConfig:
     plan_points: AtLeastOne = 6
     """Waypoints per trajectory (0.5 s apart)."""
     n_agents: AtLeastOne = 16
+    """Agent slots (the observation's ``max_agents``)."""
     agent_features: AtLeastOne = 10
     n_lanes: AtLeastOne = 12
+    """Lane polylines (the observation's ``max_lanes``)."""
     lane_points: AtLeastOne = 10
     lane_features: AtLeastOne = 10
     ego_features: AtLeastOne = 4
@@ -56,12 +60,22 @@ class ModelConfig:
                 "lane_attrs": (self.n_lanes, self.lane_features), "ego": (self.ego_features,),
                 "command": (self.commands,)}
 
-    def check_observation(self, shapes: dict[str, tuple]) -> None:
-        """Refuse observation shapes that this model was not built for, naming the field."""
-        for k, shape in self.observation_shapes().items():
-            got = tuple(shapes.get(k, ()))
-            if got != shape:
-                raise ConfigError(f"observation {k!r} has shape {got}, the model expects {shape}")
+    def with_inputs(self, shapes: dict[str, tuple]) -> ModelConfig:
+        """This config sized for observations of ``shapes`` (each array's shape per sample: the
+        demonstrations'), naming an array that is missing or has the wrong rank."""
+        ranks = {"agents": 2, "lanes": 3, "lane_attrs": 2, "ego": 1, "command": 1}
+        for k, rank in ranks.items():
+            if len(tuple(shapes.get(k, ()))) != rank:
+                raise ConfigError(f"observation {k!r} has shape {tuple(shapes.get(k, ()))}, the model reads "
+                                  f"one of rank {rank}")
+        (n_agents, agent_features), (n_lanes, lane_points, _) = shapes["agents"], shapes["lanes"]
+        return replace(self, n_agents=n_agents, agent_features=agent_features, n_lanes=n_lanes,
+                       lane_points=lane_points, lane_features=shapes["lane_attrs"][1], ego_features=shapes["ego"][0],
+                       commands=shapes["command"][0])
+
+
+INPUT_FIELDS = ("n_agents", "agent_features", "n_lanes", "lane_points", "lane_features", "ego_features", "commands")
+"""The model's input sizes: read from the observation (:meth:`ModelConfig.with_inputs`), not set by a preset."""
 
 
 @dataclass(frozen=True)

@@ -138,7 +138,7 @@ def pretrain(data: SampleTensors, model_cfg: ModelConfig, cfg: PretrainConfig, p
     device = resolve_device(cfg.device)
     processes, threads = layout(cfg.processes, cfg.threads or torch.get_num_threads(), device)
     torch.set_num_threads(threads)
-    model_cfg.check_observation(data.obs_shapes)
+    model_cfg = model_cfg.with_inputs(data.obs_shapes)  # the observation is the one source of the input sizes
     train, val = data.split(cfg.val_fraction, cfg.seed)
     if cfg.balance:
         train.data["weight"] = balance_weights(train.data["expert/bins"], cfg.balance)
