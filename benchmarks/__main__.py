@@ -14,8 +14,10 @@ Sections (each also runs alone as ``python -m benchmarks.NAME``):
 * ``memory``    peak RSS of every process of a real 3-round run, per round
 * ``load``      one collection round with 16 rollout actors on this machine's cores against 2:
                 back-pressure, store latency, peak RSS
+* ``mainjob``   the main job's stages at a reduced scale against the previous code (a git worktree),
+                interleaved in the same run
 
-``--quick`` runs the same table with short budgets (under 5 minutes on 2 cores); the full run
+``--quick`` runs the same table with short budgets (under 10 minutes on 2 cores, half of it the main job's two runs); the full run
 writes ``--out`` (default ``benchmarks/RESULTS.md``) and, beside it, its targets table as
 ``targets.json`` (one record per target: name, goal, measured, met); a quick run writes only when
 ``--out`` is given.
@@ -35,7 +37,7 @@ from pathlib import Path
 
 from benchmarks.common import Section, table
 
-SECTIONS = ("collect", "inference", "learner", "store", "evaluation", "memory", "load")
+SECTIONS = ("collect", "inference", "learner", "store", "evaluation", "memory", "load", "mainjob")
 # per section: (full budget, quick budget) keyword arguments
 BUDGETS = {
     "collect": ({"steps": 1000, "repeats": 5, "envs": (1, 4, 16)},
@@ -47,6 +49,7 @@ BUDGETS = {
     "memory": ({"rounds": 3, "samples": 300, "eval_routes": 7, "demos": 600},
                {"rounds": 3, "samples": 40, "eval_routes": 1, "demos": 200}),
     "load": ({"actors": 16, "samples": 600}, {"actors": 4, "samples": 60}),
+    "mainjob": ({"repeats": 1}, {"demos": 300, "samples": 30, "eval_routes": 1}),
 }
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -62,6 +65,10 @@ def run_section(name: str, policy: str, quick: bool) -> list[Section]:
         from benchmarks.learner import section
 
         return [section("default", **kw)]
+    if name == "mainjob":
+        from benchmarks.mainjob import section
+
+        return [section(**kw)]
     elif name == "inference":
         from benchmarks.inference import section
     elif name == "store":

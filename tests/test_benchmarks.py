@@ -308,3 +308,41 @@ def test_the_profile_cuts_a_dagger_step_into_its_parts_and_counts_its_flops(tiny
     text = out.read_text()
     assert "python -m benchmarks.profile --preset smoke" in text and "trajectory: fuse" in text
     assert "Where a collection step goes" in text
+
+
+def test_the_main_job_benchmark_times_both_trees_per_stage_on_one_scale(tmp_path, monkeypatch):
+    import subprocess
+
+    from benchmarks import mainjob
+    from takead.io import write_json
+    from takead.presets import load_preset
+
+    overrides = mainjob.scale_overrides(400, 40, 2, 1)
+    assert load_preset("default", overrides).run.samples == 40  # valid here …
+    old_config = subprocess.run(["git", "-C", str(mainjob.ROOT), "show", f"{mainjob.PREVIOUS}:takead/config.py"],
+                                capture_output=True, text=True)
+    if old_config.returncode == 0:  # … and in the previous code's config (absent from a shallow clone)
+        for o in overrides:
+            assert f"    {o.split('=')[0].split('.')[-1]}:" in old_config.stdout, o
+    jobs = []
+
+    def fake_job(tree, out, overrides_, log):  # the old tree twice as slow, with twice the learner's passes
+        slow = 2.0 if tree.label.endswith("(previous)") else 1.0
+        jobs.append((tree.label, tree.root.is_dir(), overrides_))
+        for d in ("round-00", "round-01"):
+            (out / d).mkdir(parents=True)
+        write_json(out / "progress.json", {"seconds": {s: slow * (i + 1) for i, s in enumerate(mainjob.STAGES)}})
+        write_json(out / "round-00" / "config.json", {"meta": {"stages": {"a": {"epochs": 1}, "b": {"epochs": 2}},
+                                                               "train_samples": 100}})
+        write_json(out / "round-01" / "config.json", {"meta": {"losses": {"dagger": {"samples": 50.0 * slow}}}})
+
+    monkeypatch.setattr(mainjob, "run_job", fake_job)
+    s = mainjob.section("HEAD", repeats=2, demos=400, samples=40, eval_routes=2, keep=str(tmp_path / "keep"))
+    assert [j[0].endswith("(previous)") for j in jobs] == [True, False, False, True]  # the order alternates
+    assert all(exists and o == overrides for _, exists, o in jobs)
+    assert not (tmp_path / "keep" / "old-tree").exists()  # the worktree is removed
+    learn = next(r for r in s.rows if r[0] == "r1/learn")
+    assert learn[3] == "0.50 (0.50–0.50)" and learn[4:] == ["100 (100–100)", "50 (50–50)"]
+    assert next(r for r in s.rows if r[0] == "pretrain")[4] == "300 (300–300)"  # epochs × training samples
+    (target,) = s.targets
+    assert target.what == "main job ÷ previous code, same run" and target.value == 0.5 and target.met
