@@ -110,7 +110,7 @@ def report(sections: list[Section], command: str, seconds: float, quick: bool, h
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__.splitlines()[0])
     p.add_argument("--policy", default=str(ROOT / "results" / "checkpoints" / "il"), help="checkpoint directory")
-    p.add_argument("--quick", action="store_true", help="short budgets (under 5 minutes)")
+    p.add_argument("--quick", action="store_true", help="short budgets (under 10 minutes)")
     p.add_argument("--only", default=",".join(SECTIONS), help=f"comma-separated sections of {', '.join(SECTIONS)}")
     p.add_argument("--out", default=None, help="Markdown report (full run: benchmarks/RESULTS.md)")
     args = p.parse_args(argv)
