@@ -42,7 +42,12 @@ def to_yaml(cfg, indent: int = 0) -> str:
     docstring; a section's class docstring) as comments above it."""
     pad, lines = "  " * indent, []
     docs = field_docs(type(cfg))
+    derived = getattr(type(cfg), "DERIVED", ())  # fields a preset does not set (the model's input sizes)
+    if derived:
+        lines.append(f"{pad}# {', '.join(derived)}: from the observation")
     for f in fields(cfg):
+        if f.name in derived:
+            continue
         value = getattr(cfg, f.name)
         doc = docs.get(f.name) or (inspect.getdoc(type(value)) if is_dataclass(value) else None)
         rule = "" if is_dataclass(value) else describe(type(cfg), f.name)

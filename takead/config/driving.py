@@ -12,6 +12,8 @@ from takead.validation import ConfigError, OneOf, Range, validate
 MODES = ("hybrid", "trajectory", "control")
 ENSEMBLES = ("mean", "prefer-trajectory", "prefer-control")
 BACKENDS = ("eager", "onnx")
+INPUT_FIELDS = ("n_agents", "agent_features", "n_lanes", "lane_points", "lane_features", "ego_features", "commands")
+"""The model's input sizes: read from the observation (:meth:`ModelConfig.with_inputs`), not set by a preset."""
 
 
 @dataclass(frozen=True)
@@ -74,8 +76,8 @@ class ModelConfig:
                        commands=shapes["command"][0])
 
 
-INPUT_FIELDS = ("n_agents", "agent_features", "n_lanes", "lane_points", "lane_features", "ego_features", "commands")
-"""The model's input sizes: read from the observation (:meth:`ModelConfig.with_inputs`), not set by a preset."""
+ModelConfig.DERIVED = INPUT_FIELDS  # not a preset's fields: ``takead config show`` leaves them out
+
 
 
 @dataclass(frozen=True)
