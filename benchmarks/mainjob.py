@@ -54,10 +54,18 @@ class Tree:
     total: Figure = field(default_factory=Figure)
 
 
+def has_commit(rev: str) -> bool:
+    """Whether this checkout has ``rev`` (a shallow clone may not)."""
+    return subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--verify", "--quiet", f"{rev}^{{commit}}"],
+                          capture_output=True).returncode == 0
+
+
 def worktree(rev: str, where: Path) -> Path:
     """A detached git worktree of ``rev`` at ``where`` (removed by :func:`drop_worktree`)."""
-    subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(where), rev], check=True,
-                   capture_output=True, text=True)
+    done = subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(where), rev],
+                          capture_output=True, text=True)
+    if done.returncode:
+        raise RuntimeError(f"git worktree add {where} {rev}: {done.stderr.strip()}")
     return where
 
 
@@ -65,9 +73,38 @@ def drop_worktree(where: Path) -> None:
     subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(where)], capture_output=True)
 
 
+IMPORTS = ("takead", "takead.learner", "takead.actors", "learner", "actors")
+"""The packages a tree's job imports: each must come from that tree (the old layout has top-level
+``learner``/``actors``; the new one installs them as ``takead.*``)."""
+
+
+def check_imports(tree: Tree, env: dict) -> None:
+    """Refuse a tree whose job would import another tree's code (e.g. this checkout's editable install)."""
+    probe = ("import importlib.util, json\n"
+             f"names = {list(IMPORTS)!r}\n"
+             "out = {}\n"
+             "for n in names:\n"
+             "    try:\n"
+             "        spec = importlib.util.find_spec(n)\n"
+             "    except ModuleNotFoundError:\n"
+             "        spec = None\n"
+             "    out[n] = spec.origin if spec else None\n"
+             "print(json.dumps(out))\n")
+    done = subprocess.run([sys.executable, "-c", probe], cwd=tree.root, env=env, capture_output=True, text=True)
+    if done.returncode:
+        raise RuntimeError(f"{tree.label}: cannot import its packages: {done.stderr.strip()[-500:]}")
+    found = json.loads(done.stdout)
+    if found["takead"] is None:
+        raise RuntimeError(f"{tree.label}: no takead package under {tree.root}")
+    elsewhere = {n: p for n, p in found.items() if p and not Path(p).resolve().is_relative_to(tree.root.resolve())}
+    if elsewhere:
+        raise RuntimeError(f"{tree.label}: would import {elsewhere} from outside {tree.root}")
+
+
 def run_job(tree: Tree, out: Path, overrides: list[str], log: Path) -> None:
     """The main job of ``tree`` into ``out``; its output to ``log``; an error names the tree and the log."""
     env = {**os.environ, "PYTHONPATH": str(tree.root), "RAY_DEDUP_LOGS": "1"}
+    check_imports(tree, env)
     cmd = [sys.executable, "-m", "takead", "run", "--preset", "default", "--rounds", "1", "--actors", "2",
            "--out", str(out), *(a for o in overrides for a in ("--set", o))]
     with open(log, "w") as f:
@@ -97,11 +134,17 @@ def measure(tree: Tree, out: Path, overrides: list[str]) -> None:
 def section(against: str = PREVIOUS, repeats: int = 1, demos: int = 3000, samples: int = 300, eval_routes: int = 14,
             pretrain_epochs: int = 1, keep: str | None = None) -> Section:
     overrides = scale_overrides(demos, samples, eval_routes, pretrain_epochs)
+    title = "Main job against the previous code (same run)"
+    if not has_commit(against):
+        return Section(title, f"Not measured: this checkout has no commit {against} (a shallow clone? "
+                              "`git fetch --unshallow`).", ["stage"])
+    if keep and Path(keep).exists() and any(Path(keep).iterdir()):
+        raise RuntimeError(f"--keep {keep}: exists and is not empty (choose another directory)")
     tmp = Path(keep) if keep else Path(tempfile.mkdtemp(prefix="takead-bench-mainjob-"))
     tmp.mkdir(parents=True, exist_ok=True)
-    old = Tree(f"{against} (previous)", worktree(against, tmp / "old-tree"))
     new = Tree("working tree", ROOT)
     try:
+        old = Tree(f"{against} (previous)", worktree(against, tmp / "old-tree"))
         for rep in range(repeats):
             for tree in ((old, new) if rep % 2 == 0 else (new, old)):
                 name = "old" if tree is old else "new"
@@ -120,7 +163,7 @@ def section(against: str = PREVIOUS, repeats: int = 1, demos: int = 3000, sample
     whole = ratios(new.total, old.total)
     rows.append(["**the job**", old.total.fmt(), new.total.fmt(), f"**{whole.fmt(2)}**", "", ""])
     return Section(
-        "Main job against the previous code (same run)",
+        title,
         f"`takead run --preset default --rounds 1 --actors 2` at a reduced scale "
         f"(`{' '.join(overrides)}`), {repeats} repeat(s), the previous code ({against}) from a git worktree, "
         "the order alternating by repeat. Seconds per stage from each run's progress.json; sample passes "

@@ -13,12 +13,12 @@ STAGES = ("dagger", "simpo", "blend")
 @dataclass(frozen=True)
 class RoundLosses:
     """A round's learning, one entry per stage that ran (:data:`STAGES`; a stage the config switches
-    off is ``None``). A stage's metrics are its loss function's ``(loss, metrics)`` scalars averaged
+    off, or that had no data — SimPO in a round without takeover samples — is ``None``). A stage's metrics are its loss function's ``(loss, metrics)`` scalars averaged
     over its steps, with ``samples``, ``samples_per_s`` and, where the round has takeover samples, the
     per-head agreement and margin on them ``before/…`` → ``after/…`` the stage.
 
-    ``threads`` and ``processes``: how the learner ran (``None``: not recorded), stored with each
-    stage that reports a rate."""
+    ``threads`` and ``processes``: how the learner ran (``None``: not given), stored with each stage
+    that reports a rate."""
 
     dagger: Mapping[str, float] | None = None
     simpo: Mapping[str, float] | None = None
@@ -49,12 +49,10 @@ class RoundLosses:
 
     @classmethod
     def from_json(cls, doc: Mapping[str, Mapping[str, float]]) -> RoundLosses:
-        """The record of a checkpoint's ``meta.losses`` (unknown stages are refused by name)."""
+        """The record of a checkpoint's ``meta.losses``, as stored (how the learner ran stays in each
+        stage's metrics, so ``to_json`` gives ``doc`` back); unknown stages are refused by name."""
         unknown = sorted(set(doc) - set(STAGES))
         if unknown:
             raise ValueError(f"meta.losses: unknown stage(s) {unknown}; the stages are {list(STAGES)}")
-        stages = {name: {k: v for k, v in doc[name].items() if k not in ("threads", "processes")}
-                  for name in STAGES if name in doc}
-        rate = next((doc[n] for n in stages if "threads" in doc[n]), {})
-        return cls(**stages, threads=rate.get("threads"), processes=rate.get("processes"))
+        return cls(**{name: dict(doc[name]) for name in STAGES if name in doc})
 

@@ -98,7 +98,8 @@ def load_preset(name: str = "default", overrides: list[str] | None = None) -> Pr
     from takead.scenarios import SCENARIOS  # lazy: the scenario suite loads highway-env
 
     data = _merge(_read(name, (Path(name).stem,)), parse_overrides(overrides or []))
-    inputs = sorted(set(data.get("model") or {}) & set(INPUT_FIELDS))
+    model = data.get("model")
+    inputs = sorted(set(model) & set(INPUT_FIELDS)) if isinstance(model, dict) else []
     if inputs:  # one source: the observation the demonstrations were recorded with
         raise ConfigError(f"preset {_path(name).stem}.model.{inputs[0]}: the model's input sizes "
                           f"({', '.join(INPUT_FIELDS)}) come from the observation, not from a preset")

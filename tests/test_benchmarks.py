@@ -322,8 +322,11 @@ def test_the_main_job_benchmark_times_both_trees_per_stage_on_one_scale(tmp_path
     old_config = subprocess.run(["git", "-C", str(mainjob.ROOT), "show", f"{mainjob.PREVIOUS}:takead/config.py"],
                                 capture_output=True, text=True)
     if old_config.returncode == 0:  # … and in the previous code's config (absent from a shallow clone)
+        classes = {"demos": "DemoConfig", "pretrain": "PretrainConfig", "run": "RunConfig"}
         for o in overrides:
-            assert f"    {o.split('=')[0].split('.')[-1]}:" in old_config.stdout, o
+            section_, name = o.split("=")[0].split(".")
+            body = old_config.stdout.split(f"class {classes[section_]}", 1)[1].split("\nclass ", 1)[0]
+            assert f"\n    {name}:" in body, o
     jobs = []
 
     def fake_job(tree, out, overrides_, log):  # the old tree twice as slow, with twice the learner's passes
@@ -346,3 +349,23 @@ def test_the_main_job_benchmark_times_both_trees_per_stage_on_one_scale(tmp_path
     assert next(r for r in s.rows if r[0] == "pretrain")[4] == "300 (300–300)"  # epochs × training samples
     (target,) = s.targets
     assert target.what == "main job ÷ previous code, same run" and target.value == 0.5 and target.met
+
+
+def test_the_main_job_benchmark_refuses_a_tree_that_would_import_another_trees_code(tmp_path):
+    import os
+
+    import pytest
+
+    from benchmarks import mainjob
+
+    env = {**os.environ, "PYTHONPATH": str(mainjob.ROOT)}
+    mainjob.check_imports(mainjob.Tree("working tree", mainjob.ROOT), env)  # all from this checkout
+    (tmp_path / "takead").mkdir()  # a tree of its own takead only: takead.learner would be this checkout's
+    (tmp_path / "takead" / "__init__.py").write_text("")
+    with pytest.raises(RuntimeError, match=r"empty: would import \{'takead.learner'"):
+        mainjob.check_imports(mainjob.Tree("empty", tmp_path), {**os.environ, "PYTHONPATH": str(tmp_path)})
+    (tmp_path / "keep").mkdir()
+    (tmp_path / "keep" / "old-0").mkdir()
+    with pytest.raises(RuntimeError, match="not empty"):
+        mainjob.section("HEAD", keep=str(tmp_path / "keep"))
+    assert mainjob.section("0" * 40).rows == []  # a commit this clone lacks: the section says so, measures nothing

@@ -98,3 +98,24 @@ def test_progress_lines_log_each_tenth_of_a_stage_once():
     for step in range(1, 4):  # fewer steps than tenths: every step
         progress("perception", step, 3, {"loss": 2.0, "samples_per_s": 10.0})
     assert len(lines) == 3
+
+
+def test_pre_training_sizes_the_model_from_the_demonstrations_observation_and_records_it(tmp_path):
+    from dataclasses import replace
+
+    from takead.actors.demo import collect_demos
+    from takead.config import DemoConfig, ObservationConfig
+    from takead.data import DataError
+    from takead.policy.train import demo_observation, pretrain_checkpoint
+
+    seen = ObservationConfig(max_agents=6, siren_range=0.0)  # v1-like: no siren feature, fewer slots
+    collect_demos(str(tmp_path / "demos"), DemoConfig(samples=60, scene=False), perception=seen)
+    preset = load_preset("smoke", TINY)
+    cfg = replace(preset.pretrain, perception_epochs=1, trajectory_epochs=1, control_epochs=1)
+    pretrain_checkpoint(str(tmp_path / "demos"), str(tmp_path / "ckpt"), preset.model, cfg, {})
+    ck = load_checkpoint(tmp_path / "ckpt")
+    assert ck.observation == seen  # what it will be driven with
+    assert (ck.model.cfg.n_agents, ck.model.cfg.ego_features) == (6, 3)  # sized from that observation
+    data = load_samples(str(tmp_path / "demos"))
+    with pytest.raises(DataError, match=r"observation 'ego' has shape \(4,\), its recorded perception gives \(3,\)"):
+        demo_observation(str(tmp_path / "demos"), {**data.obs_shapes, "ego": (4,)})

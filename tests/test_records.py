@@ -13,7 +13,9 @@ def test_round_losses_keep_the_stage_order_and_store_how_the_learner_ran_with_ea
     assert list(doc) == ["dagger", "simpo", "blend"]
     assert doc["dagger"] == {"loss": 1.0, "samples": 20.0, "samples_per_s": 100.0, "threads": 2, "processes": 1}
     assert doc["blend"] == {"step": 0.1}  # no rate, so no threads
-    assert RoundLosses.from_json(doc) == losses
+    assert RoundLosses.from_json(doc).to_json() == doc
+    old = {"dagger": {"loss": 1.0, "samples_per_s": 9.0, "threads": 2}, "simpo": {"samples_per_s": 5.0}}
+    assert RoundLosses.from_json(old).to_json() == old  # an older checkpoint's, without processes: as stored
 
 
 def test_a_stage_that_did_not_run_is_absent_and_an_unknown_stage_is_refused_by_name():

@@ -170,6 +170,31 @@ def pretrain(data: SampleTensors, model_cfg: ModelConfig, cfg: PretrainConfig, p
     return model.cpu().eval(), report
 
 
+def demo_observation(demo_dir: str, shapes: dict[str, tuple]) -> ObservationConfig:
+    """The observation the demonstrations in ``demo_dir`` were recorded with (every shard's metadata
+    must agree; shards without one, format 1, were recorded with the default), checked against the
+    shapes their samples have: what the checkpoint records, and the one source of the model's input sizes."""
+    import json
+
+    from takead.config import from_dict
+    from takead.data import DataError, file_metadata, mcap_files
+    from takead.perception import observation_space
+
+    seen = {file_metadata(f).get("perception") for f in mcap_files(demo_dir)}
+    if len(seen - {None}) > 1:
+        raise DataError(f"{demo_dir}: its shards were recorded with {len(seen - {None})} different observations; "
+                        "pre-train on one observation's demonstrations")
+    (text,) = (seen - {None}) or {None}
+    observation = ObservationConfig() if text is None else from_dict(ObservationConfig, json.loads(text),
+                                                                        f"{demo_dir} perception")
+    expected = {k: tuple(v.shape) for k, v in observation_space(observation).spaces.items()}
+    for k, shape in shapes.items():
+        if k in expected and tuple(shape) != expected[k]:
+            raise DataError(f"{demo_dir}: observation {k!r} has shape {tuple(shape)}, its recorded perception "
+                            f"gives {expected[k]}")
+    return observation
+
+
 def pretrain_checkpoint(demo_dir: str, out: str, model_cfg: ModelConfig, cfg: PretrainConfig, policy: dict,
                         tensorboard: str | None = None, progress: ProgressFn | None = None,
                         log: Callable[[str], None] = lambda s: None, meta: dict | None = None) -> dict:
@@ -180,6 +205,7 @@ def pretrain_checkpoint(demo_dir: str, out: str, model_cfg: ModelConfig, cfg: Pr
 
     t0 = time.perf_counter()
     data = load_samples(demo_dir, train_only=True)
+    observation = demo_observation(demo_dir, data.obs_shapes)
     log(f"{len(data)} samples from {len(set(data.routes))} routes in {demo_dir}")
     writer = SummaryWriter(tensorboard) if tensorboard else None
     try:
@@ -189,5 +215,5 @@ def pretrain_checkpoint(demo_dir: str, out: str, model_cfg: ModelConfig, cfg: Pr
             writer.close()
     report.update(meta or {})
     report["total_seconds"] = round(report.get("demo_seconds", 0.0) + time.perf_counter() - t0, 1)
-    save_checkpoint(out, Checkpoint(model, ObservationConfig(), policy, 0, report))
+    save_checkpoint(out, Checkpoint(model, observation, policy, 0, report))
     return report
