@@ -3,7 +3,8 @@ stopped and moved off (`takeover.stop_hold`) teach the policy to stop? One round
 `takead-rules` triggers, in one process each (`--local`: the same collection order), the two arms
 differing only in `takeover.stop_hold`; val, paired by route.
 
-    python results/analysis/stop_hold.py [--work results/work] [--out results/analysis/stop_hold.md]
+    bash results/analysis/stop_hold.sh        # the two runs (into results/work; their JSON kept in results/runs)
+    python results/analysis/stop_hold.py [--work results/runs] [--out results/analysis/stop_hold.md]
 """
 
 from __future__ import annotations
@@ -48,8 +49,8 @@ def page(work: Path) -> str:
                     f"{store['samples']} | {record.get('takeovers', {}).get('stop_sign', 0)} |")
     return "\n".join([
         "# Stop-sign takeovers held until the stop is complete (`takeover.stop_hold`)", "",
-        "Made by `python results/analysis/stop_hold.py` from `results/work/screen-stop-hold-{off,on}-s0` "
-        "(`results/work/screen-stop-hold.sh`): one round from `il-s0` with the `takead-rules` triggers, "
+        "Made by `python results/analysis/stop_hold.py` from `results/runs/screen-stop-hold-{off,on}-s0` "
+        "(`results/analysis/stop_hold.sh`): one round from `il-s0` with the `takead-rules` triggers, "
         "`learner.seed=0`, each arm in one process (`takead run --local`), val.", "",
         "| arm | val DS | val SR (%) | stop-sign routes passed | stop-sign infractions | stop-sign takeover samples | "
         "takeover samples | stop-sign takeovers |",
@@ -62,7 +63,7 @@ def page(work: Path) -> str:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--work", default="results/work")
+    p.add_argument("--work", default="results/runs")
     p.add_argument("--out", default=str(Path(__file__).with_suffix(".md")))
     args = p.parse_args()
     text = page(Path(args.work))
