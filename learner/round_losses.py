@@ -13,9 +13,10 @@ STAGES = ("dagger", "simpo", "blend")
 @dataclass(frozen=True)
 class RoundLosses:
     """A round's learning, one entry per stage that ran (:data:`STAGES`; a stage the config switches
-    off, or that had no data — SimPO in a round without takeover samples — is ``None``). A stage's metrics are its loss function's ``(loss, metrics)`` scalars averaged
-    over its steps, with ``samples``, ``samples_per_s`` and, where the round has takeover samples, the
-    per-head agreement and margin on them ``before/…`` → ``after/…`` the stage.
+    off, or that had no data — SimPO in a round without takeover samples — is ``None``). A stage's
+    metrics are its loss function's ``(loss, metrics)`` scalars averaged over its steps, with
+    ``samples``, ``samples_per_s`` and, where the round has takeover samples, the per-head agreement
+    and margin on them ``before/…`` → ``after/…`` the stage.
 
     ``threads`` and ``processes``: how the learner ran (``None``: not given), stored with each stage
     that reports a rate."""

@@ -224,7 +224,7 @@ def test_readme_quotes_the_trigger_study_as_its_json():
 
 
 def test_the_rule_trigger_comparison_page_is_what_the_committed_runs_give():
-    page = _analysis("rules_vs").page(RESULTS / "runs", [0])
+    page = _analysis("rules_vs").page(RESULTS / "runs", [0, 1])
     assert (RESULTS / "analysis" / "rules_vs.md").read_text() == page
 
 
@@ -232,10 +232,14 @@ def test_readme_quotes_the_rule_trigger_runs_as_their_page():
     import re
 
     page = (RESULTS / "analysis" / "rules_vs.md").read_text()
-    sentence = re.search(r"Seed 0: `takead-rules` reaches .*?\)\.", page, re.S).group(0)
-    assert " ".join(sentence.split()) in " ".join((ROOT / "README.md").read_text().split())
+    readme = " ".join((ROOT / "README.md").read_text().split())
     results = " ".join((RESULTS / "README.md").read_text().split())
-    assert " ".join(sentence.split()) in results
+    for seed in (0, 1):
+        sentence = " ".join(re.search(rf"Seed {seed}: `takead-rules` reaches .*?\)\.", page, re.S).group(0).split())
+        assert sentence in readme and sentence in results
+    pooled = re.search(r"\| `dagger-all` \| ([+-][\d.]+) \[([+-][\d.]+), ([+-][\d.]+)\] \| ([+-][\d.]+) \|", page).groups()
+    gap = f"`takead-rules` − `dagger-all` is {pooled[0]} [{pooled[1]}, {pooled[2]}] DS (SR {pooled[3]} points)"
+    assert gap.replace("-", "−") in readme.replace("-", "−") and gap.replace("-", "−") in results.replace("-", "−")
 
 
 def test_table_iii_for_every_row_is_its_json(tmp_path):

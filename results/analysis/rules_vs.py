@@ -13,7 +13,7 @@ import json
 from pathlib import Path
 
 from takead.app.report import cumulative_labels
-from takead.breakdown import breakdown, markdown, paired_delta, paired_interval
+from takead.breakdown import breakdown, markdown, paired_delta, paired_interval, pooled_interval
 
 ROWS = ("takead-rules", "takead", "dagger-all")
 
@@ -80,6 +80,15 @@ def page(runs: Path, seeds: list[int]) -> str:
             out += ["", f"### Test, `takead-rules` − `{base}` (seed {seed}, paired by route)", "",
                     f"ΔDS {d[0]:+.2f} (95 % route bootstrap [{ci[0]:+.2f}, {ci[1]:+.2f}]), ΔSR {d[1]:+.1f}.", "",
                     markdown(breakdown(new), paired_delta(old, new), interval=ci)]
+    if len(seeds) > 1:
+        out += ["", f"## Seeds {', '.join(map(str, seeds))} pooled", "",
+                "Test, paired by route with the seeds pooled (95 % interval resampling routes, each with all its seeds):", "",
+                "| `takead-rules` − | ΔDS [95 %] | ΔSR (points) |", "|---|---|---|"]
+        tests = {row: [_run(runs, row, seed)[2] for seed in seeds] for row in ROWS}
+        for base in ("takead", "dagger-all"):
+            mean, lo, hi = pooled_interval(list(zip(tests[base], tests["takead-rules"])))
+            dsr = sum(n["sr"] - o["sr"] for o, n in zip(tests[base], tests["takead-rules"])) / len(seeds)
+            out.append(f"| `{base}` | {mean:+.2f} [{lo:+.2f}, {hi:+.2f}] | {dsr:+.1f} |")
     return "\n".join(out) + "\n"
 
 
