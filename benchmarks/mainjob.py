@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from benchmarks.common import ROOT, Figure, Section, Target, ratios
+from benchmarks.trees import check_imports, drop_worktree, has_commit, worktree
 
 PREVIOUS = "6dd4197"  # the main job before the speed issue (issue 52)
 STAGES = ("demos", "pretrain", "r0/eval", "r1/collect", "r1/learn", "r1/eval")
@@ -54,57 +55,10 @@ class Tree:
     total: Figure = field(default_factory=Figure)
 
 
-def has_commit(rev: str) -> bool:
-    """Whether this checkout has ``rev`` (a shallow clone may not)."""
-    return subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--verify", "--quiet", f"{rev}^{{commit}}"],
-                          capture_output=True).returncode == 0
-
-
-def worktree(rev: str, where: Path) -> Path:
-    """A detached git worktree of ``rev`` at ``where`` (removed by :func:`drop_worktree`)."""
-    done = subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(where), rev],
-                          capture_output=True, text=True)
-    if done.returncode:
-        raise RuntimeError(f"git worktree add {where} {rev}: {done.stderr.strip()}")
-    return where
-
-
-def drop_worktree(where: Path) -> None:
-    subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(where)], capture_output=True)
-
-
-IMPORTS = ("takead", "takead.learner", "takead.actors", "learner", "actors")
-"""The packages a tree's job imports: each must come from that tree (the old layout has top-level
-``learner``/``actors``; the new one installs them as ``takead.*``)."""
-
-
-def check_imports(tree: Tree, env: dict) -> None:
-    """Refuse a tree whose job would import another tree's code (e.g. this checkout's editable install)."""
-    probe = ("import importlib.util, json\n"
-             f"names = {list(IMPORTS)!r}\n"
-             "out = {}\n"
-             "for n in names:\n"
-             "    try:\n"
-             "        spec = importlib.util.find_spec(n)\n"
-             "    except ModuleNotFoundError:\n"
-             "        spec = None\n"
-             "    out[n] = spec.origin if spec else None\n"
-             "print(json.dumps(out))\n")
-    done = subprocess.run([sys.executable, "-c", probe], cwd=tree.root, env=env, capture_output=True, text=True)
-    if done.returncode:
-        raise RuntimeError(f"{tree.label}: cannot import its packages: {done.stderr.strip()[-500:]}")
-    found = json.loads(done.stdout)
-    if found["takead"] is None:
-        raise RuntimeError(f"{tree.label}: no takead package under {tree.root}")
-    elsewhere = {n: p for n, p in found.items() if p and not Path(p).resolve().is_relative_to(tree.root.resolve())}
-    if elsewhere:
-        raise RuntimeError(f"{tree.label}: would import {elsewhere} from outside {tree.root}")
-
-
 def run_job(tree: Tree, out: Path, overrides: list[str], log: Path) -> None:
     """The main job of ``tree`` into ``out``; its output to ``log``; an error names the tree and the log."""
     env = {**os.environ, "PYTHONPATH": str(tree.root), "RAY_DEDUP_LOGS": "1"}
-    check_imports(tree, env)
+    check_imports(tree.label, tree.root, env)
     cmd = [sys.executable, "-m", "takead", "run", "--preset", "default", "--rounds", "1", "--actors", "2",
            "--out", str(out), *(a for o in overrides for a in ("--set", o))]
     with open(log, "w") as f:

@@ -356,16 +356,57 @@ def test_the_main_job_benchmark_refuses_a_tree_that_would_import_another_trees_c
 
     import pytest
 
-    from benchmarks import mainjob
+    from benchmarks import mainjob, trees
 
-    env = {**os.environ, "PYTHONPATH": str(mainjob.ROOT)}
-    mainjob.check_imports(mainjob.Tree("working tree", mainjob.ROOT), env)  # all from this checkout
+    env = {**os.environ, "PYTHONPATH": str(trees.ROOT)}
+    trees.check_imports("working tree", trees.ROOT, env)  # all from this checkout
     (tmp_path / "takead").mkdir()  # a tree of its own takead only: takead.learner would be this checkout's
     (tmp_path / "takead" / "__init__.py").write_text("")
+    trees.check_imports("empty", tmp_path, {**os.environ, "PYTHONPATH": str(tmp_path)})  # it imports none
+    (tmp_path / "takead" / "job.py").write_text("from takead.learner.learning import Learner\n")
     with pytest.raises(RuntimeError, match=r"empty: would import \{'takead.learner'"):
-        mainjob.check_imports(mainjob.Tree("empty", tmp_path), {**os.environ, "PYTHONPATH": str(tmp_path)})
+        trees.check_imports("empty", tmp_path, {**os.environ, "PYTHONPATH": str(tmp_path)})
     (tmp_path / "keep").mkdir()
     (tmp_path / "keep" / "old-0").mkdir()
     with pytest.raises(RuntimeError, match="not empty"):
         mainjob.section("HEAD", keep=str(tmp_path / "keep"))
     assert mainjob.section("0" * 40).rows == []  # a commit this clone lacks: the section says so, measures nothing
+
+
+def test_the_suite_benchmark_counts_the_cpu_of_orphaned_descendants(tmp_path):
+    """A child that leaves a grandchild burning 0.6 s of CPU and exits at once: the grandchild is
+    re-parented to the measuring process, reaped and counted (without the subreaper it would be lost)."""
+    import subprocess
+    import sys
+
+    burner = ("import os, time\n"
+              "if os.fork() == 0:\n"
+              "    os.setsid()\n"
+              "    t = time.process_time()\n"
+              "    while time.process_time() - t < 0.6:\n"
+              "        pass\n"
+              "os._exit(0)\n")
+    probe = ("import json, sys\n"
+             "from pathlib import Path\n"
+             "from benchmarks.suite import measure\n"
+             f"log = Path({str(tmp_path / 'log')!r})\n"
+             f"cpu, wall, rc, killed = measure([sys.executable, '-c', {burner!r}], Path('.'), {{}}, log)\n"
+             "print(json.dumps([cpu, rc, killed]))\n")
+    from benchmarks.common import ROOT
+
+    done = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, capture_output=True, text=True, check=True)
+    cpu, rc, killed = json.loads(done.stdout)
+    assert rc == 0 and killed == 0
+    assert cpu >= 0.55  # the grandchild's 0.6 s of user time, counted
+
+
+def test_the_suite_benchmark_reads_pytests_last_line_and_states_a_missing_commit(tmp_path):
+    from benchmarks import suite
+
+    log = tmp_path / "log"
+    log.write_text("....\n== 3 failed, 650 passed, 1 skipped in 301.20s (0:05:01) ==\n\n")
+    assert suite.summary(log) == "3 failed, 650 passed, 1 skipped in 301.20s (0:05:01)"
+    log.write_text("Traceback\nImportError: no module named x\n")
+    assert suite.summary(log) == "ImportError: no module named x"
+    s = suite.section("0" * 40)
+    assert s.about.startswith("Not measured") and not s.targets
