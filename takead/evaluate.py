@@ -111,10 +111,16 @@ def make_external_env(spec: ExternalSpec, perception: ObservationConfig, render_
     """Any highway-env env under continuous control, observed with the scene observation.
 
     A subclass drops the env's own reward (merge and roundabout compute it from a discrete
-    action) and its observation, which the scene observer replaces.
+    action) and its observation, which the scene observer replaces. Each ``reset(seed=...)`` re-seeds
+    the observer's noise from that seed: highway-env's constructor runs an unseeded reset that
+    observes a random scene, which would otherwise leave the noise stream at a random point.
     """
     cls, _ = _env_class(spec.env_id)
     observer = SceneObserver(perception, np.random.default_rng(spec.seed))
+
+    def reset(self, *, seed=None, options=None):
+        observer.rng = np.random.default_rng(seed)  # None (gymnasium: an unseeded reset): fresh entropy
+        return cls.reset(self, seed=seed, options=options)
 
     def define_spaces(self):
         self.action_type = action_factory(self, self.config["action"])
@@ -123,6 +129,7 @@ def make_external_env(spec: ExternalSpec, perception: ObservationConfig, render_
         self.observation_space = self.observation_type.space()
 
     sub = type(f"ZeroShot{cls.__name__}", (cls,), {
+        "reset": reset,
         "define_spaces": define_spaces,
         "_reward": lambda self, action: 0.0,
         "_rewards": lambda self, action: {},

@@ -85,6 +85,27 @@ def test_a_route_that_fails_to_run_scores_zero_and_says_why():
     assert log.ended == "error" and "lanes_count = 'many': must be a number" in log.error  # refused by its kind
 
 
+def test_a_zero_shot_episode_sees_the_same_noise_whatever_ran_before_its_seeded_reset():
+    """highway-env's constructor resets unseeded and observes a random scene; the seeded reset that
+    starts the episode must not inherit where that left the observer's noise (it did: intersection-v0's
+    zero-shot scores changed from run to run)."""
+    import numpy as np
+
+    from takead.evaluate import make_external_env
+    from takead.perception import ObservationConfig
+
+    spec = ExternalSpec("intersection-v0", 1)
+    first = make_external_env(spec, ObservationConfig())
+    for _ in range(3):  # an unseeded reset, and the noise drawn by observing it
+        first.reset()
+        first.observation_type.observe()
+    second = make_external_env(spec, ObservationConfig())
+    a, _ = first.reset(seed=1)
+    b, _ = second.reset(seed=1)
+    assert a["agents"][:, -1].sum() > 0  # agents seen: the noise is drawn
+    assert all(np.array_equal(a[k], b[k]) for k in a)
+
+
 def test_zero_shot_on_a_highway_env_env():
     log = run_route(make_policy("idm"), ExternalSpec("highway-fast-v0", 0, json.dumps({"duration": 8})))
     assert log.ended in ("completed", "collision")
