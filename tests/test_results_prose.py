@@ -297,3 +297,21 @@ def test_the_stop_sign_bound_is_its_coverage_run_and_collection():
     assert f"fails {failed} of the {len(cov['routes'])} stop-sign val routes" in text
     assert f"catch {caught.group(1)} of those {failed} in time" in text
     assert f"took over {takeovers['stop_sign']} times on `stop_sign` out of {sum(takeovers.values())} takeovers" in text
+
+
+def test_the_table_iii_prose_is_its_json():
+    """The sentence above Table III: every gap it names, against the IL, from ``runs/zeroshot.json``."""
+    z = json.loads((RESULTS / "runs" / "zeroshot.json").read_text())
+    envs = ("highway-fast-v0", "merge-v0", "roundabout-v0", "intersection-v0")
+    gap = {(row, e): z[f"{e}/{row}"]["ds"] - z[f"{e}/il"]["ds"] for row in ("dagger-all", "takead", "takead-rules")
+           for e in envs}
+    oracle = [gap["dagger-all", e] for e in envs]
+    gains = [gap[r, e] for r in ("takead", "takead-rules") for e in ("merge-v0", "roundabout-v0")]
+    page = " ".join((RESULTS / "README.md").read_text().split()).replace("−", "-")
+    sr = {(r, e): z[f"{e}/{r}"]["sr"] for r in ("il", "dagger-all") for e in envs}
+    assert (f"on all four environments ({min(oracle):+.2f} to {max(oracle):+.2f} DS; SR {sr['il', envs[0]]:.0f} → "
+            f"{sr['dagger-all', envs[0]]:.0f} on highway-fast, {sr['il', envs[3]]:.0f} → {sr['dagger-all', envs[3]]:.0f} "
+            "on intersection)") in page and min(oracle) > 0
+    assert f"on merge-v0 and roundabout-v0 ({min(gains):+.2f} to {max(gains):+.2f} DS)" in page
+    assert (f"lose to the IL on highway-fast-v0 ({gap['takead-rules', envs[0]]:+.2f} and {gap['takead', envs[0]]:+.2f}) "
+            f"and intersection-v0 ({gap['takead-rules', envs[3]]:+.2f} and {gap['takead', envs[3]]:+.2f})") in page
