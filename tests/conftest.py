@@ -13,6 +13,11 @@ os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
 os.environ.setdefault("RAY_metrics_report_interval_ms", "1000")
 os.environ.setdefault("TAKEAD_NODE_IP", "127.0.0.2")
 os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")  # "dummy" renders black frames
+# One torch/OpenMP thread per test process (and the processes it starts): xdist already runs one
+# worker per core, and a second thread per worker oversubscribes the cores, where OpenMP's waiting
+# threads spin (test_learner.py: 34.9 s of CPU with the default 2 threads, 13.3 s with 1, under load).
+# A test that needs more threads sets them itself.
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
 def _free_port() -> int:

@@ -22,9 +22,12 @@ def test_same_seed_twice_gives_the_same_json():
 
 
 @pytest.mark.ray
-def test_one_or_two_ray_workers_give_the_same_json(ray_local):
+def test_two_ray_workers_give_one_processs_json_with_a_policy_named_by_module_and_factory(ray_local):
+    """Where the routes run does not change a byte, and Ray workers build a policy named by
+    ``module:factory`` (one pool of two workers for both: each worker's start costs seconds)."""
     specs = split_routes("test", n=4)
-    assert _doc(evaluate(policy_spec("idm"), specs, 1)) == _doc(evaluate(policy_spec("idm"), specs, 2, RayPool))
+    assert _doc(evaluate(policy_spec("takead.baselines:IDMPolicy"), specs, 2, RayPool)) == \
+        _doc(evaluate(policy_spec("idm"), specs, 1))
 
 
 @pytest.mark.ray
@@ -42,13 +45,6 @@ def test_a_pool_larger_than_the_local_instance_shares_its_cpus_instead_of_waitin
     pool, got = RayPool(Square, [()] * 3), []
     run_all(pool, range(9), 3, lambda r: got.append(r) or True)
     assert sorted(got) == [x * x for x in range(9)]
-
-
-@pytest.mark.ray
-def test_a_policy_named_by_module_and_factory_runs_on_ray_workers(ray_local):
-    specs = split_routes("test", n=2)
-    assert _doc(evaluate(policy_spec("takead.baselines:IDMPolicy"), specs, 2, RayPool)) == \
-        _doc(evaluate(policy_spec("idm"), specs))
 
 
 def test_an_installed_packages_policy_is_found_by_its_entry_point(monkeypatch):
@@ -120,7 +116,7 @@ def test_a_learned_policy_driving_routes_side_by_side_gives_each_the_log_it_gets
     """Batched evaluation (one forward per step for every route in flight, the next route starting
     as one ends) changes no route's result: the report is byte-identical to batch 1 — to the last bit,
     because every forward pass runs in blocks of ``policy.block`` rows whatever the routes in flight."""
-    specs = split_routes("val", n=6)
+    specs = split_routes("val", n=4)  # more routes than slots: a slot refills as a route ends
     alone = json.dumps(report(IL, evaluate(policy_spec(IL), specs, batch=1)), sort_keys=True)
     for batch in (3,):  # refills as routes end: passes of 1 to 3 rows, whatever routes are in flight
         assert json.dumps(report(IL, evaluate(policy_spec(IL), specs, batch=batch)), sort_keys=True) == alone, batch
@@ -182,6 +178,7 @@ def test_routes_side_by_side_fail_alone_and_refill_their_slots(monkeypatch):
 
 
 @pytest.mark.ray
+@pytest.mark.e2e  # a `takead eval` process of its own, starting its own Ray instance and workers
 def test_ray_workers_import_the_installed_package_not_a_folder_of_that_name_where_the_user_is(tmp_path):
     import os
     import subprocess
