@@ -69,9 +69,13 @@ def test_learner_and_evaluation_sections(tiny_ckpt, ray_local):
     from benchmarks.evaluation import section as evaluation
     from benchmarks.learner import section as learner
 
-    n = torch.get_num_threads()
-    s = learner("smoke", samples=128, repeats=1, actors=(2,), log=lambda m: None)
-    spread = [f"{stage} over {n} processes x 1 thread" for stage in ("dagger", "simpo")] if n > 1 else []
+    threads = torch.get_num_threads()
+    torch.set_num_threads(n := 2)  # the tests run one thread a process; the section spreads over this many
+    try:
+        s = learner("smoke", samples=128, repeats=1, actors=(2,), log=lambda m: None)
+    finally:
+        torch.set_num_threads(threads)
+    spread = [f"{stage} over {n} processes x 1 thread" for stage in ("dagger", "simpo")]
     assert [r[0].split(" (")[0].split(":")[0] for r in s.rows] == ["dagger", "simpo", *spread, "dagger step",
                                                                    "broadcast to 2 actors"]
     assert all(float(r[1].split()[0]) > 0 and float(r[3].split()[0]) > 0 for r in s.rows[2:2 + len(spread)])
