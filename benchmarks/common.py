@@ -84,3 +84,11 @@ def table(header: list[str], rows: list[list[str]]) -> str:
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
     return "\n".join(lines)
+
+
+def print_section(s: Section) -> int:
+    """A section's table and its targets on stdout, as a benchmark's own command prints them (exit 0)."""
+    print(s.markdown())
+    for t in s.targets:
+        print(" | ".join(t.row()))
+    return 0

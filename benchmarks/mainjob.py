@@ -22,15 +22,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shutil
 import subprocess
 import sys
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from benchmarks.common import ROOT, Figure, Section, Target, ratios
-from benchmarks.trees import check_imports, drop_worktree, has_commit, worktree
+from benchmarks.common import ROOT, Figure, Section, Target, print_section, ratios
+from benchmarks.trees import check_imports, has_commit, interleaved, scratch_with_worktree
 
 PREVIOUS = "6dd4197"  # the main job before the speed issue (issue 52)
 STAGES = ("demos", "pretrain", "r0/eval", "r1/collect", "r1/learn", "r1/eval")
@@ -92,22 +90,11 @@ def section(against: str = PREVIOUS, repeats: int = 1, demos: int = 3000, sample
     if not has_commit(against):
         return Section(title, f"Not measured: this checkout has no commit {against} (a shallow clone? "
                               "`git fetch --unshallow`).", ["stage"])
-    if keep and Path(keep).exists() and any(Path(keep).iterdir()):
-        raise RuntimeError(f"--keep {keep}: exists and is not empty (choose another directory)")
-    tmp = Path(keep) if keep else Path(tempfile.mkdtemp(prefix="takead-bench-mainjob-"))
-    tmp.mkdir(parents=True, exist_ok=True)
     new = Tree("working tree", ROOT)
-    try:
-        old = Tree(f"{against} (previous)", worktree(against, tmp / "old-tree"))
-        for rep in range(repeats):
-            for tree in ((old, new) if rep % 2 == 0 else (new, old)):
-                name = "old" if tree is old else "new"
-                print(f"  repeat {rep + 1}/{repeats}: {tree.label} …", flush=True)
-                measure(tree, tmp / f"{name}-{rep}", overrides)
-    finally:
-        drop_worktree(tmp / "old-tree")
-        if not keep:
-            shutil.rmtree(tmp, ignore_errors=True)
+    with scratch_with_worktree(against, keep, "takead-bench-mainjob-") as (tmp, old_root):
+        old = Tree(f"{against} (previous)", old_root)
+        for rep, name, tree in interleaved(old, new, repeats):
+            measure(tree, tmp / f"{name}-{rep}", overrides)
     rows = []
     for s in STAGES:
         ratio = ratios(new.seconds[s], old.seconds[s])
@@ -139,10 +126,7 @@ def main(argv=None) -> int:
     if args.repeats < 1:
         p.error(f"--repeats must be >= 1, got {args.repeats}")
     s = section(args.against, args.repeats, args.demos, args.samples, args.eval_routes, args.pretrain_epochs, args.keep)
-    print(s.markdown())
-    for t in s.targets:
-        print(" | ".join(t.row()))
-    return 0
+    return print_section(s)
 
 
 if __name__ == "__main__":

@@ -18,17 +18,15 @@ import ctypes
 import os
 import re
 import resource
-import shutil
 import signal
 import subprocess
 import sys
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from benchmarks.common import ROOT, Figure, Section, Target, ratios
-from benchmarks.trees import check_imports, drop_worktree, has_commit, worktree
+from benchmarks.common import ROOT, Figure, Section, Target, print_section, ratios
+from benchmarks.trees import check_imports, has_commit, interleaved, scratch_with_worktree
 
 PREVIOUS = "6dd4197"  # the inner loop before the house issue (issue 51)
 GOAL = 0.60
@@ -130,21 +128,11 @@ def section(against: str = PREVIOUS, repeats: int = 1, keep: str | None = None, 
     title = "The inner test loop's CPU time against the previous code (same run)"
     if not has_commit(against):
         return Section(title, f"Not measured: this checkout has no commit {against}.", ["tree"])
-    if keep and Path(keep).exists() and any(Path(keep).iterdir()):
-        raise RuntimeError(f"--keep {keep}: exists and is not empty (choose another directory)")
-    tmp = Path(keep) if keep else Path(tempfile.mkdtemp(prefix="takead-bench-suite-"))
-    tmp.mkdir(parents=True, exist_ok=True)
     new = Run("working tree", ROOT)
-    try:
-        old = Run(f"{against} (previous)", worktree(against, tmp / "old-tree"))
-        for rep in range(repeats):
-            for run in ((old, new) if rep % 2 == 0 else (new, old)):
-                print(f"  repeat {rep + 1}/{repeats}: {run.label} …", flush=True)
-                run_suite(run, tmp / f"{'old' if run is old else 'new'}-{rep}.log", list(extra))
-    finally:
-        drop_worktree(tmp / "old-tree")
-        if not keep:
-            shutil.rmtree(tmp, ignore_errors=True)
+    with scratch_with_worktree(against, keep, "takead-bench-suite-") as (tmp, old_root):
+        old = Run(f"{against} (previous)", old_root)
+        for rep, name, run in interleaved(old, new, repeats):
+            run_suite(run, tmp / f"{name}-{rep}.log", list(extra))
     ratio = ratios(new.cpu, old.cpu)
     rows = [[r.label, r.cpu.fmt(), r.wall.fmt(), "; ".join(r.outcome)] for r in (old, new)]
     rows.append(["**new ÷ old**", f"**{ratio.fmt(2)}**", ratios(new.wall, old.wall).fmt(2), ""])
@@ -165,10 +153,7 @@ def main(argv=None) -> int:
     if args.repeats < 1:
         p.error(f"--repeats must be >= 1, got {args.repeats}")
     s = section(args.against, args.repeats, args.keep, extra)
-    print(s.markdown())
-    for t in s.targets:
-        print(" | ".join(t.row()))
-    return 0
+    return print_section(s)
 
 
 if __name__ == "__main__":

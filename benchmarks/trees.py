@@ -5,8 +5,12 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
 import subprocess
 import sys
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from benchmarks.common import ROOT
@@ -29,6 +33,31 @@ def worktree(rev: str, where: Path) -> Path:
 
 def drop_worktree(where: Path) -> None:
     subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(where)], capture_output=True)
+
+
+@contextmanager
+def scratch_with_worktree(rev: str, keep: str | None, prefix: str) -> Iterator[tuple[Path, Path]]:
+    """A scratch directory (``keep`` if given: absent or empty, else refused) and a worktree of ``rev``
+    in it (``old-tree``); the worktree is removed after, the directory too unless kept."""
+    if keep and Path(keep).exists() and any(Path(keep).iterdir()):
+        raise RuntimeError(f"--keep {keep}: exists and is not empty (choose another directory)")
+    tmp = Path(keep) if keep else Path(tempfile.mkdtemp(prefix=prefix))
+    tmp.mkdir(parents=True, exist_ok=True)
+    try:
+        yield tmp, worktree(rev, tmp / "old-tree")
+    finally:
+        drop_worktree(tmp / "old-tree")
+        if not keep:
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+def interleaved(old, new, repeats: int) -> Iterator[tuple[int, str, object]]:
+    """(repeat, "old" or "new", tree) in the order a run measures them: which goes first alternates by
+    repeat, so a machine that slows down mid-run slows both."""
+    for rep in range(repeats):
+        for name, tree in ((("old", old), ("new", new)) if rep % 2 == 0 else (("new", new), ("old", old))):
+            print(f"  repeat {rep + 1}/{repeats}: {tree.label} …", flush=True)
+            yield rep, name, tree
 
 
 IMPORTS = ("takead", "takead.learner", "takead.actors", "learner", "actors")
