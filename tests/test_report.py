@@ -284,3 +284,27 @@ def test_a_report_into_a_fresh_directory_writes_a_whole_page_from_runs_kept_with
     assert takead["triggers"] == ["collision_risk", "stall"] and rules["round"] == 5 and rules["expert_labels"] == 7599
     printed = capsys.readouterr().out
     assert "checkpoints/takead-rules: not copied" in printed and "holds no weights" in printed  # said, not a traceback
+
+
+def test_the_simpo_arms_block_prints_each_splits_noise_floor_beside_its_table(tmp_path):
+    from takead.app import simpo_arms as arms
+
+    learner = {h: {"agree": [0.7, 0.8], "margin": [-0.02, -0.01]} for h in arms.HEADS} | {"pairs": 10}
+    screen = [{"setting": "anchor-lr1e-05", "arm": "anchor", "rejected": None, "lr": 1e-5, "seed": 0, "ds": 80.0,
+               "sr": 50.0, "base_ds": 81.0, "delta_ds": -1.0, "ci95": [-2.0, 0.5], "learner": learner}]
+    paired = [{"setting": "anchor-lr1e-05", "arm": "anchor", "rejected": None, "lr": 1e-5, "split": "ext",
+               "seeds": [0], "routes": 448, "base_ds": 81.0, "ds": 80.5, "base_sr": 50.0, "sr": 49.0,
+               "delta_ds": -0.5, "ci95": [-1.5, 0.5]}]
+    work, out = tmp_path / "work", tmp_path / "out"
+    (out / "analysis" / "noise-floor").mkdir(parents=True)
+    work.mkdir()
+    (work / arms.CHOICE).write_text(json.dumps({"row": "takead-rules", "seeds": [0], "screen": screen,
+                                                "choice": {"anchor": 1e-5}, "paired": paired}))
+    report = Report(ExperimentConfig(work=str(work), seeds=(0,)), out)
+    body = report.table_simpo_arms().body
+    assert "noise floor on val" not in body and "noise floor on ext" not in body  # none measured: none printed
+    for split, value in (("val", 0.88), ("ext", 1.23)):
+        (out / "analysis" / "noise-floor" / f"takead-rules-{split}-1e-3.json").write_text(json.dumps({"ds_range": value}))
+    body = report.table_simpo_arms().body
+    assert "noise floor on val (DS range of 1e-3 weight copies): 0.88" in body.split("| arm |")[0]  # above the screen
+    assert "noise floor on ext (DS range of 1e-3 weight copies): 1.23" in body.split("| ext |")[0].split("DS start")[0]

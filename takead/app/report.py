@@ -504,15 +504,17 @@ class Report:
     def table_simpo_arms(self) -> Block:
         """The decisive test of SimPO: its val screen (margins and agreement) and the chosen settings'
         paired effects on test and ext (``simpo-arms.json``, :mod:`takead.app.simpo_arms`), with the
-        noise floor on val beside the screen when ``analysis/noise-floor`` holds it."""
+        noise floor on val beside the screen and on ext beside the paired effects, where
+        ``analysis/noise-floor`` holds them."""
         doc = read_json(self.work / arms.CHOICE)
         if not doc or not doc["screen"]:
             return Block(f"{NOT_RUN}: `takead experiment simpo-arms`._")
-        floor = read_json(self.out / "analysis" / "noise-floor" / f"{doc['row']}-val-1e-3.json")
+        floors = {split: read_json(self.out / "analysis" / "noise-floor" / f"{doc['row']}-{split}-1e-3.json")
+                  for split in ("val", "ext")}
         records = [{"table": "simpo-arms", "stage": "screen", "row": f"arms-{r['setting']}", **r} for r in doc["screen"]]
         records += [{"table": "simpo-arms", "stage": p["split"], "row": f"arms-{p['setting']}", **p}
                     for p in doc.get("paired", [])]
-        return Block(arms.markdown(doc, floor["ds_range"] if floor else None), records)
+        return Block(arms.markdown(doc, *(f["ds_range"] if f else None for f in floors.values())), records)
 
     def table4(self) -> Block:
         lines = ["| policy | variant | DS | SR (%) | RC | IS | time-outs | blocked | vehicle collisions |",

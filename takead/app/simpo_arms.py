@@ -134,9 +134,10 @@ def paired(work: Path, seeds: list[int], start: dict[int, Path], choice: dict[st
     return out
 
 
-def markdown(doc: dict, floor: float | None = None) -> str:
+def markdown(doc: dict, floor: float | None = None, ext_floor: float | None = None) -> str:
     """The screen (val, per setting: DS per seed and mean; margins and agreement) and the paired
-    effects of the chosen settings on test and ext."""
+    effects of the chosen settings on test and ext; each evaluation's noise floor where given (the DS
+    range of weight copies perturbed by 1e-3: val beside the screen, ext beside the effects)."""
     rows, choice = doc["screen"], doc.get("choice", {})
     seeds = sorted({r["seed"] for r in rows})
     floor_note = f" The evaluation's noise floor on val (DS range of 1e-3 weight copies): {floor:.2f}." if floor else ""
@@ -163,8 +164,9 @@ def markdown(doc: dict, floor: float | None = None) -> str:
                      f"{mean_of('traj', 'margin', 0)} → {mean_of('traj', 'margin', 1)} | "
                      f"{mean_of('steer', 'margin', 0)} → {mean_of('steer', 'margin', 1)} |")
     if doc.get("paired"):
+        ext_note = f" The evaluation's noise floor on ext (DS range of 1e-3 weight copies): {ext_floor:.2f}." if ext_floor else ""
         lines += ["", "Each chosen setting against its own starting checkpoint, paired by route, seeds pooled "
-                  "(95 % route-resampled interval):", "",
+                  f"(95 % route-resampled interval).{ext_note}", "",
                   "| arm | y_l | LR | split | routes × seeds | DS start → arm | SR start → arm | ΔDS [95 %] |",
                   "|---|---|---|---|---|---|---|---|"]
         for p in doc["paired"]:
