@@ -18,6 +18,7 @@ import ctypes
 import os
 import re
 import resource
+import shlex
 import signal
 import subprocess
 import sys
@@ -138,7 +139,7 @@ def section(against: str = PREVIOUS, repeats: int = 1, keep: str | None = None, 
     rows.append(["**new ÷ old**", f"**{ratio.fmt(2)}**", ratios(new.wall, old.wall).fmt(2), ""])
     return Section(
         title,
-        f"`python {' '.join(INNER_LOOP)}` in each tree ({repeats} repeat(s), the order alternating), "
+        f"`python {shlex.join(INNER_LOOP)}` in each tree ({repeats} repeat(s), the order alternating), "
         f"{os.cpu_count()} cores. CPU: user + sys of every process the run started, Ray's daemons included.",
         ["tree", "CPU s", "wall s", "pytest says"], rows,
         [Target("inner loop CPU ÷ previous code, same run", f"≤ {GOAL:.2f}", ratio.median, ratio.median <= GOAL)])
