@@ -252,28 +252,40 @@ def test_table_iii_for_every_row_is_its_json(tmp_path):
 
 def test_the_simpo_arms_prose_is_the_screens_json():
     doc = json.loads((RESULTS / "runs" / "simpo-arms.json").read_text())
-    rows = {r["setting"]: r for r in doc["screen"]}
-    text = _prose()
-
-    def gap(r):
-        return f"{r['delta_ds']:.2f} [{r['ci95'][0]:.2f}, {r['ci95'][1]:+.2f}]"
-
-    assert doc["seeds"] == [0] and "choice" not in doc and len(rows) == 10  # seed 0 only: nothing chosen yet
-    assert all(r["delta_ds"] < 0 for r in rows.values()) and "no arm raises val DS" in text
-    holding = sorted((r for r in rows.values() if r["ci95"][1] > 0), key=lambda r: -r["delta_ds"])
-    assert [r["setting"] for r in holding] == ["both-recorded-lr1e-05", "simpo-argmax-lr1e-05", "anchor-lr1e-05"]
-    assert f"three settings' intervals hold 0: `both` with y_l = recorded ({gap(holding[0])}), `simpo` with y_l = " \
-           f"argmax ({gap(holding[1])}) and `anchor` ({gap(holding[2])})" in text
-    floor = json.loads((RESULTS / "analysis" / "noise-floor" / "takead-rules-val-1e-3.json").read_text())["ds_range"]
-    assert [-r["delta_ds"] < floor for r in holding] == [True, True, False]
-    assert f"The first two are also inside the noise floor ({floor:.2f})" in text
-    high = [r for r in rows.values() if r["lr"] == 1e-4 and r["setting"] != "simpo-recorded-lr0.0001"]
-    lo, hi = min(-r["delta_ds"] for r in high), max(-r["delta_ds"] for r in high)
-    agree = [r["learner"]["traj"]["agree"][1] for r in high]
-    assert all(r["ci95"][1] < 0 for r in high) and f"loses {lo:.2f} to {hi:.2f} DS, each interval below 0" in text
-    assert f"0.719 to {min(agree):.3f}-{max(agree):.3f}" in text
-    bad = rows["simpo-recorded-lr0.0001"]
-    assert f"collapses ({gap(bad)} DS; agreement 0.719 → {bad['learner']['traj']['agree'][1]:.3f})" in text
+    rows = {(r["setting"], r["seed"]): r for r in doc["screen"]}
+    text = _prose().replace("−", "-")
+    assert doc["seeds"] == [0, 1] and len(rows) == 20
+    assert all(r["delta_ds"] < 0 for r in rows.values()) and "no setting raises val DS (all 20 settings" in text
+    assert set(doc["choice"].values()) == {1e-5} and "the smaller LR, 1e-5, has the better mean and is chosen" in text
+    sa = [rows["simpo-argmax-lr0.0001", s] for s in (0, 1)]
+    traj = [r["learner"]["traj"] for r in sa]
+    assert (f"trajectory margin from {traj[0]['margin'][0]:.3f} / {traj[1]['margin'][0]:.3f} to "
+            f"{traj[0]['margin'][1]:.3f} / {traj[1]['margin'][1]:.3f}") in text
+    assert (f"agreement with the expert from {traj[0]['agree'][0]:.3f} / {traj[1]['agree'][0]:.3f} to "
+            f"{traj[0]['agree'][1]:.3f} / {traj[1]['agree'][1]:.3f}") in text
+    assert all(t["margin"][1] > t["margin"][0] and t["agree"][1] > t["agree"][0] for t in traj)  # it moves
+    assert f"Its val DS falls by {-sa[0]['delta_ds']:.2f} and {-sa[1]['delta_ds']:.2f}" in text
+    bad = [rows["simpo-recorded-lr0.0001", s]["delta_ds"] for s in (0, 1)]
+    assert f"collapses on both seeds ({bad[0]:.2f} and {bad[1]:.2f} DS)" in text
+    # the chosen settings with their starts, on test and ext
+    paired = {(p["setting"], p["split"]): p for p in doc["paired"]}
+    assert len(paired) == 10 and all(p["seeds"] == [0, 1] and p["delta_ds"] < 0 for p in paired.values())
+    assert "no chosen setting raises DS" in text
+    ext = [p for p in paired.values() if p["split"] == "ext"]
+    assert all(p["routes"] == 448 for p in ext)
+    lo, hi = min(p["delta_ds"] for p in ext), max(p["delta_ds"] for p in ext)
+    tops = [p["ci95"][1] for p in ext]
+    assert f"the effects run from {lo:.2f} to {hi:.2f} DS" in text and max(tops) < 2.0
+    assert f"every interval's upper end ({min(tops):+.2f} to {max(tops):+.2f}) lies below the paper's +2 DS" in text
+    best = max(ext, key=lambda p: p["delta_ds"])
+    cell = f"{best['delta_ds']:.2f} [{best['ci95'][0]:.2f}, {best['ci95'][1]:+.2f}]"
+    assert best["setting"] == "simpo-argmax-lr1e-05" and f"y_l = argmax: {cell} on `ext`" in text
+    readme = " ".join((ROOT / "README.md").read_text().split()).replace("−", "-")
+    assert f"the best, SimPO alone with y_l = argmax, is {cell} DS on `ext`" in readme
+    half = sorted((p["ci95"][1] - p["ci95"][0]) / 2 for p in ext)
+    assert f"The half-widths on `ext` are {half[0]:.2f} to {half[-1]:.2f} DS, short of the 1.5" in text and half[0] > 1.5
+    third = [h * (2 / 3) ** 0.5 for h in (half[0], half[-1])]
+    assert f"about {third[0]:.2f} to {third[1]:.2f} (× √(2/3))" in text
 
 
 @pytest.mark.parametrize("seed", [1, 2])
