@@ -327,3 +327,13 @@ def test_the_table_iii_prose_is_its_json():
     assert f"on merge-v0 and roundabout-v0 ({min(gains):+.2f} to {max(gains):+.2f} DS)" in page
     assert (f"lose to the IL on highway-fast-v0 ({gap['takead-rules', envs[0]]:+.2f} and {gap['takead', envs[0]]:+.2f}) "
             f"and intersection-v0 ({gap['takead-rules', envs[3]]:+.2f} and {gap['takead', envs[3]]:+.2f})") in page
+
+
+def test_the_noise_floor_on_each_split_is_printed_from_its_json():
+    page = (RESULTS / "README.md").read_text()
+    for split in ("val", "ext"):
+        floor = json.loads((RESULTS / "analysis" / "noise-floor" / f"takead-rules-{split}-1e-3.json").read_text())
+        assert floor["split"] == split and floor["scale"] == 1e-3
+        assert f"noise floor on {split} (DS range of 1e-3 weight copies): {floor['ds_range']:.2f}" in page
+        md = (RESULTS / "analysis" / "noise-floor" / f"takead-rules-{split}-1e-3.md").read_text()
+        assert f"range {floor['ds_range']:.2f}" in md
