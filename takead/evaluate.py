@@ -119,7 +119,8 @@ def make_external_env(spec: ExternalSpec, perception: ObservationConfig, render_
     observer = SceneObserver(perception, np.random.default_rng(spec.seed))
 
     def reset(self, *, seed=None, options=None):
-        observer.rng = np.random.default_rng(seed)  # None (gymnasium: an unseeded reset): fresh entropy
+        if seed is not None:  # an unseeded reset continues the stream, as the env's own generator does
+            observer.rng = np.random.default_rng(seed)
         return cls.reset(self, seed=seed, options=options)
 
     def define_spaces(self):

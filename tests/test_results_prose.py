@@ -264,9 +264,19 @@ def test_the_simpo_arms_prose_is_the_screens_json():
     assert (f"agreement with the expert from {traj[0]['agree'][0]:.3f} / {traj[1]['agree'][0]:.3f} to "
             f"{traj[0]['agree'][1]:.3f} / {traj[1]['agree'][1]:.3f}") in text
     assert all(t["margin"][1] > t["margin"][0] and t["agree"][1] > t["agree"][0] for t in traj)  # it moves
-    assert f"Its val DS falls by {-sa[0]['delta_ds']:.2f} and {-sa[1]['delta_ds']:.2f}" in text
-    bad = [rows["simpo-recorded-lr0.0001", s]["delta_ds"] for s in (0, 1)]
-    assert f"collapses on both seeds ({bad[0]:.2f} and {bad[1]:.2f} DS)" in text
+    def gap(r):
+        return f"{r['delta_ds']:.2f} [{r['ci95'][0]:.2f}, {r['ci95'][1]:+.2f}]"
+
+    assert all(r["delta_ds"] < 0 for r in sa) and f"Its val DS changes by {gap(sa[0])} and {gap(sa[1])}" in text
+    bad = [rows["simpo-recorded-lr0.0001", s] for s in (0, 1)]
+    assert f"collapses on both seeds ({gap(bad[0])} and {gap(bad[1])} DS)" in text
+    mean = {}
+    for r in doc["screen"]:
+        mean.setdefault((r["arm"], r["rejected"], r["lr"]), []).append(r["ds"] / 2)
+    lead = [sum(mean[a, y, 1e-5]) - sum(mean[a, y, 1e-4]) for a, y, lr in mean if lr == 1e-5]
+    floor = json.loads((RESULTS / "analysis" / "noise-floor" / "takead-rules-val-1e-3.json").read_text())["ds_range"]
+    assert min(lead) > floor  # the choice is larger than the evaluation's noise
+    assert f"is chosen, by {min(lead):.2f} to {max(lead):.2f} DS, above the noise floor on val ({floor:.2f})" in text
     # the chosen settings with their starts, on test and ext
     paired = {(p["setting"], p["split"]): p for p in doc["paired"]}
     assert len(paired) == 10 and all(p["seeds"] == [0, 1] and p["delta_ds"] < 0 for p in paired.values())
@@ -327,6 +337,7 @@ def test_the_table_iii_prose_is_its_json():
     assert f"on merge-v0 and roundabout-v0 ({min(gains):+.2f} to {max(gains):+.2f} DS)" in page
     assert (f"lose to the IL on highway-fast-v0 ({gap['takead-rules', envs[0]]:+.2f} and {gap['takead', envs[0]]:+.2f}) "
             f"and intersection-v0 ({gap['takead-rules', envs[3]]:+.2f} and {gap['takead', envs[3]]:+.2f})") in page
+    assert all("routes" not in d for d in z.values()) and "These gaps have no interval" in page  # said, as it is
 
 
 def test_the_noise_floor_on_each_split_is_printed_from_its_json():
