@@ -65,6 +65,13 @@ def test_every_experiment_leaves_its_products(experiment):
     takead = json.loads((w / "takead-s0" / "run.json").read_text())["config"]["takeover"]
     on = ("red_light", "stop_sign", "speeding", "off_route", "emergency")
     assert rules == {**takead, **{f"{t}_trigger": True for t in on}}  # takead's data and triggers, and the rules
+    # arm (d): takead-rules' data and triggers, SimPO after DAgger inside every round (Algorithm 1)
+    simpo_row = json.loads((w / "takead-rules-simpo-s0" / "run.json").read_text())["config"]
+    assert simpo_row["takeover"] == rules and simpo_row["learner"]["dagger"] and simpo_row["learner"]["simpo"]
+    assert {k: simpo_row["learner"][k] for k in ("simpo_data", "simpo_rejected", "simpo_anchor", "simpo_pairs")} == \
+        {"simpo_data": "takeover", "simpo_rejected": "argmax", "simpo_anchor": 0.0, "simpo_pairs": "disagree"}
+    losses = json.loads((w / "takead-rules-simpo-s0/round-01/config.json").read_text())["meta"]["losses"]
+    assert {"dagger", "simpo"} <= set(losses), losses
     probe = json.loads((w / "takead-rules-s0/round-01/probe.json").read_text())
     assert probe["probe_routes"] == 1 and set(on) <= set(probe["triggers_on"])
     assert set(probe["starts_per_km"]) == set(TRIGGERS) and probe["union"]["name"] == "+".join(probe["triggers_on"])
@@ -72,7 +79,9 @@ def test_every_experiment_leaves_its_products(experiment):
     gifs = sorted(g.name for g in (w / "videos").glob("*.gif"))
     routes = {g.removesuffix(f"-{k}.gif") for g in gifs for k in ("il", "dagger-all") if g.endswith(f"-{k}.gif")}
     assert len(routes) == 1 and gifs == sorted(f"{r}-{k}.gif" for r in routes for k in ("il", "dagger-all"))
-    assert sorted(json.loads((w / "zeroshot.json").read_text())) == sorted(f"highway-fast-v0/{r}" for r in ("il", *ROWS))
+    zeroshot = json.loads((w / "zeroshot.json").read_text())
+    assert sorted(zeroshot) == sorted(f"highway-fast-v0/{r}" for r in ("il", *ROWS))
+    assert all(len(d["routes"]) == 1 for d in zeroshot.values())  # each episode's score kept
     assert len(json.loads((w / "eval-idm.json").read_text())["routes"]) == 1
     reference = sorted((x for x in _index(w / "dagger-all-s0") if x["round"] == 1), key=json.dumps)
     # the smoke preset's learner is the paper's (both stages, both branches): Table V's "both" is the
@@ -261,3 +270,4 @@ def test_videos_mark_the_steps_where_the_expert_would_take_over(experiment):
         marked += sum(int(p[0]) > 180 and int(p[1]) < 80 for p in red)
         assert not np.array_equal(frames[0], frames[-1])
     assert marked > 0, "an untrained smoke policy disagrees with the expert somewhere"
+

@@ -308,3 +308,26 @@ def test_the_simpo_arms_block_prints_each_splits_noise_floor_beside_its_table(tm
     body = report.table_simpo_arms().body
     assert "noise floor on val (DS range of 1e-3 weight copies): 0.88" in body.split("| arm |")[0]  # above the screen
     assert "noise floor on ext (DS range of 1e-3 weight copies): 1.23" in body.split("| ext |")[0].split("DS start")[0]
+
+
+def test_table_iii_gives_each_row_its_gap_to_the_il_paired_by_episode(tmp_path):
+    """Zero-shot entries with their episodes get ΔDS against the IL with a bootstrap interval over the
+    episodes both ran; an entry written before episodes were kept says so instead of a number."""
+    def zs(scores: list[float], **extra) -> dict:
+        episodes = [{"scenario": "merge-v0", "seed": k, "score": s, "success": s == 100.0, "ended": "completed"}
+                    for k, s in enumerate(scores)]
+        return {**doc(sum(scores) / len(scores)), "routes": episodes, **extra}
+
+    work = tmp_path / "work"
+    work.mkdir()
+    legacy = {k: v for k, v in doc(40.0).items() if k != "routes"}
+    (work / "zeroshot.json").write_text(json.dumps({
+        "merge-v0/il": zs([20.0, 40.0, 60.0, 80.0]), "merge-v0/takead": zs([30.0, 50.0, 70.0, 90.0]),
+        "merge-v0/dagger-all": legacy}))
+    block3 = Report(ExperimentConfig(str(work), seeds=(0,)), str(tmp_path / "out")).table3()
+    rec = {r["row"]: r for r in block3.records}
+    assert rec["takead"]["delta_ds_vs_il"] == {"mean": 10.0, "ci95": [10.0, 10.0]}  # +10 on every episode
+    assert "delta_ds_vs_il" not in rec["dagger-all"] and "delta_ds_vs_il" not in rec["il"]
+    assert "| merge-v0 | +10.00 [+10.00, +10.00] | no episodes kept |" in block3.body
+    (work / "zeroshot.json").write_text(json.dumps({"merge-v0/il": legacy, "merge-v0/takead": legacy}))
+    assert "paired by episode" not in Report(ExperimentConfig(str(work), seeds=(0,)), str(tmp_path / "o2")).table3().body

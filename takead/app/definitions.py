@@ -16,6 +16,8 @@ STRATEGIES: dict[str, list[str]] = {
 }
 # Table III: highway-env environments outside the scenario suite (zero-shot)
 ZERO_SHOT = ("highway-fast-v0", "merge-v0", "roundabout-v0", "intersection-v0")
+# what Table III keeps of each zero-shot episode (its score, paired by episode seed across policies)
+ZERO_SHOT_EPISODE = ("scenario", "seed", "score", "success", "ended")
 # Fig. 5: hard test routes shown before/after post-optimisation (fixed in advance; the videos step
 # adds the route post-optimisation improved most and the one it worsened most)
 VIDEO_ROUTES = (("obstacle_overtake", 1_000_002), ("two_way_overtake", 1_000_001), ("hard_brake", 1_000_000))
@@ -34,20 +36,6 @@ TIERS = {  # what a row's expert labels are (ARCHITECTURE.md's glossary: takeove
 # expert's intent (a fleet could run them too)
 RULE_TRIGGERS: tuple[str, ...] = tuple(f"takeover.{t}_trigger=true" for t in (
     "red_light", "stop_sign", "speeding", "off_route", "emergency"))
-PAPER_ROW = "takead-paper"
-ORACLE_ROW = "dagger-all"
-# Table I/II's post-optimised rows, each run as {row}-s{S} from il-s{S}: its ``--set`` overrides on
-# the preset (the paper's row: ``takead.app.paper.paper_post_overrides``, whatever the preset's defaults are)
-ROWS: dict[str, tuple[str, ...]] = {
-    "takead": TIERS["takeover"],
-    "takead+pre": TIERS["takeover+pre"],
-    "takead-rules": (*TIERS["takeover"], *RULE_TRIGGERS),  # takeover segments, more triggers
-    ORACLE_ROW: TIERS["every-state"],
-    PAPER_ROW: (),
-}
-# the row behind Tables III and IV, Fig. 5 (against IL seed 0) and Table V's round-1 takeovers: they
-# were computed from the oracle run; switching them to `takead` is this one line
-REFERENCE_ROW = ORACLE_ROW
 # SimPO on takeover data (issue 37): on top of SIMPO_ROW's round chosen on val, SimPO alone (no more
 # DAgger) on that round's takeover samples, both definitions of the dispreferred action y_l; the rest of
 # the setting was chosen on val (results/README.md, "Table V on takeover data"; results/val/takeover/
@@ -71,5 +59,27 @@ SIMPO_ARMS: dict[str, tuple[str, ...]] = {
     "both": ("learner.simpo_anchor=1.0",),
 }
 ARMS_LRS: tuple[float, ...] = (1e-5, 1e-4)
+# Arm (d) of the decisive test: SimPO inside every round, as the paper's Algorithm 1 (each round
+# DAgger on everything so far, then SimPO on that round's takeover samples), with ARMS_ROW's data and
+# the offline arm chosen on val: the preference alone, y_l = argmax, 1e-5 (the best 2-seed val mean,
+# 87.33 DS; results/runs/simpo-arms.json)
+ROUND_SIMPO_ROW = "takead-rules-simpo"
+ROUND_SIMPO: tuple[str, ...] = ("learner.simpo=true", "learner.simpo_data=takeover", "learner.simpo_optimizer=own",
+                                "learner.simpo_lr=1e-5", "learner.simpo_rejected=argmax", *SIMPO_ARMS["simpo"])
+PAPER_ROW = "takead-paper"
+ORACLE_ROW = "dagger-all"
+# Table I/II's post-optimised rows, each run as {row}-s{S} from il-s{S}: its ``--set`` overrides on
+# the preset (the paper's row: ``takead.app.paper.paper_post_overrides``, whatever the preset's defaults are)
+ROWS: dict[str, tuple[str, ...]] = {
+    "takead": TIERS["takeover"],
+    "takead+pre": TIERS["takeover+pre"],
+    "takead-rules": (*TIERS["takeover"], *RULE_TRIGGERS),  # takeover segments, more triggers
+    ROUND_SIMPO_ROW: (*TIERS["takeover"], *RULE_TRIGGERS, *ROUND_SIMPO),  # the same data, SimPO in every round
+    ORACLE_ROW: TIERS["every-state"],
+    PAPER_ROW: (),
+}
+# the row behind Tables III and IV, Fig. 5 (against IL seed 0) and Table V's round-1 takeovers: they
+# were computed from the oracle run; switching them to `takead` is this one line
+REFERENCE_ROW = ORACLE_ROW
 EXPERIMENTS = ("baselines", "il", *ROWS, "strategies", "simpo", "simpo-arms", "ablation", "zeroshot", "probe",
                "videos", "all")

@@ -55,6 +55,7 @@ from takead.app.definitions import (
     SIMPO_SETTING,
     STRATEGIES,
     VIDEO_ROUTES,
+    ZERO_SHOT_EPISODE,
 )
 from takead.app.paper import ablate, paper_post_overrides
 from takead.app.workdir import ExperimentConfig, chosen_checkpoint, evaluate_row, probe, read_json, same_rounds, timed
@@ -308,19 +309,23 @@ class Runner:
         return out
 
     def zeroshot(self) -> None:
+        """Table III: every policy of :meth:`zeroshot_checkpoints` on each zero-shot environment, the
+        same episodes (seeds) for every policy, each episode's score kept (``routes``: the paired
+        intervals); an entry written before episodes were kept is run again."""
         ckpts = self.zeroshot_checkpoints()
         out = self.work / "zeroshot.json"
         doc = json.loads(out.read_text()) if out.is_file() else {}
         for env in self.cfg.zero_shot_envs:
             for row, ckpt in ckpts.items():
                 key = f"{env}/{row}"
-                if key not in doc:
+                if "routes" not in doc.get(key, {}):
                     self.cfg.log(f"zero-shot {key}")
                     specs = [ExternalSpec(env, k) for k in range(self.cfg.zero_shot_episodes)]
                     with timed(self.work, f"zeroshot/{key}"):
                         logs = evaluate(checkpoint_policy(str(ckpt)), specs, self.cfg.workers, pools(self.cfg.workers))
                         rep = report(str(ckpt), logs, {"env": env, "row": row})
-                    doc[key] = {k: v for k, v in rep.items() if k != "routes"}
+                    episodes = [{k: r[k] for k in ZERO_SHOT_EPISODE} for r in rep["routes"]]
+                    doc[key] = {**{k: v for k, v in rep.items() if k != "routes"}, "routes": episodes}
                     write_json(out, doc)
 
     def probe(self) -> None:

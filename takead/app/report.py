@@ -41,6 +41,7 @@ VARIANTS = tuple(ROWS)  # run directories {row}-s{seed}: the post-optimised rows
 ROW_NAMES = {"idm": "IDM (rule-based baseline)", "il": "TakeAD w.o. post (IL)", "takead": "TakeAD (takeover data only)",
              "takead+pre": "TakeAD + pre-trigger relabels",
              "takead-rules": "TakeAD, rule triggers too (takeover data only)",
+             "takead-rules-simpo": "TakeAD, rule triggers, SimPO in every round (takeover data only)",
              ORACLE_ROW: "DAgger, every state labelled (oracle reference)",
              PAPER_ROW: "TakeAD (paper's settings)", "expert-binned": "Expert through the policy's control bins",
              "expert": "Expert (privileged, the PDM-Lite row)",
@@ -538,15 +539,29 @@ class Report:
         records = []
         lines = ["| environment | " + " | ".join(f"{ROW_NAMES.get(r, r)} DS / SR (%)" for r in rows) + " |",
                  "|---|" + "---|" * len(rows)]
+        gaps = ["", f"Each row − {ROW_NAMES['il']}, paired by episode: ΔDS [95 %, episodes resampled].", "",
+                "| environment | " + " | ".join(f"`{r}`" for r in rows[1:]) + " |", "|---|" + "---|" * (len(rows) - 1)]
         for env in ZERO_SHOT:
-            cells = []
+            cells, deltas, il = [], [], doc.get(f"{env}/il")
             for row in rows:
                 d = doc.get(f"{env}/{row}")
                 if d:
-                    records.append({"table": "III", "row": row, "env": env, **d})
+                    rec = {"table": "III", "row": row, "env": env, **d}
+                    if row != "il" and il and "routes" in il and "routes" in d:
+                        mean, lo, hi = pooled_interval([(il, d)])
+                        rec["delta_ds_vs_il"] = {"mean": mean, "ci95": [lo, hi]}
+                    records.append(rec)
+                    if row != "il":
+                        gap = rec.get("delta_ds_vs_il")
+                        deltas.append(f"{gap['mean']:+.2f} [{gap['ci95'][0]:+.2f}, {gap['ci95'][1]:+.2f}]" if gap
+                                      else "no episodes kept")
+                elif row != "il":
+                    deltas.append("—")
                 cells.append(f"{d['ds']:.2f} / {d['sr']:.1f}" if d else "—")
             lines.append(f"| {env} | " + " | ".join(cells) + " |")
-        return Block("\n".join(lines), records)
+            gaps.append(f"| {env} | " + " | ".join(deltas) + " |")
+        kept = any("delta_ds_vs_il" in r for r in records)  # (entries written before episodes were kept have none)
+        return Block("\n".join(lines + (gaps if kept else [])), records)
 
     def videos(self) -> Block:
         d = self.work / "videos"
