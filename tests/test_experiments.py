@@ -192,6 +192,7 @@ def test_simpo_on_takeover_data_sits_on_the_chosen_round(experiment, tmp_path):
 
 
 def test_simpo_arms_screen_on_val_choose_there_and_pair_on_test_and_ext(experiment, tmp_path):
+    from takead.app.definitions import ROUND_SIMPO_ROW
     from takead.app.simpo_arms import SPLITS, settings
 
     # as above: say the rule-trigger run chose round 1 (a smoke run may choose round 0)
@@ -225,8 +226,11 @@ def test_simpo_arms_screen_on_val_choose_there_and_pair_on_test_and_ext(experime
                 ev, base = (json.loads((p / file).read_text()) for p in (d, start))
                 assert ev["split"] == base["split"] == split
                 assert [r["seed"] for r in ev["routes"]] == [r["seed"] for r in base["routes"]]
+    every_round = chosen_checkpoint(work / f"{ROUND_SIMPO_ROW}-s0")  # arm (d): its run's chosen round, both splits
+    assert all(json.loads((every_round / file).read_text())["split"] == split for split, file in SPLITS.items())
     assert {(p["setting"], p["split"]) for p in doc["paired"]} == {
-        (s.name, split) for s in settings() if doc["choice"][s.key] == s.lr for split in SPLITS}
+        (s.name, split) for s in settings() if doc["choice"][s.key] == s.lr for split in SPLITS} | {
+        (ROUND_SIMPO_ROW, split) for split in SPLITS}
     out = tmp_path / "results"
     out.mkdir()
     shutil.copy(ROOT / "results" / "README.md", out / "README.md")
@@ -235,7 +239,7 @@ def test_simpo_arms_screen_on_val_choose_there_and_pair_on_test_and_ext(experime
                      re.S).group(1)
     assert body.count("**chosen** |") == 5 and "| ext |" in body and "| test |" in body  # one LR per arm and y_l
     records = [r for r in json.loads((out / "results.json").read_text()) if r["table"] == "simpo-arms"]
-    assert len(records) == len(names) + 5 * len(SPLITS)
+    assert len(records) == len(names) + 6 * len(SPLITS)
 
 
 def test_a_rerun_redoes_nothing(experiment, capsys):

@@ -331,3 +331,29 @@ def test_table_iii_gives_each_row_its_gap_to_the_il_paired_by_episode(tmp_path):
     assert "| merge-v0 | +10.00 [+10.00, +10.00] | no episodes kept |" in block3.body
     (work / "zeroshot.json").write_text(json.dumps({"merge-v0/il": legacy, "merge-v0/takead": legacy}))
     assert "paired by episode" not in Report(ExperimentConfig(str(work), seeds=(0,)), str(tmp_path / "o2")).table3().body
+
+
+def test_simpo_in_every_round_is_paired_with_the_same_starts_as_the_offline_arms(tmp_path):
+    """Arm (d)'s row: each seed's checkpoint of the SimPO-in-every-round run against that seed's start
+    (``ARMS_ROW``'s chosen round), per split, seeds pooled; a seed whose run has no evaluation yet is
+    left out of its split."""
+    from takead.app import simpo_arms as arms
+
+    def ev(path: Path, scores: list[float]) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        routes = [{"scenario": "merge", "seed": k, "score": x, "success": x == 100.0} for k, x in enumerate(scores)]
+        path.write_text(json.dumps({"ds": sum(scores) / len(scores), "sr": 0.0, "routes": routes}))
+
+    starts = {s: tmp_path / f"start-{s}" for s in (0, 1)}
+    runs = {s: tmp_path / f"every-{s}" for s in (0, 1)}
+    for s in (0, 1):
+        ev(starts[s] / "eval.json", [50.0, 60.0])
+        ev(starts[s] / "eval-ext.json", [50.0, 60.0, 70.0])
+        ev(runs[s] / "eval.json", [52.0, 62.0])
+    ev(runs[0] / "eval-ext.json", [40.0, 50.0, 60.0])  # seed 1 has no ext evaluation yet
+    rows = arms.paired(tmp_path, [0, 1], starts, {}, runs)
+    got = {r["split"]: r for r in rows}
+    assert {r["arm"] for r in rows} == {arms.EVERY_ROUND} and (got["test"]["rejected"], got["test"]["lr"]) == ("argmax", 1e-5)
+    assert got["test"]["seeds"] == [0, 1] and got["test"]["delta_ds"] == pytest.approx(2.0)
+    assert got["ext"]["seeds"] == [0] and got["ext"]["delta_ds"] == pytest.approx(-10.0) and got["ext"]["routes"] == 3
+    assert arms.paired(tmp_path, [0, 1], starts, {}) == []  # no run: no row

@@ -48,6 +48,7 @@ from takead.app.definitions import (
     EXPERIMENTS,
     PAPER_ROW,
     REFERENCE_ROW,
+    ROUND_SIMPO_ROW,
     ROWS,
     SAME_AS,
     SIMPO_REJECTED,
@@ -274,7 +275,14 @@ class Runner:
                     for s in arms.chosen_settings(choice):
                         out = arms.setting_dir(self.work, seed, s)
                         evaluate_row(str(out), out / file, self.cfg, {"row": f"arms-{s.name}", "seed": seed}, split)
-            doc["paired"] = arms.paired(self.work, seeds, starts, choice)
+            every_round = {}  # arm (d): each seed's finished ROUND_SIMPO_ROW run, its chosen round on ext too
+            for seed in seeds:
+                run_dir = RunDir(self.work / f"{ROUND_SIMPO_ROW}-s{seed}")
+                if run_dir.exists() and run_dir.chosen() is not None:
+                    every_round[seed] = ckpt = chosen_checkpoint(run_dir.path)
+                    for split, file in arms.SPLITS.items():
+                        evaluate_row(str(ckpt), ckpt / file, self.cfg, {"row": ROUND_SIMPO_ROW, "seed": seed}, split)
+            doc["paired"] = arms.paired(self.work, seeds, starts, choice, every_round)
         else:
             self.cfg.log(f"SimPO arms: {len(seeds)} seed(s) screened, {self.cfg.screen_seeds} needed to choose and test")
         if read_json(self.work / arms.CHOICE) != json.loads(json.dumps(doc)):  # a rerun that adds nothing rewrites nothing

@@ -22,12 +22,13 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from takead.app.definitions import ARMS_LRS, ARMS_ROW, SIMPO_ARMS, SIMPO_OFFLINE
+from takead.app.definitions import ARMS_LRS, ARMS_ROW, ROUND_SIMPO, ROUND_SIMPO_ROW, SIMPO_ARMS, SIMPO_OFFLINE
 from takead.breakdown import pooled_interval
 
 HEADS = ("traj", "throttle", "brake", "steer")
 CHOICE = "simpo-arms.json"
 SPLITS = {"test": "eval.json", "ext": "eval-ext.json"}
+EVERY_ROUND = "simpo in every round"  # arm (d): ROUND_SIMPO_ROW's run, not an offline setting
 
 
 @dataclass(frozen=True)
@@ -111,26 +112,43 @@ def chosen_settings(choice: dict[str, float]) -> list[Setting]:
     return [s for s in settings() if choice.get(s.key) == s.lr]
 
 
-def paired(work: Path, seeds: list[int], start: dict[int, Path], choice: dict[str, float]) -> list[dict]:
+def _pooled(meta: dict, split: str, sides: dict[int, tuple[Path, Path]]) -> dict | None:
+    """``meta`` + ΔDS of each seed's (start, arm) evaluation pair on ``split`` (the seeds where both
+    are evaluated), pooled (route-clustered 95 % bootstrap), with DS and SR of both sides."""
+    pairs, used = [], []
+    for seed, (base, arm) in sorted(sides.items()):
+        if base.is_file() and arm.is_file():
+            pairs.append((json.loads(base.read_text()), json.loads(arm.read_text())))
+            used.append(seed)
+    if not pairs:
+        return None
+    mean, lo, hi = pooled_interval(pairs)
+    n = len(pairs)
+    return {**meta, "split": split, "seeds": used, "routes": len(pairs[0][1]["routes"]),
+            "base_ds": sum(b["ds"] for b, _ in pairs) / n, "ds": sum(a["ds"] for _, a in pairs) / n,
+            "base_sr": sum(b["sr"] for b, _ in pairs) / n, "sr": sum(a["sr"] for _, a in pairs) / n,
+            "delta_ds": mean, "ci95": [lo, hi]}
+
+
+def paired(work: Path, seeds: list[int], start: dict[int, Path], choice: dict[str, float],
+           every_round: dict[int, Path] | None = None) -> list[dict]:
     """Per chosen setting and split: ΔDS against the starting checkpoints, pooled over the seeds whose
-    pair is evaluated (route-clustered 95 % bootstrap), with DS and SR of both sides."""
+    pair is evaluated (route-clustered 95 % bootstrap), with DS and SR of both sides. ``every_round``:
+    per seed, the checkpoint ``ROUND_SIMPO_ROW``'s run chose on val (arm (d), SimPO inside every
+    round from the IL on), against the same starts."""
     out = []
     for s in chosen_settings(choice):
+        meta = {"setting": s.name, "arm": s.arm, "rejected": s.rejected, "lr": s.lr}
         for split, file in SPLITS.items():
-            pairs, used = [], []
-            for seed in seeds:
-                base, arm = start[seed] / file, setting_dir(work, seed, s) / file
-                if base.is_file() and arm.is_file():
-                    pairs.append((json.loads(base.read_text()), json.loads(arm.read_text())))
-                    used.append(seed)
-            if pairs:
-                mean, lo, hi = pooled_interval(pairs)
-                n = len(pairs)
-                out.append({"setting": s.name, "arm": s.arm, "rejected": s.rejected, "lr": s.lr, "split": split,
-                            "seeds": used, "routes": len(pairs[0][1]["routes"]),
-                            "base_ds": sum(b["ds"] for b, _ in pairs) / n, "ds": sum(a["ds"] for _, a in pairs) / n,
-                            "base_sr": sum(b["sr"] for b, _ in pairs) / n, "sr": sum(a["sr"] for _, a in pairs) / n,
-                            "delta_ds": mean, "ci95": [lo, hi]})
+            row = _pooled(meta, split, {seed: (start[seed] / file, setting_dir(work, seed, s) / file) for seed in seeds})
+            out += [row] if row else []
+    setting = dict(o.split("=", 1) for o in ROUND_SIMPO)
+    meta = {"setting": ROUND_SIMPO_ROW, "arm": EVERY_ROUND, "rejected": setting["learner.simpo_rejected"],
+            "lr": float(setting["learner.simpo_lr"])}
+    for split, file in SPLITS.items():
+        sides = {seed: (start[seed] / file, ckpt / file) for seed, ckpt in (every_round or {}).items() if seed in start}
+        row = _pooled(meta, split, sides)
+        out += [row] if row else []
     return out
 
 
