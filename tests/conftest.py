@@ -8,6 +8,8 @@ import warnings
 import pytest
 from support import RUN_MARK, stray_processes
 
+pytest_plugins = ["pytester"]  # (test_benchmarks runs a plugin on a pytest of its own)
+
 os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
 # Ray exports its metrics every 10 s by default; the tests that read them back wait for that
 os.environ.setdefault("RAY_metrics_report_interval_ms", "1000")

@@ -52,6 +52,7 @@ def test_cli_refuses_unknown_sections_and_a_missing_checkpoint(tmp_path, capsys)
     assert "no model.safetensors" in capsys.readouterr().err
 
 
+@pytest.mark.e2e
 def test_store_section_measures_real_segments(tiny_ckpt):
     from benchmarks.store import section
 
@@ -113,6 +114,7 @@ def test_collect_section_compares_like_with_like(tiny_ckpt, ray_local):
         assert any(t.what == "collection ÷ RLlib doing the same work, x2 envs=1" for t in s.targets)
 
 
+@pytest.mark.e2e
 def test_memory_sampler_puts_each_process_in_its_role_and_round(tmp_path, ray_local):
     import ray
 
@@ -172,6 +174,7 @@ def test_rllib_env_drives_a_rollout_slots_routes_with_a_flat_observation():
     assert env.route == next(want)
 
 
+@pytest.mark.e2e
 def test_the_like_for_like_peer_env_does_a_rollout_workers_work(tiny_ckpt):
     """RLlib's like-for-like peer needs no RLlib to check: driven by our inference's packed outputs,
     :class:`TakeoverEnv` steps the rollout slot's routes exactly as a rollout worker of one env does —
@@ -297,6 +300,7 @@ def test_rllib_module_runs_our_model_on_the_flat_observation():
     np.testing.assert_array_equal(got, want)
 
 
+@pytest.mark.e2e
 def test_the_profile_cuts_a_dagger_step_into_its_parts_and_counts_its_flops(tiny_ckpt, tmp_path):
     from benchmarks.profile import PARTS, main, profile_dagger
 
@@ -414,3 +418,22 @@ def test_the_suite_benchmark_reads_pytests_last_line_and_states_a_missing_commit
     assert suite.summary(log) == "ImportError: no module named x"
     s = suite.section("0" * 40)
     assert s.about.startswith("Not measured") and not s.targets
+
+
+def test_the_per_test_cpu_plugin_counts_each_tests_own_cpu_and_its_subprocesses(pytester, monkeypatch, tmp_path):
+    """``-p benchmarks.per_test_cpu``: one line per test; a test that burns CPU in a child process is
+    charged for it, an idle one is not."""
+    out = tmp_path / "cpu.jsonl"
+    monkeypatch.setenv("PER_TEST_CPU_OUT", str(out))
+    pytester.makepyfile(test_some="""
+        import subprocess, sys
+        def test_idle():
+            pass
+        BURN = "import time; t = time.process_time()\\nwhile time.process_time() - t < 0.6: pass"
+        def test_child_burns():
+            subprocess.run([sys.executable, "-c", BURN], check=True)
+    """)
+    result = pytester.runpytest_inprocess("-p", "benchmarks.per_test_cpu", "-p", "no:cacheprovider", "-n", "0")
+    result.assert_outcomes(passed=2)
+    rows = {json.loads(x)["test"].split("::")[1]: json.loads(x)["cpu_s"] for x in out.read_text().splitlines()}
+    assert rows["test_child_burns"] >= 0.55 and rows["test_idle"] < 0.3, rows

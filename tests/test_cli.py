@@ -18,6 +18,7 @@ def run(args, capsys):
     return code, out.out, out.err
 
 
+@pytest.mark.e2e
 def test_eval_json_has_the_documented_keys(tmp_path, capsys):
     path = tmp_path / "out.json"
     code, out, _ = run(["eval", "--policy", "idm", "--routes", "3", "--workers", "1", "--json", str(path), "--quiet"],
@@ -86,6 +87,7 @@ def test_scenarios_lists_every_type(capsys):
     assert code == 0 and "traffic_light" in out and "112 test routes" in out
 
 
+@pytest.mark.e2e
 def test_render_writes_a_gif(tmp_path, capsys):
     path = tmp_path / "clip.gif"
     code, out, _ = run(["render", "--scenario", "stop_sign", "--policy", "idm", "--every", "3", "--out", str(path)], capsys)
@@ -95,6 +97,7 @@ def test_render_writes_a_gif(tmp_path, capsys):
     assert code == 0 and out.startswith(f"replaced {path}")  # an existing file is replaced, and says so
 
 
+@pytest.mark.e2e
 def test_console_script_exit_code():
     proc = subprocess.run([sys.executable, "-m", "takead.app.cli", "eval", "--routes", "0"], capture_output=True, text=True)
     assert proc.returncode == 2 and "--routes must be >= 1" in proc.stderr
@@ -198,6 +201,7 @@ def test_every_command_answers_help(capsys):
         assert "usage: takead" in capsys.readouterr().out
 
 
+@pytest.mark.e2e
 def test_a_closed_pipe_ends_quietly_and_redirected_output_has_no_colour_codes():
     cli = f"{sys.executable} -m takead.app.cli"
     head = subprocess.run(["bash", "-c", f"set -o pipefail; {cli} scenarios | head -1"], capture_output=True, text=True)
@@ -249,6 +253,7 @@ def test_status_of_a_finished_collection_says_so_instead_of_a_pool(tmp_path):
     assert "stored by trigger: steer 156, collision_risk 20; discarded: none" in text
 
 
+@pytest.mark.e2e
 @pytest.mark.ray
 def test_starting_ray_prints_no_token_notice_and_no_colour_codes(tmp_path):
     """Ray's notice that token authentication is on (its default, kept) is not printed at every start."""

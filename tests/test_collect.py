@@ -128,6 +128,7 @@ def test_rollout_worker_emits_stamped_segments(worker_segments):
     assert all(seed >= 550_000 for _, seed in routes)  # round 1's training seeds, away from the demos'
 
 
+@pytest.mark.e2e
 def test_pre_trigger_and_policy_samples_carry_the_experts_label_at_the_policys_state(tiny_ckpt, monkeypatch):
     from takead.actors.shadow import ShadowExpert
 
@@ -191,6 +192,7 @@ def test_rollout_worker_refuses_stale_weights(worker_segments):
         w.set_weights(1, blob)
 
 
+@pytest.mark.e2e
 def test_store_acknowledged_segments_survive_a_crash(worker_segments, tmp_path):
     _, segs, _, ck = worker_segments
     kept = [s for s in segs if not s.discarded][:3]
@@ -223,6 +225,7 @@ def test_store_acknowledged_segments_survive_a_crash(worker_segments, tmp_path):
     assert len(load_samples(*store.simpo_sources(1))) == n
 
 
+@pytest.mark.e2e
 def test_a_store_killed_between_flush_and_index_stores_the_resent_segment_once(worker_segments, tmp_path):
     import base64
     from dataclasses import asdict
@@ -266,6 +269,7 @@ def test_a_store_killed_between_flush_and_index_stores_the_resent_segment_once(w
     assert not ReplayStore(root, ck.replay_schema()).reconciled  # nothing more to cut on the next open
 
 
+@pytest.mark.e2e
 def test_a_store_out_of_space_fails_clearly_keeps_what_it_acknowledged_and_resumes(worker_segments, tmp_path):
     """A store whose process may write files of 64 KiB at most (RLIMIT_FSIZE; a full disk gives the
     same OSError): the segment that does not fit is refused with one error naming the shard, every
@@ -467,6 +471,7 @@ def test_a_policy_that_never_steers_triggers_on_the_first_curve():
     assert all(abs(s) <= 0.2 for _, s in out[:first])  # nothing fired before the expert steered
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("scenario", ["merge", "cut_in", "exit"])
 def test_a_policy_that_follows_the_expert_never_triggers(scenario):
     # (on junction curves the 0.5 s waypoints of a plan cut corners, and the risk check can flag
@@ -475,6 +480,7 @@ def test_a_policy_that_follows_the_expert_never_triggers(scenario):
     assert len(out) > 50 and all(d == "policy" for (d, _, _), _ in out)
 
 
+@pytest.mark.e2e
 @pytest.mark.ray
 def test_back_pressure_bounds_the_segments_in_flight(ray_local):
     import time
@@ -683,6 +689,7 @@ def test_a_read_only_store_leaves_a_shard_being_written_alone(worker_segments, t
     assert ReplayStore(tmp_path / "store", ck.replay_schema()).samples_on_disk(1) == len(kept[0].samples) + len(kept[1].samples)
 
 
+@pytest.mark.e2e
 @pytest.mark.ray
 def test_the_learner_in_this_process_and_on_ray_give_identical_weights(ray_local, worker_segments, tmp_path):
     """``LocalServices`` and ``RayServices`` learn the same round from the same store into

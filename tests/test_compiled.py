@@ -40,6 +40,7 @@ def _nets(threads=1):
     return eager, onnx
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("batch", [1, 16, 64])
 def test_onnx_matches_eager_within_tolerance_and_chooses_the_same(observations, batch):
     eager, onnx = _nets()
@@ -95,6 +96,7 @@ def test_the_exported_trajectory_log_probs_are_eagers_without_underflow():
     assert (a - b).abs().max() <= 1e-5
 
 
+@pytest.mark.e2e
 def test_evaluation_drives_the_same_routes_with_either_backend_and_exports_once():
     """``takead eval --policy DIR?backend=onnx``: the policy is built afresh for every route, the
     compiled graph is not (one export per weight version per process); the routes end the same."""

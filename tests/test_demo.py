@@ -13,6 +13,7 @@ from takead.config import DemoConfig, ObservationConfig
 from takead.data import file_metadata, read_dir, read_samples
 
 
+@pytest.mark.e2e
 def test_demos_are_recorded_and_resume_without_duplicates(tmp_path):
     first = collect_demos(str(tmp_path), DemoConfig(samples=150), workers=1)
     kept = [r for r in first if r.status == "kept"]
@@ -40,6 +41,7 @@ def test_demos_are_recorded_and_resume_without_duplicates(tmp_path):
     assert json.loads(info["perception"]) == asdict(ObservationConfig()) and "expert" in info and "noise" in info
 
 
+@pytest.mark.e2e
 def test_a_shard_without_an_index_line_is_counted_not_redone(tmp_path):
     collect_demos(str(tmp_path), DemoConfig(samples=50), workers=1)
     (tmp_path / INDEX).unlink()
@@ -49,6 +51,7 @@ def test_a_shard_without_an_index_line_is_counted_not_redone(tmp_path):
         assert result.status == "kept" and len(read_samples(tmp_path / result.file)) == result.samples
 
 
+@pytest.mark.e2e
 def test_demo_command(tmp_path, capsys):
     assert main(["demo", "--samples", "40", "--workers", "1", "--out", str(tmp_path), "--quiet"]) == 0
     out = capsys.readouterr().out
@@ -57,6 +60,7 @@ def test_demo_command(tmp_path, capsys):
     assert main(["demo", "--samples", "0", "--out", str(tmp_path)]) == 2
 
 
+@pytest.mark.e2e
 def test_noise_injected_demos_carry_the_experts_label_at_the_perturbed_state(tmp_path):
     """DART: on a perturbed route the executed action differs from the label in bursts, and every
     label is what the expert itself does at the state reached (a replay of the executed actions

@@ -16,11 +16,13 @@ def _doc(logs):
     return json.dumps(report("idm", logs), sort_keys=True)
 
 
+@pytest.mark.e2e
 def test_same_seed_twice_gives_the_same_json():
     specs = split_routes("test", n=3)
     assert _doc(evaluate(policy_spec("idm"), specs)) == _doc(evaluate(policy_spec("idm"), specs))
 
 
+@pytest.mark.e2e
 @pytest.mark.ray
 def test_two_ray_workers_give_one_processs_json_with_a_policy_named_by_module_and_factory(ray_local):
     """Where the routes run does not change a byte, and Ray workers build a policy named by
@@ -30,6 +32,7 @@ def test_two_ray_workers_give_one_processs_json_with_a_policy_named_by_module_an
         _doc(evaluate(policy_spec("idm"), specs, 1))
 
 
+@pytest.mark.e2e
 @pytest.mark.ray
 @pytest.mark.timeout(120)
 def test_a_pool_larger_than_the_local_instance_shares_its_cpus_instead_of_waiting_for_ever(ray_local):
@@ -66,6 +69,7 @@ def test_an_installed_packages_policy_is_found_by_its_entry_point(monkeypatch):
         policy_spec("takead.baselines:Nope")
 
 
+@pytest.mark.e2e
 def test_constant_scores_below_idm_on_emergency_brake_routes():
     specs = split_routes("test", scenario="hard_brake", n=4)
     idm = report("idm", evaluate(policy_spec("idm"), specs))
@@ -112,6 +116,7 @@ def test_zero_shot_on_a_highway_env_env():
 IL = "results/checkpoints/il"
 
 
+@pytest.mark.e2e
 def test_a_learned_policy_driving_routes_side_by_side_gives_each_the_log_it_gets_alone():
     """Batched evaluation (one forward per step for every route in flight, the next route starting
     as one ends) changes no route's result: the report is byte-identical to batch 1 — to the last bit,

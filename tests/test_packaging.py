@@ -57,6 +57,7 @@ def _imports(python_path: Path, cwd: Path, drop_editable: bool) -> str:
     return out.stdout
 
 
+@pytest.mark.e2e
 def test_the_wheel_imports_its_own_subpackages(wheel, tmp_path):
     site = tmp_path / "site"
     zipfile.ZipFile(wheel).extractall(site)
@@ -65,6 +66,7 @@ def test_the_wheel_imports_its_own_subpackages(wheel, tmp_path):
     assert out[2] == "no actors"  # nothing generic on the path
 
 
+@pytest.mark.e2e
 def test_a_checkout_on_the_path_imports_its_top_level_folders(tmp_path):
     out = _imports(ROOT, tmp_path, drop_editable=True).splitlines()
     assert out[:2] == [str(ROOT / "actors/rollout.py"), str(ROOT / "learner/store.py")]

@@ -54,6 +54,7 @@ def _grads(model, g, batch, heads):
     return loss.item(), m, [None if p.grad is None else p.grad.clone() for p in model.parameters()]
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("n", [1, 7, 64])
 @pytest.mark.parametrize("heads", [False, True])
 def test_two_processes_give_one_process_s_loss_metrics_and_gradient(pair, n, heads):
@@ -89,6 +90,7 @@ def test_a_frozen_parameter_gets_no_gradient_and_the_rest_still_match(pair):
             torch.testing.assert_close(b, a, rtol=1e-5, atol=1e-6)
 
 
+@pytest.mark.e2e
 def test_more_processes_than_samples_leave_a_shard_empty():
     model = _model(1)
     batch = synthetic_samples(2, CFG).batch(np.arange(2))
@@ -105,6 +107,7 @@ def test_more_processes_than_samples_leave_a_shard_empty():
     assert all(h.returncode == 0 for h in with_three.helpers)  # closed: every helper exited on the stop header
 
 
+@pytest.mark.e2e
 def test_dagger_over_two_processes_matches_one_and_repeats_bit_for_bit(tiny_ckpt):
     def run(processes):
         torch.manual_seed(0)
@@ -131,6 +134,7 @@ def test_dagger_over_two_processes_matches_one_and_repeats_bit_for_bit(tiny_ckpt
     assert torch.equal(w3, w2)  # deterministic for a fixed number of processes
 
 
+@pytest.mark.e2e
 def test_pretraining_over_two_processes_matches_one():
     data = synthetic_samples(120, CFG, seed=4)
     data.routes = [f"train-{i // 10}" for i in range(len(data))]
@@ -159,6 +163,7 @@ def test_layout_splits_threads_into_processes_on_the_cpu_only():
     assert isinstance(gradients(_model(), 1), LocalGradients)
 
 
+@pytest.mark.e2e
 def test_a_helper_that_dies_fails_the_step_by_name():
     model = _model()
     par = ParallelGradients(model, 2)
@@ -193,6 +198,7 @@ def _alive(pid: int) -> bool:
         return f.read().split(")")[-1].split()[0] != "Z"
 
 
+@pytest.mark.e2e
 def test_helpers_exit_when_rank_0_is_killed():
     parent = subprocess.Popen([sys.executable, "-c", PARENT], stdout=subprocess.PIPE, text=True)
     try:

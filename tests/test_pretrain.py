@@ -26,6 +26,7 @@ def trained(tmp_path_factory):
     return root
 
 
+@pytest.mark.e2e
 def test_pretrain_writes_a_loadable_checkpoint_with_a_report(trained, capsys):
     ck = load_checkpoint(trained / "ckpt")
     report = ck.meta
@@ -51,6 +52,7 @@ def test_training_reduces_the_validation_loss(trained):
     assert after["ctrl/kl"] < 0.7 * untrained["ctrl/kl"] and after["l2/mean"] < 0.7 * untrained["l2/mean"]
 
 
+@pytest.mark.e2e
 def test_eval_and_ablation_run_a_checkpoint(trained, tmp_path, capsys):
     ckpt = str(trained / "ckpt")
     out = tmp_path / "eval.json"
@@ -100,6 +102,7 @@ def test_progress_lines_log_each_tenth_of_a_stage_once():
     assert len(lines) == 3
 
 
+@pytest.mark.e2e
 def test_pre_training_sizes_the_model_from_the_demonstrations_observation_and_records_it(tmp_path):
     from dataclasses import replace
 

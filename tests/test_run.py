@@ -349,6 +349,7 @@ def test_a_run_is_another_runs_first_rounds_only_with_the_same_config_init_demos
     assert not same_rounds(req(), tmp_path / "missing", 1)
 
 
+@pytest.mark.e2e
 def test_ctrl_c_ends_a_run_with_one_line_saying_how_to_resume(tmp_path):
     import signal
     import time

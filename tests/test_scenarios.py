@@ -111,6 +111,7 @@ def test_bad_actions_are_refused():
         env.step(np.array([np.nan, 0.0]))
 
 
+@pytest.mark.e2e
 def test_a_fresh_interpreter_makes_a_scenario_env_by_its_id():
     import subprocess
     import sys

@@ -230,6 +230,7 @@ def test_takead_triggers_drives_every_trigger_and_reads_its_runs_back(tiny_ckpt,
 
 # -- the noise floor and the probe routes --------------------------------------------------------
 
+@pytest.mark.e2e
 def test_noise_floor_evaluates_perturbed_copies_on_the_same_routes_and_resumes(tiny_ckpt, tmp_path, capsys):
     from safetensors.torch import load_file
 
