@@ -421,19 +421,34 @@ def test_the_suite_benchmark_reads_pytests_last_line_and_states_a_missing_commit
 
 
 def test_the_per_test_cpu_plugin_counts_each_tests_own_cpu_and_its_subprocesses(pytester, monkeypatch, tmp_path):
-    """``-p benchmarks.per_test_cpu``: one line per test; a test that burns CPU in a child process is
-    charged for it, an idle one is not."""
+    """``-p benchmarks.per_test_cpu``: one line per test and phase; a test is charged for the CPU of a
+    child it waited for and of one still running when it ends (found through /proc by the run mark),
+    an idle test is not, and a module fixture's cost lands on the setup of the first test using it."""
     out = tmp_path / "cpu.jsonl"
     monkeypatch.setenv("PER_TEST_CPU_OUT", str(out))
     pytester.makepyfile(test_some="""
         import subprocess, sys
+        import pytest
+        BURN = "import sys, time; t = time.process_time()\\nwhile time.process_time() - t < 0.6: pass\\nprint(flush=True)"
+        LEFT = []
+        @pytest.fixture(scope="module")
+        def costly():
+            subprocess.run([sys.executable, "-c", BURN], check=True, capture_output=True)
         def test_idle():
             pass
-        BURN = "import time; t = time.process_time()\\nwhile time.process_time() - t < 0.6: pass"
-        def test_child_burns():
-            subprocess.run([sys.executable, "-c", BURN], check=True)
+        def test_child_burns(costly):
+            subprocess.run([sys.executable, "-c", BURN], check=True, capture_output=True)
+        def test_child_left_running():
+            LEFT.append(subprocess.Popen([sys.executable, "-c", BURN + "\\ntime.sleep(60)"], stdout=subprocess.PIPE))
+            LEFT[0].stdout.readline()  # it has burnt its 0.6 s and sleeps
+        def test_stops_the_child():
+            LEFT[0].kill()
+            LEFT[0].wait()
     """)
     result = pytester.runpytest_inprocess("-p", "benchmarks.per_test_cpu", "-p", "no:cacheprovider", "-n", "0")
-    result.assert_outcomes(passed=2)
-    rows = {json.loads(x)["test"].split("::")[1]: json.loads(x)["cpu_s"] for x in out.read_text().splitlines()}
-    assert rows["test_child_burns"] >= 0.55 and rows["test_idle"] < 0.3, rows
+    result.assert_outcomes(passed=4)
+    rows = {json.loads(x)["test"].split("::")[1]: json.loads(x) for x in out.read_text().splitlines()}
+    assert rows["test_idle"]["cpu_s"] < 0.3 and set(rows["test_idle"]) == {"test", "setup", "call", "teardown", "cpu_s"}
+    assert rows["test_child_burns"]["setup"] >= 0.55 and rows["test_child_burns"]["call"] >= 0.55
+    assert rows["test_child_left_running"]["call"] >= 0.55  # alive at the last reading: counted through /proc
+    assert rows["test_stops_the_child"]["cpu_s"] < 0.3  # (its time was charged where it was spent)

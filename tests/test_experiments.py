@@ -198,8 +198,8 @@ def test_simpo_arms_screen_on_val_choose_there_and_pair_on_test_and_ext(experime
     # as above: say the rule-trigger run chose round 1 (a smoke run may choose round 0)
     work = tmp_path / "work"
     shutil.copytree(experiment, work, ignore=shutil.ignore_patterns("videos", "t5-*", "simpo-*", "arms-*"))
-    (work / "takead-rules-s0" / "chosen.json").write_text(json.dumps({"round": 1, "chosen_by": "test",
-                                                                      "checkpoint": "round-01"}))
+    for run in ("takead-rules-s0", f"{ROUND_SIMPO_ROW}-s0"):  # (arm (d) pairs only a round that learned)
+        (work / run / "chosen.json").write_text(json.dumps({"round": 1, "chosen_by": "test", "checkpoint": "round-01"}))
     assert main(["experiment", "simpo-arms", "--work", str(work), *ARGS]) == 0  # one seed: the screen only
     doc = json.loads((work / "simpo-arms.json").read_text())
     names = [s.name for s in settings()]
@@ -231,6 +231,8 @@ def test_simpo_arms_screen_on_val_choose_there_and_pair_on_test_and_ext(experime
     assert {(p["setting"], p["split"]) for p in doc["paired"]} == {
         (s.name, split) for s in settings() if doc["choice"][s.key] == s.lr for split in SPLITS} | {
         (ROUND_SIMPO_ROW, split) for split in SPLITS}
+    d = [p for p in doc["paired"] if p["setting"] == ROUND_SIMPO_ROW]
+    assert all(p["rounds"] == {"0": 1} and (p["rejected"], p["lr"]) == ("argmax", 1e-5) for p in d)  # from its run
     out = tmp_path / "results"
     out.mkdir()
     shutil.copy(ROOT / "results" / "README.md", out / "README.md")
@@ -274,4 +276,3 @@ def test_videos_mark_the_steps_where_the_expert_would_take_over(experiment):
         marked += sum(int(p[0]) > 180 and int(p[1]) < 80 for p in red)
         assert not np.array_equal(frames[0], frames[-1])
     assert marked > 0, "an untrained smoke policy disagrees with the expert somewhere"
-

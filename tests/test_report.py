@@ -351,9 +351,14 @@ def test_simpo_in_every_round_is_paired_with_the_same_starts_as_the_offline_arms
         ev(starts[s] / "eval-ext.json", [50.0, 60.0, 70.0])
         ev(runs[s] / "eval.json", [52.0, 62.0])
     ev(runs[0] / "eval-ext.json", [40.0, 50.0, 60.0])  # seed 1 has no ext evaluation yet
-    rows = arms.paired(tmp_path, [0, 1], starts, {}, runs)
+    every = {s: arms.EveryRound(runs[s], 4 + s, "argmax", 1e-5) for s in (0, 1)}
+    rows = arms.paired(tmp_path, [0, 1], starts, {}, every)
     got = {r["split"]: r for r in rows}
     assert {r["arm"] for r in rows} == {arms.EVERY_ROUND} and (got["test"]["rejected"], got["test"]["lr"]) == ("argmax", 1e-5)
+    assert got["test"]["rounds"] == {"0": 4, "1": 5}  # each seed's chosen round, as its run chose it
     assert got["test"]["seeds"] == [0, 1] and got["test"]["delta_ds"] == pytest.approx(2.0)
     assert got["ext"]["seeds"] == [0] and got["ext"]["delta_ds"] == pytest.approx(-10.0) and got["ext"]["routes"] == 3
     assert arms.paired(tmp_path, [0, 1], starts, {}) == []  # no run: no row
+    every[1] = arms.EveryRound(runs[1], 5, "recorded", 1e-5)
+    with pytest.raises(ValueError, match="differ in their SimPO setting"):  # one row, one setting
+        arms.paired(tmp_path, [0, 1], starts, {}, every)

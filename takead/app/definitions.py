@@ -36,6 +36,7 @@ TIERS = {  # what a row's expert labels are (ARCHITECTURE.md's glossary: takeove
 # expert's intent (a fleet could run them too)
 RULE_TRIGGERS: tuple[str, ...] = tuple(f"takeover.{t}_trigger=true" for t in (
     "red_light", "stop_sign", "speeding", "off_route", "emergency"))
+RULES_ROW = (*TIERS["takeover"], *RULE_TRIGGERS)  # takeover segments, more triggers: takead-rules' data
 # SimPO on takeover data (issue 37): on top of SIMPO_ROW's round chosen on val, SimPO alone (no more
 # DAgger) on that round's takeover samples, both definitions of the dispreferred action y_l; the rest of
 # the setting was chosen on val (results/README.md, "Table V on takeover data"; results/val/takeover/
@@ -64,8 +65,8 @@ ARMS_LRS: tuple[float, ...] = (1e-5, 1e-4)
 # the offline arm chosen on val: the preference alone, y_l = argmax, 1e-5 (the best 2-seed val mean,
 # 87.33 DS; results/runs/simpo-arms.json)
 ROUND_SIMPO_ROW = "takead-rules-simpo"
-ROUND_SIMPO: tuple[str, ...] = ("learner.simpo=true", "learner.simpo_data=takeover", "learner.simpo_optimizer=own",
-                                "learner.simpo_lr=1e-5", "learner.simpo_rejected=argmax", *SIMPO_ARMS["simpo"])
+ROUND_SIMPO: tuple[str, ...] = (*(o for o in SIMPO_OFFLINE if o != "learner.dagger=false"), "learner.simpo_lr=1e-5",
+                                "learner.simpo_rejected=argmax", *SIMPO_ARMS["simpo"])
 PAPER_ROW = "takead-paper"
 ORACLE_ROW = "dagger-all"
 # Table I/II's post-optimised rows, each run as {row}-s{S} from il-s{S}: its ``--set`` overrides on
@@ -73,8 +74,8 @@ ORACLE_ROW = "dagger-all"
 ROWS: dict[str, tuple[str, ...]] = {
     "takead": TIERS["takeover"],
     "takead+pre": TIERS["takeover+pre"],
-    "takead-rules": (*TIERS["takeover"], *RULE_TRIGGERS),  # takeover segments, more triggers
-    ROUND_SIMPO_ROW: (*TIERS["takeover"], *RULE_TRIGGERS, *ROUND_SIMPO),  # the same data, SimPO in every round
+    "takead-rules": RULES_ROW,
+    ROUND_SIMPO_ROW: (*RULES_ROW, *ROUND_SIMPO),  # the same data; DAgger, then SimPO, in every round
     ORACLE_ROW: TIERS["every-state"],
     PAPER_ROW: (),
 }

@@ -242,7 +242,8 @@ class Runner:
     def simpo_arms(self) -> None:
         """The decisive test of SimPO (:mod:`takead.app.simpo_arms`): every arm's setting learned from
         each finished ``ARMS_ROW`` run's chosen round and screened on val; once ``screen_seeds`` seeds
-        are screened, per arm and y_l the LR best on val, evaluated with its start on test and ext."""
+        are screened, per arm and y_l the LR best on val, evaluated with its start on test and ext; and
+        arm (d), :meth:`_every_round`, against the same starts."""
         starts: dict[int, Path] = {}
         for seed in self.cfg.seeds:
             run_dir = self.work / f"{ARMS_ROW}-s{seed}"
@@ -275,18 +276,24 @@ class Runner:
                     for s in arms.chosen_settings(choice):
                         out = arms.setting_dir(self.work, seed, s)
                         evaluate_row(str(out), out / file, self.cfg, {"row": f"arms-{s.name}", "seed": seed}, split)
-            every_round = {}  # arm (d): each seed's finished ROUND_SIMPO_ROW run, its chosen round on ext too
-            for seed in seeds:
-                run_dir = RunDir(self.work / f"{ROUND_SIMPO_ROW}-s{seed}")
-                if run_dir.exists() and run_dir.chosen() is not None:
-                    every_round[seed] = ckpt = chosen_checkpoint(run_dir.path)
-                    for split, file in arms.SPLITS.items():
-                        evaluate_row(str(ckpt), ckpt / file, self.cfg, {"row": ROUND_SIMPO_ROW, "seed": seed}, split)
-            doc["paired"] = arms.paired(self.work, seeds, starts, choice, every_round)
+            doc["paired"] = arms.paired(self.work, seeds, starts, choice, self._every_round(seeds))
         else:
             self.cfg.log(f"SimPO arms: {len(seeds)} seed(s) screened, {self.cfg.screen_seeds} needed to choose and test")
         if read_json(self.work / arms.CHOICE) != json.loads(json.dumps(doc)):  # a rerun that adds nothing rewrites nothing
             write_json(self.work / arms.CHOICE, doc)
+
+    def _every_round(self, seeds: list[int]) -> dict[int, arms.EveryRound]:
+        """Arm (d): each seed's ``ROUND_SIMPO_ROW`` run's chosen round (≥ 1) on test and ext, its setting from the run."""
+        out = {}
+        for seed in seeds:
+            run_dir = RunDir(self.work / f"{ROUND_SIMPO_ROW}-s{seed}")
+            if (chosen := run_dir.chosen() if run_dir.exists() else None) is None or chosen["round"] < 1:
+                continue  # not finished, or it chose the IL itself (round 0): no arm (d) for this seed
+            learner, ckpt = run_dir.config().learner, run_dir.round(chosen["round"])
+            for split, file in arms.SPLITS.items():
+                evaluate_row(str(ckpt), ckpt / file, self.cfg, {"row": ROUND_SIMPO_ROW, "seed": seed}, split)
+            out[seed] = arms.EveryRound(ckpt, chosen["round"], learner.simpo_rejected, learner.simpo_lr)
+        return out
 
     def ablation(self) -> None:
         # the IL checkpoint always; REFERENCE_ROW's once its run has finished (``all`` runs it first)

@@ -23,7 +23,7 @@ SUMMARY_ROWS = (
     *ROWS[:4],
     ("takead+pre", "I/II", "`takead+pre`", "+ takeover segments and the 2 s before each trigger, relabelled in hindsight"),
     ("takead-rules", "I/II", "`takead-rules`", "+ takeover segments, rule triggers on too"),
-    ("takead-rules-simpo", "I/II", "`takead-rules-simpo`", "+ the same segments, as preferences in every round"),
+    ("takead-rules-simpo", "I/II", "`takead-rules-simpo`", "+ the same segments, DAgger then SimPO in every round"),
     ("takead-paper", "I/II", "`takead-paper`", "+ takeover segments, the paper's triggers and learner"),
     *ROWS[4:],
 )

@@ -26,7 +26,17 @@ import numpy as np
 
 from takead.actors.takeover import TRIGGERS, enabled
 from takead.app import simpo_arms as arms
-from takead.app.definitions import ORACLE_ROW, PAPER_ROW, REFERENCE_ROW, ROWS, SIMPO_REJECTED, SIMPO_ROW, TIMES, ZERO_SHOT
+from takead.app.definitions import (
+    ORACLE_ROW,
+    PAPER_ROW,
+    REFERENCE_ROW,
+    ROUND_SIMPO_ROW,
+    ROWS,
+    SIMPO_REJECTED,
+    SIMPO_ROW,
+    TIMES,
+    ZERO_SHOT,
+)
 from takead.app.headline import SUMMARY, SUMMARY_ROWS, fill
 from takead.app.workdir import ExperimentConfig, chosen_checkpoint, read_json, strategy_run
 from takead.breakdown import pooled_interval
@@ -41,7 +51,7 @@ VARIANTS = tuple(ROWS)  # run directories {row}-s{seed}: the post-optimised rows
 ROW_NAMES = {"idm": "IDM (rule-based baseline)", "il": "TakeAD w.o. post (IL)", "takead": "TakeAD (takeover data only)",
              "takead+pre": "TakeAD + pre-trigger relabels",
              "takead-rules": "TakeAD, rule triggers too (takeover data only)",
-             "takead-rules-simpo": "TakeAD, rule triggers, SimPO in every round (takeover data only)",
+             ROUND_SIMPO_ROW: "TakeAD, rule triggers, DAgger then SimPO in every round (takeover data only)",
              ORACLE_ROW: "DAgger, every state labelled (oracle reference)",
              PAPER_ROW: "TakeAD (paper's settings)", "expert-binned": "Expert through the policy's control bins",
              "expert": "Expert (privileged, the PDM-Lite row)",
@@ -513,7 +523,8 @@ class Report:
         floors = {split: read_json(self.out / "analysis" / "noise-floor" / f"{doc['row']}-{split}-1e-3.json")
                   for split in ("val", "ext")}
         records = [{"table": "simpo-arms", "stage": "screen", "row": f"arms-{r['setting']}", **r} for r in doc["screen"]]
-        records += [{"table": "simpo-arms", "stage": p["split"], "row": f"arms-{p['setting']}", **p}
+        records += [{"table": "simpo-arms", "stage": p["split"], **p,  # arm (d) is a Table I/II row: its own name
+                     "row": p["setting"] if p["arm"] == arms.EVERY_ROUND else f"arms-{p['setting']}"}
                     for p in doc.get("paired", [])]
         return Block(arms.markdown(doc, *(f["ds_range"] if f else None for f in floors.values())), records)
 
@@ -539,15 +550,16 @@ class Report:
         records = []
         lines = ["| environment | " + " | ".join(f"{ROW_NAMES.get(r, r)} DS / SR (%)" for r in rows) + " |",
                  "|---|" + "---|" * len(rows)]
+        others = [r for r in rows if r != "il"]
         gaps = ["", f"Each row − {ROW_NAMES['il']}, paired by episode: ΔDS [95 %, episodes resampled].", "",
-                "| environment | " + " | ".join(f"`{r}`" for r in rows[1:]) + " |", "|---|" + "---|" * (len(rows) - 1)]
+                "| environment | " + " | ".join(f"`{r}`" for r in others) + " |", "|---|" + "---|" * len(others)]
         for env in ZERO_SHOT:
             cells, deltas, il = [], [], doc.get(f"{env}/il")
             for row in rows:
                 d = doc.get(f"{env}/{row}")
                 if d:
-                    rec = {"table": "III", "row": row, "env": env, **d}
-                    if row != "il" and il and "routes" in il and "routes" in d:
+                    rec = {"table": "III", "row": row, "env": env, **_strip(d)}
+                    if row != "il" and il and il.get("routes") and d.get("routes"):
                         mean, lo, hi = pooled_interval([(il, d)])
                         rec["delta_ds_vs_il"] = {"mean": mean, "ci95": [lo, hi]}
                     records.append(rec)

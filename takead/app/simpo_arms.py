@@ -10,7 +10,9 @@ recorded choice). Three stages, each product resumable:
 2. **choice**: per arm and y_l, the learning rate with the best val DS averaged over the screened
    seeds (at least ``screen_seeds`` of them) → ``simpo-arms.json``;
 3. **report** (test and ``ext``): each chosen setting and its own starting checkpoint on the test
-   split and the 448-route extended split, paired by route with the seeds pooled.
+   split and the 448-route extended split, paired by route with the seeds pooled; and arm (d), the
+   round ``ROUND_SIMPO_ROW``'s run (DAgger, then SimPO, in every round from the IL on) chose on val,
+   against the same starting checkpoints.
 
 This module holds what the stages compute from the products (names, the choice, the paired effects,
 the table); :meth:`takead.app.experiments.Runner.simpo_arms` runs them.
@@ -22,7 +24,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from takead.app.definitions import ARMS_LRS, ARMS_ROW, ROUND_SIMPO, ROUND_SIMPO_ROW, SIMPO_ARMS, SIMPO_OFFLINE
+from takead.app.definitions import ARMS_LRS, ARMS_ROW, ROUND_SIMPO_ROW, SIMPO_ARMS, SIMPO_OFFLINE
 from takead.breakdown import pooled_interval
 
 HEADS = ("traj", "throttle", "brake", "steer")
@@ -130,25 +132,40 @@ def _pooled(meta: dict, split: str, sides: dict[int, tuple[Path, Path]]) -> dict
             "delta_ds": mean, "ci95": [lo, hi]}
 
 
+@dataclass(frozen=True)
+class EveryRound:
+    """Arm (d) for one seed: the round ``ROUND_SIMPO_ROW``'s run chose on val (≥ 1) and its SimPO
+    setting, read from that run's own config."""
+
+    checkpoint: Path
+    round: int
+    rejected: str
+    lr: float
+
+
 def paired(work: Path, seeds: list[int], start: dict[int, Path], choice: dict[str, float],
-           every_round: dict[int, Path] | None = None) -> list[dict]:
+           every_round: dict[int, EveryRound] | None = None) -> list[dict]:
     """Per chosen setting and split: ΔDS against the starting checkpoints, pooled over the seeds whose
     pair is evaluated (route-clustered 95 % bootstrap), with DS and SR of both sides. ``every_round``:
-    per seed, the checkpoint ``ROUND_SIMPO_ROW``'s run chose on val (arm (d), SimPO inside every
-    round from the IL on), against the same starts."""
+    arm (d) per seed, SimPO inside every round from the IL on, against the same starts (each seed's
+    chosen round in ``rounds``)."""
     out = []
     for s in chosen_settings(choice):
         meta = {"setting": s.name, "arm": s.arm, "rejected": s.rejected, "lr": s.lr}
         for split, file in SPLITS.items():
             row = _pooled(meta, split, {seed: (start[seed] / file, setting_dir(work, seed, s) / file) for seed in seeds})
             out += [row] if row else []
-    setting = dict(o.split("=", 1) for o in ROUND_SIMPO)
-    meta = {"setting": ROUND_SIMPO_ROW, "arm": EVERY_ROUND, "rejected": setting["learner.simpo_rejected"],
-            "lr": float(setting["learner.simpo_lr"])}
-    for split, file in SPLITS.items():
-        sides = {seed: (start[seed] / file, ckpt / file) for seed, ckpt in (every_round or {}).items() if seed in start}
-        row = _pooled(meta, split, sides)
-        out += [row] if row else []
+    runs = {seed: e for seed, e in (every_round or {}).items() if seed in start}
+    if runs:
+        settings_seen = {(e.rejected, e.lr) for e in runs.values()}
+        if len(settings_seen) > 1:
+            raise ValueError(f"{ROUND_SIMPO_ROW}'s runs differ in their SimPO setting (y_l, LR): {sorted(settings_seen)}")
+        (rejected, lr), = settings_seen
+        meta = {"setting": ROUND_SIMPO_ROW, "arm": EVERY_ROUND, "rejected": rejected, "lr": lr,
+                "rounds": {str(seed): e.round for seed, e in sorted(runs.items())}}
+        for split, file in SPLITS.items():
+            row = _pooled(meta, split, {seed: (start[seed] / file, e.checkpoint / file) for seed, e in runs.items()})
+            out += [row] if row else []
     return out
 
 
@@ -183,8 +200,9 @@ def markdown(doc: dict, floor: float | None = None, ext_floor: float | None = No
                      f"{mean_of('steer', 'margin', 0)} → {mean_of('steer', 'margin', 1)} |")
     if doc.get("paired"):
         ext_note = f" The evaluation's noise floor on ext (DS range of 1e-3 weight copies): {ext_floor:.2f}." if ext_floor else ""
-        lines += ["", "Each chosen setting against its own starting checkpoint, paired by route, seeds pooled "
-                  f"(95 % route-resampled interval).{ext_note}", "",
+        lines += ["", f"Each chosen setting against its own starting checkpoint ({ARMS_ROW}'s chosen round), paired by "
+                  f"route, seeds pooled (95 % route-resampled interval); `{EVERY_ROUND}` is {ROUND_SIMPO_ROW}'s chosen "
+                  f"round against the same checkpoints.{ext_note}", "",
                   "| arm | y_l | LR | split | routes × seeds | DS start → arm | SR start → arm | ΔDS [95 %] |",
                   "|---|---|---|---|---|---|---|---|"]
         for p in doc["paired"]:
