@@ -7,7 +7,8 @@ CPU time is user + sys of **every** process a run starts: pytest, its xdist work
 and workers its tests start. Ray's daemons outlive the process that started them, so this process makes
 itself their *subreaper* (``prctl(PR_SET_CHILD_SUBREAPER)``): orphans re-parent to it and it reaps them,
 which puts their CPU into its ``RUSAGE_CHILDREN``. A run's figure is that counter's growth from before
-the run until every descendant is reaped. Each tree runs its own tests with its own pytest settings
+the run until every descendant is reaped, plus what the processes reaped by a parent that ignores
+``SIGCHLD`` used (Ray's workers and actors: :mod:`benchmarks.cpu_sampler`), which no counter holds. Each tree runs its own tests with its own pytest settings
 (``pyproject.toml``), its code imported through ``PYTHONPATH`` (checked); the order alternates by repeat.
 """
 
@@ -23,15 +24,18 @@ import signal
 import subprocess
 import sys
 import time
+import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from benchmarks.common import ROOT, Figure, Section, Target, print_section, ratios
+from benchmarks.cpu_sampler import CPUSampler
 from benchmarks.trees import check_imports, has_commit, interleaved, scratch_with_worktree
 
 PREVIOUS = "6dd4197"  # the inner loop before the house issue (issue 51)
 GOAL = 0.60
 PR_SET_CHILD_SUBREAPER = 36
+SUITE_MARK = "TAKEAD_SUITE_RUN"  # in the environment of every process a measured run starts
 INNER_LOOP = ("-m", "pytest", "-m", "not e2e", "-q", "-p", "no:cacheprovider")
 
 
@@ -96,17 +100,20 @@ class Run:
 
 def measure(cmd: list[str], cwd: Path, env: dict, log: Path, grace: float = 30.0) -> tuple[float, float, int, int]:
     """``cmd`` in ``cwd``: (CPU seconds of it and every descendant, wall seconds, exit code, processes
-    killed after it exited)."""
+    killed after it exited). The descendants that a parent ignoring ``SIGCHLD`` leaves to the kernel
+    (Ray's workers and actors) never reach ``RUSAGE_CHILDREN``: a :class:`CPUSampler` on a mark in
+    their environment adds what they used."""
     become_subreaper()
     if children():
         raise RuntimeError(f"this process already has children {children()}: their CPU would be counted")
+    run = uuid.uuid4().hex
     before, t0 = cpu_seconds(), time.perf_counter()
-    with open(log, "w") as f:
-        proc = subprocess.Popen(cmd, cwd=cwd, env=env, stdout=f, stderr=subprocess.STDOUT)
+    with CPUSampler(f"{SUITE_MARK}={run}") as sampler, open(log, "w") as f:
+        proc = subprocess.Popen(cmd, cwd=cwd, env={**env, SUITE_MARK: run}, stdout=f, stderr=subprocess.STDOUT)
         rc = proc.wait()
-    wall = time.perf_counter() - t0
-    killed = reap_all(grace)
-    return cpu_seconds() - before, wall, rc, killed
+        wall = time.perf_counter() - t0
+        killed = reap_all(grace)
+    return cpu_seconds() - before + sampler.lost(), wall, rc, killed
 
 
 def summary(log: Path) -> str:

@@ -408,6 +408,34 @@ def test_the_suite_benchmark_counts_the_cpu_of_orphaned_descendants(tmp_path):
     assert cpu >= 0.55  # the grandchild's 0.6 s of user time, counted
 
 
+def test_the_suite_benchmark_counts_a_child_whose_parent_ignores_sigchld(tmp_path):
+    """A parent that ignores SIGCHLD, as Ray's raylet does, leaves its child to the kernel, which
+    reaps it without adding its CPU to anyone's: the sampler counts the child's 0.6 s (without it the
+    figure is the parent's own few hundredths)."""
+    import subprocess
+    import sys
+
+    burner = ("import os, signal, time\n"
+              "signal.signal(signal.SIGCHLD, signal.SIG_IGN)\n"
+              "if os.fork() == 0:\n"
+              "    t = time.process_time()\n"
+              "    while time.process_time() - t < 0.6:\n"
+              "        pass\n"
+              "    os._exit(0)\n"
+              "time.sleep(1.5)\n")  # the parent outlives its child (else the child is re-parented and reaped)
+    probe = ("import json, sys\n"
+             "from pathlib import Path\n"
+             "from benchmarks.suite import measure\n"
+             f"log = Path({str(tmp_path / 'log')!r})\n"
+             f"cpu, wall, rc, killed = measure([sys.executable, '-c', {burner!r}], Path('.'), {{}}, log)\n"
+             "print(json.dumps([cpu, rc, killed]))\n")
+    from benchmarks.common import ROOT
+
+    done = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, capture_output=True, text=True, check=True)
+    cpu, rc, killed = json.loads(done.stdout)
+    assert rc == 0 and killed == 0 and cpu >= 0.5, cpu
+
+
 def test_the_suite_benchmark_reads_pytests_last_line_and_states_a_missing_commit(tmp_path):
     from benchmarks import suite
 

@@ -379,6 +379,7 @@ def test_store_refuses_a_bad_segment_and_keeps_what_it_has(worker_segments, tmp_
     assert shards and {s for f in shards for s in read_samples(f).splits.values()} == {"train"}  # recorded per shard
 
 
+@pytest.mark.e2e
 @pytest.mark.ray
 def test_collect_round_on_ray_with_two_actors(ray_local, tiny_ckpt, tmp_path, capsys):
     from takead.app.cli import main

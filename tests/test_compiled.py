@@ -40,7 +40,6 @@ def _nets(threads=1):
     return eager, onnx
 
 
-@pytest.mark.e2e
 @pytest.mark.parametrize("batch", [1, 16, 64])
 def test_onnx_matches_eager_within_tolerance_and_chooses_the_same(observations, batch):
     eager, onnx = _nets()

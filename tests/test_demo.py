@@ -103,6 +103,7 @@ def test_noise_injected_demos_carry_the_experts_label_at_the_perturbed_state(tmp
     assert clean.status == "kept"
 
 
+@pytest.mark.e2e
 def test_test_split_demos_never_mix_with_train_demos_or_reach_training(tmp_path, capsys):
     from takead.data import DataError, SampleWriter, read_samples
     from takead.policy.dataset import load_samples

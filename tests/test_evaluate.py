@@ -50,6 +50,7 @@ def test_a_pool_larger_than_the_local_instance_shares_its_cpus_instead_of_waitin
     assert sorted(got) == [x * x for x in range(9)]
 
 
+@pytest.mark.e2e
 def test_an_installed_packages_policy_is_found_by_its_entry_point(monkeypatch):
     import takead.actors.policies as policies
 

@@ -54,7 +54,6 @@ def _grads(model, g, batch, heads):
     return loss.item(), m, [None if p.grad is None else p.grad.clone() for p in model.parameters()]
 
 
-@pytest.mark.e2e
 @pytest.mark.parametrize("n", [1, 7, 64])
 @pytest.mark.parametrize("heads", [False, True])
 def test_two_processes_give_one_process_s_loss_metrics_and_gradient(pair, n, heads):

@@ -26,7 +26,6 @@ def trained(tmp_path_factory):
     return root
 
 
-@pytest.mark.e2e
 def test_pretrain_writes_a_loadable_checkpoint_with_a_report(trained, capsys):
     ck = load_checkpoint(trained / "ckpt")
     report = ck.meta

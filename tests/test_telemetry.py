@@ -41,6 +41,7 @@ def test_the_queried_names_are_the_ones_the_table_promises():
     assert queried <= promised, f"queried but not in takead/telemetry.py: {sorted(queried - promised)}"
 
 
+@pytest.mark.e2e
 @pytest.mark.ray
 def test_every_queried_name_is_exported_exactly_so(ray_local):
     @ray_local.remote(num_cpus=0)
