@@ -8,8 +8,9 @@ and workers its tests start. Ray's daemons outlive the process that started them
 itself their *subreaper* (``prctl(PR_SET_CHILD_SUBREAPER)``): orphans re-parent to it and it reaps them,
 which puts their CPU into its ``RUSAGE_CHILDREN``. A run's figure is that counter's growth from before
 the run until every descendant is reaped, plus what the processes reaped by a parent that ignores
-``SIGCHLD`` used (Ray's workers and actors: :mod:`benchmarks.cpu_sampler`), which no counter holds. Each tree runs its own tests with its own pytest settings
-(``pyproject.toml``), its code imported through ``PYTHONPATH`` (checked); the order alternates by repeat.
+``SIGCHLD`` used (Ray's workers and actors: :mod:`benchmarks.cpu_sampler`), which no counter holds.
+Each tree runs its own tests with its own pytest settings (``pyproject.toml``), its code imported
+through ``PYTHONPATH`` (checked); the order alternates by repeat.
 """
 
 from __future__ import annotations
