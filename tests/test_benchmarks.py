@@ -480,3 +480,15 @@ def test_the_per_test_cpu_plugin_counts_each_tests_own_cpu_and_its_subprocesses(
     assert rows["test_child_burns"]["setup"] >= 0.55 and rows["test_child_burns"]["call"] >= 0.55
     assert rows["test_child_left_running"]["call"] >= 0.55  # alive at the last reading: counted through /proc
     assert rows["test_stops_the_child"]["cpu_s"] < 0.3  # (its time was charged where it was spent)
+
+
+def test_the_inner_loop_page_is_its_reading():
+    """benchmarks/INNER_LOOP.md's totals and its list of the tests left to CI come from the committed
+    per-test reading (inner-loop-cpu.jsonl)."""
+    from benchmarks.common import ROOT
+
+    rows = {(r := json.loads(x))["test"]: r for x in (ROOT / "benchmarks" / "inner-loop-cpu.jsonl").read_text().splitlines()}
+    page = (ROOT / "benchmarks" / "INNER_LOOP.md").read_text()
+    assert f"| all (the inner loop before) | {len(rows)} | {sum(r['cpu_s'] for r in rows.values()):.1f} |" in page
+    listed = [line.split("`")[1] for line in page.splitlines() if line.startswith("| ") and "::" in line]
+    assert listed and all(f"tests/{t}" in rows and f"| {rows[f'tests/{t}']['cpu_s']:.2f} |" in page for t in listed)
