@@ -223,8 +223,15 @@ def test_readme_quotes_the_trigger_study_as_its_json():
             f"{rows['rules']['recall_pct']:.0f} %") in readme
 
 
+def _rules_seeds() -> list[int]:
+    """The seeds the committed rule-trigger page shows (its ``## Seed N`` sections)."""
+    return [int(s) for s in re.findall(r"^## Seed (\d+)$", (RESULTS / "analysis" / "rules_vs.md").read_text(), re.M)]
+
+
 def test_the_rule_trigger_comparison_page_is_what_the_committed_runs_give():
-    page = _analysis("rules_vs").page(RESULTS / "runs", [0, 1])
+    seeds = _rules_seeds()
+    assert len(seeds) >= 2 and all((RESULTS / "runs" / f"takead-rules-s{s}" / "chosen.json").is_file() for s in seeds)
+    page = _analysis("rules_vs").page(RESULTS / "runs", seeds)
     assert (RESULTS / "analysis" / "rules_vs.md").read_text() == page
 
 
@@ -234,7 +241,7 @@ def test_readme_quotes_the_rule_trigger_runs_as_their_page():
     page = (RESULTS / "analysis" / "rules_vs.md").read_text()
     readme = " ".join((ROOT / "README.md").read_text().split())
     results = " ".join((RESULTS / "README.md").read_text().split())
-    for seed in (0, 1):
+    for seed in _rules_seeds():
         sentence = " ".join(re.search(rf"Seed {seed}: `takead-rules` reaches .*?\)\.", page, re.S).group(0).split())
         assert sentence in readme and sentence in results
     pooled = re.search(r"\| `dagger-all` \| ([+-][\d.]+) \[([+-][\d.]+), ([+-][\d.]+)\] \| ([+-][\d.]+) \|", page).groups()
