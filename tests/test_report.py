@@ -271,12 +271,12 @@ def test_a_report_into_a_fresh_directory_writes_a_whole_page_from_runs_kept_with
     assert "| `takead-rules` |" in block(text, "summary") and "TakeAD w.o. post (IL)" in block(text, "table-1")
     from takead.app.report import _ms
 
-    probes = [json.loads(p.read_text())["takeovers_per_km"] for s in (0, 1)
+    probes = [json.loads(p.read_text())["takeovers_per_km"] for s in (0, 1, 2)
               if (p := ROOT / "results" / "runs" / f"takead-rules-s{s}" / "round-05" / "probe.json").is_file()]
-    # the label-efficiency table: round 5's val DS, labels and collection rate over both seeds, its rate on the
-    # fixed probe routes over the seeds that drove them
-    assert f"| TakeAD, rule triggers too (takeover data only) | 5 | 2 | 88.19 ± 2.22 | 7593 ± 8 | 3.24 ± 0.10 | " \
-           f"{_ms(probes)} |" in block(text, "labels")
+    # the label-efficiency table: round 5's val DS, labels and collection rate over the three seeds, its rate
+    # on the fixed probe routes over the seeds that drove them
+    assert len(probes) == 3 and f"| TakeAD, rule triggers too (takeover data only) | 5 | 3 | 87.97 ± 1.62 | 7598 ± 11 | " \
+           f"3.21 ± 0.10 | {_ms(probes)} |" in block(text, "labels")
     rows = {(r["row"], r["seed"]): r for r in json.loads((out / "results.json").read_text())
             if r["table"] == "I/II" and "seed" in r}
     rules, takead = rows[("takead-rules", 0)], rows[("takead", 0)]  # each row and seed: its triggers and round

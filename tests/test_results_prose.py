@@ -355,3 +355,25 @@ def test_the_noise_floor_on_each_split_is_printed_from_its_json():
         assert f"noise floor on {split} (DS range of 1e-3 weight copies): {floor['ds_range']:.2f}" in page
         md = (RESULTS / "analysis" / "noise-floor" / f"takead-rules-{split}-1e-3.md").read_text()
         assert f"range {floor['ds_range']:.2f}" in md
+
+
+def test_the_rule_trigger_rows_per_type_and_label_sentences_are_their_json():
+    """results/README.md's per-type bound (the largest SR gaps to `dagger-all`, pooled over the seeds) is
+    by_type_rules.json's, and the label share over the seeds is results.json's."""
+    text = " ".join((RESULTS / "README.md").read_text().split())
+    by_type = json.loads((RESULTS / "analysis" / "by_type_rules.json").read_text())["by_type"]
+    gaps = sorted((v["takead-rules"]["sr"] - v["dagger-all"]["sr"], k, v) for k, v in by_type.items())
+    (g0, t0, v0), (_, t1, v1) = gaps[0], gaps[1]
+    assert (f"its SR is at most {-g0:.1f} points below `dagger-all`'s: {t0} {v0['takead-rules']['sr']:.1f} against "
+            f"{v0['dagger-all']['sr']:.1f}, the largest gap, then {t1} {v1['takead-rules']['sr']:.1f} against "
+            f"{v1['dagger-all']['sr']:.1f}") in text
+    records = json.loads((RESULTS / "results.json").read_text())
+    labels = {row: [r["expert_labels"] for r in records if r["table"] == "I/II" and r.get("row") == row and "seed" in r]
+              for row in ("takead-rules", "dagger-all")}
+    mine, oracle = (statistics.mean(labels[r]) for r in ("takead-rules", "dagger-all"))
+    assert len(labels["takead-rules"]) == 3 and \
+        f"over the three seeds, {mine:.0f} against {oracle:.0f} on average ({100 * mine / oracle:.1f} %)" in text
+    s2 = json.loads((RESULTS / "runs" / "takead-rules-s2" / "progress.json").read_text())["rounds"]
+    chosen = json.loads((RESULTS / "runs" / "takead-rules-s2" / "chosen.json").read_text())["round"]
+    assert chosen == len(s2) - 1 == 8 and (f"Seed 2 chose its last round, 8 (val {s2[7]['ds']:.2f} at round 7, "
+                                          f"{s2[8]['ds']:.2f} at round 8)") in text
