@@ -381,12 +381,27 @@ def test_the_main_job_benchmark_refuses_a_tree_that_would_import_another_trees_c
     assert mainjob.section("0" * 40).rows == []  # a commit this clone lacks: the section says so, measures nothing
 
 
-def test_the_suite_benchmark_counts_the_cpu_of_orphaned_descendants(tmp_path):
-    """A child that leaves a grandchild burning 0.6 s of CPU and exits at once: the grandchild is
-    re-parented to the measuring process, reaped and counted (without the subreaper it would be lost)."""
+def _suite_measure(burner: str, tmp_path) -> tuple[float, int, int]:
+    """``benchmarks.suite.measure`` of ``python -c burner`` in a fresh process (measure makes its
+    caller a subreaper): (CPU seconds, exit code, processes killed)."""
     import subprocess
     import sys
 
+    from benchmarks.common import ROOT
+
+    probe = ("import json, sys\n"
+             "from pathlib import Path\n"
+             "from benchmarks.suite import measure\n"
+             f"log = Path({str(tmp_path / 'log')!r})\n"
+             f"cpu, wall, rc, killed = measure([sys.executable, '-c', {burner!r}], Path('.'), {{}}, log)\n"
+             "print(json.dumps([cpu, rc, killed]))\n")
+    done = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, capture_output=True, text=True, check=True)
+    return tuple(json.loads(done.stdout))
+
+
+def test_the_suite_benchmark_counts_the_cpu_of_orphaned_descendants(tmp_path):
+    """A child that leaves a grandchild burning 0.6 s of CPU and exits at once: the grandchild is
+    re-parented to the measuring process, reaped and counted (without the subreaper it would be lost)."""
     burner = ("import os, time\n"
               "if os.fork() == 0:\n"
               "    os.setsid()\n"
@@ -394,16 +409,7 @@ def test_the_suite_benchmark_counts_the_cpu_of_orphaned_descendants(tmp_path):
               "    while time.process_time() - t < 0.6:\n"
               "        pass\n"
               "os._exit(0)\n")
-    probe = ("import json, sys\n"
-             "from pathlib import Path\n"
-             "from benchmarks.suite import measure\n"
-             f"log = Path({str(tmp_path / 'log')!r})\n"
-             f"cpu, wall, rc, killed = measure([sys.executable, '-c', {burner!r}], Path('.'), {{}}, log)\n"
-             "print(json.dumps([cpu, rc, killed]))\n")
-    from benchmarks.common import ROOT
-
-    done = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, capture_output=True, text=True, check=True)
-    cpu, rc, killed = json.loads(done.stdout)
+    cpu, rc, killed = _suite_measure(burner, tmp_path)
     assert rc == 0 and killed == 0
     assert cpu >= 0.55  # the grandchild's 0.6 s of user time, counted
 
@@ -412,9 +418,6 @@ def test_the_suite_benchmark_counts_a_child_whose_parent_ignores_sigchld(tmp_pat
     """A parent that ignores SIGCHLD, as Ray's raylet does, leaves its child to the kernel, which
     reaps it without adding its CPU to anyone's: the sampler counts the child's 0.6 s (without it the
     figure is the parent's own few hundredths)."""
-    import subprocess
-    import sys
-
     burner = ("import os, signal, time\n"
               "signal.signal(signal.SIGCHLD, signal.SIG_IGN)\n"
               "if os.fork() == 0:\n"
@@ -423,16 +426,7 @@ def test_the_suite_benchmark_counts_a_child_whose_parent_ignores_sigchld(tmp_pat
               "        pass\n"
               "    os._exit(0)\n"
               "time.sleep(1.5)\n")  # the parent outlives its child (else the child is re-parented and reaped)
-    probe = ("import json, sys\n"
-             "from pathlib import Path\n"
-             "from benchmarks.suite import measure\n"
-             f"log = Path({str(tmp_path / 'log')!r})\n"
-             f"cpu, wall, rc, killed = measure([sys.executable, '-c', {burner!r}], Path('.'), {{}}, log)\n"
-             "print(json.dumps([cpu, rc, killed]))\n")
-    from benchmarks.common import ROOT
-
-    done = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, capture_output=True, text=True, check=True)
-    cpu, rc, killed = json.loads(done.stdout)
+    cpu, rc, killed = _suite_measure(burner, tmp_path)
     assert rc == 0 and killed == 0 and cpu >= 0.5, cpu
 
 
