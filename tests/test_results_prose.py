@@ -377,3 +377,17 @@ def test_the_rule_trigger_rows_per_type_and_label_sentences_are_their_json():
     chosen = json.loads((RESULTS / "runs" / "takead-rules-s2" / "chosen.json").read_text())["round"]
     assert chosen == len(s2) - 1 == 8 and (f"Seed 2 chose its last round, 8 (val {s2[7]['ds']:.2f} at round 7, "
                                           f"{s2[8]['ds']:.2f} at round 8)") in text
+
+
+def test_the_learner_screens_page_is_its_runs():
+    page = _analysis("screens").page(RESULTS / "runs", RESULTS / "analysis")
+    assert (RESULTS / "analysis" / "screens.md").read_text() == page
+
+
+def test_the_split_queries_sentence_is_its_screen():
+    on, off = (json.loads((RESULTS / "runs" / f"screen-split-queries-{arm}-s0" / "eval-val.json").read_text())
+               for arm in ("on", "off"))
+    mean, lo, hi = _analysis("screens").pooled_interval([(on, off)])
+    text = " ".join((RESULTS / "README.md").read_text().split()).replace("−", "-")
+    assert (f"scores {on['ds']:.2f} DS on val with it on and {off['ds']:.2f} with it off: {mean:+.2f} [{lo:+.2f}, {hi:+.2f}] DS"
+            in text)
