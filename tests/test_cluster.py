@@ -34,7 +34,18 @@ def _free_port(host: str) -> int:
 
 
 def _ports(host: str, names: list[str]) -> dict[str, int]:
-    return {n: _free_port(host) for n in names}
+    """Free ports on ``host``, all different: each socket stays bound until every port is chosen (one
+    at a time, the kernel may hand out a port just released again: metrics_export and
+    dashboard_agent_grpc once got the same one, and the node refused to start)."""
+    socks = []
+    try:
+        for _ in names:
+            socks.append(s := socket.socket())
+            s.bind((host, 0))
+        return {n: s.getsockname()[1] for n, s in zip(names, socks)}
+    finally:
+        for s in socks:
+            s.close()
 
 
 class LocalCluster:
