@@ -1,4 +1,4 @@
-"""Issue 52's val screens of the learner, each arm one checkpoint learned offline (`takead learn`) from
+"""The learner's val screens: each arm one checkpoint learned offline (`takead learn`) from
 the same start and the same stored collection, paired by route on val against the screen's reference
 arm, with the sample passes each arm's learning took and the val noise floor beside them.
 

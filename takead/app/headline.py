@@ -8,6 +8,8 @@ import re
 import statistics
 from pathlib import Path
 
+from takead.app.definitions import ROUND_SIMPO_ROW
+
 # (row, results.json table, what it learned from)
 ROWS = (
     ("idm", "I/II", "IDM", "rules, no learning"),
@@ -23,7 +25,7 @@ SUMMARY_ROWS = (
     *ROWS[:4],
     ("takead+pre", "I/II", "`takead+pre`", "+ takeover segments and the 2 s before each trigger, relabelled in hindsight"),
     ("takead-rules", "I/II", "`takead-rules`", "+ takeover segments, rule triggers on too"),
-    ("takead-rules-simpo", "I/II", "`takead-rules-simpo`", "+ the same segments, DAgger then SimPO in every round"),
+    (ROUND_SIMPO_ROW, "I/II", f"`{ROUND_SIMPO_ROW}`", "+ the same segments, DAgger then SimPO in every round"),
     ("takead-paper", "I/II", "`takead-paper`", "+ takeover segments, the paper's triggers and learner"),
     *ROWS[4:],
 )
