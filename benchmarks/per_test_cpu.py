@@ -8,8 +8,9 @@ them; ``call``; ``teardown``): user + sys time of this process and of every proc
 session's run mark (``TAKEAD_TEST_RUN``, which tests/conftest.py sets: Ray's daemons, workers and
 actors, subprocesses), sampled (:class:`benchmarks.cpu_sampler.CPUSampler`), so the CPU of Ray's
 workers counts although nothing reaps it. A process that lives less than the sampling interval may be
-missed; the sampling thread's own CPU is charged to the test it runs beside. ``-n 0``: one process, one Ray instance, so each test's figure is its
-own. ``PER_TEST_CPU_OUT`` names the output file (rewritten each session).
+missed; the sampling thread's own CPU is charged to the test it runs beside. ``-n 0``: one process,
+one Ray instance, so each test's figure is its own. ``PER_TEST_CPU_OUT`` names the output file
+(rewritten each session).
 """
 
 from __future__ import annotations
